@@ -1,0 +1,86 @@
+use alloc::vec::Vec;
+
+use super::DiscretizeError;
+use crate::traits::{BinCounters, Discretizer, Placement};
+
+/// Bins between explicit, strictly increasing edges `e_0 < e_1 < … < e_n` (`n` bins).
+///
+/// Bin `i` holds `e_i ≤ x < e_{i+1}`; `e_n` falls in the last bin. Values below `e_0` go to bin
+/// 0, values above `e_n` to bin `n − 1`, and both are counted as clipped. Use it for bins that
+/// are fine where precision matters and wide at the extremes (section V.C of the paper), or
+/// fit the edges to the quantiles of a baseline sample with
+/// [`from_quantiles`](NonUniform::from_quantiles).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NonUniform {
+    pub(super) edges: Vec<f64>,
+    pub(super) counters: BinCounters,
+}
+
+impl NonUniform {
+    /// Bins between `edges` (at least two, finite, strictly increasing).
+    ///
+    /// # Errors
+    /// [`DiscretizeError::TooFewEdges`], or [`DiscretizeError::UnsortedEdges`] naming the first
+    /// edge that is not finite or not greater than its predecessor.
+    pub fn new(edges: &[f64]) -> Result<Self, DiscretizeError> {
+        if edges.len() < 2 {
+            return Err(DiscretizeError::TooFewEdges { got: edges.len() });
+        }
+        for (i, &e) in edges.iter().enumerate() {
+            if !e.is_finite() || (i > 0 && e <= edges[i - 1]) {
+                return Err(DiscretizeError::UnsortedEdges { index: i, value: e });
+            }
+        }
+        if edges.len() - 1 > u32::MAX as usize {
+            return Err(DiscretizeError::AlphabetOverflow);
+        }
+        Ok(NonUniform {
+            edges: edges.to_vec(),
+            counters: BinCounters::default(),
+        })
+    }
+
+    /// The edges `e_0 … e_n`.
+    pub fn edges(&self) -> &[f64] {
+        &self.edges
+    }
+
+    /// Symbol of a finite value, and where it fell.
+    #[inline]
+    pub fn bin_of(&self, x: f64) -> (u32, Placement) {
+        let n = self.edges.len() - 1;
+        if x < self.edges[0] {
+            (0, Placement::Below)
+        } else if x > self.edges[n] {
+            (n as u32 - 1, Placement::Above)
+        } else {
+            // number of edges ≤ x, minus one, is the bin; e_n maps to the last bin
+            let k = self.edges.partition_point(|&e| e <= x);
+            (((k - 1).min(n - 1)) as u32, Placement::Inside)
+        }
+    }
+}
+
+impl Discretizer for NonUniform {
+    fn dim(&self) -> usize {
+        1
+    }
+
+    fn alphabet_size(&self) -> u32 {
+        (self.edges.len() - 1) as u32
+    }
+
+    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32 {
+        let (b, p) = self.bin_of(x[0]);
+        on_place(p);
+        b
+    }
+
+    fn counters(&self) -> &BinCounters {
+        &self.counters
+    }
+
+    fn counters_mut(&mut self) -> &mut BinCounters {
+        &mut self.counters
+    }
+}

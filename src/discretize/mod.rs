@@ -1,0 +1,102 @@
+//! Discretizers: real values to symbols.
+//!
+//! | type | bins |
+//! |---|---|
+//! | [`Uniform`] | `n` equal bins over `[lo, hi]` |
+//! | [`NonUniform`] | explicit edges: fine where precision matters, wide at the extremes |
+//! | [`NonUniform::from_quantiles`] | edges at the quantiles of a baseline sample (equal-occupancy bins) |
+//! | [`Composite`] | several per-dimension discretizers packed into one symbol (mixed radix) |
+//!
+//! All implement [`Discretizer`](crate::traits::Discretizer). Values outside the range go to
+//! the edge bins and are counted as clipped; NaN and ±∞ are rejected and counted, never binned.
+//! Bad configuration (0 bins, `lo ≥ hi`, unsorted or repeated edges, an empty fitting sample)
+//! is a [`DiscretizeError`].
+//!
+//! ```
+//! use infotwin::discretize::{Composite, NonUniform, Uniform};
+//! use infotwin::traits::Discretizer;
+//!
+//! let mut err = Uniform::new(-0.5, 0.5, 5)?;                     // tracking error, m
+//! let vel = NonUniform::new(&[-5.0, -1.0, -0.2, 0.2, 1.0, 5.0])?; // velocity, m/s
+//! assert_eq!(err.discretize_scalar(0.05)?, 2);
+//! assert_eq!(err.discretize_scalar(9.0)?, 4); // clipped into the last bin and counted
+//! assert_eq!(err.counters().clipped_high, 1);
+//!
+//! let mut s = Composite::new(vec![Box::new(err), Box::new(vel)])?;
+//! assert_eq!(s.alphabet_size(), 25);
+//! assert_eq!(s.discretize(&[0.05, 0.0])?, 2 + 5 * 2);
+//! assert!(s.discretize(&[f64::NAN, 0.0]).is_err()); // rejected and counted
+//! assert_eq!(s.counters().rejected_non_finite, 1);
+//! # Ok::<(), infotwin::discretize::DiscretizeError>(())
+//! ```
+
+mod composite;
+mod edges;
+mod quantile;
+mod uniform;
+
+pub use composite::Composite;
+pub use edges::NonUniform;
+pub use uniform::Uniform;
+
+/// Errors of discretizer construction and use.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DiscretizeError {
+    /// A discretizer with zero bins was requested.
+    #[error("number of bins must be at least 1")]
+    ZeroBins,
+    /// The range is empty, reversed or not finite.
+    #[error("invalid range [{lo}, {hi}]: need finite lo < hi")]
+    InvalidRange {
+        /// Lower end.
+        lo: f64,
+        /// Upper end.
+        hi: f64,
+    },
+    /// Fewer than two edges (one bin needs two).
+    #[error("need at least 2 edges, got {got}")]
+    TooFewEdges {
+        /// Number of edges given.
+        got: usize,
+    },
+    /// Edge `index` is not strictly greater than edge `index − 1`, or not finite.
+    #[error("edges must be finite and strictly increasing: edge {index} = {value} breaks it")]
+    UnsortedEdges {
+        /// Index of the offending edge.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// The fitting sample holds no finite value.
+    #[error("fitting sample has no finite value")]
+    EmptySample,
+    /// The fitting sample's finite values are all equal: no range to split.
+    #[error("fitting sample is constant ({value}); cannot place edges")]
+    DegenerateSample {
+        /// The constant value.
+        value: f64,
+    },
+    /// The product of the part alphabets exceeds `u32::MAX`.
+    #[error("composite alphabet exceeds 2^32 - 1 symbols")]
+    AlphabetOverflow,
+    /// A composite with no part.
+    #[error("composite needs at least one part")]
+    EmptyComposite,
+    /// A sample has the wrong number of values.
+    #[error("expected {expected} values per sample, got {got}")]
+    DimensionMismatch {
+        /// Expected number of values.
+        expected: usize,
+        /// Number given.
+        got: usize,
+    },
+    /// Value `index` of the sample is NaN or ±∞; the sample was rejected and counted.
+    #[error("value {index} is not finite ({value})")]
+    NonFinite {
+        /// Index of the value within the sample.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}

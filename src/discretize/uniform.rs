@@ -1,0 +1,112 @@
+use super::DiscretizeError;
+use crate::math::floor;
+use crate::traits::{BinCounters, Discretizer, Placement};
+
+/// `bins` equal-width bins over `[lo, hi]`.
+///
+/// Bin `i` holds `lo + i·w ≤ x < lo + (i+1)·w` with `w = (hi − lo)/bins`; `hi` itself falls in
+/// the last bin. Values below `lo` go to bin 0 and values above `hi` to the last bin, and both
+/// are counted as clipped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Uniform {
+    lo: f64,
+    hi: f64,
+    bins: u32,
+    scale: f64,
+    counters: BinCounters,
+}
+
+impl Uniform {
+    /// `bins` equal bins over `[lo, hi]`.
+    ///
+    /// # Errors
+    /// [`DiscretizeError::ZeroBins`], or [`DiscretizeError::InvalidRange`] unless
+    /// `lo < hi` are both finite and `(hi − lo)` is finite.
+    pub fn new(lo: f64, hi: f64, bins: u32) -> Result<Self, DiscretizeError> {
+        if bins == 0 {
+            return Err(DiscretizeError::ZeroBins);
+        }
+        let width = hi - lo;
+        if !(lo.is_finite() && hi.is_finite() && width.is_finite() && lo < hi) {
+            return Err(DiscretizeError::InvalidRange { lo, hi });
+        }
+        Ok(Uniform {
+            lo,
+            hi,
+            bins,
+            scale: bins as f64 / width,
+            counters: BinCounters::default(),
+        })
+    }
+
+    /// Fits the range to the finite values of `sample` (its minimum and maximum).
+    ///
+    /// # Errors
+    /// [`DiscretizeError::ZeroBins`], [`DiscretizeError::EmptySample`] when no value is finite,
+    /// [`DiscretizeError::DegenerateSample`] when all finite values are equal.
+    pub fn fit(sample: &[f64], bins: u32) -> Result<Self, DiscretizeError> {
+        if bins == 0 {
+            return Err(DiscretizeError::ZeroBins);
+        }
+        let mut range: Option<(f64, f64)> = None;
+        for &v in sample.iter().filter(|v| v.is_finite()) {
+            range = Some(match range {
+                None => (v, v),
+                Some((lo, hi)) => (lo.min(v), hi.max(v)),
+            });
+        }
+        let (lo, hi) = range.ok_or(DiscretizeError::EmptySample)?;
+        if lo == hi {
+            return Err(DiscretizeError::DegenerateSample { value: lo });
+        }
+        Self::new(lo, hi, bins)
+    }
+
+    /// Lower end of the range.
+    pub fn lo(&self) -> f64 {
+        self.lo
+    }
+
+    /// Upper end of the range.
+    pub fn hi(&self) -> f64 {
+        self.hi
+    }
+
+    /// Symbol of a finite value, and where it fell.
+    #[inline]
+    pub fn bin_of(&self, x: f64) -> (u32, Placement) {
+        if x < self.lo {
+            (0, Placement::Below)
+        } else if x > self.hi {
+            (self.bins - 1, Placement::Above)
+        } else {
+            let i = floor((x - self.lo) * self.scale);
+            // i ≥ 0 here; the cast saturates and the min keeps `hi` in the last bin
+            ((i as u32).min(self.bins - 1), Placement::Inside)
+        }
+    }
+}
+
+impl Discretizer for Uniform {
+    fn dim(&self) -> usize {
+        1
+    }
+
+    fn alphabet_size(&self) -> u32 {
+        self.bins
+    }
+
+    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32 {
+        let (b, p) = self.bin_of(x[0]);
+        on_place(p);
+        b
+    }
+
+    fn counters(&self) -> &BinCounters {
+        &self.counters
+    }
+
+    fn counters_mut(&mut self) -> &mut BinCounters {
+        &mut self.counters
+    }
+}

@@ -1,0 +1,111 @@
+//! Fixed-point table of `c · log2 c`.
+//!
+//! The streaming estimator keeps, for each distribution, `Σ c log2 c` over its cells. Summing
+//! rounded `f64` terms and subtracting them again as samples leave the window would drift;
+//! instead each term is rounded once to a multiple of `2^-k` and the sums are exact `i64`
+//! integers. The streamed sum therefore equals, bit for bit, a fresh sum over the window's
+//! counts, whatever the history, and the only error is the one-time rounding of each term:
+//! at most `cells · 2^-(k+1) / N ≤ 2^-(k+1)` bits on an entropy. `k` is chosen so that
+//! `max_count · log2(max_count) · 2^k < 2^62`; since `Σ c log2 c ≤ N log2 N` for counts summing
+//! to `N`, no sum can overflow.
+
+use alloc::vec::Vec;
+
+use crate::math::{log2, round};
+
+/// Fractional bits never exceed this: `f64` cannot resolve `c log2 c` more finely than about
+/// `2^-40` at the counts a window reaches.
+const MAX_SCALE_BITS: u32 = 40;
+
+#[derive(Clone, Debug)]
+pub(crate) struct CLogC {
+    scale: f64,
+    inv_scale: f64,
+    /// `table[c] = round(c log2 c · 2^k)` for `c ≤ max tabulated`; empty when computed on the fly.
+    table: Vec<i64>,
+}
+
+impl CLogC {
+    /// A table for counts up to `max_count`. With `tabulate`, all values are precomputed
+    /// (`8 · (max_count + 1)` bytes); otherwise each is computed when needed.
+    pub(crate) fn new(max_count: u64, tabulate: bool) -> Self {
+        let m = max_count.max(2) as f64;
+        let top = m * log2(m); // ≥ 2
+        // bits needed for the integer part of the largest term (and of any sum)
+        let int_bits = 64 - (top as u64).leading_zeros();
+        let k = (62u32.saturating_sub(int_bits)).min(MAX_SCALE_BITS);
+        let scale = (1u64 << k) as f64;
+        let mut me = CLogC {
+            scale,
+            inv_scale: 1.0 / scale,
+            table: Vec::new(),
+        };
+        if tabulate {
+            let len = max_count as usize + 1;
+            let mut table = Vec::with_capacity(len);
+            for c in 0..len {
+                table.push(me.compute(c as u64));
+            }
+            me.table = table;
+        }
+        me
+    }
+
+    #[inline]
+    fn compute(&self, c: u64) -> i64 {
+        if c < 2 {
+            0
+        } else {
+            let cf = c as f64;
+            round(cf * log2(cf) * self.scale) as i64
+        }
+    }
+
+    /// `round(c log2 c · 2^k)`.
+    #[inline(always)]
+    pub(crate) fn get(&self, c: u64) -> i64 {
+        match self.table.get(c as usize) {
+            Some(&v) => v,
+            None => self.compute(c),
+        }
+    }
+
+    /// Converts a fixed-point sum back to `f64` (`Σ c log2 c`).
+    #[inline]
+    pub(crate) fn to_f64(&self, sum: i64) -> f64 {
+        sum as f64 * self.inv_scale
+    }
+
+    pub(crate) fn heap_bytes(&self) -> usize {
+        self.table.capacity() * core::mem::size_of::<i64>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_match_float() {
+        let t = CLogC::new(1024, true);
+        for c in [0u64, 1, 2, 3, 10, 1000, 1024] {
+            let exact = if c < 2 {
+                0.0
+            } else {
+                c as f64 * (c as f64).log2()
+            };
+            assert!((t.to_f64(t.get(c)) - exact).abs() < 1e-9, "c = {c}");
+        }
+        // beyond the table: computed on the fly with the same scale
+        let exact = 5000.0 * 5000f64.log2();
+        assert!((t.to_f64(t.get(5000)) - exact).abs() < 1e-9);
+    }
+
+    #[test]
+    fn sums_cannot_overflow_at_the_largest_count() {
+        let max = u32::MAX as u64;
+        let t = CLogC::new(max, false);
+        let top = t.get(max);
+        assert!(top > 0 && top < i64::MAX / 2);
+    }
+}

@@ -1,0 +1,229 @@
+/// Outcome of one control computation (a numerical outcome, not an error).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum SolveStatus {
+    /// Solved to the requested tolerance.
+    Solved,
+    /// Solved to a reduced tolerance.
+    AlmostSolved,
+    /// The problem was found infeasible; a fallback action was applied.
+    Infeasible,
+    /// The iteration limit was reached; a fallback action was applied.
+    IterationLimit,
+    /// The time limit was reached; a fallback action was applied.
+    TimeLimit,
+    /// The solver failed numerically; a fallback action was applied.
+    NumericalError,
+}
+
+impl SolveStatus {
+    /// True when the action came from a (possibly approximate) solution, not a fallback.
+    pub fn is_solved(self) -> bool {
+        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
+    }
+}
+
+/// What a controller reports about one cycle, beside the action itself.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlReport {
+    /// Solver outcome.
+    pub status: SolveStatus,
+    /// Optimal cost of the cycle's problem (NaN when unavailable).
+    pub cost: f64,
+    /// Number of inequality constraints active at the solution.
+    pub active_constraints: u32,
+}
+
+/// A tunable controller parameter the twin may adjust (the paper's eq. 8–12 and the cost
+/// weights beside eq. 8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[non_exhaustive]
+pub enum Parameter {
+    /// Prediction horizon `Np`, in steps (eq. 8).
+    PredictionHorizon,
+    /// Scale on the nominal input bounds, dimensionless (eq. 9).
+    InputBoundScale,
+    /// Model drag coefficient, in the controller's model units (eq. 10).
+    DragCoefficient,
+    /// Sampling time `Ts`, in seconds (eq. 11).
+    SamplingTime,
+    /// Scale on the estimator's nominal process-noise covariance `Q`, dimensionless (eq. 12).
+    EstimatorNoiseScale,
+    /// Scale on the nominal state weight of the cost, dimensionless.
+    StateWeightScale,
+    /// Scale on the nominal input weight of the cost, dimensionless.
+    InputWeightScale,
+}
+
+impl Parameter {
+    /// `snake_case` name, as written in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Parameter::PredictionHorizon => "prediction_horizon",
+            Parameter::InputBoundScale => "input_bound_scale",
+            Parameter::DragCoefficient => "drag_coefficient",
+            Parameter::SamplingTime => "sampling_time_s",
+            Parameter::EstimatorNoiseScale => "estimator_noise_scale",
+            Parameter::StateWeightScale => "state_weight_scale",
+            Parameter::InputWeightScale => "input_weight_scale",
+        }
+    }
+}
+
+impl core::fmt::Display for Parameter {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The safe envelope of a tunable parameter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParameterSpec {
+    /// Which parameter.
+    pub parameter: Parameter,
+    /// Nominal (design) value.
+    pub nominal: f64,
+    /// Smallest allowed value.
+    pub min: f64,
+    /// Largest allowed value.
+    pub max: f64,
+    /// Largest allowed change per second (`f64::INFINITY` for none).
+    pub max_rate_per_s: f64,
+}
+
+/// A parameter's envelope and its current value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParameterState {
+    /// The envelope.
+    pub spec: ParameterSpec,
+    /// The value in force.
+    pub value: f64,
+}
+
+/// A request to set a parameter to a new value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Adjustment {
+    /// Which parameter.
+    pub parameter: Parameter,
+    /// The requested value, in the parameter's units.
+    pub value: f64,
+}
+
+/// Errors of a controller.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ControllerError {
+    /// A slice has the wrong length.
+    #[error("{what}: expected {expected} values, got {got}")]
+    DimensionMismatch {
+        /// Which slice.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// An estimate or reference value is NaN or ±∞.
+    #[error("{what} value {index} is not finite")]
+    NonFinite {
+        /// Which slice.
+        what: &'static str,
+        /// Index of the bad value.
+        index: usize,
+    },
+    /// The controller does not expose this parameter.
+    #[error("parameter {0} is not adjustable on this controller")]
+    UnsupportedParameter(Parameter),
+    /// The requested value is outside the parameter's envelope (or not finite).
+    #[error("{parameter} = {value} is outside [{min}, {max}]")]
+    OutOfBounds {
+        /// Which parameter.
+        parameter: Parameter,
+        /// The rejected value.
+        value: f64,
+        /// Smallest allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
+    },
+    /// The adjustment was valid but rebuilding the controller with it failed; the previous
+    /// configuration stays in force.
+    #[error("could not apply {parameter} = {value}: the rebuilt problem is invalid")]
+    RebuildFailed {
+        /// Which parameter.
+        parameter: Parameter,
+        /// The value that was tried.
+        value: f64,
+    },
+}
+
+/// A feedback controller the twin can watch and tune.
+///
+/// Each cycle the runner calls [`compute`](Controller::compute) with the state estimate and
+/// the reference; the controller writes the action and returns a [`ControlReport`]. It then
+/// exposes the *optimizer inputs* of that cycle (tracking error, predicted state, cost, active
+/// constraints: whatever it bases its decision on) through
+/// [`optimizer_inputs`](Controller::optimizer_inputs): these are the `S` of the twin.
+///
+/// Adjustments from the twin arrive through [`apply`](Controller::apply), which validates them
+/// against the controller's [`parameters`](Controller::parameters) and refuses out-of-envelope
+/// values, leaving the controller unchanged.
+///
+/// Object safe: a runner may hold `Box<dyn Controller>`.
+pub trait Controller {
+    /// Length of the state estimate [`compute`](Controller::compute) takes.
+    fn state_dim(&self) -> usize;
+
+    /// Length of the reference [`compute`](Controller::compute) takes.
+    fn reference_dim(&self) -> usize;
+
+    /// Length of the action [`compute`](Controller::compute) writes.
+    fn action_dim(&self) -> usize;
+
+    /// Computes the action for this cycle into `action`.
+    ///
+    /// A numerical failure of the optimizer is not an error: it is reported in
+    /// [`ControlReport::status`] and a documented fallback action is written.
+    ///
+    /// # Errors
+    /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is
+    /// then left unchanged.
+    fn compute(
+        &mut self,
+        estimate: &[f64],
+        reference: &[f64],
+        action: &mut [f64],
+    ) -> Result<ControlReport, ControllerError>;
+
+    /// Number of optimizer-input features [`optimizer_inputs`](Controller::optimizer_inputs)
+    /// writes (0 by default).
+    fn optimizer_input_dim(&self) -> usize {
+        0
+    }
+
+    /// Writes the optimizer inputs of the last [`compute`](Controller::compute) into `out`
+    /// (`out.len() == optimizer_input_dim()`). The default writes nothing.
+    fn optimizer_inputs(&self, out: &mut [f64]) {
+        let _ = out;
+    }
+
+    /// The envelopes of the adjustable parameters (none by default).
+    fn parameters(&self) -> &[ParameterSpec] {
+        &[]
+    }
+
+    /// Current value of `parameter`, or `None` when it is not adjustable.
+    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
+        let _ = parameter;
+        None
+    }
+
+    /// Applies a validated adjustment at the start of the next cycle.
+    ///
+    /// # Errors
+    /// [`ControllerError::UnsupportedParameter`], [`ControllerError::OutOfBounds`] or
+    /// [`ControllerError::RebuildFailed`]; the controller is then unchanged.
+    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
+        Err(ControllerError::UnsupportedParameter(adjustment.parameter))
+    }
+}

@@ -1,0 +1,102 @@
+use crate::discretize::DiscretizeError;
+
+/// Counts of what a discretizer did with the values it was given.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BinCounters {
+    /// Samples mapped to a symbol (clipped ones included).
+    pub accepted: u64,
+    /// Values below the range, mapped to the first bin.
+    pub clipped_low: u64,
+    /// Values above the range, mapped to the last bin.
+    pub clipped_high: u64,
+    /// Samples rejected because a value was NaN or ±∞ (never binned).
+    pub rejected_non_finite: u64,
+}
+
+impl BinCounters {
+    /// Values that fell outside the range (both sides).
+    pub fn clipped(&self) -> u64 {
+        self.clipped_low + self.clipped_high
+    }
+}
+
+/// Where a value fell relative to a discretizer's range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Placement {
+    /// Inside the range.
+    Inside,
+    /// Below the range: mapped to the first bin.
+    Below,
+    /// Above the range: mapped to the last bin.
+    Above,
+}
+
+/// Maps a sample of `dim()` real values to a symbol in `0 .. alphabet_size()`.
+///
+/// Implementors provide [`locate`](Discretizer::locate) (pure: where does each value fall) and
+/// access to their [`BinCounters`]; the provided [`discretize`](Discretizer::discretize) checks
+/// the input, counts clipping and rejections, and returns the symbol. NaN and ±∞ are rejected
+/// and counted, never binned.
+///
+/// Object safe: the composite discretizer holds `Box<dyn Discretizer + Send + Sync>`.
+pub trait Discretizer {
+    /// Number of real values per sample.
+    fn dim(&self) -> usize;
+
+    /// Number of distinct symbols.
+    fn alphabet_size(&self) -> u32;
+
+    /// The symbol of a finite sample `x` (`x.len() == dim()`), and for each value whether it
+    /// was clipped. `on_place` is called once per value, in order. Callers guarantee that every
+    /// value is finite and the length is right; use [`discretize`](Discretizer::discretize)
+    /// for checked input.
+    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32;
+
+    /// Counters accumulated by [`discretize`](Discretizer::discretize).
+    fn counters(&self) -> &BinCounters;
+
+    /// Mutable counters.
+    fn counters_mut(&mut self) -> &mut BinCounters;
+
+    /// Checks and bins one sample, updating the counters.
+    ///
+    /// # Errors
+    /// [`DiscretizeError::DimensionMismatch`] when `x.len() != dim()` (not counted: it is a
+    /// programming error), [`DiscretizeError::NonFinite`] when a value is NaN or ±∞ (counted in
+    /// [`BinCounters::rejected_non_finite`]).
+    fn discretize(&mut self, x: &[f64]) -> Result<u32, DiscretizeError> {
+        if x.len() != self.dim() {
+            return Err(DiscretizeError::DimensionMismatch {
+                expected: self.dim(),
+                got: x.len(),
+            });
+        }
+        if let Some(index) = x.iter().position(|v| !v.is_finite()) {
+            self.counters_mut().rejected_non_finite += 1;
+            return Err(DiscretizeError::NonFinite {
+                index,
+                value: x[index],
+            });
+        }
+        let (mut low, mut high) = (0u64, 0u64);
+        let symbol = self.locate(x, &mut |p| match p {
+            Placement::Inside => {}
+            Placement::Below => low += 1,
+            Placement::Above => high += 1,
+        });
+        let c = self.counters_mut();
+        c.accepted += 1;
+        c.clipped_low += low;
+        c.clipped_high += high;
+        Ok(symbol)
+    }
+
+    /// Bins a scalar (shorthand for `discretize(&[x])` on one-dimensional discretizers).
+    ///
+    /// # Errors
+    /// As [`discretize`](Discretizer::discretize).
+    fn discretize_scalar(&mut self, x: f64) -> Result<u32, DiscretizeError> {
+        self.discretize(core::slice::from_ref(&x))
+    }
+}
+
