@@ -70,6 +70,10 @@ extern crate alloc;
 
 pub mod adapt;
 pub mod discretize;
+#[cfg(feature = "mpc")]
+pub mod estimate;
 mod math;
 pub mod metrics;
+#[cfg(feature = "mpc")]
+pub mod mpc;
 pub mod traits;

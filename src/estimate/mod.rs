@@ -1,0 +1,1 @@
+//! State estimators: a linear Kalman filter (feature `mpc`).

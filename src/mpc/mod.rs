@@ -1,0 +1,1 @@
+//! Linear model predictive control on Clarabel (feature `mpc`).
