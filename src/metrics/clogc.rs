@@ -33,7 +33,11 @@ impl CLogC {
         let top = m * log2(m); // ≥ 2
         // bits needed for the integer part of the largest term (and of any sum)
         let int_bits = 64 - (top as u64).leading_zeros();
-        let k = (62u32.saturating_sub(int_bits)).min(MAX_SCALE_BITS);
+        let k = if tabulate {
+            (62u32.saturating_sub(int_bits)).min(MAX_SCALE_BITS)
+        } else {
+            MAX_SCALE_BITS
+        };
         let scale = (1u64 << k) as f64;
         let mut me = CLogC {
             scale,
@@ -44,7 +48,8 @@ impl CLogC {
             let len = max_count as usize + 1;
             let mut table = Vec::with_capacity(len);
             for c in 0..len {
-                table.push(me.compute(c as u64));
+                // fits: c log2 c · 2^k < 2^62 by the choice of k
+                table.push(me.compute(c as u64) as i64);
             }
             me.table = table;
         }
@@ -52,27 +57,27 @@ impl CLogC {
     }
 
     #[inline]
-    fn compute(&self, c: u64) -> i64 {
+    fn compute(&self, c: u64) -> i128 {
         if c < 2 {
             0
         } else {
             let cf = c as f64;
-            round(cf * log2(cf) * self.scale) as i64
+            round(cf * log2(cf) * self.scale) as i128
         }
     }
 
     /// `round(c log2 c · 2^k)`.
     #[inline(always)]
-    pub(crate) fn get(&self, c: u64) -> i64 {
+    pub(crate) fn get(&self, c: u64) -> i128 {
         match self.table.get(c as usize) {
-            Some(&v) => v,
+            Some(&v) => v as i128,
             None => self.compute(c),
         }
     }
 
     /// Converts a fixed-point sum back to `f64` (`Σ c log2 c`).
     #[inline]
-    pub(crate) fn to_f64(&self, sum: i64) -> f64 {
+    pub(crate) fn to_f64(&self, sum: i128) -> f64 {
         sum as f64 * self.inv_scale
     }
 
@@ -106,6 +111,6 @@ mod tests {
         let max = u32::MAX as u64;
         let t = CLogC::new(max, false);
         let top = t.get(max);
-        assert!(top > 0 && top < i64::MAX / 2);
+        assert!(top > 0 && top < i128::MAX / 4);
     }
 }

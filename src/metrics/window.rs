@@ -44,7 +44,7 @@ pub struct WindowedEntropiesConfig {
 /// Per-distribution running state: exact fixed-point `Σ c log2 c` and cell counts.
 #[derive(Clone, Copy, Debug, Default)]
 struct Dist {
-    sum: i64,
+    sum: i128,
     occupied: u32,
     singletons: u32,
 }

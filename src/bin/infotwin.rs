@@ -1,0 +1,511 @@
+//! `infotwin` — entanglement metrics of logged data.
+//!
+//! ```text
+//! infotwin metrics --input FILE|- [--window W] [--step K] [--estimator plugin|miller-madow]
+//!                  [--s COLS --a COLS [--s-next COLS] --bins N [--fit ROWS]]
+//! infotwin footprint --bins N --window W
+//! ```
+//!
+//! Symbol mode (no `--s`): integer columns `s`, `a`, `s_next`. Continuous mode: float columns
+//! named by `--s` / `--a` / `--s-next` (comma-separated lists are binned per column and packed
+//! into one symbol), `--bins` per column, uniform over the observed range or quantile edges
+//! from the first `--fit` rows. Without `--s-next`, `S'` is the next row's `S`.
+//!
+//! Output: one JSON object per line on stdout. Malformed input exits with status 2 and one line
+//! on stderr naming the row and column.
+
+use std::fmt::Write as _;
+use std::io::{self, BufWriter, Read, Write};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform};
+use infotwin::metrics::{triple_metrics, EntanglementMetrics, Estimator, WindowedEntropies};
+use infotwin::traits::Discretizer;
+
+#[derive(Parser)]
+#[command(
+    name = "infotwin",
+    version,
+    about = "Entanglement metrics (psi, asymmetry, memory) of logged control data, in bits"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Entropies and entanglement metrics of (S, A, S') triples from a CSV file.
+    Metrics(MetricsArgs),
+    /// Memory used by one streaming channel, in bytes.
+    Footprint {
+        /// Bins per variable (S, A and S' each).
+        #[arg(long)]
+        bins: u32,
+        /// Sliding window length, in samples.
+        #[arg(long)]
+        window: usize,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EstimatorArg {
+    /// Plug-in (maximum likelihood).
+    Plugin,
+    /// Plug-in plus the Miller-Madow correction.
+    MillerMadow,
+}
+
+#[derive(Args)]
+struct MetricsArgs {
+    /// CSV file with a header row, or `-` for standard input.
+    #[arg(long)]
+    input: String,
+    /// Sliding window length in samples; without it, one result for the whole input.
+    #[arg(long)]
+    window: Option<usize>,
+    /// Emit a result every K samples once the window is full.
+    #[arg(long, default_value_t = 1)]
+    step: usize,
+    /// Entropy estimator.
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Plugin)]
+    estimator: EstimatorArg,
+    /// Continuous mode: float column(s) forming S (comma-separated).
+    #[arg(long = "s", value_delimiter = ',')]
+    s_cols: Vec<String>,
+    /// Continuous mode: float column(s) forming A (comma-separated).
+    #[arg(long = "a", value_delimiter = ',')]
+    a_cols: Vec<String>,
+    /// Continuous mode: float column(s) forming S' (as many as --s); default: the next row's S.
+    #[arg(long = "s-next", value_delimiter = ',')]
+    s_next_cols: Vec<String>,
+    /// Continuous mode: bins per column.
+    #[arg(long)]
+    bins: Option<u32>,
+    /// Continuous mode: fit quantile edges on the first ROWS valid rows (default: uniform bins
+    /// over the observed range of all rows).
+    #[arg(long)]
+    fit: Option<usize>,
+}
+
+/// A user-facing failure: one line, exit status 2.
+struct Failure(String);
+
+impl<E: std::fmt::Display> From<E> for Failure {
+    fn from(e: E) -> Self {
+        Failure(e.to_string())
+    }
+}
+
+fn fail<T>(msg: impl Into<String>) -> Result<T, Failure> {
+    Err(Failure(msg.into()))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Metrics(args) => run_metrics(&args),
+        Command::Footprint { bins, window } => run_footprint(bins, window),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run_footprint(bins: u32, window: usize) -> Result<(), Failure> {
+    let est = WindowedEntropies::new(bins, bins, bins, window)?;
+    println!(
+        "{{\"bins\":{bins},\"window\":{window},\"bytes\":{}}}",
+        est.footprint_bytes()
+    );
+    Ok(())
+}
+
+/// The parsed table: the used columns of every data row, `None` for an empty cell.
+struct Table {
+    /// One entry per data row: 1-based line number in the file, and the used cells.
+    rows: Vec<(u64, Vec<Option<String>>)>,
+    names: Vec<String>,
+}
+
+fn read_table(input: &str, wanted: &[String]) -> Result<Table, Failure> {
+    let mut text = String::new();
+    if input == "-" {
+        io::stdin()
+            .read_to_string(&mut text)
+            .map_err(|e| Failure(format!("cannot read standard input: {e}")))?;
+    } else {
+        text = std::fs::read_to_string(input)
+            .map_err(|e| Failure(format!("cannot read {input}: {e}")))?;
+    }
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let header = reader
+        .headers()
+        .map_err(|e| Failure(format!("cannot read the CSV header: {e}")))?
+        .clone();
+    if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+        return fail("empty input: no CSV header");
+    }
+    let mut idx = Vec::with_capacity(wanted.len());
+    for w in wanted {
+        match header.iter().position(|h| h == w) {
+            Some(i) => idx.push(i),
+            None => {
+                return fail(format!(
+                    "line 1: column '{w}' not found in header ({})",
+                    header.iter().collect::<Vec<_>>().join(",")
+                ))
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for rec in reader.records() {
+        let rec = rec.map_err(|e| match e.position() {
+            Some(p) => Failure(format!("line {}: malformed CSV: {e}", p.line())),
+            None => Failure(format!("malformed CSV: {e}")),
+        })?;
+        let line = rec.position().map_or(0, |p| p.line());
+        let cells = idx
+            .iter()
+            .map(|&i| rec.get(i).filter(|c| !c.is_empty()).map(str::to_owned))
+            .collect();
+        rows.push((line, cells));
+    }
+    if rows.is_empty() {
+        return fail("empty input: no data rows");
+    }
+    Ok(Table {
+        rows,
+        names: wanted.to_vec(),
+    })
+}
+
+fn where_(table: &Table, row: usize, col: usize) -> String {
+    format!(
+        "row {} (line {}), column '{}'",
+        row + 1,
+        table.rows[row].0,
+        table.names[col]
+    )
+}
+
+fn parse_symbol(cell: &str) -> Result<u64, String> {
+    if let Ok(v) = cell.parse::<u64>() {
+        return Ok(v);
+    }
+    match cell.parse::<f64>() {
+        Ok(v) if v.is_nan() => Err(format!("NaN where a symbol belongs ('{cell}')")),
+        Ok(v) if v.is_infinite() => Err(format!("infinite value where a symbol belongs ('{cell}')")),
+        Ok(v) if v < 0.0 => Err(format!("negative symbol '{cell}'")),
+        Ok(v) if v.fract() != 0.0 => Err(format!("fractional symbol '{cell}'")),
+        Ok(v) if v > u64::MAX as f64 => Err(format!("symbol '{cell}' too large")),
+        Ok(v) => Ok(v as u64),
+        Err(_) => Err(format!("'{cell}' is not a non-negative integer symbol")),
+    }
+}
+
+fn parse_value(cell: &str) -> Result<f64, String> {
+    match cell.parse::<f64>() {
+        Ok(v) if v.is_nan() => Err(format!("NaN value ('{cell}')")),
+        Ok(v) if v.is_infinite() => Err(format!("infinite value ('{cell}')")),
+        Ok(v) => Ok(v),
+        Err(_) => Err(format!("'{cell}' is not a number")),
+    }
+}
+
+/// Relabels arbitrary non-negative integers to `0..k` in order of first appearance (entropies
+/// are invariant under relabelling; this keeps the packed alphabet small).
+#[derive(Default)]
+struct Relabel {
+    map: std::collections::HashMap<u64, u32>,
+}
+
+impl Relabel {
+    fn get(&mut self, v: u64) -> u32 {
+        let next = self.map.len() as u32;
+        *self.map.entry(v).or_insert(next)
+    }
+    fn size(&self) -> u32 {
+        (self.map.len() as u32).max(1)
+    }
+}
+
+/// Samples extracted from the table: symbol triples and how many rows were skipped.
+struct Samples {
+    s: Vec<u32>,
+    a: Vec<u32>,
+    s_next: Vec<u32>,
+    alphabets: (u32, u32, u32),
+    skipped_rows: usize,
+    notes: Vec<String>,
+}
+
+fn symbol_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
+    let cols = ["s", "a", "s_next"].map(String::from);
+    let table = read_table(&args.input, &cols)?;
+    let mut labels = [Relabel::default(), Relabel::default(), Relabel::default()];
+    let (mut s, mut a, mut sn) = (Vec::new(), Vec::new(), Vec::new());
+    let mut skipped = 0;
+    for (r, (_, cells)) in table.rows.iter().enumerate() {
+        if cells.iter().any(Option::is_none) {
+            skipped += 1;
+            continue;
+        }
+        let mut sym = [0u32; 3];
+        for (c, cell) in cells.iter().enumerate() {
+            let cell = cell.as_deref().unwrap_or_default();
+            let v = parse_symbol(cell).map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?;
+            sym[c] = labels[c].get(v);
+        }
+        s.push(sym[0]);
+        a.push(sym[1]);
+        sn.push(sym[2]);
+    }
+    Ok(Samples {
+        s,
+        a,
+        s_next: sn,
+        alphabets: (labels[0].size(), labels[1].size(), labels[2].size()),
+        skipped_rows: skipped,
+        notes: Vec::new(),
+    })
+}
+
+type Part = Box<dyn Discretizer + Send + Sync>;
+
+/// One discretizer per column, fitted on `fit_values` (the values of that column, and of its
+/// `S'` twin where there is one).
+fn fit_part(values: &[f64], bins: u32, quantile: bool, name: &str, notes: &mut Vec<String>) -> Result<Part, Failure> {
+    let fitted = if quantile {
+        NonUniform::from_quantiles(values, bins).map(|d| Box::new(d) as Part)
+    } else {
+        Uniform::fit(values, bins).map(|d| Box::new(d) as Part)
+    };
+    match fitted {
+        Ok(d) => Ok(d),
+        Err(DiscretizeError::DegenerateSample { value }) => {
+            notes.push(format!("column '{name}' is constant ({value}); one bin"));
+            Ok(Box::new(Uniform::new(value - 0.5, value + 0.5, 1)?))
+        }
+        Err(DiscretizeError::EmptySample) => fail(format!("column '{name}': no value to fit bins on")),
+        Err(e) => fail(format!("column '{name}': {e}")),
+    }
+}
+
+fn continuous_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
+    let bins = match args.bins {
+        Some(0) => return fail("--bins must be at least 1"),
+        Some(b) => b,
+        None => return fail("continuous mode (--s/--a) needs --bins N"),
+    };
+    if args.a_cols.is_empty() {
+        return fail("continuous mode needs --a COL");
+    }
+    let ns = args.s_cols.len();
+    let has_next = !args.s_next_cols.is_empty();
+    if has_next && args.s_next_cols.len() != ns {
+        return fail(format!(
+            "--s-next names {} column(s) but --s names {ns}",
+            args.s_next_cols.len()
+        ));
+    }
+    if args.fit == Some(0) {
+        return fail("--fit must be at least 1 row");
+    }
+    let mut cols: Vec<String> = args.s_cols.clone();
+    cols.extend(args.a_cols.iter().cloned());
+    cols.extend(args.s_next_cols.iter().cloned());
+    let table = read_table(&args.input, &cols)?;
+
+    // parse every used cell; rows with an empty cell are skipped
+    let mut values: Vec<Option<Vec<f64>>> = Vec::with_capacity(table.rows.len());
+    let mut skipped = 0;
+    for (r, (_, cells)) in table.rows.iter().enumerate() {
+        if cells.iter().any(Option::is_none) {
+            skipped += 1;
+            values.push(None);
+            continue;
+        }
+        let mut v = Vec::with_capacity(cells.len());
+        for (c, cell) in cells.iter().enumerate() {
+            let cell = cell.as_deref().unwrap_or_default();
+            v.push(parse_value(cell).map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?);
+        }
+        values.push(Some(v));
+    }
+    let valid: Vec<&Vec<f64>> = values.iter().flatten().collect();
+    if valid.is_empty() {
+        return fail("no row has a value in every used column");
+    }
+    let fit_rows = args.fit.map_or(valid.len(), |f| f.min(valid.len()));
+    let fit_set = &valid[..fit_rows];
+    let quantile = args.fit.is_some();
+    let mut notes = Vec::new();
+    let column = |j: usize, also: Option<usize>| -> Vec<f64> {
+        let mut out: Vec<f64> = fit_set.iter().map(|v| v[j]).collect();
+        if let Some(k) = also {
+            out.extend(fit_set.iter().map(|v| v[k]));
+        }
+        out
+    };
+    let mut s_parts: Vec<Part> = Vec::new();
+    for j in 0..ns {
+        let twin = has_next.then_some(ns + args.a_cols.len() + j);
+        s_parts.push(fit_part(&column(j, twin), bins, quantile, &args.s_cols[j], &mut notes)?);
+    }
+    let mut a_parts: Vec<Part> = Vec::new();
+    for j in 0..args.a_cols.len() {
+        a_parts.push(fit_part(&column(ns + j, None), bins, quantile, &args.a_cols[j], &mut notes)?);
+    }
+    let mut s_disc = Composite::new(s_parts)?;
+    let mut a_disc = Composite::new(a_parts)?;
+    let na = args.a_cols.len();
+
+    // bin every valid row: (S symbol, A symbol, S' symbol if given)
+    let mut binned: Vec<Option<(u32, u32, Option<u32>)>> = Vec::with_capacity(values.len());
+    for v in &values {
+        binned.push(match v {
+            None => None,
+            Some(v) => {
+                let s = s_disc.discretize(&v[..ns])?;
+                let a = a_disc.discretize(&v[ns..ns + na])?;
+                let sn = if has_next {
+                    Some(s_disc.discretize(&v[ns + na..])?)
+                } else {
+                    None
+                };
+                Some((s, a, sn))
+            }
+        });
+    }
+    let clipped = s_disc.counters().clipped() + a_disc.counters().clipped();
+    if clipped > 0 {
+        notes.push(format!("{clipped} value(s) outside the fitted bins were clipped into the edge bins"));
+    }
+    let (mut s, mut a, mut sn) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..binned.len() {
+        let Some((si, ai, next)) = binned[i] else {
+            continue;
+        };
+        let s_next = match next {
+            Some(x) => x,
+            // S' is the next row's S; a skipped or missing next row forms no triple
+            None => match binned.get(i + 1) {
+                Some(Some((x, _, _))) => *x,
+                _ => continue,
+            },
+        };
+        s.push(si);
+        a.push(ai);
+        sn.push(s_next);
+    }
+    let n_s = s_disc.alphabet_size();
+    Ok(Samples {
+        s,
+        a,
+        s_next: sn,
+        alphabets: (n_s, a_disc.alphabet_size(), n_s),
+        skipped_rows: skipped,
+        notes,
+    })
+}
+
+fn json_line(out: &mut String, index: usize, m: &EntanglementMetrics) {
+    out.clear();
+    // `{}` on f64 prints the shortest representation that round-trips: valid JSON numbers
+    let _ = write!(
+        out,
+        "{{\"index\":{index},\"n\":{},\"h_s\":{},\"h_a\":{},\"h_s_next\":{},\"h_sa\":{},\
+         \"h_a_s_next\":{},\"h_s_s_next\":{},\"h_sa_s_next\":{},\"psi\":{},\"asymmetry\":{},\
+         \"memory\":{},\"bipredictability\":{}}}",
+        m.n,
+        m.h_s,
+        m.h_a,
+        m.h_s_next,
+        m.h_sa,
+        m.h_a_s_next,
+        m.h_s_s_next,
+        m.h_sa_s_next,
+        m.psi,
+        m.asymmetry,
+        m.memory,
+        m.bipredictability
+    );
+}
+
+fn run_metrics(args: &MetricsArgs) -> Result<(), Failure> {
+    if args.window == Some(0) {
+        return fail("--window must be at least 1");
+    }
+    if args.step == 0 {
+        return fail("--step must be at least 1");
+    }
+    let continuous = !args.s_cols.is_empty() || !args.a_cols.is_empty();
+    if !continuous && (args.bins.is_some() || args.fit.is_some() || !args.s_next_cols.is_empty()) {
+        return fail("--bins, --fit and --s-next need continuous mode (--s COL --a COL)");
+    }
+    if continuous && args.s_cols.is_empty() {
+        return fail("continuous mode needs --s COL");
+    }
+    let samples = if continuous {
+        continuous_samples(args)?
+    } else {
+        symbol_samples(args)?
+    };
+    let estimator = match args.estimator {
+        EstimatorArg::Plugin => Estimator::PlugIn,
+        EstimatorArg::MillerMadow => Estimator::MillerMadow,
+    };
+    let n = samples.s.len();
+    if n == 0 {
+        return fail("no complete (S, A, S') sample in the input");
+    }
+    let stdout = io::stdout();
+    let mut out = BufWriter::new(stdout.lock());
+    let mut line = String::with_capacity(512);
+    let mut emitted = 0usize;
+    match args.window {
+        None => {
+            let m = triple_metrics(&samples.s, &samples.a, &samples.s_next, estimator)?;
+            json_line(&mut line, n - 1, &m);
+            writeln!(out, "{line}")?;
+            emitted += 1;
+        }
+        Some(w) => {
+            let (ns, na, nsn) = samples.alphabets;
+            let mut est = WindowedEntropies::new(ns, na, nsn, w)?;
+            for i in 0..n {
+                est.push(samples.s[i], samples.a[i], samples.s_next[i])?;
+                if i + 1 >= w && (i + 1 - w) % args.step == 0 {
+                    json_line(&mut line, i, &est.metrics(estimator));
+                    writeln!(out, "{line}")?;
+                    emitted += 1;
+                }
+            }
+        }
+    }
+    out.flush()?;
+    let mut summary = Vec::new();
+    if samples.skipped_rows > 0 {
+        summary.push(format!(
+            "{} row(s) skipped for an empty cell in a used column",
+            samples.skipped_rows
+        ));
+    }
+    if emitted == 0 {
+        summary.push(format!("{n} sample(s), fewer than the window: no output"));
+    }
+    summary.extend(samples.notes);
+    if !summary.is_empty() {
+        eprintln!("infotwin: {}", summary.join("; "));
+    }
+    Ok(())
+}
