@@ -29,6 +29,9 @@ fn sorted_entropy(keys: &mut [u128]) -> (f64, u64) {
         cells += 1;
         i = j;
     }
+    if cells <= 1 {
+        return (0.0, cells); // exactly, not up to rounding
+    }
     let nf = n as f64;
     ((log2(nf) - sum / nf).max(0.0), cells)
 }

@@ -21,13 +21,14 @@ const MAX_SCALE_BITS: u32 = 40;
 pub(crate) struct CLogC {
     scale: f64,
     inv_scale: f64,
-    /// `table[c] = round(c log2 c · 2^k)` for `c ≤ max tabulated`; empty when computed on the fly.
-    table: Vec<i64>,
+    /// `delta[c] = F(c + 1) − F(c)` with `F(c) = round(c log2 c · 2^k)`, for `c < max_count`;
+    /// empty when computed on the fly.
+    delta: Vec<i64>,
 }
 
 impl CLogC {
-    /// A table for counts up to `max_count`. With `tabulate`, all values are precomputed
-    /// (`8 · (max_count + 1)` bytes); otherwise each is computed when needed.
+    /// A table for counts up to `max_count`. With `tabulate`, all differences are precomputed
+    /// (`8 · max_count` bytes); otherwise each is computed when needed.
     pub(crate) fn new(max_count: u64, tabulate: bool) -> Self {
         let m = max_count.max(2) as f64;
         let top = m * log2(m); // ≥ 2
@@ -42,16 +43,16 @@ impl CLogC {
         let mut me = CLogC {
             scale,
             inv_scale: 1.0 / scale,
-            table: Vec::new(),
+            delta: Vec::new(),
         };
         if tabulate {
-            let len = max_count as usize + 1;
-            let mut table = Vec::with_capacity(len);
-            for c in 0..len {
+            let len = max_count as usize;
+            let mut delta = Vec::with_capacity(len);
+            for c in 0..len as u64 {
                 // fits: c log2 c · 2^k < 2^62 by the choice of k
-                table.push(me.compute(c as u64) as i64);
+                delta.push((me.compute(c + 1) - me.compute(c)) as i64);
             }
-            me.table = table;
+            me.delta = delta;
         }
         me
     }
@@ -66,23 +67,34 @@ impl CLogC {
         }
     }
 
-    /// `round(c log2 c · 2^k)`.
-    #[inline(always)]
+    /// `F(c) = round(c log2 c · 2^k)`.
+    #[cfg(test)]
     pub(crate) fn get(&self, c: u64) -> i128 {
-        match self.table.get(c as usize) {
+        self.compute(c)
+    }
+
+    /// `F(c + 1) − F(c)`: the change of the sum when a cell goes from `c` to `c + 1`.
+    #[inline(always)]
+    pub(crate) fn delta(&self, c: u64) -> i128 {
+        match self.delta.get(c as usize) {
             Some(&v) => v as i128,
-            None => self.compute(c),
+            None => self.compute(c + 1) - self.compute(c),
         }
     }
 
     /// Converts a fixed-point sum back to `f64` (`Σ c log2 c`).
     #[inline]
     pub(crate) fn to_f64(&self, sum: i128) -> f64 {
-        sum as f64 * self.inv_scale
+        // sliding-window sums fit in i64, whose conversion is one instruction
+        let v = match i64::try_from(sum) {
+            Ok(v) => v as f64,
+            Err(_) => sum as f64,
+        };
+        v * self.inv_scale
     }
 
     pub(crate) fn heap_bytes(&self) -> usize {
-        self.table.capacity() * core::mem::size_of::<i64>()
+        self.delta.capacity() * core::mem::size_of::<i64>()
     }
 }
 
@@ -101,9 +113,10 @@ mod tests {
             };
             assert!((t.to_f64(t.get(c)) - exact).abs() < 1e-9, "c = {c}");
         }
-        // beyond the table: computed on the fly with the same scale
-        let exact = 5000.0 * 5000f64.log2();
-        assert!((t.to_f64(t.get(5000)) - exact).abs() < 1e-9);
+        // differences, tabulated and beyond the table
+        for c in [0u64, 1, 7, 1023, 1024, 5000] {
+            assert_eq!(t.delta(c), t.get(c + 1) - t.get(c), "c = {c}");
+        }
     }
 
     #[test]

@@ -95,7 +95,7 @@ impl<W: Word> CountTable<W> {
     }
 
     /// Occupied cells.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn len(&self) -> usize {
         self.len
     }

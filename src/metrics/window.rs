@@ -53,7 +53,7 @@ impl Dist {
     /// A cell of this distribution went from `c` to `c + 1`.
     #[inline(always)]
     fn added(&mut self, c: u64, f: &CLogC) {
-        self.sum += f.get(c + 1) - f.get(c);
+        self.sum += f.delta(c);
         match c {
             0 => {
                 self.occupied += 1;
@@ -67,7 +67,7 @@ impl Dist {
     /// A cell of this distribution went from `c ≥ 1` to `c − 1`.
     #[inline(always)]
     fn removed(&mut self, c: u64, f: &CLogC) {
-        self.sum += f.get(c - 1) - f.get(c);
+        self.sum -= f.delta(c - 1);
         match c {
             1 => {
                 self.occupied -= 1;
@@ -75,6 +75,38 @@ impl Dist {
             }
             2 => self.singletons += 1,
             _ => {}
+        }
+    }
+}
+
+/// Division by a constant through a precomputed reciprocal (Lemire, Kaser & Kurz 2019,
+/// "Faster remainder by direct computation"): exact for 32-bit dividends, which is every key of
+/// the compact storage; wider dividends fall back to the hardware division.
+#[derive(Clone, Copy, Debug)]
+struct Divider {
+    d: u64,
+    m: u64,
+}
+
+impl Divider {
+    fn new(d: u32) -> Self {
+        let d = d.max(1) as u64;
+        Divider {
+            d,
+            m: if d == 1 { 0 } else { u64::MAX / d + 1 },
+        }
+    }
+
+    /// `(n / d, n % d)`.
+    #[inline(always)]
+    fn divmod(self, n: u64) -> (u64, u64) {
+        if self.d == 1 {
+            (n, 0)
+        } else if n >> 32 == 0 {
+            let q = ((self.m as u128 * n as u128) >> 64) as u64;
+            (q, n - q * self.d)
+        } else {
+            (n / self.d, n % self.d)
         }
     }
 }
@@ -92,13 +124,15 @@ const D_SASN: usize = 6;
 struct Core<W: Word> {
     n_a: u64,
     n_sn: u64,
+    div_a: Divider,
+    div_sn: Divider,
     m_s: Vec<W::Half>,
     m_a: Vec<W::Half>,
     m_sn: Vec<W::Half>,
-    sa: CountTable<W>,
-    asn: CountTable<W>,
-    ssn: CountTable<W>,
-    sasn: CountTable<W>,
+    sa: Joint<W>,
+    asn: Joint<W>,
+    ssn: Joint<W>,
+    sasn: Joint<W>,
     dist: [Dist; 7],
     /// Packed `(s, a, s')` keys of the window, oldest at `head` once full. Empty when cumulative.
     ring: Vec<W>,
@@ -109,43 +143,114 @@ struct Core<W: Word> {
     f: CLogC,
 }
 
-/// Sizes a joint table for at most `max_cells` occupied cells: load at most 3/4.
+/// Counts of one joint distribution: a dense array when the joint alphabet is small enough to
+/// cost no more memory than a hash table sized for the window, else a sparse table.
+#[derive(Clone, Debug)]
+enum Joint<W: Word> {
+    Dense(Vec<W::Half>),
+    Sparse(CountTable<W>),
+}
+
+impl<W: Word> Joint<W> {
+    /// Storage for a joint of `cells` symbols holding at most `max_cells` occupied cells.
+    fn new(cells: u64, max_cells: u64, count_bits: u32, growable: bool) -> Self {
+        let cap = table_capacity(max_cells);
+        let dense_bytes = cells.saturating_mul(core::mem::size_of::<W::Half>() as u64);
+        let sparse_bytes = (cap * core::mem::size_of::<W>()) as u64;
+        if !growable && dense_bytes <= sparse_bytes {
+            Joint::Dense(vec![W::Half::default(); cells as usize])
+        } else {
+            Joint::Sparse(CountTable::new(cap, count_bits))
+        }
+    }
+
+    #[inline(always)]
+    fn increment(&mut self, key: u64) -> u64 {
+        match self {
+            Joint::Dense(v) => {
+                let c = W::half_get(v[key as usize]);
+                v[key as usize] = W::half_from(c + 1);
+                c
+            }
+            Joint::Sparse(t) => t.increment(key),
+        }
+    }
+
+    #[inline(always)]
+    fn decrement(&mut self, key: u64) -> u64 {
+        match self {
+            Joint::Dense(v) => {
+                let c = W::half_get(v[key as usize]);
+                v[key as usize] = W::half_from(c.saturating_sub(1));
+                c
+            }
+            Joint::Sparse(t) => t.decrement(key),
+        }
+    }
+
+    fn grow_if_needed(&mut self) {
+        if let Joint::Sparse(t) = self {
+            if t.needs_growth() {
+                t.grow();
+            }
+        }
+    }
+
+    fn clear(&mut self) {
+        match self {
+            Joint::Dense(v) => v.fill(W::Half::default()),
+            Joint::Sparse(t) => t.clear(),
+        }
+    }
+
+    fn heap_bytes(&self) -> usize {
+        match self {
+            Joint::Dense(v) => v.capacity() * core::mem::size_of::<W::Half>(),
+            Joint::Sparse(t) => t.heap_bytes(),
+        }
+    }
+}
+
+/// Sizes a joint table for at most `max_cells` occupied cells: load at most 1/2 for small
+/// tables (up to 128 cells, a few hundred bytes), at most 3/4 above, which keeps a 256-sample
+/// window at 50 bins under 10 KB.
 fn table_capacity(max_cells: u64) -> usize {
-    (max_cells + max_cells / 3 + 1) as usize
+    if max_cells <= 128 {
+        (2 * max_cells + 1) as usize
+    } else {
+        (max_cells + max_cells / 3 + 1) as usize
+    }
 }
 
 impl<W: Word> Core<W> {
     fn new(n_s: u32, n_a: u32, n_sn: u32, window: Option<usize>, count_bits: u32) -> Self {
         let (n_s, n_a, n_sn) = (n_s as u64, n_a as u64, n_sn as u64);
-        let (cap_of, ring, f) = match window {
+        let cells = [n_s * n_a, n_a * n_sn, n_s * n_sn, n_s * n_a * n_sn];
+        let (max_cells, ring, f) = match window {
             Some(w) => {
                 let w = w as u64;
                 (
-                    [
-                        table_capacity(w.min(n_s * n_a)),
-                        table_capacity(w.min(n_a * n_sn)),
-                        table_capacity(w.min(n_s * n_sn)),
-                        table_capacity(w.min(n_s * n_a * n_sn)),
-                    ],
+                    cells.map(|c| w.min(c)),
                     vec![W::default(); w as usize],
                     CLogC::new(w, true),
                 )
             }
-            None => {
-                let c = table_capacity(64);
-                ([c; 4], Vec::new(), CLogC::new(MAX_CUMULATIVE, false))
-            }
+            None => ([48; 4], Vec::new(), CLogC::new(MAX_CUMULATIVE, false)),
         };
+        let growable = window.is_none();
+        let joint = |i: usize| Joint::new(cells[i], max_cells[i], count_bits, growable);
         Core {
             n_a,
             n_sn,
+            div_a: Divider::new(n_a as u32),
+            div_sn: Divider::new(n_sn as u32),
             m_s: vec![W::Half::default(); n_s as usize],
             m_a: vec![W::Half::default(); n_a as usize],
             m_sn: vec![W::Half::default(); n_sn as usize],
-            sa: CountTable::new(cap_of[0], count_bits),
-            asn: CountTable::new(cap_of[1], count_bits),
-            ssn: CountTable::new(cap_of[2], count_bits),
-            sasn: CountTable::new(cap_of[3], count_bits),
+            sa: joint(0),
+            asn: joint(1),
+            ssn: joint(2),
+            sasn: joint(3),
             dist: [Dist::default(); 7],
             ring,
             head: 0,
@@ -179,10 +284,8 @@ impl<W: Word> Core<W> {
 
     #[inline(always)]
     fn remove(&mut self, key: u64) {
-        let sn = key % self.n_sn;
-        let sa = key / self.n_sn;
-        let a = sa % self.n_a;
-        let s = sa / self.n_a;
+        let (sa, sn) = self.div_sn.divmod(key);
+        let (s, a) = self.div_a.divmod(sa);
         let f = &self.f;
         let d = &mut self.dist;
         d[D_S].removed(Self::bump_marginal(&mut self.m_s, s as usize, false), f);
@@ -200,9 +303,7 @@ impl<W: Word> Core<W> {
         let key = (s * self.n_a + a) * self.n_sn + sn;
         if self.cumulative {
             for t in [&mut self.sa, &mut self.asn, &mut self.ssn, &mut self.sasn] {
-                if t.needs_growth() {
-                    t.grow();
-                }
+                t.grow_if_needed();
             }
             self.add(s, a, sn);
             self.len += 1;
@@ -225,35 +326,40 @@ impl<W: Word> Core<W> {
         }
     }
 
-    #[inline]
-    fn entropy(&self, i: usize, estimator: Estimator) -> f64 {
-        if self.len == 0 {
-            return 0.0;
-        }
+    #[inline(always)]
+    fn entropy(&self, i: usize, inv_len: f64, estimator: Estimator) -> f64 {
         let d = &self.dist[i];
-        let h = (self.log2_len - self.f.to_f64(d.sum) / self.len as f64).max(0.0);
+        if d.occupied <= 1 {
+            return 0.0; // exactly, not up to rounding
+        }
+        let h = (self.log2_len - self.f.to_f64(d.sum) * inv_len).max(0.0);
         estimator.correct(h, self.len, d.occupied as u64)
     }
 
+    #[inline]
     fn entropies(&self, e: Estimator) -> Entropies {
+        if self.len == 0 {
+            return Entropies::default();
+        }
+        let inv = 1.0 / self.len as f64;
         Entropies {
-            h_s: self.entropy(D_S, e),
-            h_a: self.entropy(D_A, e),
-            h_s_next: self.entropy(D_SN, e),
-            h_sa: self.entropy(D_SA, e),
-            h_a_s_next: self.entropy(D_ASN, e),
-            h_s_s_next: self.entropy(D_SSN, e),
-            h_sa_s_next: self.entropy(D_SASN, e),
+            h_s: self.entropy(D_S, inv, e),
+            h_a: self.entropy(D_A, inv, e),
+            h_s_next: self.entropy(D_SN, inv, e),
+            h_sa: self.entropy(D_SA, inv, e),
+            h_a_s_next: self.entropy(D_ASN, inv, e),
+            h_s_s_next: self.entropy(D_SSN, inv, e),
+            h_sa_s_next: self.entropy(D_SASN, inv, e),
         }
     }
 
     fn saturation(&self) -> Saturation {
         Saturation {
             n: self.len,
-            occupied_sa: self.sa.len() as u64,
-            occupied_a_s_next: self.asn.len() as u64,
-            occupied_s_s_next: self.ssn.len() as u64,
-            occupied_sa_s_next: self.sasn.len() as u64,
+            occupied_sa: self.dist[D_SA].occupied as u64,
+            occupied_a_s_next: self.dist[D_ASN].occupied as u64,
+            occupied_s_s_next: self.dist[D_SSN].occupied as u64,
+            occupied_sa_s_next: self.dist[D_SASN].occupied as u64,
             singletons_sa_s_next: self.dist[D_SASN].singletons as u64,
         }
     }
@@ -274,6 +380,7 @@ impl<W: Word> Core<W> {
 
     /// Triple key at window position `i` (0 = oldest).
     fn key_at(&self, i: usize) -> u64 {
+        debug_assert!(!self.cumulative);
         let w = self.ring.len();
         let start = if self.len == w as u64 { self.head } else { 0 };
         self.ring[(start + i) % w].get()
@@ -565,8 +672,7 @@ impl WindowedEntropies {
         let (n_a, n_sn) = (self.config.n_a as u64, self.config.n_s_next as u64);
         (0..n).map(move |i| {
             let k = dispatch!(&self.storage, core => core.key_at(i));
-            let sn = k % n_sn;
-            let sa = k / n_sn;
+            let (sa, sn) = (k / n_sn, k % n_sn);
             ((sa / n_a) as u32, (sa % n_a) as u32, sn as u32)
         })
     }
@@ -617,6 +723,21 @@ mod tests {
                         assert!((x - y).abs() < 1e-9, "bins {bins} w {w} t {t}: {x} vs {y}");
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn divider_is_exact() {
+        let mut st = 3u64;
+        for d in [1u32, 2, 3, 7, 16, 50, 1000, 65_521, u32::MAX] {
+            let div = Divider::new(d);
+            for n in [0u64, 1, d as u64 - 1, d as u64, u32::MAX as u64, 1 << 40, u64::MAX] {
+                assert_eq!(div.divmod(n), (n / d as u64, n % d as u64), "{n} / {d}");
+            }
+            for _ in 0..1000 {
+                let n = lcg(&mut st) as u64 * 2 + (lcg(&mut st) & 1) as u64;
+                assert_eq!(div.divmod(n), (n / d as u64, n % d as u64), "{n} / {d}");
             }
         }
     }
