@@ -77,3 +77,8 @@ pub mod metrics;
 #[cfg(feature = "mpc")]
 pub mod mpc;
 pub mod traits;
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

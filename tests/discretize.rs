@@ -6,50 +6,94 @@ use infotwin::traits::Discretizer;
 #[test]
 fn bad_configuration_is_a_typed_error() {
     assert_eq!(Uniform::new(0.0, 1.0, 0), Err(DiscretizeError::ZeroBins));
-    assert!(matches!(Uniform::new(1.0, 1.0, 4), Err(DiscretizeError::InvalidRange { .. })));
-    assert!(matches!(Uniform::new(2.0, 1.0, 4), Err(DiscretizeError::InvalidRange { .. })));
-    assert!(matches!(Uniform::new(f64::NAN, 1.0, 4), Err(DiscretizeError::InvalidRange { .. })));
+    assert!(matches!(
+        Uniform::new(1.0, 1.0, 4),
+        Err(DiscretizeError::InvalidRange { .. })
+    ));
+    assert!(matches!(
+        Uniform::new(2.0, 1.0, 4),
+        Err(DiscretizeError::InvalidRange { .. })
+    ));
+    assert!(matches!(
+        Uniform::new(f64::NAN, 1.0, 4),
+        Err(DiscretizeError::InvalidRange { .. })
+    ));
     assert!(matches!(
         Uniform::new(-f64::MAX, f64::MAX, 4),
         Err(DiscretizeError::InvalidRange { .. })
     ));
-    assert_eq!(NonUniform::new(&[1.0]), Err(DiscretizeError::TooFewEdges { got: 1 }));
+    assert_eq!(
+        NonUniform::new(&[1.0]),
+        Err(DiscretizeError::TooFewEdges { got: 1 })
+    );
     assert_eq!(
         NonUniform::new(&[0.0, 2.0, 1.0]),
-        Err(DiscretizeError::UnsortedEdges { index: 2, value: 1.0 })
+        Err(DiscretizeError::UnsortedEdges {
+            index: 2,
+            value: 1.0
+        })
     );
     assert_eq!(
         NonUniform::new(&[0.0, 1.0, 1.0]),
-        Err(DiscretizeError::UnsortedEdges { index: 2, value: 1.0 })
+        Err(DiscretizeError::UnsortedEdges {
+            index: 2,
+            value: 1.0
+        })
     );
-    assert!(matches!(NonUniform::new(&[0.0, f64::INFINITY]), Err(DiscretizeError::UnsortedEdges { index: 1, .. })));
-    assert_eq!(NonUniform::from_quantiles(&[], 4), Err(DiscretizeError::EmptySample));
-    assert_eq!(NonUniform::from_quantiles(&[f64::NAN], 4), Err(DiscretizeError::EmptySample));
+    assert!(matches!(
+        NonUniform::new(&[0.0, f64::INFINITY]),
+        Err(DiscretizeError::UnsortedEdges { index: 1, .. })
+    ));
+    assert_eq!(
+        NonUniform::from_quantiles(&[], 4),
+        Err(DiscretizeError::EmptySample)
+    );
+    assert_eq!(
+        NonUniform::from_quantiles(&[f64::NAN], 4),
+        Err(DiscretizeError::EmptySample)
+    );
     assert_eq!(
         NonUniform::from_quantiles(&[3.0, 3.0], 4),
         Err(DiscretizeError::DegenerateSample { value: 3.0 })
     );
-    assert_eq!(NonUniform::from_quantiles(&[1.0, 2.0], 0), Err(DiscretizeError::ZeroBins));
+    assert_eq!(
+        NonUniform::from_quantiles(&[1.0, 2.0], 0),
+        Err(DiscretizeError::ZeroBins)
+    );
     assert_eq!(Uniform::fit(&[], 3), Err(DiscretizeError::EmptySample));
-    assert!(matches!(Composite::new(vec![]), Err(DiscretizeError::EmptyComposite)));
+    assert!(matches!(
+        Composite::new(vec![]),
+        Err(DiscretizeError::EmptyComposite)
+    ));
     let big: Vec<Box<dyn Discretizer + Send + Sync>> = (0..3)
-        .map(|_| Box::new(Uniform::new(0.0, 1.0, 5000).unwrap()) as Box<dyn Discretizer + Send + Sync>)
+        .map(|_| {
+            Box::new(Uniform::new(0.0, 1.0, 5000).unwrap()) as Box<dyn Discretizer + Send + Sync>
+        })
         .collect();
-    assert!(matches!(Composite::new(big), Err(DiscretizeError::AlphabetOverflow)));
+    assert!(matches!(
+        Composite::new(big),
+        Err(DiscretizeError::AlphabetOverflow)
+    ));
 }
 
 #[test]
 fn non_finite_values_are_rejected_and_counted_never_binned() {
     let mut d = Uniform::new(0.0, 1.0, 4).unwrap();
     for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        assert!(matches!(d.discretize_scalar(v), Err(DiscretizeError::NonFinite { index: 0, .. })));
+        assert!(matches!(
+            d.discretize_scalar(v),
+            Err(DiscretizeError::NonFinite { index: 0, .. })
+        ));
     }
     assert_eq!(d.discretize_scalar(0.3).unwrap(), 1);
     let c = d.counters();
     assert_eq!((c.rejected_non_finite, c.accepted), (3, 1));
     assert!(matches!(
         d.discretize(&[0.1, 0.2]),
-        Err(DiscretizeError::DimensionMismatch { expected: 1, got: 2 })
+        Err(DiscretizeError::DimensionMismatch {
+            expected: 1,
+            got: 2
+        })
     ));
 }
 
@@ -77,13 +121,18 @@ fn uniform_bins_are_equal_width() {
 
 #[test]
 fn quantile_edges_balance_occupancy_and_merge_ties() {
-    let sample: Vec<f64> = (0..1000).map(|i| ((i * 7919) % 1000) as f64 / 10.0).collect();
+    let sample: Vec<f64> = (0..1000)
+        .map(|i| ((i * 7919) % 1000) as f64 / 10.0)
+        .collect();
     let mut q = NonUniform::from_quantiles(&sample, 10).unwrap();
     let mut counts = [0u32; 10];
     for &v in &sample {
         counts[q.discretize_scalar(v).unwrap() as usize] += 1;
     }
-    assert!(counts.iter().all(|&c| (95..=105).contains(&c)), "{counts:?}");
+    assert!(
+        counts.iter().all(|&c| (95..=105).contains(&c)),
+        "{counts:?}"
+    );
     // heavy ties: most of the sample is zero
     let mut tied = vec![0.0; 90];
     tied.extend((1..=10).map(|i| i as f64));

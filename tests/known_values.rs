@@ -1,6 +1,8 @@
 //! Known values of the entanglement metrics, batch and streaming.
 
-use infotwin::metrics::{triple_metrics, EntanglementMetrics, Estimator, MetricsError, WindowedEntropies};
+use infotwin::metrics::{
+    triple_metrics, EntanglementMetrics, Estimator, MetricsError, WindowedEntropies,
+};
 
 /// All four combinations of two fair bits, `reps` times.
 fn fair_bits(reps: usize) -> (Vec<u32>, Vec<u32>) {
@@ -31,7 +33,10 @@ fn assert_close(x: f64, y: f64, what: &str) {
 fn xor_binds_only_jointly() {
     let (s, a) = fair_bits(25);
     let sn: Vec<u32> = s.iter().zip(&a).map(|(x, y)| x ^ y).collect();
-    for m in [triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(), streamed(&s, &a, &sn)] {
+    for m in [
+        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
+        streamed(&s, &a, &sn),
+    ] {
         assert_close(m.psi, 1.0, "psi");
         assert_close(m.memory, 0.0, "memory");
         assert_close(m.i_a_s_next(), 0.0, "I(A;S')");
@@ -45,7 +50,10 @@ fn xor_binds_only_jointly() {
 fn copy_gives_psi_equal_memory_equal_entropy() {
     let (s, a) = fair_bits(25);
     let sn = s.clone();
-    for m in [triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(), streamed(&s, &a, &sn)] {
+    for m in [
+        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
+        streamed(&s, &a, &sn),
+    ] {
         assert_close(m.psi, 1.0, "psi");
         assert_close(m.memory, 1.0, "memory");
         assert_close(m.h_s, 1.0, "H(S)");
@@ -56,7 +64,10 @@ fn copy_gives_psi_equal_memory_equal_entropy() {
 fn next_state_equal_to_action_gives_asymmetry_one() {
     let (s, a) = fair_bits(25);
     let sn = a.clone();
-    for m in [triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(), streamed(&s, &a, &sn)] {
+    for m in [
+        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
+        streamed(&s, &a, &sn),
+    ] {
         assert_close(m.asymmetry, 1.0, "asymmetry");
         assert_close(m.psi, 1.0, "psi");
         assert_close(m.memory, 0.0, "memory");
@@ -77,7 +88,11 @@ fn miller_madow_adds_the_cell_correction() {
     let plug = infotwin::metrics::entropy(&x).unwrap();
     let mm = infotwin::metrics::entropy_with(&x, Estimator::MillerMadow).unwrap();
     assert_close(plug, 2.0, "plug-in");
-    assert_close(mm - plug, 3.0 / (8.0 * std::f64::consts::LN_2), "correction");
+    assert_close(
+        mm - plug,
+        3.0 / (8.0 * std::f64::consts::LN_2),
+        "correction",
+    );
 }
 
 #[test]
@@ -97,15 +112,35 @@ fn saturation_counts_singletons() {
 fn bad_input_is_a_typed_error() {
     use infotwin::metrics::{entropy, mutual_information};
     assert_eq!(entropy(&[]), Err(MetricsError::Empty));
-    assert!(matches!(mutual_information(&[1, 2], &[1]), Err(MetricsError::LengthMismatch { first: 2, second: 1 })));
-    assert_eq!(WindowedEntropies::new(2, 2, 2, 0).unwrap_err(), MetricsError::ZeroWindow);
-    assert!(matches!(WindowedEntropies::new(0, 2, 2, 5), Err(MetricsError::ZeroAlphabet { .. })));
-    assert!(matches!(WindowedEntropies::new(2, 2, 2, usize::MAX), Err(MetricsError::WindowTooLong { .. })));
+    assert!(matches!(
+        mutual_information(&[1, 2], &[1]),
+        Err(MetricsError::LengthMismatch {
+            first: 2,
+            second: 1
+        })
+    ));
+    assert_eq!(
+        WindowedEntropies::new(2, 2, 2, 0).unwrap_err(),
+        MetricsError::ZeroWindow
+    );
+    assert!(matches!(
+        WindowedEntropies::new(0, 2, 2, 5),
+        Err(MetricsError::ZeroAlphabet { .. })
+    ));
+    assert!(matches!(
+        WindowedEntropies::new(2, 2, 2, usize::MAX),
+        Err(MetricsError::WindowTooLong { .. })
+    ));
     let mut w = WindowedEntropies::new(2, 2, 2, 4).unwrap();
     w.push(1, 1, 1).unwrap();
-    assert!(matches!(w.push(2, 0, 0), Err(MetricsError::SymbolOutOfRange { symbol: 2, .. })));
+    assert!(matches!(
+        w.push(2, 0, 0),
+        Err(MetricsError::SymbolOutOfRange { symbol: 2, .. })
+    ));
     assert_eq!((w.len(), w.rejected(), w.pushed()), (1, 1, 1));
-    let empty = WindowedEntropies::new(2, 2, 2, 4).unwrap().metrics(Estimator::MillerMadow);
+    let empty = WindowedEntropies::new(2, 2, 2, 4)
+        .unwrap()
+        .metrics(Estimator::MillerMadow);
     assert_eq!(empty.psi, 0.0);
 }
 

@@ -27,7 +27,11 @@ impl Plant for Integrator {
     }
     fn step(&mut self, action: &[f64], dt_s: f64) -> Result<(), PlantError> {
         if action.len() != 1 {
-            return Err(PlantError::DimensionMismatch { what: "action", expected: 1, got: action.len() });
+            return Err(PlantError::DimensionMismatch {
+                what: "action",
+                expected: 1,
+                got: action.len(),
+            });
         }
         if !(dt_s > 0.0 && dt_s.is_finite()) {
             return Err(PlantError::InvalidTimeStep { dt_s });
@@ -45,7 +49,11 @@ impl Plant for Integrator {
                 *v = self.x;
                 Ok(())
             }
-            _ => Err(PlantError::DimensionMismatch { what: "measurement", expected: 1, got: y.len() }),
+            _ => Err(PlantError::DimensionMismatch {
+                what: "measurement",
+                expected: 1,
+                got: y.len(),
+            }),
         }
     }
 }
@@ -67,9 +75,18 @@ impl Controller for Proportional {
     fn action_dim(&self) -> usize {
         1
     }
-    fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> Result<ControlReport, ControllerError> {
+    fn compute(
+        &mut self,
+        x: &[f64],
+        r: &[f64],
+        u: &mut [f64],
+    ) -> Result<ControlReport, ControllerError> {
         if x.len() != 1 || r.len() != 1 || u.len() != 1 {
-            return Err(ControllerError::DimensionMismatch { what: "slices", expected: 1, got: x.len() });
+            return Err(ControllerError::DimensionMismatch {
+                what: "slices",
+                expected: 1,
+                got: x.len(),
+            });
         }
         self.last_error = x[0] - r[0];
         let raw = -self.gain * self.last_error;
@@ -98,7 +115,12 @@ impl Controller for Proportional {
             return Err(ControllerError::UnsupportedParameter(adj.parameter));
         }
         if !(adj.value >= s.min && adj.value <= s.max) {
-            return Err(ControllerError::OutOfBounds { parameter: s.parameter, value: adj.value, min: s.min, max: s.max });
+            return Err(ControllerError::OutOfBounds {
+                parameter: s.parameter,
+                value: adj.value,
+                min: s.min,
+                max: s.max,
+            });
         }
         self.gain = adj.value;
         Ok(())
@@ -112,10 +134,18 @@ impl AdaptationPolicy for RaiseGainWhenLoose {
     fn name(&self) -> &str {
         "raise-gain"
     }
-    fn propose(&mut self, signal: &TwinSignal, params: &[ParameterState], out: &mut Vec<Adjustment>) {
+    fn propose(
+        &mut self,
+        signal: &TwinSignal,
+        params: &[ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
         if signal.alarm {
             for p in params {
-                out.push(Adjustment { parameter: p.spec.parameter, value: p.value * 10.0 });
+                out.push(Adjustment {
+                    parameter: p.spec.parameter,
+                    value: p.value * 10.0,
+                });
             }
         }
     }
@@ -123,7 +153,11 @@ impl AdaptationPolicy for RaiseGainWhenLoose {
 
 #[test]
 fn toy_loop_through_trait_objects() {
-    let mut plant: Box<dyn Plant> = Box::new(Integrator { x: 1.0, t: 0.0, disturbance: 0.0 });
+    let mut plant: Box<dyn Plant> = Box::new(Integrator {
+        x: 1.0,
+        t: 0.0,
+        disturbance: 0.0,
+    });
     let spec = ParameterSpec {
         parameter: Parameter::StateWeightScale,
         nominal: 1.0,
@@ -131,7 +165,11 @@ fn toy_loop_through_trait_objects() {
         max: 4.0,
         max_rate_per_s: 0.5,
     };
-    let mut ctrl: Box<dyn Controller> = Box::new(Proportional { spec: [spec], gain: 1.0, last_error: 0.0 });
+    let mut ctrl: Box<dyn Controller> = Box::new(Proportional {
+        spec: [spec],
+        gain: 1.0,
+        last_error: 0.0,
+    });
     let mut policy: Box<dyn AdaptationPolicy> = Box::new(RaiseGainWhenLoose);
     let mut gain = BoundedParameter::new(spec).unwrap();
     let mut bins: Box<dyn Discretizer> = Box::new(Uniform::new(-1.0, 1.0, 5).unwrap());
@@ -145,7 +183,11 @@ fn toy_loop_through_trait_objects() {
     for k in 0..400 {
         if k == 200 {
             // a disturbance appears halfway
-            plant = Box::new(Integrator { x: y[0], t: plant.time_s(), disturbance: 0.3 });
+            plant = Box::new(Integrator {
+                x: y[0],
+                t: plant.time_s(),
+                disturbance: 0.3,
+            });
         }
         plant.measure(&mut y).unwrap();
         ctrl.compute(&y, &[0.0], &mut u).unwrap();
@@ -164,23 +206,38 @@ fn toy_loop_through_trait_objects() {
             alarm: k >= 200,
         };
         proposals.clear();
-        let state = [ParameterState { spec, value: gain.value() }];
+        let state = [ParameterState {
+            spec,
+            value: gain.value(),
+        }];
         policy.propose(&signal, &state, &mut proposals);
         for p in &proposals {
             let bounded = gain.step_toward(p.value, dt);
-            ctrl.apply(&Adjustment { parameter: p.parameter, value: bounded }).unwrap();
+            ctrl.apply(&Adjustment {
+                parameter: p.parameter,
+                value: bounded,
+            })
+            .unwrap();
         }
         plant.step(&u, dt).unwrap();
     }
     // the policy asked for 10x; the envelope held it at max, reached at the rate limit
     assert_eq!(ctrl.parameter_value(Parameter::StateWeightScale), Some(4.0));
     // an out-of-envelope request is refused and changes nothing
-    let refused = ctrl.apply(&Adjustment { parameter: Parameter::StateWeightScale, value: 9.0 });
+    let refused = ctrl.apply(&Adjustment {
+        parameter: Parameter::StateWeightScale,
+        value: 9.0,
+    });
     assert!(matches!(refused, Err(ControllerError::OutOfBounds { .. })));
     assert_eq!(ctrl.parameter_value(Parameter::StateWeightScale), Some(4.0));
     assert!(matches!(
-        ctrl.apply(&Adjustment { parameter: Parameter::PredictionHorizon, value: 3.0 }),
-        Err(ControllerError::UnsupportedParameter(Parameter::PredictionHorizon))
+        ctrl.apply(&Adjustment {
+            parameter: Parameter::PredictionHorizon,
+            value: 3.0
+        }),
+        Err(ControllerError::UnsupportedParameter(
+            Parameter::PredictionHorizon
+        ))
     ));
     assert_eq!(twin.len(), 50);
     assert!(plant.step(&[f64::NAN], dt).is_err());

@@ -203,7 +203,9 @@ fn parse_symbol(cell: &str) -> Result<u64, String> {
     }
     match cell.parse::<f64>() {
         Ok(v) if v.is_nan() => Err(format!("NaN where a symbol belongs ('{cell}')")),
-        Ok(v) if v.is_infinite() => Err(format!("infinite value where a symbol belongs ('{cell}')")),
+        Ok(v) if v.is_infinite() => {
+            Err(format!("infinite value where a symbol belongs ('{cell}')"))
+        }
         Ok(v) if v < 0.0 => Err(format!("negative symbol '{cell}'")),
         Ok(v) if v.fract() != 0.0 => Err(format!("fractional symbol '{cell}'")),
         Ok(v) if v > u64::MAX as f64 => Err(format!("symbol '{cell}' too large")),
@@ -262,7 +264,8 @@ fn symbol_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
         let mut sym = [0u32; 3];
         for (c, cell) in cells.iter().enumerate() {
             let cell = cell.as_deref().unwrap_or_default();
-            let v = parse_symbol(cell).map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?;
+            let v = parse_symbol(cell)
+                .map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?;
             sym[c] = labels[c].get(v);
         }
         s.push(sym[0]);
@@ -283,7 +286,13 @@ type Part = Box<dyn Discretizer + Send + Sync>;
 
 /// One discretizer per column, fitted on `fit_values` (the values of that column, and of its
 /// `S'` twin where there is one).
-fn fit_part(values: &[f64], bins: u32, quantile: bool, name: &str, notes: &mut Vec<String>) -> Result<Part, Failure> {
+fn fit_part(
+    values: &[f64],
+    bins: u32,
+    quantile: bool,
+    name: &str,
+    notes: &mut Vec<String>,
+) -> Result<Part, Failure> {
     let fitted = if quantile {
         NonUniform::from_quantiles(values, bins).map(|d| Box::new(d) as Part)
     } else {
@@ -295,7 +304,9 @@ fn fit_part(values: &[f64], bins: u32, quantile: bool, name: &str, notes: &mut V
             notes.push(format!("column '{name}' is constant ({value}); one bin"));
             Ok(Box::new(Uniform::new(value - 0.5, value + 0.5, 1)?))
         }
-        Err(DiscretizeError::EmptySample) => fail(format!("column '{name}': no value to fit bins on")),
+        Err(DiscretizeError::EmptySample) => {
+            fail(format!("column '{name}': no value to fit bins on"))
+        }
         Err(e) => fail(format!("column '{name}': {e}")),
     }
 }
@@ -337,7 +348,9 @@ fn continuous_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
         let mut v = Vec::with_capacity(cells.len());
         for (c, cell) in cells.iter().enumerate() {
             let cell = cell.as_deref().unwrap_or_default();
-            v.push(parse_value(cell).map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?);
+            v.push(
+                parse_value(cell).map_err(|m| Failure(format!("{}: {m}", where_(&table, r, c))))?,
+            );
         }
         values.push(Some(v));
     }
@@ -359,11 +372,23 @@ fn continuous_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
     let mut s_parts: Vec<Part> = Vec::new();
     for j in 0..ns {
         let twin = has_next.then_some(ns + args.a_cols.len() + j);
-        s_parts.push(fit_part(&column(j, twin), bins, quantile, &args.s_cols[j], &mut notes)?);
+        s_parts.push(fit_part(
+            &column(j, twin),
+            bins,
+            quantile,
+            &args.s_cols[j],
+            &mut notes,
+        )?);
     }
     let mut a_parts: Vec<Part> = Vec::new();
     for j in 0..args.a_cols.len() {
-        a_parts.push(fit_part(&column(ns + j, None), bins, quantile, &args.a_cols[j], &mut notes)?);
+        a_parts.push(fit_part(
+            &column(ns + j, None),
+            bins,
+            quantile,
+            &args.a_cols[j],
+            &mut notes,
+        )?);
     }
     let mut s_disc = Composite::new(s_parts)?;
     let mut a_disc = Composite::new(a_parts)?;
@@ -388,7 +413,9 @@ fn continuous_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
     }
     let clipped = s_disc.counters().clipped() + a_disc.counters().clipped();
     if clipped > 0 {
-        notes.push(format!("{clipped} value(s) outside the fitted bins were clipped into the edge bins"));
+        notes.push(format!(
+            "{clipped} value(s) outside the fitted bins were clipped into the edge bins"
+        ));
     }
     let (mut s, mut a, mut sn) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..binned.len() {

@@ -32,7 +32,7 @@ impl CLogC {
     pub(crate) fn new(max_count: u64, tabulate: bool) -> Self {
         let m = max_count.max(2) as f64;
         let top = m * log2(m); // ≥ 2
-        // bits needed for the integer part of the largest term (and of any sum)
+                               // bits needed for the integer part of the largest term (and of any sum)
         let int_bits = 64 - (top as u64).leading_zeros();
         let k = if tabulate {
             (62u32.saturating_sub(int_bits)).min(MAX_SCALE_BITS)

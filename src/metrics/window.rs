@@ -732,7 +732,15 @@ mod tests {
         let mut st = 3u64;
         for d in [1u32, 2, 3, 7, 16, 50, 1000, 65_521, u32::MAX] {
             let div = Divider::new(d);
-            for n in [0u64, 1, d as u64 - 1, d as u64, u32::MAX as u64, 1 << 40, u64::MAX] {
+            for n in [
+                0u64,
+                1,
+                d as u64 - 1,
+                d as u64,
+                u32::MAX as u64,
+                1 << 40,
+                u64::MAX,
+            ] {
                 assert_eq!(div.divmod(n), (n / d as u64, n % d as u64), "{n} / {d}");
             }
             for _ in 0..1000 {

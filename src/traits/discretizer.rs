@@ -99,4 +99,3 @@ pub trait Discretizer {
         self.discretize(core::slice::from_ref(&x))
     }
 }
-

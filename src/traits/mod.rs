@@ -20,8 +20,8 @@ mod plant;
 
 pub use adaptation::{AdaptationPolicy, TwinSignal};
 pub use controller::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, ParameterState,
-    SolveStatus,
+    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec,
+    ParameterState, SolveStatus,
 };
 pub use discretizer::{BinCounters, Discretizer, Placement};
 pub use estimator::{EstimatorError, StateEstimator};
