@@ -99,7 +99,7 @@ impl BoundedParameter {
     /// the change to `max_rate_per_s · dt_s`. A non-finite target or a non-positive or
     /// non-finite `dt_s` leaves the value unchanged. Returns the new value.
     pub fn step_toward(&mut self, target: f64, dt_s: f64) -> f64 {
-        if !target.is_finite() || !(dt_s > 0.0) || !dt_s.is_finite() {
+        if !target.is_finite() || !dt_s.is_finite() || dt_s <= 0.0 {
             return self.state.value;
         }
         let s = &self.state.spec;
