@@ -21,6 +21,10 @@
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
 //! | [`adapt`] | bounded, rate-limited parameters for the feedback stage |
+//! | [`twin`] | channels: which features form `S` and `A`, the lag of `S'`, one streaming estimator each |
+//! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
+//! | `estimate` | Kalman filter (feature `mpc`) |
+//! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
 //!
 //! `discretize`, `metrics`, `traits` and `adapt` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
@@ -76,7 +80,10 @@ mod math;
 pub mod metrics;
 #[cfg(feature = "mpc")]
 pub mod mpc;
+#[cfg(feature = "std")]
+pub mod runner;
 pub mod traits;
+pub mod twin;
 
 /// The README's examples, compiled and run as doctests.
 #[cfg(doctest)]

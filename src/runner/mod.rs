@@ -1,0 +1,342 @@
+//! The closed loop: plant → estimator → controller → plant, with the twin's channels fed every
+//! cycle and timed apart from the controller.
+//!
+//! [`ClosedLoop::step`] runs one control cycle and returns a typed [`Cycle`] snapshot;
+//! [`ClosedLoop::run`] loops over it and hands each snapshot to an [`Observer`]. Buffers are
+//! allocated once, at construction: a cycle allocates nothing in the runner (the controller
+//! and the plant may, if they do).
+//!
+//! One cycle, in order:
+//! 1. apply the adjustments queued since the last cycle ([`ClosedLoop::queue_adjustment`]);
+//! 2. measure the plant; update the estimate with the measurement and the last action;
+//! 3. compute the action (timed: `controller_ns`);
+//! 4. read the controller's optimizer inputs and feed every twin channel (timed: `twin_ns`);
+//! 5. advance the plant by `dt_s` under the action.
+
+use std::time::Instant;
+
+use crate::metrics::EntanglementMetrics;
+use crate::traits::{
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Plant, PlantError,
+    StateEstimator,
+};
+use crate::twin::{ChannelError, TwinChannel};
+
+pub mod stats;
+
+/// Errors that stop the loop.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunnerError {
+    /// The parts do not fit together.
+    #[error("{what}: {left} = {left_dim} but {right} = {right_dim}")]
+    Mismatch {
+        /// What was compared.
+        what: &'static str,
+        /// First side.
+        left: &'static str,
+        /// Its dimension.
+        left_dim: usize,
+        /// Second side.
+        right: &'static str,
+        /// Its dimension.
+        right_dim: usize,
+    },
+    /// The time step is not positive and finite.
+    #[error("control period {0} s is not positive and finite")]
+    InvalidPeriod(f64),
+    /// The plant failed (diverged, or refused the action).
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    /// The controller refused its inputs.
+    #[error("controller: {0}")]
+    Controller(#[from] ControllerError),
+    /// A twin channel is misconfigured for this controller.
+    #[error("twin: {0}")]
+    Channel(#[from] ChannelError),
+}
+
+/// A snapshot of one control cycle, borrowed from the runner's buffers.
+#[derive(Debug)]
+pub struct Cycle<'a> {
+    /// Cycle index, from 0.
+    pub step: u64,
+    /// Time at the start of the cycle (when the measurement was taken), seconds.
+    pub time_s: f64,
+    /// The measurement.
+    pub measurement: &'a [f64],
+    /// The state estimate the controller acted on.
+    pub estimate: &'a [f64],
+    /// The reference.
+    pub reference: &'a [f64],
+    /// The action applied during this cycle.
+    pub action: &'a [f64],
+    /// The controller's report.
+    pub report: ControlReport,
+    /// The controller's optimizer inputs (the twin's `S` features).
+    pub optimizer_inputs: &'a [f64],
+    /// Each channel's metrics after this cycle, in channel order.
+    pub twin: &'a [EntanglementMetrics],
+    /// The estimator's complaint about this cycle's measurement, if any (the estimate was then
+    /// propagated without it).
+    pub estimator_error: Option<EstimatorError>,
+    /// Adjustments the controller refused at the start of this cycle.
+    pub refused_adjustments: u32,
+    /// Wall time of `Controller::compute`, nanoseconds.
+    pub controller_ns: u64,
+    /// Wall time of feeding all twin channels and reading their metrics, nanoseconds.
+    pub twin_ns: u64,
+}
+
+/// Receives every cycle of [`ClosedLoop::run`].
+pub trait Observer {
+    /// Called after each cycle. Return `false` to stop the run.
+    fn observe(&mut self, cycle: &Cycle<'_>) -> bool;
+}
+
+/// Observes nothing.
+impl Observer for () {
+    fn observe(&mut self, _: &Cycle<'_>) -> bool {
+        true
+    }
+}
+
+impl<F: FnMut(&Cycle<'_>) -> bool> Observer for F {
+    fn observe(&mut self, cycle: &Cycle<'_>) -> bool {
+        self(cycle)
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// All requested cycles ran.
+    Completed,
+    /// The observer asked to stop.
+    Observer,
+}
+
+/// A plant, its estimator, a controller and the twin's channels, stepped together.
+pub struct ClosedLoop<P, E, C> {
+    plant: P,
+    estimator: E,
+    controller: C,
+    channels: Vec<TwinChannel>,
+    dt_s: f64,
+    y: Vec<f64>,
+    x_hat: Vec<f64>,
+    u: Vec<f64>,
+    u_prev: Vec<f64>,
+    reference: Vec<f64>,
+    inputs: Vec<f64>,
+    metrics: Vec<EntanglementMetrics>,
+    pending: Vec<Adjustment>,
+    step: u64,
+}
+
+impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
+    /// Ties the parts together at a control period of `dt_s` seconds, starting from a zero
+    /// action.
+    ///
+    /// # Errors
+    /// [`RunnerError::Mismatch`] when dimensions disagree (plant output vs estimator
+    /// measurement, estimate vs controller state, controller action vs plant input),
+    /// [`RunnerError::InvalidPeriod`].
+    pub fn new(
+        plant: P,
+        estimator: E,
+        controller: C,
+        channels: Vec<TwinChannel>,
+        dt_s: f64,
+    ) -> Result<Self, RunnerError> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(RunnerError::InvalidPeriod(dt_s));
+        }
+        let checks = [
+            (
+                "measurement",
+                "plant.output_dim",
+                plant.output_dim(),
+                "estimator.measurement_dim",
+                estimator.measurement_dim(),
+            ),
+            (
+                "estimate",
+                "estimator.state_dim",
+                estimator.state_dim(),
+                "controller.state_dim",
+                controller.state_dim(),
+            ),
+            (
+                "action",
+                "controller.action_dim",
+                controller.action_dim(),
+                "plant.input_dim",
+                plant.input_dim(),
+            ),
+        ];
+        for (what, left, left_dim, right, right_dim) in checks {
+            if left_dim != right_dim {
+                return Err(RunnerError::Mismatch {
+                    what,
+                    left,
+                    left_dim,
+                    right,
+                    right_dim,
+                });
+            }
+        }
+        let n_channels = channels.len();
+        Ok(ClosedLoop {
+            y: vec![0.0; plant.output_dim()],
+            x_hat: vec![0.0; estimator.state_dim()],
+            u: vec![0.0; controller.action_dim()],
+            u_prev: vec![0.0; controller.action_dim()],
+            reference: vec![0.0; controller.reference_dim()],
+            inputs: vec![0.0; controller.optimizer_input_dim()],
+            metrics: vec![EntanglementMetrics::default(); n_channels],
+            pending: Vec::with_capacity(16),
+            plant,
+            estimator,
+            controller,
+            channels,
+            dt_s,
+            step: 0,
+        })
+    }
+
+    /// Queues an adjustment, applied (or refused by the controller) at the start of the next
+    /// cycle.
+    pub fn queue_adjustment(&mut self, adjustment: Adjustment) {
+        self.pending.push(adjustment);
+    }
+
+    /// Runs one control cycle toward `reference` (`controller.reference_dim()` values).
+    ///
+    /// # Errors
+    /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (bad reference),
+    /// [`RunnerError::Channel`] (a channel's feature index beyond the optimizer inputs).
+    pub fn step(&mut self, reference: &[f64]) -> Result<Cycle<'_>, RunnerError> {
+        if reference.len() != self.reference.len() {
+            return Err(ControllerError::DimensionMismatch {
+                what: "reference",
+                expected: self.reference.len(),
+                got: reference.len(),
+            }
+            .into());
+        }
+        self.reference.copy_from_slice(reference);
+        let mut refused = 0;
+        for adj in self.pending.drain(..) {
+            if self.controller.apply(&adj).is_err() {
+                refused += 1;
+            }
+        }
+        let time_s = self.plant.time_s();
+        self.plant.measure(&mut self.y)?;
+        let estimator_error = self
+            .estimator
+            .update(&self.y, &self.u_prev, self.dt_s, &mut self.x_hat)
+            .err();
+
+        let t0 = Instant::now();
+        let report = self
+            .controller
+            .compute(&self.x_hat, &self.reference, &mut self.u)?;
+        let t1 = Instant::now();
+        self.controller.optimizer_inputs(&mut self.inputs);
+        let t2 = Instant::now();
+        for (ch, m) in self.channels.iter_mut().zip(self.metrics.iter_mut()) {
+            ch.observe(&self.inputs, &self.u)?;
+            *m = ch.metrics();
+        }
+        let t3 = Instant::now();
+
+        self.plant.step(&self.u, self.dt_s)?;
+        self.u_prev.copy_from_slice(&self.u);
+        let step = self.step;
+        self.step += 1;
+        Ok(Cycle {
+            step,
+            time_s,
+            measurement: &self.y,
+            estimate: &self.x_hat,
+            reference: &self.reference,
+            action: &self.u,
+            report,
+            optimizer_inputs: &self.inputs,
+            twin: &self.metrics,
+            estimator_error,
+            refused_adjustments: refused,
+            controller_ns: (t1 - t0).as_nanos() as u64,
+            twin_ns: (t3 - t2).as_nanos() as u64,
+        })
+    }
+
+    /// Runs up to `cycles` cycles. Before each, `reference(t, out)` writes the reference for
+    /// time `t`; after each, `observer` sees the cycle and may stop the run.
+    ///
+    /// # Errors
+    /// As [`step`](Self::step); cycles completed before the error were observed.
+    pub fn run(
+        &mut self,
+        cycles: u64,
+        mut reference: impl FnMut(f64, &mut [f64]),
+        observer: &mut dyn Observer,
+    ) -> Result<StopReason, RunnerError> {
+        let mut r = vec![0.0; self.reference.len()];
+        for _ in 0..cycles {
+            reference(self.plant.time_s(), &mut r);
+            let cycle = self.step(&r)?;
+            if !observer.observe(&cycle) {
+                return Ok(StopReason::Observer);
+            }
+        }
+        Ok(StopReason::Completed)
+    }
+
+    /// Control period, seconds.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Cycles run so far.
+    pub fn cycles(&self) -> u64 {
+        self.step
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The plant, mutably (to inject faults between cycles).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &E {
+        &self.estimator
+    }
+
+    /// The estimator, mutably.
+    pub fn estimator_mut(&mut self) -> &mut E {
+        &mut self.estimator
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// The controller, mutably.
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
+    }
+
+    /// The twin's channels.
+    pub fn channels(&self) -> &[TwinChannel] {
+        &self.channels
+    }
+}

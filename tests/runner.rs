@@ -1,0 +1,348 @@
+//! The closed-loop runner and the twin channels, on a toy loop.
+
+use infotwin::discretize::Uniform;
+use infotwin::metrics::Estimator;
+use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason};
+use infotwin::traits::{
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
+    ParameterSpec, Plant, PlantError, SolveStatus, StateEstimator,
+};
+use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
+
+/// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.
+struct Integrator {
+    x: f64,
+    t: f64,
+    fault_s: f64,
+}
+
+impl Plant for Integrator {
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn output_dim(&self) -> usize {
+        1
+    }
+    fn time_s(&self) -> f64 {
+        self.t
+    }
+    fn step(&mut self, u: &[f64], dt: f64) -> Result<(), PlantError> {
+        let d = if self.t >= self.fault_s { 0.5 } else { 0.0 };
+        self.x += dt * (u[0] + d) + 0.01 * (self.t * 37.0).sin();
+        self.t += dt;
+        if self.x.abs() > 1e6 {
+            return Err(PlantError::Diverged { time_s: self.t });
+        }
+        Ok(())
+    }
+    fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
+        y[0] = self.x;
+        Ok(())
+    }
+}
+
+/// Passes the measurement through, refusing non-finite values.
+struct PassThrough;
+
+impl StateEstimator for PassThrough {
+    fn measurement_dim(&self) -> usize {
+        1
+    }
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn update(
+        &mut self,
+        y: &[f64],
+        _u: &[f64],
+        _dt: f64,
+        x: &mut [f64],
+    ) -> Result<(), EstimatorError> {
+        if !y[0].is_finite() {
+            return Err(EstimatorError::NonFinite {
+                what: "measurement",
+                index: 0,
+            });
+        }
+        x[0] = y[0];
+        Ok(())
+    }
+}
+
+struct Proportional {
+    gain: f64,
+    error: f64,
+    spec: [ParameterSpec; 1],
+}
+
+impl Controller for Proportional {
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn reference_dim(&self) -> usize {
+        1
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn compute(
+        &mut self,
+        x: &[f64],
+        r: &[f64],
+        u: &mut [f64],
+    ) -> Result<ControlReport, ControllerError> {
+        if !r[0].is_finite() {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index: 0,
+            });
+        }
+        self.error = x[0] - r[0];
+        u[0] = (-self.gain * self.error).clamp(-2.0, 2.0);
+        Ok(ControlReport {
+            status: SolveStatus::Solved,
+            cost: self.error.powi(2),
+            active_constraints: 0,
+        })
+    }
+    fn optimizer_input_dim(&self) -> usize {
+        2
+    }
+    fn optimizer_inputs(&self, out: &mut [f64]) {
+        out[0] = self.error;
+        out[1] = self.error.powi(2);
+    }
+    fn parameters(&self) -> &[ParameterSpec] {
+        &self.spec
+    }
+    fn apply(&mut self, adj: &Adjustment) -> Result<(), ControllerError> {
+        let s = self.spec[0];
+        if adj.parameter != s.parameter {
+            return Err(ControllerError::UnsupportedParameter(adj.parameter));
+        }
+        if adj.value < s.min || adj.value > s.max {
+            return Err(ControllerError::OutOfBounds {
+                parameter: s.parameter,
+                value: adj.value,
+                min: s.min,
+                max: s.max,
+            });
+        }
+        self.gain = adj.value;
+        Ok(())
+    }
+}
+
+fn channel(lag: usize, window: usize, s_feature: usize) -> Result<TwinChannel, ChannelError> {
+    TwinChannel::new(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![s_feature],
+            a_features: vec![0],
+            lag,
+            window,
+            estimator: Estimator::MillerMadow,
+        },
+        Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
+        Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
+    )
+}
+
+fn controller() -> Proportional {
+    Proportional {
+        gain: 2.0,
+        error: 0.0,
+        spec: [ParameterSpec {
+            parameter: Parameter::StateWeightScale,
+            nominal: 2.0,
+            min: 1.0,
+            max: 4.0,
+            max_rate_per_s: 1.0,
+        }],
+    }
+}
+
+fn lcg(st: &mut u64) -> f64 {
+    *st = st
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*st >> 11) as f64) / (1u64 << 53) as f64
+}
+
+#[test]
+fn closed_loop_runs_observes_and_times_the_twin() {
+    let plant = Integrator {
+        x: 1.0,
+        t: 0.0,
+        fault_s: 5.0,
+    };
+    let mut lp = ClosedLoop::new(
+        plant,
+        PassThrough,
+        controller(),
+        vec![channel(3, 100, 0).unwrap()],
+        0.02,
+    )
+    .unwrap();
+    let mut seen = 0u64;
+    let mut twin_ns = 0u64;
+    let mut last_n = 0;
+    let mut obs = |c: &Cycle<'_>| {
+        assert_eq!(c.step, seen);
+        assert!((c.time_s - 0.02 * seen as f64).abs() < 1e-9);
+        assert!(c.action[0].abs() <= 2.0);
+        assert_eq!(c.twin.len(), 1);
+        seen += 1;
+        twin_ns += c.twin_ns;
+        last_n = c.twin[0].n;
+        true
+    };
+    let stop = lp
+        .run(500, |t, r| r[0] = if t < 2.0 { 0.0 } else { 0.1 }, &mut obs)
+        .unwrap();
+    assert_eq!(stop, StopReason::Completed);
+    assert_eq!(seen, 500);
+    assert_eq!(last_n, 100);
+    assert!(twin_ns > 0);
+    assert_eq!(lp.cycles(), 500);
+    // the window holds the last 100 triples
+    assert_eq!(lp.channels()[0].estimator().len(), 100);
+}
+
+#[test]
+fn adjustments_apply_at_the_next_cycle_and_refusals_are_counted() {
+    let plant = Integrator {
+        x: 0.0,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp = ClosedLoop::new(plant, PassThrough, controller(), vec![], 0.02).unwrap();
+    lp.queue_adjustment(Adjustment {
+        parameter: Parameter::StateWeightScale,
+        value: 3.0,
+    });
+    lp.queue_adjustment(Adjustment {
+        parameter: Parameter::StateWeightScale,
+        value: 30.0,
+    });
+    lp.queue_adjustment(Adjustment {
+        parameter: Parameter::PredictionHorizon,
+        value: 3.0,
+    });
+    assert_eq!(lp.controller().gain, 2.0);
+    let c = lp.step(&[0.0]).unwrap();
+    assert_eq!(c.refused_adjustments, 2);
+    assert_eq!(lp.controller().gain, 3.0);
+}
+
+#[test]
+fn observer_can_stop_and_errors_are_typed() {
+    let plant = Integrator {
+        x: 0.0,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp = ClosedLoop::new(
+        plant,
+        PassThrough,
+        controller(),
+        vec![channel(1, 10, 0).unwrap()],
+        0.02,
+    )
+    .unwrap();
+    let mut n = 0;
+    let stop = lp
+        .run(100, |_, r| r[0] = 0.0, &mut |_: &Cycle<'_>| {
+            n += 1;
+            n < 7
+        })
+        .unwrap();
+    assert_eq!((stop, n), (StopReason::Observer, 7));
+    assert!(matches!(
+        lp.step(&[0.0, 1.0]),
+        Err(RunnerError::Controller(_))
+    ));
+    assert!(matches!(
+        lp.step(&[f64::NAN]),
+        Err(RunnerError::Controller(ControllerError::NonFinite { .. }))
+    ));
+    assert!(matches!(
+        ClosedLoop::new(
+            Integrator {
+                x: 0.0,
+                t: 0.0,
+                fault_s: 0.0
+            },
+            PassThrough,
+            controller(),
+            vec![],
+            0.0
+        ),
+        Err(RunnerError::InvalidPeriod(_))
+    ));
+    // a channel reading a feature the controller does not provide
+    let mut lp = ClosedLoop::new(
+        Integrator {
+            x: 0.0,
+            t: 0.0,
+            fault_s: 0.0,
+        },
+        PassThrough,
+        controller(),
+        vec![channel(1, 10, 5).unwrap()],
+        0.02,
+    )
+    .unwrap();
+    assert!(matches!(
+        lp.step(&[0.0]),
+        Err(RunnerError::Channel(ChannelError::FeatureIndex {
+            index: 5,
+            ..
+        }))
+    ));
+}
+
+#[test]
+fn channel_pairs_each_state_with_the_state_lag_cycles_later() {
+    // features chosen so that bins are known: S bins of width 0.1 over [-0.3, 0.3]
+    let mut ch = channel(2, 50, 0).unwrap();
+    let mut st = 9u64;
+    let mut symbols = Vec::new();
+    for _ in 0..40 {
+        let e = lcg(&mut st) * 0.6 - 0.3;
+        let u = lcg(&mut st) * 4.0 - 2.0;
+        ch.observe(&[e, 0.0], &[u]).unwrap();
+        let s = (((e + 0.3) / 0.1).floor() as u32).min(5);
+        let a = (((u + 2.0) / (4.0 / 6.0)).floor() as u32).min(5);
+        symbols.push((s, a));
+    }
+    let expected: Vec<(u32, u32, u32)> = (2..40)
+        .map(|t| (symbols[t - 2].0, symbols[t - 2].1, symbols[t].0))
+        .collect();
+    assert_eq!(ch.estimator().samples().collect::<Vec<_>>(), expected);
+}
+
+#[test]
+fn non_finite_cycles_are_rejected_without_losing_the_window() {
+    let mut ch = channel(1, 50, 0).unwrap();
+    for t in 0..20 {
+        ch.observe(&[(t as f64 * 0.7).sin() * 0.3, 0.0], &[0.5])
+            .unwrap();
+    }
+    let before = ch.estimator().samples().collect::<Vec<_>>();
+    assert_eq!(before.len(), 19);
+    assert!(!ch.observe(&[f64::NAN, 0.0], &[0.5]).unwrap());
+    // the triple ending at the NaN cycle and the one starting from it are both skipped
+    assert!(!ch.observe(&[0.1, 0.0], &[0.5]).unwrap());
+    assert!(ch.observe(&[0.1, 0.0], &[f64::INFINITY]).is_ok());
+    assert_eq!(ch.rejected(), 2);
+    assert_eq!(
+        ch.estimator().samples().collect::<Vec<_>>()[..19],
+        before[..]
+    );
+    assert!(matches!(channel(0, 10, 0), Err(ChannelError::ZeroLag(_))));
+    assert!(matches!(
+        channel(1, 0, 0),
+        Err(ChannelError::Metrics { .. })
+    ));
+}
