@@ -1,0 +1,635 @@
+use crate::mpc::dense::{
+    check_dims_nonzero, check_pd, check_psd, check_vec, cholesky_in_place, cholesky_solve_in_place,
+    mat_vec, matmul, matmul_bt, symmetrize,
+};
+use crate::mpc::{ContinuousModel, LinearModel, MpcError};
+use crate::traits::{EstimatorError, StateEstimator};
+
+/// Errors of [`KalmanFilter`] construction and reconfiguration.
+///
+/// Matrices are row-major `f64` slices; `what` names the offending argument.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum KalmanError {
+    /// A dimension is zero.
+    #[error("{what} must have a positive dimension")]
+    EmptyDimension {
+        /// Which dimension.
+        what: &'static str,
+    },
+    /// A slice has the wrong length.
+    #[error("{what}: expected {expected} values, got {got}")]
+    DimensionMismatch {
+        /// Which argument.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// A value is NaN or ±∞.
+    #[error("{what} value {index} is not finite")]
+    NonFinite {
+        /// Which argument.
+        what: &'static str,
+        /// Row-major index of the bad value.
+        index: usize,
+    },
+    /// A covariance is not symmetric.
+    #[error("{what} is not symmetric")]
+    NotSymmetric {
+        /// Which matrix.
+        what: &'static str,
+    },
+    /// A covariance that must be positive semidefinite is not.
+    #[error("{what} is not positive semidefinite")]
+    NotPositiveSemidefinite {
+        /// Which matrix.
+        what: &'static str,
+    },
+    /// A covariance that must be positive definite is not.
+    #[error("{what} is not positive definite")]
+    NotPositiveDefinite {
+        /// Which matrix.
+        what: &'static str,
+    },
+    /// The process-noise scale is not positive and finite.
+    #[error("noise scale {0} must be positive and finite")]
+    InvalidNoiseScale(f64),
+    /// The model (or its discretisation) is invalid.
+    #[error("model: {0}")]
+    Model(MpcError),
+}
+
+impl From<MpcError> for KalmanError {
+    fn from(e: MpcError) -> Self {
+        match e {
+            MpcError::EmptyDimension { what } => KalmanError::EmptyDimension { what },
+            MpcError::DimensionMismatch {
+                what,
+                expected,
+                got,
+            } => KalmanError::DimensionMismatch {
+                what,
+                expected,
+                got,
+            },
+            MpcError::NonFinite { what, index } => KalmanError::NonFinite { what, index },
+            MpcError::NotSymmetric { what } => KalmanError::NotSymmetric { what },
+            MpcError::NotPositiveSemidefinite { what } => {
+                KalmanError::NotPositiveSemidefinite { what }
+            }
+            MpcError::NotPositiveDefinite { what } => KalmanError::NotPositiveDefinite { what },
+            other => KalmanError::Model(other),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Source {
+    Discrete,
+    Continuous(ContinuousModel),
+}
+
+/// A matrix given as a diagonal (`n` values) or in full (`n·n` row-major), expanded.
+fn expand(what: &'static str, v: Option<&[f64]>, n: usize) -> Result<Vec<f64>, MpcError> {
+    let mut m = vec![0.0; n * n];
+    match v {
+        None => (0..n).for_each(|i| m[i * n + i] = 1.0),
+        Some(v) if v.len() == n => {
+            check_vec(what, v, n)?;
+            v.iter().enumerate().for_each(|(i, x)| m[i * n + i] = *x);
+        }
+        Some(v) => {
+            check_vec(what, v, n * n)?;
+            m.copy_from_slice(v);
+        }
+    }
+    Ok(m)
+}
+
+/// Configuration of a [`KalmanFilter`], validated by [`build`](KalmanFilterBuilder::build).
+///
+/// Covariances may be given as their diagonal (`n` values) or in full (`n·n` row-major,
+/// symmetric).
+#[derive(Clone, Debug)]
+pub struct KalmanFilterBuilder {
+    model: Result<LinearModel, MpcError>,
+    source: Source,
+    c: Vec<f64>,
+    ny: usize,
+    q: Option<Vec<f64>>,
+    r: Option<Vec<f64>>,
+    x0: Option<Vec<f64>>,
+    p0: Option<Vec<f64>>,
+    noise_scale: f64,
+}
+
+impl KalmanFilterBuilder {
+    /// A filter on the discrete model `x⁺ = A x + B u + d`, measuring `y = C x + v` with
+    /// `c` row-major `ny × nx`. The model's own sampling time is used; the `dt_s` passed to
+    /// [`update`](StateEstimator::update) is ignored.
+    pub fn new(model: LinearModel, c: &[f64], ny: usize) -> Self {
+        Self {
+            model: Ok(model),
+            source: Source::Discrete,
+            c: c.to_vec(),
+            ny,
+            q: None,
+            r: None,
+            x0: None,
+            p0: None,
+            noise_scale: 1.0,
+        }
+    }
+
+    /// A filter on a continuous model discretised by zero-order hold with `ts_s` seconds;
+    /// when [`update`](StateEstimator::update) is called with a different positive `dt_s`
+    /// the model is re-discretised (this allocates; it happens only when `dt_s` changes).
+    pub fn from_continuous(model: ContinuousModel, ts_s: f64, c: &[f64], ny: usize) -> Self {
+        Self {
+            model: model.discretize(ts_s),
+            source: Source::Continuous(model),
+            c: c.to_vec(),
+            ny,
+            q: None,
+            r: None,
+            x0: None,
+            p0: None,
+            noise_scale: 1.0,
+        }
+    }
+
+    /// Nominal process-noise covariance `Q` per step (symmetric positive semidefinite, in
+    /// squared state units; `nx` diagonal values or `nx·nx`). Default identity.
+    pub fn process_noise(mut self, q: &[f64]) -> Self {
+        self.q = Some(q.to_vec());
+        self
+    }
+
+    /// Measurement-noise covariance `R` (symmetric positive definite, in squared
+    /// measurement units; `ny` diagonal values or `ny·ny`). Default identity.
+    pub fn measurement_noise(mut self, r: &[f64]) -> Self {
+        self.r = Some(r.to_vec());
+        self
+    }
+
+    /// Initial estimate `x̂₀` (`nx` values). Default zeros.
+    pub fn initial_state(mut self, x0: &[f64]) -> Self {
+        self.x0 = Some(x0.to_vec());
+        self
+    }
+
+    /// Initial covariance `P₀` (symmetric positive semidefinite; `nx` diagonal values or
+    /// `nx·nx`). Default identity.
+    pub fn initial_covariance(mut self, p0: &[f64]) -> Self {
+        self.p0 = Some(p0.to_vec());
+        self
+    }
+
+    /// Initial scale `s` on `Q` (the filter uses `s·Q`), positive and finite. Default 1.
+    pub fn noise_scale(mut self, scale: f64) -> Self {
+        self.noise_scale = scale;
+        self
+    }
+
+    /// Validates and builds the filter.
+    ///
+    /// # Errors
+    /// [`KalmanError`] naming the first invalid argument.
+    pub fn build(self) -> Result<KalmanFilter, KalmanError> {
+        let model = self.model?;
+        let (nx, nu, ny) = (model.nx(), model.nu(), self.ny);
+        if ny == 0 {
+            return Err(KalmanError::EmptyDimension { what: "ny" });
+        }
+        check_dims_nonzero(nx, nu)?;
+        check_vec("C", &self.c, ny * nx)?;
+        let q = expand("Q", self.q.as_deref(), nx)?;
+        check_psd("Q", &q, nx)?;
+        let r = expand("R", self.r.as_deref(), ny)?;
+        check_pd("R", &r, ny)?;
+        let p = expand("P0", self.p0.as_deref(), nx)?;
+        check_psd("P0", &p, nx)?;
+        let x = match self.x0 {
+            None => vec![0.0; nx],
+            Some(x) => {
+                check_vec("x0", &x, nx)?;
+                x
+            }
+        };
+        let s = self.noise_scale;
+        if !(s.is_finite() && s > 0.0) {
+            return Err(KalmanError::InvalidNoiseScale(s));
+        }
+        let q_eff = q.iter().map(|v| v * s).collect();
+        Ok(KalmanFilter {
+            nx,
+            nu,
+            ny,
+            source: self.source,
+            model,
+            c: self.c,
+            q_nom: q,
+            q_eff,
+            r,
+            noise_scale: s,
+            x,
+            p,
+            innovation: vec![f64::NAN; ny],
+            s_cov: vec![f64::NAN; ny * ny],
+            nis: f64::NAN,
+            gain: vec![0.0; nx * ny],
+            last_action: vec![0.0; nu],
+            x_pred: vec![0.0; nx],
+            t1: vec![0.0; nx * nx],
+            t2: vec![0.0; nx * nx],
+            pct: vec![0.0; nx * ny],
+            kr: vec![0.0; nx * ny],
+            s_chol: vec![0.0; ny * ny],
+            ty: vec![0.0; ny],
+            updates: 0,
+            skipped: 0,
+        })
+    }
+}
+
+/// A linear Kalman filter implementing [`StateEstimator`].
+///
+/// Model `x_{k+1} = A x_k + B u_k + d + w_k`, `y_k = C x_k + v_k` with `w ~ N(0, s·Q)`,
+/// `v ~ N(0, R)`. The scale `s` ([`noise_scale`](StateEstimator::noise_scale), 1 by
+/// default) is what the twin adjusts (eq. 12 of the paper,
+/// [`Parameter::EstimatorNoiseScale`](crate::traits::Parameter)).
+///
+/// Each [`update`](StateEstimator::update) predicts under the last action and corrects
+/// with the measurement:
+///
+/// ```text
+/// x⁻ = A x + B u + d,             P⁻ = A P Aᵀ + s·Q
+/// e  = y − C x⁻,                  S  = C P⁻ Cᵀ + R
+/// K  = P⁻ Cᵀ S⁻¹,                 x  = x⁻ + K e
+/// P  = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ      (Joseph form, then symmetrised)
+/// ```
+///
+/// The innovation `e`, its covariance `S`, the normalised innovation squared
+/// `eᵀ S⁻¹ e` (χ²-distributed with `ny` degrees of freedom when the filter is consistent)
+/// and the gain `K` are kept for monitoring (e.g. an innovation CUSUM).
+///
+/// * A non-finite measurement: the filter only predicts (`x = x⁻`, `P = P⁻`), the
+///   innovation and NIS become NaN, and [`EstimatorError::NonFinite`] is returned with the
+///   propagated estimate written.
+/// * A non-finite action: the last finite action is held for the prediction, the
+///   measurement is still used, and [`EstimatorError::NonFinite`] is returned.
+/// * A singular innovation covariance: prediction only,
+///   [`EstimatorError::SingularInnovation`].
+/// * Wrong slice lengths: [`EstimatorError::DimensionMismatch`], nothing changes.
+///
+/// `update` performs no allocation (except when a continuous-model filter re-discretises
+/// because `dt_s` changed).
+///
+/// # Example
+///
+/// ```
+/// use infotwin::estimate::KalmanFilter;
+/// use infotwin::mpc::LinearModel;
+/// use infotwin::traits::StateEstimator;
+///
+/// // constant velocity, position measured
+/// let model = LinearModel::new(2, 1, &[1.0, 0.1, 0.0, 1.0], &[0.0, 0.0], 0.1)?;
+/// let mut kf = KalmanFilter::builder(model, &[1.0, 0.0], 1)
+///     .process_noise(&[1e-4, 1e-3])
+///     .measurement_noise(&[0.01])
+///     .build()?;
+/// let mut x = [0.0; 2];
+/// for k in 0..200 {
+///     let position = 0.5 * (k as f64 + 1.0) * 0.1; // true velocity 0.5
+///     kf.update(&[position], &[0.0], 0.1, &mut x)?;
+/// }
+/// assert!((x[1] - 0.5).abs() < 1e-2);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct KalmanFilter {
+    nx: usize,
+    nu: usize,
+    ny: usize,
+    source: Source,
+    model: LinearModel,
+    c: Vec<f64>,
+    q_nom: Vec<f64>,
+    q_eff: Vec<f64>,
+    r: Vec<f64>,
+    noise_scale: f64,
+    x: Vec<f64>,
+    p: Vec<f64>,
+    innovation: Vec<f64>,
+    s_cov: Vec<f64>,
+    nis: f64,
+    gain: Vec<f64>,
+    last_action: Vec<f64>,
+    // scratch
+    x_pred: Vec<f64>,
+    t1: Vec<f64>,
+    t2: Vec<f64>,
+    pct: Vec<f64>,
+    kr: Vec<f64>,
+    s_chol: Vec<f64>,
+    ty: Vec<f64>,
+    updates: u64,
+    skipped: u64,
+}
+
+impl KalmanFilter {
+    /// A builder on a discrete model; see [`KalmanFilterBuilder::new`].
+    pub fn builder(model: LinearModel, c: &[f64], ny: usize) -> KalmanFilterBuilder {
+        KalmanFilterBuilder::new(model, c, ny)
+    }
+
+    /// A builder on a continuous model; see [`KalmanFilterBuilder::from_continuous`].
+    pub fn builder_continuous(
+        model: ContinuousModel,
+        ts_s: f64,
+        c: &[f64],
+        ny: usize,
+    ) -> KalmanFilterBuilder {
+        KalmanFilterBuilder::from_continuous(model, ts_s, c, ny)
+    }
+
+    /// Input dimension `nu`.
+    pub fn input_dim(&self) -> usize {
+        self.nu
+    }
+
+    /// The discrete model in force.
+    pub fn model(&self) -> &LinearModel {
+        &self.model
+    }
+
+    /// Replaces the discrete model (same `nx`, `nu`), e.g. after the controller's sampling
+    /// time changed. A continuous-model filter keeps re-discretising its own model when
+    /// `dt_s` changes.
+    ///
+    /// # Errors
+    /// [`KalmanError::DimensionMismatch`]; the model is then unchanged.
+    pub fn set_model(&mut self, model: LinearModel) -> Result<(), KalmanError> {
+        if model.nx() != self.nx {
+            return Err(KalmanError::DimensionMismatch {
+                what: "model nx",
+                expected: self.nx,
+                got: model.nx(),
+            });
+        }
+        if model.nu() != self.nu {
+            return Err(KalmanError::DimensionMismatch {
+                what: "model nu",
+                expected: self.nu,
+                got: model.nu(),
+            });
+        }
+        self.model = model;
+        Ok(())
+    }
+
+    /// Current estimate `x̂`.
+    pub fn state(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// Current covariance `P` (row-major `nx × nx`, symmetric).
+    pub fn covariance(&self) -> &[f64] {
+        &self.p
+    }
+
+    /// Innovation covariance `S = C P⁻ Cᵀ + R` of the last update (row-major `ny × ny`;
+    /// NaN before the first update and after a skipped correction).
+    pub fn innovation_covariance(&self) -> &[f64] {
+        &self.s_cov
+    }
+
+    /// Normalised innovation squared `eᵀ S⁻¹ e` of the last update (NaN before the first
+    /// update and after a skipped correction).
+    pub fn normalized_innovation_squared(&self) -> f64 {
+        self.nis
+    }
+
+    /// Kalman gain `K` of the last correction (row-major `nx × ny`; zeros before the first).
+    pub fn gain(&self) -> &[f64] {
+        &self.gain
+    }
+
+    /// Nominal process-noise covariance `Q` (row-major `nx × nx`).
+    pub fn process_noise_nominal(&self) -> &[f64] {
+        &self.q_nom
+    }
+
+    /// Process-noise covariance in force, `s·Q` (row-major `nx × nx`).
+    pub fn process_noise(&self) -> &[f64] {
+        &self.q_eff
+    }
+
+    /// Measurement-noise covariance `R` (row-major `ny × ny`).
+    pub fn measurement_noise(&self) -> &[f64] {
+        &self.r
+    }
+
+    /// Number of corrections performed.
+    pub fn corrections(&self) -> u64 {
+        self.updates
+    }
+
+    /// Number of updates that only predicted (bad measurement or singular `S`).
+    pub fn skipped_corrections(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Resets the estimate and covariance.
+    ///
+    /// # Errors
+    /// [`KalmanError`] on a bad `x0` or `p0` (diagonal or full); nothing changes then.
+    pub fn reset(&mut self, x0: &[f64], p0: &[f64]) -> Result<(), KalmanError> {
+        check_vec("x0", x0, self.nx)?;
+        let p = expand("P0", Some(p0), self.nx)?;
+        check_psd("P0", &p, self.nx)?;
+        self.x.copy_from_slice(x0);
+        self.p = p;
+        self.innovation.iter_mut().for_each(|v| *v = f64::NAN);
+        self.s_cov.iter_mut().for_each(|v| *v = f64::NAN);
+        self.nis = f64::NAN;
+        Ok(())
+    }
+
+    fn maybe_rediscretize(&mut self, dt_s: f64) {
+        if let Source::Continuous(cm) = &self.source {
+            let ts = self.model.sampling_time();
+            if dt_s.is_finite() && dt_s > 0.0 && (dt_s - ts).abs() > 1e-12 * ts {
+                if let Ok(m) = cm.discretize(dt_s) {
+                    self.model = m;
+                }
+            }
+        }
+    }
+
+    /// Prediction step into `x_pred` and `t2` (= `P⁻`).
+    fn predict(&mut self) {
+        let nx = self.nx;
+        self.model
+            .step(&self.x, &self.last_action, &mut self.x_pred);
+        matmul(&mut self.t1, self.model.a(), &self.p, nx, nx, nx);
+        matmul_bt(&mut self.t2, &self.t1, self.model.a(), nx, nx, nx);
+        for (p, q) in self.t2.iter_mut().zip(&self.q_eff) {
+            *p += q;
+        }
+        symmetrize(&mut self.t2, nx);
+    }
+
+    fn skip_correction(&mut self) {
+        self.x.copy_from_slice(&self.x_pred);
+        self.p.copy_from_slice(&self.t2);
+        self.innovation.iter_mut().for_each(|v| *v = f64::NAN);
+        self.s_cov.iter_mut().for_each(|v| *v = f64::NAN);
+        self.nis = f64::NAN;
+        self.skipped += 1;
+    }
+
+    /// Correction with `y`; returns false when `S` is not positive definite.
+    fn correct(&mut self, y: &[f64]) -> bool {
+        let (nx, ny) = (self.nx, self.ny);
+        // e = y − C x⁻
+        mat_vec(&mut self.innovation, &self.c, &self.x_pred, ny, nx);
+        for (e, yi) in self.innovation.iter_mut().zip(y) {
+            *e = yi - *e;
+        }
+        // PCᵀ = P⁻ Cᵀ (nx × ny);  S = C PCᵀ + R
+        matmul_bt(&mut self.pct, &self.t2, &self.c, nx, nx, ny);
+        matmul(&mut self.s_cov, &self.c, &self.pct, ny, nx, ny);
+        for (s, r) in self.s_cov.iter_mut().zip(&self.r) {
+            *s += r;
+        }
+        symmetrize(&mut self.s_cov, ny);
+        self.s_chol.copy_from_slice(&self.s_cov);
+        if !cholesky_in_place(&mut self.s_chol, ny) {
+            return false;
+        }
+        // K rows: S kᵢ = (PCᵀ)ᵢ  (S symmetric)
+        self.kr.copy_from_slice(&self.pct);
+        for row in self.kr.chunks_exact_mut(ny) {
+            cholesky_solve_in_place(&self.s_chol, ny, row);
+        }
+        if self.kr.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        self.gain.copy_from_slice(&self.kr);
+        // x = x⁻ + K e
+        mat_vec(&mut self.x, &self.gain, &self.innovation, nx, ny);
+        for (x, xp) in self.x.iter_mut().zip(&self.x_pred) {
+            *x += xp;
+        }
+        // NIS = eᵀ S⁻¹ e
+        self.ty.copy_from_slice(&self.innovation);
+        cholesky_solve_in_place(&self.s_chol, ny, &mut self.ty);
+        self.nis = self
+            .innovation
+            .iter()
+            .zip(&self.ty)
+            .map(|(a, b)| a * b)
+            .sum();
+        // Joseph form: t1 = I − K C;  p = t1 P⁻ t1ᵀ + K R Kᵀ
+        matmul(&mut self.t1, &self.gain, &self.c, nx, ny, nx);
+        for (i, v) in self.t1.iter_mut().enumerate() {
+            *v = if i % (nx + 1) == 0 { 1.0 - *v } else { -*v };
+        }
+        // p ← t1 P⁻  (P⁻ lives in t2)
+        matmul(&mut self.p, &self.t1, &self.t2, nx, nx, nx);
+        // t2 ← (t1 P⁻) t1ᵀ
+        matmul_bt(&mut self.t2, &self.p, &self.t1, nx, nx, nx);
+        // kr = K R;  p ← kr Kᵀ
+        matmul(&mut self.kr, &self.gain, &self.r, nx, ny, ny);
+        matmul_bt(&mut self.p, &self.kr, &self.gain, nx, ny, nx);
+        for (p, t) in self.p.iter_mut().zip(&self.t2) {
+            *p += t;
+        }
+        symmetrize(&mut self.p, nx);
+        self.updates += 1;
+        true
+    }
+}
+
+impl StateEstimator for KalmanFilter {
+    fn measurement_dim(&self) -> usize {
+        self.ny
+    }
+
+    fn state_dim(&self) -> usize {
+        self.nx
+    }
+
+    fn update(
+        &mut self,
+        measurement: &[f64],
+        last_action: &[f64],
+        dt_s: f64,
+        estimate: &mut [f64],
+    ) -> Result<(), EstimatorError> {
+        let dim = |what, expected, got: usize| {
+            if expected == got {
+                Ok(())
+            } else {
+                Err(EstimatorError::DimensionMismatch {
+                    what,
+                    expected,
+                    got,
+                })
+            }
+        };
+        dim("measurement", self.ny, measurement.len())?;
+        dim("last_action", self.nu, last_action.len())?;
+        dim("estimate", self.nx, estimate.len())?;
+
+        self.maybe_rediscretize(dt_s);
+        let bad_action = last_action.iter().position(|v| !v.is_finite());
+        if bad_action.is_none() {
+            self.last_action.copy_from_slice(last_action);
+        }
+        self.predict();
+
+        let result = if let Some(index) = measurement.iter().position(|v| !v.is_finite()) {
+            self.skip_correction();
+            Err(EstimatorError::NonFinite {
+                what: "measurement",
+                index,
+            })
+        } else if !self.correct(measurement) {
+            self.skip_correction();
+            Err(EstimatorError::SingularInnovation)
+        } else {
+            match bad_action {
+                Some(index) => Err(EstimatorError::NonFinite {
+                    what: "last_action",
+                    index,
+                }),
+                None => Ok(()),
+            }
+        };
+        estimate.copy_from_slice(&self.x);
+        result
+    }
+
+    fn innovation(&self) -> &[f64] {
+        &self.innovation
+    }
+
+    fn noise_scale(&self) -> f64 {
+        self.noise_scale
+    }
+
+    fn set_noise_scale(&mut self, scale: f64) -> bool {
+        if !(scale.is_finite() && scale > 0.0) {
+            return false;
+        }
+        self.noise_scale = scale;
+        for (e, q) in self.q_eff.iter_mut().zip(&self.q_nom) {
+            *e = q * scale;
+        }
+        true
+    }
+}

@@ -1,0 +1,328 @@
+//! The sparse MPC quadratic program on Clarabel.
+//!
+//! Decision vector `z = [u₀, x₁, u₁, x₂, …, u_{Np−1}, x_Np]` (`Np·(nu + nx)` values).
+//! Objective `½ zᵀ H z + qᵀ z` with block-diagonal `H = diag(R, Q, R, Q, …, R, P)` and
+//! `q = −[R u_ref, Q x_ref, …, R u_ref, P x_ref]`: half the MPC cost up to a constant.
+//! Constraints `A z + s = b`:
+//!
+//! * `Np·nx` equality rows (zero cone): `x_{k+1} − A x_k − B u_k = d`, with `A x₀` moved to
+//!   the right-hand side of the first block;
+//! * `2·Np·nu` inequality rows (non-negative cone): `u_k ≤ u_hi`, `−u_k ≤ −u_lo`;
+//! * two inequality rows per finite state bound component and step `k = 1..Np`.
+//!
+//! All blocks are stored with their structural zeros, so the sparsity pattern depends only
+//! on `(nx, nu, Np)` and which state bounds are finite; the per-cycle `x₀` and references
+//! enter `b` and `q` only and are written with Clarabel's in-place `update_b` / `update_q`.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+
+use super::dense::mat_vec;
+use super::MpcError;
+use crate::traits::SolveStatus;
+
+/// Everything needed to assemble the QP.
+pub(crate) struct QpSpec<'a> {
+    pub nx: usize,
+    pub nu: usize,
+    pub horizon: usize,
+    pub a: &'a [f64],
+    pub b: &'a [f64],
+    pub d: &'a [f64],
+    pub q: &'a [f64],
+    pub r: &'a [f64],
+    pub p: &'a [f64],
+    pub u_lo: &'a [f64],
+    pub u_hi: &'a [f64],
+    /// Lower state bounds (may contain `−∞`), if any.
+    pub x_lo: Option<&'a [f64]>,
+    /// Upper state bounds (may contain `+∞`), if any.
+    pub x_hi: Option<&'a [f64]>,
+    pub max_iter: u32,
+    pub time_limit_s: f64,
+    pub tolerance: f64,
+    pub iterative_refinement: bool,
+}
+
+/// One state-bound row per step: component and sign (`+1` for `x ≤ hi`, `−1` for `−x ≤ −lo`).
+#[derive(Clone, Copy, Debug)]
+struct StateRow {
+    component: usize,
+    upper: bool,
+    value: f64,
+}
+
+pub(crate) struct SparseQp {
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    solver: DefaultSolver<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    m_eq: usize,
+    /// Copies of the data `q` and `b₀` are computed from.
+    a: Vec<f64>,
+    d: Vec<f64>,
+    q_w: Vec<f64>,
+    r_w: Vec<f64>,
+    p_w: Vec<f64>,
+}
+
+fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, MpcError> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .max_iter(spec.max_iter)
+        .time_limit(spec.time_limit_s)
+        .tol_gap_abs(spec.tolerance)
+        .tol_gap_rel(spec.tolerance)
+        .tol_feas(spec.tolerance)
+        .max_threads(1)
+        .iterative_refinement_enable(spec.iterative_refinement)
+        .build()
+        .map_err(|e| MpcError::SolverSetup(e.to_string()))
+}
+
+impl SparseQp {
+    pub(crate) fn new(spec: &QpSpec<'_>) -> Result<Self, MpcError> {
+        let (nx, nu, np) = (spec.nx, spec.nu, spec.horizon);
+        let w = nx + nu;
+        let n = np * w;
+        let m_eq = np * nx;
+        let m_u = 2 * np * nu;
+
+        let mut state_rows = Vec::new();
+        for i in 0..nx {
+            if let Some(hi) = spec.x_hi {
+                if hi[i].is_finite() {
+                    state_rows.push(StateRow {
+                        component: i,
+                        upper: true,
+                        value: hi[i],
+                    });
+                }
+            }
+            if let Some(lo) = spec.x_lo {
+                if lo[i].is_finite() {
+                    state_rows.push(StateRow {
+                        component: i,
+                        upper: false,
+                        value: lo[i],
+                    });
+                }
+            }
+        }
+        let ns = state_rows.len();
+        let m = m_eq + m_u + np * ns;
+
+        // Hessian (upper triangle, CSC).
+        let mut p_colptr = Vec::with_capacity(n + 1);
+        let mut p_rowval = Vec::new();
+        let mut p_nzval = Vec::new();
+        // Constraint matrix (CSC).
+        let mut a_colptr = Vec::with_capacity(n + 1);
+        let mut a_rowval = Vec::new();
+        let mut a_nzval = Vec::new();
+        p_colptr.push(0);
+        a_colptr.push(0);
+        for k in 0..np {
+            let base = k * w;
+            // columns of u_k
+            for j in 0..nu {
+                for i in 0..=j {
+                    p_rowval.push(base + i);
+                    p_nzval.push(spec.r[i * nu + j]);
+                }
+                p_colptr.push(p_rowval.len());
+                for i in 0..nx {
+                    a_rowval.push(k * nx + i);
+                    a_nzval.push(-spec.b[i * nu + j]);
+                }
+                let row = m_eq + 2 * (k * nu + j);
+                a_rowval.push(row);
+                a_nzval.push(1.0);
+                a_rowval.push(row + 1);
+                a_nzval.push(-1.0);
+                a_colptr.push(a_rowval.len());
+            }
+            // columns of x_{k+1}
+            let weight = if k + 1 < np { spec.q } else { spec.p };
+            for j in 0..nx {
+                for i in 0..=j {
+                    p_rowval.push(base + nu + i);
+                    p_nzval.push(weight[i * nx + j]);
+                }
+                p_colptr.push(p_rowval.len());
+                a_rowval.push(k * nx + j);
+                a_nzval.push(1.0);
+                if k + 1 < np {
+                    for i in 0..nx {
+                        a_rowval.push((k + 1) * nx + i);
+                        a_nzval.push(-spec.a[i * nx + j]);
+                    }
+                }
+                for (r, sr) in state_rows.iter().enumerate() {
+                    if sr.component == j {
+                        a_rowval.push(m_eq + m_u + k * ns + r);
+                        a_nzval.push(if sr.upper { 1.0 } else { -1.0 });
+                    }
+                }
+                a_colptr.push(a_rowval.len());
+            }
+        }
+        let p_mat = CscMatrix::new(n, n, p_colptr, p_rowval, p_nzval);
+        let a_mat = CscMatrix::new(m, n, a_colptr, a_rowval, a_nzval);
+
+        let mut b = vec![0.0; m];
+        for k in 0..np {
+            b[k * nx..(k + 1) * nx].copy_from_slice(spec.d);
+        }
+        for k in 0..np {
+            for r in 0..ns {
+                let sr = state_rows[r];
+                b[m_eq + m_u + k * ns + r] = if sr.upper { sr.value } else { -sr.value };
+            }
+        }
+        let q = vec![0.0; n];
+        let mut qp_b = b;
+        Self::write_input_bounds(&mut qp_b, m_eq, np, nu, spec.u_lo, spec.u_hi);
+
+        let cones = [
+            SupportedConeT::ZeroConeT(m_eq),
+            SupportedConeT::NonnegativeConeT(m - m_eq),
+        ];
+        let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &qp_b, &cones, settings(spec)?)
+            .map_err(|e| MpcError::SolverSetup(e.to_string()))?;
+        if !solver.is_data_update_allowed() {
+            return Err(MpcError::SolverSetup(
+                "in-place data updates are not allowed".into(),
+            ));
+        }
+        Ok(Self {
+            nx,
+            nu,
+            horizon: np,
+            solver,
+            q,
+            b: qp_b,
+            m_eq,
+            a: spec.a.to_vec(),
+            d: spec.d.to_vec(),
+            q_w: spec.q.to_vec(),
+            r_w: spec.r.to_vec(),
+            p_w: spec.p.to_vec(),
+        })
+    }
+
+    fn write_input_bounds(
+        b: &mut [f64],
+        m_eq: usize,
+        np: usize,
+        nu: usize,
+        lo: &[f64],
+        hi: &[f64],
+    ) {
+        for k in 0..np {
+            for j in 0..nu {
+                let row = m_eq + 2 * (k * nu + j);
+                b[row] = hi[j];
+                b[row + 1] = -lo[j];
+            }
+        }
+    }
+
+    /// Number of inequality rows.
+    pub(crate) fn inequality_rows(&self) -> usize {
+        self.b.len() - self.m_eq
+    }
+
+    /// Replaces the input bounds in place; nothing changes if Clarabel refuses.
+    pub(crate) fn set_input_bounds(&mut self, lo: &[f64], hi: &[f64]) -> Result<(), MpcError> {
+        let mut b = self.b.clone();
+        Self::write_input_bounds(&mut b, self.m_eq, self.horizon, self.nu, lo, hi);
+        self.solver
+            .update_b(&b)
+            .map_err(|e| MpcError::SolverSetup(e.to_string()))?;
+        self.b = b;
+        Ok(())
+    }
+
+    /// Writes the cycle's data, `b₀ = A x₀ + d` and `q` from the references, into the
+    /// solver in place. Allocation-free. Returns false if Clarabel refused the update.
+    pub(crate) fn set_cycle(&mut self, x0: &[f64], x_ref: &[f64], u_ref: &[f64]) -> bool {
+        let (nx, nu, np) = (self.nx, self.nu, self.horizon);
+        let w = nx + nu;
+        mat_vec(&mut self.b[..nx], &self.a, x0, nx, nx);
+        for (bi, di) in self.b[..nx].iter_mut().zip(&self.d) {
+            *bi += di;
+        }
+        for k in 0..np {
+            let base = k * w;
+            mat_vec(&mut self.q[base..base + nu], &self.r_w, u_ref, nu, nu);
+            let weight = if k + 1 < np { &self.q_w } else { &self.p_w };
+            mat_vec(&mut self.q[base + nu..base + w], weight, x_ref, nx, nx);
+        }
+        for v in &mut self.q {
+            *v = -*v;
+        }
+        // Huge (finite) inputs can overflow; never hand non-finite data to the solver.
+        if self.b[..nx].iter().chain(&self.q).any(|v| !v.is_finite()) {
+            return false;
+        }
+        self.solver.update_b(&self.b).is_ok() && self.solver.update_q(&self.q).is_ok()
+    }
+
+    /// Runs Clarabel and maps its status. A `Solved` / `AlmostSolved` status with a
+    /// non-finite primal is reported as a numerical error.
+    pub(crate) fn solve(&mut self) -> SolveStatus {
+        self.solver.solve();
+        let status = match self.solver.solution.status {
+            SolverStatus::Solved => SolveStatus::Solved,
+            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+            SolverStatus::PrimalInfeasible
+            | SolverStatus::DualInfeasible
+            | SolverStatus::AlmostPrimalInfeasible
+            | SolverStatus::AlmostDualInfeasible => SolveStatus::Infeasible,
+            SolverStatus::MaxIterations => SolveStatus::IterationLimit,
+            SolverStatus::MaxTime => SolveStatus::TimeLimit,
+            SolverStatus::NumericalError
+            | SolverStatus::InsufficientProgress
+            | SolverStatus::Unsolved
+            | SolverStatus::CallbackTerminated => SolveStatus::NumericalError,
+        };
+        if status.is_solved() && self.solver.solution.x.iter().any(|v| !v.is_finite()) {
+            return SolveStatus::NumericalError;
+        }
+        status
+    }
+
+    /// Primal solution `z`.
+    pub(crate) fn primal(&self) -> &[f64] {
+        &self.solver.solution.x
+    }
+
+    /// Solve time (s) and iterations of the last solve.
+    pub(crate) fn stats(&self) -> (f64, u32) {
+        (
+            self.solver.solution.solve_time,
+            self.solver.solution.iterations,
+        )
+    }
+
+    /// Counts inequality rows with slack `≤ tol·(1 + |b|)` or dual `≥ tol`.
+    pub(crate) fn active_constraints(&self, tol: f64) -> u32 {
+        let sol = &self.solver.solution;
+        let mut count = 0u32;
+        for i in self.m_eq..self.b.len() {
+            let s = sol.s.get(i).copied().unwrap_or(f64::INFINITY);
+            let z = sol.z.get(i).copied().unwrap_or(0.0);
+            if s <= tol * (1.0 + self.b[i].abs()) || z >= tol {
+                count = count.saturating_add(1);
+            }
+        }
+        count
+    }
+}

@@ -1,0 +1,830 @@
+//! Linear MPC: discretisation, Riccati terminal cost, QP solutions, fallback and adjustments.
+
+use infotwin::mpc::{
+    dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, MpcError,
+    RiccatiOptions, TerminalCost,
+};
+use infotwin::traits::{
+    Adjustment, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
+};
+
+// ------------------------------------------------ allocation counter (this thread only)
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is a const-initialised
+// thread-local `Cell` without destructor, so touching it does not allocate.
+unsafe impl std::alloc::GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(std::cell::Cell::get)
+}
+
+const TS: f64 = 0.1;
+
+fn double_integrator(ts: f64) -> LinearModel {
+    LinearModel::new(2, 1, &[1.0, ts, 0.0, 1.0], &[0.5 * ts * ts, ts], ts).unwrap()
+}
+
+fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64) -> ParameterSpec {
+    ParameterSpec {
+        parameter,
+        nominal,
+        min,
+        max,
+        max_rate_per_s: f64::INFINITY,
+    }
+}
+
+fn assert_close(a: &[f64], b: &[f64], tol: f64) {
+    assert_eq!(a.len(), b.len());
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= tol * y.abs().max(1.0),
+            "index {i}: {x} vs {y} (tol {tol})\n{a:?}\n{b:?}"
+        );
+    }
+}
+
+// ---------------------------------------------------------------- discretisation
+
+#[test]
+fn zoh_of_double_integrator_matches_closed_form() {
+    let g = -9.81;
+    let cm = ContinuousModel::new(2, 1, &[0.0, 1.0, 0.0, 0.0], &[0.0, 1.0])
+        .unwrap()
+        .with_affine(&[0.0, g])
+        .unwrap();
+    for &t in &[0.01, 0.1, 0.5, 2.0] {
+        let m = cm.discretize(t).unwrap();
+        assert_close(m.a(), &[1.0, t, 0.0, 1.0], 1e-14);
+        assert_close(m.b(), &[0.5 * t * t, t], 1e-14);
+        assert_close(m.d(), &[0.5 * g * t * t, g * t], 1e-13);
+        assert_eq!(m.sampling_time(), t);
+    }
+}
+
+#[test]
+fn zoh_with_drag_matches_closed_form() {
+    // ṗ = v, v̇ = −c v + u
+    let c = 0.7;
+    let cm = ContinuousModel::new(2, 1, &[0.0, 1.0, 0.0, 0.0], &[0.0, 1.0])
+        .unwrap()
+        .with_drag_sensitivity(&[0.0, 0.0, 0.0, -1.0], c)
+        .unwrap();
+    let t = 0.3;
+    let m = cm.discretize(t).unwrap();
+    let e = (-c * t).exp();
+    let phi = (1.0 - e) / c;
+    assert_close(m.a(), &[1.0, phi, 0.0, e], 1e-13);
+    assert_close(m.b(), &[(t - phi) / c, phi], 1e-13);
+    // changing the coefficient changes the model
+    let m2 = cm.clone().with_drag(0.0).unwrap().discretize(t).unwrap();
+    assert_close(m2.a(), &[1.0, t, 0.0, 1.0], 1e-14);
+}
+
+#[test]
+fn expm_of_nilpotent_and_diagonal() {
+    let e = expm(&[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], 3).unwrap();
+    assert_close(&e, &[1.0, 1.0, 0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 1e-14);
+    let e = expm(&[-3.0, 0.0, 0.0, 12.0], 2).unwrap();
+    assert_close(&e, &[(-3.0f64).exp(), 0.0, 0.0, 12.0f64.exp()], 1e-12);
+}
+
+#[test]
+fn model_validation() {
+    assert!(matches!(
+        LinearModel::new(2, 1, &[1.0, 0.0, 0.0], &[0.0, 1.0], 0.1),
+        Err(MpcError::DimensionMismatch { what: "A", .. })
+    ));
+    assert!(matches!(
+        LinearModel::new(1, 1, &[f64::NAN], &[1.0], 0.1),
+        Err(MpcError::NonFinite {
+            what: "A",
+            index: 0
+        })
+    ));
+    assert_eq!(
+        LinearModel::new(1, 1, &[1.0], &[1.0], 0.0),
+        Err(MpcError::InvalidSamplingTime(0.0))
+    );
+    assert!(matches!(
+        LinearModel::new(0, 1, &[], &[], 0.1),
+        Err(MpcError::EmptyDimension { .. })
+    ));
+    let cm = ContinuousModel::new(1, 1, &[0.0], &[1.0]).unwrap();
+    assert!(cm.discretize(-1.0).is_err());
+    assert!(matches!(
+        ContinuousModel::new(1, 1, &[1e6], &[1.0])
+            .unwrap()
+            .discretize(1.0),
+        Err(MpcError::DiscretizationFailed)
+    ));
+}
+
+// ---------------------------------------------------------------- Riccati / LQR
+
+#[test]
+fn dare_scalar_closed_form() {
+    // x⁺ = a x + b u: b²P² + (r(1 − a²) − q b²) P − q r = 0
+    let (a, b, q, r) = (1.2, 0.5, 1.0, 0.1);
+    let s = dare(&[a], &[b], &[q], &[r], 1, 1, &RiccatiOptions::default()).unwrap();
+    let bb = r * (1.0 - a * a) - q * b * b;
+    let p = (-bb + (bb * bb + 4.0 * b * b * q * r).sqrt()) / (2.0 * b * b);
+    assert!((s.p[0] - p).abs() < 1e-10 * p);
+    assert!((s.k[0] - p * b * a / (r + p * b * b)).abs() < 1e-10);
+    assert!(s.closed_loop_spectral_radius < 1.0);
+}
+
+#[test]
+fn dare_rejects_unstabilizable() {
+    // unstable mode not reachable by u
+    let r = dare(
+        &[1.5, 0.0, 0.0, 0.5],
+        &[0.0, 1.0],
+        &[1.0, 0.0, 0.0, 1.0],
+        &[1.0],
+        2,
+        1,
+        &RiccatiOptions::default(),
+    );
+    assert!(
+        matches!(r, Err(MpcError::RiccatiNotConverged { .. })),
+        "{r:?}"
+    );
+}
+
+#[test]
+fn unconstrained_mpc_equals_lqr() {
+    let q = [1.0, 0.5];
+    let r = [0.1];
+    let model = double_integrator(TS);
+    let ric = dare(
+        model.a(),
+        model.b(),
+        &[1.0, 0.0, 0.0, 0.5],
+        &r,
+        2,
+        1,
+        &RiccatiOptions::default(),
+    )
+    .unwrap();
+    for &np in &[1usize, 10] {
+        let mut mpc = LinearMpc::builder(model.clone())
+            .horizon(np)
+            .state_weight(&q)
+            .input_weight(&r)
+            .input_bounds(&[-1e4], &[1e4])
+            .build()
+            .unwrap();
+        assert_close(mpc.lqr_gain().unwrap(), &ric.k, 1e-12);
+        for x0 in [[1.0, 0.0], [-2.0, 0.5], [0.3, -1.7], [10.0, 3.0]] {
+            let mut u = [0.0];
+            let rep = mpc.compute(&x0, &[0.0; 3], &mut u).unwrap();
+            assert_eq!(rep.status, SolveStatus::Solved);
+            let lqr = -(ric.k[0] * x0[0] + ric.k[1] * x0[1]);
+            assert!(
+                (u[0] - lqr).abs() < 1e-6,
+                "Np={np} x0={x0:?}: {} vs {lqr}",
+                u[0]
+            );
+            assert_eq!(rep.active_constraints, 0);
+            // the optimal cost of the unconstrained problem is x0ᵀ P x0
+            let p = &ric.p;
+            let v = x0[0] * (p[0] * x0[0] + p[1] * x0[1]) + x0[1] * (p[2] * x0[0] + p[3] * x0[1]);
+            assert!(
+                (rep.cost - v).abs() < 1e-6 * v.max(1.0),
+                "{} vs {v}",
+                rep.cost
+            );
+        }
+    }
+}
+
+#[test]
+fn tracking_a_reference_is_lqr_about_it() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model)
+        .horizon(5)
+        .input_bounds(&[-1e4], &[1e4])
+        .build()
+        .unwrap();
+    let k = mpc.lqr_gain().unwrap().to_vec();
+    let mut u = [0.0];
+    // x_ref = (3, 0) is an equilibrium with u_ref = 0
+    mpc.compute(&[1.0, 0.2], &[3.0, 0.0, 0.0], &mut u).unwrap();
+    let lqr = -(k[0] * (1.0 - 3.0) + k[1] * 0.2);
+    assert!((u[0] - lqr).abs() < 1e-6);
+}
+
+#[test]
+fn affine_term_shifts_the_equilibrium() {
+    // x⁺ = x + u + 0.5: equilibrium at u_ref = −0.5; about it the MPC is the LQR
+    let model = LinearModel::new(1, 1, &[1.0], &[1.0], 1.0)
+        .unwrap()
+        .with_affine(&[0.5])
+        .unwrap();
+    let mut mpc = LinearMpc::builder(model)
+        .horizon(3)
+        .input_bounds(&[-100.0], &[100.0])
+        .build()
+        .unwrap();
+    let k = mpc.lqr_gain().unwrap()[0];
+    let mut u = [0.0];
+    mpc.compute(&[2.0], &[0.0, -0.5], &mut u).unwrap();
+    assert!(
+        (u[0] - (-0.5 - k * 2.0)).abs() < 1e-6,
+        "{} vs {}",
+        u[0],
+        -0.5 - k * 2.0
+    );
+    let traj = mpc.predicted_trajectory().unwrap();
+    assert!((traj[1] - (2.0 + u[0] + 0.5)).abs() < 1e-7);
+}
+
+// ---------------------------------------------------------------- constrained solutions
+
+#[test]
+fn input_bounds_hold_in_closed_loop() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model.clone())
+        .horizon(10)
+        .state_weight(&[1.0, 1.0])
+        .input_weight(&[0.01])
+        .input_bounds(&[-1.0], &[0.5])
+        .build()
+        .unwrap();
+    for x0 in [[20.0, 5.0], [-15.0, -3.0]] {
+        mpc.reset();
+        let mut x = x0;
+        let mut saturated = 0;
+        for _ in 0..40 {
+            let mut u = [0.0];
+            let rep = mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
+            assert!(rep.status.is_solved(), "{rep:?}");
+            assert!((-1.0..=0.5).contains(&u[0]), "u = {}", u[0]);
+            if rep.active_constraints > 0 {
+                saturated += 1;
+            }
+            let plan = mpc.planned_inputs().unwrap();
+            assert!(plan.iter().all(|v| (-1.0..=0.5).contains(v)));
+            let mut next = [0.0; 2];
+            model.step(&x, &u, &mut next);
+            x = next;
+        }
+        assert!(
+            saturated > 0,
+            "large initial states must saturate the input"
+        );
+    }
+    assert_eq!(mpc.solver_failures(), 0);
+}
+
+/// Scalar x⁺ = a x + b u, Np = 1, terminal P from the scalar Riccati equation.
+fn scalar_case(x_lo: f64, x_hi: f64, u_max: f64) -> (LinearMpc, f64) {
+    let (a, b, q, r) = (1.2, 0.5, 1.0, 0.1);
+    let model = LinearModel::new(1, 1, &[a], &[b], 1.0).unwrap();
+    let bb = r * (1.0 - a * a) - q * b * b;
+    let p = (-bb + (bb * bb + 4.0 * b * b * q * r).sqrt()) / (2.0 * b * b);
+    let mpc = LinearMpc::builder(model)
+        .horizon(1)
+        .state_weight(&[q])
+        .input_weight(&[r])
+        .input_bounds(&[-u_max], &[u_max])
+        .state_bounds(&[x_lo], &[x_hi])
+        .build()
+        .unwrap();
+    (mpc, p)
+}
+
+#[test]
+fn analytic_qp_with_active_input_bound() {
+    let (a, b, q, r) = (1.2, 0.5, 1.0, 0.1);
+    let (mut mpc, p) = scalar_case(f64::NEG_INFINITY, f64::INFINITY, 1.0);
+    let x0 = 5.0;
+    // unconstrained optimum −P b a x0 / (r + P b²) ≈ −10 ⇒ the bound u = −1 is active
+    let unconstrained = -p * b * a * x0 / (r + p * b * b);
+    assert!(unconstrained < -1.0);
+    let mut u = [0.0];
+    let rep = mpc.compute(&[x0], &[0.0, 0.0], &mut u).unwrap();
+    assert_eq!(rep.status, SolveStatus::Solved);
+    assert!((u[0] + 1.0).abs() < 1e-7, "{}", u[0]);
+    let x1 = a * x0 - b;
+    let cost = q * x0 * x0 + r + p * x1 * x1;
+    assert!(
+        (rep.cost - cost).abs() < 1e-6 * cost,
+        "{} vs {cost}",
+        rep.cost
+    );
+    assert_eq!(rep.active_constraints, 1);
+    assert_close(mpc.predicted_trajectory().unwrap(), &[x0, x1], 1e-7);
+
+    // small x0: interior solution
+    mpc.compute(&[0.1], &[0.0, 0.0], &mut u).unwrap();
+    assert!((u[0] + p * b * a * 0.1 / (r + p * b * b)).abs() < 1e-7);
+    assert_eq!(mpc.last_active_constraints(), 0);
+}
+
+#[test]
+fn analytic_qp_with_active_state_bound() {
+    let (a, b) = (1.2, 0.5);
+    let (mut mpc, p) = scalar_case(-100.0, 2.0, 100.0);
+    // reference x = 10 pulls x1 above the bound 2 ⇒ x1 = 2, u = (2 − a x0)/b
+    let x0 = 1.0;
+    let unconstrained = p * b * (10.0 - a * x0) / (0.1 + p * b * b);
+    assert!(a * x0 + b * unconstrained > 2.0);
+    let mut u = [0.0];
+    let rep = mpc.compute(&[x0], &[10.0, 0.0], &mut u).unwrap();
+    assert_eq!(rep.status, SolveStatus::Solved);
+    assert!((u[0] - (2.0 - a * x0) / b).abs() < 1e-6, "{}", u[0]);
+    assert_eq!(rep.active_constraints, 1);
+    assert_eq!(mpc.inequality_constraints(), 4);
+}
+
+// ---------------------------------------------------------------- failures and fallback
+
+#[test]
+fn infeasible_state_bounds_fall_back_safely() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model)
+        .horizon(10)
+        .input_bounds(&[-1.0], &[1.0])
+        .state_bounds(&[f64::NEG_INFINITY, -5.0], &[10.0, 5.0])
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+
+    // no plan yet: fallback is u_ref clamped into the bounds
+    let rep = mpc.compute(&[50.0, 0.0], &[0.0, 0.0, 3.0], &mut u).unwrap();
+    assert_eq!(rep.status, SolveStatus::Infeasible);
+    assert_eq!(u, [1.0]);
+    assert!(rep.cost.is_nan());
+    assert_eq!(mpc.solver_failures(), 1);
+    assert!(mpc.predicted_trajectory().is_none());
+    let mut s = vec![0.0; mpc.optimizer_input_dim()];
+    mpc.optimizer_inputs(&mut s);
+    assert!(s[4].is_nan());
+
+    // a feasible cycle gives a plan …
+    let rep = mpc.compute(&[0.0, 0.0], &[5.0, 0.0, 0.0], &mut u).unwrap();
+    assert!(rep.status.is_solved());
+    let plan = mpc.planned_inputs().unwrap().to_vec();
+    assert_eq!(plan.len(), 10);
+    // … which is shifted on the next failures
+    for (j, &expected) in plan.iter().enumerate().skip(1) {
+        let rep = mpc.compute(&[50.0, 0.0], &[0.0, 0.0, 0.0], &mut u).unwrap();
+        assert_eq!(rep.status, SolveStatus::Infeasible);
+        assert_eq!(u[0], expected, "step {j}");
+    }
+    // exhausted: fallback again
+    mpc.compute(&[50.0, 0.0], &[0.0, 0.0, -7.0], &mut u)
+        .unwrap();
+    assert_eq!(u, [-1.0]);
+    assert_eq!(mpc.solver_failures(), 11);
+    assert_eq!(mpc.last_status(), Some(SolveStatus::Infeasible));
+}
+
+#[test]
+fn iteration_limit_is_reported() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model)
+        .horizon(10)
+        .input_bounds(&[-1.0], &[1.0])
+        .max_iterations(1)
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+    let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, 0.5], &mut u).unwrap();
+    assert_eq!(rep.status, SolveStatus::IterationLimit);
+    assert_eq!(u, [0.5]);
+}
+
+#[test]
+fn time_limit_is_reported() {
+    let mut mpc = LinearMpc::builder(double_integrator(TS))
+        .horizon(10)
+        .input_bounds(&[-1.0], &[1.0])
+        .time_limit(Some(1e-12))
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+    let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, -4.0], &mut u).unwrap();
+    assert_eq!(rep.status, SolveStatus::TimeLimit);
+    assert_eq!(u, [-1.0]);
+    assert_eq!(mpc.solver_failures(), 1);
+}
+
+#[test]
+fn extreme_finite_inputs_do_not_panic() {
+    let mut mpc = LinearMpc::builder(double_integrator(TS))
+        .horizon(5)
+        .input_bounds(&[-1.0], &[1.0])
+        .state_bounds(&[-10.0, -10.0], &[10.0, 10.0])
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+    for x in [
+        [1e300, -1e300],
+        [f64::MAX, f64::MAX],
+        [1e150, 0.0],
+        [1e-300, 0.0],
+    ] {
+        for r in [[0.0, 0.0, 0.0], [f64::MAX, 0.0, -f64::MAX]] {
+            let rep = mpc.compute(&x, &r, &mut u).unwrap();
+            assert!(
+                (-1.0..=1.0).contains(&u[0]),
+                "{x:?} {r:?}: {rep:?} u = {}",
+                u[0]
+            );
+        }
+    }
+    // and it recovers
+    let rep = mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert!(rep.status.is_solved());
+}
+
+#[test]
+fn bad_inputs_are_errors_and_change_nothing() {
+    let mut mpc = LinearMpc::builder(double_integrator(TS))
+        .input_bounds(&[-1.0], &[1.0])
+        .build()
+        .unwrap();
+    let mut u = [42.0];
+    assert_eq!(
+        mpc.compute(&[f64::NAN, 0.0], &[0.0; 3], &mut u),
+        Err(ControllerError::NonFinite {
+            what: "estimate",
+            index: 0
+        })
+    );
+    assert_eq!(
+        mpc.compute(&[0.0, 0.0], &[0.0, f64::INFINITY, 0.0], &mut u),
+        Err(ControllerError::NonFinite {
+            what: "reference",
+            index: 1
+        })
+    );
+    assert!(matches!(
+        mpc.compute(&[0.0], &[0.0; 3], &mut u),
+        Err(ControllerError::DimensionMismatch {
+            what: "estimate",
+            ..
+        })
+    ));
+    assert!(matches!(
+        mpc.compute(&[0.0; 2], &[0.0; 2], &mut u),
+        Err(ControllerError::DimensionMismatch {
+            what: "reference",
+            ..
+        })
+    ));
+    assert_eq!(u, [42.0]);
+    assert_eq!(mpc.cycles(), 0);
+    assert_eq!(mpc.last_status(), None);
+}
+
+// ---------------------------------------------------------------- what the twin watches
+
+#[test]
+fn optimizer_inputs_layout() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model.clone())
+        .input_bounds(&[-1.0], &[1.0])
+        .build()
+        .unwrap();
+    assert_eq!(mpc.state_dim(), 2);
+    assert_eq!(mpc.reference_dim(), 3);
+    assert_eq!(mpc.action_dim(), 1);
+    assert_eq!(mpc.optimizer_input_dim(), 6);
+    let reference = [1.0, 0.0, 0.0];
+    let x0 = [3.0, -1.0];
+    let mut u = [0.0];
+    let rep = mpc.compute(&x0, &reference, &mut u).unwrap();
+    let mut s = [0.0; 6];
+    mpc.optimizer_inputs(&mut s);
+    assert_eq!(&s[..4], &[2.0, -1.0, 0.0, 0.0]);
+    assert_eq!(s[4], rep.cost);
+    assert_eq!(s[5], f64::from(rep.active_constraints));
+    assert_eq!(s[4], mpc.last_cost());
+
+    // second cycle: residual against A x0 + B u
+    let mut pred = [0.0; 2];
+    model.step(&x0, &u, &mut pred);
+    let x1 = [pred[0] + 0.01, pred[1] - 0.02];
+    mpc.compute(&x1, &reference, &mut u).unwrap();
+    mpc.optimizer_inputs(&mut s);
+    assert!((s[2] - 0.01).abs() < 1e-12 && (s[3] + 0.02).abs() < 1e-12);
+    let traj = mpc.predicted_trajectory().unwrap();
+    assert_eq!(traj.len(), 21 * 2);
+    assert_eq!(&traj[..2], &x1);
+}
+
+/// `compute` itself does not allocate; Clarabel 0.11 makes one small allocation per solve
+/// (it clears and refills a nested map of its internal timers).
+#[test]
+fn compute_allocates_at_most_once_per_solve() {
+    let model = double_integrator(TS);
+    let mut mpc = LinearMpc::builder(model)
+        .horizon(10)
+        .input_bounds(&[-1.0], &[1.0])
+        .state_bounds(&[f64::NEG_INFINITY, -5.0], &[10.0, 5.0])
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+    mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    let before = allocations();
+    for k in 0..50 {
+        let x = if k % 10 == 9 {
+            [50.0, 0.0]
+        } else {
+            [1.0 + 0.1 * k as f64, 0.0]
+        };
+        mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
+    }
+    let n = allocations() - before;
+    println!("allocations in 50 compute calls: {n}");
+    assert!(n <= 50, "{n} allocations in 50 cycles");
+}
+
+// ---------------------------------------------------------------- adjustments
+
+fn adjustable() -> LinearMpcBuilder {
+    let cm = ContinuousModel::new(2, 1, &[0.0, 1.0, 0.0, 0.0], &[0.0, 1.0])
+        .unwrap()
+        .with_drag_sensitivity(&[0.0, 0.0, 0.0, -1.0], 0.2)
+        .unwrap();
+    LinearMpc::builder_continuous(cm, TS)
+        .horizon(20)
+        .input_bounds(&[-1.0], &[3.0])
+        .parameter(spec(Parameter::PredictionHorizon, 20.0, 5.0, 30.0))
+        .parameter(spec(Parameter::SamplingTime, TS, 0.02, 0.2))
+        .parameter(spec(Parameter::DragCoefficient, 0.2, 0.0, 1.0))
+        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.25, 2.0))
+        .parameter(spec(Parameter::StateWeightScale, 1.0, 0.1, 10.0))
+        .parameter(spec(Parameter::InputWeightScale, 1.0, 0.1, 10.0))
+}
+
+fn adj(parameter: Parameter, value: f64) -> Adjustment {
+    Adjustment { parameter, value }
+}
+
+#[test]
+fn out_of_bounds_adjustment_is_refused_and_changes_nothing() {
+    let mut mpc = adjustable().build().unwrap();
+    let a_before = mpc.model().a().to_vec();
+    for (p, v) in [
+        (Parameter::PredictionHorizon, 50.0),
+        (Parameter::PredictionHorizon, f64::NAN),
+        (Parameter::SamplingTime, 0.5),
+        (Parameter::DragCoefficient, -0.1),
+        (Parameter::InputBoundScale, 0.0),
+    ] {
+        let e = mpc.apply(&adj(p, v)).unwrap_err();
+        assert!(
+            matches!(e, ControllerError::OutOfBounds { parameter, .. } if parameter == p),
+            "{e:?}"
+        );
+    }
+    assert_eq!(
+        mpc.apply(&adj(Parameter::EstimatorNoiseScale, 1.0)),
+        Err(ControllerError::UnsupportedParameter(
+            Parameter::EstimatorNoiseScale
+        ))
+    );
+    assert_eq!(mpc.horizon(), 20);
+    assert_eq!(mpc.sampling_time(), TS);
+    assert_eq!(mpc.drag_coefficient(), Some(0.2));
+    assert_eq!(mpc.model().a(), &a_before[..]);
+    assert_eq!(
+        mpc.parameter_value(Parameter::PredictionHorizon),
+        Some(20.0)
+    );
+    assert_eq!(mpc.parameter_value(Parameter::InputBoundScale), Some(1.0));
+    assert_eq!(mpc.parameters().len(), 6);
+}
+
+#[test]
+fn horizon_change_takes_effect() {
+    let mut mpc = adjustable().build().unwrap();
+    let mut u = [0.0];
+    mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert_eq!(mpc.planned_inputs().unwrap().len(), 20);
+    mpc.apply(&adj(Parameter::PredictionHorizon, 7.4)).unwrap();
+    assert_eq!(mpc.horizon(), 7);
+    assert_eq!(mpc.parameter_value(Parameter::PredictionHorizon), Some(7.0));
+    let rep = mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert!(rep.status.is_solved());
+    assert_eq!(mpc.planned_inputs().unwrap().len(), 7);
+    assert_eq!(mpc.predicted_trajectory().unwrap().len(), 8 * 2);
+    mpc.apply(&adj(Parameter::PredictionHorizon, 30.0)).unwrap();
+    mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert_eq!(mpc.planned_inputs().unwrap().len(), 30);
+}
+
+#[test]
+fn sampling_time_and_drag_changes_rediscretise() {
+    let mut mpc = adjustable().build().unwrap();
+    let p_before = mpc.terminal_weight().to_vec();
+    mpc.apply(&adj(Parameter::SamplingTime, 0.05)).unwrap();
+    let (c, t) = (0.2_f64, 0.05_f64);
+    let e = (-c * t).exp();
+    assert_close(mpc.model().a(), &[1.0, (1.0 - e) / c, 0.0, e], 1e-13);
+    assert_eq!(mpc.model().sampling_time(), 0.05);
+    assert_eq!(mpc.sampling_time(), 0.05);
+    assert_ne!(mpc.terminal_weight(), &p_before[..]);
+
+    mpc.apply(&adj(Parameter::DragCoefficient, 0.9)).unwrap();
+    let e = (-0.9_f64 * t).exp();
+    assert_close(mpc.model().a(), &[1.0, (1.0 - e) / 0.9, 0.0, e], 1e-13);
+    assert_eq!(mpc.drag_coefficient(), Some(0.9));
+    let mut u = [0.0];
+    assert!(mpc
+        .compute(&[1.0, 0.0], &[0.0; 3], &mut u)
+        .unwrap()
+        .status
+        .is_solved());
+}
+
+#[test]
+fn failed_rebuild_leaves_the_controller_unchanged() {
+    // ẋ = 400 x + u: fine at Ts = 0.01 s, e^(400·2) overflows at Ts = 2 s
+    let cm = ContinuousModel::new(1, 1, &[400.0], &[1.0]).unwrap();
+    let mut mpc = LinearMpc::builder_continuous(cm, 0.01)
+        .horizon(5)
+        .input_bounds(&[-1e3], &[1e3])
+        .parameter(spec(Parameter::SamplingTime, 0.01, 0.001, 2.0))
+        .build()
+        .unwrap();
+    let a = mpc.model().a().to_vec();
+    assert_eq!(
+        mpc.apply(&adj(Parameter::SamplingTime, 2.0)),
+        Err(ControllerError::RebuildFailed {
+            parameter: Parameter::SamplingTime,
+            value: 2.0
+        })
+    );
+    assert_eq!(mpc.sampling_time(), 0.01);
+    assert_eq!(mpc.model().a(), &a[..]);
+    let mut u = [0.0];
+    assert!(mpc
+        .compute(&[0.1], &[0.0, 0.0], &mut u)
+        .unwrap()
+        .status
+        .is_solved());
+}
+
+#[test]
+fn bound_scale_is_about_the_midpoint() {
+    let mut mpc = adjustable().build().unwrap();
+    mpc.apply(&adj(Parameter::InputBoundScale, 0.5)).unwrap();
+    let (lo, hi) = mpc.input_bounds();
+    assert_eq!((lo[0], hi[0]), (0.0, 2.0));
+    let mut u = [0.0];
+    // far above the reference: wants to brake hard, limited by the scaled lower bound 0
+    mpc.compute(&[10.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert!(u[0].abs() < 1e-7, "{}", u[0]);
+    mpc.apply(&adj(Parameter::InputBoundScale, 2.0)).unwrap();
+    let (lo, hi) = mpc.input_bounds();
+    assert_eq!((lo[0], hi[0]), (-3.0, 5.0));
+    mpc.compute(&[10.0, 0.0], &[0.0; 3], &mut u).unwrap();
+    assert!((u[0] + 3.0).abs() < 1e-7, "{}", u[0]);
+}
+
+#[test]
+fn weight_scales_rebuild_the_terminal_cost() {
+    let mut mpc = adjustable().build().unwrap();
+    let p1 = mpc.terminal_weight().to_vec();
+    mpc.apply(&adj(Parameter::StateWeightScale, 4.0)).unwrap();
+    mpc.apply(&adj(Parameter::InputWeightScale, 4.0)).unwrap();
+    // P(sQ, sR) = s·P(Q, R)
+    let scaled: Vec<f64> = p1.iter().map(|v| 4.0 * v).collect();
+    assert_close(mpc.terminal_weight(), &scaled, 1e-9);
+    assert_eq!(mpc.state_weight()[0], 4.0);
+    assert_eq!(mpc.input_weight()[0], 4.0);
+}
+
+#[test]
+fn parameter_specs_are_validated_at_build() {
+    let base = || {
+        LinearMpc::builder(double_integrator(TS))
+            .input_bounds(&[-1.0], &[1.0])
+            .horizon(10)
+    };
+    assert_eq!(
+        base()
+            .parameter(spec(Parameter::SamplingTime, TS, 0.05, 0.2))
+            .build()
+            .unwrap_err(),
+        MpcError::UnsupportedParameter(Parameter::SamplingTime)
+    );
+    assert_eq!(
+        base()
+            .parameter(spec(Parameter::DragCoefficient, 0.0, 0.0, 1.0))
+            .build()
+            .unwrap_err(),
+        MpcError::UnsupportedParameter(Parameter::DragCoefficient)
+    );
+    for bad in [
+        spec(Parameter::PredictionHorizon, 20.0, 15.0, 30.0), // configured 10 outside
+        spec(Parameter::PredictionHorizon, 10.0, 0.0, 30.0),  // min < 1
+        spec(Parameter::InputBoundScale, 1.0, 2.0, 1.0),      // min > max
+        spec(Parameter::InputBoundScale, 1.0, 0.0, 2.0),      // zero scale
+        spec(Parameter::StateWeightScale, 1.0, 0.5, f64::INFINITY),
+    ] {
+        assert!(
+            matches!(
+                base().parameter(bad).build(),
+                Err(MpcError::InvalidParameterSpec { .. })
+            ),
+            "{bad:?}"
+        );
+    }
+    let twice = base()
+        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 2.0))
+        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 2.0))
+        .build();
+    assert!(matches!(twice, Err(MpcError::InvalidParameterSpec { .. })));
+}
+
+#[test]
+fn builder_validation() {
+    let m = || double_integrator(TS);
+    assert!(matches!(
+        LinearMpc::builder(m()).build(),
+        Err(MpcError::InvalidSetting { .. })
+    ));
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[1.0], &[-1.0])
+            .build(),
+        Err(MpcError::InvertedBounds { .. })
+    ));
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[f64::INFINITY])
+            .build(),
+        Err(MpcError::NonFinite { .. })
+    ));
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[1.0])
+            .state_weight(&[1.0, 2.0, 3.0, 1.0])
+            .build(),
+        Err(MpcError::NotSymmetric { what: "Q" })
+    ));
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[1.0])
+            .state_weight(&[1.0, -1.0])
+            .build(),
+        Err(MpcError::NotPositiveSemidefinite { what: "Q" })
+    ));
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[1.0])
+            .input_weight(&[0.0])
+            .build(),
+        Err(MpcError::NotPositiveDefinite { what: "R" })
+    ));
+    assert_eq!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[1.0])
+            .horizon(0)
+            .build()
+            .unwrap_err(),
+        MpcError::InvalidHorizon(0)
+    );
+    assert!(matches!(
+        LinearMpc::builder(m())
+            .input_bounds(&[-1.0], &[1.0])
+            .state_bounds(&[1.0, 0.0], &[0.0, 1.0])
+            .build(),
+        Err(MpcError::InvertedBounds { .. })
+    ));
+    // full weights and a fixed terminal matrix are accepted
+    let mpc = LinearMpc::builder(m())
+        .input_bounds(&[-1.0], &[1.0])
+        .state_weight(&[2.0, 0.5, 0.5, 1.0])
+        .terminal_cost(TerminalCost::Matrix(vec![5.0, 0.0, 0.0, 5.0]))
+        .build()
+        .unwrap();
+    assert!(mpc.lqr_gain().is_none());
+    assert_eq!(mpc.terminal_weight(), &[5.0, 0.0, 0.0, 5.0]);
+}
