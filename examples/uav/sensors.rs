@@ -179,8 +179,8 @@ mod tests {
         let mut a = Sensors::new(SensorNoise::default(), 5);
         let mut b = Sensors::new(SensorNoise::default(), 5);
         let (mut ya, mut yb) = ([0.0; 9], [0.0; 9]);
-        a.measure(0.0, &[0.0; 3], &[0.0; 3], &[0.0, 0.0, 3.14159], &mut ya);
-        b.measure(0.0, &[0.0; 3], &[0.0; 3], &[0.0, 0.0, 3.14159], &mut yb);
+        a.measure(0.0, &[0.0; 3], &[0.0; 3], &[0.0, 0.0, 3.1], &mut ya);
+        b.measure(0.0, &[0.0; 3], &[0.0; 3], &[0.0, 0.0, 3.1], &mut yb);
         assert_eq!(ya, yb);
         assert!(ya[8] > -std::f64::consts::PI && ya[8] <= std::f64::consts::PI);
         assert!((wrap_pi(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);

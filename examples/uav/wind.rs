@@ -414,25 +414,15 @@ mod tests {
         };
         let got = realised_sigma(params, 0.005, 200_000, 7);
         eprintln!("Dryden σ requested {:?}, realised {got:?}", params.sigma);
-        for k in 0..3 {
-            let rel = got[k] / params.sigma[k] - 1.0;
-            assert!(
-                rel.abs() < 0.03,
-                "channel {k}: σ {} vs {}",
-                got[k],
-                params.sigma[k]
-            );
+        for (k, (g, want)) in got.iter().zip(params.sigma).enumerate() {
+            let rel = g / want - 1.0;
+            assert!(rel.abs() < 0.03, "channel {k}: σ {g} vs {want}");
         }
         // same σ with a much coarser step: the discretisation is exact
         let got = realised_sigma(params, 0.05, 100_000, 8);
-        for k in 0..3 {
-            let rel = got[k] / params.sigma[k] - 1.0;
-            assert!(
-                rel.abs() < 0.03,
-                "coarse, channel {k}: σ {} vs {}",
-                got[k],
-                params.sigma[k]
-            );
+        for (k, (g, want)) in got.iter().zip(params.sigma).enumerate() {
+            let rel = g / want - 1.0;
+            assert!(rel.abs() < 0.03, "coarse, channel {k}: σ {g} vs {want}");
         }
     }
 
