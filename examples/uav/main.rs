@@ -14,6 +14,7 @@
 // estimator and the twin, and for logging), hence `allow(dead_code)`.
 #[allow(dead_code)]
 mod attitude;
+mod controller;
 #[allow(dead_code)]
 mod output;
 #[allow(dead_code)]
@@ -29,15 +30,12 @@ use std::error::Error;
 use std::path::PathBuf;
 
 use clap::Parser;
-use infotwin::traits::{Plant, PlantError};
+use infotwin::runner::{ClosedLoop, RunnerError};
+use infotwin::traits::PlantError;
 
 use attitude::{Vehicle, VehicleConfig};
-use output::{Summary, Timeseries, TimeseriesRow};
-use scenario::{RefPoint, Scenario};
-use sensors::MEASUREMENT_DIM;
-
-/// Outer-loop period, s (50 Hz).
-const OUTER_DT_S: f64 = 0.02;
+use output::{Summary, Timeseries, TimeseriesRow, TwinValues};
+use scenario::Scenario;
 
 /// Command line.
 #[derive(Parser, Debug, Clone)]
@@ -66,74 +64,98 @@ struct Args {
     list_scenarios: bool,
 }
 
-/// Placeholder outer controller: PD on position and velocity with acceleration feed-forward.
-#[derive(Clone, Copy, Debug)]
-struct PdController {
-    kp: f64,
-    kd: f64,
-}
-
-impl Default for PdController {
-    /// ω_n = 3 rad/s, ζ = 0.9 per axis.
-    fn default() -> Self {
-        Self { kp: 9.0, kd: 5.4 }
-    }
-}
-
-impl PdController {
-    /// `y` = measured position, velocity, roll-pitch-yaw.
-    fn command(&self, r: &RefPoint, y: &[f64]) -> [f64; 3] {
-        let mut a = [0.0; 3];
-        for k in 0..3 {
-            a[k] = r.a[k] + self.kp * (r.p[k] - y[k]) + self.kd * (r.v[k] - y[3 + k]);
-        }
-        a
-    }
-}
-
 /// What a flight leaves behind.
 struct Flight {
     log: Timeseries,
     diverged_at_s: Option<f64>,
+    solver_failures: u64,
+    /// Wall time of each `Controller::compute` (the MPC's QP update and solve), µs.
+    mpc_us: Vec<f64>,
+    /// Wall time of each twin update (all channels: gather, bin, push, read metrics), µs.
+    twin_us: Vec<f64>,
 }
 
-/// Flies `scenario` for `duration_s` seconds.
-fn fly(scenario: Scenario, seed: u64, duration_s: f64) -> Result<Flight, Box<dyn Error>> {
+/// Flies `scenario` for `duration_s` seconds: the MPC, the Kalman filter and the twin's
+/// channels in the library's closed-loop runner, stepped at 50 Hz.
+fn fly(
+    scenario: Scenario,
+    seed: u64,
+    duration_s: f64,
+    progress: bool,
+) -> Result<Flight, Box<dyn Error>> {
     let reference = scenario.reference();
-    let mut vehicle = Vehicle::new(VehicleConfig::default(), reference.sample(0.0).p, seed);
-    let controller = PdController::default();
-    let mut log = Timeseries::new(Vec::new());
-    let mut y = [0.0; MEASUREMENT_DIM];
+    let p0 = reference.sample(0.0).p;
+    let config = VehicleConfig::default();
+    let estimator =
+        controller::TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
+    let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, config.params.mass_kg);
+    let channels = controller::twin_channels()?;
+    let names = channels.iter().map(|c| c.name().to_string()).collect();
+    let vehicle = Vehicle::new(config, p0, seed);
+    let mut lp = ClosedLoop::new(vehicle, estimator, mpc, channels, controller::CONTROL_DT_S)?;
+
+    let mut log = Timeseries::new(names);
+    let n = (duration_s / controller::CONTROL_DT_S).round() as usize;
+    let (mut mpc_us, mut twin_us) = (Vec::with_capacity(n), Vec::with_capacity(n));
     let mut diverged_at_s = None;
-    let n = (duration_s / OUTER_DT_S).round() as usize;
+    let mut r = [0.0; controller::NX + controller::NU];
+    let mut next_report = 0.0;
     for k in 0..n {
-        let t = k as f64 * OUTER_DT_S;
-        scenario.apply(t, &mut vehicle);
-        vehicle.measure(&mut y)?;
-        let r = reference.sample(t);
-        let a_cmd = controller.command(&r, &y);
-        let p = vehicle.state().p;
-        let e = plant::norm(&plant::sub(&p, &r.p));
-        log.push(TimeseriesRow {
-            t_s: t,
-            position: p,
-            reference: r.p,
-            tracking_error: e,
-            a_cmd,
-            motors: vehicle.motor_speeds(),
-            wind: vehicle.wind_velocity(),
-            twin: Vec::new(),
-        });
-        match vehicle.step(&a_cmd, OUTER_DT_S) {
-            Ok(()) => {}
-            Err(PlantError::Diverged { time_s }) => {
+        let t = k as f64 * controller::CONTROL_DT_S;
+        scenario.apply(t, lp.plant_mut());
+        let rp = reference.sample(t);
+        r[..3].copy_from_slice(&rp.p);
+        r[3..6].copy_from_slice(&rp.v);
+        r[6..].copy_from_slice(&rp.a);
+        // the true state at the start of the cycle, for the log
+        let p = lp.plant().state().p;
+        let motors = lp.plant().motor_speeds();
+        let wind = lp.plant().wind_velocity();
+        let cycle = match lp.step(&r) {
+            Ok(c) => c,
+            Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
                 diverged_at_s = Some(time_s);
                 break;
             }
             Err(e) => return Err(e.into()),
+        };
+        mpc_us.push(cycle.controller_ns as f64 * 1e-3);
+        twin_us.push(cycle.twin_ns as f64 * 1e-3);
+        let mut a_cmd = [0.0; 3];
+        a_cmd.copy_from_slice(cycle.action);
+        log.push(TimeseriesRow {
+            t_s: t,
+            position: p,
+            reference: rp.p,
+            tracking_error: plant::norm(&plant::sub(&p, &rp.p)),
+            a_cmd,
+            motors,
+            wind,
+            twin: cycle
+                .twin
+                .iter()
+                .map(|m| TwinValues {
+                    psi: m.psi,
+                    asymmetry: m.asymmetry,
+                    memory: m.memory,
+                })
+                .collect(),
+        });
+        if progress && t >= next_report {
+            eprint!("\r  t = {t:5.1} s / {duration_s} s");
+            next_report += 5.0;
         }
     }
-    Ok(Flight { log, diverged_at_s })
+    if progress {
+        eprintln!("\r  t = {duration_s:5.1} s / {duration_s} s");
+    }
+    Ok(Flight {
+        log,
+        diverged_at_s,
+        solver_failures: lp.controller().mpc().solver_failures(),
+        mpc_us,
+        twin_us,
+    })
 }
 
 /// Runs the command line: flies, writes the three files, returns the summary.
@@ -165,7 +187,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         println!("writing to {}", out.display());
     }
 
-    let flight = fly(scenario, args.seed, args.duration)?;
+    let flight = fly(scenario, args.seed, args.duration, !args.quiet)?;
     let fault_time_s = scenario.fault_time_s();
     let stats = output::tracking_stats(flight.log.rows(), fault_time_s);
     let summary = Summary {
@@ -173,17 +195,22 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         seed: args.seed,
         duration_s: args.duration,
         fault_time_s,
-        controller: "pd (placeholder for the MPC)".to_string(),
+        controller: format!(
+            "linear MPC (Clarabel), 50 Hz, horizon {} steps, Kalman filter; twin channels x, y, z (lag {} cycles, window {})",
+            controller::HORIZON,
+            controller::TWIN_LAG,
+            controller::TWIN_WINDOW
+        ),
         rmse_tracking: stats.rmse,
         rmse_tracking_after_fault: stats.rmse_after_fault,
         max_tracking_error: stats.max,
         tracking_units: "m".to_string(),
         diverged: flight.diverged_at_s.is_some(),
         diverged_at_s: flight.diverged_at_s,
-        solver_failures: 0,
-        mpc_solve_us: output::Percentiles::default(),
-        twin_update_us: output::Percentiles::default(),
-        twin_overhead_ratio: None,
+        solver_failures: flight.solver_failures,
+        mpc_solve_us: output::Percentiles::from_samples(&flight.mpc_us),
+        twin_update_us: output::Percentiles::from_samples(&flight.twin_us),
+        twin_overhead_ratio: overhead_ratio(&flight.twin_us, &flight.mpc_us),
         detections: Vec::new(),
         adaptations: Vec::new(),
     };
@@ -205,6 +232,12 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
     Ok(summary)
 }
 
+/// Total twin time over total controller time (`None` without cycles).
+fn overhead_ratio(twin_us: &[f64], mpc_us: &[f64]) -> Option<f64> {
+    let mpc: f64 = mpc_us.iter().sum();
+    (mpc > 0.0).then(|| twin_us.iter().sum::<f64>() / mpc)
+}
+
 fn main() {
     let args = Args::parse();
     if args.list_scenarios {
@@ -224,8 +257,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn short_pd_flight_tracks_the_reference() {
-        let f = fly(Scenario::Nominal, 1, 5.0).unwrap();
+    fn short_mpc_flight_tracks_the_reference() {
+        let f = fly(Scenario::Nominal, 1, 5.0, false).unwrap();
         assert!(f.diverged_at_s.is_none());
         assert_eq!(f.log.rows().len(), 250);
         let max = f
@@ -234,14 +267,20 @@ mod tests {
             .iter()
             .map(|r| r.tracking_error)
             .fold(0.0, f64::max);
-        eprintln!("5 s PD flight: max tracking error {max:.4} m");
+        eprintln!("5 s MPC flight: max tracking error {max:.4} m");
+        assert_eq!(f.solver_failures, 0);
+        assert_eq!(f.mpc_us.len(), 250);
+        // the twin's windows filled and produced finite metrics
+        let last = f.log.rows().last().unwrap();
+        assert_eq!(last.twin.len(), 3);
+        assert!(last.twin.iter().all(|m| m.psi.is_finite() && m.psi > 0.0));
         assert!(max < 0.3, "max tracking error {max} m");
     }
 
     #[test]
     fn same_seed_same_flight() {
-        let a = fly(Scenario::Turbulence, 3, 1.0).unwrap();
-        let b = fly(Scenario::Turbulence, 3, 1.0).unwrap();
+        let a = fly(Scenario::Turbulence, 3, 1.0, false).unwrap();
+        let b = fly(Scenario::Turbulence, 3, 1.0, false).unwrap();
         assert_eq!(a.log, b.log);
     }
 

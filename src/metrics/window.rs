@@ -6,7 +6,7 @@ use alloc::vec::Vec;
 use super::clogc::CLogC;
 use super::count_table::{CountTable, Word};
 use super::{EntanglementMetrics, Entropies, Estimator, MetricsError, Saturation, Variable};
-use crate::math::log2;
+use crate::math::{log2, LOG2_E};
 
 /// Longest sliding window supported (`2^22` samples, about 70 minutes at 1 kHz).
 pub const MAX_WINDOW: usize = 1 << 22;
@@ -326,14 +326,16 @@ impl<W: Word> Core<W> {
         }
     }
 
+    /// Entropy of distribution `i`; `mm` is the Miller–Madow term per extra cell,
+    /// `log2(e) / (2N)` (0 for the plug-in estimate).
     #[inline(always)]
-    fn entropy(&self, i: usize, inv_len: f64, estimator: Estimator) -> f64 {
+    fn entropy(&self, i: usize, inv_len: f64, mm: f64) -> f64 {
         let d = &self.dist[i];
         if d.occupied <= 1 {
             return 0.0; // exactly, not up to rounding
         }
         let h = (self.log2_len - self.f.to_f64(d.sum) * inv_len).max(0.0);
-        estimator.correct(h, self.len, d.occupied as u64)
+        h + (d.occupied - 1) as f64 * mm
     }
 
     #[inline]
@@ -342,14 +344,19 @@ impl<W: Word> Core<W> {
             return Entropies::default();
         }
         let inv = 1.0 / self.len as f64;
+        // the same correction as `Estimator::correct`, with the division hoisted out
+        let mm = match e {
+            Estimator::PlugIn => 0.0,
+            Estimator::MillerMadow => 0.5 * LOG2_E * inv,
+        };
         Entropies {
-            h_s: self.entropy(D_S, inv, e),
-            h_a: self.entropy(D_A, inv, e),
-            h_s_next: self.entropy(D_SN, inv, e),
-            h_sa: self.entropy(D_SA, inv, e),
-            h_a_s_next: self.entropy(D_ASN, inv, e),
-            h_s_s_next: self.entropy(D_SSN, inv, e),
-            h_sa_s_next: self.entropy(D_SASN, inv, e),
+            h_s: self.entropy(D_S, inv, mm),
+            h_a: self.entropy(D_A, inv, mm),
+            h_s_next: self.entropy(D_SN, inv, mm),
+            h_sa: self.entropy(D_SA, inv, mm),
+            h_a_s_next: self.entropy(D_ASN, inv, mm),
+            h_s_s_next: self.entropy(D_SSN, inv, mm),
+            h_sa_s_next: self.entropy(D_SASN, inv, mm),
         }
     }
 

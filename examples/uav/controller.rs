@@ -1,0 +1,320 @@
+//! The outer controller: a position MPC on the hover-linearised translational model, its state
+//! estimator, and the twin's channels.
+//!
+//! Why a translational MPC with an inner attitude loop, not a full-state MPC: the rotational
+//! dynamics of a 0.5 kg quadrotor are about ten times faster than the translational ones, and
+//! the attitude loop at 500 Hz tracks the tilt that a commanded acceleration needs within a few
+//! tens of milliseconds. The translational model is then linear (a double integrator per axis
+//! with linear drag) and exact up to that lag, so a linear MPC at 50 Hz on it is both correct
+//! and cheap. A full-state MPC would need re-linearisation about the attitude at every cycle.
+//!
+//! Model (per axis i, world frame): `ṗ_i = v_i`, `v̇_i = a_i − (c·e_i / m) v_i`, with `a` the
+//! commanded acceleration (gravity excluded: the inner loop adds it), `m` the nominal mass and `c`
+//! the linear drag coefficient (N per m/s) that the twin may adapt (eq. 10); `e = (1, 1, 2)`
+//! because the airframe's vertical drag coefficient is twice the horizontal one. The nominal
+//! `c = 2 c_D v ≈ 0.02 N/(m/s)` linearises the quadratic parasitic drag `c_D |v| v`
+//! (c_D = 5e-3 N/(m/s)²) at v = 2 m/s, the figure-eight's typical speed.
+
+use infotwin::discretize::NonUniform;
+use infotwin::estimate::KalmanFilter;
+use infotwin::metrics::Estimator;
+use infotwin::mpc::{ContinuousModel, LinearMpc};
+use infotwin::traits::{
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
+    ParameterSpec, StateEstimator,
+};
+use infotwin::twin::{ChannelSpec, TwinChannel};
+
+use crate::plant::QuadParams;
+use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
+
+/// Control period, s (50 Hz).
+pub const CONTROL_DT_S: f64 = 0.02;
+/// States of the MPC model: position (3), velocity (3).
+pub const NX: usize = 6;
+/// Inputs: world-frame acceleration command (3), m/s².
+pub const NU: usize = 3;
+/// Prediction horizon, steps (0.6 s).
+pub const HORIZON: usize = 30;
+/// Nominal linear drag coefficient, N/(m/s).
+pub const DRAG_NOMINAL: f64 = 0.02;
+/// Acceleration command bound per axis, m/s² (the inner loop limits tilt to 35°, i.e. about
+/// 6.9 m/s² horizontally).
+pub const ACCEL_LIMIT: f64 = 6.0;
+/// Bound on the MPC's feedback part `δu` per axis, m/s² (see [`TrackingMpc`]).
+pub const FEEDBACK_LIMIT: f64 = 4.5;
+
+/// The continuous translational model with its drag sensitivity.
+pub fn translational_model(mass_kg: f64) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+    let mut ac = vec![0.0; NX * NX];
+    let mut bc = vec![0.0; NX * NU];
+    let mut e = vec![0.0; NX * NX];
+    let axis_drag = [1.0, 1.0, 2.0];
+    for i in 0..3 {
+        ac[i * NX + 3 + i] = 1.0;
+        bc[(3 + i) * NU + i] = 1.0;
+        e[(3 + i) * NX + 3 + i] = -axis_drag[i] / mass_kg;
+    }
+    ContinuousModel::new(NX, NU, &ac, &bc)?.with_drag_sensitivity(&e, DRAG_NOMINAL)
+}
+
+/// The position MPC (on the error and the feedback part of the command, see [`TrackingMpc`]),
+/// with the envelopes of the parameters the twin may adjust.
+pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
+    let spec = |parameter, nominal, min, max, max_rate_per_s| ParameterSpec {
+        parameter,
+        nominal,
+        min,
+        max,
+        max_rate_per_s,
+    };
+    Ok(
+        LinearMpc::builder_continuous(translational_model(params.mass_kg)?, CONTROL_DT_S)
+            .horizon(HORIZON)
+            .state_weight(&[40.0, 40.0, 60.0, 4.0, 4.0, 4.0])
+            .input_weight(&[1.0, 1.0, 1.0])
+            .input_bounds(&[-FEEDBACK_LIMIT; NU], &[FEEDBACK_LIMIT; NU])
+            .iterative_refinement(false)
+            .parameter(spec(
+                Parameter::PredictionHorizon,
+                HORIZON as f64,
+                10.0,
+                60.0,
+                10.0,
+            ))
+            .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 1.15, 0.5))
+            .parameter(spec(
+                Parameter::DragCoefficient,
+                DRAG_NOMINAL,
+                0.0,
+                0.2,
+                0.05,
+            ))
+            .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 1.0))
+            .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 1.0))
+            .build()?,
+    )
+}
+
+/// The MPC flying a moving reference in error coordinates.
+///
+/// A linear MPC given a fixed target `x_ref` for the whole horizon lags a moving reference: it
+/// believes the target stands still for 0.6 s while the figure-eight moves at 2 m/s. Along the
+/// reference trajectory the model's error dynamics are exact: with the feed-forward
+/// `u_ff = a_ref + (c·e_i/m) v_ref` that holds the reference on the drag model, the error
+/// `e = x̂ − x_ref(t)` obeys the same linear model driven by `δu = u − u_ff`. So the MPC
+/// optimises `δu` from `e` toward 0, and the action is `u = u_ff + δu`, clamped to
+/// `±ACCEL_LIMIT`. The MPC's bounds on `δu` are `±FEEDBACK_LIMIT`, which leaves room for the
+/// figure-eight's feed-forward (at most 1.5 m/s²) inside the vehicle's limit.
+///
+/// Reference layout: `[p_ref (3), v_ref (3), a_ref (3)]`.
+pub struct TrackingMpc {
+    mpc: LinearMpc,
+    mass_kg: f64,
+    error: [f64; NX],
+    /// Always 0: the MPC drives the error to zero with zero feedback.
+    target: [f64; NX + NU],
+}
+
+impl TrackingMpc {
+    /// Wraps a position MPC built by [`mpc`].
+    pub fn new(mpc: LinearMpc, mass_kg: f64) -> Self {
+        TrackingMpc {
+            mpc,
+            mass_kg,
+            error: [0.0; NX],
+            target: [0.0; NX + NU],
+        }
+    }
+
+    /// The wrapped MPC.
+    pub fn mpc(&self) -> &LinearMpc {
+        &self.mpc
+    }
+}
+
+impl Controller for TrackingMpc {
+    fn state_dim(&self) -> usize {
+        NX
+    }
+
+    fn reference_dim(&self) -> usize {
+        NX + NU
+    }
+
+    fn action_dim(&self) -> usize {
+        NU
+    }
+
+    fn compute(
+        &mut self,
+        estimate: &[f64],
+        reference: &[f64],
+        action: &mut [f64],
+    ) -> Result<ControlReport, ControllerError> {
+        if estimate.len() != NX || reference.len() != NX + NU {
+            return Err(ControllerError::DimensionMismatch {
+                what: "estimate or reference",
+                expected: NX + NU,
+                got: reference.len(),
+            });
+        }
+        if let Some(index) = reference.iter().position(|v| !v.is_finite()) {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index,
+            });
+        }
+        let drag = self.mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
+        let axis_drag = [1.0, 1.0, 2.0];
+        for i in 0..NX {
+            self.error[i] = estimate[i] - reference[i];
+        }
+        let report = self.mpc.compute(&self.error, &self.target, action)?;
+        for i in 0..NU {
+            let feed_forward =
+                reference[NX + i] + drag * axis_drag[i] / self.mass_kg * reference[3 + i];
+            action[i] = (feed_forward + action[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
+        }
+        Ok(report)
+    }
+
+    fn optimizer_input_dim(&self) -> usize {
+        self.mpc.optimizer_input_dim()
+    }
+
+    fn optimizer_inputs(&self, out: &mut [f64]) {
+        self.mpc.optimizer_inputs(out);
+    }
+
+    fn parameters(&self) -> &[ParameterSpec] {
+        self.mpc.parameters()
+    }
+
+    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
+        self.mpc.parameter_value(parameter)
+    }
+
+    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
+        self.mpc.apply(adjustment)
+    }
+}
+
+/// A Kalman filter on position and velocity, fed the measured position and velocity and the
+/// commanded acceleration. Its process noise (scaled by eq. 12) models unmodelled acceleration
+/// of `ACCEL_NOISE` m/s² (wind, tilt lag).
+pub struct TranslationalEstimator {
+    kf: KalmanFilter,
+}
+
+/// Standard deviation of the unmodelled acceleration in the filter's process noise, m/s².
+pub const ACCEL_NOISE: f64 = 1.0;
+
+impl TranslationalEstimator {
+    /// A filter for the vehicle's nominal sensors, started at rest at `p0`.
+    pub fn new(
+        params: &QuadParams,
+        sensors: &SensorNoise,
+        p0: [f64; 3],
+    ) -> Result<Self, Box<dyn std::error::Error>> {
+        let dt = CONTROL_DT_S;
+        // discrete white-noise acceleration per axis: G = [dt²/2, dt], Q = G Gᵀ σ²
+        let mut q = vec![0.0; NX * NX];
+        let s2 = ACCEL_NOISE * ACCEL_NOISE;
+        for i in 0..3 {
+            let (gp, gv) = (0.5 * dt * dt, dt);
+            q[i * NX + i] = gp * gp * s2;
+            q[i * NX + 3 + i] = gp * gv * s2;
+            q[(3 + i) * NX + i] = gp * gv * s2;
+            q[(3 + i) * NX + 3 + i] = gv * gv * s2;
+        }
+        let mut c = vec![0.0; NX * NX];
+        for i in 0..NX {
+            c[i * NX + i] = 1.0;
+        }
+        let (sp, sv) = (sensors.position_m, sensors.velocity_m_s);
+        let r = [sp * sp, sp * sp, sp * sp, sv * sv, sv * sv, sv * sv];
+        let mut x0 = [0.0; NX];
+        x0[..3].copy_from_slice(&p0);
+        let kf = KalmanFilter::builder_continuous(translational_model(params.mass_kg)?, dt, &c, NX)
+            .process_noise(&q)
+            .measurement_noise(&r)
+            .initial_state(&x0)
+            .build()?;
+        Ok(TranslationalEstimator { kf })
+    }
+}
+
+impl StateEstimator for TranslationalEstimator {
+    fn measurement_dim(&self) -> usize {
+        MEASUREMENT_DIM
+    }
+
+    fn state_dim(&self) -> usize {
+        NX
+    }
+
+    fn update(
+        &mut self,
+        y: &[f64],
+        last_action: &[f64],
+        dt_s: f64,
+        estimate: &mut [f64],
+    ) -> Result<(), EstimatorError> {
+        if y.len() != MEASUREMENT_DIM {
+            return Err(EstimatorError::DimensionMismatch {
+                what: "measurement",
+                expected: MEASUREMENT_DIM,
+                got: y.len(),
+            });
+        }
+        // position and velocity; the attitude is the inner loop's business
+        self.kf.update(&y[..NX], last_action, dt_s, estimate)
+    }
+
+    fn innovation(&self) -> &[f64] {
+        self.kf.innovation()
+    }
+
+    fn noise_scale(&self) -> f64 {
+        self.kf.noise_scale()
+    }
+
+    fn set_noise_scale(&mut self, scale: f64) -> bool {
+        self.kf.set_noise_scale(scale)
+    }
+}
+
+/// Cycles between a state and the next state the twin pairs it with (`S' = S(t + k)`):
+/// 10 cycles = 0.2 s, long enough for a commanded acceleration to move the tracking error by
+/// more than a bin (at one cycle it moves it by about 0.2 mm per m/s², far below a bin).
+pub const TWIN_LAG: usize = 10;
+/// Twin window, cycles (5 s).
+pub const TWIN_WINDOW: usize = 250;
+
+/// Tracking-error edges, m: fine near zero, wide at the extremes.
+const ERROR_EDGES: [f64; 8] = [-5.0, -0.08, -0.03, -0.01, 0.01, 0.03, 0.08, 5.0];
+/// Acceleration-command edges, m/s².
+const ACCEL_EDGES: [f64; 8] = [-6.0, -2.0, -0.75, -0.25, 0.25, 0.75, 2.0, 6.0];
+
+/// One channel per axis: `S` = the axis' tracking error (the MPC's optimizer input `k`),
+/// `A` = the axis' acceleration command.
+pub fn twin_channels() -> Result<Vec<TwinChannel>, Box<dyn std::error::Error>> {
+    let mut out = Vec::new();
+    for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
+        let spec = ChannelSpec {
+            name: name.to_string(),
+            s_features: vec![k],
+            a_features: vec![k],
+            lag: TWIN_LAG,
+            window: TWIN_WINDOW,
+            estimator: Estimator::MillerMadow,
+        };
+        out.push(TwinChannel::new(
+            spec,
+            Box::new(NonUniform::new(&ERROR_EDGES)?),
+            Box::new(NonUniform::new(&ACCEL_EDGES)?),
+        )?);
+    }
+    Ok(out)
+}
