@@ -4,7 +4,7 @@ use infotwin::adapt::BoundedParameter;
 use infotwin::discretize::Uniform;
 use infotwin::metrics::{Estimator, WindowedEntropies};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, ControlReport, Controller, ControllerError, Discretizer,
+    AdaptationPolicy, Adjustment, Cause, ControlReport, Controller, ControllerError, Discretizer,
     Parameter, ParameterSpec, ParameterState, Plant, PlantError, SolveStatus, TwinSignal,
 };
 
@@ -201,9 +201,11 @@ fn toy_loop_through_trait_objects() {
         prev = Some((s, a));
         let signal = TwinSignal {
             time_s: plant.time_s(),
+            channel: 0,
             current: twin.metrics(Estimator::PlugIn),
             baseline,
             alarm: k >= 200,
+            cause: (k >= 200).then_some(Cause::Unknown),
         };
         proposals.clear();
         let state = [ParameterState {

@@ -18,7 +18,7 @@ mod discretizer;
 mod estimator;
 mod plant;
 
-pub use adaptation::{AdaptationPolicy, TwinSignal};
+pub use adaptation::{AdaptationPolicy, Cause, TwinSignal};
 pub use controller::{
     Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec,
     ParameterState, SolveStatus,
