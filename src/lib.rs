@@ -25,6 +25,7 @@
 //! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
 //! | `estimate` | Kalman filter (feature `mpc`) |
 //! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
+//! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
 //!
 //! `discretize`, `metrics`, `traits` and `adapt` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
@@ -80,6 +81,8 @@ mod math;
 pub mod metrics;
 #[cfg(feature = "mpc")]
 pub mod mpc;
+#[cfg(feature = "report")]
+pub mod report;
 #[cfg(feature = "std")]
 pub mod runner;
 pub mod traits;

@@ -44,3 +44,29 @@ pub(crate) fn round(x: f64) -> f64 {
 
 /// `1 / ln 2`: converts a count of distinct cells into the Miller–Madow correction in bits.
 pub(crate) const LOG2_E: f64 = core::f64::consts::LOG2_E;
+
+/// Square root.
+#[inline]
+pub(crate) fn sqrt(x: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        x.sqrt()
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::sqrt(x)
+    }
+}
+
+/// Natural logarithm.
+#[inline]
+pub(crate) fn ln(x: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        x.ln()
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::log(x)
+    }
+}

@@ -1,5 +1,6 @@
 //! Linear Kalman filter: convergence, steady-state gain, noise scale, bad measurements,
 //! allocation-free updates.
+#![cfg(feature = "mpc")]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -1,4 +1,5 @@
 //! Linear MPC: discretisation, Riccati terminal cost, QP solutions, fallback and adjustments.
+#![cfg(feature = "mpc")]
 
 use infotwin::mpc::{
     dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, MpcError,

@@ -1,4 +1,5 @@
 //! The closed-loop runner and the twin channels, on a toy loop.
+#![cfg(feature = "std")]
 
 use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
@@ -345,4 +346,100 @@ fn non_finite_cycles_are_rejected_without_losing_the_window() {
         channel(1, 0, 0),
         Err(ChannelError::Metrics { .. })
     ));
+}
+
+/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
+struct RaiseGain;
+
+impl infotwin::traits::AdaptationPolicy for RaiseGain {
+    fn name(&self) -> &str {
+        "raise-gain"
+    }
+    fn propose(
+        &mut self,
+        signal: &infotwin::traits::TwinSignal,
+        _params: &[infotwin::traits::ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
+        if signal.alarm {
+            out.push(Adjustment {
+                parameter: Parameter::StateWeightScale,
+                value: 3.0,
+            });
+        }
+    }
+}
+
+/// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
+fn alarmed_loop() -> ClosedLoop<Integrator, PassThrough, Proportional> {
+    let plant = Integrator {
+        x: 0.5,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp = ClosedLoop::new(
+        plant,
+        PassThrough,
+        controller(),
+        vec![channel(1, 50, 0).unwrap()],
+        0.02,
+    )
+    .unwrap();
+    lp.twin_mut().unwrap().start_learning();
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), &mut ())
+        .unwrap();
+    let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
+    for row in b.channels[0].thresholds.iter_mut() {
+        row.fill(Some(0.0));
+    }
+    lp.twin_mut().unwrap().set_baseline(b).unwrap();
+    let feedback = infotwin::adapt::Feedback::new(&controller().spec, Default::default()).unwrap();
+    lp.set_feedback(feedback, Box::new(RaiseGain));
+    lp
+}
+
+#[test]
+fn feedback_adjusts_the_controller_within_its_rate_limit() {
+    let mut lp = alarmed_loop();
+    let mut detections = 0;
+    let mut applied = Vec::new();
+    lp.run(200, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+        detections += c.detections.len();
+        applied.extend(c.applied.iter().map(|a| a.value));
+        true
+    })
+    .unwrap();
+    assert!(detections >= 1);
+    // rate limit 1 per second at 50 Hz: 0.02 per cycle, from 2 toward 3
+    assert!(
+        applied
+            .windows(2)
+            .all(|w| (w[1] - w[0]).abs() <= 0.02 + 1e-9),
+        "{applied:?}"
+    );
+    assert!((lp.controller().gain - 3.0).abs() < 1e-9);
+}
+
+#[test]
+fn parallel_mode_runs_the_twin_off_the_loop() {
+    let mut lp = alarmed_loop();
+    // room for the whole run: a loop running flat out outpaces the twin thread
+    lp.go_parallel(1024).unwrap();
+    assert!(lp.twin().is_none());
+    let mut seen = 0;
+    let mut detections = 0;
+    lp.run(400, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+        assert!(c.twin.is_empty() && !c.unmonitored);
+        detections += c.detections.len();
+        seen += 1;
+        true
+    })
+    .unwrap();
+    assert_eq!(seen, 400);
+    // the loop did not wait for the twin: what it found arrives with later cycles
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    detections += lp.step(&[0.0]).unwrap().detections.len();
+    assert!(detections >= 1, "no detection came back");
+    assert!(lp.controller().gain > 2.0, "no adjustment came back");
+    assert_eq!(lp.dropped_samples(), 0);
 }

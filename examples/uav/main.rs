@@ -215,7 +215,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         adaptations: Vec::new(),
     };
     output::write_timeseries_csv(&out.join("timeseries.csv"), &flight.log)?;
-    output::write_summary_json(&out.join("summary.json"), &summary)?;
+    infotwin::report::write_json(out.join("summary.json"), &summary)?;
     output::write_metrics_svg(&out.join("metrics.svg"), &flight.log, fault_time_s, &[])?;
     if !args.quiet {
         let after = summary

@@ -1,15 +1,16 @@
 //! Output files of a run: `timeseries.csv`, `summary.json`, `metrics.svg`.
 //!
-//! The writers take plain data (no dependency on the simulation modules). Numbers are written
-//! with fixed formats, so the same data always gives the same bytes.
+//! A thin UAV layer over [`infotwin::report`]: the typed rows and their column layout, the
+//! UAV's `summary.json` struct, and the choice of panels in `metrics.svg`. The writers take
+//! plain data (no dependency on the simulation modules); the library writes numbers with
+//! fixed formats, so the same data always gives the same bytes.
 
-use std::error::Error;
-use std::fs::File;
-use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
-use plotters::prelude::*;
+use infotwin::report::{Figure, Panel, ReportError, Series, TimeSeries, TrackingStats};
 use serde::{Deserialize, Serialize};
+
+pub use infotwin::report::{Adaptation, Detection, Marker, Percentiles};
 
 /// The three twin metrics of one channel at one time, bits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,6 +53,34 @@ pub struct TimeseriesRow {
     pub twin: Vec<TwinValues>,
 }
 
+/// The plant columns of `timeseries.csv`, before the twin columns.
+const PLANT_COLUMNS: [&str; 18] = [
+    "t_s",
+    "x",
+    "y",
+    "z",
+    "x_ref",
+    "y_ref",
+    "z_ref",
+    "tracking_error",
+    "ax_cmd",
+    "ay_cmd",
+    "az_cmd",
+    "w1",
+    "w2",
+    "w3",
+    "w4",
+    "wind_x",
+    "wind_y",
+    "wind_z",
+];
+
+/// Columns written with 3 decimals (time in s, motor speeds in rad/s); the others get 6.
+const THREE_DECIMALS: [&str; 5] = ["t_s", "w1", "w2", "w3", "w4"];
+
+/// The twin metrics per channel, in column order.
+const TWIN_METRICS: [&str; 3] = ["psi", "asymmetry", "memory"];
+
 /// The logged time series with its twin channel names.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Timeseries {
@@ -84,95 +113,43 @@ impl Timeseries {
         self.rows.push(row);
     }
 
-    /// The CSV header line (without newline).
-    pub fn header(&self) -> String {
-        let mut h = String::from(
-            "t_s,x,y,z,x_ref,y_ref,z_ref,tracking_error,ax_cmd,ay_cmd,az_cmd,w1,w2,w3,w4,wind_x,wind_y,wind_z",
-        );
-        for c in &self.channels {
-            h.push_str(&format!(",psi_{c},asymmetry_{c},memory_{c}"));
+    /// The CSV column names: the plant columns, then `psi_NAME, asymmetry_NAME, memory_NAME`
+    /// for each twin channel.
+    pub fn columns(&self) -> Vec<String> {
+        let mut c: Vec<String> = PLANT_COLUMNS.iter().map(|s| s.to_string()).collect();
+        for name in &self.channels {
+            c.extend(TWIN_METRICS.iter().map(|m| format!("{m}_{name}")));
         }
-        h
+        c
+    }
+
+    /// The log as the library's generic [`TimeSeries`] (the layout of `timeseries.csv`).
+    pub fn to_log(&self) -> Result<TimeSeries, ReportError> {
+        let mut log = TimeSeries::new(self.columns());
+        for c in THREE_DECIMALS {
+            log = log.with_decimals(c, 3)?;
+        }
+        for r in &self.rows {
+            let mut v = Vec::with_capacity(log.columns().len());
+            v.push(r.t_s);
+            v.extend(r.position.iter().chain(&r.reference));
+            v.push(r.tracking_error);
+            v.extend(r.a_cmd.iter().chain(&r.motors).chain(&r.wind));
+            for t in &r.twin {
+                v.extend([t.psi, t.asymmetry, t.memory]);
+            }
+            log.push(v)?;
+        }
+        Ok(log)
     }
 }
 
 /// Writes `timeseries.csv`.
-pub fn write_timeseries_csv(path: &Path, ts: &Timeseries) -> io::Result<()> {
-    let mut w = BufWriter::new(File::create(path)?);
-    writeln!(w, "{}", ts.header())?;
-    for r in ts.rows() {
-        write!(w, "{:.3}", r.t_s)?;
-        for v in r.position.iter().chain(&r.reference) {
-            write!(w, ",{v:.6}")?;
-        }
-        write!(w, ",{:.6}", r.tracking_error)?;
-        for v in &r.a_cmd {
-            write!(w, ",{v:.6}")?;
-        }
-        for v in &r.motors {
-            write!(w, ",{v:.3}")?;
-        }
-        for v in &r.wind {
-            write!(w, ",{v:.6}")?;
-        }
-        for t in &r.twin {
-            write!(w, ",{:.6},{:.6},{:.6}", t.psi, t.asymmetry, t.memory)?;
-        }
-        writeln!(w)?;
-    }
-    w.flush()
+pub fn write_timeseries_csv(path: &Path, ts: &Timeseries) -> Result<(), ReportError> {
+    ts.to_log()?.write_csv(path)
 }
 
-/// Median and 99th percentile of a timing, µs (`null` when not measured).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Percentiles {
-    /// Median.
-    pub median: Option<f64>,
-    /// 99th percentile.
-    pub p99: Option<f64>,
-}
-
-impl Percentiles {
-    /// From samples (both `None` if there are none).
-    pub fn from_samples(samples: &[f64]) -> Self {
-        Self {
-            median: median(samples),
-            p99: percentile(samples, 99.0),
-        }
-    }
-}
-
-/// A twin detection.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Detection {
-    /// Time, s.
-    pub time_s: f64,
-    /// Twin channel.
-    pub channel: String,
-    /// Metric (`psi`, `asymmetry`, `memory`).
-    pub metric: String,
-    /// `up` or `down`.
-    pub direction: String,
-    /// Standardised deviation.
-    pub z: f64,
-    /// Attributed cause.
-    pub cause: String,
-}
-
-/// A parameter adaptation.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Adaptation {
-    /// Time, s.
-    pub time_s: f64,
-    /// Parameter name.
-    pub parameter: String,
-    /// Old value.
-    pub from: f64,
-    /// New value.
-    pub to: f64,
-}
-
-/// `summary.json`.
+/// `summary.json` (written with [`infotwin::report::write_json`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// Scenario name.
@@ -211,230 +188,52 @@ pub struct Summary {
     pub adaptations: Vec<Adaptation>,
 }
 
-/// Writes `summary.json` (pretty, with a final newline).
-pub fn write_summary_json(path: &Path, summary: &Summary) -> io::Result<()> {
-    let mut s = serde_json::to_string_pretty(summary).map_err(io::Error::other)?;
-    s.push('\n');
-    std::fs::write(path, s)
-}
-
-/// RMS, RMS from `fault_time_s` on, and maximum of the tracking error.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TrackingStats {
-    /// RMS over all rows.
-    pub rmse: f64,
-    /// RMS over the rows with `t ≥ fault time` (`None` without fault or rows after it).
-    pub rmse_after_fault: Option<f64>,
-    /// Maximum.
-    pub max: f64,
-}
-
 /// Tracking statistics of the logged rows.
 pub fn tracking_stats(rows: &[TimeseriesRow], fault_time_s: Option<f64>) -> TrackingStats {
-    let rms = |it: &mut dyn Iterator<Item = f64>| {
-        let (mut s, mut n) = (0.0, 0usize);
-        for e in it {
-            s += e * e;
-            n += 1;
-        }
-        (n > 0).then(|| (s / n as f64).sqrt())
-    };
-    let rmse = rms(&mut rows.iter().map(|r| r.tracking_error)).unwrap_or(f64::NAN);
-    let rmse_after_fault = fault_time_s.and_then(|tf| {
-        rms(&mut rows
-            .iter()
-            .filter(|r| r.t_s >= tf - 1e-9)
-            .map(|r| r.tracking_error))
-    });
-    let max = rows.iter().map(|r| r.tracking_error).fold(0.0, f64::max);
-    TrackingStats {
-        rmse,
-        rmse_after_fault,
-        max,
+    TrackingStats::from_pairs(rows.iter().map(|r| (r.t_s, r.tracking_error)), fault_time_s)
+}
+
+/// `metrics.svg`: the tracking error, then ψ, Λψ, μψ of each twin channel, over time, with
+/// the fault time and the markers.
+pub fn metrics_figure(ts: &Timeseries, fault_time_s: Option<f64>, markers: &[Marker]) -> Figure {
+    let rows = ts.rows();
+    let mut fig = Figure::new(rows.iter().map(|r| r.t_s).collect())
+        .panel(
+            Panel::new("Tracking error", "|p - p_ref| [m]")
+                .series(Series::new(
+                    "tracking error",
+                    rows.iter().map(|r| r.tracking_error).collect(),
+                ))
+                .y_min(0.0),
+        )
+        .fault_time(fault_time_s)
+        .markers(markers.iter().copied());
+    for (c, name) in ts.channels().iter().enumerate() {
+        let pick = |f: fn(&TwinValues) -> f64| rows.iter().map(|r| f(&r.twin[c])).collect();
+        fig = fig.panel(
+            Panel::new(format!("Twin channel {name}"), "bits")
+                .series(Series::new("psi", pick(|t| t.psi)))
+                .series(Series::new("asymmetry", pick(|t| t.asymmetry)))
+                .series(Series::new("memory", pick(|t| t.memory))),
+        );
     }
+    fig
 }
 
-/// Median (`None` for no samples; NaNs are ignored).
-pub fn median(samples: &[f64]) -> Option<f64> {
-    percentile(samples, 50.0)
-}
-
-/// The `p`-th percentile, linear interpolation between order statistics (NumPy's default);
-/// `None` for no samples. NaNs are ignored.
-pub fn percentile(samples: &[f64], p: f64) -> Option<f64> {
-    let mut v: Vec<f64> = samples.iter().copied().filter(|x| !x.is_nan()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = (p / 100.0).clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    let frac = pos - lo as f64;
-    Some(v[lo] + (v[hi] - v[lo]) * frac)
-}
-
-/// Kind of a vertical marker in `metrics.svg`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MarkerKind {
-    /// A twin detection.
-    Detection,
-    /// A parameter adaptation.
-    Adaptation,
-}
-
-/// A vertical marker in `metrics.svg`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Marker {
-    /// Time, s.
-    pub time_s: f64,
-    /// Kind (sets the colour).
-    pub kind: MarkerKind,
-}
-
-fn finite_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-3);
-    (lo - pad, hi + pad)
-}
-
-/// Writes `metrics.svg`: the tracking error, then ψ, Λψ, μψ of each twin channel, over time,
-/// with the fault time (red) and the markers (detections orange, adaptations green) as
-/// vertical lines.
+/// Writes `metrics.svg` (see [`metrics_figure`]): fault time red, detections orange,
+/// adaptations green.
 pub fn write_metrics_svg(
     path: &Path,
     ts: &Timeseries,
     fault_time_s: Option<f64>,
     markers: &[Marker],
-) -> Result<(), Box<dyn Error>> {
-    let rows = ts.rows();
-    let n_panels = 1 + ts.channels().len();
-    let panel_h = 260u32;
-    let root = SVGBackend::new(path, (1000, panel_h * n_panels as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = root.split_evenly((n_panels, 1));
-    let t_max = rows.last().map_or(1.0, |r| r.t_s).max(1e-3);
-    let orange = RGBColor(230, 140, 0);
-    let green = RGBColor(0, 150, 60);
-
-    // (title, y label, series: (name, colour, values))
-    type Series = (String, RGBColor, Vec<(f64, f64)>);
-    let mut specs: Vec<(String, String, Vec<Series>)> = Vec::new();
-    specs.push((
-        "Tracking error".to_string(),
-        "|p - p_ref| [m]".to_string(),
-        vec![(
-            "tracking error".to_string(),
-            BLUE,
-            rows.iter().map(|r| (r.t_s, r.tracking_error)).collect(),
-        )],
-    ));
-    for (c, name) in ts.channels().iter().enumerate() {
-        let pick = |f: fn(&TwinValues) -> f64| -> Vec<(f64, f64)> {
-            rows.iter()
-                .map(|r| (r.t_s, f(&r.twin[c])))
-                .filter(|p| p.1.is_finite())
-                .collect()
-        };
-        specs.push((
-            format!("Twin channel {name}"),
-            "bits".to_string(),
-            vec![
-                ("psi".to_string(), BLUE, pick(|t| t.psi)),
-                ("asymmetry".to_string(), RED, pick(|t| t.asymmetry)),
-                (
-                    "memory".to_string(),
-                    RGBColor(120, 60, 160),
-                    pick(|t| t.memory),
-                ),
-            ],
-        ));
-    }
-
-    for (panel, (title, ylabel, series)) in panels.iter().zip(specs) {
-        let (y0, y1) = finite_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let y0 = if title.starts_with("Tracking") {
-            0.0
-        } else {
-            y0
-        };
-        let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0f64..t_max, y0..y1)?;
-        chart
-            .configure_mesh()
-            .x_desc("t [s]")
-            .y_desc(ylabel)
-            .draw()?;
-        for (name, colour, pts) in series {
-            chart
-                .draw_series(LineSeries::new(pts, colour.stroke_width(1)))?
-                .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        }
-        if let Some(tf) = fault_time_s.filter(|&tf| tf <= t_max) {
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(tf, y0), (tf, y1)],
-                    RED.stroke_width(2),
-                )))?
-                .label("fault")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-        }
-        for (kind, colour, name) in [
-            (MarkerKind::Detection, orange, "detection"),
-            (MarkerKind::Adaptation, green, "adaptation"),
-        ] {
-            let mut labelled = false;
-            for m in markers.iter().filter(|m| m.kind == kind) {
-                let drawn = chart.draw_series(DashedLineSeries::new(
-                    vec![(m.time_s, y0), (m.time_s, y1)],
-                    6,
-                    4,
-                    colour.stroke_width(1),
-                ))?;
-                if !labelled {
-                    drawn
-                        .label(name)
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-                    labelled = true;
-                }
-            }
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
+) -> Result<(), ReportError> {
+    metrics_figure(ts, fault_time_s, markers).write_svg(path)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn percentiles() {
-        assert_eq!(median(&[]), None);
-        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
-        let v: Vec<f64> = (0..=100).map(f64::from).collect();
-        assert_eq!(percentile(&v, 99.0), Some(99.0));
-        assert_eq!(Percentiles::from_samples(&[]), Percentiles::default());
-    }
 
     fn row(t: f64, e: f64) -> TimeseriesRow {
         TimeseriesRow {
@@ -468,13 +267,15 @@ mod tests {
         let csv = dir.join("timeseries.csv");
         write_timeseries_csv(&csv, &ts).unwrap();
         let text = std::fs::read_to_string(&csv).unwrap();
-        let header = text.lines().next().unwrap();
+        let mut lines = text.lines();
+        let header = lines.next().unwrap();
+        assert!(header.starts_with("t_s,x,y,z,x_ref,y_ref,z_ref,tracking_error,ax_cmd,"));
         assert!(header.ends_with("wind_z,psi_pos,asymmetry_pos,memory_pos"));
         assert_eq!(text.lines().count(), 51);
-        assert_eq!(
-            text.lines().nth(1).unwrap().split(',').count(),
-            header.split(',').count()
-        );
+        let first = lines.next().unwrap();
+        assert_eq!(first.split(',').count(), header.split(',').count());
+        assert!(first.starts_with("0.000,0.100000,0.000000,2.000000,"));
+        assert!(first.contains(",469.000,469.000,469.000,469.000,"));
 
         let summary = Summary {
             scenario: "nominal".into(),
@@ -496,7 +297,7 @@ mod tests {
             adaptations: vec![],
         };
         let js = dir.join("summary.json");
-        write_summary_json(&js, &summary).unwrap();
+        infotwin::report::write_json(&js, &summary).unwrap();
         let back: Summary = serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
         assert_eq!(back, summary);
         let v: serde_json::Value =
@@ -505,11 +306,7 @@ mod tests {
         assert!(v["detections"].as_array().unwrap().is_empty());
 
         let svg = dir.join("metrics.svg");
-        let markers = [Marker {
-            time_s: 3.0,
-            kind: MarkerKind::Detection,
-        }];
-        write_metrics_svg(&svg, &ts, Some(2.0), &markers).unwrap();
+        write_metrics_svg(&svg, &ts, Some(2.0), &[Marker::detection(3.0)]).unwrap();
         let s = std::fs::read_to_string(&svg).unwrap();
         assert!(s.contains("<text") && s.contains("Tracking error") && s.contains("psi"));
         std::fs::remove_dir_all(&dir).unwrap();

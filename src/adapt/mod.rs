@@ -1,9 +1,31 @@
-//! Feedback: keeping every adjustment inside its safe envelope.
+//! Feedback: adaptation policies, and the stage that keeps every adjustment inside its safe
+//! envelope (section VI, module 6 of the paper).
 //!
-//! Policies ([`AdaptationPolicy`](crate::traits::AdaptationPolicy)) propose; this module
-//! enforces. [`BoundedParameter`] holds one tunable parameter and moves it toward a requested
-//! value without ever leaving `[min, max]` or changing faster than its rate limit.
+//! Policies ([`AdaptationPolicy`](crate::traits::AdaptationPolicy)) propose; [`Feedback`]
+//! enforces.
+//!
+//! | type | role |
+//! |---|---|
+//! | [`PaperPolicy`] | the paper's laws, eq. 8–12, and the cost-weight rebalancing beside eq. 8 (`"paper"`) |
+//! | [`ReidentificationPolicy`] | event-triggered re-identification: the diagnosed cause picks the parameter, least squares over recent transitions ([`Regressor`]) sets the model parameter (`"reident"`) |
+//! | [`Feedback`] | one [`BoundedParameter`] per parameter: combines proposals across channels, rate-limits and clamps them, returns to nominal after a hold time, raises [`Alert`]s |
+//! | [`BoundedParameter`] | one tunable parameter that moves toward a requested value without ever leaving `[min, max]` or changing faster than its rate limit |
+//!
+//! Everything here builds without the standard library (`no_std` + `alloc`), and nothing on
+//! the per-cycle path allocates after construction.
 
+mod alert;
 mod bounded;
+mod error;
+mod feedback;
+mod paper;
+mod regressor;
+mod reident;
 
+pub use alert::{Alert, AlertKind, Bound, Severity};
 pub use bounded::{BoundedParameter, SpecError};
+pub use error::SettingsError;
+pub use feedback::{Feedback, FeedbackError, FeedbackSettings};
+pub use paper::{AdaptWhen, AsymmetryReference, PaperPolicy, PaperSettings};
+pub use regressor::{Equation, Regressor};
+pub use reident::{LeastSquaresEstimate, ReidentSettings, ReidentificationPolicy};

@@ -7,20 +7,27 @@
 //! and the plant may, if they do).
 //!
 //! One cycle, in order:
-//! 1. apply the adjustments queued since the last cycle ([`ClosedLoop::queue_adjustment`]);
+//! 1. apply the adjustments that came back from the twin since the last cycle (and any queued
+//!    with [`ClosedLoop::queue_adjustment`]): [`Parameter::EstimatorNoiseScale`] goes to the
+//!    estimator, everything else to the controller, which may refuse;
 //! 2. measure the plant; update the estimate with the measurement and the last action;
 //! 3. compute the action (timed: `controller_ns`);
-//! 4. read the controller's optimizer inputs and feed every twin channel (timed: `twin_ns`);
+//! 4. hand the twin the controller's optimizer inputs and the action — in the loop
+//!    ([`Twin::push`] and the feedback stage), or queued for the twin's thread in parallel mode
+//!    (timed: `twin_ns`);
 //! 5. advance the plant by `dt_s` under the action.
 
 use std::time::Instant;
 
+use crate::adapt::{Alert, Feedback};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Plant, PlantError,
-    StateEstimator,
+    AdaptationPolicy, Adjustment, ControlReport, Controller, ControllerError, EstimatorError,
+    Parameter, Plant, PlantError, StateEstimator,
 };
-use crate::twin::{ChannelError, TwinChannel};
+use crate::twin::{
+    ChannelError, Detection, FeedbackFn, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
+};
 
 pub mod stats;
 
@@ -75,8 +82,20 @@ pub struct Cycle<'a> {
     pub report: ControlReport,
     /// The controller's optimizer inputs (the twin's `S` features).
     pub optimizer_inputs: &'a [f64],
-    /// Each channel's metrics after this cycle, in channel order.
+    /// Each channel's metrics after this cycle, in channel order (empty in parallel mode: the
+    /// metrics live on the twin's thread).
     pub twin: &'a [EntanglementMetrics],
+    /// Alarms raised this cycle (in parallel mode: those that came back since the last cycle).
+    pub detections: &'a [Detection],
+    /// Adjustments applied at the start of this cycle.
+    pub applied: &'a [Adjustment],
+    /// Alerts raised this cycle by the feedback stage (or by the runner when the twin's thread
+    /// stopped).
+    pub alerts: &'a [Alert],
+    /// True while the loop runs without a twin (it was never attached, or its thread stopped).
+    pub unmonitored: bool,
+    /// True when this cycle's sample was dropped because the twin's queue was full.
+    pub dropped: bool,
     /// The estimator's complaint about this cycle's measurement, if any (the estimate was then
     /// propagated without it).
     pub estimator_error: Option<EstimatorError>,
@@ -121,17 +140,31 @@ pub struct ClosedLoop<P, E, C> {
     plant: P,
     estimator: E,
     controller: C,
-    channels: Vec<TwinChannel>,
+    twin: TwinSlot,
+    feedback: Option<(Feedback, Box<dyn AdaptationPolicy + Send>)>,
     dt_s: f64,
     y: Vec<f64>,
     x_hat: Vec<f64>,
+    x_prev: Vec<f64>,
     u: Vec<f64>,
     u_prev: Vec<f64>,
     reference: Vec<f64>,
     inputs: Vec<f64>,
     metrics: Vec<EntanglementMetrics>,
+    detections: Vec<Detection>,
     pending: Vec<Adjustment>,
+    applied: Vec<Adjustment>,
+    alerts: Vec<Alert>,
+    messages: Vec<TwinMessage>,
     step: u64,
+}
+
+/// Where the twin runs.
+enum TwinSlot {
+    Serial(Box<Twin>),
+    Parallel(ParallelTwin),
+    /// The twin's thread stopped (or was never started): the loop runs unmonitored.
+    Detached,
 }
 
 impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
@@ -190,25 +223,128 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         Ok(ClosedLoop {
             y: vec![0.0; plant.output_dim()],
             x_hat: vec![0.0; estimator.state_dim()],
+            x_prev: vec![0.0; estimator.state_dim()],
             u: vec![0.0; controller.action_dim()],
             u_prev: vec![0.0; controller.action_dim()],
             reference: vec![0.0; controller.reference_dim()],
             inputs: vec![0.0; controller.optimizer_input_dim()],
             metrics: vec![EntanglementMetrics::default(); n_channels],
+            detections: Vec::with_capacity(n_channels),
             pending: Vec::with_capacity(16),
+            applied: Vec::with_capacity(16),
+            alerts: Vec::with_capacity(8),
+            messages: Vec::with_capacity(16),
+            twin: TwinSlot::Serial(Box::new(Twin::new(channels, dt_s))),
+            feedback: None,
             plant,
             estimator,
             controller,
-            channels,
             dt_s,
             step: 0,
         })
     }
 
-    /// Queues an adjustment, applied (or refused by the controller) at the start of the next
-    /// cycle.
+    /// Queues an adjustment, applied (or refused) at the start of the next cycle.
     pub fn queue_adjustment(&mut self, adjustment: Adjustment) {
         self.pending.push(adjustment);
+    }
+
+    /// Attaches a feedback stage and its policy: after each cycle the twin's signals go through
+    /// `policy`, bounded by `feedback`, and the resulting adjustments are applied at the start
+    /// of the next cycle. Call before [`go_parallel`](Self::go_parallel) to run it on the
+    /// twin's thread.
+    pub fn set_feedback(&mut self, feedback: Feedback, policy: Box<dyn AdaptationPolicy + Send>) {
+        self.feedback = Some((feedback, policy));
+    }
+
+    /// The feedback stage (while it runs in the loop).
+    pub fn feedback(&self) -> Option<&Feedback> {
+        self.feedback.as_ref().map(|(f, _)| f)
+    }
+
+    /// The twin, while it runs in the loop (not in parallel mode).
+    pub fn twin(&self) -> Option<&Twin> {
+        match &self.twin {
+            TwinSlot::Serial(t) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// The twin, mutably (to learn or load a baseline), while it runs in the loop.
+    pub fn twin_mut(&mut self) -> Option<&mut Twin> {
+        match &mut self.twin {
+            TwinSlot::Serial(t) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// Moves the twin (and the feedback stage, if any) to its own thread behind a queue of
+    /// `capacity` cycles. From then on the loop never waits for the twin: a full queue drops
+    /// the cycle and counts it, and if the thread stops the loop runs on unmonitored.
+    ///
+    /// # Errors
+    /// The operating system's error when the thread cannot be started (the twin is then lost
+    /// and the loop runs unmonitored).
+    pub fn go_parallel(&mut self, capacity: usize) -> std::io::Result<()> {
+        let TwinSlot::Serial(twin) = std::mem::replace(&mut self.twin, TwinSlot::Detached) else {
+            return Ok(());
+        };
+        let dt = self.dt_s;
+        let feedback: Option<FeedbackFn> = self.feedback.take().map(|(mut fb, mut policy)| {
+            let mut prev: Option<(Vec<f64>, Vec<f64>)> = None;
+            let mut adjustments = Vec::with_capacity(16);
+            let f: FeedbackFn = Box::new(move |report, estimate, action, out| {
+                if let Some((x0, u0)) = &prev {
+                    policy.observe_transition(x0, u0, estimate);
+                }
+                match &mut prev {
+                    Some((x0, u0)) if x0.len() == estimate.len() && u0.len() == action.len() => {
+                        x0.copy_from_slice(estimate);
+                        u0.copy_from_slice(action);
+                    }
+                    _ => prev = Some((estimate.to_vec(), action.to_vec())),
+                }
+                adjustments.clear();
+                fb.update(
+                    report.time_s,
+                    dt,
+                    &report.signals,
+                    &mut *policy,
+                    &mut adjustments,
+                );
+                out.extend(adjustments.iter().map(|a| TwinMessage::Adjustment(*a)));
+                out.extend(fb.drain_alerts().map(TwinMessage::Alert));
+            });
+            f
+        });
+        self.twin = TwinSlot::Parallel(ParallelTwin::spawn(*twin, capacity, feedback)?);
+        Ok(())
+    }
+
+    /// Cycles dropped because the twin's queue was full (parallel mode).
+    pub fn dropped_samples(&self) -> u64 {
+        match &self.twin {
+            TwinSlot::Parallel(p) => p.dropped(),
+            _ => 0,
+        }
+    }
+
+    fn apply_pending(&mut self) -> u32 {
+        let mut refused = 0;
+        self.applied.clear();
+        for adj in self.pending.drain(..) {
+            let ok = if adj.parameter == Parameter::EstimatorNoiseScale {
+                self.estimator.set_noise_scale(adj.value)
+            } else {
+                self.controller.apply(&adj).is_ok()
+            };
+            if ok {
+                self.applied.push(adj);
+            } else {
+                refused += 1;
+            }
+        }
+        refused
     }
 
     /// Runs one control cycle toward `reference` (`controller.reference_dim()` values).
@@ -226,12 +362,26 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             .into());
         }
         self.reference.copy_from_slice(reference);
-        let mut refused = 0;
-        for adj in self.pending.drain(..) {
-            if self.controller.apply(&adj).is_err() {
-                refused += 1;
+        self.detections.clear();
+        self.alerts.clear();
+        if let TwinSlot::Parallel(p) = &mut self.twin {
+            self.messages.clear();
+            p.poll(&mut self.messages);
+            for m in self.messages.drain(..) {
+                match m {
+                    TwinMessage::Detection(d) => self.detections.push(d),
+                    TwinMessage::Adjustment(a) => self.pending.push(a),
+                    TwinMessage::Alert(a) => self.alerts.push(a),
+                    TwinMessage::Stopped { .. } => {
+                        self.alerts.push(Alert::twin_stopped(self.plant.time_s()))
+                    }
+                }
+            }
+            if !p.is_alive() {
+                self.twin = TwinSlot::Detached;
             }
         }
+        let refused = self.apply_pending();
         let time_s = self.plant.time_s();
         self.plant.measure(&mut self.y)?;
         let estimator_error = self
@@ -246,16 +396,40 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         let t1 = Instant::now();
         self.controller.optimizer_inputs(&mut self.inputs);
         let t2 = Instant::now();
-        for (ch, m) in self.channels.iter_mut().zip(self.metrics.iter_mut()) {
-            ch.observe(&self.inputs, &self.u)?;
-            *m = ch.metrics();
+        let mut dropped = false;
+        match &mut self.twin {
+            TwinSlot::Serial(twin) => {
+                let report = twin.push(time_s, &self.inputs, &self.u)?;
+                self.metrics.copy_from_slice(&report.metrics);
+                self.detections.extend_from_slice(&report.detections);
+                if let Some((fb, policy)) = &mut self.feedback {
+                    if self.step > 0 {
+                        policy.observe_transition(&self.x_prev, &self.u_prev, &self.x_hat);
+                    }
+                    fb.update(
+                        time_s,
+                        self.dt_s,
+                        &report.signals,
+                        &mut **policy,
+                        &mut self.pending,
+                    );
+                    self.alerts.extend(fb.drain_alerts());
+                }
+            }
+            TwinSlot::Parallel(p) => {
+                dropped = p.push_with_estimate(time_s, &self.inputs, &self.u, &self.x_hat)
+                    == PushOutcome::Dropped;
+            }
+            TwinSlot::Detached => {}
         }
         let t3 = Instant::now();
 
         self.plant.step(&self.u, self.dt_s)?;
         self.u_prev.copy_from_slice(&self.u);
+        self.x_prev.copy_from_slice(&self.x_hat);
         let step = self.step;
         self.step += 1;
+        let parallel = matches!(self.twin, TwinSlot::Parallel(_));
         Ok(Cycle {
             step,
             time_s,
@@ -265,7 +439,12 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             action: &self.u,
             report,
             optimizer_inputs: &self.inputs,
-            twin: &self.metrics,
+            twin: if parallel { &[] } else { &self.metrics },
+            detections: &self.detections,
+            applied: &self.applied,
+            alerts: &self.alerts,
+            unmonitored: matches!(self.twin, TwinSlot::Detached),
+            dropped,
             estimator_error,
             refused_adjustments: refused,
             controller_ns: (t1 - t0).as_nanos() as u64,
@@ -335,8 +514,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         &mut self.controller
     }
 
-    /// The twin's channels.
+    /// The twin's channels (empty in parallel mode).
     pub fn channels(&self) -> &[TwinChannel] {
-        &self.channels
+        self.twin().map_or(&[], Twin::channels)
     }
 }

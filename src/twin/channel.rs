@@ -3,6 +3,8 @@ use alloc::string::String;
 use alloc::vec;
 use alloc::vec::Vec;
 
+use super::baseline::ChannelLayout;
+use crate::discretize::{Composite, DiscretizeError, NonUniform};
 use crate::metrics::{EntanglementMetrics, Estimator, MetricsError, Saturation, WindowedEntropies};
 use crate::traits::Discretizer;
 
@@ -71,6 +73,14 @@ pub enum ChannelError {
         /// Length of the vector given.
         len: usize,
     },
+    /// The channel's bin edges are invalid.
+    #[error("channel '{channel}': {source}")]
+    Discretizer {
+        /// Channel name.
+        channel: String,
+        /// Cause.
+        source: DiscretizeError,
+    },
     /// The estimator could not be built.
     #[error("channel '{channel}': {source}")]
     Metrics {
@@ -123,7 +133,13 @@ pub struct TwinChannel {
     seen: u64,
     est: WindowedEntropies,
     rejected: u64,
+    last: Option<(u32, u32, u32)>,
+    /// Bin edges per feature, when the channel was built from edges.
+    edges: Option<FeatureEdges>,
 }
+
+/// Bin edges of each `S` feature and of each `A` feature.
+type FeatureEdges = (Vec<Vec<f64>>, Vec<Vec<f64>>);
 
 impl core::fmt::Debug for TwinChannel {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -185,7 +201,58 @@ impl TwinChannel {
             a_disc,
             est,
             rejected: 0,
+            last: None,
+            edges: None,
         })
+    }
+
+    /// A channel whose `S` and `A` features are each binned between explicit edges (one
+    /// [`NonUniform`] per feature, packed by a [`Composite`]). The edges are kept, so that a
+    /// [`Baseline`](super::Baseline) can store them and rebuild the channel later.
+    ///
+    /// # Errors
+    /// [`ChannelError::Discretizer`] for bad edges, else as [`new`](Self::new).
+    pub fn from_edges(
+        spec: ChannelSpec,
+        s_edges: Vec<Vec<f64>>,
+        a_edges: Vec<Vec<f64>>,
+    ) -> Result<Self, ChannelError> {
+        let build = |edges: &[Vec<f64>]| -> Result<Composite, ChannelError> {
+            let mut parts: Vec<Box<dyn Discretizer + Send + Sync>> =
+                Vec::with_capacity(edges.len());
+            for e in edges {
+                parts.push(Box::new(NonUniform::new(e).map_err(|source| {
+                    ChannelError::Discretizer {
+                        channel: spec.name.clone(),
+                        source,
+                    }
+                })?));
+            }
+            Composite::new(parts).map_err(|source| ChannelError::Discretizer {
+                channel: spec.name.clone(),
+                source,
+            })
+        };
+        let s = build(&s_edges)?;
+        let a = build(&a_edges)?;
+        let mut ch = Self::new(spec, Box::new(s), Box::new(a))?;
+        ch.edges = Some((s_edges, a_edges));
+        Ok(ch)
+    }
+
+    /// What a baseline records about this channel.
+    pub fn layout(&self) -> ChannelLayout {
+        let (n_s, n_a) = self.alphabets();
+        let (s_edges, a_edges) = self.edges.clone().unwrap_or_default();
+        ChannelLayout {
+            name: self.spec.name.clone(),
+            lag: self.spec.lag,
+            window: self.spec.window,
+            n_s,
+            n_a,
+            s_edges,
+            a_edges,
+        }
     }
 
     fn gather(
@@ -251,14 +318,28 @@ impl TwinChannel {
         let oldest = self.history[self.pos];
         let full = self.seen >= self.spec.lag as u64;
         let mut pushed = false;
+        self.last = None;
         if let (true, Some((s0, a0)), Some((s, _))) = (full, oldest, now) {
             // symbols come from the channel's own discretizers: always in range
             pushed = self.est.push(s0, a0, s).is_ok();
+            if pushed {
+                self.last = Some((s0, a0, s));
+            }
         }
         self.history[self.pos] = now;
         self.pos = (self.pos + 1) % self.spec.lag;
         self.seen += 1;
         pushed
+    }
+
+    /// The triple `(s, a, s')` pushed by the last [`observe`](Self::observe), if any.
+    pub fn last_triple(&self) -> Option<(u32, u32, u32)> {
+        self.last
+    }
+
+    /// Alphabet sizes `(|S|, |A|)` of the channel's discretizers (`S'` shares `S`'s).
+    pub fn alphabets(&self) -> (u32, u32) {
+        (self.s_disc.alphabet_size(), self.a_disc.alphabet_size())
     }
 
     /// Metrics of the current window, with the channel's estimator.
@@ -298,6 +379,7 @@ impl TwinChannel {
         self.history.fill(None);
         self.pos = 0;
         self.seen = 0;
+        self.last = None;
     }
 
     /// Memory of the channel's estimator and history, in bytes (discretizers not included).

@@ -1,12 +1,37 @@
-//! The twin's input processing: channels that turn what the controller sees and does into
-//! `(S, A, S')` triples and stream their entanglement.
+//! The twin: channels, baseline, detection and diagnosis (section VI of the paper, modules
+//! 1 and 3–5).
 //!
-//! A [`TwinChannel`] picks features of the controller's optimizer inputs to form `S` and
-//! features of the action to form `A`, bins them with its own discretizers, and pairs each
-//! cycle's `(s, a)` with the state `lag` cycles later: `S' = S(t + lag)`. With `lag = 1` this is
-//! the paper's reading (eq. 7); at fast control rates a larger lag lets the action's effect show
-//! above the estimator's bias floor.
+//! * [`TwinChannel`] — input processing: which features of the controller's optimizer inputs
+//!   form `S`, which of the action form `A`, the lag `k` with `S' = S(t + k)`, and one streaming
+//!   estimator per channel. With `k = 1` this is the paper's reading (eq. 7); at fast control
+//!   rates a larger lag lets the action's effect show above the estimator's bias floor.
+//! * [`Baseline`] — the nominal reference, learned by a [`BaselineLearner`] from one run or
+//!   pooled over many, saved and loaded with serde (feature `serde`).
+//! * [`Detector`] — two-sided magnitude, persistence (CUSUM) and gradient tests per metric, with
+//!   thresholds calibrated to a false-alarm rate on nominal data by a [`Calibrator`].
+//! * [`Twin`] — all of it behind one push per control cycle, for users with their own loop.
+//! * `ParallelTwin` (feature `std`) — the twin on its own thread behind a bounded lock-free
+//!   queue, so the control loop never waits.
+//! * [`Diagnose`] — turns deviations into a [`Cause`](crate::traits::Cause); [`PaperRules`] is
+//!   the paper's reading.
 
+mod baseline;
 mod channel;
+mod detect;
+mod deviation;
+mod diagnose;
+mod monitor;
+#[cfg(feature = "std")]
+mod parallel;
 
+pub use baseline::{
+    Baseline, BaselineError, BaselineLearner, ChannelBaseline, ChannelLayout, FrozenDistribution,
+    MetricStats, BASELINE_VERSION, N_METRICS, N_TESTS,
+};
 pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES};
+pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
+pub use deviation::{Deviation, Direction, Metric, Test};
+pub use diagnose::{Diagnose, PaperRules};
+pub use monitor::{Detection, Mode, Twin, TwinReport};
+#[cfg(feature = "std")]
+pub use parallel::{FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS};

@@ -1,0 +1,58 @@
+use super::{Adaptation, Detection};
+
+/// Kind of a vertical [`Marker`] in a [`Figure`](super::Figure) (sets its colour and legend
+/// entry).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum MarkerKind {
+    /// A twin detection (orange, dashed, legend `detection`).
+    Detection,
+    /// A parameter adaptation (green, dashed, legend `adaptation`).
+    Adaptation,
+}
+
+/// A vertical marker line in every panel of a [`Figure`](super::Figure).
+///
+/// ```
+/// use infotwin::report::{Adaptation, Marker, MarkerKind};
+///
+/// let a = Adaptation { time_s: 22.0, parameter: "q_scale".into(), from: 1.0, to: 2.0 };
+/// assert_eq!(Marker::from(&a), Marker { time_s: 22.0, kind: MarkerKind::Adaptation });
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Marker {
+    /// Time, s.
+    pub time_s: f64,
+    /// Kind (sets the colour).
+    pub kind: MarkerKind,
+}
+
+impl Marker {
+    /// A detection marker at `time_s`.
+    pub fn detection(time_s: f64) -> Self {
+        Self {
+            time_s,
+            kind: MarkerKind::Detection,
+        }
+    }
+
+    /// An adaptation marker at `time_s`.
+    pub fn adaptation(time_s: f64) -> Self {
+        Self {
+            time_s,
+            kind: MarkerKind::Adaptation,
+        }
+    }
+}
+
+impl From<&Detection> for Marker {
+    fn from(d: &Detection) -> Self {
+        Self::detection(d.time_s)
+    }
+}
+
+impl From<&Adaptation> for Marker {
+    fn from(a: &Adaptation) -> Self {
+        Self::adaptation(a.time_s)
+    }
+}

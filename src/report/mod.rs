@@ -1,0 +1,67 @@
+//! Output files of a closed-loop run (feature `report`): a CSV time series, the pieces of a
+//! JSON summary, and an SVG figure of stacked panels.
+//!
+//! Nothing here knows about a particular plant: an example names its own columns, builds
+//! its own summary struct from these pieces, and chooses its own panels.
+//!
+//! | item | what |
+//! |---|---|
+//! | [`TimeSeries`] | named columns, rows of `f64` (length-checked), written as CSV with a fixed number format |
+//! | [`Percentiles`], [`median`], [`percentile`] | median / p99 of a sample (linear interpolation) |
+//! | [`TrackingStats`] | RMS, RMS after the fault, maximum of a tracking error |
+//! | [`Detection`], [`Adaptation`] | twin detections and parameter adaptations, as reported |
+//! | [`write_json`], [`to_json_pretty`] | pretty JSON with a final newline, for any `Serialize` value |
+//! | [`Figure`], [`Panel`], [`Series`], [`Marker`] | panels over a shared time axis, with the fault time and markers |
+//! | [`ReportError`] | what can go wrong (i/o, JSON, plotting, mismatched lengths) |
+//!
+//! Writers produce the same bytes for the same data.
+//!
+//! ```
+//! use infotwin::report::{write_json, Figure, Panel, Series, TimeSeries, TrackingStats};
+//!
+//! let dir = std::env::temp_dir().join(format!("infotwin-doc-report-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir)?;
+//!
+//! let mut log = TimeSeries::new(vec!["t_s".into(), "error".into()]).with_decimals("t_s", 3)?;
+//! for k in 0..50 {
+//!     let t = k as f64 * 0.1;
+//!     log.push([t, if t < 2.0 { 0.1 } else { 0.2 }])?;
+//! }
+//! log.write_csv(dir.join("timeseries.csv"))?;
+//!
+//! let (t, e) = (log.column("t_s").unwrap(), log.column("error").unwrap());
+//! let stats = TrackingStats::from_series(&e, &t, Some(2.0))?;
+//! assert!((stats.rmse_after_fault.unwrap() - 0.2).abs() < 1e-12);
+//! write_json(dir.join("summary.json"), &stats)?;
+//!
+//! Figure::new(t)
+//!     .panel(Panel::new("Tracking error", "|e| [m]").series(Series::new("error", e)).y_min(0.0))
+//!     .fault_time(Some(2.0))
+//!     .write_svg(dir.join("metrics.svg"))?;
+//! std::fs::remove_dir_all(&dir)?;
+//! # Ok::<(), infotwin::report::ReportError>(())
+//! ```
+
+mod adaptation;
+mod detection;
+mod error;
+mod figure;
+mod json;
+mod marker;
+mod panel;
+mod percentiles;
+mod series;
+mod timeseries;
+mod tracking;
+
+pub use adaptation::Adaptation;
+pub use detection::Detection;
+pub use error::ReportError;
+pub use figure::Figure;
+pub use json::{to_json_pretty, write_json};
+pub use marker::{Marker, MarkerKind};
+pub use panel::Panel;
+pub use percentiles::{median, percentile, Percentiles};
+pub use series::Series;
+pub use timeseries::TimeSeries;
+pub use tracking::TrackingStats;

@@ -1,0 +1,222 @@
+//! The twin pipeline on a synthetic loop with a known change point: baseline pooled over
+//! nominal runs, thresholds calibrated on other nominal runs, detection delay and false alarms
+//! measured, diagnosis rules, and baseline persistence.
+
+use infotwin::metrics::Estimator;
+use infotwin::traits::Cause;
+use infotwin::twin::{
+    Baseline, BaselineError, ChannelSpec, Deviation, Diagnose, Direction, Metric, Mode, PaperRules,
+    Test, Twin, TwinChannel,
+};
+
+const DT: f64 = 0.02;
+const STEPS: usize = 3000; // 60 s
+
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn normal(&mut self) -> f64 {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+fn channel() -> TwinChannel {
+    let edges = vec![-3.0, -1.0, -0.4, -0.1, 0.1, 0.4, 1.0, 3.0];
+    TwinChannel::from_edges(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![0],
+            a_features: vec![0],
+            lag: 1,
+            window: 200,
+            estimator: Estimator::MillerMadow,
+        },
+        vec![edges.clone()],
+        vec![edges],
+    )
+    .unwrap()
+}
+
+/// x⁺ = 0.9 x + b u + w, u = −0.8 x + v; the actuator gain b drops from 0.5 to `b_fault` at
+/// `fault_s`. Returns the times of the detections.
+fn run(twin: &mut Twin, seed: u64, fault_s: f64, b_fault: f64) -> Vec<(f64, Cause, Deviation)> {
+    let mut rng = Rng(seed);
+    let mut x = 0.0;
+    let mut out = Vec::new();
+    for k in 0..STEPS {
+        let t = k as f64 * DT;
+        let u = -0.8 * x + 0.3 * rng.normal();
+        let report = twin.push(t, &[x], &[u]).unwrap();
+        for d in &report.detections {
+            out.push((t, d.cause, d.deviation));
+        }
+        let b = if t >= fault_s { b_fault } else { 0.5 };
+        x = 0.9 * x + b * u + 0.2 * rng.normal();
+    }
+    twin.end_run();
+    out
+}
+
+fn calibrated_twin() -> Twin {
+    let mut twin = Twin::new(vec![channel()], DT);
+    twin.start_learning();
+    assert_eq!(twin.mode(), Mode::Learning);
+    for seed in 100..110 {
+        run(&mut twin, seed, f64::INFINITY, 0.5);
+    }
+    twin.finish_learning(0.5).unwrap();
+    twin.start_calibration().unwrap();
+    for seed in 200..210 {
+        assert!(
+            run(&mut twin, seed, f64::INFINITY, 0.5).is_empty(),
+            "uncalibrated thresholds must not fire"
+        );
+    }
+    twin.finish_calibration(1.0).unwrap();
+    assert_eq!(twin.mode(), Mode::Monitoring);
+    twin
+}
+
+#[test]
+fn detects_an_actuator_fault_without_false_alarms() {
+    let mut twin = calibrated_twin();
+    let b = twin.baseline().unwrap();
+    assert_eq!(b.runs, 10);
+    let psi = b.channels[0].stats(Metric::Psi);
+    assert!(psi.mean > 0.1 && psi.std > 0.0 && psi.samples >= 100);
+    assert!(b.channels[0]
+        .threshold(Metric::CrossEntropy, Test::Cusum)
+        .is_finite());
+
+    // nominal runs on fresh seeds: false alarms counted (10 minutes of operation)
+    let mut false_alarms = 0;
+    for seed in 300..310 {
+        false_alarms += run(&mut twin, seed, f64::INFINITY, 0.5).len();
+    }
+    eprintln!("false alarms in 10 nominal minutes: {false_alarms}");
+    assert!(
+        false_alarms <= 1,
+        "{false_alarms} false alarms in 10 minutes at a 1/h target"
+    );
+
+    // the actuator gain drops at 30 s: detected after the change, with a measured delay
+    let mut delays = Vec::new();
+    for seed in 400..405 {
+        let det = run(&mut twin, seed, 30.0, 0.1);
+        assert!(
+            det.iter().all(|d| d.0 >= 30.0),
+            "alarm before the change: {det:?}"
+        );
+        let first = det.first().expect("fault not detected");
+        delays.push(first.0 - 30.0);
+        assert_eq!(first.2.channel, 0);
+    }
+    eprintln!("detection delays (s): {delays:?}");
+    assert!(delays.iter().all(|&d| d < 15.0), "{delays:?}");
+}
+
+#[cfg(feature = "serde")]
+#[test]
+fn baseline_round_trips_and_mismatches_are_refused() {
+    let twin = calibrated_twin();
+    let b = twin.baseline().unwrap().clone();
+    let json = serde_json::to_string(&b).unwrap();
+    let back: Baseline = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.channels[0].stats, b.channels[0].stats);
+    assert_eq!(back.channels[0].distribution, b.channels[0].distribution);
+
+    let mut fresh = Twin::new(vec![channel()], DT);
+    fresh.set_baseline(back.clone()).unwrap();
+    assert_eq!(fresh.mode(), Mode::Monitoring);
+
+    let mut old = back.clone();
+    old.version = 0;
+    assert!(matches!(
+        fresh.set_baseline(old),
+        Err(BaselineError::Version { found: 0, .. })
+    ));
+
+    let other = TwinChannel::from_edges(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![0],
+            a_features: vec![0],
+            lag: 2,
+            window: 200,
+            estimator: Estimator::MillerMadow,
+        },
+        vec![vec![-1.0, 0.0, 1.0]],
+        vec![vec![-1.0, 0.0, 1.0]],
+    )
+    .unwrap();
+    let mut wrong = Twin::new(vec![other], DT);
+    assert!(matches!(
+        wrong.set_baseline(back),
+        Err(BaselineError::Layout(_))
+    ));
+}
+
+fn dev(metric: Metric, direction: Direction) -> Deviation {
+    Deviation {
+        channel: 0,
+        metric,
+        direction,
+        z: 5.0,
+        test: Test::Cusum,
+        time_s: 1.0,
+        onset_s: 0.5,
+    }
+}
+
+#[test]
+fn paper_rules_map_deviations_to_causes() {
+    let r = PaperRules;
+    use Direction::{Down, Up};
+    assert_eq!(
+        r.diagnose(&[dev(Metric::Asymmetry, Up)]),
+        Cause::ConstraintsTooTight
+    );
+    assert_eq!(
+        r.diagnose(&[dev(Metric::Asymmetry, Down), dev(Metric::Psi, Down)]),
+        Cause::PredictionModelError
+    );
+    assert_eq!(r.diagnose(&[dev(Metric::Psi, Down)]), Cause::ModelMismatch);
+    assert_eq!(
+        r.diagnose(&[dev(Metric::Memory, Down)]),
+        Cause::EnvironmentChange
+    );
+    assert_eq!(
+        r.diagnose(&[
+            dev(Metric::EntropyS, Up),
+            dev(Metric::CrossEntropy, Up),
+            dev(Metric::Memory, Down)
+        ]),
+        Cause::SensorDegradation
+    );
+    assert_eq!(
+        r.diagnose(&[dev(Metric::CrossEntropy, Up)]),
+        Cause::ModelMismatch
+    );
+    assert_eq!(r.diagnose(&[dev(Metric::Psi, Up)]), Cause::Unknown);
+}
+
+#[test]
+fn learning_without_data_is_an_error() {
+    let mut twin = Twin::new(vec![channel()], DT);
+    assert!(twin.finish_learning(0.5).is_err());
+    twin.start_learning();
+    twin.push(0.0, &[0.0], &[0.0]).unwrap();
+    assert!(matches!(
+        twin.finish_learning(0.5),
+        Err(BaselineError::NotEnoughData(_))
+    ));
+    assert!(twin.push(0.0, &[], &[0.0]).is_err());
+}
