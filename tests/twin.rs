@@ -220,3 +220,39 @@ fn learning_without_data_is_an_error() {
     ));
     assert!(twin.push(0.0, &[], &[0.0]).is_err());
 }
+
+#[test]
+fn degenerate_channels_are_flagged() {
+    use infotwin::twin::channel_health;
+    let mut rng = Rng(5);
+    // (a) the action is a function of the binned state, and S' ignores it
+    let mut ch = channel();
+    let mut x: f64 = 0.0;
+    for _ in 0..400 {
+        let u = if x > 0.1 {
+            -0.5
+        } else if x < -0.1 {
+            0.5
+        } else {
+            0.0
+        };
+        ch.observe(&[x], &[u]).unwrap();
+        x = 0.5 * x + 0.3 * rng.normal();
+    }
+    let h = channel_health(0, &ch, 50, 1).unwrap();
+    assert!(h.action_determined_by_state, "{h:?}");
+    assert!(h.is_degenerate());
+    // (b) the action moves the next state: I(A;S'|S) well above its shuffled null
+    let mut ch = channel();
+    let mut x: f64 = 0.0;
+    for _ in 0..400 {
+        let u = rng.normal();
+        ch.observe(&[x], &[u]).unwrap();
+        x = 0.2 * x + 0.8 * u + 0.05 * rng.normal();
+    }
+    let h = channel_health(0, &ch, 50, 1).unwrap();
+    assert!(!h.action_at_null && !h.action_determined_by_state, "{h:?}");
+    assert!(h.i_a_s_next_given_s > h.null_p95 && h.null_mean >= 0.0);
+    // same seed, same answer
+    assert_eq!(channel_health(0, &ch, 50, 1), Some(h));
+}

@@ -15,15 +15,12 @@
 //! `c = 2 c_D v ≈ 0.02 N/(m/s)` linearises the quadratic parasitic drag `c_D |v| v`
 //! (c_D = 5e-3 N/(m/s)²) at v = 2 m/s, the figure-eight's typical speed.
 
-use infotwin::discretize::NonUniform;
 use infotwin::estimate::KalmanFilter;
-use infotwin::metrics::Estimator;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
     ParameterSpec, StateEstimator,
 };
-use infotwin::twin::{ChannelSpec, TwinChannel};
 
 use crate::plant::QuadParams;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
@@ -291,30 +288,3 @@ impl StateEstimator for TranslationalEstimator {
 pub const TWIN_LAG: usize = 10;
 /// Twin window, cycles (5 s).
 pub const TWIN_WINDOW: usize = 250;
-
-/// Tracking-error edges, m: fine near zero, wide at the extremes.
-const ERROR_EDGES: [f64; 8] = [-5.0, -0.08, -0.03, -0.01, 0.01, 0.03, 0.08, 5.0];
-/// Acceleration-command edges, m/s².
-const ACCEL_EDGES: [f64; 8] = [-6.0, -2.0, -0.75, -0.25, 0.25, 0.75, 2.0, 6.0];
-
-/// One channel per axis: `S` = the axis' tracking error (the MPC's optimizer input `k`),
-/// `A` = the axis' acceleration command.
-pub fn twin_channels() -> Result<Vec<TwinChannel>, Box<dyn std::error::Error>> {
-    let mut out = Vec::new();
-    for (k, name) in ["x", "y", "z"].into_iter().enumerate() {
-        let spec = ChannelSpec {
-            name: name.to_string(),
-            s_features: vec![k],
-            a_features: vec![k],
-            lag: TWIN_LAG,
-            window: TWIN_WINDOW,
-            estimator: Estimator::MillerMadow,
-        };
-        out.push(TwinChannel::new(
-            spec,
-            Box::new(NonUniform::new(&ERROR_EDGES)?),
-            Box::new(NonUniform::new(&ACCEL_EDGES)?),
-        )?);
-    }
-    Ok(out)
-}

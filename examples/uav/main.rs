@@ -1,17 +1,17 @@
 //! UAV reference plant: a nonlinear 6-DOF quadrotor (AscTec Hummingbird) flying a figure-eight
-//! under faults. See `examples/uav/README.md`.
+//! under faults, flown by a linear MPC on Clarabel with a Kalman filter, watched (and adapted)
+//! by the Information Digital Twin. See `examples/uav/README.md`.
 //!
 //! ```text
 //! cargo run --release --example uav -- [--scenario S] [--seed N] [--duration SECONDS] [--out DIR] [--quiet]
+//!                                      [--twin off|monitor|adapt] [--policy NAME] [--parallel]
+//!                                      [--baseline FILE] [--rebuild-baseline]
 //! cargo run --release --example uav -- --list-scenarios
+//! cargo run --release --example uav -- --list-policies
 //! ```
-//!
-//! For now the outer loop is a PD acceleration controller on the noisy measurements
-//! (`a_cmd = a_ref + Kp (p_ref − p̂) + Kd (v_ref − v̂)`); it will be replaced by the MPC, the
-//! state estimator and the twin.
 
-// The modules expose more than this placeholder loop uses (hooks for the MPC, the state
-// estimator and the twin, and for logging), hence `allow(dead_code)`.
+// The plant modules expose more than this program uses (hooks for other experiments and for
+// logging), hence `allow(dead_code)`.
 #[allow(dead_code)]
 mod attitude;
 mod controller;
@@ -23,15 +23,18 @@ mod plant;
 mod scenario;
 #[allow(dead_code)]
 mod sensors;
+mod twin_setup;
 #[allow(dead_code)]
 mod wind;
 
 use std::error::Error;
 use std::path::PathBuf;
 
-use clap::Parser;
+use clap::{Parser, ValueEnum};
+use infotwin::report::{Adaptation, Detection, Marker};
 use infotwin::runner::{ClosedLoop, RunnerError};
-use infotwin::traits::PlantError;
+use infotwin::traits::{Controller, Parameter, PlantError};
+use infotwin::twin::Twin;
 
 use attitude::{Vehicle, VehicleConfig};
 use output::{Summary, Timeseries, TimeseriesRow, TwinValues};
@@ -62,6 +65,64 @@ struct Args {
     /// Print the scenario names, one per line, and exit.
     #[arg(long)]
     list_scenarios: bool,
+    /// What the twin does: nothing, watch, or watch and adapt the MPC.
+    #[arg(long, value_enum, default_value_t = TwinMode::Adapt)]
+    twin: TwinMode,
+    /// Adaptation policy (see --list-policies).
+    #[arg(long, value_name = "NAME", default_value = "paper")]
+    policy: String,
+    /// Print the policy names, one per line, and exit.
+    #[arg(long)]
+    list_policies: bool,
+    /// Run the twin on its own thread behind a bounded queue.
+    #[arg(long)]
+    parallel: bool,
+    /// The twin's baseline: loaded if present and matching, else learned from a nominal fleet
+    /// and saved here.
+    #[arg(long, value_name = "FILE", default_value = "out/uav/baseline.json")]
+    baseline: PathBuf,
+    /// Learn the baseline again even if the file exists.
+    #[arg(long)]
+    rebuild_baseline: bool,
+}
+
+/// What the twin does during a flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum TwinMode {
+    /// No twin.
+    Off,
+    /// Metrics, detection and diagnosis.
+    Monitor,
+    /// Monitor, and adapt the MPC and the Kalman filter through the policy.
+    Adapt,
+}
+
+/// How to fly.
+pub struct FlightSetup {
+    scenario: Scenario,
+    seed: u64,
+    duration_s: f64,
+    progress: bool,
+    /// The twin to run (it comes back in [`Flight::twin`]).
+    twin: Option<Twin>,
+    /// Adapt with this policy.
+    policy: Option<String>,
+    parallel: bool,
+}
+
+impl FlightSetup {
+    /// A flight without twin, progress or adaptation.
+    pub fn bare(scenario: Scenario, seed: u64, duration_s: f64) -> Self {
+        FlightSetup {
+            scenario,
+            seed,
+            duration_s,
+            progress: false,
+            twin: None,
+            policy: None,
+            parallel: false,
+        }
+    }
 }
 
 /// What a flight leaves behind.
@@ -71,30 +132,72 @@ struct Flight {
     solver_failures: u64,
     /// Wall time of each `Controller::compute` (the MPC's QP update and solve), µs.
     mpc_us: Vec<f64>,
-    /// Wall time of each twin update (all channels: gather, bin, push, read metrics), µs.
+    /// Wall time of each twin update (all channels: gather, bin, push, read metrics, and the
+    /// feedback stage; in parallel mode: queueing the cycle), µs.
     twin_us: Vec<f64>,
+    /// Per cycle: the MPC's tracking error (x, y, z) and the acceleration command (x, y, z).
+    features: Vec<[f64; 6]>,
+    /// The twin, back from the flight.
+    twin: Option<Twin>,
+    detections: Vec<Detection>,
+    adaptations: Vec<Adaptation>,
+    alerts: Vec<String>,
+    dropped: u64,
+    /// Degenerate-channel warnings from the final window.
+    warnings: Vec<String>,
 }
 
-/// Flies `scenario` for `duration_s` seconds: the MPC, the Kalman filter and the twin's
-/// channels in the library's closed-loop runner, stepped at 50 Hz.
-fn fly(
-    scenario: Scenario,
-    seed: u64,
-    duration_s: f64,
-    progress: bool,
-) -> Result<Flight, Box<dyn Error>> {
+/// Flies a scenario: the MPC, the Kalman filter and (optionally) the twin with its feedback in
+/// the library's closed-loop runner, stepped at 50 Hz.
+fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
+    let (scenario, duration_s, progress) = (setup.scenario, setup.duration_s, setup.progress);
     let reference = scenario.reference();
     let p0 = reference.sample(0.0).p;
     let config = VehicleConfig::default();
+    let mass_kg = config.params.mass_kg;
     let estimator =
         controller::TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
-    let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, config.params.mass_kg);
-    let channels = controller::twin_channels()?;
-    let names = channels.iter().map(|c| c.name().to_string()).collect();
-    let vehicle = Vehicle::new(config, p0, seed);
-    let mut lp = ClosedLoop::new(vehicle, estimator, mpc, channels, controller::CONTROL_DT_S)?;
+    let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, mass_kg);
+    let vehicle = Vehicle::new(config, p0, setup.seed);
+    let mut lp = ClosedLoop::new(
+        vehicle,
+        estimator,
+        mpc,
+        Vec::new(),
+        controller::CONTROL_DT_S,
+    )?;
+    // the twin is moved in for the flight and handed back at the end
+    let twin = setup.twin.take();
+    let names: Vec<String> = twin
+        .as_ref()
+        .map(|t| t.channels().iter().map(|c| c.name().to_string()).collect())
+        .unwrap_or_default();
+    if let Some(t) = twin {
+        lp.set_twin(t);
+    }
+    // parameter values as the controller and estimator start, for the adaptation log
+    let mut values: Vec<(Parameter, f64)> = lp
+        .controller()
+        .parameters()
+        .iter()
+        .map(|p| (p.parameter, p.nominal))
+        .collect();
+    values.push((Parameter::EstimatorNoiseScale, 1.0));
+    if let Some(name) = &setup.policy {
+        let fb = twin_setup::feedback(lp.controller())?;
+        lp.set_feedback(fb, twin_setup::policy(name, mass_kg)?);
+    }
+    if setup.parallel {
+        lp.go_parallel(256)?;
+    }
+    let mut detections: Vec<Detection> = Vec::new();
+    let mut adaptations: Vec<Adaptation> = Vec::new();
+    // time of the last step of each adaptation's ramp
+    let mut ramp_end: Vec<f64> = Vec::new();
+    let mut alerts: Vec<String> = Vec::new();
+    let mut features = Vec::new();
 
-    let mut log = Timeseries::new(names);
+    let mut log = Timeseries::new(names.clone());
     let n = (duration_s / controller::CONTROL_DT_S).round() as usize;
     let (mut mpc_us, mut twin_us) = (Vec::with_capacity(n), Vec::with_capacity(n));
     let mut diverged_at_s = None;
@@ -121,6 +224,55 @@ fn fly(
         };
         mpc_us.push(cycle.controller_ns as f64 * 1e-3);
         twin_us.push(cycle.twin_ns as f64 * 1e-3);
+        let e = cycle.optimizer_inputs;
+        features.push([
+            e[0],
+            e[1],
+            e[2],
+            cycle.action[0],
+            cycle.action[1],
+            cycle.action[2],
+        ]);
+        for d in cycle.detections {
+            let dev = d.deviation;
+            detections.push(Detection {
+                time_s: dev.time_s,
+                channel: names.get(dev.channel).cloned().unwrap_or_default(),
+                metric: dev.metric.name().to_string(),
+                direction: dev.direction.name().to_string(),
+                z: dev.z,
+                cause: d.cause.name().to_string(),
+            });
+        }
+        for a in cycle.applied {
+            let Some(slot) = values.iter_mut().find(|v| v.0 == a.parameter) else {
+                continue;
+            };
+            let from = slot.1;
+            slot.1 = a.value;
+            // one entry per continuous ramp of a parameter
+            let last = adaptations
+                .iter()
+                .rposition(|x| x.parameter == a.parameter.name());
+            match last {
+                Some(i) if t - ramp_end[i] <= 2.5 * controller::CONTROL_DT_S => {
+                    adaptations[i].to = a.value;
+                    ramp_end[i] = t;
+                }
+                _ => {
+                    adaptations.push(Adaptation {
+                        time_s: t,
+                        parameter: a.parameter.name().to_string(),
+                        from,
+                        to: a.value,
+                    });
+                    ramp_end.push(t);
+                }
+            }
+        }
+        for a in cycle.alerts {
+            alerts.push(a.to_string());
+        }
         let mut a_cmd = [0.0; 3];
         a_cmd.copy_from_slice(cycle.action);
         log.push(TimeseriesRow {
@@ -131,13 +283,19 @@ fn fly(
             a_cmd,
             motors,
             wind,
-            twin: cycle
-                .twin
-                .iter()
-                .map(|m| TwinValues {
-                    psi: m.psi,
-                    asymmetry: m.asymmetry,
-                    memory: m.memory,
+            twin: (0..names.len())
+                .map(|i| match cycle.twin.get(i) {
+                    Some(m) => TwinValues {
+                        psi: m.psi,
+                        asymmetry: m.asymmetry,
+                        memory: m.memory,
+                    },
+                    // parallel mode: the metrics live on the twin's thread
+                    None => TwinValues {
+                        psi: f64::NAN,
+                        asymmetry: f64::NAN,
+                        memory: f64::NAN,
+                    },
                 })
                 .collect(),
         });
@@ -149,12 +307,39 @@ fn fly(
     if progress {
         eprintln!("\r  t = {duration_s:5.1} s / {duration_s} s");
     }
+    let dropped = lp.dropped_samples();
+    let solver_failures = lp.controller().mpc().solver_failures();
+    let twin = lp.take_twin();
+    let mut warnings = Vec::new();
+    if let Some(t) = &twin {
+        for h in t.health(200, setup.seed) {
+            let name = names.get(h.channel).map_or("?", String::as_str);
+            if h.action_determined_by_state {
+                warnings.push(format!(
+                    "channel {name}: the binned action is a function of the binned state (I(S;A) = H(A)): psi = memory by construction"
+                ));
+            }
+            if h.action_at_null {
+                warnings.push(format!(
+                    "channel {name}: I(A;S'|S) = {:.4} bits is within its shuffled null (95th percentile {:.4} bits) over the final window: psi is memory plus estimator bias",
+                    h.i_a_s_next_given_s, h.null_p95
+                ));
+            }
+        }
+    }
     Ok(Flight {
         log,
         diverged_at_s,
-        solver_failures: lp.controller().mpc().solver_failures(),
+        solver_failures,
         mpc_us,
         twin_us,
+        features,
+        twin,
+        warnings,
+        detections,
+        adaptations,
+        alerts,
+        dropped,
     })
 }
 
@@ -187,7 +372,27 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         println!("writing to {}", out.display());
     }
 
-    let flight = fly(scenario, args.seed, args.duration, !args.quiet)?;
+    if args.twin == TwinMode::Adapt {
+        twin_setup::policy(&args.policy, VehicleConfig::default().params.mass_kg)?;
+    }
+    let twin = match args.twin {
+        TwinMode::Off => None,
+        TwinMode::Monitor | TwinMode::Adapt => {
+            let b = twin_setup::baseline(&args.baseline, args.rebuild_baseline, !args.quiet)?;
+            let mut t = Twin::new(twin_setup::channels_of(&b)?, controller::CONTROL_DT_S);
+            t.set_baseline(b)?;
+            Some(t)
+        }
+    };
+    let flight = fly(FlightSetup {
+        scenario,
+        seed: args.seed,
+        duration_s: args.duration,
+        progress: !args.quiet,
+        twin,
+        policy: (args.twin == TwinMode::Adapt).then(|| args.policy.clone()),
+        parallel: args.parallel,
+    })?;
     let fault_time_s = scenario.fault_time_s();
     let stats = output::tracking_stats(flight.log.rows(), fault_time_s);
     let summary = Summary {
@@ -196,10 +401,17 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         duration_s: args.duration,
         fault_time_s,
         controller: format!(
-            "linear MPC (Clarabel), 50 Hz, horizon {} steps, Kalman filter; twin channels x, y, z (lag {} cycles, window {})",
+            "linear MPC (Clarabel), 50 Hz, horizon {} steps, Kalman filter; twin {} (channels x, y, z, lag {} cycles, window {}{}{})",
             controller::HORIZON,
+            match args.twin {
+                TwinMode::Off => "off",
+                TwinMode::Monitor => "monitor",
+                TwinMode::Adapt => "adapt",
+            },
             controller::TWIN_LAG,
-            controller::TWIN_WINDOW
+            controller::TWIN_WINDOW,
+            if args.twin == TwinMode::Adapt { format!(", policy {}", args.policy) } else { String::new() },
+            if args.parallel { ", parallel" } else { "" }
         ),
         rmse_tracking: stats.rmse,
         rmse_tracking_after_fault: stats.rmse_after_fault,
@@ -211,12 +423,26 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         mpc_solve_us: output::Percentiles::from_samples(&flight.mpc_us),
         twin_update_us: output::Percentiles::from_samples(&flight.twin_us),
         twin_overhead_ratio: overhead_ratio(&flight.twin_us, &flight.mpc_us),
-        detections: Vec::new(),
-        adaptations: Vec::new(),
+        detections: flight.detections.clone(),
+        adaptations: flight.adaptations.clone(),
+        alerts: flight.alerts.clone(),
+        warnings: flight.warnings.clone(),
+        dropped_twin_samples: flight.dropped,
     };
     output::write_timeseries_csv(&out.join("timeseries.csv"), &flight.log)?;
     infotwin::report::write_json(out.join("summary.json"), &summary)?;
-    output::write_metrics_svg(&out.join("metrics.svg"), &flight.log, fault_time_s, &[])?;
+    let markers: Vec<Marker> = summary
+        .detections
+        .iter()
+        .map(Marker::from)
+        .chain(summary.adaptations.iter().map(Marker::from))
+        .collect();
+    output::write_metrics_svg(
+        &out.join("metrics.svg"),
+        &flight.log,
+        fault_time_s,
+        &markers,
+    )?;
     if !args.quiet {
         let after = summary
             .rmse_tracking_after_fault
@@ -228,6 +454,31 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
             summary.max_tracking_error,
             if summary.diverged { ", DIVERGED" } else { "" }
         );
+        if args.twin != TwinMode::Off {
+            match summary.detections.first() {
+                Some(d) => println!(
+                    "twin: {} detection(s); first at {:.2} s: channel {}, {} {} (z = {:.1}), cause {}",
+                    summary.detections.len(),
+                    d.time_s,
+                    d.channel,
+                    d.metric,
+                    d.direction,
+                    d.z,
+                    d.cause
+                ),
+                None => println!("twin: no detection"),
+            }
+            if args.twin == TwinMode::Adapt {
+                println!(
+                    "twin: {} adaptation(s), {} alert(s)",
+                    summary.adaptations.len(),
+                    summary.alerts.len()
+                );
+            }
+            for w in &summary.warnings {
+                println!("twin warning: {w}");
+            }
+        }
     }
     Ok(summary)
 }
@@ -246,6 +497,12 @@ fn main() {
         }
         return;
     }
+    if args.list_policies {
+        for (name, _) in twin_setup::POLICIES {
+            println!("{name}");
+        }
+        return;
+    }
     if let Err(e) = run(&args) {
         eprintln!("error: {e}");
         std::process::exit(1);
@@ -258,7 +515,14 @@ mod tests {
 
     #[test]
     fn short_mpc_flight_tracks_the_reference() {
-        let f = fly(Scenario::Nominal, 1, 5.0, false).unwrap();
+        // a twin without baseline: metrics only
+        let e = vec![-1.0, -0.05, -0.01, 0.01, 0.05, 1.0];
+        let a = vec![-6.0, -1.0, -0.2, 0.2, 1.0, 6.0];
+        let channels = twin_setup::channels(&vec![(e, a); 3]).unwrap();
+        let mut setup = FlightSetup::bare(Scenario::Nominal, 1, 5.0);
+        setup.twin = Some(Twin::new(channels, controller::CONTROL_DT_S));
+        let f = fly(setup).unwrap();
+        assert!(f.twin.is_some() && f.detections.is_empty());
         assert!(f.diverged_at_s.is_none());
         assert_eq!(f.log.rows().len(), 250);
         let max = f
@@ -279,8 +543,8 @@ mod tests {
 
     #[test]
     fn same_seed_same_flight() {
-        let a = fly(Scenario::Turbulence, 3, 1.0, false).unwrap();
-        let b = fly(Scenario::Turbulence, 3, 1.0, false).unwrap();
+        let a = fly(FlightSetup::bare(Scenario::Turbulence, 3, 1.0)).unwrap();
+        let b = fly(FlightSetup::bare(Scenario::Turbulence, 3, 1.0)).unwrap();
         assert_eq!(a.log, b.log);
     }
 

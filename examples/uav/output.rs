@@ -184,8 +184,14 @@ pub struct Summary {
     pub twin_overhead_ratio: Option<f64>,
     /// Twin detections.
     pub detections: Vec<Detection>,
-    /// Parameter adaptations.
+    /// Parameter adaptations (one entry per continuous ramp of a parameter).
     pub adaptations: Vec<Adaptation>,
+    /// Alerts of the feedback stage, one line each.
+    pub alerts: Vec<String>,
+    /// Cycles the twin's queue dropped (parallel mode).
+    pub dropped_twin_samples: u64,
+    /// Degenerate-channel warnings (from the final window of the flight).
+    pub warnings: Vec<String>,
 }
 
 /// Tracking statistics of the logged rows.
@@ -295,6 +301,9 @@ mod tests {
             twin_overhead_ratio: None,
             detections: vec![],
             adaptations: vec![],
+            alerts: vec![],
+            dropped_twin_samples: 0,
+            warnings: vec![],
         };
         let js = dir.join("summary.json");
         infotwin::report::write_json(&js, &summary).unwrap();

@@ -270,6 +270,23 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         }
     }
 
+    /// Replaces the twin (for instance one that learned its baseline in earlier runs). Its
+    /// channels must read features the controller provides. A parallel twin is stopped first.
+    pub fn set_twin(&mut self, twin: Twin) {
+        self.metrics = vec![EntanglementMetrics::default(); twin.channels().len()];
+        self.twin = TwinSlot::Serial(Box::new(twin));
+    }
+
+    /// Takes the twin out of the loop (stopping its thread in parallel mode); the loop then runs
+    /// unmonitored. `None` when there is none (or its thread panicked).
+    pub fn take_twin(&mut self) -> Option<Twin> {
+        match std::mem::replace(&mut self.twin, TwinSlot::Detached) {
+            TwinSlot::Serial(t) => Some(*t),
+            TwinSlot::Parallel(p) => p.stop(),
+            TwinSlot::Detached => None,
+        }
+    }
+
     /// The twin, mutably (to learn or load a baseline), while it runs in the loop.
     pub fn twin_mut(&mut self) -> Option<&mut Twin> {
         match &mut self.twin {

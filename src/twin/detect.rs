@@ -1,14 +1,12 @@
 //! Two-sided detection against a baseline, and calibration of its thresholds to a false-alarm
 //! rate on nominal data.
 
-use alloc::collections::BinaryHeap;
 use alloc::vec;
 use alloc::vec::Vec;
-use core::cmp::Reverse;
 
 use super::baseline::{windowed_values, Baseline, ChannelBaseline, N_METRICS, N_TESTS};
 use super::deviation::{Deviation, Direction, Metric, Test};
-use crate::math::ln;
+use crate::math::{ln, sqrt};
 use crate::metrics::EntanglementMetrics;
 
 /// Points in the gradient test's regression.
@@ -352,52 +350,67 @@ fn dir_of(z: f64) -> Direction {
     }
 }
 
-/// Largest values of one statistic seen on nominal data (a bounded min-heap on the bit
-/// patterns of non-negative floats, which order like the floats).
+/// Maxima of one statistic over consecutive blocks of nominal data.
 #[derive(Clone, Debug, Default)]
-struct TopK {
-    heap: BinaryHeap<Reverse<u64>>,
-    n: u64,
+struct BlockMaxima {
+    current: f64,
+    in_block: usize,
+    maxima: Vec<f64>,
 }
 
-impl TopK {
-    fn push(&mut self, v: f64, cap: usize) {
+impl BlockMaxima {
+    fn push(&mut self, v: f64, block: usize) {
         if !(v.is_finite() && v >= 0.0) {
             return;
         }
-        self.n += 1;
-        let bits = v.to_bits();
-        if self.heap.len() < cap {
-            self.heap.push(Reverse(bits));
-        } else if let Some(&Reverse(min)) = self.heap.peek() {
-            if bits > min {
-                self.heap.pop();
-                self.heap.push(Reverse(bits));
-            }
+        self.current = if self.in_block == 0 {
+            v
+        } else {
+            self.current.max(v)
+        };
+        self.in_block += 1;
+        if self.in_block == block {
+            self.maxima.push(self.current);
+            self.in_block = 0;
         }
     }
 
-    /// The threshold exceeded with per-sample probability `p`: the empirical quantile when the
-    /// data reach it, else a peaks-over-threshold extrapolation with exponential excesses (a
-    /// generalised Pareto tail of shape 0) fitted to the largest values.
-    fn threshold(&self, p: f64) -> f64 {
-        let mut top: Vec<f64> = self.heap.iter().map(|r| f64::from_bits(r.0)).collect();
-        if top.is_empty() || p.is_nan() || p <= 0.0 {
+    /// Drops an unfinished block (at the end of a run).
+    fn end_run(&mut self) {
+        self.in_block = 0;
+    }
+
+    /// The level a block maximum exceeds with probability `q`, from a Gumbel law fitted to the
+    /// block maxima by the method of moments (`β = s·√6/π`, `μ = m − γβ`): `μ − β ln(−ln(1 − q))`.
+    /// With fewer than 5 blocks: NaN (not calibrated).
+    fn threshold(&self, q: f64) -> f64 {
+        let n = self.maxima.len();
+        if n < 5 || !(q > 0.0 && q < 1.0) {
             return f64::NAN;
         }
-        top.sort_unstable_by(|a, b| b.total_cmp(a)); // descending
-        let n = self.n as f64;
-        let expected = n * p; // exceedances wanted on this much data
-        if expected >= 20.0 && (expected as usize) < top.len() {
-            return top[expected as usize];
-        }
-        let m = top.len().min(((n / 50.0) as usize).max(20)).min(top.len());
-        if m < 2 {
-            return top[0];
-        }
-        let u = top[m - 1];
-        let beta = top[..m - 1].iter().map(|x| x - u).sum::<f64>() / (m - 1) as f64;
-        u + beta * ln(m as f64 / expected).max(0.0)
+        let mean = self.maxima.iter().sum::<f64>() / n as f64;
+        let var = self
+            .maxima
+            .iter()
+            .map(|x| (x - mean) * (x - mean))
+            .sum::<f64>()
+            / (n - 1) as f64;
+        const EULER_GAMMA: f64 = 0.577_215_664_901_532_9;
+        let beta = sqrt(var) * sqrt(6.0) / core::f64::consts::PI;
+        let mu = mean - EULER_GAMMA * beta;
+        // −ln(1 − q) ≈ q for small q, computed without cancellation
+        let y = -ln(-ln_1p(-q));
+        let top = self.maxima.iter().copied().fold(f64::MIN, f64::max);
+        (mu + beta * y).max(top)
+    }
+}
+
+/// `ln(1 + x)` accurate for small `x`.
+fn ln_1p(x: f64) -> f64 {
+    if x.abs() < 1e-4 {
+        x - x * x / 2.0 + x * x * x / 3.0
+    } else {
+        ln(1.0 + x)
     }
 }
 
@@ -405,56 +418,75 @@ impl TopK {
 ///
 /// Run the twin with an uncalibrated baseline (no thresholds: nothing fires) over nominal
 /// runs different from those the baseline was learned on, [`record`](Self::record) each
-/// detector's [`statistics`](Detector::statistics) every cycle, then [`apply`](Self::apply).
-/// Each of the `T` statistics in use gets the threshold exceeded with per-sample probability
-/// `rate · dt / 3600 / T` (Bonferroni over statistics and channels), so the total false-alarm
-/// rate stays below `rate` per hour: a statistic's upcrossings are never more than its
-/// exceedances. Where the nominal data are too short to reach that quantile, the tail is
-/// extrapolated (see the method notes in `docs/`).
+/// detector's [`statistics`](Detector::statistics) every cycle (calling
+/// [`end_run`](Self::end_run) between runs), then [`apply`](Self::apply).
+///
+/// The statistics are strongly autocorrelated (windows overlap, CUSUMs accumulate), so
+/// per-sample quantiles would misstate the alarm rate. Instead each statistic's maxima over
+/// blocks of `block` cycles are fitted with a Gumbel law, and its threshold is the level a
+/// block maximum exceeds with probability `rate · block_hours / T`, `T` the number of statistics
+/// in use (Bonferroni over statistics and channels): the expected number of blocks with any
+/// exceedance, hence of false alarms, is then at most `rate` per hour. A threshold is never
+/// below the largest value seen on the calibration data.
 #[derive(Clone, Debug)]
 pub struct Calibrator {
-    tops: Vec<[[TopK; N_TESTS]; N_METRICS]>,
-    cap: usize,
+    maxima: Vec<[[BlockMaxima; N_TESTS]; N_METRICS]>,
+    block: usize,
 }
 
 impl Calibrator {
-    /// A calibrator for `channels` channels, keeping the `keep` largest values of each
-    /// statistic (default choice: 2000).
-    pub fn new(channels: usize, keep: usize) -> Self {
+    /// A calibrator for `channels` channels with blocks of `block` cycles (choose several
+    /// windows, so that block maxima are nearly independent).
+    pub fn new(channels: usize, block: usize) -> Self {
         Calibrator {
-            tops: vec![Default::default(); channels],
-            cap: keep.max(20),
+            maxima: vec![Default::default(); channels],
+            block: block.max(1),
         }
     }
 
     /// Records one cycle's statistics of every detector.
     pub fn record(&mut self, detectors: &[Detector]) {
-        for (tops, d) in self.tops.iter_mut().zip(detectors) {
+        for (maxima, d) in self.maxima.iter_mut().zip(detectors) {
             for (mi, row) in d.statistics().iter().enumerate() {
                 for (ti, &v) in row.iter().enumerate() {
-                    tops[mi][ti].push(v, self.cap);
+                    maxima[mi][ti].push(v, self.block);
                 }
             }
         }
+    }
+
+    /// Ends a run: unfinished blocks are dropped.
+    pub fn end_run(&mut self) {
+        for m in self.maxima.iter_mut().flatten().flatten() {
+            m.end_run();
+        }
+    }
+
+    /// Number of complete blocks recorded (per statistic, at most).
+    pub fn blocks(&self) -> usize {
+        self.maxima
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|m| m.maxima.len())
+            .max()
+            .unwrap_or(0)
     }
 
     /// Writes thresholds for a false-alarm rate of `rate_per_hour` into `baseline`, for
     /// control period `dt_s`.
     pub fn apply(&self, baseline: &mut Baseline, rate_per_hour: f64, dt_s: f64) {
         let used: usize = self
-            .tops
+            .maxima
             .iter()
-            .map(|t| t.iter().flatten().filter(|k| k.n > 0).count())
+            .map(|t| t.iter().flatten().filter(|k| !k.maxima.is_empty()).count())
             .sum();
-        let p = rate_per_hour * dt_s / 3600.0 / used.max(1) as f64;
-        for (ch, tops) in baseline.channels.iter_mut().zip(&self.tops) {
-            for (mi, row) in tops.iter().enumerate() {
+        let block_hours = self.block as f64 * dt_s / 3600.0;
+        let q = rate_per_hour * block_hours / used.max(1) as f64;
+        for (ch, maxima) in baseline.channels.iter_mut().zip(&self.maxima) {
+            for (mi, row) in maxima.iter().enumerate() {
                 for (ti, k) in row.iter().enumerate() {
-                    ch.thresholds[mi][ti] = if k.n > 0 {
-                        Some(k.threshold(p)).filter(|t| t.is_finite())
-                    } else {
-                        None
-                    };
+                    ch.thresholds[mi][ti] = Some(k.threshold(q)).filter(|t| t.is_finite());
                 }
             }
         }

@@ -9,6 +9,8 @@
 //!   pooled over many, saved and loaded with serde (feature `serde`).
 //! * [`Detector`] — two-sided magnitude, persistence (CUSUM) and gradient tests per metric, with
 //!   thresholds calibrated to a false-alarm rate on nominal data by a [`Calibrator`].
+//! * [`channel_health`] — warns when a channel is degenerate: `I(A;S'|S)` at its shuffled null,
+//!   or the action a function of the binned state (`I(S;A) = H(A)`).
 //! * [`Twin`] — all of it behind one push per control cycle, for users with their own loop.
 //! * `ParallelTwin` (feature `std`) — the twin on its own thread behind a bounded lock-free
 //!   queue, so the control loop never waits.
@@ -20,6 +22,7 @@ mod channel;
 mod detect;
 mod deviation;
 mod diagnose;
+mod health;
 mod monitor;
 #[cfg(feature = "std")]
 mod parallel;
@@ -32,6 +35,7 @@ pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES};
 pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
 pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{Diagnose, PaperRules};
+pub use health::{channel_health, ChannelHealth};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
 #[cfg(feature = "std")]
 pub use parallel::{FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS};

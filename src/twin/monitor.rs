@@ -10,6 +10,7 @@ use super::channel::{ChannelError, TwinChannel};
 use super::detect::{Calibrator, Detector, DetectorConfig, Observation};
 use super::deviation::Deviation;
 use super::diagnose::{Diagnose, PaperRules};
+use super::health::{channel_health, ChannelHealth};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{Cause, TwinSignal};
 
@@ -151,6 +152,9 @@ impl Twin {
         if let Some(l) = &mut self.learner {
             l.end_run();
         }
+        if let Some(c) = &mut self.calibrator {
+            c.end_run();
+        }
         for ch in &mut self.channels {
             ch.reset();
         }
@@ -182,7 +186,14 @@ impl Twin {
         if self.baseline.is_none() {
             return Err(BaselineError::Layout("no baseline to calibrate".into()));
         }
-        self.calibrator = Some(Calibrator::new(self.channels.len(), 2000));
+        // blocks of three windows: long enough for nearly independent maxima
+        let block = 3 * self
+            .channels
+            .iter()
+            .map(|c| c.spec().window)
+            .max()
+            .unwrap_or(1);
+        self.calibrator = Some(Calibrator::new(self.channels.len(), block));
         self.mode = Mode::Calibrating;
         Ok(())
     }
@@ -305,6 +316,17 @@ impl Twin {
             c.record(&self.detectors);
         }
         Ok(&self.report)
+    }
+
+    /// Degeneracy check of every channel's current window (see [`channel_health`]), with
+    /// `shuffles` permutations of `S'` from `seed`. Channels with fewer than 2 triples are
+    /// skipped.
+    pub fn health(&self, shuffles: usize, seed: u64) -> Vec<ChannelHealth> {
+        self.channels
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| channel_health(i, c, shuffles, seed.wrapping_add(i as u64)))
+            .collect()
     }
 
     /// The last report.
