@@ -20,14 +20,14 @@
 //! | [`traits`] | the plug-in points: [`Plant`](traits::Plant), [`Controller`](traits::Controller), [`Discretizer`](traits::Discretizer), [`AdaptationPolicy`](traits::AdaptationPolicy) |
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
-//! | [`adapt`] | bounded, rate-limited parameters for the feedback stage |
-//! | [`twin`] | channels: which features form `S` and `A`, the lag of `S'`, one streaming estimator each |
+//! | [`adapt`] | adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
+//! | [`twin`] | channels, baseline, detection, diagnosis, the [`Twin`](twin::Twin) push API, parallel mode |
 //! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
 //! | `estimate` | Kalman filter (feature `mpc`) |
 //! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
 //! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
 //!
-//! `discretize`, `metrics`, `traits` and `adapt` build without the standard library
+//! `discretize`, `metrics`, `traits`, `twin` and `adapt` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
 //!
 //! # Example
@@ -65,7 +65,11 @@
 //!
 //! # Features
 //!
-//! * `std` (default) — the standard library; without it the core is `no_std` + `alloc`.
+//! * `std` (default) — the standard library, the runner and the parallel twin; without it
+//!   `discretize`, `metrics`, `traits`, `twin` and `adapt` are `no_std` + `alloc`.
+//! * `mpc` (default) — the linear MPC on Clarabel and the Kalman filter.
+//! * `report` (default) — CSV, JSON and SVG output writers.
+//! * `serde` — serialisation of baselines and detector settings.
 //! * `cli` — the `infotwin` command-line tool for CSV logs.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]

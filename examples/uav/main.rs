@@ -91,6 +91,8 @@ struct Args {
 enum TwinMode {
     /// No twin.
     Off,
+    /// The twin's channels compute and log ψ, Λψ, μψ; no detection.
+    Metrics,
     /// Metrics, detection and diagnosis.
     Monitor,
     /// Monitor, and adapt the MPC and the Kalman filter through the policy.
@@ -377,10 +379,12 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
     }
     let twin = match args.twin {
         TwinMode::Off => None,
-        TwinMode::Monitor | TwinMode::Adapt => {
+        TwinMode::Metrics | TwinMode::Monitor | TwinMode::Adapt => {
             let b = twin_setup::baseline(&args.baseline, args.rebuild_baseline, !args.quiet)?;
             let mut t = Twin::new(twin_setup::channels_of(&b)?, controller::CONTROL_DT_S);
-            t.set_baseline(b)?;
+            if args.twin != TwinMode::Metrics {
+                t.set_baseline(b)?;
+            }
             Some(t)
         }
     };
@@ -405,6 +409,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
             controller::HORIZON,
             match args.twin {
                 TwinMode::Off => "off",
+                TwinMode::Metrics => "metrics",
                 TwinMode::Monitor => "monitor",
                 TwinMode::Adapt => "adapt",
             },

@@ -186,6 +186,13 @@ impl FrozenDistribution {
         -log2(self.conditional(s, a, s_next))
     }
 
+    /// Both per-sample scores of one triple, `(cross-entropy, local entanglement)`, bits, with
+    /// one lookup of `p_base(s'|s,a)`.
+    pub fn scores(&self, s: u32, a: u32, s_next: u32) -> (f64, f64) {
+        let lc = log2(self.conditional(s, a, s_next));
+        (-lc, lc - log2(self.marginal_next(s_next)))
+    }
+
     /// Local entanglement of one triple, `log2 p_base(s'|s,a) / p_base(s')`, bits.
     pub fn local_entanglement(&self, s: u32, a: u32, s_next: u32) -> f64 {
         log2(self.conditional(s, a, s_next)) - log2(self.marginal_next(s_next))

@@ -59,6 +59,8 @@ struct Track {
     grad: [f64; GRADIENT_POINTS],
     grad_len: usize,
     grad_pos: usize,
+    /// The gradient of the current samples (recomputed when a sample is taken).
+    grad_value: Option<f64>,
 }
 
 impl Track {
@@ -71,6 +73,7 @@ impl Track {
             grad: [0.0; GRADIENT_POINTS],
             grad_len: 0,
             grad_pos: 0,
+            grad_value: None,
         }
     }
 
@@ -207,8 +210,7 @@ impl Detector {
         if let Some((s, a, sn)) = obs.triple {
             self.pushes += 1;
             let d = &self.base.distribution;
-            let ce = d.cross_entropy(s, a, sn);
-            let le = d.local_entanglement(s, a, sn);
+            let (ce, le) = d.scores(s, a, sn);
             values[Metric::CrossEntropy.index()] = Some(ce);
             values[Metric::LocalEntanglement.index()] = Some(le);
             if self.ring_len == window {
@@ -279,8 +281,9 @@ impl Detector {
                     tr.grad[tr.grad_pos] = v;
                     tr.grad_pos = (tr.grad_pos + 1) % GRADIENT_POINTS;
                     tr.grad_len = (tr.grad_len + 1).min(GRADIENT_POINTS);
+                    tr.grad_value = tr.gradient();
                 }
-                if let Some(g) = tr.gradient() {
+                if let Some(g) = tr.grad_value {
                     let gz = g / st.std;
                     self.stats[m.index()][Test::Gradient.index()] = gz.abs();
                     if gz.abs() >= thresholds[Test::Gradient.index()] {

@@ -61,6 +61,29 @@ pub enum Mode {
 /// nominal runs ([`start_calibration`](Self::start_calibration) …
 /// [`finish_calibration`](Self::finish_calibration)); or load a saved [`Baseline`] with
 /// [`set_baseline`](Self::set_baseline).
+///
+/// ```
+/// use infotwin::metrics::Estimator;
+/// use infotwin::twin::{ChannelSpec, Twin, TwinChannel};
+///
+/// let edges = vec![-1.0, -0.1, 0.1, 1.0];
+/// let spec = ChannelSpec { name: "x".into(), s_features: vec![0], a_features: vec![0],
+///                          lag: 1, window: 100, estimator: Estimator::PlugIn };
+/// let mut twin = Twin::new(vec![TwinChannel::from_edges(spec, vec![edges.clone()], vec![edges])?], 0.02);
+/// twin.start_learning();
+/// for run in 0..3 {
+///     for k in 0..1_000 {
+///         let e = ((k + 17 * run) as f64 * 0.13).sin() * 0.5;
+///         twin.push(k as f64 * 0.02, &[e], &[-e])?;   // optimizer inputs, action
+///     }
+///     twin.end_run();
+/// }
+/// let baseline = twin.finish_learning(0.5)?;
+/// assert_eq!(baseline.runs, 3);
+/// let report = twin.push(0.0, &[0.3], &[-0.3])?;
+/// assert!(report.detections.is_empty()); // no thresholds yet: calibrate or load them
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Twin {
     channels: Vec<TwinChannel>,
     dt_s: f64,
