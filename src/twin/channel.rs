@@ -217,25 +217,25 @@ impl TwinChannel {
         s_edges: Vec<Vec<f64>>,
         a_edges: Vec<Vec<f64>>,
     ) -> Result<Self, ChannelError> {
-        let build = |edges: &[Vec<f64>]| -> Result<Composite, ChannelError> {
-            let mut parts: Vec<Box<dyn Discretizer + Send + Sync>> =
-                Vec::with_capacity(edges.len());
-            for e in edges {
-                parts.push(Box::new(NonUniform::new(e).map_err(|source| {
-                    ChannelError::Discretizer {
-                        channel: spec.name.clone(),
-                        source,
-                    }
-                })?));
-            }
-            Composite::new(parts).map_err(|source| ChannelError::Discretizer {
+        type Part = Box<dyn Discretizer + Send + Sync>;
+        let build = |edges: &[Vec<f64>]| -> Result<Part, ChannelError> {
+            let err = |source| ChannelError::Discretizer {
                 channel: spec.name.clone(),
                 source,
-            })
+            };
+            let mut parts: Vec<Part> = Vec::with_capacity(edges.len());
+            for e in edges {
+                parts.push(Box::new(NonUniform::new(e).map_err(err)?));
+            }
+            // one feature needs no packing: skip the composite's indirection
+            if parts.len() == 1 {
+                return Ok(parts.remove(0));
+            }
+            Ok(Box::new(Composite::new(parts).map_err(err)?))
         };
         let s = build(&s_edges)?;
         let a = build(&a_edges)?;
-        let mut ch = Self::new(spec, Box::new(s), Box::new(a))?;
+        let mut ch = Self::new(spec, s, a)?;
         ch.edges = Some((s_edges, a_edges));
         Ok(ch)
     }
