@@ -829,3 +829,46 @@ fn builder_validation() {
     assert!(mpc.lqr_gain().is_none());
     assert_eq!(mpc.terminal_weight(), &[5.0, 0.0, 0.0, 5.0]);
 }
+
+#[test]
+fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
+    let build = || {
+        LinearMpc::builder(double_integrator(TS))
+            .horizon(10)
+            .input_bounds(&[-1.0], &[1.0])
+            .build()
+            .unwrap()
+    };
+    let mut mpc = build();
+    for bad in [-0.01, 1.01, f64::NAN] {
+        assert!(mpc.inject_solve_failures(bad, 1).is_err());
+    }
+    mpc.inject_solve_failures(0.3, 42).unwrap();
+    let mut twin = build();
+    twin.inject_solve_failures(0.3, 42).unwrap();
+    let mut u = [0.0];
+    let mut v = [0.0];
+    let mut statuses = Vec::new();
+    for k in 0..1000 {
+        let x = [(k as f64 * 0.01).sin(), 0.0];
+        let plan = mpc.planned_inputs().map(<[f64]>::to_vec);
+        let rep = mpc.compute(&x, &[0.0, 0.0, 0.0], &mut u).unwrap();
+        twin.compute(&x, &[0.0, 0.0, 0.0], &mut v).unwrap();
+        assert_eq!(u, v, "same seed, same actions");
+        if !rep.status.is_solved() {
+            assert_eq!(rep.status, SolveStatus::NumericalError);
+            // the fallback is the next move of the shifted plan (or u_ref = 0)
+            if let Some(p) = plan {
+                assert!(p.contains(&u[0]) || u[0] == 0.0);
+            }
+        }
+        statuses.push(rep.status.is_solved());
+    }
+    let failed = statuses.iter().filter(|s| !**s).count() as u64;
+    assert_eq!(failed, mpc.injected_failures());
+    assert_eq!(failed, mpc.solver_failures());
+    assert!((240..360).contains(&failed), "{failed} of 1000 at p = 0.3");
+    mpc.inject_solve_failures(0.0, 0).unwrap();
+    let rep = mpc.compute(&[0.5, 0.0], &[0.0, 0.0, 0.0], &mut u).unwrap();
+    assert!(rep.status.is_solved());
+}

@@ -128,6 +128,11 @@ impl TrackingMpc {
     pub fn mpc(&self) -> &LinearMpc {
         &self.mpc
     }
+
+    /// The wrapped MPC, mutably (for fault injection).
+    pub fn mpc_mut(&mut self) -> &mut LinearMpc {
+        &mut self.mpc
+    }
 }
 
 impl Controller for TrackingMpc {

@@ -31,7 +31,8 @@ use std::error::Error;
 use std::path::PathBuf;
 
 use clap::{Parser, ValueEnum};
-use infotwin::report::{Adaptation, Detection, Marker};
+use infotwin::report::{health_warnings, Adaptation, Detection, Marker, RunRecorder};
+use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::{ClosedLoop, RunnerError};
 use infotwin::traits::{Controller, Parameter, PlantError};
 use infotwin::twin::Twin;
@@ -84,6 +85,15 @@ struct Args {
     /// Learn the baseline again even if the file exists.
     #[arg(long)]
     rebuild_baseline: bool,
+    /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    inject_solver_failures: f64,
+    /// Replace this share of the measurements by NaN (the filter rejects them), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    inject_nan_measurements: f64,
+    /// Take the twin out of the loop at this time; the flight goes on unmonitored.
+    #[arg(long, value_name = "SECONDS")]
+    stop_twin_at: Option<f64>,
 }
 
 /// What the twin does during a flight.
@@ -99,6 +109,12 @@ enum TwinMode {
     Adapt,
 }
 
+/// Seeds of the injected faults are the flight's seed XOR these, so that they draw apart from
+/// the wind and sensor noise.
+const NAN_SEED: u64 = 0x6e61_6e00;
+/// See [`NAN_SEED`].
+const SOLVER_SEED: u64 = 0x736f_6c76;
+
 /// How to fly.
 pub struct FlightSetup {
     scenario: Scenario,
@@ -110,6 +126,19 @@ pub struct FlightSetup {
     /// Adapt with this policy.
     policy: Option<String>,
     parallel: bool,
+    /// Injected faults.
+    faults: Faults,
+}
+
+/// Faults injected into the loop's own parts (not the vehicle's).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Faults {
+    /// Share of MPC solves that fail on purpose.
+    solver_failures: f64,
+    /// Share of measurements replaced by NaN.
+    nan_measurements: f64,
+    /// Time at which the twin is taken out of the loop, s.
+    stop_twin_at_s: Option<f64>,
 }
 
 impl FlightSetup {
@@ -123,6 +152,7 @@ impl FlightSetup {
             twin: None,
             policy: None,
             parallel: false,
+            faults: Faults::default(),
         }
     }
 }
@@ -145,6 +175,10 @@ struct Flight {
     adaptations: Vec<Adaptation>,
     alerts: Vec<String>,
     dropped: u64,
+    rejected_measurements: u64,
+    twin_stopped_at_s: Option<f64>,
+    /// Total twin time over total controller time.
+    overhead_ratio: Option<f64>,
     /// Degenerate-channel warnings from the final window.
     warnings: Vec<String>,
 }
@@ -160,7 +194,11 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     let estimator =
         controller::TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
     let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, mass_kg);
-    let vehicle = Vehicle::new(config, p0, setup.seed);
+    let vehicle = NanMeasurements::new(
+        Vehicle::new(config, p0, setup.seed),
+        setup.faults.nan_measurements,
+        setup.seed ^ NAN_SEED,
+    )?;
     let mut lp = ClosedLoop::new(
         vehicle,
         estimator,
@@ -192,30 +230,33 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     if setup.parallel {
         lp.go_parallel(256)?;
     }
-    let mut detections: Vec<Detection> = Vec::new();
-    let mut adaptations: Vec<Adaptation> = Vec::new();
-    // time of the last step of each adaptation's ramp
-    let mut ramp_end: Vec<f64> = Vec::new();
-    let mut alerts: Vec<String> = Vec::new();
+    lp.controller_mut()
+        .mpc_mut()
+        .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
+    // one adaptation entry per continuous ramp of a parameter
+    let mut rec = RunRecorder::new(names.clone(), values, 2.5 * controller::CONTROL_DT_S);
     let mut features = Vec::new();
 
     let mut log = Timeseries::new(names.clone());
     let n = (duration_s / controller::CONTROL_DT_S).round() as usize;
-    let (mut mpc_us, mut twin_us) = (Vec::with_capacity(n), Vec::with_capacity(n));
     let mut diverged_at_s = None;
     let mut r = [0.0; controller::NX + controller::NU];
     let mut next_report = 0.0;
     for k in 0..n {
         let t = k as f64 * controller::CONTROL_DT_S;
-        scenario.apply(t, lp.plant_mut());
+        if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
+            drop(lp.take_twin());
+            rec.twin_stopped(t);
+        }
+        scenario.apply(t, lp.plant_mut().inner_mut());
         let rp = reference.sample(t);
         r[..3].copy_from_slice(&rp.p);
         r[3..6].copy_from_slice(&rp.v);
         r[6..].copy_from_slice(&rp.a);
         // the true state at the start of the cycle, for the log
-        let p = lp.plant().state().p;
-        let motors = lp.plant().motor_speeds();
-        let wind = lp.plant().wind_velocity();
+        let p = lp.plant().inner().state().p;
+        let motors = lp.plant().inner().motor_speeds();
+        let wind = lp.plant().inner().wind_velocity();
         let cycle = match lp.step(&r) {
             Ok(c) => c,
             Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
@@ -224,8 +265,7 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
             }
             Err(e) => return Err(e.into()),
         };
-        mpc_us.push(cycle.controller_ns as f64 * 1e-3);
-        twin_us.push(cycle.twin_ns as f64 * 1e-3);
+        rec.record(&cycle);
         let e = cycle.optimizer_inputs;
         features.push([
             e[0],
@@ -235,46 +275,6 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
             cycle.action[1],
             cycle.action[2],
         ]);
-        for d in cycle.detections {
-            let dev = d.deviation;
-            detections.push(Detection {
-                time_s: dev.time_s,
-                channel: names.get(dev.channel).cloned().unwrap_or_default(),
-                metric: dev.metric.name().to_string(),
-                direction: dev.direction.name().to_string(),
-                z: dev.z,
-                cause: d.cause.name().to_string(),
-            });
-        }
-        for a in cycle.applied {
-            let Some(slot) = values.iter_mut().find(|v| v.0 == a.parameter) else {
-                continue;
-            };
-            let from = slot.1;
-            slot.1 = a.value;
-            // one entry per continuous ramp of a parameter
-            let last = adaptations
-                .iter()
-                .rposition(|x| x.parameter == a.parameter.name());
-            match last {
-                Some(i) if t - ramp_end[i] <= 2.5 * controller::CONTROL_DT_S => {
-                    adaptations[i].to = a.value;
-                    ramp_end[i] = t;
-                }
-                _ => {
-                    adaptations.push(Adaptation {
-                        time_s: t,
-                        parameter: a.parameter.name().to_string(),
-                        from,
-                        to: a.value,
-                    });
-                    ramp_end.push(t);
-                }
-            }
-        }
-        for a in cycle.alerts {
-            alerts.push(a.to_string());
-        }
         let mut a_cmd = [0.0; 3];
         a_cmd.copy_from_slice(cycle.action);
         log.push(TimeseriesRow {
@@ -312,36 +312,26 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     let dropped = lp.dropped_samples();
     let solver_failures = lp.controller().mpc().solver_failures();
     let twin = lp.take_twin();
-    let mut warnings = Vec::new();
-    if let Some(t) = &twin {
-        for h in t.health(200, setup.seed) {
-            let name = names.get(h.channel).map_or("?", String::as_str);
-            if h.action_determined_by_state {
-                warnings.push(format!(
-                    "channel {name}: the binned action is a function of the binned state (I(S;A) = H(A)): psi = memory by construction"
-                ));
-            }
-            if h.action_at_null {
-                warnings.push(format!(
-                    "channel {name}: I(A;S'|S) = {:.4} bits is within its shuffled null (95th percentile {:.4} bits) over the final window: psi is memory plus estimator bias",
-                    h.i_a_s_next_given_s, h.null_p95
-                ));
-            }
-        }
-    }
+    let warnings = twin
+        .as_ref()
+        .map(|t| health_warnings(t, 200, setup.seed))
+        .unwrap_or_default();
     Ok(Flight {
         log,
         diverged_at_s,
         solver_failures,
-        mpc_us,
-        twin_us,
+        mpc_us: rec.controller_us().to_vec(),
+        twin_us: rec.twin_us().to_vec(),
         features,
         twin,
         warnings,
-        detections,
-        adaptations,
-        alerts,
+        detections: rec.detections().to_vec(),
+        adaptations: rec.adaptations().to_vec(),
+        alerts: rec.alerts().to_vec(),
         dropped,
+        rejected_measurements: rec.rejected_measurements(),
+        twin_stopped_at_s: rec.twin_stopped_at_s(),
+        overhead_ratio: rec.overhead_ratio(),
     })
 }
 
@@ -396,6 +386,11 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         twin,
         policy: (args.twin == TwinMode::Adapt).then(|| args.policy.clone()),
         parallel: args.parallel,
+        faults: Faults {
+            solver_failures: args.inject_solver_failures,
+            nan_measurements: args.inject_nan_measurements,
+            stop_twin_at_s: args.stop_twin_at,
+        },
     })?;
     let fault_time_s = scenario.fault_time_s();
     let stats = output::tracking_stats(flight.log.rows(), fault_time_s);
@@ -425,9 +420,11 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         diverged: flight.diverged_at_s.is_some(),
         diverged_at_s: flight.diverged_at_s,
         solver_failures: flight.solver_failures,
+        rejected_measurements: flight.rejected_measurements,
+        twin_stopped_at_s: flight.twin_stopped_at_s,
         mpc_solve_us: output::Percentiles::from_samples(&flight.mpc_us),
         twin_update_us: output::Percentiles::from_samples(&flight.twin_us),
-        twin_overhead_ratio: overhead_ratio(&flight.twin_us, &flight.mpc_us),
+        twin_overhead_ratio: flight.overhead_ratio,
         detections: flight.detections.clone(),
         adaptations: flight.adaptations.clone(),
         alerts: flight.alerts.clone(),
@@ -488,12 +485,6 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
     Ok(summary)
 }
 
-/// Total twin time over total controller time (`None` without cycles).
-fn overhead_ratio(twin_us: &[f64], mpc_us: &[f64]) -> Option<f64> {
-    let mpc: f64 = mpc_us.iter().sum();
-    (mpc > 0.0).then(|| twin_us.iter().sum::<f64>() / mpc)
-}
-
 fn main() {
     let args = Args::parse();
     if args.list_scenarios {
@@ -521,11 +512,8 @@ mod tests {
     #[test]
     fn short_mpc_flight_tracks_the_reference() {
         // a twin without baseline: metrics only
-        let e = vec![-1.0, -0.05, -0.01, 0.01, 0.05, 1.0];
-        let a = vec![-6.0, -1.0, -0.2, 0.2, 1.0, 6.0];
-        let channels = twin_setup::channels(&vec![(e, a); 3]).unwrap();
         let mut setup = FlightSetup::bare(Scenario::Nominal, 1, 5.0);
-        setup.twin = Some(Twin::new(channels, controller::CONTROL_DT_S));
+        setup.twin = Some(metrics_twin());
         let f = fly(setup).unwrap();
         assert!(f.twin.is_some() && f.detections.is_empty());
         assert!(f.diverged_at_s.is_none());
@@ -544,6 +532,71 @@ mod tests {
         assert_eq!(last.twin.len(), 3);
         assert!(last.twin.iter().all(|m| m.psi.is_finite() && m.psi > 0.0));
         assert!(max < 0.3, "max tracking error {max} m");
+    }
+
+    /// A metrics-only twin on fixed edges (no baseline to learn).
+    fn metrics_twin() -> Twin {
+        let e = vec![-1.0, -0.05, -0.01, 0.01, 0.05, 1.0];
+        let a = vec![-6.0, -1.0, -0.2, 0.2, 1.0, 6.0];
+        Twin::new(
+            twin_setup::channels(&vec![(e, a); 3]).unwrap(),
+            controller::CONTROL_DT_S,
+        )
+    }
+
+    #[test]
+    fn injected_faults_are_survived_and_counted() {
+        let mut setup = FlightSetup::bare(Scenario::Nominal, 2, 4.0);
+        setup.twin = Some(metrics_twin());
+        setup.faults = Faults {
+            solver_failures: 0.2,
+            nan_measurements: 0.1,
+            stop_twin_at_s: Some(2.0),
+        };
+        let f = fly(setup).unwrap();
+        assert!(f.diverged_at_s.is_none());
+        // 200 cycles: about 40 failed solves and 20 lost measurements
+        assert!(
+            (20..70).contains(&f.solver_failures),
+            "{}",
+            f.solver_failures
+        );
+        assert!(
+            (5..40).contains(&f.rejected_measurements),
+            "{}",
+            f.rejected_measurements
+        );
+        assert_eq!(f.twin_stopped_at_s, Some(2.0));
+        assert!(f.twin.is_none());
+        // the twin's columns are NaN once it is gone, finite before
+        let rows = f.log.rows();
+        assert!(rows[90].twin.iter().all(|m| m.psi.is_finite()));
+        assert!(rows[150].twin.iter().all(|m| m.psi.is_nan()));
+        let max = rows.iter().map(|r| r.tracking_error).fold(0.0, f64::max);
+        assert!(max < 0.3, "max tracking error {max} m");
+    }
+
+    #[test]
+    fn same_seed_gives_a_byte_identical_timeseries() {
+        let dir = std::env::temp_dir().join(format!("uav-determinism-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut files = Vec::new();
+        for run in 0..2 {
+            let mut setup = FlightSetup::bare(Scenario::Turbulence, 5, 2.0);
+            setup.twin = Some(metrics_twin());
+            setup.faults = Faults {
+                solver_failures: 0.05,
+                nan_measurements: 0.01,
+                stop_twin_at_s: None,
+            };
+            let f = fly(setup).unwrap();
+            let path = dir.join(format!("timeseries-{run}.csv"));
+            output::write_timeseries_csv(&path, &f.log).unwrap();
+            files.push(std::fs::read(&path).unwrap());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(files[0].len() > 10_000);
+        assert!(files[0] == files[1], "timeseries.csv differs between runs");
     }
 
     #[test]

@@ -8,9 +8,8 @@
 use std::path::Path;
 
 use infotwin::report::{Figure, Panel, ReportError, Series, TimeSeries, TrackingStats};
-use serde::{Deserialize, Serialize};
 
-pub use infotwin::report::{Adaptation, Detection, Marker, Percentiles};
+pub use infotwin::report::{Marker, Percentiles};
 
 /// The three twin metrics of one channel at one time, bits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -149,50 +148,8 @@ pub fn write_timeseries_csv(path: &Path, ts: &Timeseries) -> Result<(), ReportEr
     ts.to_log()?.write_csv(path)
 }
 
-/// `summary.json` (written with [`infotwin::report::write_json`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Summary {
-    /// Scenario name.
-    pub scenario: String,
-    /// Seed.
-    pub seed: u64,
-    /// Simulated duration, s.
-    pub duration_s: f64,
-    /// Fault onset, s (`null` for nominal).
-    pub fault_time_s: Option<f64>,
-    /// Which outer controller flew.
-    pub controller: String,
-    /// RMS of the tracking error over the flight.
-    pub rmse_tracking: f64,
-    /// RMS of the tracking error from the fault on (`null` without a fault inside the flight).
-    pub rmse_tracking_after_fault: Option<f64>,
-    /// Largest tracking error.
-    pub max_tracking_error: f64,
-    /// Units of the tracking metrics.
-    pub tracking_units: String,
-    /// Whether the simulation diverged.
-    pub diverged: bool,
-    /// Time of the divergence, s.
-    pub diverged_at_s: Option<f64>,
-    /// Outer-controller solve failures.
-    pub solver_failures: u64,
-    /// MPC solve time, µs.
-    pub mpc_solve_us: Percentiles,
-    /// Twin update time, µs.
-    pub twin_update_us: Percentiles,
-    /// Twin time over controller time.
-    pub twin_overhead_ratio: Option<f64>,
-    /// Twin detections.
-    pub detections: Vec<Detection>,
-    /// Parameter adaptations (one entry per continuous ramp of a parameter).
-    pub adaptations: Vec<Adaptation>,
-    /// Alerts of the feedback stage, one line each.
-    pub alerts: Vec<String>,
-    /// Cycles the twin's queue dropped (parallel mode).
-    pub dropped_twin_samples: u64,
-    /// Degenerate-channel warnings (from the final window of the flight).
-    pub warnings: Vec<String>,
-}
+/// `summary.json`: the library's common schema.
+pub type Summary = infotwin::report::RunSummary;
 
 /// Tracking statistics of the logged rows.
 pub fn tracking_stats(rows: &[TimeseriesRow], fault_time_s: Option<f64>) -> TrackingStats {
@@ -296,6 +253,8 @@ mod tests {
             diverged: false,
             diverged_at_s: None,
             solver_failures: 0,
+            rejected_measurements: 0,
+            twin_stopped_at_s: None,
             mpc_solve_us: Percentiles::default(),
             twin_update_us: Percentiles::default(),
             twin_overhead_ratio: None,

@@ -48,7 +48,13 @@ impl NonUniform {
             let j = pos as usize; // floor, pos ≥ 0
             let frac = pos - j as f64;
             let q = if j + 1 < v.len() {
-                v[j] + frac * (v[j + 1] - v[j])
+                let gap = v[j + 1] - v[j];
+                if gap.is_finite() {
+                    v[j] + frac * gap
+                } else {
+                    // the gap overflows (values near ±f64::MAX): interpolate without it
+                    (v[j] * (1.0 - frac) + v[j + 1] * frac).clamp(v[j], v[j + 1])
+                }
             } else {
                 v[j]
             };

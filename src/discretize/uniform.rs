@@ -12,9 +12,18 @@ pub struct Uniform {
     lo: f64,
     hi: f64,
     bins: u32,
+    /// A power of two applied to values before binning (1 unless `hi − lo` is so small that
+    /// `bins / (hi − lo)` overflows, as with subnormal ranges).
+    prescale: f64,
+    /// `lo · prescale`.
+    lo_scaled: f64,
+    /// `bins / ((hi − lo) · prescale)`.
     scale: f64,
     counters: BinCounters,
 }
+
+/// `2^600`: lifts a subnormal-width range into the normal range, exactly.
+const TINY_RANGE_PRESCALE: f64 = 4.149_515_568_880_993e180;
 
 impl Uniform {
     /// `bins` equal bins over `[lo, hi]`.
@@ -30,11 +39,20 @@ impl Uniform {
         if !(lo.is_finite() && hi.is_finite() && width.is_finite() && lo < hi) {
             return Err(DiscretizeError::InvalidRange { lo, hi });
         }
+        // a width below about `bins · 2^-1024` would make the scale infinite; binning the
+        // values times 2^600 (exact for such small numbers) keeps every bin reachable
+        let prescale = if (bins as f64 / width).is_finite() {
+            1.0
+        } else {
+            TINY_RANGE_PRESCALE
+        };
         Ok(Uniform {
             lo,
             hi,
             bins,
-            scale: bins as f64 / width,
+            prescale,
+            lo_scaled: lo * prescale,
+            scale: bins as f64 / (hi * prescale - lo * prescale),
             counters: BinCounters::default(),
         })
     }
@@ -80,7 +98,7 @@ impl Uniform {
         } else if x > self.hi {
             (self.bins - 1, Placement::Above)
         } else {
-            let i = floor((x - self.lo) * self.scale);
+            let i = floor((x * self.prescale - self.lo_scaled) * self.scale);
             // i ≥ 0 here; the cast saturates and the min keeps `hi` in the last bin
             ((i as u32).min(self.bins - 1), Placement::Inside)
         }

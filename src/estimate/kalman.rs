@@ -204,7 +204,9 @@ impl KalmanFilterBuilder {
             return Err(KalmanError::EmptyDimension { what: "ny" });
         }
         check_dims_nonzero(nx, nu)?;
-        check_vec("C", &self.c, ny * nx)?;
+        check_vec("C", &self.c, crate::mpc::dense::area("C", ny, nx)?)?;
+        // R is ny × ny
+        crate::mpc::dense::area("R", ny, ny)?;
         let q = expand("Q", self.q.as_deref(), nx)?;
         check_psd("Q", &q, nx)?;
         let r = expand("R", self.r.as_deref(), ny)?;

@@ -335,6 +335,7 @@ impl LinearMpcBuilder {
             cycles: 0,
             last_solve_time_s: f64::NAN,
             last_iterations: 0,
+            injection: FailureInjection::default(),
         })
     }
 }
@@ -672,6 +673,24 @@ pub struct LinearMpc {
     cycles: u64,
     last_solve_time_s: f64,
     last_iterations: u32,
+    injection: FailureInjection,
+}
+
+/// Deliberate solve failures, for testing the fallback path (see
+/// [`LinearMpc::inject_solve_failures`]).
+#[derive(Clone, Copy, Debug, Default)]
+struct FailureInjection {
+    draws: crate::runner::faults::Draws,
+    injected: u64,
+}
+
+impl FailureInjection {
+    /// Draws whether this solve fails.
+    fn draw(&mut self) -> bool {
+        let fail = self.draws.hit();
+        self.injected += u64::from(fail);
+        fail
+    }
 }
 
 impl core::fmt::Debug for LinearMpc {
@@ -808,6 +827,35 @@ impl LinearMpc {
         self.derived.qp.inequality_rows()
     }
 
+    /// Makes a share `probability` of the following solves fail on purpose, drawn from a
+    /// seeded generator (the same seed gives the same failing cycles): on such a cycle the QP
+    /// is not solved, the status is [`SolveStatus::NumericalError`] and the action comes from
+    /// the fallback (the shifted previous plan, else `u_ref` clamped to the bounds), exactly as
+    /// on a real failure. Injected failures count in [`solver_failures`](Self::solver_failures)
+    /// and in [`injected_failures`](Self::injected_failures). `probability = 0` turns it off.
+    ///
+    /// # Errors
+    /// [`MpcError::InvalidSetting`] unless `0 ≤ probability ≤ 1` (nothing changes).
+    pub fn inject_solve_failures(&mut self, probability: f64, seed: u64) -> Result<(), MpcError> {
+        if !(0.0..=1.0).contains(&probability) {
+            return Err(MpcError::InvalidSetting {
+                what: "solve failure probability",
+                value: probability,
+                reason: "must be in [0, 1]",
+            });
+        }
+        self.injection = FailureInjection {
+            draws: crate::runner::faults::Draws::new(probability, seed),
+            injected: 0,
+        };
+        Ok(())
+    }
+
+    /// Solves failed on purpose by [`inject_solve_failures`](Self::inject_solve_failures).
+    pub fn injected_failures(&self) -> u64 {
+        self.injection.injected
+    }
+
     /// Forgets the plan and the one-step prediction (e.g. after a discontinuity in the
     /// estimate); configuration and counters stay.
     pub fn reset(&mut self) {
@@ -898,13 +946,17 @@ impl Controller for LinearMpc {
             };
         }
 
-        let updated = self.derived.qp.set_cycle(estimate, x_ref, u_ref);
-        let status = if updated {
-            self.derived.qp.solve()
+        let (status, (time, iters)) = if self.injection.draw() {
+            (SolveStatus::NumericalError, (0.0, 0))
         } else {
-            SolveStatus::NumericalError
+            let updated = self.derived.qp.set_cycle(estimate, x_ref, u_ref);
+            let status = if updated {
+                self.derived.qp.solve()
+            } else {
+                SolveStatus::NumericalError
+            };
+            (status, self.derived.qp.stats())
         };
-        let (time, iters) = self.derived.qp.stats();
         self.last_solve_time_s = time;
         self.last_iterations = iters;
 

@@ -22,6 +22,12 @@ pub(crate) fn check_len(what: &'static str, v: &[f64], expected: usize) -> Resul
     }
 }
 
+/// `rows · cols`, or [`MpcError::DimensionTooLarge`] when the product overflows `usize`.
+pub(crate) fn area(what: &'static str, rows: usize, cols: usize) -> Result<usize, MpcError> {
+    rows.checked_mul(cols)
+        .ok_or(MpcError::DimensionTooLarge { what, rows, cols })
+}
+
 /// Both dimensions positive.
 pub(crate) fn check_dims_nonzero(nx: usize, nu: usize) -> Result<(), MpcError> {
     if nx == 0 {

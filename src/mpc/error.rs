@@ -14,6 +14,16 @@ pub enum MpcError {
         /// Which dimension.
         what: &'static str,
     },
+    /// The dimensions of a matrix are so large that its entry count overflows `usize`.
+    #[error("{what}: a {rows} x {cols} matrix is too large (its entry count overflows usize)")]
+    DimensionTooLarge {
+        /// Which argument.
+        what: &'static str,
+        /// Rows.
+        rows: usize,
+        /// Columns.
+        cols: usize,
+    },
     /// A slice has the wrong length.
     #[error("{what}: expected {expected} values, got {got}")]
     DimensionMismatch {

@@ -83,7 +83,7 @@ pub fn expm(m: &[f64], n: usize) -> Result<Vec<f64>, MpcError> {
     if n == 0 {
         return Err(MpcError::EmptyDimension { what: "expm" });
     }
-    check_vec("expm", m, n * n)?;
+    check_vec("expm", m, super::dense::area("expm", n, n)?)?;
     let e = expm_mat(&to_mat(m, n, n))?;
     Ok(from_mat(&e))
 }

@@ -1,4 +1,4 @@
-use super::dense::{check_dims_nonzero, check_vec, mat_vec, mat_vec_add, to_mat};
+use super::dense::{area, check_dims_nonzero, check_vec, mat_vec, mat_vec_add, to_mat};
 use super::expm::expm_mat;
 use super::MpcError;
 use faer::Mat;
@@ -45,8 +45,8 @@ impl LinearModel {
     /// [`MpcError::NonFinite`] or [`MpcError::InvalidSamplingTime`].
     pub fn new(nx: usize, nu: usize, a: &[f64], b: &[f64], ts_s: f64) -> Result<Self, MpcError> {
         check_dims_nonzero(nx, nu)?;
-        check_vec("A", a, nx * nx)?;
-        check_vec("B", b, nx * nu)?;
+        check_vec("A", a, area("A", nx, nx)?)?;
+        check_vec("B", b, area("B", nx, nu)?)?;
         check_ts(ts_s)?;
         Ok(Self {
             nx,
@@ -153,8 +153,17 @@ impl ContinuousModel {
     /// [`MpcError::NonFinite`].
     pub fn new(nx: usize, nu: usize, ac: &[f64], bc: &[f64]) -> Result<Self, MpcError> {
         check_dims_nonzero(nx, nu)?;
-        check_vec("Ac", ac, nx * nx)?;
-        check_vec("Bc", bc, nx * nu)?;
+        check_vec("Ac", ac, area("Ac", nx, nx)?)?;
+        check_vec("Bc", bc, area("Bc", nx, nu)?)?;
+        // the augmented exponential of `discretize` is (nx + nu + 1)²
+        let aug = nx.checked_add(nu).and_then(|n| n.checked_add(1)).ok_or(
+            MpcError::DimensionTooLarge {
+                what: "[Ac Bc c]",
+                rows: nx,
+                cols: nu,
+            },
+        )?;
+        area("[Ac Bc c]", aug, aug)?;
         Ok(Self {
             nx,
             nu,

@@ -85,8 +85,8 @@ pub fn dare(
     options: &RiccatiOptions,
 ) -> Result<RiccatiSolution, MpcError> {
     check_dims_nonzero(nx, nu)?;
-    check_vec("A", a, nx * nx)?;
-    check_vec("B", b, nx * nu)?;
+    check_vec("A", a, super::dense::area("A", nx, nx)?)?;
+    check_vec("B", b, super::dense::area("B", nx, nu)?)?;
     check_psd("Q", q, nx)?;
     check_pd("R", r, nu)?;
     if !(options.tolerance.is_finite() && options.tolerance > 0.0) {

@@ -1,8 +1,8 @@
 //! Output files of a closed-loop run (feature `report`): a CSV time series, the pieces of a
 //! JSON summary, and an SVG figure of stacked panels.
 //!
-//! Nothing here knows about a particular plant: an example names its own columns, builds
-//! its own summary struct from these pieces, and chooses its own panels.
+//! Nothing here knows about a particular plant: an example names its own columns, fills the
+//! common [`RunSummary`], and chooses its own panels.
 //!
 //! | item | what |
 //! |---|---|
@@ -10,6 +10,8 @@
 //! | [`Percentiles`], [`median`], [`percentile`] | median / p99 of a sample (linear interpolation) |
 //! | [`TrackingStats`] | RMS, RMS after the fault, maximum of a tracking error |
 //! | [`Detection`], [`Adaptation`] | twin detections and parameter adaptations, as reported |
+//! | [`RunSummary`] | the `summary.json` schema every example writes |
+//! | [`RunRecorder`], [`health_warnings`] | collect a run's timings, detections, adaptations, alerts and injected faults from the runner's cycles (with feature `mpc`) |
 //! | [`write_json`], [`to_json_pretty`] | pretty JSON with a final newline, for any `Serialize` value |
 //! | [`Figure`], [`Panel`], [`Series`], [`Marker`] | panels over a shared time axis, with the fault time and markers |
 //! | [`ReportError`] | what can go wrong (i/o, JSON, plotting, mismatched lengths) |
@@ -50,7 +52,10 @@ mod json;
 mod marker;
 mod panel;
 mod percentiles;
+#[cfg(feature = "mpc")]
+mod recorder;
 mod series;
+mod summary;
 mod timeseries;
 mod tracking;
 
@@ -62,6 +67,9 @@ pub use json::{to_json_pretty, write_json};
 pub use marker::{Marker, MarkerKind};
 pub use panel::Panel;
 pub use percentiles::{median, percentile, Percentiles};
+#[cfg(feature = "mpc")]
+pub use recorder::{health_warnings, RunRecorder};
 pub use series::Series;
+pub use summary::RunSummary;
 pub use timeseries::TimeSeries;
 pub use tracking::TrackingStats;

@@ -29,6 +29,7 @@ use crate::twin::{
     ChannelError, Detection, FeedbackFn, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
 };
 
+pub mod faults;
 pub mod stats;
 
 /// Errors that stop the loop.
@@ -82,8 +83,8 @@ pub struct Cycle<'a> {
     pub report: ControlReport,
     /// The controller's optimizer inputs (the twin's `S` features).
     pub optimizer_inputs: &'a [f64],
-    /// Each channel's metrics after this cycle, in channel order (empty in parallel mode: the
-    /// metrics live on the twin's thread).
+    /// Each channel's metrics after this cycle, in channel order (empty in parallel mode — the
+    /// metrics live on the twin's thread — and without a twin).
     pub twin: &'a [EntanglementMetrics],
     /// Alarms raised this cycle (in parallel mode: those that came back since the last cycle).
     pub detections: &'a [Detection],
@@ -447,6 +448,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         let step = self.step;
         self.step += 1;
         let parallel = matches!(self.twin, TwinSlot::Parallel(_));
+        let unmonitored = matches!(self.twin, TwinSlot::Detached);
         Ok(Cycle {
             step,
             time_s,
@@ -456,11 +458,15 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             action: &self.u,
             report,
             optimizer_inputs: &self.inputs,
-            twin: if parallel { &[] } else { &self.metrics },
+            twin: if parallel || unmonitored {
+                &[]
+            } else {
+                &self.metrics
+            },
             detections: &self.detections,
             applied: &self.applied,
             alerts: &self.alerts,
-            unmonitored: matches!(self.twin, TwinSlot::Detached),
+            unmonitored,
             dropped,
             estimator_error,
             refused_adjustments: refused,

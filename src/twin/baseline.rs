@@ -45,8 +45,72 @@ pub enum BaselineError {
         channels: usize,
     },
     /// The smoothing constant is not positive and finite.
-    #[error("smoothing alpha {0} must be positive and finite")]
+    #[error("smoothing alpha = {0} is invalid: it must be finite and > 0")]
     Smoothing(f64),
+    /// A channel layout field, or a symbol of an observed triple, is outside its allowed range.
+    #[error("channel '{channel}': {field} = {value} is invalid: it must be {allowed}")]
+    InvalidLayout {
+        /// Channel name.
+        channel: String,
+        /// The field (`"window"`, `"n_s"`, `"n_a"`, `"n_s * n_a * n_s"`) or triple symbol
+        /// (`"s"`, `"a"`, `"s_next"`).
+        field: &'static str,
+        /// The rejected value.
+        value: u128,
+        /// The allowed range.
+        allowed: String,
+    },
+}
+
+impl ChannelLayout {
+    /// Checks what a learner needs: a window of at least 1, non-empty alphabets, and a joint
+    /// alphabet `n_s · n_a · n_s` that packs into a `u64` key.
+    ///
+    /// # Errors
+    /// [`BaselineError::InvalidLayout`] naming the field.
+    pub fn validate(&self) -> Result<(), BaselineError> {
+        let bad = |field: &'static str, value: u128, allowed: &str| {
+            Err(BaselineError::InvalidLayout {
+                channel: self.name.clone(),
+                field,
+                value,
+                allowed: allowed.into(),
+            })
+        };
+        if self.window == 0 {
+            return bad("window", 0, ">= 1");
+        }
+        if self.n_s == 0 {
+            return bad("n_s", 0, ">= 1");
+        }
+        if self.n_a == 0 {
+            return bad("n_a", 0, ">= 1");
+        }
+        let cells = self.n_s as u128 * self.n_a as u128 * self.n_s as u128;
+        if cells > u64::MAX as u128 {
+            return bad("n_s * n_a * n_s", cells, "<= 2^64 - 1");
+        }
+        Ok(())
+    }
+
+    /// Checks that a triple lies in this layout's alphabets.
+    fn check_triple(&self, s: u32, a: u32, s_next: u32) -> Result<(), BaselineError> {
+        for (field, v, n) in [
+            ("s", s, self.n_s),
+            ("a", a, self.n_a),
+            ("s_next", s_next, self.n_s),
+        ] {
+            if v >= n {
+                return Err(BaselineError::InvalidLayout {
+                    channel: self.name.clone(),
+                    field,
+                    value: v as u128,
+                    allowed: alloc::format!("< {n} (the alphabet size)"),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Mean and spread of one metric under nominal operation.
@@ -344,7 +408,9 @@ impl BaselineLearner {
     /// Records one cycle of channel `channel`: the triple it pushed (if any) and its metrics.
     ///
     /// # Errors
-    /// [`BaselineError::ChannelIndex`].
+    /// [`BaselineError::ChannelIndex`], or [`BaselineError::InvalidLayout`] when the channel's
+    /// layout is unusable or a symbol of `triple` is outside its alphabet (nothing is recorded
+    /// then).
     pub fn observe(
         &mut self,
         channel: usize,
@@ -361,9 +427,11 @@ impl BaselineLearner {
                 })
             }
         };
+        spec.validate()?;
         let Some((s, a, sn)) = triple else {
             return Ok(());
         };
+        spec.check_triple(s, a, sn)?;
         let (n_a, n_sn) = (spec.n_a as u64, spec.n_s as u64);
         let key = (s as u64 * n_a + a as u64) * n_sn + sn as u64;
         *ch.counts.entry(key).or_insert(0) += 1;
@@ -402,10 +470,14 @@ impl BaselineLearner {
     /// are left `None` (uncalibrated); see [`Calibrator`](super::Calibrator).
     ///
     /// # Errors
-    /// [`BaselineError::NotEnoughData`], [`BaselineError::Smoothing`].
+    /// [`BaselineError::NotEnoughData`], [`BaselineError::Smoothing`],
+    /// [`BaselineError::InvalidLayout`].
     pub fn finish(mut self, alpha: f64) -> Result<Baseline, BaselineError> {
         if !(alpha.is_finite() && alpha > 0.0) {
             return Err(BaselineError::Smoothing(alpha));
+        }
+        for spec in &self.specs {
+            spec.validate()?;
         }
         if self.channels.iter().any(|c| !c.run_triples.is_empty()) {
             self.end_run();

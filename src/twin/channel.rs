@@ -11,6 +11,9 @@ use crate::traits::Discretizer;
 /// Most features one side (`S` or `A`) of a channel may gather.
 pub const MAX_FEATURES: usize = 16;
 
+/// Longest lag a channel accepts, in cycles (the same bound as the longest window).
+pub const MAX_LAG: usize = crate::metrics::MAX_WINDOW;
+
 /// What a channel watches.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChannelSpec {
@@ -21,7 +24,7 @@ pub struct ChannelSpec {
     pub s_features: Vec<usize>,
     /// Indices into the action forming `A`.
     pub a_features: Vec<usize>,
-    /// Cycles between a state and its next state: `S' = S(t + lag)`, `lag ≥ 1`.
+    /// Cycles between a state and its next state: `S' = S(t + lag)`, `1 ≤ lag ≤ MAX_LAG`.
     pub lag: usize,
     /// Sliding window, in triples.
     pub window: usize,
@@ -34,8 +37,16 @@ pub struct ChannelSpec {
 #[non_exhaustive]
 pub enum ChannelError {
     /// `lag` is 0.
-    #[error("channel '{0}': lag must be at least 1")]
+    #[error("channel '{0}': lag = 0 is invalid: it must be in 1..={MAX_LAG}")]
     ZeroLag(String),
+    /// `lag` exceeds [`MAX_LAG`].
+    #[error("channel '{channel}': lag = {lag} is invalid: it must be in 1..={MAX_LAG}")]
+    LagTooLong {
+        /// Channel name.
+        channel: String,
+        /// The rejected lag.
+        lag: usize,
+    },
     /// A side has no feature, or more than [`MAX_FEATURES`].
     #[error("channel '{channel}': {side} needs 1..={MAX_FEATURES} features, got {got}")]
     FeatureCount {
@@ -164,6 +175,12 @@ impl TwinChannel {
         let name = || spec.name.clone();
         if spec.lag == 0 {
             return Err(ChannelError::ZeroLag(name()));
+        }
+        if spec.lag > MAX_LAG {
+            return Err(ChannelError::LagTooLong {
+                channel: name(),
+                lag: spec.lag,
+            });
         }
         for (side, n, dim) in [
             ("S", spec.s_features.len(), s_disc.dim()),

@@ -136,13 +136,18 @@ pub struct Detector {
 
 impl Detector {
     /// A detector for channel `channel` against `baseline`, at control period `dt_s`.
+    ///
+    /// Never fails: a baseline window outside `1..=MAX_WINDOW` (only possible for a hand-made
+    /// or deserialised baseline) sizes the score rings as the nearest bound, and non-finite
+    /// settings make the affected tests never fire.
     pub fn new(
         channel: usize,
         baseline: ChannelBaseline,
         dt_s: f64,
         config: DetectorConfig,
     ) -> Self {
-        let w = baseline.window.max(1);
+        // a hostile (deserialised) window is clamped to what a channel can have
+        let w = baseline.window.clamp(1, crate::metrics::MAX_WINDOW);
         Detector {
             channel,
             dt_s,
@@ -206,6 +211,8 @@ impl Detector {
         self.stats = [[f64::NAN; N_TESTS]; N_METRICS];
         let t = obs.time_s;
         let window = self.base.window;
+        // the rings hold `max(window, 1)` scores: a (hostile) zero window must not divide by 0
+        let ring = self.ce_ring.len();
         let mut values = [None; N_METRICS];
         if let Some((s, a, sn)) = obs.triple {
             self.pushes += 1;
@@ -213,7 +220,7 @@ impl Detector {
             let (ce, le) = d.scores(s, a, sn);
             values[Metric::CrossEntropy.index()] = Some(ce);
             values[Metric::LocalEntanglement.index()] = Some(le);
-            if self.ring_len == window {
+            if self.ring_len == ring {
                 self.ce_sum -= self.ce_ring[self.ring_pos];
                 self.le_sum -= self.le_ring[self.ring_pos];
             } else {
@@ -223,10 +230,10 @@ impl Detector {
             self.le_ring[self.ring_pos] = le;
             self.ce_sum += ce;
             self.le_sum += le;
-            self.ring_pos = (self.ring_pos + 1) % window;
-            if self.ring_len == window {
-                values[Metric::CrossEntropyMean.index()] = Some(self.ce_sum / window as f64);
-                values[Metric::LocalEntanglementMean.index()] = Some(self.le_sum / window as f64);
+            self.ring_pos = (self.ring_pos + 1) % ring;
+            if self.ring_len == ring {
+                values[Metric::CrossEntropyMean.index()] = Some(self.ce_sum / ring as f64);
+                values[Metric::LocalEntanglementMean.index()] = Some(self.le_sum / ring as f64);
             }
         }
         let full = obs.metrics.n == window as u64;

@@ -31,7 +31,7 @@ pub use baseline::{
     Baseline, BaselineError, BaselineLearner, ChannelBaseline, ChannelLayout, FrozenDistribution,
     MetricStats, BASELINE_VERSION, N_METRICS, N_TESTS,
 };
-pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES};
+pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES, MAX_LAG};
 pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
 pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{Diagnose, PaperRules};

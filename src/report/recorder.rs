@@ -1,0 +1,188 @@
+use crate::runner::Cycle;
+use crate::traits::{EstimatorError, Parameter};
+use crate::twin::{ChannelHealth, Twin};
+
+use super::{Adaptation, Detection};
+
+/// Collects what a closed-loop run reports, cycle by cycle, into the pieces of a
+/// [`RunSummary`](super::RunSummary): timings, detections (with channel names), parameter
+/// adaptations merged into ramps, alerts, rejected measurements and the time the twin stopped.
+///
+/// The feedback stage moves a parameter by rate-limited steps, one per cycle; the recorder
+/// merges steps of one parameter that follow each other within `ramp_gap_s` into one
+/// [`Adaptation`] (from the value before the first step to the value after the last).
+///
+/// ```
+/// use infotwin::report::RunRecorder;
+/// use infotwin::traits::Parameter;
+///
+/// let rec = RunRecorder::new(vec!["x".into()], vec![(Parameter::PredictionHorizon, 30.0)], 0.05);
+/// assert!(rec.detections().is_empty() && rec.overhead_ratio().is_none());
+/// ```
+#[derive(Clone, Debug)]
+pub struct RunRecorder {
+    channels: Vec<String>,
+    values: Vec<(Parameter, f64)>,
+    ramp_gap_s: f64,
+    detections: Vec<Detection>,
+    adaptations: Vec<Adaptation>,
+    ramp_end: Vec<f64>,
+    alerts: Vec<String>,
+    controller_us: Vec<f64>,
+    twin_us: Vec<f64>,
+    rejected_measurements: u64,
+    twin_stopped_at_s: Option<f64>,
+    monitored: bool,
+}
+
+impl RunRecorder {
+    /// A recorder for a twin with these channel names, the adaptable parameters' values at the
+    /// start (adjustments of other parameters are not logged), and the ramp-merging gap.
+    pub fn new(channels: Vec<String>, initial: Vec<(Parameter, f64)>, ramp_gap_s: f64) -> Self {
+        RunRecorder {
+            monitored: !channels.is_empty(),
+            channels,
+            values: initial,
+            ramp_gap_s,
+            detections: Vec::new(),
+            adaptations: Vec::new(),
+            ramp_end: Vec::new(),
+            alerts: Vec::new(),
+            controller_us: Vec::new(),
+            twin_us: Vec::new(),
+            rejected_measurements: 0,
+            twin_stopped_at_s: None,
+        }
+    }
+
+    /// Records one cycle.
+    pub fn record(&mut self, cycle: &Cycle<'_>) {
+        let t = cycle.time_s;
+        self.controller_us.push(cycle.controller_ns as f64 * 1e-3);
+        self.twin_us.push(cycle.twin_ns as f64 * 1e-3);
+        if matches!(
+            cycle.estimator_error,
+            Some(EstimatorError::NonFinite {
+                what: "measurement",
+                ..
+            })
+        ) {
+            self.rejected_measurements += 1;
+        }
+        if self.monitored && cycle.unmonitored && self.twin_stopped_at_s.is_none() {
+            self.twin_stopped_at_s = Some(t);
+        }
+        for d in cycle.detections {
+            let dev = d.deviation;
+            self.detections.push(Detection {
+                time_s: dev.time_s,
+                channel: self.channels.get(dev.channel).cloned().unwrap_or_default(),
+                metric: dev.metric.name().to_string(),
+                direction: dev.direction.name().to_string(),
+                z: dev.z,
+                cause: d.cause.name().to_string(),
+            });
+        }
+        for a in cycle.applied {
+            let Some(slot) = self.values.iter_mut().find(|v| v.0 == a.parameter) else {
+                continue;
+            };
+            let from = slot.1;
+            slot.1 = a.value;
+            let last = self
+                .adaptations
+                .iter()
+                .rposition(|x| x.parameter == a.parameter.name());
+            match last {
+                Some(i) if t - self.ramp_end[i] <= self.ramp_gap_s => {
+                    self.adaptations[i].to = a.value;
+                    self.ramp_end[i] = t;
+                }
+                _ => {
+                    self.adaptations.push(Adaptation {
+                        time_s: t,
+                        parameter: a.parameter.name().to_string(),
+                        from,
+                        to: a.value,
+                    });
+                    self.ramp_end.push(t);
+                }
+            }
+        }
+        self.alerts
+            .extend(cycle.alerts.iter().map(ToString::to_string));
+    }
+
+    /// Notes that the twin was stopped at `time_s` (e.g. taken out of the loop on purpose); the
+    /// first call counts.
+    pub fn twin_stopped(&mut self, time_s: f64) {
+        self.twin_stopped_at_s.get_or_insert(time_s);
+    }
+
+    /// Detections so far.
+    pub fn detections(&self) -> &[Detection] {
+        &self.detections
+    }
+
+    /// Adaptations so far (one per ramp).
+    pub fn adaptations(&self) -> &[Adaptation] {
+        &self.adaptations
+    }
+
+    /// Alerts so far, one line each.
+    pub fn alerts(&self) -> &[String] {
+        &self.alerts
+    }
+
+    /// Controller compute time of each cycle, µs.
+    pub fn controller_us(&self) -> &[f64] {
+        &self.controller_us
+    }
+
+    /// Twin time of each cycle, µs.
+    pub fn twin_us(&self) -> &[f64] {
+        &self.twin_us
+    }
+
+    /// Measurements the estimator rejected as non-finite.
+    pub fn rejected_measurements(&self) -> u64 {
+        self.rejected_measurements
+    }
+
+    /// When the twin stopped, s.
+    pub fn twin_stopped_at_s(&self) -> Option<f64> {
+        self.twin_stopped_at_s
+    }
+
+    /// Total twin time over total controller time (`None` before any controller time).
+    pub fn overhead_ratio(&self) -> Option<f64> {
+        let c: f64 = self.controller_us.iter().sum();
+        (c > 0.0).then(|| self.twin_us.iter().sum::<f64>() / c)
+    }
+}
+
+/// One line per degeneracy of each channel's final window ([`Twin::health`] with `shuffles`
+/// permutations from `seed`), naming the channel; empty when no channel is degenerate.
+pub fn health_warnings(twin: &Twin, shuffles: usize, seed: u64) -> Vec<String> {
+    let names: Vec<&str> = twin.channels().iter().map(|c| c.name()).collect();
+    twin.health(shuffles, seed)
+        .iter()
+        .flat_map(|h| describe(h, names.get(h.channel).copied().unwrap_or("?")))
+        .collect()
+}
+
+fn describe(h: &ChannelHealth, name: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    if h.action_determined_by_state {
+        out.push(format!(
+            "channel {name}: the binned action is a function of the binned state (I(S;A) = H(A)): psi = memory by construction"
+        ));
+    }
+    if h.action_at_null {
+        out.push(format!(
+            "channel {name}: I(A;S'|S) = {:.4} bits is within its shuffled null (95th percentile {:.4} bits) over the final window: psi is memory plus estimator bias",
+            h.i_a_s_next_given_s, h.null_p95
+        ));
+    }
+    out
+}

@@ -1,0 +1,59 @@
+use serde::{Deserialize, Serialize};
+
+use super::{Adaptation, Detection, Percentiles};
+
+/// The `summary.json` of a closed-loop run: one schema for every plant, so that scripts and
+/// studies read the UAV, the CSTR and a user's own plant alike.
+///
+/// Times are in seconds whatever the plant's own time unit; `tracking_units` says what the
+/// tracking figures measure. Fields added after the first release carry `#[serde(default)]`,
+/// so older files still load.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed.
+    pub seed: u64,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Fault onset, s (`null` for nominal).
+    pub fault_time_s: Option<f64>,
+    /// Which controller ran, in words.
+    pub controller: String,
+    /// RMS of the tracking error over the run.
+    pub rmse_tracking: f64,
+    /// RMS of the tracking error from the fault on (`null` without a fault inside the run).
+    pub rmse_tracking_after_fault: Option<f64>,
+    /// Largest tracking error.
+    pub max_tracking_error: f64,
+    /// Units of the tracking figures (e.g. `"m"`, `"K"`).
+    pub tracking_units: String,
+    /// Whether the simulation diverged.
+    pub diverged: bool,
+    /// Time of the divergence, s.
+    pub diverged_at_s: Option<f64>,
+    /// Controller solve failures (fallback applied), injected ones included.
+    pub solver_failures: u64,
+    /// Measurements the estimator rejected (non-finite), injected ones included.
+    #[serde(default)]
+    pub rejected_measurements: u64,
+    /// When the twin was stopped, s (`null` if it ran to the end).
+    #[serde(default)]
+    pub twin_stopped_at_s: Option<f64>,
+    /// Controller compute time, µs.
+    pub mpc_solve_us: Percentiles,
+    /// Twin update time, µs.
+    pub twin_update_us: Percentiles,
+    /// Total twin time over total controller time.
+    pub twin_overhead_ratio: Option<f64>,
+    /// Twin detections.
+    pub detections: Vec<Detection>,
+    /// Parameter adaptations (one entry per continuous ramp of a parameter).
+    pub adaptations: Vec<Adaptation>,
+    /// Alerts of the feedback stage, one line each.
+    pub alerts: Vec<String>,
+    /// Cycles the twin's queue dropped (parallel mode).
+    pub dropped_twin_samples: u64,
+    /// Degenerate-channel warnings (from the final window of the run).
+    pub warnings: Vec<String>,
+}
