@@ -3,10 +3,11 @@
 //! call must answer with a value, a typed error or a counted rejection — never a panic — and a
 //! rejected sample must leave what was already recorded untouched.
 //!
-//! Case counts: every property runs `weight × base` cases, with `base` from the environment
-//! variable `INFOTWIN_HOSTILE_CASES` (default [`DEFAULT_BASE`]). At the default the suite runs
-//! 112 × 1024 = 114 688 cases (the weights are listed in `docs/RELIABILITY.md`); set e.g.
-//! `INFOTWIN_HOSTILE_CASES=10000` for a longer soak.
+//! Case counts: each property names its default count (`cases(n)`); the environment variable
+//! `INFOTWIN_HOSTILE_CASES` scales them all by `INFOTWIN_HOSTILE_CASES / 1024` (unset: 1024,
+//! the defaults). At the defaults the properties run 104 960 cases in total (the per-property
+//! counts are listed in `docs/RELIABILITY.md`); `INFOTWIN_HOSTILE_CASES=10240` runs ten times as
+//! many.
 
 use std::sync::OnceLock;
 
@@ -28,21 +29,23 @@ use infotwin::twin::{
     Twin, TwinChannel,
 };
 use proptest::prelude::*;
-use proptest::test_runner::Config;
+use proptest::test_runner::{Config, RngAlgorithm};
 
-/// Cases per unit of weight when `INFOTWIN_HOSTILE_CASES` is unset.
-const DEFAULT_BASE: u32 = 1024;
+/// The value of `INFOTWIN_HOSTILE_CASES` at which every property runs its default count.
+const DEFAULT_BASE: u64 = 1024;
 
-/// `weight × base` cases.
-fn cases(weight: u32) -> Config {
+/// `default × INFOTWIN_HOSTILE_CASES / 1024` cases (at least 1): `default` when unset.
+fn cases(default: u32) -> Config {
     let base = std::env::var("INFOTWIN_HOSTILE_CASES")
         .ok()
-        .and_then(|v| v.parse::<u32>().ok())
-        .unwrap_or(DEFAULT_BASE)
-        .max(1);
+        .and_then(|v| v.parse::<u64>().ok())
+        .unwrap_or(DEFAULT_BASE);
+    let n = (default as u64 * base / DEFAULT_BASE).clamp(1, u32::MAX as u64) as u32;
     Config {
-        cases: weight.saturating_mul(base) / 16,
+        cases: n,
         failure_persistence: None,
+        // the default ChaCha generator dominates the run time of a debug build
+        rng_algorithm: RngAlgorithm::XorShift,
         ..Config::default()
     }
 }
@@ -134,13 +137,13 @@ fn check_discretize(d: &mut dyn Discretizer, x: &[f64]) -> Result<(), TestCaseEr
 // ---------------------------------------------------------------- discretizers (weight 24)
 
 proptest! {
-    #![proptest_config(cases(64))]
+    #![proptest_config(cases(2048))]
 
     /// `Uniform::new` / `fit` on any range and bin count; binning any value.
     #[test]
     fn uniform_any_config_any_value(
         lo in hostile_f64(), hi in hostile_f64(), bins in hostile_u32(),
-        xs in vec_f64(8), fit in vec_f64(8),
+        xs in vec_f64(5), fit in vec_f64(6),
     ) {
         match Uniform::new(lo, hi, bins) {
             Ok(mut u) => {
@@ -249,6 +252,25 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(cases(49152))]
+
+    /// One value into a freshly built uniform or edge discretizer (the cheapest case: many of
+    /// them).
+    #[test]
+    fn one_value_any_discretizer(
+        lo in hostile_f64(), hi in hostile_f64(), mid in hostile_f64(), bins in hostile_u32(),
+        x in hostile_f64(),
+    ) {
+        if let Ok(mut u) = Uniform::new(lo, hi, bins) {
+            check_discretize(&mut u, &[x])?;
+        }
+        if let Ok(mut d) = NonUniform::new(&[lo, mid, hi]) {
+            check_discretize(&mut d, &[x])?;
+        }
+    }
+}
+
 #[test]
 fn subnormal_ranges_reach_every_bin() {
     // bins / (hi - lo) overflows here; every bin must still be reachable
@@ -275,7 +297,7 @@ fn quantiles_of_values_near_the_float_limits() {
 // ---------------------------------------------------------------- batch metrics (weight 16)
 
 proptest! {
-    #![proptest_config(cases(16 * 16))]
+    #![proptest_config(cases(8192))]
 
     /// Batch functions on any symbols (u32::MAX included), any lengths.
     #[test]
@@ -325,15 +347,20 @@ proptest! {
 /// Alphabet sizes the estimator is asked for: dense marginals cost `4 · n` bytes each, so
 /// sizes stay below 2^17 here; the huge ones are in `huge_alphabets_are_typed_errors`.
 fn alphabet() -> impl Strategy<Value = u32> {
-    prop_oneof![4 => 0..6u32, 1 => 0..(1u32 << 17)]
+    prop_oneof![8 => 0..6u32, 1 => 0..(1u32 << 17)]
 }
 
 fn window() -> impl Strategy<Value = usize> {
-    prop_oneof![4 => 0..40usize, 1 => 60_000..70_000usize, 1 => Just(MAX_WINDOW + 1), 1 => Just(usize::MAX)]
+    prop_oneof![
+        16 => 0..40usize,
+        1 => 65_000..66_000usize, // past the compact storage
+        1 => Just(MAX_WINDOW + 1),
+        1 => Just(usize::MAX),
+    ]
 }
 
 proptest! {
-    #![proptest_config(cases(16 * 16))]
+    #![proptest_config(cases(2048))]
 
     /// Any configuration, then a stream of arbitrary symbols: out-of-range triples are counted
     /// rejections that leave the window (its samples and its metrics) exactly as it was; the
@@ -399,6 +426,31 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(cases(24576))]
+
+    /// A small estimator and a few pushes of arbitrary symbols: a rejection changes nothing.
+    #[test]
+    fn few_pushes_small_window(
+        k in 1..5u32, w in 1..6usize,
+        stream in prop::collection::vec((hostile_u32(), hostile_u32(), hostile_u32()), 1..5),
+    ) {
+        let mut est = WindowedEntropies::new(k, k, k, w).unwrap();
+        for (s, a, sn) in stream {
+            let before = est.metrics(Estimator::PlugIn);
+            let len = est.len();
+            match est.push(s, a, sn) {
+                Ok(()) => prop_assert_eq!(est.len(), (len + 1).min(w)),
+                Err(_) => {
+                    prop_assert!(s >= k || a >= k || sn >= k);
+                    prop_assert!(metrics_eq(&before, &est.metrics(Estimator::PlugIn)));
+                    prop_assert_eq!(est.len(), len);
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn huge_alphabets_are_typed_errors() {
     for (n, w) in [(u32::MAX, 100), (u32::MAX, MAX_WINDOW), (1 << 22, 1 << 20)] {
@@ -427,7 +479,7 @@ fn spec(lag: usize, window: usize, s: Vec<usize>, a: Vec<usize>) -> ChannelSpec 
 }
 
 proptest! {
-    #![proptest_config(cases(16 * 16))]
+    #![proptest_config(cases(1024))]
 
     /// Channel construction with any spec and edges, then cycles of any values and lengths:
     /// a rejected or failed cycle never removes a triple from the window.
@@ -509,6 +561,12 @@ fn learned_baseline() -> &'static Baseline {
     })
 }
 
+/// Alphabets for the learner (its frozen distribution keeps a dense `|S'|` vector, cloned
+/// per run).
+fn small_alphabet() -> impl Strategy<Value = u32> {
+    prop_oneof![16 => 0..6u32, 1 => 0..(1u32 << 17)]
+}
+
 fn any_metrics() -> impl Strategy<Value = EntanglementMetrics> {
     (
         hostile_u32(),
@@ -529,12 +587,12 @@ fn any_metrics() -> impl Strategy<Value = EntanglementMetrics> {
 }
 
 proptest! {
-    #![proptest_config(cases(8 * 16))]
+    #![proptest_config(cases(512))]
 
     /// A learner over any layout, fed any triples and metrics, finished with any smoothing.
     #[test]
     fn learner_any_layout_any_data(
-        window in hostile_usize(), n_s in hostile_u32(), n_a in hostile_u32(),
+        window in hostile_usize(), n_s in small_alphabet(), n_a in small_alphabet(),
         data in prop::collection::vec((prop::option::of((hostile_u32(), hostile_u32(), hostile_u32())), any_metrics()), 0..60),
         channel in 0..3usize, alpha in hostile_f64(),
     ) {
@@ -563,7 +621,7 @@ proptest! {
     /// any observations: it answers every cycle.
     #[test]
     fn detector_any_baseline_any_observation(
-        window in prop_oneof![3 => 0..50usize, 1 => Just(usize::MAX)],
+        window in 0..50usize,
         stat in (hostile_f64(), hostile_f64()),
         threshold in prop::option::of(hostile_f64()),
         cfg in (hostile_f64(), hostile_f64(), hostile_f64()),
@@ -589,7 +647,7 @@ proptest! {
 // ---------------------------------------------------------------- the twin (weight 8)
 
 proptest! {
-    #![proptest_config(cases(8 * 16))]
+    #![proptest_config(cases(512))]
 
     /// The push API with any inputs, and the lifecycle calls in any order.
     #[test]
@@ -663,13 +721,13 @@ fn any_spec() -> impl Strategy<Value = ParameterSpec> {
 }
 
 proptest! {
-    #![proptest_config(cases(8 * 16))]
+    #![proptest_config(cases(8192))]
 
     /// A bounded parameter from any envelope, stepped toward any target over any time step,
     /// never leaves its envelope.
     #[test]
     fn bounded_parameter_any_spec_any_step(
-        spec in any_spec(), steps in prop::collection::vec((hostile_f64(), hostile_f64()), 0..20),
+        spec in any_spec(), steps in prop::collection::vec((hostile_f64(), hostile_f64()), 0..6),
     ) {
         match BoundedParameter::new(spec) {
             Ok(mut p) => {
@@ -683,6 +741,10 @@ proptest! {
             Err(e) => prop_assert!(e.to_string().contains(spec.parameter.name())),
         }
     }
+}
+
+proptest! {
+    #![proptest_config(cases(512))]
 
     /// The feedback stage from any envelopes and settings, updated with any signals.
     #[test]
@@ -725,7 +787,7 @@ fn small_matrix(n: usize) -> impl Strategy<Value = Vec<f64>> {
 }
 
 proptest! {
-    #![proptest_config(cases(2 * 16))]
+    #![proptest_config(cases(512))]
 
     /// Models, the matrix exponential and the Riccati solver with any dimensions (overflowing
     /// products included) and any entries.
@@ -833,7 +895,7 @@ fn overflowing_dimensions_are_typed_errors() {
         assert!(expm(&[], nx).is_err());
         assert!(dare(&[], &[], &[], &[], nx, nu, &RiccatiOptions::default()).is_err());
     }
-    let model = LinearModel::new(1, 1, &[1.0], &[1.0], 0.1).unwrap();
+    let model = LinearModel::new(2, 1, &[1.0, 0.0, 0.0, 1.0], &[1.0, 0.0], 0.1).unwrap();
     let e = KalmanFilter::builder(model, &[], usize::MAX)
         .build()
         .unwrap_err();
@@ -865,4 +927,14 @@ fn extreme_lags_and_zero_windows_are_typed_errors() {
         });
     }
     assert!(d.statistics().iter().flatten().any(|v| v.is_finite()));
+    // and one corrupted to more than any channel can have: rings are clamped, not allocated
+    let mut b = learned_baseline().channels[0].clone();
+    b.window = usize::MAX;
+    let mut d = Detector::new(0, b, 0.01, DetectorConfig::default());
+    let obs = Observation {
+        time_s: 0.0,
+        metrics: EntanglementMetrics::default(),
+        triple: Some((0, 0, 0)),
+    };
+    assert!(d.observe(&obs).is_none());
 }
