@@ -119,10 +119,12 @@ fn main() -> ExitCode {
 
 fn run_footprint(bins: u32, window: usize) -> Result<(), Failure> {
     let est = WindowedEntropies::new(bins, bins, bins, window)?;
-    println!(
+    // `writeln!`, not `println!`: a closed stdout is an error (status 2), not a panic
+    writeln!(
+        io::stdout(),
         "{{\"bins\":{bins},\"window\":{window},\"bytes\":{}}}",
         est.footprint_bytes()
-    );
+    )?;
     Ok(())
 }
 
@@ -133,50 +135,128 @@ struct Table {
     names: Vec<String>,
 }
 
+/// 1-based line numbers of byte offsets, counted from the `\n` bytes (the CSV reader's own
+/// count is off by one after CRLF line ends). Offsets must be asked in increasing order.
+struct Lines<'a> {
+    bytes: &'a [u8],
+    offset: usize,
+    line: u64,
+}
+
+impl Lines<'_> {
+    fn at(&mut self, byte: u64) -> u64 {
+        let mut end = (byte as usize).min(self.bytes.len());
+        // after a CRLF the reader places the next record at the `\n`: it belongs before it
+        if self.bytes.get(end) == Some(&b'\n') {
+            end += 1;
+        }
+        if end > self.offset {
+            self.line += self.bytes[self.offset..end]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count() as u64;
+            self.offset = end;
+        }
+        self.line
+    }
+}
+
+/// A CSV reading error as one line naming the row and line.
+fn csv_failure(e: &csv::Error, row: usize, lines: &mut Lines<'_>) -> Failure {
+    let line = e.position().map(|p| lines.at(p.byte()));
+    let at = match line {
+        Some(l) => format!("row {row} (line {l})"),
+        None => format!("row {row}"),
+    };
+    match e.kind() {
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => Failure(format!(
+            "{at}: {len} field(s), but the header has {expected_len} (ragged row)"
+        )),
+        csv::ErrorKind::Io(io) => Failure(format!("{at}: cannot read the input: {io}")),
+        _ => Failure(format!("{at}: malformed CSV: {e}")),
+    }
+}
+
 fn read_table(input: &str, wanted: &[String]) -> Result<Table, Failure> {
-    let mut text = String::new();
+    // bytes, not a string: a non-UTF-8 byte is reported where it is (and ignored in a column
+    // that is not used)
+    let mut bytes = Vec::new();
     if input == "-" {
         io::stdin()
-            .read_to_string(&mut text)
+            .read_to_end(&mut bytes)
             .map_err(|e| Failure(format!("cannot read standard input: {e}")))?;
     } else {
-        text = std::fs::read_to_string(input)
-            .map_err(|e| Failure(format!("cannot read {input}: {e}")))?;
+        bytes = std::fs::read(input).map_err(|e| Failure(format!("cannot read {input}: {e}")))?;
     }
+    // a UTF-8 byte-order mark is skipped by the CSV reader
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
-    let header = reader
-        .headers()
-        .map_err(|e| Failure(format!("cannot read the CSV header: {e}")))?
-        .clone();
+        .from_reader(bytes.as_slice());
+    let header: Vec<String> = reader
+        .byte_headers()
+        .map_err(|e| Failure(format!("line 1 (header): cannot read the CSV header: {e}")))?
+        .iter()
+        .map(|h| String::from_utf8_lossy(h).into_owned())
+        .collect();
     if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
         return fail("empty input: no CSV header");
     }
     let mut idx = Vec::with_capacity(wanted.len());
     for w in wanted {
-        match header.iter().position(|h| h == w) {
-            Some(i) => idx.push(i),
-            None => {
+        let mut at = header.iter().enumerate().filter(|(_, h)| *h == w);
+        match (at.next(), at.next()) {
+            (Some((i, _)), None) => idx.push(i),
+            (Some((i, _)), Some((j, _))) => {
                 return fail(format!(
-                    "line 1: column '{w}' not found in header ({})",
-                    header.iter().collect::<Vec<_>>().join(",")
+                    "line 1 (header): column '{w}' appears more than once (columns {} and {}); \
+                     which one to use is ambiguous",
+                    i + 1,
+                    j + 1
+                ))
+            }
+            (None, _) => {
+                return fail(format!(
+                    "line 1 (header): column '{w}' not found in header ({})",
+                    header.join(",")
                 ))
             }
         }
     }
     let mut rows = Vec::new();
-    for rec in reader.records() {
-        let rec = rec.map_err(|e| match e.position() {
-            Some(p) => Failure(format!("line {}: malformed CSV: {e}", p.line())),
-            None => Failure(format!("malformed CSV: {e}")),
-        })?;
-        let line = rec.position().map_or(0, |p| p.line());
-        let cells = idx
-            .iter()
-            .map(|&i| rec.get(i).filter(|c| !c.is_empty()).map(str::to_owned))
-            .collect();
+    let mut rec = csv::ByteRecord::new();
+    let mut lines = Lines {
+        bytes: &bytes,
+        offset: 0,
+        line: 1,
+    };
+    loop {
+        let row = rows.len() + 1;
+        match reader.read_byte_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => return Err(csv_failure(&e, row, &mut lines)),
+        }
+        let line = rec.position().map_or(0, |p| lines.at(p.byte()));
+        let mut cells = Vec::with_capacity(idx.len());
+        for (c, &i) in idx.iter().enumerate() {
+            let cell = match rec.get(i).filter(|c| !c.is_empty()) {
+                None => None,
+                Some(b) => Some(
+                    std::str::from_utf8(b)
+                        .map_err(|_| {
+                            Failure(format!(
+                                "row {row} (line {line}), column '{}': not valid UTF-8 text",
+                                wanted[c]
+                            ))
+                        })?
+                        .to_owned(),
+                ),
+            };
+            cells.push(cell);
+        }
         rows.push((line, cells));
     }
     if rows.is_empty() {
@@ -284,6 +364,43 @@ fn symbol_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
 
 type Part = Box<dyn Discretizer + Send + Sync>;
 
+/// Uniform bins over a range whose width overflows `f64` (values near ±`f64::MAX`): bins the
+/// halved values over the halved range, which is exact (halving a normal number is) and puts
+/// every value in the bin it has over the full range.
+#[derive(Debug)]
+struct HalvedUniform(Uniform);
+
+impl Discretizer for HalvedUniform {
+    fn dim(&self) -> usize {
+        1
+    }
+    fn alphabet_size(&self) -> u32 {
+        self.0.alphabet_size()
+    }
+    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(infotwin::traits::Placement)) -> u32 {
+        let (b, p) = self.0.bin_of(x[0] * 0.5);
+        on_place(p);
+        b
+    }
+    fn counters(&self) -> &infotwin::traits::BinCounters {
+        self.0.counters()
+    }
+    fn counters_mut(&mut self) -> &mut infotwin::traits::BinCounters {
+        self.0.counters_mut()
+    }
+}
+
+/// Uniform bins over the observed range of `values`, also when the range is wider than the
+/// largest finite `f64`.
+fn fit_uniform(values: &[f64], bins: u32) -> Result<Part, DiscretizeError> {
+    match Uniform::fit(values, bins) {
+        Err(DiscretizeError::InvalidRange { lo, hi }) if lo.is_finite() && hi.is_finite() => Ok(
+            Box::new(HalvedUniform(Uniform::new(lo * 0.5, hi * 0.5, bins)?)),
+        ),
+        other => other.map(|d| Box::new(d) as Part),
+    }
+}
+
 /// One discretizer per column, fitted on `fit_values` (the values of that column, and of its
 /// `S'` twin where there is one).
 fn fit_part(
@@ -296,7 +413,7 @@ fn fit_part(
     let fitted = if quantile {
         NonUniform::from_quantiles(values, bins).map(|d| Box::new(d) as Part)
     } else {
-        Uniform::fit(values, bins).map(|d| Box::new(d) as Part)
+        fit_uniform(values, bins)
     };
     match fitted {
         Ok(d) => Ok(d),
