@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Fly every UAV scenario once and print a markdown table of tracking and twin results.
+"""Run every scenario of an example once and print a markdown table of tracking and twin results.
 
     cargo build --release --example uav
     python3 scripts/uav_table.py [--seed 1] [--twin monitor|adapt] [--policy paper|reident] [--parallel]
+    python3 scripts/uav_table.py --bin target/release/examples/cstr --out out/cstr-table ...   # the reactor
 
 Runs target/release/examples/uav (override with --bin) into out/uav-table/<scenario>/ and
 reads each summary.json. The first run learns the twin's baseline if out/uav/baseline.json is
@@ -38,7 +39,8 @@ def main():
             rows.append(json.load(f))
     print(f"seed {args.seed}, twin {args.twin}" + (f", policy {args.policy}" if args.twin == "adapt" else "") + (", parallel" if args.parallel else ""))
     print()
-    print("| scenario | fault at (s) | RMSE (m) | RMSE after fault (m) | max (m) | diverged | first detection after the fault | delay (s) | detections before the fault | adaptations | MPC solve median (µs) | twin update median (µs) | overhead ratio |")
+    u = rows[0]["tracking_units"].split()[0] if rows else "m"
+    print(f"| scenario | fault at (s) | RMSE ({u}) | RMSE after fault ({u}) | max ({u}) | diverged | first detection after the fault | delay (s) | detections before the fault | adaptations | MPC solve median (µs) | twin update median (µs) | overhead ratio |")
     print("|---|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|---:|")
     for d in rows:
         fault = d["fault_time_s"]

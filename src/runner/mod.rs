@@ -245,6 +245,26 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         })
     }
 
+    /// Sets the action the estimator is told was applied before the first cycle (zeros by
+    /// default) — for plants that rest at a non-zero input, e.g. a reactor's coolant
+    /// temperature. Only meaningful before the first [`step`](Self::step).
+    ///
+    /// # Errors
+    /// [`RunnerError::Mismatch`] when `action` does not have the controller's action length.
+    pub fn set_initial_action(&mut self, action: &[f64]) -> Result<(), RunnerError> {
+        if action.len() != self.u_prev.len() {
+            return Err(RunnerError::Mismatch {
+                what: "initial action",
+                left: "action",
+                left_dim: action.len(),
+                right: "controller action",
+                right_dim: self.u_prev.len(),
+            });
+        }
+        self.u_prev.copy_from_slice(action);
+        Ok(())
+    }
+
     /// Queues an adjustment, applied (or refused) at the start of the next cycle.
     pub fn queue_adjustment(&mut self, adjustment: Adjustment) {
         self.pending.push(adjustment);

@@ -1,0 +1,319 @@
+//! The controller: the library's linear MPC on the linearisation at the unstable operating
+//! point, in error coordinates about the nonlinear steady state of the set point, and a Kalman
+//! filter re-linearised at its own estimate every cycle.
+//!
+//! **Why one fixed linearisation for the MPC.** Over the set points used here (345–355 K) the
+//! reactor's Jacobian changes by about 40 % (the rate constant's Arrhenius factor), but the
+//! feed-forward — the exact steady state `(C_A, T_c)` of the set point, from the nonlinear
+//! model — carries the large-signal part, and the MPC only corrects small errors about it.
+//! A fixed model also keeps the QP's structure (Clarabel's in-place updates) and makes the
+//! controller's "model" one the twin can adapt: the catalyst activity `α` scales the reaction
+//! terms of the Jacobian, `A(α) = A_flow + α·A_rxn`, which is the library's
+//! `Parameter::DragCoefficient` (eq. 10's "model drag": the one linear model parameter), nominal
+//! 1. The feed-forward uses the same `α`.
+//!
+//! **Why re-linearise the filter.** The filter's prediction must hold over the whole range of
+//! set points, so it uses the Jacobian at its current estimate (successive linearisation, with
+//! the affine term that makes the prediction exact to first order); this costs a 4×4 matrix
+//! exponential per cycle.
+//!
+//! Units: the model is per minute; the library's runner and the MPC use seconds, so the
+//! Jacobians are divided by 60 here and nowhere else.
+
+use infotwin::estimate::KalmanFilter;
+use infotwin::mpc::{ContinuousModel, LinearMpc};
+use infotwin::traits::{
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
+    ParameterSpec, StateEstimator,
+};
+
+use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
+
+/// Control period, s (0.05 min).
+pub const CONTROL_DT_S: f64 = 3.0;
+/// Operating point `(C_A` mol/L, `T` K, `T_c` K`)`: the classic unstable steady state.
+pub const OPERATING_POINT: (f64, f64, f64) = (0.5, 350.0, 300.0);
+/// Prediction horizon, steps (1.5 min).
+pub const HORIZON: usize = 30;
+/// Bound on the MPC's correction `δT_c` about the feed-forward, K.
+pub const FEEDBACK_LIMIT: f64 = 40.0;
+/// Twin lag: `S' = S(t + 5 cycles)` (15 s).
+pub const TWIN_LAG: usize = 5;
+/// Twin window, cycles (10 min).
+pub const TWIN_WINDOW: usize = 200;
+
+/// Per minute to per second.
+const PER_MIN: f64 = 1.0 / 60.0;
+
+/// The MPC's continuous model (per second) with the catalyst-activity sensitivity.
+pub fn mpc_model(p: &CstrParams) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+    let (ca, t, _) = OPERATING_POINT;
+    let k = p.k(t);
+    let dk = k * p.e_over_r / (t * t);
+    let dil = p.q / p.v;
+    let beta = p.minus_dh / (p.rho * p.cp);
+    let gamma = p.ua / (p.v * p.rho * p.cp);
+    let a_flow = [-dil, 0.0, 0.0, -dil - gamma].map(|v| v * PER_MIN);
+    let a_rxn = [-k, -dk * ca, beta * k, beta * dk * ca].map(|v| v * PER_MIN);
+    ContinuousModel::new(2, 1, &a_flow, &[0.0, gamma * PER_MIN])?.with_drag_sensitivity(&a_rxn, 1.0)
+}
+
+/// The MPC with the envelopes of what the twin may adjust.
+pub fn mpc(p: &CstrParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
+    let spec = |parameter, nominal, min, max, max_rate_per_s| ParameterSpec {
+        parameter,
+        nominal,
+        min,
+        max,
+        max_rate_per_s,
+    };
+    Ok(LinearMpc::builder_continuous(mpc_model(p)?, CONTROL_DT_S)
+        .horizon(HORIZON)
+        .state_weight(&[400.0, 1.0])
+        .input_weight(&[0.1])
+        .input_bounds(&[-FEEDBACK_LIMIT], &[FEEDBACK_LIMIT])
+        .iterative_refinement(false)
+        .parameter(spec(
+            Parameter::PredictionHorizon,
+            HORIZON as f64,
+            10.0,
+            60.0,
+            0.5,
+        ))
+        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 1.2, 0.02))
+        .parameter(spec(Parameter::DragCoefficient, 1.0, 0.5, 1.5, 0.005))
+        .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 0.02))
+        .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 0.02))
+        .build()?)
+}
+
+/// The MPC tracking the temperature set point in error coordinates.
+///
+/// Reference: `[T_sp]` (K). With `α` the model's catalyst activity, the feed-forward is the
+/// steady state `(C_A*, T_c*)` of `T_sp`; the MPC drives `e = x̂ − (C_A*, T_sp)` to 0 with
+/// `δT_c`, and the action is `T_c = T_c* + δT_c`, limited to the jacket's range and rate.
+pub struct CstrMpc {
+    mpc: LinearMpc,
+    params: CstrParams,
+    error: [f64; 2],
+    target: [f64; 3],
+    last: Option<f64>,
+}
+
+impl CstrMpc {
+    /// Wraps an MPC built by [`mpc`].
+    pub fn new(mpc: LinearMpc, params: CstrParams) -> Self {
+        CstrMpc {
+            mpc,
+            params,
+            error: [0.0; 2],
+            target: [0.0; 3],
+            last: None,
+        }
+    }
+
+    /// The wrapped MPC.
+    pub fn mpc(&self) -> &LinearMpc {
+        &self.mpc
+    }
+
+    /// The wrapped MPC, mutably (for fault injection).
+    pub fn mpc_mut(&mut self) -> &mut LinearMpc {
+        &mut self.mpc
+    }
+
+    /// The feed-forward `(C_A*, T_c*)` of set point `t_sp` under the model's activity.
+    pub fn feed_forward(&self, t_sp: f64) -> (f64, f64) {
+        let mut p = self.params;
+        p.k0 *= self.mpc.drag_coefficient().unwrap_or(1.0);
+        p.steady_state_at(t_sp)
+    }
+}
+
+impl Controller for CstrMpc {
+    fn state_dim(&self) -> usize {
+        2
+    }
+
+    fn reference_dim(&self) -> usize {
+        1
+    }
+
+    fn action_dim(&self) -> usize {
+        1
+    }
+
+    fn compute(
+        &mut self,
+        estimate: &[f64],
+        reference: &[f64],
+        action: &mut [f64],
+    ) -> Result<ControlReport, ControllerError> {
+        if estimate.len() != 2 || reference.len() != 1 || action.len() != 1 {
+            return Err(ControllerError::DimensionMismatch {
+                what: "estimate, reference or action",
+                expected: 2,
+                got: estimate.len(),
+            });
+        }
+        if !reference[0].is_finite() {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index: 0,
+            });
+        }
+        let (ca_ff, tc_ff) = self.feed_forward(reference[0]);
+        self.error = [estimate[0] - ca_ff, estimate[1] - reference[0]];
+        let report = self.mpc.compute(&self.error, &self.target, action)?;
+        let mut tc = (tc_ff + action[0]).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
+        if let Some(last) = self.last {
+            let max_move = TC_RATE_K_PER_MIN * CONTROL_DT_S / 60.0;
+            tc = tc.clamp(last - max_move, last + max_move);
+        }
+        self.last = Some(tc);
+        action[0] = tc;
+        Ok(report)
+    }
+
+    fn optimizer_input_dim(&self) -> usize {
+        self.mpc.optimizer_input_dim()
+    }
+
+    fn optimizer_inputs(&self, out: &mut [f64]) {
+        self.mpc.optimizer_inputs(out);
+    }
+
+    fn parameters(&self) -> &[ParameterSpec] {
+        self.mpc.parameters()
+    }
+
+    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
+        self.mpc.parameter_value(parameter)
+    }
+
+    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
+        self.mpc.apply(adjustment)
+    }
+}
+
+/// Process noise per cycle, standard deviations of `(C_A` mol/L, `T` K`)`: the feed's
+/// wandering over one 3 s cycle, with margin.
+pub const PROCESS_NOISE: [f64; 2] = [1e-3, 0.1];
+
+/// A Kalman filter on `(C_A, T)`, re-linearised at its estimate every cycle.
+pub struct CstrEstimator {
+    kf: KalmanFilter,
+    params: CstrParams,
+}
+
+impl CstrEstimator {
+    /// A filter started at `x0` with the jacket at `tc0`.
+    pub fn new(
+        params: CstrParams,
+        x0: [f64; 2],
+        tc0: f64,
+    ) -> Result<Self, Box<dyn std::error::Error>> {
+        let model = linearised(&params, x0, tc0)?.discretize(CONTROL_DT_S)?;
+        let kf = KalmanFilter::builder(model, &[1.0, 0.0, 0.0, 1.0], 2)
+            .process_noise(&PROCESS_NOISE.map(|s| s * s))
+            .measurement_noise(&MEASUREMENT_NOISE.map(|s| s * s))
+            .initial_state(&x0)
+            .initial_covariance(&MEASUREMENT_NOISE.map(|s| s * s))
+            .build()?;
+        Ok(CstrEstimator { kf, params })
+    }
+}
+
+/// The continuous model (per second) linearised at `(x, tc)`, with the affine term that makes
+/// it exact there: `ẋ ≈ J x + b T_c + (f(x, T_c) − J x − b T_c)`.
+pub fn linearised(
+    p: &CstrParams,
+    x: [f64; 2],
+    tc: f64,
+) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+    let (j, b) = p.jacobian(x[0], x[1]);
+    let f = p.rhs(x[0], x[1], tc);
+    let c = [
+        f[0] - j[0] * x[0] - j[1] * x[1] - b[0] * tc,
+        f[1] - j[2] * x[0] - j[3] * x[1] - b[1] * tc,
+    ];
+    ContinuousModel::new(2, 1, &j.map(|v| v * PER_MIN), &b.map(|v| v * PER_MIN))?
+        .with_affine(&c.map(|v| v * PER_MIN))
+}
+
+impl StateEstimator for CstrEstimator {
+    fn measurement_dim(&self) -> usize {
+        2
+    }
+
+    fn state_dim(&self) -> usize {
+        2
+    }
+
+    fn update(
+        &mut self,
+        y: &[f64],
+        last_action: &[f64],
+        dt_s: f64,
+        estimate: &mut [f64],
+    ) -> Result<(), EstimatorError> {
+        // re-linearise where the filter believes the reactor is (kept if that fails: the
+        // previous model stays in force)
+        let x = self.kf.state();
+        let (x, tc) = (
+            [x[0], x[1]],
+            last_action.first().copied().unwrap_or(f64::NAN),
+        );
+        if x.iter().all(|v| v.is_finite()) && tc.is_finite() {
+            if let Ok(m) = linearised(&self.params, x, tc).and_then(|m| m.discretize(dt_s)) {
+                let _ = self.kf.set_model(m);
+            }
+        }
+        self.kf.update(y, last_action, dt_s, estimate)
+    }
+
+    fn innovation(&self) -> &[f64] {
+        self.kf.innovation()
+    }
+
+    fn noise_scale(&self) -> f64 {
+        self.kf.noise_scale()
+    }
+
+    fn set_noise_scale(&mut self, scale: f64) -> bool {
+        self.kf.set_noise_scale(scale)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn discrete_linearisation_predicts_the_nonlinear_step() {
+        let p = CstrParams::default();
+        for (x, tc) in [([0.5, 350.0], 300.0), ([0.45, 354.0], 295.0)] {
+            let m = linearised(&p, x, tc)
+                .unwrap()
+                .discretize(CONTROL_DT_S)
+                .unwrap();
+            let mut lin = [0.0; 2];
+            m.step(&x, &[tc], &mut lin);
+            let exact = crate::plant::Cstr::integrate(&p, x, tc, CONTROL_DT_S / 60.0, 1e-4);
+            // from the linearisation point, one step is exact to second order in the step
+            assert!((lin[0] - exact[0]).abs() < 1e-4, "{lin:?} vs {exact:?}");
+            assert!((lin[1] - exact[1]).abs() < 5e-3, "{lin:?} vs {exact:?}");
+        }
+    }
+
+    #[test]
+    fn mpc_model_is_the_jacobian_at_the_operating_point() {
+        let p = CstrParams::default();
+        let (ca, t, tc) = OPERATING_POINT;
+        let a = mpc_model(&p).unwrap().state_matrix();
+        let l = linearised(&p, [ca, t], tc).unwrap().state_matrix();
+        for (x, y) in a.iter().zip(&l) {
+            assert!((x - y).abs() < 1e-15, "{a:?} vs {l:?}");
+        }
+    }
+}

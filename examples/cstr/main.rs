@@ -1,0 +1,517 @@
+//! Second domain: the exothermic CSTR (A → B) held at its unstable operating point by the
+//! library's linear MPC on Clarabel, with a Kalman filter, watched (and adapted) by the
+//! Information Digital Twin — the same library, unchanged in kind, as the quadrotor's. See
+//! `examples/cstr/README.md`.
+//!
+//! ```text
+//! cargo run --release --example cstr -- [--scenario S] [--seed N] [--duration MINUTES] [--out DIR] [--quiet]
+//!                                       [--twin off|metrics|monitor|adapt] [--policy NAME] [--parallel]
+//!                                       [--baseline FILE] [--rebuild-baseline]
+//!                                       [--inject-solver-failures P] [--inject-nan-measurements P] [--stop-twin-at SECONDS]
+//! cargo run --release --example cstr -- --list-scenarios
+//! cargo run --release --example cstr -- --list-policies
+//! ```
+
+mod controller;
+mod output;
+#[allow(dead_code)]
+mod plant;
+#[allow(dead_code)]
+mod scenario;
+mod twin_setup;
+
+use std::error::Error;
+use std::path::PathBuf;
+
+use clap::{Parser, ValueEnum};
+use infotwin::report::{
+    health_warnings, Marker, Percentiles, RunRecorder, RunSummary, TrackingStats,
+};
+use infotwin::runner::faults::NanMeasurements;
+use infotwin::runner::{ClosedLoop, RunnerError};
+use infotwin::traits::{Controller, Parameter, PlantError};
+use infotwin::twin::Twin;
+
+use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
+use plant::{Cstr, CstrParams};
+use scenario::Scenario;
+
+/// Command line.
+#[derive(Parser, Debug, Clone)]
+#[command(
+    name = "cstr",
+    about = "Exothermic CSTR at its unstable operating point, under faults"
+)]
+struct Args {
+    /// Scenario (see --list-scenarios).
+    #[arg(long, value_name = "S", default_value = "nominal")]
+    scenario: String,
+    /// Seed of the feed disturbances and the measurement noise.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seed: u64,
+    /// Simulated time, in minutes (the model's own unit; summary.json reports seconds).
+    #[arg(long, value_name = "MINUTES", default_value_t = 120.0)]
+    duration: f64,
+    /// Output directory [default: out/cstr/<scenario>-seed<N>/].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print nothing.
+    #[arg(long)]
+    quiet: bool,
+    /// Print the scenario names, one per line, and exit.
+    #[arg(long)]
+    list_scenarios: bool,
+    /// What the twin does: nothing, compute metrics, watch, or watch and adapt the MPC.
+    #[arg(long, value_enum, default_value_t = TwinMode::Adapt)]
+    twin: TwinMode,
+    /// Adaptation policy (see --list-policies).
+    #[arg(long, value_name = "NAME", default_value = "paper")]
+    policy: String,
+    /// Print the policy names, one per line, and exit.
+    #[arg(long)]
+    list_policies: bool,
+    /// Run the twin on its own thread behind a bounded queue.
+    #[arg(long)]
+    parallel: bool,
+    /// The twin's baseline: loaded if present and matching, else learned and saved here.
+    #[arg(long, value_name = "FILE", default_value = "out/cstr/baseline.json")]
+    baseline: PathBuf,
+    /// Learn the baseline again even if the file exists.
+    #[arg(long)]
+    rebuild_baseline: bool,
+    /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    inject_solver_failures: f64,
+    /// Replace this share of the measurements by NaN (the filter rejects them), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    inject_nan_measurements: f64,
+    /// Take the twin out of the loop at this time (seconds); the run goes on unmonitored.
+    #[arg(long, value_name = "SECONDS")]
+    stop_twin_at: Option<f64>,
+}
+
+/// What the twin does during a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum TwinMode {
+    /// No twin.
+    Off,
+    /// The channels compute and log ψ, Λψ, μψ; no detection.
+    Metrics,
+    /// Metrics, detection and diagnosis.
+    Monitor,
+    /// Monitor, and adapt the MPC and the filter through the policy.
+    Adapt,
+}
+
+impl TwinMode {
+    fn name(self) -> &'static str {
+        match self {
+            TwinMode::Off => "off",
+            TwinMode::Metrics => "metrics",
+            TwinMode::Monitor => "monitor",
+            TwinMode::Adapt => "adapt",
+        }
+    }
+}
+
+/// Faults injected into the loop's own parts.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Faults {
+    solver_failures: f64,
+    nan_measurements: f64,
+    stop_twin_at_s: Option<f64>,
+}
+
+/// How to run.
+pub struct RunSetup {
+    scenario: Scenario,
+    seed: u64,
+    duration_min: f64,
+    twin: Option<Twin>,
+    policy: Option<String>,
+    parallel: bool,
+    faults: Faults,
+}
+
+impl RunSetup {
+    /// A run without twin, adaptation or injected faults.
+    pub fn bare(scenario: Scenario, seed: u64, duration_min: f64) -> Self {
+        RunSetup {
+            scenario,
+            seed,
+            duration_min,
+            twin: None,
+            policy: None,
+            parallel: false,
+            faults: Faults::default(),
+        }
+    }
+}
+
+/// What a run leaves behind.
+pub struct Run {
+    log: infotwin::report::TimeSeries,
+    channels: Vec<String>,
+    rec: RunRecorder,
+    diverged_at_s: Option<f64>,
+    solver_failures: u64,
+    dropped: u64,
+    /// Per cycle: the MPC's optimizer inputs (6) and the coolant command.
+    features: Vec<[f64; 7]>,
+    twin: Option<Twin>,
+    warnings: Vec<String>,
+    /// `(t, |T − T_sp|)` per cycle.
+    errors: Vec<(f64, f64)>,
+}
+
+/// Seeds of the injected faults are the run's seed XOR these.
+const NAN_SEED: u64 = 0x6e61_6e00;
+/// See [`NAN_SEED`].
+const SOLVER_SEED: u64 = 0x736f_6c76;
+
+/// Runs a scenario in the library's closed-loop runner, one cycle every 3 s.
+pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
+    let params = CstrParams::default();
+    let (ca0, t0, tc0) = OPERATING_POINT;
+    let plant = NanMeasurements::new(
+        Cstr::new(params, ca0, t0, tc0, setup.seed),
+        setup.faults.nan_measurements,
+        setup.seed ^ NAN_SEED,
+    )?;
+    let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
+    let mpc = CstrMpc::new(controller::mpc(&params)?, params);
+    let mut lp = ClosedLoop::new(plant, estimator, mpc, Vec::new(), CONTROL_DT_S)?;
+    // the jacket starts at the operating point's coolant temperature
+    lp.set_initial_action(&[tc0])?;
+    let twin = setup.twin.take();
+    let channels: Vec<String> = twin
+        .as_ref()
+        .map(|t| t.channels().iter().map(|c| c.name().to_string()).collect())
+        .unwrap_or_default();
+    if let Some(t) = twin {
+        lp.set_twin(t);
+    }
+    let mut values: Vec<(Parameter, f64)> = lp
+        .controller()
+        .parameters()
+        .iter()
+        .map(|p| (p.parameter, p.nominal))
+        .collect();
+    values.push((Parameter::EstimatorNoiseScale, 1.0));
+    if let Some(name) = &setup.policy {
+        let fb = twin_setup::feedback(lp.controller())?;
+        lp.set_feedback(fb, twin_setup::policy(name)?);
+    }
+    if setup.parallel {
+        lp.go_parallel(256)?;
+    }
+    lp.controller_mut()
+        .mpc_mut()
+        .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
+    let mut rec = RunRecorder::new(channels.clone(), values, 2.5 * CONTROL_DT_S);
+    let mut log = output::timeseries(&channels)?;
+    let n = (setup.duration_min * 60.0 / CONTROL_DT_S).round() as usize;
+    let mut features = Vec::with_capacity(n);
+    let mut errors = Vec::with_capacity(n);
+    let mut diverged_at_s = None;
+    for k in 0..n {
+        let t = k as f64 * CONTROL_DT_S;
+        if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
+            drop(lp.take_twin());
+            rec.twin_stopped(t);
+        }
+        setup.scenario.apply(t, lp.plant_mut().inner_mut());
+        let t_sp = scenario::set_point(t);
+        let x = lp.plant().inner().state();
+        let ca_ref = lp.controller().feed_forward(t_sp).0;
+        let cycle = match lp.step(&[t_sp]) {
+            Ok(c) => c,
+            Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
+                diverged_at_s = Some(time_s);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        rec.record(&cycle);
+        let mut f = [0.0; 7];
+        f[..6].copy_from_slice(&cycle.optimizer_inputs[..6]);
+        f[6] = cycle.action[0];
+        features.push(f);
+        let err = (x[1] - t_sp).abs();
+        errors.push((t, err));
+        let mut row = vec![t, x[0], x[1], t_sp, ca_ref, cycle.action[0], err];
+        for i in 0..channels.len() {
+            match cycle.twin.get(i) {
+                Some(m) => row.extend([m.psi, m.asymmetry, m.memory]),
+                None => row.extend([f64::NAN; 3]),
+            }
+        }
+        log.push(row)?;
+    }
+    let dropped = lp.dropped_samples();
+    let solver_failures = lp.controller().mpc().solver_failures();
+    let twin = lp.take_twin();
+    let warnings = twin
+        .as_ref()
+        .map(|t| health_warnings(t, 200, setup.seed))
+        .unwrap_or_default();
+    Ok(Run {
+        log,
+        channels,
+        rec,
+        diverged_at_s,
+        solver_failures,
+        dropped,
+        features,
+        twin,
+        warnings,
+        errors,
+    })
+}
+
+/// Runs the command line: simulates, writes the three files, returns the summary.
+fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
+    let scenario = Scenario::from_name(&args.scenario).ok_or_else(|| {
+        let names: Vec<&str> = Scenario::all().iter().map(|s| s.name()).collect();
+        format!(
+            "unknown scenario '{}'; one of: {}",
+            args.scenario,
+            names.join(", ")
+        )
+    })?;
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(format!(
+            "--duration must be positive (minutes), got {}",
+            args.duration
+        )
+        .into());
+    }
+    for (flag, p) in [
+        ("--inject-solver-failures", args.inject_solver_failures),
+        ("--inject-nan-measurements", args.inject_nan_measurements),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(format!("{flag} must be in [0, 1], got {p}").into());
+        }
+    }
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("out/cstr/{}-seed{}", scenario.name(), args.seed))
+    });
+    std::fs::create_dir_all(&out)?;
+    if !args.quiet {
+        println!(
+            "scenario {} ({}), seed {}, {} min",
+            scenario.name(),
+            scenario.description(),
+            args.seed,
+            args.duration
+        );
+        println!("writing to {}", out.display());
+    }
+    if args.twin == TwinMode::Adapt {
+        twin_setup::policy(&args.policy)?;
+    }
+    let twin = match args.twin {
+        TwinMode::Off => None,
+        _ => {
+            let b = twin_setup::baseline(&args.baseline, args.rebuild_baseline, !args.quiet)?;
+            let mut t = Twin::new(twin_setup::channels_of(&b)?, CONTROL_DT_S);
+            if args.twin != TwinMode::Metrics {
+                t.set_baseline(b)?;
+            }
+            Some(t)
+        }
+    };
+    let r = fly(RunSetup {
+        scenario,
+        seed: args.seed,
+        duration_min: args.duration,
+        twin,
+        policy: (args.twin == TwinMode::Adapt).then(|| args.policy.clone()),
+        parallel: args.parallel,
+        faults: Faults {
+            solver_failures: args.inject_solver_failures,
+            nan_measurements: args.inject_nan_measurements,
+            stop_twin_at_s: args.stop_twin_at,
+        },
+    })?;
+    let fault_time_s = scenario.fault_time_s();
+    let stats = TrackingStats::from_pairs(r.errors.iter().copied(), fault_time_s);
+    let summary = RunSummary {
+        scenario: scenario.name().to_string(),
+        seed: args.seed,
+        duration_s: args.duration * 60.0,
+        fault_time_s,
+        controller: format!(
+            "linear MPC (Clarabel) on the linearisation at (0.5 mol/L, 350 K), 3 s cycle, horizon {} steps, re-linearised Kalman filter; twin {} (channels T, CA, T_resid, lag {} cycles, window {}{}{})",
+            controller::HORIZON,
+            args.twin.name(),
+            controller::TWIN_LAG,
+            controller::TWIN_WINDOW,
+            if args.twin == TwinMode::Adapt { format!(", policy {}", args.policy) } else { String::new() },
+            if args.parallel { ", parallel" } else { "" }
+        ),
+        rmse_tracking: stats.rmse,
+        rmse_tracking_after_fault: stats.rmse_after_fault,
+        max_tracking_error: stats.max,
+        tracking_units: "K (reactor temperature)".to_string(),
+        diverged: r.diverged_at_s.is_some(),
+        diverged_at_s: r.diverged_at_s,
+        solver_failures: r.solver_failures,
+        rejected_measurements: r.rec.rejected_measurements(),
+        twin_stopped_at_s: r.rec.twin_stopped_at_s(),
+        mpc_solve_us: Percentiles::from_samples(r.rec.controller_us()),
+        twin_update_us: Percentiles::from_samples(r.rec.twin_us()),
+        twin_overhead_ratio: r.rec.overhead_ratio(),
+        detections: r.rec.detections().to_vec(),
+        adaptations: r.rec.adaptations().to_vec(),
+        alerts: r.rec.alerts().to_vec(),
+        dropped_twin_samples: r.dropped,
+        warnings: r.warnings.clone(),
+    };
+    r.log.write_csv(out.join("timeseries.csv"))?;
+    infotwin::report::write_json(out.join("summary.json"), &summary)?;
+    let markers: Vec<Marker> = summary
+        .detections
+        .iter()
+        .map(Marker::from)
+        .chain(summary.adaptations.iter().map(Marker::from))
+        .collect();
+    output::write_metrics_svg(
+        &out.join("metrics.svg"),
+        &r.log,
+        &r.channels,
+        fault_time_s,
+        &markers,
+    )?;
+    if !args.quiet {
+        println!(
+            "rmse {:.3} K, after fault {} K, max {:.3} K{}",
+            summary.rmse_tracking,
+            summary
+                .rmse_tracking_after_fault
+                .map_or("-".to_string(), |v| format!("{v:.3}")),
+            summary.max_tracking_error,
+            if summary.diverged { ", DIVERGED" } else { "" }
+        );
+        if args.twin != TwinMode::Off {
+            match summary.detections.first() {
+                Some(d) => println!(
+                    "twin: {} detection(s); first at {:.1} min: channel {}, {} {} (z = {:.1}), cause {}",
+                    summary.detections.len(),
+                    d.time_s / 60.0,
+                    d.channel,
+                    d.metric,
+                    d.direction,
+                    d.z,
+                    d.cause
+                ),
+                None => println!("twin: no detection"),
+            }
+            if args.twin == TwinMode::Adapt {
+                println!(
+                    "twin: {} adaptation(s), {} alert(s)",
+                    summary.adaptations.len(),
+                    summary.alerts.len()
+                );
+            }
+            for w in &summary.warnings {
+                println!("twin warning: {w}");
+            }
+        }
+    }
+    Ok(summary)
+}
+
+fn main() {
+    let args = Args::parse();
+    if args.list_scenarios {
+        for s in Scenario::all() {
+            println!("{}", s.name());
+        }
+        return;
+    }
+    if args.list_policies {
+        for (name, _) in twin_setup::POLICIES {
+            println!("{name}");
+        }
+        return;
+    }
+    if let Err(e) = run(&args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metrics_twin() -> Twin {
+        let s = vec![-5.0, -0.5, -0.1, 0.1, 0.5, 5.0];
+        let a = vec![250.0, 290.0, 298.0, 302.0, 310.0, 350.0];
+        Twin::new(
+            twin_setup::channels(&vec![(s, a); 3]).unwrap(),
+            CONTROL_DT_S,
+        )
+    }
+
+    #[test]
+    fn short_closed_loop_holds_the_unstable_point_and_follows_a_set_point_change() {
+        // 30 min: the first set-point change (350 -> 355 K from 20 min) is under way
+        let mut setup = RunSetup::bare(Scenario::Nominal, 1, 30.0);
+        setup.twin = Some(metrics_twin());
+        let r = fly(setup).unwrap();
+        assert!(r.diverged_at_s.is_none());
+        assert_eq!(r.solver_failures, 0);
+        assert_eq!(r.errors.len(), 600);
+        let max = r.errors.iter().map(|e| e.1).fold(0.0, f64::max);
+        let rms = (r.errors.iter().map(|e| e.1 * e.1).sum::<f64>() / 600.0).sqrt();
+        eprintln!("30 min CSTR: tracking rms {rms:.3} K, max {max:.3} K");
+        assert!(max < 3.0 && rms < 1.0, "rms {rms} K, max {max} K");
+        let psi = r.log.column("psi_T").unwrap();
+        assert!(psi.last().unwrap().is_finite() && *psi.last().unwrap() > 0.0);
+    }
+
+    #[test]
+    fn faults_are_survived_counted_and_reproducible() {
+        let go = || {
+            let mut setup = RunSetup::bare(Scenario::FeedTemp, 4, 10.0);
+            setup.twin = Some(metrics_twin());
+            setup.faults = Faults {
+                solver_failures: 0.05,
+                nan_measurements: 0.01,
+                stop_twin_at_s: Some(300.0),
+            };
+            fly(setup).unwrap()
+        };
+        let (a, b) = (go(), go());
+        assert!(a.diverged_at_s.is_none());
+        assert!(a.solver_failures > 0 && a.rec.rejected_measurements() > 0);
+        assert_eq!(a.rec.twin_stopped_at_s(), Some(300.0));
+        let mut ca = Vec::new();
+        let mut cb = Vec::new();
+        a.log.write_csv_to(&mut ca).unwrap();
+        b.log.write_csv_to(&mut cb).unwrap();
+        assert!(ca == cb, "same seed, same bytes");
+    }
+
+    #[test]
+    fn cli_interface() {
+        let a = Args::try_parse_from([
+            "cstr",
+            "--scenario",
+            "fouling",
+            "--duration",
+            "30",
+            "--quiet",
+        ])
+        .unwrap();
+        assert_eq!(
+            (a.scenario.as_str(), a.duration, a.quiet),
+            ("fouling", 30.0, true)
+        );
+        let d = Args::try_parse_from(["cstr"]).unwrap();
+        assert_eq!((d.seed, d.duration, d.twin), (1, 120.0, TwinMode::Adapt));
+    }
+}

@@ -1,0 +1,165 @@
+//! Scenarios (faults on the true reactor) and the reference: set-point changes of the reactor
+//! temperature around the unstable operating point.
+//!
+//! No published magnitudes exist for these faults; they are our choice, sized so that the
+//! fixed MPC visibly degrades without losing the reactor:
+//!
+//! | scenario | kind | fault from 40 min |
+//! |---|---|---|
+//! | `nominal` | — | none |
+//! | `catalyst-decay` | gradual | k₀ decays exponentially, −30 % after 80 min |
+//! | `fouling` | gradual | UA falls linearly by 40 % over 20 min, then stays |
+//! | `feed-temp` | abrupt | T_f steps +5 K |
+//! | `feed-conc` | abrupt | C_Af steps −0.1 mol/L (−10 %) |
+
+use crate::plant::Cstr;
+
+/// Fault onset, min.
+pub const FAULT_TIME_MIN: f64 = 40.0;
+
+/// A scenario.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scenario {
+    /// No fault.
+    Nominal,
+    /// Catalyst deactivation.
+    CatalystDecay,
+    /// Jacket fouling.
+    Fouling,
+    /// Feed temperature step.
+    FeedTemp,
+    /// Feed concentration step.
+    FeedConc,
+}
+
+const ALL: [Scenario; 5] = [
+    Scenario::Nominal,
+    Scenario::CatalystDecay,
+    Scenario::Fouling,
+    Scenario::FeedTemp,
+    Scenario::FeedConc,
+];
+
+impl Scenario {
+    /// Every scenario.
+    pub fn all() -> &'static [Scenario] {
+        &ALL
+    }
+
+    /// Command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Nominal => "nominal",
+            Scenario::CatalystDecay => "catalyst-decay",
+            Scenario::Fouling => "fouling",
+            Scenario::FeedTemp => "feed-temp",
+            Scenario::FeedConc => "feed-conc",
+        }
+    }
+
+    /// The scenario called `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        ALL.iter().copied().find(|s| s.name() == name)
+    }
+
+    /// One line.
+    pub fn description(self) -> &'static str {
+        match self {
+            Scenario::Nominal => "no fault",
+            Scenario::CatalystDecay => {
+                "catalyst activity decays exponentially from 40 min (-30 % after 80 min)"
+            }
+            Scenario::Fouling => "jacket fouling: UA falls by 40 % over 20 min from 40 min",
+            Scenario::FeedTemp => "feed temperature steps +5 K at 40 min",
+            Scenario::FeedConc => "feed concentration steps -0.1 mol/L at 40 min",
+        }
+    }
+
+    /// `"abrupt"` or `"gradual"` (`None` for nominal).
+    pub fn kind(self) -> Option<&'static str> {
+        match self {
+            Scenario::Nominal => None,
+            Scenario::CatalystDecay | Scenario::Fouling => Some("gradual"),
+            Scenario::FeedTemp | Scenario::FeedConc => Some("abrupt"),
+        }
+    }
+
+    /// Fault onset, s.
+    pub fn fault_time_s(self) -> Option<f64> {
+        (self != Scenario::Nominal).then_some(FAULT_TIME_MIN * 60.0)
+    }
+
+    /// Sets the reactor's faults for time `t_s`.
+    pub fn apply(self, t_s: f64, cstr: &mut Cstr) {
+        let since = t_s / 60.0 - FAULT_TIME_MIN;
+        if since < 0.0 {
+            return;
+        }
+        match self {
+            Scenario::Nominal => {}
+            Scenario::CatalystDecay => {
+                cstr.faults.activity = (0.7_f64.ln() * since / 80.0).exp();
+            }
+            Scenario::Fouling => cstr.faults.ua_scale = 1.0 - 0.4 * (since / 20.0).min(1.0),
+            Scenario::FeedTemp => cstr.faults.tf_offset = 5.0,
+            Scenario::FeedConc => cstr.faults.caf_offset = -0.1,
+        }
+    }
+}
+
+/// Reactor temperature set points `(from minute, K)`, reached by ramps of [`RAMP_K_PER_MIN`].
+pub const SET_POINTS: [(f64, f64); 4] = [(0.0, 350.0), (20.0, 355.0), (60.0, 345.0), (90.0, 350.0)];
+/// Set-point ramp rate, K/min.
+pub const RAMP_K_PER_MIN: f64 = 1.0;
+
+/// The temperature set point at `t_s`, K.
+pub fn set_point(t_s: f64) -> f64 {
+    let t = t_s / 60.0;
+    let mut sp = SET_POINTS[0].1;
+    for &(from, target) in &SET_POINTS[1..] {
+        if t <= from {
+            break;
+        }
+        let ramp = (t - from) * RAMP_K_PER_MIN;
+        sp = if target > sp {
+            (sp + ramp).min(target)
+        } else {
+            (sp - ramp).max(target)
+        };
+    }
+    sp
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::CstrParams;
+
+    #[test]
+    fn names_round_trip_and_faults_start_at_40_min() {
+        for &s in Scenario::all() {
+            assert_eq!(Scenario::from_name(s.name()), Some(s));
+            let mut c = Cstr::new(CstrParams::default(), 0.5, 350.0, 300.0, 1);
+            s.apply(39.9 * 60.0, &mut c);
+            assert_eq!(c.faults, crate::plant::Faults::default());
+            s.apply(120.0 * 60.0, &mut c);
+            assert_eq!(
+                c.faults == crate::plant::Faults::default(),
+                s == Scenario::Nominal
+            );
+        }
+        let mut c = Cstr::new(CstrParams::default(), 0.5, 350.0, 300.0, 1);
+        Scenario::CatalystDecay.apply(120.0 * 60.0, &mut c);
+        assert!((c.faults.activity - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn set_points_ramp_between_operating_points() {
+        assert_eq!(set_point(0.0), 350.0);
+        assert_eq!(set_point(22.0 * 60.0), 352.0);
+        assert_eq!(set_point(30.0 * 60.0), 355.0);
+        assert_eq!(set_point(65.0 * 60.0), 350.0);
+        assert_eq!(set_point(80.0 * 60.0), 345.0);
+        assert_eq!(set_point(119.0 * 60.0), 350.0);
+    }
+}
