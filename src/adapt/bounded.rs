@@ -17,7 +17,9 @@ pub enum SpecError {
         max: f64,
     },
     /// The rate limit is not positive (it may be `+∞`).
-    #[error("{parameter}: rate limit {rate} per second must be positive")]
+    #[error(
+        "{parameter}: max_rate_per_s = {rate} is invalid: it must be > 0 (f64::INFINITY for none)"
+    )]
     InvalidRate {
         /// Which parameter.
         parameter: Parameter,

@@ -44,10 +44,13 @@ pub use uniform::Uniform;
 #[non_exhaustive]
 pub enum DiscretizeError {
     /// A discretizer with zero bins was requested.
-    #[error("number of bins must be at least 1")]
+    #[error("bins = 0 is invalid: the number of bins must be at least 1")]
     ZeroBins,
     /// The range is empty, reversed or not finite.
-    #[error("invalid range [{lo}, {hi}]: need finite lo < hi")]
+    #[error(
+        "range [lo, hi] = [{lo:?}, {hi:?}] is invalid: lo and hi must be finite, with lo < hi \
+         and hi - lo finite"
+    )]
     InvalidRange {
         /// Lower end.
         lo: f64,
@@ -55,13 +58,13 @@ pub enum DiscretizeError {
         hi: f64,
     },
     /// Fewer than two edges (one bin needs two).
-    #[error("need at least 2 edges, got {got}")]
+    #[error("edges: {got} given, at least 2 are needed (one bin has two edges)")]
     TooFewEdges {
         /// Number of edges given.
         got: usize,
     },
     /// Edge `index` is not strictly greater than edge `index − 1`, or not finite.
-    #[error("edges must be finite and strictly increasing: edge {index} = {value} breaks it")]
+    #[error("edges[{index}] = {value:?} is invalid: edges must be finite and strictly increasing")]
     UnsortedEdges {
         /// Index of the offending edge.
         index: usize,
@@ -69,16 +72,19 @@ pub enum DiscretizeError {
         value: f64,
     },
     /// The fitting sample holds no finite value.
-    #[error("fitting sample has no finite value")]
+    #[error("fitting sample has no finite value: it needs at least 2 distinct finite values")]
     EmptySample,
     /// The fitting sample's finite values are all equal: no range to split.
-    #[error("fitting sample is constant ({value}); cannot place edges")]
+    #[error("fitting sample is constant ({value:?}): it needs at least 2 distinct finite values")]
     DegenerateSample {
         /// The constant value.
         value: f64,
     },
     /// The product of the part alphabets exceeds `u32::MAX`.
-    #[error("composite alphabet exceeds 2^32 - 1 symbols")]
+    #[error(
+        "composite alphabet (the product of the part alphabets) is invalid: it must be at \
+         most 2^32 - 1 symbols"
+    )]
     AlphabetOverflow,
     /// A composite with no part.
     #[error("composite needs at least one part")]
@@ -92,7 +98,7 @@ pub enum DiscretizeError {
         got: usize,
     },
     /// Value `index` of the sample is NaN or ±∞; the sample was rejected and counted.
-    #[error("value {index} is not finite ({value})")]
+    #[error("value {index} = {value:?} is not finite: every value must be finite")]
     NonFinite {
         /// Index of the value within the sample.
         index: usize,

@@ -12,7 +12,7 @@ use crate::traits::{EstimatorError, StateEstimator};
 #[non_exhaustive]
 pub enum KalmanError {
     /// A dimension is zero.
-    #[error("{what} must have a positive dimension")]
+    #[error("{what} = 0 is invalid: the dimension must be at least 1")]
     EmptyDimension {
         /// Which dimension.
         what: &'static str,
@@ -28,7 +28,7 @@ pub enum KalmanError {
         got: usize,
     },
     /// A value is NaN or ±∞.
-    #[error("{what} value {index} is not finite")]
+    #[error("{what}[{index}] is not finite (NaN or ±inf): every entry must be finite")]
     NonFinite {
         /// Which argument.
         what: &'static str,
@@ -54,7 +54,7 @@ pub enum KalmanError {
         what: &'static str,
     },
     /// The process-noise scale is not positive and finite.
-    #[error("noise scale {0} must be positive and finite")]
+    #[error("noise scale = {0} is invalid: it must be finite and > 0")]
     InvalidNoiseScale(f64),
     /// The model (or its discretisation) is invalid.
     #[error("model: {0}")]

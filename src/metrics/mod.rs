@@ -257,10 +257,10 @@ pub enum MetricsError {
     #[error("no samples")]
     Empty,
     /// A sliding window of zero samples was asked for.
-    #[error("window length must be at least 1")]
+    #[error("window = 0 is invalid: it must be in 1..={}", window::MAX_WINDOW)]
     ZeroWindow,
     /// A window longer than the estimator supports.
-    #[error("window length {window} exceeds the supported maximum {max}")]
+    #[error("window = {window} is invalid: it must be in 1..={max}")]
     WindowTooLong {
         /// The requested window.
         window: u64,
@@ -268,7 +268,7 @@ pub enum MetricsError {
         max: u64,
     },
     /// An alphabet of zero symbols was declared.
-    #[error("alphabet of {variable} has zero symbols")]
+    #[error("alphabet size of {variable} = 0 is invalid: it must be at least 1")]
     ZeroAlphabet {
         /// Which variable.
         variable: Variable,

@@ -220,6 +220,8 @@ impl LinearMpcBuilder {
             return Err(MpcError::InvertedBounds {
                 what: "input bounds",
                 index,
+                lo: u_lo[index],
+                hi: u_hi[index],
             });
         }
         let (x_lo, x_hi) = match self.state_bounds {
@@ -245,6 +247,8 @@ impl LinearMpcBuilder {
                     return Err(MpcError::InvertedBounds {
                         what: "state bounds",
                         index,
+                        lo: lo[index],
+                        hi: hi[index],
                     });
                 }
                 (Some(lo), Some(hi))

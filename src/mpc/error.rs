@@ -9,7 +9,7 @@ use crate::traits::Parameter;
 #[non_exhaustive]
 pub enum MpcError {
     /// A dimension is zero where at least one entry is needed.
-    #[error("{what} must have a positive dimension")]
+    #[error("{what} = 0 is invalid: the dimension must be at least 1")]
     EmptyDimension {
         /// Which dimension.
         what: &'static str,
@@ -35,7 +35,7 @@ pub enum MpcError {
         got: usize,
     },
     /// A value is NaN or ±∞ where a finite value is required.
-    #[error("{what} value {index} is not finite")]
+    #[error("{what}[{index}] is not finite (NaN or ±inf): every entry must be finite")]
     NonFinite {
         /// Which argument.
         what: &'static str,
@@ -61,18 +61,25 @@ pub enum MpcError {
         what: &'static str,
     },
     /// The sampling time is not positive and finite.
-    #[error("sampling time {0} s must be positive and finite")]
+    #[error("sampling time = {0} s is invalid: it must be finite and > 0")]
     InvalidSamplingTime(f64),
     /// The prediction horizon is outside `1..=MAX_HORIZON`.
-    #[error("prediction horizon {0} must be in 1..={max}", max = super::MAX_HORIZON)]
+    #[error(
+        "prediction horizon = {0} is invalid: it must be in 1..={max}",
+        max = super::MAX_HORIZON
+    )]
     InvalidHorizon(usize),
     /// A lower bound exceeds its upper bound.
-    #[error("{what}: lower bound {index} exceeds the upper bound")]
+    #[error("{what}[{index}] = [{lo}, {hi}] is invalid: it must have lower <= upper")]
     InvertedBounds {
         /// Which bound pair.
         what: &'static str,
         /// Component index.
         index: usize,
+        /// The lower bound given.
+        lo: f64,
+        /// The upper bound given.
+        hi: f64,
     },
     /// A scalar setting is outside its valid range.
     #[error("setting {what} = {value} is invalid: {reason}")]
