@@ -21,6 +21,7 @@
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
 //! | [`adapt`] | adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
+//! | [`classical`] | the classical bar: CUSUM on a standardised error, a CUSUM bank on Kalman innovations and NIS, threshold calibration |
 //! | [`twin`] | channels, baseline, detection, diagnosis, the [`Twin`](twin::Twin) push API, parallel mode |
 //! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
 //! | `estimate` | Kalman filter (feature `mpc`) |
@@ -78,6 +79,7 @@
 extern crate alloc;
 
 pub mod adapt;
+pub mod classical;
 pub mod discretize;
 #[cfg(feature = "mpc")]
 pub mod estimate;
