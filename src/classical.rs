@@ -353,6 +353,14 @@ impl InnovationCusum {
         true
     }
 
+    /// The largest of the component statistics and the NIS's upward sum.
+    pub fn statistic(&self) -> f64 {
+        self.components
+            .iter()
+            .map(Cusum::statistic)
+            .fold(self.nis.upper(), f64::max)
+    }
+
     /// The whitened innovation of the last accepted update.
     pub fn whitened(&self) -> &[f64] {
         &self.white
@@ -367,6 +375,75 @@ impl InnovationCusum {
     pub fn rejected(&self) -> u64 {
         self.rejected
     }
+}
+
+/// The level a block maximum exceeds with probability `q`, from a Gumbel law fitted to
+/// `maxima` by the method of moments (`β = s·√6/π`, `μ = m − γβ`): `μ − β ln(−ln(1 − q))`,
+/// and never below the largest maximum seen. `None` with fewer than 5 finite maxima or `q`
+/// outside (0, 1).
+///
+/// This is how the twin's thresholds are calibrated (strongly autocorrelated statistics make
+/// per-sample quantiles misstate the alarm rate); [`calibrate_gumbel`] applies it to a
+/// classical monitor so that both are calibrated the same way.
+pub fn gumbel_level(maxima: &[f64], q: f64) -> Option<f64> {
+    let m: Vec<f64> = maxima.iter().copied().filter(|v| v.is_finite()).collect();
+    let n = m.len();
+    if n < 5 || !(q > 0.0 && q < 1.0) {
+        return None;
+    }
+    let mean = m.iter().sum::<f64>() / n as f64;
+    let var = m.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64;
+    const EULER_GAMMA: f64 = 0.577_215_664_901_532_9;
+    let beta = crate::math::sqrt(var) * crate::math::sqrt(6.0) / core::f64::consts::PI;
+    let mu = mean - EULER_GAMMA * beta;
+    // −ln(1 − q), without cancellation for small q
+    let y = -crate::math::ln(-libm::log1p(-q));
+    let top = m.iter().copied().fold(f64::MIN, f64::max);
+    Some((mu + beta * y).max(top))
+}
+
+/// A threshold for a target false-alarm rate from a detector's statistic on nominal runs
+/// (computed without alarms, i.e. with an infinite threshold): the maxima over blocks of
+/// `block` samples are fitted with a Gumbel law ([`gumbel_level`]) and the threshold is the
+/// level a block maximum exceeds with probability `rate_per_hour · block · dt_s / 3600`.
+///
+/// # Errors
+/// [`ClassicalError::Invalid`] for a zero block, a non-positive rate or step;
+/// [`ClassicalError::Empty`] with fewer than 5 complete blocks.
+pub fn calibrate_gumbel(
+    runs: &[Vec<f64>],
+    block: usize,
+    dt_s: f64,
+    rate_per_hour: f64,
+) -> Result<f64, ClassicalError> {
+    check("block", block as f64, block > 0, ">= 1")?;
+    check(
+        "dt_s",
+        dt_s,
+        dt_s.is_finite() && dt_s > 0.0,
+        "positive and finite",
+    )?;
+    check(
+        "rate_per_hour",
+        rate_per_hour,
+        rate_per_hour.is_finite() && rate_per_hour > 0.0,
+        "positive and finite",
+    )?;
+    let maxima: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| {
+            r.chunks_exact(block).map(|c| {
+                c.iter()
+                    .copied()
+                    .filter(|v| v.is_finite())
+                    .fold(f64::MIN, f64::max)
+            })
+        })
+        .collect();
+    let q = (rate_per_hour * block as f64 * dt_s / 3600.0).min(0.5);
+    gumbel_level(&maxima, q).ok_or(ClassicalError::Empty {
+        what: "calibration blocks (need 5)",
+    })
 }
 
 /// The smallest threshold in `[lo, hi]` (to a relative `1e-3`) for which `alarms(h)` — the
@@ -501,6 +578,47 @@ mod tests {
         let h = calibrate_threshold(count, 2, 0.5, 50.0).unwrap();
         assert!(count(h) <= 2 && count(h * 0.97) > 2, "h {h}");
         assert!(calibrate_threshold(count, 2, 5.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn gumbel_calibration_meets_the_rate_out_of_sample() {
+        // CUSUM statistics of iid noise: calibrate on 40 runs, count alarms on 40 others
+        let path = |seed| {
+            let mut c = Cusum::new(CusumConfig {
+                mean: 0.0,
+                std: 1.0,
+                drift: 0.5,
+                threshold: f64::INFINITY,
+            })
+            .unwrap();
+            gauss(20_000, seed)
+                .into_iter()
+                .map(|v| {
+                    c.update(v);
+                    c.statistic()
+                })
+                .collect::<Vec<f64>>()
+        };
+        let runs: Vec<Vec<f64>> = (0..40).map(path).collect();
+        // dt = 1 s: 40 runs of 20 000 s; one alarm per hour
+        let h = calibrate_gumbel(&runs, 500, 1.0, 1.0).unwrap();
+        let mut alarms = 0;
+        for seed in 100..140 {
+            let mut c = Cusum::new(CusumConfig {
+                mean: 0.0,
+                std: 1.0,
+                drift: 0.5,
+                threshold: h,
+            })
+            .unwrap();
+            alarms += gauss(20_000, seed).iter().filter(|&&v| c.update(v)).count();
+        }
+        let per_hour = alarms as f64 / (40.0 * 20_000.0 / 3600.0);
+        assert!(per_hour < 3.0, "h {h}: {per_hour} alarms per hour");
+        assert!(h > 5.0 && h < 20.0, "h {h}");
+        assert!(calibrate_gumbel(&runs, 0, 1.0, 1.0).is_err());
+        assert!(calibrate_gumbel(&[vec![0.0; 10]], 5, 1.0, 1.0).is_err());
+        assert!(gumbel_level(&[1.0, 2.0], 0.1).is_none());
     }
 
     #[test]

@@ -95,6 +95,10 @@ pub fn mpc(p: &CstrParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
 pub struct CstrMpc {
     mpc: LinearMpc,
     params: CstrParams,
+    dob_gain: f64,
+    /// Estimated heat disturbance on `dT/dt`, K/s.
+    d_hat: f64,
+    inputs: [f64; 6],
     error: [f64; 2],
     target: [f64; 3],
     last: Option<f64>,
@@ -106,6 +110,9 @@ impl CstrMpc {
         CstrMpc {
             mpc,
             params,
+            dob_gain: 0.0,
+            d_hat: 0.0,
+            inputs: [0.0; 6],
             error: [0.0; 2],
             target: [0.0; 3],
             last: None,
@@ -115,6 +122,15 @@ impl CstrMpc {
     /// The wrapped MPC.
     pub fn mpc(&self) -> &LinearMpc {
         &self.mpc
+    }
+
+    /// Offset-free MPC, the classical adaptive baseline: a disturbance observer integrates the
+    /// MPC's one-step residual of `T`, `d̂ ← d̂ + g·r_T/Ts` (K/s), and the coolant is moved by
+    /// `−d̂/b` (`b` = the jacket's gain on `dT/dt`) to cancel it. `gain` per cycle in (0, 1];
+    /// 0 turns it off.
+    pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
+        self.dob_gain = gain.clamp(0.0, 1.0);
+        self
     }
 
     /// The wrapped MPC, mutably (for fault injection).
@@ -165,7 +181,14 @@ impl Controller for CstrMpc {
         let (ca_ff, tc_ff) = self.feed_forward(reference[0]);
         self.error = [estimate[0] - ca_ff, estimate[1] - reference[0]];
         let report = self.mpc.compute(&self.error, &self.target, action)?;
-        let mut tc = (tc_ff + action[0]).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
+        let gamma = self.params.ua / (self.params.v * self.params.rho * self.params.cp) * PER_MIN;
+        if self.dob_gain > 0.0 {
+            self.mpc.optimizer_inputs(&mut self.inputs);
+            if self.inputs[3].is_finite() {
+                self.d_hat += self.dob_gain * self.inputs[3] / CONTROL_DT_S;
+            }
+        }
+        let mut tc = (tc_ff + action[0] - self.d_hat / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
         if let Some(last) = self.last {
             let max_move = TC_RATE_K_PER_MIN * CONTROL_DT_S / 60.0;
             tc = tc.clamp(last - max_move, last + max_move);
@@ -239,6 +262,13 @@ pub fn linearised(
     ];
     ContinuousModel::new(2, 1, &j.map(|v| v * PER_MIN), &b.map(|v| v * PER_MIN))?
         .with_affine(&c.map(|v| v * PER_MIN))
+}
+
+impl CstrEstimator {
+    /// The wrapped filter (its innovation covariance, NIS).
+    pub fn kalman(&self) -> &KalmanFilter {
+        &self.kf
+    }
 }
 
 impl StateEstimator for CstrEstimator {

@@ -19,6 +19,8 @@ mod plant;
 #[allow(dead_code)]
 mod scenario;
 mod twin_setup;
+#[path = "../common/validation.rs"]
+mod validation;
 
 use std::error::Error;
 use std::path::PathBuf;
@@ -29,7 +31,7 @@ use infotwin::report::{
 };
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::{ClosedLoop, RunnerError};
-use infotwin::traits::{Controller, Parameter, PlantError};
+use infotwin::traits::{Controller, Parameter, PlantError, StateEstimator};
 use infotwin::twin::Twin;
 
 use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
@@ -43,6 +45,9 @@ use scenario::Scenario;
     about = "Exothermic CSTR at its unstable operating point, under faults"
 )]
 struct Args {
+    /// `validate`: the Monte-Carlo validation study (see `validate --help`).
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Scenario (see --list-scenarios).
     #[arg(long, value_name = "S", default_value = "nominal")]
     scenario: String,
@@ -90,6 +95,37 @@ struct Args {
     stop_twin_at: Option<f64>,
 }
 
+/// Subcommands.
+#[derive(clap::Subcommand, Debug, Clone)]
+enum Command {
+    /// Seeds × scenarios × severities, every detector scored on the recorded runs, the
+    /// adaptation compared in closed loop; writes DIR/validation.json and DIR/validation.md.
+    Validate(ValidateArgs),
+}
+
+/// Flags of `validate`.
+#[derive(clap::Args, Debug, Clone)]
+struct ValidateArgs {
+    /// Test seeds per scenario and severity.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    seeds: u64,
+    /// First test seed.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    seed_start: u64,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "out/cstr-validation")]
+    out: PathBuf,
+    /// Run length, min.
+    #[arg(long, value_name = "MINUTES", default_value_t = 120.0)]
+    duration: f64,
+    /// Also write this plant's section of docs/VALIDATION.md.
+    #[arg(long)]
+    write_doc: bool,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
 /// What the twin does during a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum TwinMode {
@@ -131,6 +167,12 @@ pub struct RunSetup {
     policy: Option<String>,
     parallel: bool,
     faults: Faults,
+    /// Scale of the scenario's fault (1 = as described).
+    severity: f64,
+    /// Disturbance-observer gain (0: off; the classical adaptive baseline).
+    dob_gain: f64,
+    /// Record every optimizer input, the action and the whitened innovation.
+    record: bool,
 }
 
 impl RunSetup {
@@ -144,6 +186,9 @@ impl RunSetup {
             policy: None,
             parallel: false,
             faults: Faults::default(),
+            severity: 1.0,
+            dob_gain: 0.0,
+            record: false,
         }
     }
 }
@@ -162,6 +207,8 @@ pub struct Run {
     warnings: Vec<String>,
     /// `(t, |T − T_sp|)` per cycle.
     errors: Vec<(f64, f64)>,
+    /// With `record`: optimizer inputs, actions, whitened innovations, cycle after cycle.
+    recorded: [Vec<f64>; 3],
 }
 
 /// Seeds of the injected faults are the run's seed XOR these.
@@ -179,7 +226,8 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
         setup.seed ^ NAN_SEED,
     )?;
     let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
-    let mpc = CstrMpc::new(controller::mpc(&params)?, params);
+    let mpc =
+        CstrMpc::new(controller::mpc(&params)?, params).with_disturbance_observer(setup.dob_gain);
     let mut lp = ClosedLoop::new(plant, estimator, mpc, Vec::new(), CONTROL_DT_S)?;
     // the jacket starts at the operating point's coolant temperature
     lp.set_initial_action(&[tc0])?;
@@ -214,13 +262,18 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     let mut features = Vec::with_capacity(n);
     let mut errors = Vec::with_capacity(n);
     let mut diverged_at_s = None;
+    let mut recorded: [Vec<f64>; 3] = Default::default();
+    let mut whiten =
+        infotwin::classical::InnovationCusum::new(2, 0.5, f64::INFINITY, 0.5, f64::INFINITY)?;
     for k in 0..n {
         let t = k as f64 * CONTROL_DT_S;
         if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
             drop(lp.take_twin());
             rec.twin_stopped(t);
         }
-        setup.scenario.apply(t, lp.plant_mut().inner_mut());
+        setup
+            .scenario
+            .apply_scaled(t, setup.severity, lp.plant_mut().inner_mut());
         let t_sp = scenario::set_point(t);
         let x = lp.plant().inner().state();
         let ca_ref = lp.controller().feed_forward(t_sp).0;
@@ -246,7 +299,22 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
                 None => row.extend([f64::NAN; 3]),
             }
         }
+        let measured = cycle.estimator_error.is_none();
+        if setup.record {
+            recorded[0].extend_from_slice(cycle.optimizer_inputs);
+            recorded[1].extend_from_slice(cycle.action);
+        }
         log.push(row)?;
+        if setup.record {
+            let kf = lp.estimator().kalman();
+            let before = whiten.rejected();
+            let _ = whiten.update(kf.innovation(), kf.innovation_covariance());
+            if measured && whiten.rejected() == before {
+                recorded[2].extend_from_slice(whiten.whitened());
+            } else {
+                recorded[2].extend([f64::NAN; 2]);
+            }
+        }
     }
     let dropped = lp.dropped_samples();
     let solver_failures = lp.controller().mpc().solver_failures();
@@ -266,6 +334,7 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
         twin,
         warnings,
         errors,
+        recorded,
     })
 }
 
@@ -334,6 +403,9 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
             nan_measurements: args.inject_nan_measurements,
             stop_twin_at_s: args.stop_twin_at,
         },
+        severity: 1.0,
+        dob_gain: 0.0,
+        record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
     let stats = TrackingStats::from_pairs(r.errors.iter().copied(), fault_time_s);
@@ -423,8 +495,138 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
     Ok(summary)
 }
 
+/// Disturbance-observer gain of the classical adaptive baseline (per cycle: a 1 min time
+/// constant at 3 s).
+const DOB_GAIN: f64 = 0.05;
+
+/// The validation study's view of this example.
+fn plan(duration_min: f64) -> validation::Plan {
+    use validation::{Adapt, Features, Plan, Stream};
+    Plan {
+        plant: "cstr",
+        dt_s: CONTROL_DT_S,
+        duration: duration_min,
+        faults: vec![
+            ("catalyst-decay", "gradual", "model_mismatch"),
+            ("fouling", "gradual", "model_mismatch"),
+            ("feed-temp", "abrupt", "environment_change"),
+            ("feed-conc", "abrupt", "environment_change"),
+        ],
+        features: vec![
+            Features {
+                name: "error+residual",
+                channels: vec![("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)],
+            },
+            Features {
+                name: "error",
+                channels: vec![("T", 1, 0), ("CA", 0, 0)],
+            },
+        ],
+        lag: controller::TWIN_LAG,
+        window: controller::TWIN_WINDOW,
+        lags: vec![1, 2, 5, 10],
+        record: Box::new(move |sc, sv, seed| {
+            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+            let mut setup = RunSetup::bare(scenario, seed, duration_min);
+            setup.severity = sv;
+            setup.record = true;
+            let r = fly(setup).map_err(|e| e.to_string())?;
+            let fault = scenario.fault_time_s();
+            let stats = TrackingStats::from_pairs(r.errors.iter().copied(), fault);
+            let n = r.errors.len().max(1) as f64;
+            let [inputs, actions, whitened] = r.recorded;
+            Ok(Stream {
+                scenario: sc.to_string(),
+                severity: sv,
+                seed,
+                fault_time_s: fault,
+                ni: 6,
+                na: 1,
+                nw: 2,
+                inputs,
+                actions,
+                error: r.errors.iter().map(|e| e.1).collect(),
+                whitened,
+                diverged: r.diverged_at_s.is_some(),
+                rmse_after_fault: stats.rmse_after_fault,
+                max_error: stats.max,
+                mpc_us: r.rec.controller_us().iter().sum::<f64>() / n,
+                twin_us: r.rec.twin_us().iter().sum::<f64>() / n,
+            })
+        }),
+        adapt: Box::new(move |sc, seed, how, baseline, cfg| {
+            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+            let mut setup = RunSetup::bare(scenario, seed, duration_min);
+            match how {
+                Adapt::Paper | Adapt::Reident => {
+                    let p = plan(duration_min);
+                    let mut t = Twin::new(
+                        validation::channels_of(&p, cfg, baseline).map_err(|e| e.to_string())?,
+                        CONTROL_DT_S,
+                    );
+                    t.set_baseline(baseline.clone())
+                        .map_err(|e| e.to_string())?;
+                    setup.twin = Some(t);
+                    setup.policy = Some(
+                        if how == Adapt::Paper {
+                            "paper"
+                        } else {
+                            "reident"
+                        }
+                        .to_string(),
+                    );
+                }
+                Adapt::Classical => setup.dob_gain = DOB_GAIN,
+            }
+            let r = fly(setup).map_err(|e| e.to_string())?;
+            let stats =
+                TrackingStats::from_pairs(r.errors.iter().copied(), scenario.fault_time_s());
+            Ok((stats.rmse_after_fault, stats.max, r.diverged_at_s.is_some()))
+        }),
+    }
+}
+
+/// `cstr validate`.
+fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let plan = plan(v.duration);
+    let st = validation::Settings {
+        seeds: v.seeds,
+        seed_start: v.seed_start,
+        out: v.out.clone(),
+        far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
+        quick: false,
+    };
+    let result = validation::run(&plan, &st, v.quiet)?;
+    let mut cmd = format!(
+        "cargo run --release --example cstr -- validate --seeds {} --seed-start {}",
+        v.seeds, v.seed_start
+    );
+    if v.duration != 120.0 {
+        cmd.push_str(&format!(" --duration {}", v.duration));
+    }
+    let md = validation::markdown(&result, &cmd);
+    std::fs::write(v.out.join("validation.md"), &md)?;
+    if v.write_doc {
+        let doc = std::path::Path::new("docs/VALIDATION.md");
+        validation::write_doc(doc, "cstr", &md)?;
+        validation::include_real_data(doc)?;
+    }
+    if !v.quiet {
+        println!("{}", validation::verdict(&result));
+        println!("wrote {}", v.out.join("validation.json").display());
+    }
+    Ok(())
+}
+
 fn main() {
     let args = Args::parse();
+    if let Some(Command::Validate(v)) = &args.command {
+        if let Err(e) = validate(v) {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        return;
+    }
     if args.list_scenarios {
         for s in Scenario::all() {
             println!("{}", s.name());
@@ -494,6 +696,59 @@ mod tests {
         a.log.write_csv_to(&mut ca).unwrap();
         b.log.write_csv_to(&mut cb).unwrap();
         assert!(ca == cb, "same seed, same bytes");
+    }
+
+    /// About 3 s in release but over a minute in a debug build: `.ci/run` runs it with
+    /// `cargo test --release --example cstr -- --ignored`.
+    #[test]
+    #[ignore = "slow in debug builds; CI runs it in release"]
+    fn validation_study_runs_end_to_end_on_one_seed() {
+        let dir = std::env::temp_dir().join(format!("cstr-validation-{}", std::process::id()));
+        let st = validation::Settings {
+            seeds: 1,
+            seed_start: 1,
+            out: dir.clone(),
+            far_per_hour: 1.0,
+            quick: true,
+        };
+        let v = validation::run(&plan(70.0), &st, true).unwrap();
+        assert_eq!(v.scenarios.len(), 4);
+        assert_eq!(v.configs.len(), 2);
+        for s in &v.scenarios {
+            for r in [
+                s.detection_rate.twin,
+                s.detection_rate.error_cusum,
+                s.detection_rate.innovation_cusum,
+            ] {
+                assert!((0.0..=1.0).contains(&r));
+            }
+            assert_eq!(s.details.by_severity.len(), 3);
+            assert!(s.rmse_after_fault.fixed.is_some(), "{s:?}");
+        }
+        let text = std::fs::read_to_string(dir.join("validation.json")).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for key in ["plant", "seeds", "far_per_hour", "scenarios"] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        let sc = &json["scenarios"][0];
+        for key in [
+            "name",
+            "kind",
+            "detection_rate",
+            "median_delay_s",
+            "lead_time_s",
+            "spearman_psi_vs_error",
+            "diagnosis_accuracy",
+            "rmse_after_fault",
+        ] {
+            assert!(sc.get(key).is_some(), "{key}");
+        }
+        for key in ["fixed", "paper_policy", "best_policy", "baseline_adaptive"] {
+            assert!(sc["rmse_after_fault"].get(key).is_some(), "{key}");
+        }
+        let md = validation::markdown(&v, "test");
+        assert!(md.contains("### Verdict") && md.contains("| catalyst-decay |"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

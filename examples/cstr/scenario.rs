@@ -91,6 +91,14 @@ impl Scenario {
 
     /// Sets the reactor's faults for time `t_s`.
     pub fn apply(self, t_s: f64, cstr: &mut Cstr) {
+        self.apply_scaled(t_s, 1.0, cstr);
+    }
+
+    /// [`apply`](Self::apply) with the fault's magnitude scaled by `severity` (1 = as
+    /// described; ½ and ¼ for the validation study): the activity lost, the UA lost, the
+    /// feed-temperature and feed-concentration steps.
+    pub fn apply_scaled(self, t_s: f64, severity: f64, cstr: &mut Cstr) {
+        let sv = severity;
         let since = t_s / 60.0 - FAULT_TIME_MIN;
         if since < 0.0 {
             return;
@@ -98,11 +106,11 @@ impl Scenario {
         match self {
             Scenario::Nominal => {}
             Scenario::CatalystDecay => {
-                cstr.faults.activity = (0.7_f64.ln() * since / 80.0).exp();
+                cstr.faults.activity = ((1.0 - 0.3 * sv).ln() * since / 80.0).exp();
             }
-            Scenario::Fouling => cstr.faults.ua_scale = 1.0 - 0.4 * (since / 20.0).min(1.0),
-            Scenario::FeedTemp => cstr.faults.tf_offset = 5.0,
-            Scenario::FeedConc => cstr.faults.caf_offset = -0.1,
+            Scenario::Fouling => cstr.faults.ua_scale = 1.0 - 0.4 * sv * (since / 20.0).min(1.0),
+            Scenario::FeedTemp => cstr.faults.tf_offset = 5.0 * sv,
+            Scenario::FeedConc => cstr.faults.caf_offset = -0.1 * sv,
         }
     }
 }

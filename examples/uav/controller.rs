@@ -108,6 +108,11 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
 pub struct TrackingMpc {
     mpc: LinearMpc,
     mass_kg: f64,
+    /// Disturbance-observer gain per cycle (0: off), see [`with_disturbance_observer`](Self::with_disturbance_observer).
+    dob_gain: f64,
+    /// Estimated acceleration disturbance per axis, m/s².
+    d_hat: [f64; 3],
+    inputs: [f64; 2 * NX + 2],
     error: [f64; NX],
     /// Always 0: the MPC drives the error to zero with zero feedback.
     target: [f64; NX + NU],
@@ -119,6 +124,9 @@ impl TrackingMpc {
         TrackingMpc {
             mpc,
             mass_kg,
+            dob_gain: 0.0,
+            d_hat: [0.0; 3],
+            inputs: [0.0; 2 * NX + 2],
             error: [0.0; NX],
             target: [0.0; NX + NU],
         }
@@ -127,6 +135,15 @@ impl TrackingMpc {
     /// The wrapped MPC.
     pub fn mpc(&self) -> &LinearMpc {
         &self.mpc
+    }
+
+    /// Offset-free MPC, the classical adaptive baseline: a disturbance observer integrates the
+    /// MPC's one-step velocity residual, `d̂ ← d̂ + g·r_v/Ts`, and the action subtracts `d̂`
+    /// (an unmodelled constant acceleration — extra mass, lost thrust, steady wind — is then
+    /// cancelled). `gain` per cycle in (0, 1]; 0 turns it off.
+    pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
+        self.dob_gain = gain.clamp(0.0, 1.0);
+        self
     }
 
     /// The wrapped MPC, mutably (for fault injection).
@@ -173,10 +190,19 @@ impl Controller for TrackingMpc {
             self.error[i] = estimate[i] - reference[i];
         }
         let report = self.mpc.compute(&self.error, &self.target, action)?;
+        if self.dob_gain > 0.0 {
+            self.mpc.optimizer_inputs(&mut self.inputs);
+            for i in 0..NU {
+                let r = self.inputs[NX + 3 + i];
+                if r.is_finite() {
+                    self.d_hat[i] += self.dob_gain * r / CONTROL_DT_S;
+                }
+            }
+        }
         for i in 0..NU {
             let feed_forward =
                 reference[NX + i] + drag * axis_drag[i] / self.mass_kg * reference[3 + i];
-            action[i] = (feed_forward + action[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
+            action[i] = (feed_forward + action[i] - self.d_hat[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
         }
         Ok(report)
     }
@@ -244,6 +270,13 @@ impl TranslationalEstimator {
             .initial_state(&x0)
             .build()?;
         Ok(TranslationalEstimator { kf })
+    }
+}
+
+impl TranslationalEstimator {
+    /// The wrapped filter (its innovation covariance, NIS).
+    pub fn kalman(&self) -> &KalmanFilter {
+        &self.kf
     }
 }
 

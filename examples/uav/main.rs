@@ -24,6 +24,8 @@ mod scenario;
 #[allow(dead_code)]
 mod sensors;
 mod twin_setup;
+#[path = "../common/validation.rs"]
+mod validation;
 #[allow(dead_code)]
 mod wind;
 
@@ -34,7 +36,7 @@ use clap::{Parser, ValueEnum};
 use infotwin::report::{health_warnings, Adaptation, Detection, Marker, RunRecorder};
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::{ClosedLoop, RunnerError};
-use infotwin::traits::{Controller, Parameter, PlantError};
+use infotwin::traits::{Controller, Parameter, PlantError, StateEstimator};
 use infotwin::twin::Twin;
 
 use attitude::{Vehicle, VehicleConfig};
@@ -48,6 +50,9 @@ use scenario::Scenario;
     about = "Quadrotor reference plant flying a figure-eight under faults"
 )]
 struct Args {
+    /// `validate`: the Monte-Carlo validation study (see `validate --help`).
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Scenario (see --list-scenarios).
     #[arg(long, value_name = "S", default_value = "nominal")]
     scenario: String,
@@ -96,6 +101,37 @@ struct Args {
     stop_twin_at: Option<f64>,
 }
 
+/// Subcommands.
+#[derive(clap::Subcommand, Debug, Clone)]
+enum Command {
+    /// Seeds × scenarios × severities, every detector scored on the recorded flights, the
+    /// adaptation compared in closed loop; writes DIR/validation.json and DIR/validation.md.
+    Validate(ValidateArgs),
+}
+
+/// Flags of `validate`.
+#[derive(clap::Args, Debug, Clone)]
+struct ValidateArgs {
+    /// Test seeds per scenario and severity.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    seeds: u64,
+    /// First test seed.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    seed_start: u64,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "out/uav-validation")]
+    out: PathBuf,
+    /// Flight length, s.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    duration: f64,
+    /// Also write this plant's section of docs/VALIDATION.md.
+    #[arg(long)]
+    write_doc: bool,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
 /// What the twin does during a flight.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum TwinMode {
@@ -128,6 +164,12 @@ pub struct FlightSetup {
     parallel: bool,
     /// Injected faults.
     faults: Faults,
+    /// Scale of the scenario's fault (1 = as described).
+    severity: f64,
+    /// Disturbance-observer gain (0: off; the classical adaptive baseline).
+    dob_gain: f64,
+    /// Record every optimizer input and the whitened innovation (for the validation study).
+    record: bool,
 }
 
 /// Faults injected into the loop's own parts (not the vehicle's).
@@ -153,6 +195,9 @@ impl FlightSetup {
             policy: None,
             parallel: false,
             faults: Faults::default(),
+            severity: 1.0,
+            dob_gain: 0.0,
+            record: false,
         }
     }
 }
@@ -177,10 +222,21 @@ struct Flight {
     dropped: u64,
     rejected_measurements: u64,
     twin_stopped_at_s: Option<f64>,
+    /// With `record`: every optimizer input, the action, and the whitened innovation, cycle
+    /// after cycle.
+    recorded: Recorded,
     /// Total twin time over total controller time.
     overhead_ratio: Option<f64>,
     /// Degenerate-channel warnings from the final window.
     warnings: Vec<String>,
+}
+
+/// What a recording flight keeps.
+#[derive(Default)]
+struct Recorded {
+    inputs: Vec<f64>,
+    actions: Vec<f64>,
+    whitened: Vec<f64>,
 }
 
 /// Flies a scenario: the MPC, the Kalman filter and (optionally) the twin with its feedback in
@@ -193,7 +249,8 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     let mass_kg = config.params.mass_kg;
     let estimator =
         controller::TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
-    let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, mass_kg);
+    let mpc = controller::TrackingMpc::new(controller::mpc(&config.params)?, mass_kg)
+        .with_disturbance_observer(setup.dob_gain);
     let vehicle = NanMeasurements::new(
         Vehicle::new(config, p0, setup.seed),
         setup.faults.nan_measurements,
@@ -236,6 +293,15 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     // one adaptation entry per continuous ramp of a parameter
     let mut rec = RunRecorder::new(names.clone(), values, 2.5 * controller::CONTROL_DT_S);
     let mut features = Vec::new();
+    let mut recorded = Recorded::default();
+    let mut whiten = infotwin::classical::InnovationCusum::new(
+        controller::NX,
+        0.5,
+        f64::INFINITY,
+        0.5,
+        f64::INFINITY,
+    )?;
+    let fault_t = scenario.fault_time_s().unwrap_or(f64::INFINITY);
 
     let mut log = Timeseries::new(names.clone());
     let n = (duration_s / controller::CONTROL_DT_S).round() as usize;
@@ -248,7 +314,7 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
             drop(lp.take_twin());
             rec.twin_stopped(t);
         }
-        scenario.apply(t, lp.plant_mut().inner_mut());
+        scenario.apply_scaled(t, fault_t, setup.severity, lp.plant_mut().inner_mut());
         let rp = reference.sample(t);
         r[..3].copy_from_slice(&rp.p);
         r[3..6].copy_from_slice(&rp.v);
@@ -266,6 +332,11 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
             Err(e) => return Err(e.into()),
         };
         rec.record(&cycle);
+        let measured = cycle.estimator_error.is_none();
+        if setup.record {
+            recorded.inputs.extend_from_slice(cycle.optimizer_inputs);
+            recorded.actions.extend_from_slice(cycle.action);
+        }
         let e = cycle.optimizer_inputs;
         features.push([
             e[0],
@@ -301,6 +372,17 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
                 })
                 .collect(),
         });
+        if setup.record {
+            let kf = lp.estimator().kalman();
+            // the bank's thresholds are infinite: it only whitens (and counts rejections)
+            let before = whiten.rejected();
+            let _ = whiten.update(kf.innovation(), kf.innovation_covariance());
+            if measured && whiten.rejected() == before {
+                recorded.whitened.extend_from_slice(whiten.whitened());
+            } else {
+                recorded.whitened.extend([f64::NAN; controller::NX]);
+            }
+        }
         if progress && t >= next_report {
             eprint!("\r  t = {t:5.1} s / {duration_s} s");
             next_report += 5.0;
@@ -331,6 +413,7 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
         dropped,
         rejected_measurements: rec.rejected_measurements(),
         twin_stopped_at_s: rec.twin_stopped_at_s(),
+        recorded,
         overhead_ratio: rec.overhead_ratio(),
     })
 }
@@ -391,6 +474,9 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
             nan_measurements: args.inject_nan_measurements,
             stop_twin_at_s: args.stop_twin_at,
         },
+        severity: 1.0,
+        dob_gain: 0.0,
+        record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
     let stats = output::tracking_stats(flight.log.rows(), fault_time_s);
@@ -485,8 +571,143 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
     Ok(summary)
 }
 
+/// Disturbance-observer gain of the classical adaptive baseline (per cycle: a 1 s time
+/// constant at 50 Hz).
+const DOB_GAIN: f64 = 0.02;
+
+/// The validation study's view of this example.
+fn plan(duration_s: f64) -> validation::Plan {
+    use validation::{Adapt, Features, Plan, Stream};
+    const NX: usize = controller::NX;
+    let to_stream = |sc: &str, sv: f64, seed: u64, f: Flight, fault: Option<f64>| -> Stream {
+        let rows = f.log.rows();
+        let stats = output::tracking_stats(rows, fault);
+        let n = rows.len().max(1) as f64;
+        Stream {
+            scenario: sc.to_string(),
+            severity: sv,
+            seed,
+            fault_time_s: fault,
+            ni: 2 * NX + 2,
+            na: controller::NU,
+            nw: NX,
+            inputs: f.recorded.inputs,
+            actions: f.recorded.actions,
+            error: rows.iter().map(|r| r.tracking_error).collect(),
+            whitened: f.recorded.whitened,
+            diverged: f.diverged_at_s.is_some(),
+            rmse_after_fault: stats.rmse_after_fault,
+            max_error: stats.max,
+            mpc_us: f.mpc_us.iter().sum::<f64>() / n,
+            twin_us: f.twin_us.iter().sum::<f64>() / n,
+        }
+    };
+    Plan {
+        plant: "uav",
+        dt_s: controller::CONTROL_DT_S,
+        duration: duration_s,
+        faults: vec![
+            ("wind-gust", "abrupt", "environment_change"),
+            ("turbulence", "abrupt", "environment_change"),
+            ("payload", "abrupt", "model_mismatch"),
+            ("motor-fault", "abrupt", "model_mismatch"),
+            ("battery-sag", "gradual", "model_mismatch"),
+            ("sensor-degradation", "gradual", "sensor_degradation"),
+        ],
+        features: vec![
+            Features {
+                name: "error",
+                channels: vec![("x", 0, 0), ("y", 1, 1), ("z", 2, 2)],
+            },
+            Features {
+                name: "residual",
+                channels: vec![("x", NX + 3, 0), ("y", NX + 4, 1), ("z", NX + 5, 2)],
+            },
+        ],
+        lag: controller::TWIN_LAG,
+        window: controller::TWIN_WINDOW,
+        lags: vec![1, 5, 10, 20],
+        record: Box::new(move |sc, sv, seed| {
+            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+            let mut setup = FlightSetup::bare(scenario, seed, duration_s);
+            setup.severity = sv;
+            setup.record = true;
+            let f = fly(setup).map_err(|e| e.to_string())?;
+            Ok(to_stream(sc, sv, seed, f, scenario.fault_time_s()))
+        }),
+        adapt: Box::new(move |sc, seed, how, baseline, cfg| {
+            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+            let mut setup = FlightSetup::bare(scenario, seed, duration_s);
+            let e = |e: Box<dyn std::error::Error + Send + Sync>| e.to_string();
+            match how {
+                Adapt::Paper | Adapt::Reident => {
+                    let plan0 = plan(duration_s);
+                    let mut t = Twin::new(
+                        validation::channels_of(&plan0, cfg, baseline).map_err(e)?,
+                        controller::CONTROL_DT_S,
+                    );
+                    t.set_baseline(baseline.clone())
+                        .map_err(|x| x.to_string())?;
+                    setup.twin = Some(t);
+                    setup.policy = Some(
+                        if how == Adapt::Paper {
+                            "paper"
+                        } else {
+                            "reident"
+                        }
+                        .to_string(),
+                    );
+                }
+                Adapt::Classical => setup.dob_gain = DOB_GAIN,
+            }
+            let f = fly(setup).map_err(|e| e.to_string())?;
+            let stats = output::tracking_stats(f.log.rows(), scenario.fault_time_s());
+            Ok((stats.rmse_after_fault, stats.max, f.diverged_at_s.is_some()))
+        }),
+    }
+}
+
+/// `uav validate`.
+fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let plan = plan(v.duration);
+    let st = validation::Settings {
+        seeds: v.seeds,
+        seed_start: v.seed_start,
+        out: v.out.clone(),
+        far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
+        quick: false,
+    };
+    let result = validation::run(&plan, &st, v.quiet)?;
+    let mut cmd = format!(
+        "cargo run --release --example uav -- validate --seeds {} --seed-start {}",
+        v.seeds, v.seed_start
+    );
+    if v.duration != 60.0 {
+        cmd.push_str(&format!(" --duration {}", v.duration));
+    }
+    let md = validation::markdown(&result, &cmd);
+    std::fs::write(v.out.join("validation.md"), &md)?;
+    if v.write_doc {
+        let doc = std::path::Path::new("docs/VALIDATION.md");
+        validation::write_doc(doc, "uav", &md)?;
+        validation::include_real_data(doc)?;
+    }
+    if !v.quiet {
+        println!("{}", validation::verdict(&result));
+        println!("wrote {}", v.out.join("validation.json").display());
+    }
+    Ok(())
+}
+
 fn main() {
     let args = Args::parse();
+    if let Some(Command::Validate(v)) = &args.command {
+        if let Err(e) = validate(v) {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        return;
+    }
     if args.list_scenarios {
         for s in Scenario::all() {
             println!("{}", s.name());

@@ -201,6 +201,21 @@ impl Scenario {
 
     /// [`apply`](Self::apply) with another fault time.
     pub fn apply_with_fault_time(self, t_s: f64, fault_time_s: f64, vehicle: &mut Vehicle) -> bool {
+        self.apply_scaled(t_s, fault_time_s, 1.0, vehicle)
+    }
+
+    /// [`apply_with_fault_time`](Self::apply_with_fault_time) with the fault's magnitude scaled
+    /// by `severity` (1 = the scenario as described; ½ and ¼ for the validation study's weaker
+    /// faults): gust amplitude, mean wind and turbulence intensity, extra mass, lost motor
+    /// efficiency, thrust lost to the sag, extra position noise and bias rate all scale.
+    pub fn apply_scaled(
+        self,
+        t_s: f64,
+        fault_time_s: f64,
+        severity: f64,
+        vehicle: &mut Vehicle,
+    ) -> bool {
+        let sv = severity;
         if self == Self::Nominal || t_s < fault_time_s {
             return false;
         }
@@ -212,7 +227,7 @@ impl Scenario {
                     return false;
                 }
                 vehicle.wind_mut().add_gust(Gust {
-                    amplitude: [8.0, 5.0, -1.5],
+                    amplitude: [8.0 * sv, 5.0 * sv, -1.5 * sv],
                     start_s: now,
                     duration_s: 3.0,
                 });
@@ -224,21 +239,27 @@ impl Scenario {
                 }
                 let dir = 30f64.to_radians();
                 let w = vehicle.wind_mut();
-                w.set_mean([4.0 * dir.cos(), 4.0 * dir.sin(), 0.0]);
+                w.set_mean([4.0 * sv * dir.cos(), 4.0 * sv * dir.sin(), 0.0]);
                 // V: mean wind plus a typical flight speed through the frozen field
-                w.set_turbulence(Some(DrydenParams::low_altitude(2.0, 7.7, 5.0)));
+                w.set_turbulence(Some(DrydenParams::low_altitude(
+                    2.0,
+                    7.7 * sv,
+                    1.0 + 4.0 * sv,
+                )));
                 true
             }
             Self::Payload => {
                 let f = vehicle.quadrotor_mut().faults_mut();
-                let first = f.mass_scale != 1.3;
-                f.mass_scale = 1.3;
+                let m = 1.0 + 0.3 * sv;
+                let first = f.mass_scale != m;
+                f.mass_scale = m;
                 first
             }
             Self::MotorFault => {
                 let f = vehicle.quadrotor_mut().faults_mut();
-                let first = f.motor_efficiency[0] != 0.75;
-                f.motor_efficiency[0] = 0.75;
+                let e = 1.0 - 0.25 * sv;
+                let first = f.motor_efficiency[0] != e;
+                f.motor_efficiency[0] = e;
                 first
             }
             Self::BatterySag => {
@@ -249,7 +270,7 @@ impl Scenario {
                 f.thrust_sag = Some(ThrustSag {
                     start_s: now,
                     ramp_s: 20.0,
-                    final_scale: 0.85,
+                    final_scale: 1.0 - 0.15 * sv,
                 });
                 true
             }
@@ -259,8 +280,8 @@ impl Scenario {
                 }
                 vehicle.sensors_mut().set_degradation(Some(Degradation {
                     start_s: now,
-                    position_noise_factor: 5.0,
-                    bias_rate_m_s: [0.01, -0.005, 0.0],
+                    position_noise_factor: 1.0 + 4.0 * sv,
+                    bias_rate_m_s: [0.01 * sv, -0.005 * sv, 0.0],
                 }));
                 true
             }

@@ -6,7 +6,6 @@ use alloc::vec::Vec;
 
 use super::baseline::{windowed_values, Baseline, ChannelBaseline, N_METRICS, N_TESTS};
 use super::deviation::{Deviation, Direction, Metric, Test};
-use crate::math::{ln, sqrt};
 use crate::metrics::EntanglementMetrics;
 
 /// Points in the gradient test's regression.
@@ -394,33 +393,7 @@ impl BlockMaxima {
     /// block maxima by the method of moments (`β = s·√6/π`, `μ = m − γβ`): `μ − β ln(−ln(1 − q))`.
     /// With fewer than 5 blocks: NaN (not calibrated).
     fn threshold(&self, q: f64) -> f64 {
-        let n = self.maxima.len();
-        if n < 5 || !(q > 0.0 && q < 1.0) {
-            return f64::NAN;
-        }
-        let mean = self.maxima.iter().sum::<f64>() / n as f64;
-        let var = self
-            .maxima
-            .iter()
-            .map(|x| (x - mean) * (x - mean))
-            .sum::<f64>()
-            / (n - 1) as f64;
-        const EULER_GAMMA: f64 = 0.577_215_664_901_532_9;
-        let beta = sqrt(var) * sqrt(6.0) / core::f64::consts::PI;
-        let mu = mean - EULER_GAMMA * beta;
-        // −ln(1 − q) ≈ q for small q, computed without cancellation
-        let y = -ln(-ln_1p(-q));
-        let top = self.maxima.iter().copied().fold(f64::MIN, f64::max);
-        (mu + beta * y).max(top)
-    }
-}
-
-/// `ln(1 + x)` accurate for small `x`.
-fn ln_1p(x: f64) -> f64 {
-    if x.abs() < 1e-4 {
-        x - x * x / 2.0 + x * x * x / 3.0
-    } else {
-        ln(1.0 + x)
+        crate::classical::gumbel_level(&self.maxima, q).unwrap_or(f64::NAN)
     }
 }
 
