@@ -182,6 +182,8 @@ struct Alarms {
     psi_vs_error: Vec<(f64, f64)>,
     /// Twin time per cycle in the replay, µs (twin only).
     us_per_cycle: f64,
+    /// Per twin measure: the times it started firing (any channel, any test), merged.
+    by_measure: Vec<(String, Vec<f64>)>,
 }
 
 impl Alarms {
@@ -283,14 +285,25 @@ fn twin_alarms(
 ) -> Result<Alarms, Box<dyn Error + Send + Sync>> {
     let mut twin = Twin::new(channels_of(plan, cfg, b)?, plan.dt_s);
     twin.set_baseline(b.clone())?;
-    let mut raw = Vec::new();
-    let mut psi_sum = 0.0;
-    let mut err2 = 0.0;
-    let mut n = 0usize;
-    let mut pairs = Vec::new();
     let dt = plan.dt_s;
+    let gap = MERGE_CYCLES as f64 * dt;
+    let mut raw = Vec::new();
+    // (measure, event start times, last cycle it fired)
+    let mut firing: Vec<(String, Vec<f64>, f64)> = Vec::new();
+    // ψ (mean over channels, each over its own window) against the RMS tracking error over the
+    // same window, sampled every quarter window
+    let w = cfg.window;
+    let step = (w / 4).max(1);
+    let mut cum = Vec::with_capacity(s.len() + 1);
+    cum.push(0.0);
+    let mut pairs = Vec::new();
     let clock = std::time::Instant::now();
-    feed(&mut twin, s, dt, |k, r| {
+    for k in 0..s.len() {
+        let r = twin.push(
+            k as f64 * dt,
+            &s.inputs[k * s.ni..(k + 1) * s.ni],
+            &s.actions[k * s.na..(k + 1) * s.na],
+        )?;
         for d in &r.detections {
             raw.push((
                 d.deviation.time_s,
@@ -299,23 +312,36 @@ fn twin_alarms(
             ));
         }
         let psi = r.metrics.iter().map(|m| m.psi).sum::<f64>() / r.metrics.len().max(1) as f64;
-        psi_sum += psi;
-        err2 += s.error[k] * s.error[k];
-        n += 1;
-        if n == cfg.window {
-            if k >= cfg.window {
-                pairs.push((psi_sum / n as f64, (err2 / n as f64).sqrt()));
-            }
-            psi_sum = 0.0;
-            err2 = 0.0;
-            n = 0;
+        let e = s.error[k];
+        cum.push(cum[k] + if e.is_finite() { e * e } else { 0.0 });
+        if k + 1 >= w + cfg.lag && (k + 1) % step == 0 {
+            pairs.push((psi, ((cum[k + 1] - cum[k + 1 - w]) / w as f64).sqrt()));
         }
-    })?;
+        let t = k as f64 * dt;
+        for det in twin.detectors() {
+            for dev in det.active() {
+                let name = dev.metric.name();
+                let slot = match firing.iter().position(|m| m.0 == name) {
+                    Some(i) => i,
+                    None => {
+                        firing.push((name.to_string(), Vec::new(), f64::NEG_INFINITY));
+                        firing.len() - 1
+                    }
+                };
+                let f = &mut firing[slot];
+                // firing again within the merge gap of its last firing: the same event
+                if t - f.2 > gap {
+                    f.1.push(t);
+                }
+                f.2 = t;
+            }
+        }
+    }
     let us_per_cycle = clock.elapsed().as_secs_f64() * 1e6 / s.len().max(1) as f64;
-    let gap = MERGE_CYCLES as f64 * dt;
     let mut a = Alarms {
         psi_vs_error: pairs,
         us_per_cycle,
+        by_measure: firing.into_iter().map(|(m, t, _)| (m, t)).collect(),
         ..Alarms::default()
     };
     for (t, c, m) in raw {
@@ -633,6 +659,24 @@ pub struct ConfigResult {
     pub tuning_detection_rate: f64,
     /// Median delay on the tuning seeds.
     pub tuning_median_delay_s: Option<f64>,
+    /// False alarms on the nominal tuning runs.
+    pub tuning_false_alarms: usize,
+    /// Whether calibration produced any threshold (it needs 5 blocks of three windows).
+    pub calibrated: bool,
+}
+
+/// One twin measure on its own (best configuration): each measure's firing, whatever the
+/// other measures do.
+#[derive(Clone, Debug, Serialize)]
+pub struct MeasureResult {
+    /// Measure name.
+    pub measure: String,
+    /// Firing events per hour on the held-out nominal runs.
+    pub far_per_hour: f64,
+    /// Share of fault runs (severity 1, all faults) in which it fires at or after the fault.
+    pub detection_rate: f64,
+    /// Median delay of its first firing after the fault, s.
+    pub median_delay_s: Option<f64>,
 }
 
 /// `validation.json`.
@@ -654,6 +698,8 @@ pub struct Validation {
     pub best_policy_name: String,
     /// Every configuration tried.
     pub configs: Vec<ConfigResult>,
+    /// Every twin measure on its own, best configuration.
+    pub measures: Vec<MeasureResult>,
     /// Configurations that could not be trained, with the reason.
     pub failed_configs: Vec<(TwinConfig, String)>,
     /// Classical monitor settings.
@@ -731,6 +777,10 @@ pub fn run(
             jobs.push((f.into(), 1.0, s));
         }
     }
+    // nominal tuning runs: the false alarms a configuration raises off the test seeds
+    for s in tuning_seeds.clone() {
+        jobs.push(("nominal".into(), 0.0, s));
+    }
     let test: std::ops::Range<u64> = st.seed_start..st.seed_start + st.seeds;
     for s in test.clone() {
         jobs.push(("nominal".into(), 0.0, s));
@@ -759,6 +809,7 @@ pub fn run(
     let learn: Vec<Stream> = it.by_ref().take(n_learn).collect();
     let calibrate: Vec<Stream> = it.by_ref().take(n_learn).collect();
     let tuning: Vec<Stream> = it.by_ref().take(plan.faults.len() * n_tune).collect();
+    let tuning_nominal: Vec<Stream> = it.by_ref().take(n_tune).collect();
     let tests: Vec<Stream> = it.collect();
     let training = Training {
         edges,
@@ -830,6 +881,14 @@ pub fn run(
                 &tune.iter().collect::<Vec<_>>(),
                 &tuning.iter().collect::<Vec<_>>(),
             );
+            let mut tuning_false_alarms = 0usize;
+            for st in &tuning_nominal {
+                tuning_false_alarms += twin_alarms(plan, cfg, &b, st).map_err(e)?.times.len();
+            }
+            let calibrated = b
+                .channels
+                .iter()
+                .any(|c| c.thresholds.iter().flatten().any(Option::is_some));
             let sev1: Vec<(&Alarms, &Stream)> = test_alarms
                 .iter()
                 .zip(&tests)
@@ -854,6 +913,8 @@ pub fn run(
                     median_delay_s: infotwin::report::median(&delays),
                     tuning_detection_rate: tr,
                     tuning_median_delay_s: infotwin::report::median(&td),
+                    tuning_false_alarms,
+                    calibrated,
                 },
                 b,
                 test_alarms,
@@ -871,19 +932,24 @@ pub fn run(
             Err(e) => failed_configs.push((cfg.clone(), e)),
         }
     }
-    // best: highest tuning detection rate, then shortest tuning delay
+    // best: among calibrated configurations, the fewest false alarms on the nominal tuning
+    // runs, then the highest tuning detection rate, then the shortest tuning delay
+    let key = |r: &ConfigResult| {
+        (
+            std::cmp::Reverse(r.tuning_false_alarms),
+            r.tuning_detection_rate,
+            -r.tuning_median_delay_s.unwrap_or(f64::INFINITY),
+        )
+    };
     let best = (0..scored.len())
+        .filter(|&i| scored[i].0.calibrated)
         .max_by(|&a, &b| {
-            let (x, y) = (&scored[a].0, &scored[b].0);
-            x.tuning_detection_rate
-                .total_cmp(&y.tuning_detection_rate)
-                .then(
-                    y.tuning_median_delay_s
-                        .unwrap_or(f64::INFINITY)
-                        .total_cmp(&x.tuning_median_delay_s.unwrap_or(f64::INFINITY)),
-                )
+            let (x, y) = (key(&scored[a].0), key(&scored[b].0));
+            x.0.cmp(&y.0)
+                .then(x.1.total_cmp(&y.1))
+                .then(x.2.total_cmp(&y.2))
         })
-        .ok_or("no configuration")?;
+        .ok_or("no calibrated configuration")?;
     let (best_cfg, best_baseline, best_alarms) = (
         scored[best].0.config.clone(),
         scored[best].1.clone(),
@@ -1093,6 +1159,7 @@ pub fn run(
             .map(|m| m.mean);
     }
     let monitor_twin_us: Vec<f64> = best_alarms.iter().map(|a| a.us_per_cycle).collect();
+    let measures = measure_results(best_alarms, &tests, nominal_hours);
     let mpc_us: Vec<f64> = tests.iter().map(|s| s.mpc_us).collect();
     let v = Validation {
         plant: plan.plant.to_string(),
@@ -1107,6 +1174,7 @@ pub fn run(
         best_config: best_cfg,
         best_policy_name,
         configs: scored.iter().map(|s| s.0.clone()).collect(),
+        measures,
         failed_configs,
         error_cusum: classical.error,
         innovation_threshold: classical.innovation_threshold,
@@ -1172,6 +1240,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
             ),
         );
     }
+    measure_table(&mut s, v);
     w(
         &mut s,
         "\n### Weaker faults: detection rate / median delay (s) by severity\n".into(),
@@ -1277,44 +1346,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         "\n### Sensitivity: every configuration (test seeds; severity 1, all faults pooled)\n"
             .into(),
     );
-    w(&mut s, "| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) |".into());
-    w(
-        &mut s,
-        "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|".into(),
-    );
-    for r in &v.configs {
-        let c = &r.config;
-        w(
-            &mut s,
-            format!(
-                "| {} | {} | {} | {} | {} | {:.2} | {} | {} | {} | {} |",
-                c.features,
-                c.bins,
-                c.window,
-                c.lag,
-                c.baseline,
-                r.far_per_hour,
-                pct(r.detection_rate),
-                fmt_opt(r.median_delay_s, 2),
-                pct(r.tuning_detection_rate),
-                fmt_opt(r.tuning_median_delay_s, 2)
-            ),
-        );
-    }
-    for (c, e) in &v.failed_configs {
-        w(
-            &mut s,
-            format!(
-                "| {} | {} | {} | {} | {} | not trained: {} | | | | |",
-                c.features,
-                c.bins,
-                c.window,
-                c.lag,
-                c.baseline,
-                e.rsplit(": ").next().unwrap_or(e)
-            ),
-        );
-    }
+    config_table(&mut s, v);
     w(&mut s, format!("\n### Cost\n\nTwin (all channels, with detection) {:.2} µs per cycle when replaying the recorded test runs (a hot loop, not inside the control loop), against the MPC's {:.0} µs in the loop (medians of the per-run means): ratio {:.4}.\n", v.twin_us_per_cycle, v.mpc_us_per_cycle, v.twin_us_per_cycle / v.mpc_us_per_cycle));
     s.push_str(&verdict(v));
     s
@@ -1444,6 +1476,96 @@ pub fn write_doc(doc: &Path, plant: &str, section: &str) -> std::io::Result<()> 
     std::fs::write(doc, text)
 }
 
+/// Each twin measure's own detection figures.
+fn measure_results(alarms: &[Alarms], tests: &[Stream], nominal_hours: f64) -> Vec<MeasureResult> {
+    let mut names: Vec<String> = alarms
+        .iter()
+        .flat_map(|a| a.by_measure.iter().map(|m| m.0.clone()))
+        .collect();
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .map(|m| {
+            let mut fa = 0usize;
+            let mut runs = 0usize;
+            let mut delays = Vec::new();
+            for (a, st) in alarms.iter().zip(tests) {
+                let t: &[f64] = a.by_measure.iter().find(|x| x.0 == m).map_or(&[], |x| &x.1);
+                match st.fault_time_s {
+                    None => fa += t.len(),
+                    Some(tf) if st.severity == 1.0 => {
+                        runs += 1;
+                        if let Some(&x) = t.iter().find(|&&x| x >= tf) {
+                            delays.push(x - tf);
+                        }
+                    }
+                    Some(_) => {}
+                }
+            }
+            MeasureResult {
+                far_per_hour: fa as f64 / nominal_hours,
+                detection_rate: delays.len() as f64 / runs.max(1) as f64,
+                median_delay_s: infotwin::report::median(&delays),
+                measure: m,
+            }
+        })
+        .collect()
+}
+
+/// The table of every configuration.
+fn config_table(s: &mut String, v: &Validation) {
+    s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing.\n\n");
+    s.push_str("| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms |\n");
+    s.push_str("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|\n");
+    for r in &v.configs {
+        let c = &r.config;
+        let head = format!(
+            "| {} | {} | {} | {} | {} |",
+            c.features, c.bins, c.window, c.lag, c.baseline
+        );
+        if r.calibrated {
+            s.push_str(&format!(
+                "{head} {:.2} | {} | {} | {} | {} | {} |\n",
+                r.far_per_hour,
+                pct(r.detection_rate),
+                fmt_opt(r.median_delay_s, 2),
+                pct(r.tuning_detection_rate),
+                fmt_opt(r.tuning_median_delay_s, 2),
+                r.tuning_false_alarms
+            ));
+        } else {
+            s.push_str(&format!("{head} not calibrated | | | | | |\n"));
+        }
+    }
+    for (c, e) in &v.failed_configs {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | not trained: {} | | | | | |\n",
+            c.features,
+            c.bins,
+            c.window,
+            c.lag,
+            c.baseline,
+            e.rsplit(": ").next().unwrap_or(e)
+        ));
+    }
+}
+
+/// The table of every measure.
+fn measure_table(s: &mut String, v: &Validation) {
+    s.push_str("\n### Every twin measure on its own (best configuration, severity 1, all faults pooled)\n\nEach measure's own firing (any channel, any of its tests), whatever the other measures do; the twin's alarm is the first of them. False alarms are counted on the held-out nominal runs.\n\n");
+    s.push_str("| measure | firing events / h (nominal) | detection rate | median delay (s) |\n|---|---:|---:|---:|\n");
+    for m in &v.measures {
+        s.push_str(&format!(
+            "| {} | {:.2} | {} | {} |\n",
+            m.measure,
+            m.far_per_hour,
+            pct(m.detection_rate),
+            fmt_opt(m.median_delay_s, 2)
+        ));
+    }
+}
+
 /// Copies the real-data section written by `cargo run --release --example real_data` (its
 /// `out/real_data/real_data.md`) into `doc`, when it exists.
 pub fn include_real_data(doc: &Path) -> std::io::Result<bool> {
@@ -1467,7 +1589,10 @@ and recorded (optimizer inputs, actions, tracking error, whitened Kalman innovat
 detector configuration is then trained, calibrated and scored on the recorded streams. Bin
 edges come from one nominal training run, baselines from ten, thresholds (twin and classical
 alike) from ten more, calibrated to one false alarm per hour; the twin's configuration is
-picked on five tuning seeds per fault; every number in the tables comes from separate test
-seeds. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs closed
+picked on five tuning seeds per fault and five nominal tuning runs (among calibrated
+configurations: fewest false alarms on the nominal tuning runs, then highest detection rate,
+then shortest delay); every number in the tables comes from separate test seeds. ψ and the
+tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
+window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs closed
 loops of its own (test seeds, severity 1).
 ";
