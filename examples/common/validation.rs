@@ -6,8 +6,6 @@
 //! seeds, calibration to one false-alarm rate, the classical monitors, the statistics, the
 //! JSON and the markdown — is here, so the two plants are scored the same way.
 
-#![allow(dead_code)]
-
 use std::error::Error;
 use std::path::Path;
 
@@ -26,8 +24,6 @@ pub struct Stream {
     pub scenario: String,
     /// Severity of the fault (1, ½, ¼; 0 for nominal).
     pub severity: f64,
-    /// Seed.
-    pub seed: u64,
     /// Fault onset, s.
     pub fault_time_s: Option<f64>,
     /// Values per cycle in `inputs`.
@@ -52,8 +48,6 @@ pub struct Stream {
     pub max_error: f64,
     /// Mean controller time per cycle, µs.
     pub mpc_us: f64,
-    /// Mean twin time per cycle, µs (0 when the run had no twin).
-    pub twin_us: f64,
 }
 
 impl Stream {
@@ -98,8 +92,6 @@ pub struct Plan {
     pub plant: &'static str,
     /// Control period, s.
     pub dt_s: f64,
-    /// Run length, in the example's own unit (what `fly` takes).
-    pub duration: f64,
     /// Fault scenarios: `(name, kind, expected cause)`.
     pub faults: Vec<(&'static str, &'static str, &'static str)>,
     /// Feature sets; the first is the default.
@@ -193,8 +185,17 @@ impl Alarms {
             .position(|&t| t >= t0)
             .map(|i| (i, self.times[i]))
     }
-    fn before(&self, t0: f64) -> usize {
-        self.times.iter().filter(|&&t| t < t0).count()
+}
+
+/// The spec of one channel of `cfg`.
+fn spec(cfg: &TwinConfig, name: &str, s: usize, a: usize) -> ChannelSpec {
+    ChannelSpec {
+        name: name.to_string(),
+        s_features: vec![s],
+        a_features: vec![a],
+        lag: cfg.lag,
+        window: cfg.window,
+        estimator: Estimator::MillerMadow,
     }
 }
 
@@ -219,14 +220,7 @@ fn channels(
             .collect();
         let se = NonUniform::from_quantiles(&sv, cfg.bins)?.edges().to_vec();
         let ae = NonUniform::from_quantiles(&av, cfg.bins)?.edges().to_vec();
-        let spec = ChannelSpec {
-            name: name.to_string(),
-            s_features: vec![s],
-            a_features: vec![a],
-            lag: cfg.lag,
-            window: cfg.window,
-            estimator: Estimator::MillerMadow,
-        };
+        let spec = spec(cfg, name, s, a);
         out.push(TwinChannel::from_edges(spec, vec![se], vec![ae])?);
     }
     Ok(out)
@@ -367,14 +361,7 @@ pub fn channels_of(
         .ok_or("unknown feature set")?;
     let mut out = Vec::new();
     for (&(name, s, a), c) in f.channels.iter().zip(&b.channels) {
-        let spec = ChannelSpec {
-            name: name.to_string(),
-            s_features: vec![s],
-            a_features: vec![a],
-            lag: cfg.lag,
-            window: cfg.window,
-            estimator: Estimator::MillerMadow,
-        };
+        let spec = spec(cfg, name, s, a);
         out.push(TwinChannel::from_edges(
             spec,
             c.s_edges.clone(),
@@ -419,10 +406,6 @@ fn innovation_alarms(h: f64, s: &Stream, dt: f64) -> Alarms {
         times: merge(&t, MERGE_CYCLES as f64 * dt),
         ..Alarms::default()
     }
-}
-
-fn hours(streams: &[Stream], dt: f64) -> f64 {
-    streams.iter().map(|s| s.len() as f64 * dt).sum::<f64>() / 3600.0
 }
 
 /// The classical monitors' thresholds, calibrated like the twin's: Gumbel law on the maxima
@@ -1460,7 +1443,7 @@ pub fn verdict(v: &Validation) -> String {
 }
 
 /// Writes (or replaces) this plant's section of `doc` between markers.
-pub fn write_doc(doc: &Path, plant: &str, section: &str) -> std::io::Result<()> {
+pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Result<()> {
     let begin = format!("<!-- BEGIN {plant} -->");
     let end = format!("<!-- END {plant} -->");
     let mut text = std::fs::read_to_string(doc).unwrap_or_else(|_| HEADER.to_string());
@@ -1566,11 +1549,36 @@ fn measure_table(s: &mut String, v: &Validation) {
     }
 }
 
+/// The `validate` subcommand of an example: runs the study, writes `validation.md` next to
+/// `validation.json`, and with `write_doc` this plant's section (and the real-data section,
+/// if present) of `docs/VALIDATION.md`. `command` is the command line named in the doc.
+pub fn cli(
+    plan: &Plan,
+    st: &Settings,
+    command: &str,
+    write_doc: bool,
+    quiet: bool,
+) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let result = run(plan, st, quiet)?;
+    let md = markdown(&result, command);
+    std::fs::write(st.out.join("validation.md"), &md)?;
+    if write_doc {
+        let doc = Path::new("docs/VALIDATION.md");
+        write_doc_section(doc, plan.plant, &md)?;
+        include_real_data(doc)?;
+    }
+    if !quiet {
+        println!("{}", verdict(&result));
+        println!("wrote {}", st.out.join("validation.json").display());
+    }
+    Ok(())
+}
+
 /// Copies the real-data section written by `cargo run --release --example real_data` (its
 /// `out/real_data/real_data.md`) into `doc`, when it exists.
 pub fn include_real_data(doc: &Path) -> std::io::Result<bool> {
     match std::fs::read_to_string("out/real_data/real_data.md") {
-        Ok(md) => write_doc(doc, "real-data", md.trim_end()).map(|()| true),
+        Ok(md) => write_doc_section(doc, "real-data", md.trim_end()).map(|()| true),
         Err(_) => Ok(false),
     }
 }

@@ -505,7 +505,6 @@ fn plan(duration_min: f64) -> validation::Plan {
     Plan {
         plant: "cstr",
         dt_s: CONTROL_DT_S,
-        duration: duration_min,
         faults: vec![
             ("catalyst-decay", "gradual", "model_mismatch"),
             ("fouling", "gradual", "model_mismatch"),
@@ -538,7 +537,6 @@ fn plan(duration_min: f64) -> validation::Plan {
             Ok(Stream {
                 scenario: sc.to_string(),
                 severity: sv,
-                seed,
                 fault_time_s: fault,
                 ni: 6,
                 na: 1,
@@ -551,7 +549,6 @@ fn plan(duration_min: f64) -> validation::Plan {
                 rmse_after_fault: stats.rmse_after_fault,
                 max_error: stats.max,
                 mpc_us: r.rec.controller_us().iter().sum::<f64>() / n,
-                twin_us: r.rec.twin_us().iter().sum::<f64>() / n,
             })
         }),
         adapt: Box::new(move |sc, seed, how, baseline, cfg| {
@@ -588,7 +585,6 @@ fn plan(duration_min: f64) -> validation::Plan {
 
 /// `cstr validate`.
 fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
-    let plan = plan(v.duration);
     let st = validation::Settings {
         seeds: v.seeds,
         seed_start: v.seed_start,
@@ -596,7 +592,6 @@ fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
         far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
         quick: false,
     };
-    let result = validation::run(&plan, &st, v.quiet)?;
     let mut cmd = format!(
         "cargo run --release --example cstr -- validate --seeds {} --seed-start {}",
         v.seeds, v.seed_start
@@ -604,18 +599,7 @@ fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     if v.duration != 120.0 {
         cmd.push_str(&format!(" --duration {}", v.duration));
     }
-    let md = validation::markdown(&result, &cmd);
-    std::fs::write(v.out.join("validation.md"), &md)?;
-    if v.write_doc {
-        let doc = std::path::Path::new("docs/VALIDATION.md");
-        validation::write_doc(doc, "cstr", &md)?;
-        validation::include_real_data(doc)?;
-    }
-    if !v.quiet {
-        println!("{}", validation::verdict(&result));
-        println!("wrote {}", v.out.join("validation.json").display());
-    }
-    Ok(())
+    validation::cli(&plan(v.duration), &st, &cmd, v.write_doc, v.quiet)
 }
 
 fn main() {

@@ -579,14 +579,13 @@ const DOB_GAIN: f64 = 0.02;
 fn plan(duration_s: f64) -> validation::Plan {
     use validation::{Adapt, Features, Plan, Stream};
     const NX: usize = controller::NX;
-    let to_stream = |sc: &str, sv: f64, seed: u64, f: Flight, fault: Option<f64>| -> Stream {
+    let to_stream = |sc: &str, sv: f64, f: Flight, fault: Option<f64>| -> Stream {
         let rows = f.log.rows();
         let stats = output::tracking_stats(rows, fault);
         let n = rows.len().max(1) as f64;
         Stream {
             scenario: sc.to_string(),
             severity: sv,
-            seed,
             fault_time_s: fault,
             ni: 2 * NX + 2,
             na: controller::NU,
@@ -599,13 +598,11 @@ fn plan(duration_s: f64) -> validation::Plan {
             rmse_after_fault: stats.rmse_after_fault,
             max_error: stats.max,
             mpc_us: f.mpc_us.iter().sum::<f64>() / n,
-            twin_us: f.twin_us.iter().sum::<f64>() / n,
         }
     };
     Plan {
         plant: "uav",
         dt_s: controller::CONTROL_DT_S,
-        duration: duration_s,
         faults: vec![
             ("wind-gust", "abrupt", "environment_change"),
             ("turbulence", "abrupt", "environment_change"),
@@ -633,7 +630,7 @@ fn plan(duration_s: f64) -> validation::Plan {
             setup.severity = sv;
             setup.record = true;
             let f = fly(setup).map_err(|e| e.to_string())?;
-            Ok(to_stream(sc, sv, seed, f, scenario.fault_time_s()))
+            Ok(to_stream(sc, sv, f, scenario.fault_time_s()))
         }),
         adapt: Box::new(move |sc, seed, how, baseline, cfg| {
             let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
@@ -669,7 +666,6 @@ fn plan(duration_s: f64) -> validation::Plan {
 
 /// `uav validate`.
 fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
-    let plan = plan(v.duration);
     let st = validation::Settings {
         seeds: v.seeds,
         seed_start: v.seed_start,
@@ -677,7 +673,6 @@ fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
         far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
         quick: false,
     };
-    let result = validation::run(&plan, &st, v.quiet)?;
     let mut cmd = format!(
         "cargo run --release --example uav -- validate --seeds {} --seed-start {}",
         v.seeds, v.seed_start
@@ -685,18 +680,7 @@ fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     if v.duration != 60.0 {
         cmd.push_str(&format!(" --duration {}", v.duration));
     }
-    let md = validation::markdown(&result, &cmd);
-    std::fs::write(v.out.join("validation.md"), &md)?;
-    if v.write_doc {
-        let doc = std::path::Path::new("docs/VALIDATION.md");
-        validation::write_doc(doc, "uav", &md)?;
-        validation::include_real_data(doc)?;
-    }
-    if !v.quiet {
-        println!("{}", validation::verdict(&result));
-        println!("wrote {}", v.out.join("validation.json").display());
-    }
-    Ok(())
+    validation::cli(&plan(v.duration), &st, &cmd, v.write_doc, v.quiet)
 }
 
 fn main() {
