@@ -256,3 +256,83 @@ fn degenerate_channels_are_flagged() {
     // same seed, same answer
     assert_eq!(channel_health(0, &ch, 50, 1), Some(h));
 }
+
+#[test]
+fn thresholds_scale_and_copy_onto_a_per_run_baseline() {
+    let fleet = calibrated_twin().baseline().unwrap().clone();
+    let t0 = fleet.channels[0].threshold(Metric::CrossEntropy, Test::Cusum);
+    assert!(t0.is_finite());
+
+    // scaling: finite positive factors multiply every enabled threshold; others are refused
+    // and leave the thresholds as they were
+    let mut scaled = fleet.clone();
+    scaled.scale_thresholds(2.0).unwrap();
+    assert_eq!(
+        scaled.channels[0].threshold(Metric::CrossEntropy, Test::Cusum),
+        2.0 * t0
+    );
+    for (a, b) in scaled.channels[0]
+        .thresholds
+        .iter()
+        .flatten()
+        .zip(fleet.channels[0].thresholds.iter().flatten())
+    {
+        assert_eq!(a.is_some(), b.is_some(), "disabled tests stay disabled");
+    }
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let before = scaled.clone();
+        assert!(matches!(
+            scaled.scale_thresholds(bad),
+            Err(BaselineError::Factor(_))
+        ));
+        assert_eq!(scaled, before);
+    }
+
+    // a per-run baseline: learned on the first half of one run, thresholds from the fleet,
+    // monitoring the rest of the same run without restarting its windows
+    let mut twin = Twin::new(vec![channel()], DT);
+    twin.start_learning();
+    let mut rng = Rng(77);
+    let mut x = 0.0;
+    let mut alarms_before = 0;
+    let mut alarms_after = 0;
+    for k in 0..STEPS {
+        let t = k as f64 * DT;
+        if k == STEPS / 2 {
+            let mut own = twin.finish_learning(0.5).unwrap().clone();
+            assert!(own.channels[0]
+                .threshold(Metric::CrossEntropy, Test::Cusum)
+                .is_nan());
+            own.copy_thresholds_from(&fleet).unwrap();
+            twin.set_baseline(own).unwrap();
+        }
+        let u = -0.8 * x + 0.3 * rng.normal();
+        let n = twin.push(t, &[x], &[u]).unwrap().detections.len();
+        if k < STEPS * 3 / 4 {
+            alarms_before += n;
+        } else {
+            alarms_after += n;
+        }
+        let b = if k >= STEPS * 3 / 4 { 0.05 } else { 0.5 };
+        x = 0.9 * x + b * u + 0.2 * rng.normal();
+    }
+    assert_eq!(alarms_before, 0, "no alarm before the fault");
+    assert!(
+        alarms_after > 0,
+        "the fault is detected with a per-run baseline"
+    );
+
+    // thresholds cannot be copied across layouts
+    let mut two = fleet.clone();
+    two.channels.push(fleet.channels[0].clone());
+    assert!(matches!(
+        two.copy_thresholds_from(&fleet),
+        Err(BaselineError::Layout(_))
+    ));
+    let mut renamed = fleet.clone();
+    renamed.channels[0].name = "other".into();
+    assert!(matches!(
+        renamed.copy_thresholds_from(&fleet),
+        Err(BaselineError::Layout(_))
+    ));
+}

@@ -44,6 +44,9 @@ pub enum BaselineError {
         /// Number of channels.
         channels: usize,
     },
+    /// A threshold scale factor that is not finite and positive.
+    #[error("threshold factor = {0} is invalid: it must be finite and > 0")]
+    Factor(f64),
     /// The smoothing constant is not positive and finite.
     #[error("smoothing alpha = {0} is invalid: it must be finite and > 0")]
     Smoothing(f64),
@@ -337,6 +340,58 @@ impl Baseline {
                 found: self.version,
                 expected: BASELINE_VERSION,
             });
+        }
+        Ok(())
+    }
+
+    /// Multiplies every detection threshold by `factor` (a margin learned on nominal runs
+    /// held out of the threshold fit, for instance). Disabled tests stay disabled.
+    ///
+    /// # Errors
+    /// [`BaselineError::Factor`] unless `factor` is finite and positive; the thresholds are
+    /// then unchanged.
+    pub fn scale_thresholds(&mut self, factor: f64) -> Result<(), BaselineError> {
+        if !(factor.is_finite() && factor > 0.0) {
+            return Err(BaselineError::Factor(factor));
+        }
+        for t in self
+            .channels
+            .iter_mut()
+            .flat_map(|c| c.thresholds.iter_mut().flatten())
+            .flatten()
+        {
+            *t *= factor;
+        }
+        Ok(())
+    }
+
+    /// Copies the detection thresholds of `other` (same channels, by name and order) into
+    /// this baseline, leaving its statistics and distribution as they are: thresholds
+    /// calibrated once on a fleet of runs, applied to a baseline learned on one run.
+    ///
+    /// # Errors
+    /// [`BaselineError::Layout`] when the channel counts or names differ; nothing is copied.
+    pub fn copy_thresholds_from(&mut self, other: &Baseline) -> Result<(), BaselineError> {
+        if self.channels.len() != other.channels.len() {
+            return Err(BaselineError::Layout(format!(
+                "{} channels, thresholds from {} channels",
+                self.channels.len(),
+                other.channels.len()
+            )));
+        }
+        if let Some((a, b)) = self
+            .channels
+            .iter()
+            .zip(&other.channels)
+            .find(|(a, b)| a.name != b.name)
+        {
+            return Err(BaselineError::Layout(format!(
+                "channel '{}' cannot take the thresholds of channel '{}'",
+                a.name, b.name
+            )));
+        }
+        for (a, b) in self.channels.iter_mut().zip(&other.channels) {
+            a.thresholds = b.thresholds;
         }
         Ok(())
     }
