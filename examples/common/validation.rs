@@ -10,10 +10,10 @@ use std::error::Error;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use infotwin::classical::{calibrate_gumbel, Cusum, CusumConfig, InnovationCusum};
+use infotwin::classical::{calibrate_gumbel, calibrate_threshold, Cusum, CusumConfig, InnovationCusum};
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
-use infotwin::twin::{Baseline, ChannelSpec, Twin, TwinChannel};
+use infotwin::twin::{Baseline, Calibrator, ChannelSpec, Twin, TwinChannel, TwinReport};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -80,8 +80,20 @@ pub struct Features {
 
 /// Runs one recorded loop: `(scenario, severity, seed)`.
 pub type RecordFn = Box<dyn Fn(&str, f64, u64) -> Result<Stream, String> + Sync>;
-/// `(rmse after fault, max error, diverged)` of an adapting loop.
-pub type AdaptOutcome = (Option<f64>, f64, bool);
+
+/// What an adapting loop reports.
+#[derive(Clone, Debug, Default)]
+pub struct AdaptOutcome {
+    /// Tracking RMSE from the fault on.
+    pub rmse_after_fault: Option<f64>,
+    /// Largest tracking error.
+    pub max_error: f64,
+    /// Whether the loop diverged.
+    pub diverged: bool,
+    /// The tracking error magnitude, cycle after cycle (for the safety-tube count).
+    pub error: Vec<f64>,
+}
+
 /// Runs one adapting loop: `(scenario, seed, how, baseline, twin configuration)`.
 pub type AdaptFn =
     Box<dyn Fn(&str, u64, Adapt, &Baseline, &TwinConfig) -> Result<AdaptOutcome, String> + Sync>;
@@ -102,6 +114,14 @@ pub struct Plan {
     pub window: usize,
     /// Lags tried.
     pub lags: Vec<usize>,
+    /// A per-run baseline is learned on the first this many seconds of each run (before any
+    /// fault onset), then the run is monitored from there on.
+    pub per_run_learn_s: f64,
+    /// The safety tube: a tracking error above this is a state-constraint violation
+    /// (actions are clamped, so input constraints hold by construction).
+    pub tube: f64,
+    /// Unit of the tracking error (`"m"`, `"K"`).
+    pub error_unit: &'static str,
     /// Runs one monitor-free loop and records it: `(scenario, severity, seed)`.
     pub record: RecordFn,
     /// Runs one adapting loop at severity 1 and returns `(rmse after fault, max error,
@@ -120,7 +140,9 @@ pub struct TwinConfig {
     pub window: usize,
     /// Lag, cycles.
     pub lag: usize,
-    /// `"fleet"` (10 learning + 10 calibration runs) or `"single"` (1 + 1).
+    /// `"fleet"` (learned on the ten learning runs) or `"per_run"` (learned on the first
+    /// [`Plan::per_run_learn_s`] of the monitored run itself); thresholds from the fleet's
+    /// calibration and verification runs in both cases.
     pub baseline: String,
 }
 
@@ -135,8 +157,8 @@ pub struct Settings {
     pub out: std::path::PathBuf,
     /// Target false alarms per hour.
     pub far_per_hour: f64,
-    /// A smoke run of the machinery (for tests): 3 learning and 3 calibration runs, 1 tuning
-    /// seed, 2 configurations.
+    /// A smoke run of the machinery (for tests): 3 learning, 3 calibration and 3
+    /// verification runs, 1 tuning seed, 2 configurations.
     pub quick: bool,
 }
 
@@ -145,8 +167,51 @@ const MERGE_CYCLES: usize = 100;
 /// Seeds of the training runs (edges, learning, calibration) and of the tuning runs.
 const EDGE_SEED: u64 = 50_000;
 const LEARN_SEEDS: std::ops::Range<u64> = 50_001..50_011;
-const CALIBRATION_SEEDS: std::ops::Range<u64> = 50_011..50_021;
+/// Runs the Gumbel law of every threshold is fitted on.
+const CALIBRATION_SEEDS: std::ops::Range<u64> = 50_011..50_031;
+/// Runs held out of the Gumbel fit: a threshold is raised until these raise at most
+/// `floor(target rate × their hours)` alarms.
+const VERIFICATION_SEEDS: std::ops::Range<u64> = 50_031..50_151;
+/// Fault tuning runs (per fault) and nominal tuning runs.
 const TUNING_SEEDS: std::ops::Range<u64> = 60_000..60_005;
+const NOMINAL_TUNING_SEEDS: std::ops::Range<u64> = 60_000..60_020;
+/// Held-out nominal test runs per fault test seed (more nominal hours to measure a rate of
+/// one alarm per hour).
+pub const NOMINAL_TEST_FACTOR: u64 = 4;
+/// The smallest factor `c ≥ 1` on a detector's thresholds at which the verification runs raise
+/// at most `allowed` alarms, from each run's largest ratio of a statistic to its threshold
+/// with no alarm raised (`maxima`; an alarm changes nothing before it, so a run whose
+/// maximum is below `c` raises none) and `alarms(c, runs)`, the exact count over the `runs`
+/// (indices) whose maximum reaches `c`. The alarm count does not increase with `c`, so the
+/// candidates — 1 and just above each run's maximum — are searched by bisection, then the
+/// interval between the last two by [`calibrate_threshold`] (to a relative `1e-3`).
+fn margin(maxima: &[f64], allowed: u64, alarms: impl Fn(f64, &[usize]) -> u64) -> f64 {
+    let mut c: Vec<f64> = vec![1.0];
+    let mut m: Vec<f64> = maxima.iter().copied().filter(|x| x.is_finite()).collect();
+    m.sort_by(f64::total_cmp);
+    c.extend(m.iter().filter(|&&x| x >= 1.0).map(|x| x * (1.0 + 1e-9)));
+    let reaching =
+        |f: f64| -> Vec<usize> { (0..maxima.len()).filter(|&i| !(maxima[i] < f)).collect() };
+    // below `lo` more runs than allowed alarm; at the last candidate none does
+    let mut lo = c
+        .iter()
+        .position(|&f| reaching(f).len() as u64 <= allowed)
+        .unwrap_or(c.len() - 1);
+    let mut hi = c.len() - 1;
+    if alarms(c[lo], &reaching(c[lo])) <= allowed {
+        return c[lo];
+    }
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if alarms(c[mid], &reaching(c[mid])) <= allowed {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    // between two candidates the runs that can alarm are the same; refine to 1e-3
+    calibrate_threshold(|f| alarms(f, &reaching(f)), allowed, c[lo], c[hi]).unwrap_or(c[hi])
+}
 /// Severities of the study.
 pub const SEVERITIES: [f64; 3] = [1.0, 0.5, 0.25];
 
@@ -243,31 +308,144 @@ fn feed(
     Ok(())
 }
 
-/// Learns and calibrates a baseline for `cfg` on the training streams.
+/// Replays `s` through a twin built on `template` (its bin edges and thresholds): with a
+/// fleet baseline, `template` itself from the first cycle; with a per-run baseline, one
+/// learned on the run's own first [`Plan::per_run_learn_s`] seconds (its windows are not
+/// restarted) with `template`'s thresholds. `each(k, twin)` is called after every monitored
+/// cycle `k`; a run too short to learn from is not monitored.
+fn replay(
+    plan: &Plan,
+    cfg: &TwinConfig,
+    template: &Baseline,
+    s: &Stream,
+    mut each: impl FnMut(usize, &Twin),
+) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let mut twin = Twin::new(channels_of(plan, cfg, template)?, plan.dt_s);
+    let learn_until = if cfg.baseline == "per_run" {
+        twin.start_learning();
+        ((plan.per_run_learn_s / plan.dt_s).round() as usize).max(1)
+    } else {
+        twin.set_baseline(template.clone())?;
+        0
+    };
+    for k in 0..s.len() {
+        if k == learn_until && learn_until > 0 {
+            let mut own = twin.finish_learning(0.5)?.clone();
+            own.copy_thresholds_from(template)?;
+            twin.set_baseline(own)?;
+        }
+        twin.push(
+            k as f64 * plan.dt_s,
+            &s.inputs[k * s.ni..(k + 1) * s.ni],
+            &s.actions[k * s.na..(k + 1) * s.na],
+        )?;
+        if k >= learn_until {
+            each(k, &twin);
+        }
+    }
+    Ok(())
+}
+
+/// Merged twin alarms of `b` on `s`.
+fn count_alarms(
+    plan: &Plan,
+    cfg: &TwinConfig,
+    b: &Baseline,
+    s: &Stream,
+) -> Result<usize, Box<dyn Error + Send + Sync>> {
+    let gap = MERGE_CYCLES as f64 * plan.dt_s;
+    let mut last = f64::NEG_INFINITY;
+    let mut n = 0;
+    replay(plan, cfg, b, s, |_, twin: &Twin| {
+        for d in &twin.report().detections {
+            if d.deviation.time_s - last > gap {
+                n += 1;
+                last = d.deviation.time_s;
+            }
+        }
+    })?;
+    Ok(n)
+}
+
+/// Hours of the streams.
+fn hours(streams: &[Stream], dt: f64) -> f64 {
+    streams.iter().map(|s| s.len() as f64 * dt).sum::<f64>() / 3600.0
+}
+
+/// Alarms allowed on the verification runs at `far` per hour.
+fn allowed_alarms(train: &Training, dt: f64, far: f64) -> u64 {
+    (far * hours(&train.verify, dt)).floor() as u64
+}
+
+/// Learns and calibrates a baseline for `cfg` on the training streams; returns it with the
+/// factor the verification stage raised its thresholds by.
+///
+/// Thresholds come in two stages. First a Gumbel law per statistic, fitted to its maxima over
+/// blocks of three windows of the calibration runs (Bonferroni over statistics and
+/// channels; [`Calibrator`]). The calibration runs alone do not hold the rate out of sample
+/// (every block maximum is below the threshold by construction, and run-to-run variation is
+/// under-represented), so second, all thresholds are multiplied by the smallest common factor
+/// `≥ 1` at which the verification runs — held out of the fit — raise at most
+/// `floor(rate × their hours)` alarms.
 fn train(
     plan: &Plan,
     cfg: &TwinConfig,
     train: &Training,
     far: f64,
-) -> Result<Baseline, Box<dyn Error + Send + Sync>> {
+) -> Result<(Baseline, f64), Box<dyn Error + Send + Sync>> {
     let mut twin = Twin::new(channels(plan, cfg, &train.edges)?, plan.dt_s);
-    let (learn, cal) = if cfg.baseline == "single" {
-        (&train.learn[..1], &train.calibrate[..1])
+    // a per-run baseline needs the fleet only for its thresholds: the template's statistics
+    // (learned on one run) are replaced in every monitored run
+    let learn = if cfg.baseline == "per_run" {
+        &train.learn[..1]
     } else {
-        (&train.learn[..], &train.calibrate[..])
+        &train.learn[..]
     };
     twin.start_learning();
     for s in learn {
         feed(&mut twin, s, plan.dt_s, |_, _| {})?;
         twin.end_run();
     }
-    twin.finish_learning(0.5)?;
-    twin.start_calibration()?;
-    for s in cal {
-        feed(&mut twin, s, plan.dt_s, |_, _| {})?;
-        twin.end_run();
+    let bare = twin.finish_learning(0.5)?.clone();
+    let mut cal = Calibrator::new(bare.channels.len(), 3 * cfg.window);
+    for s in &train.calibrate {
+        replay(plan, cfg, &bare, s, |_, t: &Twin| cal.record(t.detectors()))?;
+        cal.end_run();
     }
-    Ok(twin.finish_calibration(far)?.clone())
+    let mut template = bare.clone();
+    cal.apply(&mut template, far, plan.dt_s);
+    // each verification run's largest statistic-to-threshold ratio, replayed without
+    // thresholds (so without alarms)
+    let mut maxima = Vec::with_capacity(train.verify.len());
+    for s in &train.verify {
+        let mut m = f64::NEG_INFINITY;
+        replay(plan, cfg, &bare, s, |_, t: &Twin| {
+            for (det, ch) in t.detectors().iter().zip(&template.channels) {
+                for (row, th) in det.statistics().iter().zip(&ch.thresholds) {
+                    for (v, t) in row.iter().zip(th) {
+                        if let Some(t) = t.filter(|t| *t > 0.0) {
+                            if v.is_finite() {
+                                m = m.max(v / t);
+                            }
+                        }
+                    }
+                }
+            }
+        })?;
+        maxima.push(m);
+    }
+    let alarms = |c: f64, runs: &[usize]| -> u64 {
+        let mut b = template.clone();
+        if b.scale_thresholds(c).is_err() {
+            return u64::MAX;
+        }
+        runs.iter()
+            .map(|&i| count_alarms(plan, cfg, &b, &train.verify[i]).map_or(u64::MAX, |n| n as u64))
+            .fold(0u64, u64::saturating_add)
+    };
+    let factor = margin(&maxima, allowed_alarms(train, plan.dt_s, far), alarms);
+    template.scale_thresholds(factor)?;
+    Ok((template, factor))
 }
 
 /// Runs a trained twin over a stream.
@@ -277,8 +455,6 @@ fn twin_alarms(
     b: &Baseline,
     s: &Stream,
 ) -> Result<Alarms, Box<dyn Error + Send + Sync>> {
-    let mut twin = Twin::new(channels_of(plan, cfg, b)?, plan.dt_s);
-    twin.set_baseline(b.clone())?;
     let dt = plan.dt_s;
     let gap = MERGE_CYCLES as f64 * dt;
     let mut raw = Vec::new();
@@ -290,14 +466,16 @@ fn twin_alarms(
     let step = (w / 4).max(1);
     let mut cum = Vec::with_capacity(s.len() + 1);
     cum.push(0.0);
+    for e in &s.error {
+        let last = *cum.last().unwrap_or(&0.0);
+        cum.push(last + if e.is_finite() { e * e } else { 0.0 });
+    }
     let mut pairs = Vec::new();
     let clock = std::time::Instant::now();
-    for k in 0..s.len() {
-        let r = twin.push(
-            k as f64 * dt,
-            &s.inputs[k * s.ni..(k + 1) * s.ni],
-            &s.actions[k * s.na..(k + 1) * s.na],
-        )?;
+    let mut monitored = 0usize;
+    replay(plan, cfg, b, s, |k, twin: &Twin| {
+        monitored += 1;
+        let r: &TwinReport = twin.report();
         for d in &r.detections {
             raw.push((
                 d.deviation.time_s,
@@ -306,8 +484,6 @@ fn twin_alarms(
             ));
         }
         let psi = r.metrics.iter().map(|m| m.psi).sum::<f64>() / r.metrics.len().max(1) as f64;
-        let e = s.error[k];
-        cum.push(cum[k] + if e.is_finite() { e * e } else { 0.0 });
         if k + 1 >= w + cfg.lag && (k + 1) % step == 0 {
             pairs.push((psi, ((cum[k + 1] - cum[k + 1 - w]) / w as f64).sqrt()));
         }
@@ -330,8 +506,8 @@ fn twin_alarms(
                 f.2 = t;
             }
         }
-    }
-    let us_per_cycle = clock.elapsed().as_secs_f64() * 1e6 / s.len().max(1) as f64;
+    })?;
+    let us_per_cycle = clock.elapsed().as_secs_f64() * 1e6 / monitored.max(1) as f64;
     let mut a = Alarms {
         psi_vs_error: pairs,
         us_per_cycle,
@@ -375,7 +551,10 @@ pub fn channels_of(
 #[derive(Clone, Debug, Serialize)]
 struct Classical {
     error: CusumConfig,
+    /// Factor the verification stage raised the Gumbel threshold by.
+    error_margin: f64,
     innovation_threshold: f64,
+    innovation_margin: f64,
 }
 
 fn error_alarms(c: &CusumConfig, s: &Stream, dt: f64) -> Alarms {
@@ -408,8 +587,9 @@ fn innovation_alarms(h: f64, s: &Stream, dt: f64) -> Alarms {
     }
 }
 
-/// The classical monitors' thresholds, calibrated like the twin's: Gumbel law on the maxima
-/// of their statistics over blocks of three twin windows of the calibration runs.
+/// The classical monitors' thresholds, calibrated like the twin's: a Gumbel law on the
+/// maxima of their statistics over blocks of three twin windows of the calibration runs,
+/// then raised until the verification runs raise at most `floor(rate × their hours)` alarms.
 fn calibrate_classical(
     train: &Training,
     dt: f64,
@@ -436,7 +616,30 @@ fn calibrate_classical(
                 .collect()
         })
         .collect();
-    error.threshold = calibrate_gumbel(&paths, block, dt, far)?;
+    let allowed = allowed_alarms(train, dt, far);
+    let gumbel = calibrate_gumbel(&paths, block, dt, far)?;
+    let maxima: Vec<f64> = train
+        .verify
+        .iter()
+        .map(|s| {
+            let mut m = Cusum::new(error).expect("fitted config");
+            s.error.iter().fold(f64::NEG_INFINITY, |a, &e| {
+                m.update(e);
+                a.max(m.statistic() / gumbel)
+            })
+        })
+        .collect();
+    let count = |c: f64, runs: &[usize]| -> u64 {
+        let cfg = CusumConfig {
+            threshold: c * gumbel,
+            ..error
+        };
+        runs.iter()
+            .map(|&i| error_alarms(&cfg, &train.verify[i], dt).times.len() as u64)
+            .sum()
+    };
+    let error_margin = margin(&maxima, allowed, count);
+    error.threshold = error_margin * gumbel;
     let paths: Vec<Vec<f64>> = train
         .calibrate
         .iter()
@@ -452,10 +655,35 @@ fn calibrate_classical(
                 .collect()
         })
         .collect();
-    let innovation_threshold = calibrate_gumbel(&paths, block, dt, far)?;
+    let gumbel = calibrate_gumbel(&paths, block, dt, far)?;
+    let maxima: Vec<f64> = train
+        .verify
+        .iter()
+        .map(|s| {
+            let mut m = InnovationCusum::new(s.nw, 0.5, f64::INFINITY, 0.5, f64::INFINITY)
+                .expect("valid settings");
+            let eye = identity(s.nw);
+            (0..s.len()).fold(f64::NEG_INFINITY, |a, k| {
+                m.update(&s.whitened[k * s.nw..(k + 1) * s.nw], &eye);
+                a.max(m.statistic() / gumbel)
+            })
+        })
+        .collect();
+    let count = |c: f64, runs: &[usize]| -> u64 {
+        runs.iter()
+            .map(|&i| {
+                innovation_alarms(c * gumbel, &train.verify[i], dt)
+                    .times
+                    .len() as u64
+            })
+            .sum()
+    };
+    let innovation_margin = margin(&maxima, allowed, count);
     Ok(Classical {
         error,
-        innovation_threshold,
+        error_margin,
+        innovation_threshold: innovation_margin * gumbel,
+        innovation_margin,
     })
 }
 
@@ -470,6 +698,7 @@ struct Training {
     edges: Stream,
     learn: Vec<Stream>,
     calibrate: Vec<Stream>,
+    verify: Vec<Stream>,
 }
 
 /// Statistics of a sample: median and quartiles.
@@ -621,10 +850,15 @@ pub struct ScenarioDetails {
     pub first_measure: Vec<(String, usize)>,
     /// Post-fault RMSE mean ± std per controller.
     pub rmse: Vec<(String, Option<MeanStd>)>,
-    /// Mean largest tracking error per controller.
-    pub max_error: Vec<(String, Option<f64>)>,
+    /// Largest tracking error, mean ± std, per controller.
+    pub max_error: Vec<(String, Option<MeanStd>)>,
     /// Divergences per controller.
     pub divergences: Vec<(String, usize)>,
+    /// Time with the tracking error outside the safety tube ([`Plan::tube`]) after the fault,
+    /// s, mean ± std per controller (a diverged run counts until it stopped).
+    pub tube_violation_s: Vec<(String, Option<MeanStd>)>,
+    /// Runs that left the tube after the fault, per controller.
+    pub runs_outside_tube: Vec<(String, usize)>,
 }
 
 /// One row of the configuration sweep.
@@ -646,6 +880,8 @@ pub struct ConfigResult {
     pub tuning_false_alarms: usize,
     /// Whether calibration produced any threshold (it needs 5 blocks of three windows).
     pub calibrated: bool,
+    /// Factor the verification runs raised the Gumbel thresholds by (1: they held).
+    pub threshold_factor: f64,
 }
 
 /// One twin measure on its own (best configuration): each measure's firing, whatever the
@@ -677,6 +913,21 @@ pub struct Validation {
     pub scenarios: Vec<ScenarioResult>,
     /// The twin configuration picked on the tuning seeds.
     pub best_config: TwinConfig,
+    /// Factor the verification runs raised the best configuration's Gumbel thresholds by.
+    pub twin_threshold_factor: f64,
+    /// The configuration of the adapting loops: the best with a fleet baseline (they install
+    /// a saved baseline).
+    pub adapt_config: TwinConfig,
+    /// Nominal runs: learning, calibration (Gumbel fit), verification (margin), tuning, test.
+    pub nominal_runs: [usize; 5],
+    /// Hours of the held-out nominal test runs the false-alarm rates are measured on.
+    pub nominal_test_hours: f64,
+    /// The safety tube of the tracking error.
+    pub tube: f64,
+    /// Unit of the tracking error.
+    pub error_unit: String,
+    /// Figures written next to `validation.json`, relative to it.
+    pub figures: Vec<String>,
     /// The policy with the lower mean post-fault RMSE over all faults.
     pub best_policy_name: String,
     /// Every configuration tried.
@@ -689,6 +940,9 @@ pub struct Validation {
     pub error_cusum: CusumConfig,
     /// Innovation CUSUM threshold (components and NIS), σ.
     pub innovation_threshold: f64,
+    /// Factors the verification runs raised the classical Gumbel thresholds by: error CUSUM,
+    /// innovation CUSUM.
+    pub classical_threshold_factors: [f64; 2],
     /// Median twin time per cycle (all channels, detection included) replaying the test runs
     /// with the best configuration, µs.
     pub twin_us_per_cycle: f64,
@@ -713,6 +967,17 @@ fn bar(n: usize, what: &str, quiet: bool) -> ProgressBar {
     );
     b.set_message(what.to_string());
     b
+}
+
+/// The fault onset of the streams (the same in every run of a plant), 0 without one.
+fn plan_fault_time(streams: &[Stream]) -> f64 {
+    streams.iter().find_map(|s| s.fault_time_s).unwrap_or(0.0)
+}
+
+/// Seconds from `t0_s` on with the error above `tube` (a non-finite error counts as outside).
+pub fn seconds_outside(error: &[f64], tube: f64, dt_s: f64, t0_s: f64) -> f64 {
+    let k0 = (t0_s / dt_s).ceil().max(0.0) as usize;
+    error.iter().skip(k0).filter(|e| !(e.abs() <= tube)).count() as f64 * dt_s
 }
 
 /// Detection summary of one detector over fault streams.
@@ -742,17 +1007,25 @@ pub fn run(
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&st.out)?;
     // 1. record: training, tuning, test
-    let (n_learn, n_tune) = if st.quick {
-        (3, 1)
+    let (n_learn, n_cal, n_ver, n_tune, n_ntune) = if st.quick {
+        (3, 3, 3, 1, 1)
     } else {
-        (LEARN_SEEDS.count(), TUNING_SEEDS.count())
+        (
+            LEARN_SEEDS.count(),
+            CALIBRATION_SEEDS.count(),
+            VERIFICATION_SEEDS.count(),
+            TUNING_SEEDS.count(),
+            NOMINAL_TUNING_SEEDS.count(),
+        )
     };
-    let learn_seeds = LEARN_SEEDS.start..LEARN_SEEDS.start + n_learn as u64;
-    let calibration_seeds = CALIBRATION_SEEDS.start..CALIBRATION_SEEDS.start + n_learn as u64;
-    let tuning_seeds = TUNING_SEEDS.start..TUNING_SEEDS.start + n_tune as u64;
+    let first = |r: std::ops::Range<u64>, n: usize| r.start..r.start + n as u64;
+    let tuning_seeds = first(TUNING_SEEDS, n_tune);
     let mut jobs: Vec<(String, f64, u64)> = Vec::new();
     jobs.push(("nominal".into(), 0.0, EDGE_SEED));
-    for s in learn_seeds.chain(calibration_seeds) {
+    for s in first(LEARN_SEEDS, n_learn)
+        .chain(first(CALIBRATION_SEEDS, n_cal))
+        .chain(first(VERIFICATION_SEEDS, n_ver))
+    {
         jobs.push(("nominal".into(), 0.0, s));
     }
     for &(f, _, _) in &plan.faults {
@@ -761,12 +1034,14 @@ pub fn run(
         }
     }
     // nominal tuning runs: the false alarms a configuration raises off the test seeds
-    for s in tuning_seeds.clone() {
+    for s in first(NOMINAL_TUNING_SEEDS, n_ntune) {
         jobs.push(("nominal".into(), 0.0, s));
     }
     let test: std::ops::Range<u64> = st.seed_start..st.seed_start + st.seeds;
-    for s in test.clone() {
+    for s in st.seed_start..st.seed_start + NOMINAL_TEST_FACTOR * st.seeds {
         jobs.push(("nominal".into(), 0.0, s));
+    }
+    for s in test.clone() {
         for &(f, _, _) in &plan.faults {
             for sv in SEVERITIES {
                 jobs.push((f.into(), sv, s));
@@ -790,14 +1065,16 @@ pub fn run(
     let mut it = streams.into_iter();
     let edges = it.next().ok_or("no streams")?;
     let learn: Vec<Stream> = it.by_ref().take(n_learn).collect();
-    let calibrate: Vec<Stream> = it.by_ref().take(n_learn).collect();
+    let calibrate: Vec<Stream> = it.by_ref().take(n_cal).collect();
+    let verify: Vec<Stream> = it.by_ref().take(n_ver).collect();
     let tuning: Vec<Stream> = it.by_ref().take(plan.faults.len() * n_tune).collect();
-    let tuning_nominal: Vec<Stream> = it.by_ref().take(n_tune).collect();
+    let tuning_nominal: Vec<Stream> = it.by_ref().take(n_ntune).collect();
     let tests: Vec<Stream> = it.collect();
     let training = Training {
         edges,
         learn,
         calibrate,
+        verify,
     };
     let nominal_test: Vec<&Stream> = tests.iter().filter(|s| s.fault_time_s.is_none()).collect();
     let dt = plan.dt_s;
@@ -823,14 +1100,15 @@ pub fn run(
         }
     }
     configs.push(base(f0, 6, plan.window, plan.lag, "fleet"));
-    configs.push(base(f0, 6, plan.window, plan.lag, "single"));
+    configs.push(base(f0, 6, plan.window, plan.lag, "per_run"));
+    configs.push(base(f0, 16, plan.window, plan.lag, "per_run"));
     for f in &plan.features[1..] {
         configs.push(base(f.name, 6, plan.window, plan.lag, "fleet"));
     }
     if st.quick {
         configs = vec![
             base(f0, 6, plan.window, plan.lag, "fleet"),
-            base(f0, 3, plan.window, plan.lag, "single"),
+            base(f0, 3, plan.window, plan.lag, "per_run"),
         ];
     }
     let nominal_hours = nominal_test
@@ -849,7 +1127,7 @@ pub fn run(
         .par_iter()
         .map(|cfg| -> Result<_, String> {
             let e = |e: Box<dyn Error + Send + Sync>| format!("{cfg:?}: {e}");
-            let b = train(plan, cfg, &training, st.far_per_hour).map_err(e)?;
+            let (b, threshold_factor) = train(plan, cfg, &training, st.far_per_hour).map_err(e)?;
             let tune: Vec<Alarms> = tuning
                 .iter()
                 .map(|s| twin_alarms(plan, cfg, &b, s))
@@ -898,6 +1176,7 @@ pub fn run(
                     tuning_median_delay_s: infotwin::report::median(&td),
                     tuning_false_alarms,
                     calibrated,
+                    threshold_factor,
                 },
                 b,
                 test_alarms,
@@ -924,19 +1203,25 @@ pub fn run(
             -r.tuning_median_delay_s.unwrap_or(f64::INFINITY),
         )
     };
-    let best = (0..scored.len())
-        .filter(|&i| scored[i].0.calibrated)
-        .max_by(|&a, &b| {
-            let (x, y) = (key(&scored[a].0), key(&scored[b].0));
-            x.0.cmp(&y.0)
-                .then(x.1.total_cmp(&y.1))
-                .then(x.2.total_cmp(&y.2))
-        })
-        .ok_or("no calibrated configuration")?;
-    let (best_cfg, best_baseline, best_alarms) = (
-        scored[best].0.config.clone(),
-        scored[best].1.clone(),
-        &scored[best].2,
+    let pick = |fleet_only: bool| {
+        (0..scored.len())
+            .filter(|&i| scored[i].0.calibrated)
+            .filter(|&i| !fleet_only || scored[i].0.config.baseline == "fleet")
+            .max_by(|&a, &b| {
+                let (x, y) = (key(&scored[a].0), key(&scored[b].0));
+                x.0.cmp(&y.0)
+                    .then(x.1.total_cmp(&y.1))
+                    .then(x.2.total_cmp(&y.2))
+            })
+            .ok_or("no calibrated configuration")
+    };
+    let best = pick(false)?;
+    // the adapting loops install a saved baseline, so they use the best fleet configuration
+    let best_fleet = pick(true)?;
+    let (best_cfg, best_alarms) = (scored[best].0.config.clone(), &scored[best].2);
+    let (adapt_cfg, adapt_baseline) = (
+        scored[best_fleet].0.config.clone(),
+        scored[best_fleet].1.clone(),
     );
 
     // 3. classical monitors
@@ -972,10 +1257,10 @@ pub fn run(
         &format!("{}: adapting loops", plan.plant),
         quiet,
     );
-    let adapted: Vec<(Option<f64>, f64, bool)> = ajobs
+    let adapted: Vec<AdaptOutcome> = ajobs
         .par_iter()
         .map(|(f, s, a)| {
-            let r = (plan.adapt)(f, *s, *a, &best_baseline, &best_cfg);
+            let r = (plan.adapt)(f, *s, *a, &adapt_baseline, &adapt_cfg);
             pb.inc(1);
             r
         })
@@ -1050,38 +1335,56 @@ pub fn run(
                 rhos.push(r);
             }
         }
-        // adaptation
+        // adaptation: the fixed MPC's are the recorded runs
+        let fixed_runs: Vec<AdaptOutcome> = ss
+            .iter()
+            .map(|s| AdaptOutcome {
+                rmse_after_fault: s.rmse_after_fault,
+                max_error: s.max_error,
+                diverged: s.diverged,
+                error: s.error.clone(),
+            })
+            .collect();
         let fixed: Vec<f64> = ss.iter().filter_map(|s| s.rmse_after_fault).collect();
-        let mut rmse = vec![("fixed".to_string(), mean_std(&fixed))];
-        let mut max_error = vec![(
-            "fixed".to_string(),
-            mean_std(&ss.iter().map(|s| s.max_error).collect::<Vec<_>>()).map(|m| m.mean),
-        )];
-        let mut divergences = vec![(
-            "fixed".to_string(),
-            ss.iter().filter(|s| s.diverged).count(),
-        )];
+        let tf = plan_fault_time(&ss);
+        let mut rmse = Vec::new();
+        let mut max_error = Vec::new();
+        let mut divergences = Vec::new();
+        let mut tube_s = Vec::new();
+        let mut outside = Vec::new();
         let mut means = Vec::new();
         for (a, label) in [
-            (Adapt::Paper, "paper_policy"),
-            (Adapt::Reident, "reident_policy"),
-            (Adapt::Classical, "baseline_adaptive"),
+            (None, "fixed"),
+            (Some(Adapt::Paper), "paper_policy"),
+            (Some(Adapt::Reident), "reident_policy"),
+            (Some(Adapt::Classical), "baseline_adaptive"),
         ] {
-            let rs: Vec<&(Option<f64>, f64, bool)> = ajobs
-                .iter()
-                .zip(&adapted)
-                .filter(|((f, _, x), _)| *f == name && *x == a)
-                .map(|(_, r)| r)
-                .collect();
-            let v: Vec<f64> = rs.iter().filter_map(|r| r.0).collect();
+            let rs: Vec<&AdaptOutcome> = match a {
+                None => fixed_runs.iter().collect(),
+                Some(a) => ajobs
+                    .iter()
+                    .zip(&adapted)
+                    .filter(|((f, _, x), _)| *f == name && *x == a)
+                    .map(|(_, r)| r)
+                    .collect(),
+            };
+            let v: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_fault).collect();
             let ms = mean_std(&v);
-            means.push(ms.map(|m| m.mean));
+            if a.is_some() {
+                means.push(ms.map(|m| m.mean));
+            }
             rmse.push((label.to_string(), ms));
             max_error.push((
                 label.to_string(),
-                mean_std(&rs.iter().map(|r| r.1).collect::<Vec<_>>()).map(|m| m.mean),
+                mean_std(&rs.iter().map(|r| r.max_error).collect::<Vec<_>>()),
             ));
-            divergences.push((label.to_string(), rs.iter().filter(|r| r.2).count()));
+            divergences.push((label.to_string(), rs.iter().filter(|r| r.diverged).count()));
+            let secs: Vec<f64> = rs
+                .iter()
+                .map(|r| seconds_outside(&r.error, plan.tube, plan.dt_s, tf))
+                .collect();
+            outside.push((label.to_string(), secs.iter().filter(|&&x| x > 0.0).count()));
+            tube_s.push((label.to_string(), mean_std(&secs)));
         }
         policy_means[0] += means[0].unwrap_or(f64::NAN);
         policy_means[1] += means[1].unwrap_or(f64::NAN);
@@ -1120,6 +1423,8 @@ pub fn run(
                 rmse,
                 max_error,
                 divergences,
+                tube_violation_s: tube_s,
+                runs_outside_tube: outside,
             },
         });
         let _ = means[1];
@@ -1144,7 +1449,8 @@ pub fn run(
     let monitor_twin_us: Vec<f64> = best_alarms.iter().map(|a| a.us_per_cycle).collect();
     let measures = measure_results(best_alarms, &tests, nominal_hours);
     let mpc_us: Vec<f64> = tests.iter().map(|s| s.mpc_us).collect();
-    let v = Validation {
+    let best_cfg_for_fig = best_cfg.clone();
+    let mut v = Validation {
         plant: plan.plant.to_string(),
         seeds: st.seeds,
         seed_start: st.seed_start,
@@ -1155,18 +1461,59 @@ pub fn run(
         },
         scenarios,
         best_config: best_cfg,
+        twin_threshold_factor: scored[best].0.threshold_factor,
+        adapt_config: adapt_cfg,
+        nominal_runs: [
+            training.learn.len(),
+            training.calibrate.len(),
+            training.verify.len(),
+            tuning_nominal.len(),
+            nominal_test.len(),
+        ],
+        nominal_test_hours: nominal_hours,
+        tube: plan.tube,
+        error_unit: plan.error_unit.to_string(),
+        figures: Vec::new(),
         best_policy_name,
         configs: scored.iter().map(|s| s.0.clone()).collect(),
         measures,
         failed_configs,
         error_cusum: classical.error,
         innovation_threshold: classical.innovation_threshold,
+        classical_threshold_factors: [classical.error_margin, classical.innovation_margin],
         twin_us_per_cycle: infotwin::report::median(&monitor_twin_us).unwrap_or(f64::NAN),
         mpc_us_per_cycle: infotwin::report::median(&mpc_us).unwrap_or(f64::NAN),
         target_far_per_hour: st.far_per_hour,
         wall_s: t0.elapsed().as_secs_f64(),
         loops: jobs.len() + ajobs.len(),
     };
+    let dir = st.out.join("figures");
+    std::fs::create_dir_all(&dir)?;
+    let mut figures = summary_figures(&v, &dir)?;
+    for kind in ["abrupt", "gradual"] {
+        let Some(&(name, _, _)) = plan.faults.iter().find(|f| f.1 == kind) else {
+            continue;
+        };
+        if let Some(s) = tests
+            .iter()
+            .find(|s| s.scenario == name && s.severity == 1.0)
+        {
+            let file = format!("{}-run-{name}.svg", plan.plant);
+            run_figure(
+                plan,
+                &best_cfg_for_fig,
+                &scored[best].1,
+                &classical,
+                s,
+                &dir.join(&file),
+            )?;
+            figures.push(file);
+        }
+    }
+    v.figures = figures
+        .into_iter()
+        .map(|f| format!("figures/{f}"))
+        .collect();
     infotwin::report::write_json(st.out.join("validation.json"), &v)?;
     Ok(v)
 }
@@ -1188,11 +1535,13 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         s.push('\n');
     };
     w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
-    w(&mut s, format!("Command: `{command}` — {} closed loops, {:.0} s wall time on the development machine (2 cores). Test seeds {}–{} per scenario and severity; training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s, v.seed_start, v.seed_start + v.seeds - 1));
+    let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
+    w(&mut s, format!("Command: `{command}` — {} closed loops, {:.0} s wall time on the development machine (2 cores). Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s, v.seed_start, v.seed_start + v.seeds - 1, v.seed_start, v.seed_start + n_test as u64 - 1, v.nominal_test_hours));
     let c = &v.best_config;
-    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS). All thresholds, the twin's and the classical monitors', are calibrated the same way: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of the ten calibration runs, set for {} false alarm(s) per hour.\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold, v.target_far_per_hour));
+    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
+    w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
     w(&mut s, "### Detection (severity 1)\n".into());
-    w(&mut s, format!("Realised false alarms per hour on the held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
+    w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
     w(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |".into());
     w(
         &mut s,
@@ -1284,7 +1633,8 @@ pub fn markdown(v: &Validation, command: &str) -> String {
             ),
         );
     }
-    w(&mut s, format!("\n### Adaptation (severity 1): post-fault RMSE mean ± std, mean max error, divergences\n\nBest twin policy over all faults: `{}`.\n", v.best_policy_name));
+    let a = &v.adapt_config;
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Best twin policy over all faults: `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
     w(
         &mut s,
         "| scenario | fixed MPC | twin + paper | twin + reident | offset-free MPC (classical) |"
@@ -1294,22 +1644,19 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     for r in &v.scenarios {
         let cell = |k: &str| {
             let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
-            let mx = r
-                .details
-                .max_error
-                .iter()
-                .find(|x| x.0 == k)
-                .and_then(|x| x.1);
-            let dv = r
-                .details
-                .divergences
-                .iter()
-                .find(|x| x.0 == k)
-                .map_or(0, |x| x.1);
+            let find =
+                |l: &[(String, Option<MeanStd>)]| l.iter().find(|x| x.0 == k).and_then(|x| x.1);
+            let count = |l: &[(String, usize)]| l.iter().find(|x| x.0 == k).map_or(0, |x| x.1);
+            let ms = |m: Option<MeanStd>, d: usize| {
+                m.map_or("—".into(), |m| format!("{:.d$} ± {:.d$}", m.mean, m.std))
+            };
             format!(
-                "{} (max {}, div {dv})",
-                m.map_or("—".into(), |m| format!("{:.4} ± {:.4}", m.mean, m.std)),
-                fmt_opt(mx, 3)
+                "{}; max {}; tube {} s ({} runs); div {}",
+                ms(m, 4),
+                ms(find(&r.details.max_error), 3),
+                ms(find(&r.details.tube_violation_s), 1),
+                count(&r.details.runs_outside_tube),
+                count(&r.details.divergences)
             )
         };
         w(
@@ -1330,6 +1677,13 @@ pub fn markdown(v: &Validation, command: &str) -> String {
             .into(),
     );
     config_table(&mut s, v);
+    if !v.figures.is_empty() {
+        w(&mut s, "\n### Figures\n".into());
+        for f in &v.figures {
+            w(&mut s, format!("![{f}]({f})\n"));
+        }
+        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate of the three detectors at severities ¼, ½, 1. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
+    }
     w(&mut s, format!("\n### Cost\n\nTwin (all channels, with detection) {:.2} µs per cycle when replaying the recorded test runs (a hot loop, not inside the control loop), against the MPC's {:.0} µs in the loop (medians of the per-run means): ratio {:.4}.\n", v.twin_us_per_cycle, v.mpc_us_per_cycle, v.twin_us_per_cycle / v.mpc_us_per_cycle));
     s.push_str(&verdict(v));
     s
@@ -1448,6 +1802,10 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
     let end = format!("<!-- END {plant} -->");
     let mut text = std::fs::read_to_string(doc).unwrap_or_else(|_| HEADER.to_string());
     let block = format!("{begin}\n{section}\n{end}");
+    // the text above the first section is this study's description: keep it current
+    if let Some(first) = text.find("<!-- BEGIN ") {
+        text.replace_range(..first, &format!("{HEADER}\n"));
+    }
     match (text.find(&begin), text.find(&end)) {
         (Some(a), Some(b)) if b > a => text.replace_range(a..b + end.len(), &block),
         _ => {
@@ -1498,9 +1856,9 @@ fn measure_results(alarms: &[Alarms], tests: &[Stream], nominal_hours: f64) -> V
 
 /// The table of every configuration.
 fn config_table(s: &mut String, v: &Validation) {
-    s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing.\n\n");
-    s.push_str("| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms |\n");
-    s.push_str("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing. `per_run`: the baseline is learned on the first part of the monitored run itself (before the fault), thresholds from the fleet's calibration. Threshold factor: what the verification runs raised the Gumbel thresholds by.\n\n");
+    s.push_str("| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms | threshold factor |\n");
+    s.push_str("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in &v.configs {
         let c = &r.config;
         let head = format!(
@@ -1509,21 +1867,22 @@ fn config_table(s: &mut String, v: &Validation) {
         );
         if r.calibrated {
             s.push_str(&format!(
-                "{head} {:.2} | {} | {} | {} | {} | {} |\n",
+                "{head} {:.2} | {} | {} | {} | {} | {} | {:.2} |\n",
                 r.far_per_hour,
                 pct(r.detection_rate),
                 fmt_opt(r.median_delay_s, 2),
                 pct(r.tuning_detection_rate),
                 fmt_opt(r.tuning_median_delay_s, 2),
-                r.tuning_false_alarms
+                r.tuning_false_alarms,
+                r.threshold_factor
             ));
         } else {
-            s.push_str(&format!("{head} not calibrated | | | | | |\n"));
+            s.push_str(&format!("{head} not calibrated | | | | | | |\n"));
         }
     }
     for (c, e) in &v.failed_configs {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | not trained: {} | | | | | |\n",
+            "| {} | {} | {} | {} | {} | not trained: {} | | | | | | |\n",
             c.features,
             c.bins,
             c.window,
@@ -1564,6 +1923,12 @@ pub fn cli(
     std::fs::write(st.out.join("validation.md"), &md)?;
     if write_doc {
         let doc = Path::new("docs/VALIDATION.md");
+        let figures = Path::new("docs/figures");
+        std::fs::create_dir_all(figures)?;
+        for f in &result.figures {
+            let name = Path::new(f).file_name().ok_or("figure without a name")?;
+            std::fs::copy(st.out.join(f), figures.join(name))?;
+        }
         write_doc_section(doc, plan.plant, &md)?;
         include_real_data(doc)?;
     }
@@ -1590,17 +1955,275 @@ The paper is a hypothesis: entanglement falls before tracking degrades (eq. 6), 
 follows the metrics (eq. 5), and adapting on them helps. This page measures it on both
 plants, against the classical monitors a control engineer would use today. It is written by
 the commands named in each section (`validate --write-doc`), not by hand; each plant's
-section is replaced when its study is rerun.
+section (and its figures in `docs/figures/`) is replaced when its study is rerun.
 
 How the study works: every seed × scenario × severity is simulated once with the fixed MPC
 and recorded (optimizer inputs, actions, tracking error, whitened Kalman innovations); every
 detector configuration is then trained, calibrated and scored on the recorded streams. Bin
-edges come from one nominal training run, baselines from ten, thresholds (twin and classical
-alike) from ten more, calibrated to one false alarm per hour; the twin's configuration is
-picked on five tuning seeds per fault and five nominal tuning runs (among calibrated
+edges come from one nominal training run and baselines from ten (fleet), or from the first
+part of the monitored run itself (per-run). Thresholds, the twin's and the classical
+monitors' alike, are calibrated to one false alarm per hour in two stages: a Gumbel law on
+block maxima of twenty calibration runs, then a common factor raising them until twenty
+verification runs held out of the fit stay within the rate. The twin's configuration is
+picked on five tuning seeds per fault and twenty nominal tuning runs (among calibrated
 configurations: fewest false alarms on the nominal tuning runs, then highest detection rate,
-then shortest delay); every number in the tables comes from separate test seeds. ψ and the
+then shortest delay); every number in the tables comes from separate test seeds, with four
+held-out nominal test runs per fault test seed to measure the false-alarm rate. ψ and the
 tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
-window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs closed
-loops of its own (test seeds, severity 1).
+window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
+closed loops of its own (test seeds, severity 1).
 ";
+
+/// Keeps at most `max_points` points: the largest value of each chunk (peaks of a detector
+/// statistic or of the error survive), the first time of each chunk.
+fn decimate(time: &[f64], series: &mut [Vec<f64>], max_points: usize) -> Vec<f64> {
+    let chunk = time.len().div_ceil(max_points.max(1)).max(1);
+    for v in series.iter_mut() {
+        *v = v
+            .chunks(chunk)
+            .map(|c| {
+                c.iter()
+                    .copied()
+                    .filter(|x| x.is_finite())
+                    .fold(f64::NAN, f64::max)
+            })
+            .collect();
+    }
+    time.chunks(chunk).map(|c| c[0]).collect()
+}
+
+/// One recorded test run as a figure: tracking error against the tube, ψ per channel, and the
+/// three detectors' statistics over their thresholds (an alarm where a curve crosses 1), with
+/// the twin's alarms as markers.
+fn run_figure(
+    plan: &Plan,
+    cfg: &TwinConfig,
+    b: &Baseline,
+    classical: &Classical,
+    s: &Stream,
+    path: &Path,
+) -> Result<(), Box<dyn Error + Send + Sync>> {
+    use infotwin::report::{Figure, Marker, Panel, Series};
+    let n = s.len();
+    let dt = plan.dt_s;
+    let nch = b.channels.len();
+    let mut psi = vec![vec![f64::NAN; n]; nch];
+    let mut twin_ratio = vec![f64::NAN; n];
+    let mut alarms = Vec::new();
+    replay(plan, cfg, b, s, |k, twin: &Twin| {
+        for (c, m) in twin.report().metrics.iter().enumerate() {
+            psi[c][k] = m.psi;
+        }
+        let mut r = f64::NAN;
+        if let Some(base) = twin.baseline() {
+            for (det, ch) in twin.detectors().iter().zip(&base.channels) {
+                for (row, th) in det.statistics().iter().zip(&ch.thresholds) {
+                    for (v, t) in row.iter().zip(th) {
+                        if let Some(t) = t.filter(|t| *t > 0.0) {
+                            if v.is_finite() {
+                                r = r.max(v / t);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        twin_ratio[k] = r;
+        alarms.extend(twin.report().detections.iter().map(|d| d.deviation.time_s));
+    })?;
+    let mut ec = Cusum::new(classical.error)?;
+    let err_ratio: Vec<f64> = s
+        .error
+        .iter()
+        .map(|&e| {
+            ec.update(e);
+            ec.statistic() / classical.error.threshold
+        })
+        .collect();
+    let h = classical.innovation_threshold;
+    let mut ic = InnovationCusum::new(s.nw, 0.5, h, 0.5, h)?;
+    let eye = identity(s.nw);
+    let inn_ratio: Vec<f64> = (0..n)
+        .map(|k| {
+            ic.update(&s.whitened[k * s.nw..(k + 1) * s.nw], &eye);
+            ic.statistic() / h
+        })
+        .collect();
+    let time: Vec<f64> = (0..n).map(|k| k as f64 * dt).collect();
+    let mut series = vec![s.error.clone(), twin_ratio, err_ratio, inn_ratio];
+    series.extend(psi);
+    let t = decimate(&time, &mut series, 1500);
+    let names: Vec<String> = plan.features[0]
+        .channels
+        .iter()
+        .map(|c| c.0.to_string())
+        .collect();
+    let mut psi_panel = Panel::new("ψ = I(S,A;S') per channel (windowed)", "bits");
+    for (c, v) in series[4..].iter().enumerate() {
+        let name = names
+            .get(c)
+            .cloned()
+            .unwrap_or_else(|| format!("channel {c}"));
+        psi_panel = psi_panel.series(Series::new(name, v.clone()));
+    }
+    let fig = Figure::new(t.clone())
+        .time_label("time [s]")
+        .panel(
+            Panel::new(
+                format!(
+                    "{}: {} (severity {}), tracking error",
+                    plan.plant, s.scenario, s.severity
+                ),
+                format!("|e| [{}]", plan.error_unit),
+            )
+            .series(Series::new("error", series[0].clone()))
+            .series(Series::new("safety tube", vec![plan.tube; t.len()]))
+            .y_min(0.0),
+        )
+        .panel(psi_panel)
+        .panel(
+            Panel::new("Detector statistic / its threshold (alarm at 1)", "ratio")
+                .series(Series::new(
+                    "twin (largest over its tests)",
+                    series[1].clone(),
+                ))
+                .series(Series::new("error CUSUM", series[2].clone()))
+                .series(Series::new("innovation CUSUM", series[3].clone()))
+                .series(Series::new("threshold", vec![1.0; t.len()]))
+                .y_min(0.0),
+        )
+        .fault_time(s.fault_time_s)
+        .markers(
+            merge(&alarms, MERGE_CYCLES as f64 * dt)
+                .into_iter()
+                .map(Marker::detection),
+        );
+    fig.write_svg(path)?;
+    Ok(())
+}
+
+/// The study's figures, into `dir`: the sensitivity sweep, detection by severity, and one
+/// recorded test run of the first abrupt and the first gradual fault. Returns the file names.
+fn summary_figures(
+    v: &Validation,
+    dir: &Path,
+) -> Result<Vec<String>, Box<dyn Error + Send + Sync>> {
+    use infotwin::report::{Figure, Panel, Series};
+    let mut out = Vec::new();
+    // sensitivity: bins × window, default features, lag and fleet baseline
+    let windows = [128usize, 256, 512, 1024];
+    let mut bins: Vec<u32> = v.configs.iter().map(|r| r.config.bins).collect();
+    bins.sort_unstable();
+    bins.dedup();
+    let features = &v.best_config.features;
+    let cell = |b: u32, w: usize, f: &dyn Fn(&ConfigResult) -> Option<f64>| {
+        v.configs
+            .iter()
+            .find(|r| {
+                r.config.bins == b
+                    && r.config.window == w
+                    && r.config.baseline == "fleet"
+                    && &r.config.features == features
+                    && r.calibrated
+            })
+            .and_then(f)
+            .unwrap_or(f64::NAN)
+    };
+    let mut panels = [
+        Panel::new(
+            format!(
+                "{}: detection rate, severity 1, all faults (by bins per feature)",
+                v.plant
+            ),
+            "rate",
+        )
+        .y_min(0.0),
+        Panel::new("Median detection delay", "s").y_min(0.0),
+        Panel::new("False alarms per hour, held-out nominal runs", "1/h").y_min(0.0),
+    ];
+    for &b in &bins {
+        let row = |f: &dyn Fn(&ConfigResult) -> Option<f64>| -> Vec<f64> {
+            windows.iter().map(|&w| cell(b, w, f)).collect()
+        };
+        let series = [
+            row(&|r| Some(r.detection_rate)),
+            row(&|r| r.median_delay_s),
+            row(&|r| Some(r.far_per_hour)),
+        ];
+        for (p, values) in panels.iter_mut().zip(series) {
+            *p = p.clone().series(Series::new(format!("{b} bins"), values));
+        }
+    }
+    let mut fig =
+        Figure::new(windows.iter().map(|&w| w as f64).collect()).time_label("window [cycles]");
+    for p in panels {
+        fig = fig.panel(p);
+    }
+    let name = format!("{}-sensitivity.svg", v.plant);
+    fig.write_svg(dir.join(&name))?;
+    out.push(name);
+    // detection rate by severity, per scenario
+    let mut fig = Figure::new(SEVERITIES.iter().rev().copied().collect())
+        .time_label("fault severity")
+        .size(Figure::DEFAULT_WIDTH, 200);
+    for r in &v.scenarios {
+        let mut rows: Vec<&(f64, ByDetector<f64>, ByDetector<Option<f64>>)> =
+            r.details.by_severity.iter().collect();
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let get = |f: &dyn Fn(&ByDetector<f64>) -> f64| rows.iter().map(|x| f(&x.1)).collect();
+        fig = fig.panel(
+            Panel::new(format!("{}: detection rate ({})", r.name, r.kind), "rate")
+                .series(Series::new("twin", get(&|d| d.twin)))
+                .series(Series::new("error CUSUM", get(&|d| d.error_cusum)))
+                .series(Series::new(
+                    "innovation CUSUM",
+                    get(&|d| d.innovation_cusum),
+                ))
+                .y_min(0.0),
+        );
+    }
+    let name = format!("{}-severity.svg", v.plant);
+    fig.write_svg(dir.join(&name))?;
+    out.push(name);
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A detector whose run `i` alarms once per unit its maximum exceeds the factor:
+    /// `floor(max / c)` alarms when `max ≥ c` (more alarms for a larger excess).
+    fn count(maxima: &[f64]) -> impl Fn(f64, &[usize]) -> u64 + '_ {
+        move |c, runs| {
+            runs.iter()
+                .map(|&i| if maxima[i] >= c { (maxima[i] / c) as u64 } else { 0 })
+                .sum()
+        }
+    }
+
+    #[test]
+    fn margin_is_the_smallest_factor_within_the_allowed_alarms() {
+        let maxima = [0.5, 0.9, 1.2, 1.5, 3.5, f64::NEG_INFINITY];
+        // nothing reaches 1: the Gumbel thresholds hold
+        assert_eq!(margin(&[0.5, 0.9], 0, count(&[0.5, 0.9])), 1.0);
+        // zero alarms allowed: just above the largest maximum
+        let c = margin(&maxima, 0, count(&maxima));
+        assert!(c > 3.5 && c < 3.5 * (1.0 + 1e-6), "{c}");
+        // one alarm allowed: the run at 3.5 may alarm once, which needs c > 1.75 (the
+        // count decides, not the number of runs)
+        let c = margin(&maxima, 1, count(&maxima));
+        assert!(count(&maxima)(c, &[0, 1, 2, 3, 4]) <= 1);
+        assert!((c - 1.75).abs() < 0.01, "{c}");
+        // every run allowed to alarm many times: no margin
+        assert_eq!(margin(&maxima, 100, count(&maxima)), 1.0);
+    }
+
+    #[test]
+    fn seconds_outside_counts_from_the_onset_and_treats_nan_as_outside() {
+        let e = [0.0, 5.0, 5.0, 0.1, f64::NAN, 0.1];
+        assert_eq!(seconds_outside(&e, 1.0, 0.5, 0.0), 1.5);
+        assert_eq!(seconds_outside(&e, 1.0, 0.5, 1.0), 1.0);
+        assert_eq!(seconds_outside(&e, 10.0, 0.5, 0.0), 0.5);
+    }
+}

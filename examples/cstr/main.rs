@@ -524,6 +524,10 @@ fn plan(duration_min: f64) -> validation::Plan {
         lag: controller::TWIN_LAG,
         window: controller::TWIN_WINDOW,
         lags: vec![1, 2, 5, 10],
+        // the faults start at 40 min
+        per_run_learn_s: 36.0 * 60.0,
+        tube: TUBE_K,
+        error_unit: "K",
         record: Box::new(move |sc, sv, seed| {
             let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
             let mut setup = RunSetup::bare(scenario, seed, duration_min);
@@ -578,10 +582,19 @@ fn plan(duration_min: f64) -> validation::Plan {
             let r = fly(setup).map_err(|e| e.to_string())?;
             let stats =
                 TrackingStats::from_pairs(r.errors.iter().copied(), scenario.fault_time_s());
-            Ok((stats.rmse_after_fault, stats.max, r.diverged_at_s.is_some()))
+            Ok(validation::AdaptOutcome {
+                rmse_after_fault: stats.rmse_after_fault,
+                max_error: stats.max,
+                diverged: r.diverged_at_s.is_some(),
+                error: r.errors.iter().map(|p| p.1).collect(),
+            })
         }),
     }
 }
+
+/// The validation study's safety tube: a temperature error above this is a state-constraint
+/// violation (about ten times the nominal RMSE of 0.34 K).
+const TUBE_K: f64 = 3.0;
 
 /// `cstr validate`.
 fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
@@ -730,8 +743,23 @@ mod tests {
         for key in ["fixed", "paper_policy", "best_policy", "baseline_adaptive"] {
             assert!(sc["rmse_after_fault"].get(key).is_some(), "{key}");
         }
+        // every controller has its safety-tube count, and the thresholds were verified on
+        // held-out runs (a factor of at least 1)
+        for s in &v.scenarios {
+            assert_eq!(s.details.tube_violation_s.len(), 4, "{s:?}");
+            assert_eq!(s.details.runs_outside_tube.len(), 4, "{s:?}");
+        }
+        assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
+        assert_eq!(v.nominal_runs[4], validation::NOMINAL_TEST_FACTOR as usize);
+        // the figures exist and are SVG
+        assert_eq!(v.figures.len(), 4, "{:?}", v.figures);
+        for f in &v.figures {
+            let svg = std::fs::read_to_string(dir.join(f)).unwrap();
+            assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{f}");
+        }
         let md = validation::markdown(&v, "test");
         assert!(md.contains("### Verdict") && md.contains("| catalyst-decay |"));
+        assert!(md.contains("![figures/cstr-sensitivity.svg]"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -575,6 +575,10 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
 /// constant at 50 Hz).
 const DOB_GAIN: f64 = 0.02;
 
+/// The validation study's safety tube: a position error above this is a state-constraint
+/// violation (ten times the nominal RMSE of about 0.02 m).
+const TUBE_M: f64 = 0.2;
+
 /// The validation study's view of this example.
 fn plan(duration_s: f64) -> validation::Plan {
     use validation::{Adapt, Features, Plan, Stream};
@@ -624,6 +628,10 @@ fn plan(duration_s: f64) -> validation::Plan {
         lag: controller::TWIN_LAG,
         window: controller::TWIN_WINDOW,
         lags: vec![1, 5, 10, 20],
+        // the faults start at 20 s
+        per_run_learn_s: 18.0,
+        tube: TUBE_M,
+        error_unit: "m",
         record: Box::new(move |sc, sv, seed| {
             let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
             let mut setup = FlightSetup::bare(scenario, seed, duration_s);
@@ -659,7 +667,12 @@ fn plan(duration_s: f64) -> validation::Plan {
             }
             let f = fly(setup).map_err(|e| e.to_string())?;
             let stats = output::tracking_stats(f.log.rows(), scenario.fault_time_s());
-            Ok((stats.rmse_after_fault, stats.max, f.diverged_at_s.is_some()))
+            Ok(validation::AdaptOutcome {
+                rmse_after_fault: stats.rmse_after_fault,
+                max_error: stats.max,
+                diverged: f.diverged_at_s.is_some(),
+                error: f.log.rows().iter().map(|r| r.tracking_error).collect(),
+            })
         }),
     }
 }
