@@ -10,10 +10,14 @@ use std::error::Error;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use infotwin::classical::{calibrate_gumbel, calibrate_threshold, Cusum, CusumConfig, InnovationCusum};
+use infotwin::classical::{
+    calibrate_gumbel, calibrate_threshold, Cusum, CusumConfig, InnovationCusum,
+};
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
-use infotwin::twin::{Baseline, Calibrator, ChannelSpec, Twin, TwinChannel, TwinReport};
+use infotwin::twin::{
+    Baseline, Calibrator, ChannelSpec, Direction, Twin, TwinChannel, TwinReport, N_METRICS,
+};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -190,8 +194,11 @@ fn margin(maxima: &[f64], allowed: u64, alarms: impl Fn(f64, &[usize]) -> u64) -
     let mut m: Vec<f64> = maxima.iter().copied().filter(|x| x.is_finite()).collect();
     m.sort_by(f64::total_cmp);
     c.extend(m.iter().filter(|&&x| x >= 1.0).map(|x| x * (1.0 + 1e-9)));
-    let reaching =
-        |f: f64| -> Vec<usize> { (0..maxima.len()).filter(|&i| !(maxima[i] < f)).collect() };
+    let reaching = |f: f64| -> Vec<usize> {
+        (0..maxima.len())
+            .filter(|&i| maxima[i] >= f || maxima[i].is_nan())
+            .collect()
+    };
     // below `lo` more runs than allowed alarm; at the last candidate none does
     let mut lo = c
         .iter()
@@ -241,6 +248,10 @@ struct Alarms {
     us_per_cycle: f64,
     /// Per twin measure: the times it started firing (any channel, any test), merged.
     by_measure: Vec<(String, Vec<f64>)>,
+    /// The deviation signature of the first alarm at or after the fault (fault runs only):
+    /// per channel, metric and direction, the share of the [`MERGE_CYCLES`] cycles from
+    /// the alarm on in which that deviation was active.
+    signature: Option<Vec<f64>>,
 }
 
 impl Alarms {
@@ -473,9 +484,29 @@ fn twin_alarms(
     let mut pairs = Vec::new();
     let clock = std::time::Instant::now();
     let mut monitored = 0usize;
+    let tf = s.fault_time_s.unwrap_or(f64::INFINITY);
+    let dims = b.channels.len() * N_METRICS * 2;
+    let mut signature: Option<(usize, Vec<f64>)> = None;
     replay(plan, cfg, b, s, |k, twin: &Twin| {
         monitored += 1;
         let r: &TwinReport = twin.report();
+        let t = k as f64 * dt;
+        if signature.is_none() && t >= tf && !r.detections.is_empty() {
+            signature = Some((k, vec![0.0; dims]));
+        }
+        if let Some((k0, sig)) = &mut signature {
+            if k < *k0 + MERGE_CYCLES {
+                for (c, det) in twin.detectors().iter().enumerate() {
+                    for dev in det.active() {
+                        let i = (c * N_METRICS + dev.metric.index()) * 2
+                            + usize::from(dev.direction == Direction::Down);
+                        if let Some(x) = sig.get_mut(i) {
+                            *x += 1.0 / MERGE_CYCLES as f64;
+                        }
+                    }
+                }
+            }
+        }
         for d in &r.detections {
             raw.push((
                 d.deviation.time_s,
@@ -487,7 +518,6 @@ fn twin_alarms(
         if k + 1 >= w + cfg.lag && (k + 1) % step == 0 {
             pairs.push((psi, ((cum[k + 1] - cum[k + 1 - w]) / w as f64).sqrt()));
         }
-        let t = k as f64 * dt;
         for det in twin.detectors() {
             for dev in det.active() {
                 let name = dev.metric.name();
@@ -512,6 +542,7 @@ fn twin_alarms(
         psi_vs_error: pairs,
         us_per_cycle,
         by_measure: firing.into_iter().map(|(m, t, _)| (m, t)).collect(),
+        signature: signature.map(|x| x.1),
         ..Alarms::default()
     };
     for (t, c, m) in raw {
@@ -859,6 +890,11 @@ pub struct ScenarioDetails {
     pub tube_violation_s: Vec<(String, Option<MeanStd>)>,
     /// Runs that left the tube after the fault, per controller.
     pub runs_outside_tube: Vec<(String, usize)>,
+    /// Causes named by the learned diagnosis (nearest centroid of the deviation signature of
+    /// the first alarm, centroids from the tuning runs): `(cause, count)`.
+    pub learned_diagnosed: Vec<(String, usize)>,
+    /// Share of detected runs the learned diagnosis names the expected cause for.
+    pub learned_diagnosis_accuracy: Option<f64>,
 }
 
 /// One row of the configuration sweep.
@@ -977,7 +1013,12 @@ fn plan_fault_time(streams: &[Stream]) -> f64 {
 /// Seconds from `t0_s` on with the error above `tube` (a non-finite error counts as outside).
 pub fn seconds_outside(error: &[f64], tube: f64, dt_s: f64, t0_s: f64) -> f64 {
     let k0 = (t0_s / dt_s).ceil().max(0.0) as usize;
-    error.iter().skip(k0).filter(|e| !(e.abs() <= tube)).count() as f64 * dt_s
+    error
+        .iter()
+        .skip(k0)
+        .filter(|e| e.abs() > tube || e.is_nan())
+        .count() as f64
+        * dt_s
 }
 
 /// Detection summary of one detector over fault streams.
@@ -1122,7 +1163,7 @@ pub fn run(
         &format!("{}: scoring twin configs", plan.plant),
         quiet,
     );
-    type Scored = (ConfigResult, Baseline, Vec<Alarms>);
+    type Scored = (ConfigResult, Baseline, Vec<Alarms>, Vec<Alarms>);
     let attempts: Vec<Result<Scored, String>> = configs
         .par_iter()
         .map(|cfg| -> Result<_, String> {
@@ -1180,6 +1221,7 @@ pub fn run(
                 },
                 b,
                 test_alarms,
+                tune,
             ))
         })
         .collect();
@@ -1194,13 +1236,16 @@ pub fn run(
             Err(e) => failed_configs.push((cfg.clone(), e)),
         }
     }
-    // best: among calibrated configurations, the fewest false alarms on the nominal tuning
-    // runs, then the highest tuning detection rate, then the shortest tuning delay
+    // best: among calibrated configurations, those within the false-alarm budget on the
+    // nominal tuning runs (at most floor(rate × their hours)), then the highest tuning
+    // detection rate, then the shortest tuning delay, then the fewest tuning false alarms
+    let tuning_budget = (st.far_per_hour * hours(&tuning_nominal, dt)).floor() as usize;
     let key = |r: &ConfigResult| {
         (
-            std::cmp::Reverse(r.tuning_false_alarms),
+            r.tuning_false_alarms <= tuning_budget,
             r.tuning_detection_rate,
             -r.tuning_median_delay_s.unwrap_or(f64::INFINITY),
+            std::cmp::Reverse(r.tuning_false_alarms),
         )
     };
     let pick = |fleet_only: bool| {
@@ -1212,6 +1257,7 @@ pub fn run(
                 x.0.cmp(&y.0)
                     .then(x.1.total_cmp(&y.1))
                     .then(x.2.total_cmp(&y.2))
+                    .then(x.3.cmp(&y.3))
             })
             .ok_or("no calibrated configuration")
     };
@@ -1219,6 +1265,36 @@ pub fn run(
     // the adapting loops install a saved baseline, so they use the best fleet configuration
     let best_fleet = pick(true)?;
     let (best_cfg, best_alarms) = (scored[best].0.config.clone(), &scored[best].2);
+    // the learned diagnosis: nearest centroid of the deviation signatures of the tuning runs,
+    // one centroid per expected cause
+    let mut centroids: Vec<(String, Vec<f64>, usize)> = Vec::new();
+    for (a, st) in scored[best].3.iter().zip(&tuning) {
+        let Some(sig) = &a.signature else { continue };
+        let Some(&(_, _, cause)) = plan.faults.iter().find(|f| f.0 == st.scenario) else {
+            continue;
+        };
+        match centroids.iter_mut().find(|c| c.0 == cause) {
+            Some(c) => {
+                c.1.iter_mut().zip(sig).for_each(|(x, y)| *x += y);
+                c.2 += 1;
+            }
+            None => centroids.push((cause.to_string(), sig.clone(), 1)),
+        }
+    }
+    for c in &mut centroids {
+        let n = c.2 as f64;
+        c.1.iter_mut().for_each(|x| *x /= n);
+    }
+    let classify = |sig: &[f64]| -> Option<String> {
+        centroids
+            .iter()
+            .map(|c| {
+                let d: f64 = c.1.iter().zip(sig).map(|(x, y)| (x - y) * (x - y)).sum();
+                (d, &c.0)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|x| x.1.clone())
+    };
     let (adapt_cfg, adapt_baseline) = (
         scored[best_fleet].0.config.clone(),
         scored[best_fleet].1.clone(),
@@ -1311,6 +1387,9 @@ pub fn run(
         let mut measures: Vec<(String, usize)> = Vec::new();
         let mut correct = 0usize;
         let mut detected = 0usize;
+        let mut learned: Vec<(String, usize)> = Vec::new();
+        let mut learned_correct = 0usize;
+        let mut learned_n = 0usize;
         let mut rhos = Vec::new();
         for ((t, e), s) in ta.iter().zip(&ea).zip(&ss) {
             let tf = s.fault_time_s.unwrap_or(0.0);
@@ -1329,6 +1408,14 @@ pub fn run(
                 }
                 if let Some((_, te)) = e.first_after(tf) {
                     leads.push(te - tt);
+                }
+            }
+            if let Some(c) = t.signature.as_deref().and_then(classify) {
+                learned_n += 1;
+                learned_correct += usize::from(c == expected);
+                match learned.iter_mut().find(|d| d.0 == c) {
+                    Some(d) => d.1 += 1,
+                    None => learned.push((c, 1)),
                 }
             }
             if let Some(r) = spearman(&t.psi_vs_error) {
@@ -1425,6 +1512,9 @@ pub fn run(
                 divergences,
                 tube_violation_s: tube_s,
                 runs_outside_tube: outside,
+                learned_diagnosed: learned,
+                learned_diagnosis_accuracy: (learned_n > 0)
+                    .then(|| learned_correct as f64 / learned_n as f64),
             },
         });
         let _ = means[1];
@@ -1602,13 +1692,13 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     }
     w(
         &mut s,
-        "\n### Diagnosis (cause named by the twin's first alarm after the fault)\n".into(),
+        "\n### Diagnosis (cause named for the twin's first alarm after the fault)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next 100 cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause 100 cycles after the alarm.\n".into(),
     );
     w(
         &mut s,
-        "| scenario | expected | diagnosed (count) | measure that alarmed first (count) |".into(),
+        "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |".into(),
     );
-    w(&mut s, "|---|---|---|---|".into());
+    w(&mut s, "|---|---|---|---:|---|---:|---|".into());
     for r in &v.scenarios {
         let d: Vec<String> = r
             .details
@@ -1622,13 +1712,22 @@ pub fn markdown(v: &Validation, command: &str) -> String {
             .iter()
             .map(|(c, n)| format!("{c} {n}"))
             .collect();
+        let l: Vec<String> = r
+            .details
+            .learned_diagnosed
+            .iter()
+            .map(|(c, n)| format!("{c} {n}"))
+            .collect();
         w(
             &mut s,
             format!(
-                "| {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} |",
                 r.name,
                 r.details.expected_cause,
                 d.join(", "),
+                r.diagnosis_accuracy.map_or("—".into(), pct),
+                l.join(", "),
+                r.details.learned_diagnosis_accuracy.map_or("—".into(), pct),
                 m.join(", ")
             ),
         );
@@ -1764,9 +1863,30 @@ pub fn verdict(v: &Validation) -> String {
         .iter()
         .all(|r| r.diagnosis_accuracy.is_some_and(|a| a >= 0.8));
     s.push_str(&format!(
-        "* **Diagnosis names the fault class ≥ 80 % of the time: {}** ({}).\n",
+        "* **Diagnosis names the fault class ≥ 80 % of the time — the paper's rules: {}** ({}).\n",
         if diag_ok { "met" } else { "not met" },
         diag.join(", ")
+    ));
+    let learned: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {}",
+                r.name,
+                r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
+            )
+        })
+        .collect();
+    let learned_ok = v.scenarios.iter().all(|r| {
+        r.details
+            .learned_diagnosis_accuracy
+            .is_some_and(|a| a >= 0.8)
+    });
+    s.push_str(&format!(
+        "* **— the learned signature diagnosis (100 cycles after the alarm): {}** ({}).\n",
+        if learned_ok { "met" } else { "not met" },
+        learned.join(", ")
     ));
     let cuts: Vec<String> = v
         .scenarios
@@ -1963,11 +2083,11 @@ detector configuration is then trained, calibrated and scored on the recorded st
 edges come from one nominal training run and baselines from ten (fleet), or from the first
 part of the monitored run itself (per-run). Thresholds, the twin's and the classical
 monitors' alike, are calibrated to one false alarm per hour in two stages: a Gumbel law on
-block maxima of twenty calibration runs, then a common factor raising them until twenty
-verification runs held out of the fit stay within the rate. The twin's configuration is
-picked on five tuning seeds per fault and twenty nominal tuning runs (among calibrated
-configurations: fewest false alarms on the nominal tuning runs, then highest detection rate,
-then shortest delay); every number in the tables comes from separate test seeds, with four
+block maxima of twenty calibration runs, then the smallest common factor raising them until
+120 verification runs held out of the fit raise at most ⌊rate × their hours⌋ alarms. The
+twin's configuration is picked on five tuning seeds per fault and twenty nominal tuning runs
+(among calibrated configurations: within the false-alarm budget on the nominal tuning runs,
+then highest detection rate, then shortest delay, then fewest false alarms); every number in the tables comes from separate test seeds, with four
 held-out nominal test runs per fault test seed to measure the false-alarm rate. ψ and the
 tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
 window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
@@ -2167,8 +2287,8 @@ fn summary_figures(
         .time_label("fault severity")
         .size(Figure::DEFAULT_WIDTH, 200);
     for r in &v.scenarios {
-        let mut rows: Vec<&(f64, ByDetector<f64>, ByDetector<Option<f64>>)> =
-            r.details.by_severity.iter().collect();
+        let mut rows: Vec<(f64, ByDetector<f64>)> =
+            r.details.by_severity.iter().map(|x| (x.0, x.1)).collect();
         rows.sort_by(|a, b| a.0.total_cmp(&b.0));
         let get = |f: &dyn Fn(&ByDetector<f64>) -> f64| rows.iter().map(|x| f(&x.1)).collect();
         fig = fig.panel(
@@ -2197,7 +2317,13 @@ mod tests {
     fn count(maxima: &[f64]) -> impl Fn(f64, &[usize]) -> u64 + '_ {
         move |c, runs| {
             runs.iter()
-                .map(|&i| if maxima[i] >= c { (maxima[i] / c) as u64 } else { 0 })
+                .map(|&i| {
+                    if maxima[i] >= c {
+                        (maxima[i] / c) as u64
+                    } else {
+                        0
+                    }
+                })
                 .sum()
         }
     }
