@@ -2112,6 +2112,15 @@ fn decimate(time: &[f64], series: &mut [Vec<f64>], max_points: usize) -> Vec<f64
     time.chunks(chunk).map(|c| c[0]).collect()
 }
 
+/// Colour of reference lines (tube, threshold).
+const GREY: [u8; 3] = [140, 140, 140];
+/// Ratios above this are drawn at it (a twin far past its threshold would flatten the rest).
+const RATIO_CLIP: f64 = 3.0;
+
+fn clip(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|x| x.min(RATIO_CLIP)).collect()
+}
+
 /// One recorded test run as a figure: tracking error against the tube, ψ per channel, and the
 /// three detectors' statistics over their thresholds (an alarm where a curve crosses 1), with
 /// the twin's alarms as markers.
@@ -2148,7 +2157,10 @@ fn run_figure(
                 }
             }
         }
-        twin_ratio[k] = r;
+        // before its windows are full a detector does not alarm: its statistic means nothing
+        if k + 1 >= cfg.window + cfg.lag {
+            twin_ratio[k] = r;
+        }
         alarms.extend(twin.report().detections.iter().map(|d| d.deviation.time_s));
     })?;
     let mut ec = Cusum::new(classical.error)?;
@@ -2197,20 +2209,23 @@ fn run_figure(
                 format!("|e| [{}]", plan.error_unit),
             )
             .series(Series::new("error", series[0].clone()))
-            .series(Series::new("safety tube", vec![plan.tube; t.len()]))
+            .series(Series::new("safety tube", vec![plan.tube; t.len()]).colour(GREY))
             .y_min(0.0),
         )
         .panel(psi_panel)
         .panel(
-            Panel::new("Detector statistic / its threshold (alarm at 1)", "ratio")
-                .series(Series::new(
-                    "twin (largest over its tests)",
-                    series[1].clone(),
-                ))
-                .series(Series::new("error CUSUM", series[2].clone()))
-                .series(Series::new("innovation CUSUM", series[3].clone()))
-                .series(Series::new("threshold", vec![1.0; t.len()]))
-                .y_min(0.0),
+            Panel::new(
+                format!("Detector statistic / its threshold (alarm at 1; clipped at {RATIO_CLIP})"),
+                "ratio",
+            )
+            .series(Series::new(
+                "twin (largest over its tests)",
+                clip(&series[1]),
+            ))
+            .series(Series::new("error CUSUM", clip(&series[2])))
+            .series(Series::new("innovation CUSUM", clip(&series[3])))
+            .series(Series::new("threshold", vec![1.0; t.len()]).colour(GREY))
+            .y_min(0.0),
         )
         .fault_time(s.fault_time_s)
         .markers(
