@@ -68,6 +68,9 @@ pub enum Adapt {
     Paper,
     /// The twin with the example's own policy (re-identification).
     Reident,
+    /// The twin times the classical remedy: the disturbance observer is switched on at the
+    /// twin's first alarm (off until then).
+    Gated,
     /// No twin; offset-free MPC (disturbance observer).
     Classical,
 }
@@ -836,7 +839,7 @@ pub struct Rmse {
     pub fixed: Option<f64>,
     /// Twin + the paper's laws.
     pub paper_policy: Option<f64>,
-    /// Twin + the better of the two policies (named in `best_policy_name`).
+    /// Twin + the best of its policies (named in `best_policy_name`).
     pub best_policy: Option<f64>,
     /// Offset-free MPC (disturbance observer), no twin.
     pub baseline_adaptive: Option<f64>,
@@ -964,7 +967,8 @@ pub struct Validation {
     pub error_unit: String,
     /// Figures written next to `validation.json`, relative to it.
     pub figures: Vec<String>,
-    /// The policy with the lower mean post-fault RMSE over all faults.
+    /// The twin policy with the lowest post-fault RMSE relative to the fixed MPC's, averaged
+    /// over the faults.
     pub best_policy_name: String,
     /// Every configuration tried.
     pub configs: Vec<ConfigResult>,
@@ -1323,7 +1327,7 @@ pub fn run(
     let mut ajobs = Vec::new();
     for &(f, _, _) in &plan.faults {
         for s in test.clone() {
-            for a in [Adapt::Paper, Adapt::Reident, Adapt::Classical] {
+            for a in [Adapt::Paper, Adapt::Reident, Adapt::Gated, Adapt::Classical] {
                 ajobs.push((f, s, a));
             }
         }
@@ -1345,7 +1349,9 @@ pub fn run(
 
     // 5. per scenario
     let mut scenarios = Vec::new();
-    let mut policy_means = [0.0f64; 2];
+    // per twin policy (paper, reident, gated): the mean over faults of its post-fault RMSE
+    // relative to the fixed MPC's
+    let mut policy_ratios = [0.0f64; 3];
     for &(name, kind, expected) in &plan.faults {
         let pick = |al: &[Alarms], sv: f64| -> (Vec<Alarms>, Vec<Stream>) {
             al.iter()
@@ -1444,6 +1450,7 @@ pub fn run(
             (None, "fixed"),
             (Some(Adapt::Paper), "paper_policy"),
             (Some(Adapt::Reident), "reident_policy"),
+            (Some(Adapt::Gated), "gated_offset_free"),
             (Some(Adapt::Classical), "baseline_adaptive"),
         ] {
             let rs: Vec<&AdaptOutcome> = match a {
@@ -1473,8 +1480,13 @@ pub fn run(
             outside.push((label.to_string(), secs.iter().filter(|&&x| x > 0.0).count()));
             tube_s.push((label.to_string(), mean_std(&secs)));
         }
-        policy_means[0] += means[0].unwrap_or(f64::NAN);
-        policy_means[1] += means[1].unwrap_or(f64::NAN);
+        let fixed_mean = mean_std(&fixed).map(|m| m.mean);
+        for (acc, m) in policy_ratios.iter_mut().zip(&means) {
+            *acc += match (m, fixed_mean) {
+                (Some(m), Some(f)) if f > 0.0 => m / f,
+                _ => f64::NAN,
+            } / plan.faults.len() as f64;
+        }
         scenarios.push(ScenarioResult {
             name: name.to_string(),
             kind: kind.to_string(),
@@ -1495,7 +1507,7 @@ pub fn run(
                 fixed: mean_std(&fixed).map(|m| m.mean),
                 paper_policy: means[0],
                 best_policy: None,
-                baseline_adaptive: means[2],
+                baseline_adaptive: means[3],
             },
             details: ScenarioDetails {
                 expected_cause: expected.to_string(),
@@ -1517,17 +1529,29 @@ pub fn run(
                     .then(|| learned_correct as f64 / learned_n as f64),
             },
         });
-        let _ = means[1];
     }
-    let best_is_paper =
-        policy_means[1].partial_cmp(&policy_means[0]) != Some(std::cmp::Ordering::Less);
-    let best_policy_name = if best_is_paper { "paper" } else { "reident" }.to_string();
+    const POLICIES: [(&str, &str); 3] = [
+        ("paper", "paper_policy"),
+        ("reident", "reident_policy"),
+        ("gated-offset-free", "gated_offset_free"),
+    ];
+    // NaN (a policy without a result on some fault) ranks last
+    let best_index = (0..3)
+        .min_by(|&a, &b| {
+            let key = |i: usize| {
+                let r: f64 = policy_ratios[i];
+                if r.is_nan() {
+                    f64::INFINITY
+                } else {
+                    r
+                }
+            };
+            key(a).total_cmp(&key(b))
+        })
+        .unwrap_or(0);
+    let best_policy_name = POLICIES[best_index].0.to_string();
     for s in &mut scenarios {
-        let key = if best_is_paper {
-            "paper_policy"
-        } else {
-            "reident_policy"
-        };
+        let key = POLICIES[best_index].1;
         s.rmse_after_fault.best_policy = s
             .details
             .rmse
@@ -1733,13 +1757,13 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         );
     }
     let a = &v.adapt_config;
-    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Best twin policy over all faults: `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Best twin policy (lowest post-fault RMSE relative to the fixed MPC's, averaged over the faults): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
     w(
         &mut s,
-        "| scenario | fixed MPC | twin + paper | twin + reident | offset-free MPC (classical) |"
+        "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |"
             .into(),
     );
-    w(&mut s, "|---|---|---|---|---|".into());
+    w(&mut s, "|---|---|---|---|---|---|".into());
     for r in &v.scenarios {
         let cell = |k: &str| {
             let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
@@ -1761,11 +1785,12 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         w(
             &mut s,
             format!(
-                "| {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} |",
                 r.name,
                 cell("fixed"),
                 cell("paper_policy"),
                 cell("reident_policy"),
+                cell("gated_offset_free"),
                 cell("baseline_adaptive")
             ),
         );

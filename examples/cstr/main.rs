@@ -171,6 +171,9 @@ pub struct RunSetup {
     severity: f64,
     /// Disturbance-observer gain (0: off; the classical adaptive baseline).
     dob_gain: f64,
+    /// Switch the disturbance observer on (at [`DOB_GAIN`]) at the twin's first alarm: the
+    /// twin-gated offset-free policy.
+    dob_on_alarm: bool,
     /// Record every optimizer input, the action and the whitened innovation.
     record: bool,
 }
@@ -188,6 +191,7 @@ impl RunSetup {
             faults: Faults::default(),
             severity: 1.0,
             dob_gain: 0.0,
+            dob_on_alarm: false,
             record: false,
         }
     }
@@ -265,6 +269,7 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     let mut recorded: [Vec<f64>; 3] = Default::default();
     let mut whiten =
         infotwin::classical::InnovationCusum::new(2, 0.5, f64::INFINITY, 0.5, f64::INFINITY)?;
+    let mut engage_dob = false;
     for k in 0..n {
         let t = k as f64 * CONTROL_DT_S;
         if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
@@ -277,6 +282,9 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
         let t_sp = scenario::set_point(t);
         let x = lp.plant().inner().state();
         let ca_ref = lp.controller().feed_forward(t_sp).0;
+        if engage_dob {
+            lp.controller_mut().set_disturbance_observer(DOB_GAIN);
+        }
         let cycle = match lp.step(&[t_sp]) {
             Ok(c) => c,
             Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
@@ -286,6 +294,8 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
             Err(e) => return Err(e.into()),
         };
         rec.record(&cycle);
+        // the twin-gated policy: the observer runs from the cycle after the first alarm
+        engage_dob = setup.dob_on_alarm && !rec.detections().is_empty();
         let mut f = [0.0; 7];
         f[..6].copy_from_slice(&cycle.optimizer_inputs[..6]);
         f[6] = cycle.action[0];
@@ -405,6 +415,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         },
         severity: 1.0,
         dob_gain: 0.0,
+        dob_on_alarm: false,
         record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
@@ -559,7 +570,7 @@ fn plan(duration_min: f64) -> validation::Plan {
             let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
             let mut setup = RunSetup::bare(scenario, seed, duration_min);
             match how {
-                Adapt::Paper | Adapt::Reident => {
+                Adapt::Paper | Adapt::Reident | Adapt::Gated => {
                     let p = plan(duration_min);
                     let mut t = Twin::new(
                         validation::channels_of(&p, cfg, baseline).map_err(|e| e.to_string())?,
@@ -568,14 +579,11 @@ fn plan(duration_min: f64) -> validation::Plan {
                     t.set_baseline(baseline.clone())
                         .map_err(|e| e.to_string())?;
                     setup.twin = Some(t);
-                    setup.policy = Some(
-                        if how == Adapt::Paper {
-                            "paper"
-                        } else {
-                            "reident"
-                        }
-                        .to_string(),
-                    );
+                    match how {
+                        Adapt::Paper => setup.policy = Some("paper".into()),
+                        Adapt::Reident => setup.policy = Some("reident".into()),
+                        _ => setup.dob_on_alarm = true,
+                    }
                 }
                 Adapt::Classical => setup.dob_gain = DOB_GAIN,
             }

@@ -142,8 +142,15 @@ impl TrackingMpc {
     /// (an unmodelled constant acceleration — extra mass, lost thrust, steady wind — is then
     /// cancelled). `gain` per cycle in (0, 1]; 0 turns it off.
     pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
-        self.dob_gain = gain.clamp(0.0, 1.0);
+        self.set_disturbance_observer(gain);
         self
+    }
+
+    /// Sets the disturbance observer's gain during a run (see
+    /// [`with_disturbance_observer`](Self::with_disturbance_observer)); its estimate starts
+    /// from where it is (zero if it was off).
+    pub fn set_disturbance_observer(&mut self, gain: f64) {
+        self.dob_gain = gain.clamp(0.0, 1.0);
     }
 
     /// The wrapped MPC, mutably (for fault injection).

@@ -168,6 +168,9 @@ pub struct FlightSetup {
     severity: f64,
     /// Disturbance-observer gain (0: off; the classical adaptive baseline).
     dob_gain: f64,
+    /// Switch the disturbance observer on (at [`DOB_GAIN`]) at the twin's first alarm: the
+    /// twin-gated offset-free policy.
+    dob_on_alarm: bool,
     /// Record every optimizer input and the whitened innovation (for the validation study).
     record: bool,
 }
@@ -197,6 +200,7 @@ impl FlightSetup {
             faults: Faults::default(),
             severity: 1.0,
             dob_gain: 0.0,
+            dob_on_alarm: false,
             record: false,
         }
     }
@@ -308,6 +312,7 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     let mut diverged_at_s = None;
     let mut r = [0.0; controller::NX + controller::NU];
     let mut next_report = 0.0;
+    let mut engage_dob = false;
     for k in 0..n {
         let t = k as f64 * controller::CONTROL_DT_S;
         if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
@@ -323,6 +328,9 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
         let p = lp.plant().inner().state().p;
         let motors = lp.plant().inner().motor_speeds();
         let wind = lp.plant().inner().wind_velocity();
+        if engage_dob {
+            lp.controller_mut().set_disturbance_observer(DOB_GAIN);
+        }
         let cycle = match lp.step(&r) {
             Ok(c) => c,
             Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
@@ -332,6 +340,8 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
             Err(e) => return Err(e.into()),
         };
         rec.record(&cycle);
+        // the twin-gated policy: the observer runs from the cycle after the first alarm
+        engage_dob = setup.dob_on_alarm && !rec.detections().is_empty();
         let measured = cycle.estimator_error.is_none();
         if setup.record {
             recorded.inputs.extend_from_slice(cycle.optimizer_inputs);
@@ -476,6 +486,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         },
         severity: 1.0,
         dob_gain: 0.0,
+        dob_on_alarm: false,
         record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
@@ -645,7 +656,7 @@ fn plan(duration_s: f64) -> validation::Plan {
             let mut setup = FlightSetup::bare(scenario, seed, duration_s);
             let e = |e: Box<dyn std::error::Error + Send + Sync>| e.to_string();
             match how {
-                Adapt::Paper | Adapt::Reident => {
+                Adapt::Paper | Adapt::Reident | Adapt::Gated => {
                     let plan0 = plan(duration_s);
                     let mut t = Twin::new(
                         validation::channels_of(&plan0, cfg, baseline).map_err(e)?,
@@ -654,14 +665,11 @@ fn plan(duration_s: f64) -> validation::Plan {
                     t.set_baseline(baseline.clone())
                         .map_err(|x| x.to_string())?;
                     setup.twin = Some(t);
-                    setup.policy = Some(
-                        if how == Adapt::Paper {
-                            "paper"
-                        } else {
-                            "reident"
-                        }
-                        .to_string(),
-                    );
+                    match how {
+                        Adapt::Paper => setup.policy = Some("paper".into()),
+                        Adapt::Reident => setup.policy = Some("reident".into()),
+                        _ => setup.dob_on_alarm = true,
+                    }
                 }
                 Adapt::Classical => setup.dob_gain = DOB_GAIN,
             }
