@@ -387,7 +387,8 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         );
         println!("writing to {}", out.display());
     }
-    if args.twin == TwinMode::Adapt {
+    let gated = args.twin == TwinMode::Adapt && args.policy == twin_setup::GATED;
+    if args.twin == TwinMode::Adapt && !gated {
         twin_setup::policy(&args.policy)?;
     }
     let twin = match args.twin {
@@ -406,7 +407,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         seed: args.seed,
         duration_min: args.duration,
         twin,
-        policy: (args.twin == TwinMode::Adapt).then(|| args.policy.clone()),
+        policy: (args.twin == TwinMode::Adapt && !gated).then(|| args.policy.clone()),
         parallel: args.parallel,
         faults: Faults {
             solver_failures: args.inject_solver_failures,
@@ -415,7 +416,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         },
         severity: 1.0,
         dob_gain: 0.0,
-        dob_on_alarm: false,
+        dob_on_alarm: gated,
         record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
@@ -754,8 +755,21 @@ mod tests {
         // every controller has its safety-tube count, and the thresholds were verified on
         // held-out runs (a factor of at least 1)
         for s in &v.scenarios {
-            assert_eq!(s.details.tube_violation_s.len(), 4, "{s:?}");
-            assert_eq!(s.details.runs_outside_tube.len(), 4, "{s:?}");
+            assert_eq!(s.details.tube_violation_s.len(), 5, "{s:?}");
+            assert_eq!(s.details.runs_outside_tube.len(), 5, "{s:?}");
+            // fixed, paper, reident, twin-gated offset-free, offset-free: each ran
+            let names: Vec<&str> = s.details.rmse.iter().map(|r| r.0.as_str()).collect();
+            assert_eq!(
+                names,
+                [
+                    "fixed",
+                    "paper_policy",
+                    "reident_policy",
+                    "gated_offset_free",
+                    "baseline_adaptive"
+                ]
+            );
+            assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");
         }
         assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
         assert_eq!(v.nominal_runs[4], validation::NOMINAL_TEST_FACTOR as usize);

@@ -45,8 +45,12 @@ pub const FLEET_RUN_MIN: f64 = 120.0;
 /// Channels: name and the optimizer input each watches (the action is always the coolant).
 pub const CHANNELS: [(&str, usize); 3] = [("T", 1), ("CA", 0), ("T_resid", 3)];
 
+/// The twin-gated offset-free policy: not a parameter law, the controller's disturbance
+/// observer switched on at the twin's first alarm.
+pub const GATED: &str = "gated-offset-free";
+
 /// The adaptation policies the example offers.
-pub const POLICIES: [(&str, &str); 2] = [
+pub const POLICIES: [(&str, &str); 3] = [
     (
         "paper",
         "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
@@ -54,6 +58,10 @@ pub const POLICIES: [(&str, &str); 2] = [
     (
         "reident",
         "event-triggered re-identification of the catalyst activity by least squares",
+    ),
+    (
+        GATED,
+        "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
     ),
 ];
 
@@ -236,6 +244,9 @@ pub fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Er
                 ..ReidentSettings::default()
             },
         )?)),
+        GATED => {
+            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
+        }
         other => {
             let names: Vec<&str> = POLICIES.iter().map(|p| p.0).collect();
             Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())

@@ -457,7 +457,8 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         println!("writing to {}", out.display());
     }
 
-    if args.twin == TwinMode::Adapt {
+    let gated = args.twin == TwinMode::Adapt && args.policy == twin_setup::GATED;
+    if args.twin == TwinMode::Adapt && !gated {
         twin_setup::policy(&args.policy, VehicleConfig::default().params.mass_kg)?;
     }
     let twin = match args.twin {
@@ -477,7 +478,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         duration_s: args.duration,
         progress: !args.quiet,
         twin,
-        policy: (args.twin == TwinMode::Adapt).then(|| args.policy.clone()),
+        policy: (args.twin == TwinMode::Adapt && !gated).then(|| args.policy.clone()),
         parallel: args.parallel,
         faults: Faults {
             solver_failures: args.inject_solver_failures,
@@ -486,7 +487,7 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         },
         severity: 1.0,
         dob_gain: 0.0,
-        dob_on_alarm: false,
+        dob_on_alarm: gated,
         record: false,
     })?;
     let fault_time_s = scenario.fault_time_s();
@@ -861,5 +862,14 @@ mod tests {
                 .unwrap()
                 .list_scenarios
         );
+        // every listed policy but the gated one is a parameter policy; the gated one
+        // switches the controller instead
+        for (name, _) in twin_setup::POLICIES {
+            assert_eq!(
+                twin_setup::policy(name, 1.0).is_ok(),
+                name != twin_setup::GATED,
+                "{name}"
+            );
+        }
     }
 }

@@ -43,8 +43,12 @@ pub const FLEET_FLIGHT_S: f64 = 60.0;
 /// Axis names, in channel order.
 pub const AXES: [&str; 3] = ["x", "y", "z"];
 
+/// The twin-gated offset-free policy: not a parameter law, the controller's disturbance
+/// observer switched on at the twin's first alarm.
+pub const GATED: &str = "gated-offset-free";
+
 /// The adaptation policies the example offers.
-pub const POLICIES: [(&str, &str); 2] = [
+pub const POLICIES: [(&str, &str); 3] = [
     (
         "paper",
         "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
@@ -52,6 +56,10 @@ pub const POLICIES: [(&str, &str); 2] = [
     (
         "reident",
         "event-triggered re-identification: the twin says when and which, least squares how much",
+    ),
+    (
+        GATED,
+        "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
     ),
 ];
 
@@ -248,6 +256,9 @@ pub fn policy(
             Box::new(DragRegressor { mass_kg }) as Box<dyn Regressor + Send>,
             ReidentSettings::default(),
         )?)),
+        GATED => {
+            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
+        }
         other => {
             let names: Vec<&str> = POLICIES.iter().map(|p| p.0).collect();
             Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())
