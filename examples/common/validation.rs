@@ -2142,8 +2142,11 @@ const GREY: [u8; 3] = [140, 140, 140];
 /// Ratios above this are drawn at it (a twin far past its threshold would flatten the rest).
 const RATIO_CLIP: f64 = 3.0;
 
+/// Ratios clipped at [`RATIO_CLIP`]; NaN (nothing to draw) stays NaN.
 fn clip(v: &[f64]) -> Vec<f64> {
-    v.iter().map(|x| x.min(RATIO_CLIP)).collect()
+    v.iter()
+        .map(|&x| if x > RATIO_CLIP { RATIO_CLIP } else { x })
+        .collect()
 }
 
 /// One recorded test run as a figure: tracking error against the tube, ψ per channel, and the
@@ -2383,6 +2386,13 @@ mod tests {
         assert!((c - 1.75).abs() < 0.01, "{c}");
         // every run allowed to alarm many times: no margin
         assert_eq!(margin(&maxima, 100, count(&maxima)), 1.0);
+    }
+
+    #[test]
+    fn clipping_keeps_nan_as_nothing_to_draw() {
+        let c = clip(&[f64::NAN, 0.5, 7.0]);
+        assert!(c[0].is_nan());
+        assert_eq!(&c[1..], &[0.5, RATIO_CLIP]);
     }
 
     #[test]
