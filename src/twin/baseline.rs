@@ -2,6 +2,7 @@
 //! `p_base(s, a, s')`, learned from one run's nominal period or pooled over a fleet of runs.
 
 use alloc::collections::BTreeMap;
+use alloc::format;
 use alloc::string::String;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -108,7 +109,7 @@ impl ChannelLayout {
                     channel: self.name.clone(),
                     field,
                     value: v as u128,
-                    allowed: alloc::format!("< {n} (the alphabet size)"),
+                    allowed: format!("< {n} (the alphabet size)"),
                 });
             }
         }
