@@ -16,7 +16,8 @@ use infotwin::classical::{
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
 use infotwin::twin::{
-    Baseline, Calibrator, ChannelSpec, Direction, Twin, TwinChannel, TwinReport, N_METRICS,
+    Baseline, Calibrator, ChannelSpec, Detector, Direction, Twin, TwinChannel, TwinReport,
+    N_METRICS,
 };
 use rayon::prelude::*;
 use serde::Serialize;
@@ -360,6 +361,25 @@ fn replay(
     Ok(())
 }
 
+/// The largest ratio of a detector statistic to its threshold in `thresholds` over every
+/// channel, metric and test this cycle (NaN when no test has a positive threshold and a
+/// finite statistic).
+fn threshold_ratio(detectors: &[Detector], thresholds: &Baseline) -> f64 {
+    let mut r = f64::NAN;
+    for (det, ch) in detectors.iter().zip(&thresholds.channels) {
+        for (row, th) in det.statistics().iter().zip(&ch.thresholds) {
+            for (v, t) in row.iter().zip(th) {
+                if let Some(t) = t.filter(|t| *t > 0.0) {
+                    if v.is_finite() {
+                        r = r.max(v / t);
+                    }
+                }
+            }
+        }
+    }
+    r
+}
+
 /// Merged twin alarms of `b` on `s`.
 fn count_alarms(
     plan: &Plan,
@@ -434,17 +454,7 @@ fn train(
     for s in &train.verify {
         let mut m = f64::NEG_INFINITY;
         replay(plan, cfg, &bare, s, |_, t: &Twin| {
-            for (det, ch) in t.detectors().iter().zip(&template.channels) {
-                for (row, th) in det.statistics().iter().zip(&ch.thresholds) {
-                    for (v, t) in row.iter().zip(th) {
-                        if let Some(t) = t.filter(|t| *t > 0.0) {
-                            if v.is_finite() {
-                                m = m.max(v / t);
-                            }
-                        }
-                    }
-                }
-            }
+            m = m.max(threshold_ratio(t.detectors(), &template));
         })?;
         maxima.push(m);
     }
@@ -2171,20 +2181,9 @@ fn run_figure(
         for (c, m) in twin.report().metrics.iter().enumerate() {
             psi[c][k] = m.psi;
         }
-        let mut r = f64::NAN;
-        if let Some(base) = twin.baseline() {
-            for (det, ch) in twin.detectors().iter().zip(&base.channels) {
-                for (row, th) in det.statistics().iter().zip(&ch.thresholds) {
-                    for (v, t) in row.iter().zip(th) {
-                        if let Some(t) = t.filter(|t| *t > 0.0) {
-                            if v.is_finite() {
-                                r = r.max(v / t);
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        let r = twin
+            .baseline()
+            .map_or(f64::NAN, |base| threshold_ratio(twin.detectors(), base));
         // before its windows are full a detector does not alarm: its statistic means nothing
         if k + 1 >= cfg.window + cfg.lag {
             twin_ratio[k] = r;
