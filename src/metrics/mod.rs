@@ -119,8 +119,10 @@ pub struct EntanglementMetrics {
     pub asymmetry: f64,
     /// Memory `μψ = I(S;S')` (eq. 4).
     pub memory: f64,
-    /// Bipredictability `P = ψ / (H(S) + H(A) + H(S'))`, in `[0, 1]` up to rounding; 0 when
-    /// all three marginal entropies are 0.
+    /// Bipredictability `P = ψ / (H(S) + H(A) + H(S'))`; 0 when all three marginal entropies
+    /// are 0. With the plug-in estimate it lies in `[0, ½]` up to rounding (`ψ ≤ H(S')` and
+    /// `ψ ≤ H(S,A) ≤ H(S) + H(A)`; `½` is reached when `S' = S` and `A` is constant). With
+    /// Miller–Madow it is at most 1 but can exceed `½` or be negative (the corrected ψ can be).
     pub bipredictability: f64,
 }
 
