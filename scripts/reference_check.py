@@ -2,12 +2,16 @@
 """Check the `infotwin metrics` CLI against an independent implementation (scipy + sklearn).
 
 What a new user would do: generate random data, compute entropies with scipy.stats.entropy and
-mutual informations with sklearn.metrics.mutual_info_score, and compare with the CLI's JSON.
+mutual informations with sklearn.metrics.mutual_info_score, and compare with the CLI's JSON
+(plug-in for whole inputs, sliding windows and continuous mode; Miller-Madow for whole inputs,
+as scipy's plug-in entropy plus (m - 1) / (2 n ln 2) bits, m occupied cells).
 
     cargo build --release --features cli --bin infotwin
     python3 scripts/reference_check.py [--bin target/release/infotwin]
 
-Exits 0 when every value agrees to 1e-9 bits, 1 otherwise. Needs numpy, scipy, scikit-learn.
+Exits 0 when every value agrees to 1e-9 bits, 1 otherwise. Needs numpy, scipy, scikit-learn;
+`bash scripts/ci_reference_check.sh` (the .ci/run step) installs them into a virtual environment
+when they are missing, builds the CLI and runs this check.
 """
 import argparse
 import json
@@ -62,6 +66,39 @@ def reference(s, a, sn):
     }
 
 
+def h_mm(*cols):
+    """Miller-Madow joint entropy in bits: plug-in (scipy) + (m - 1) / (2 n ln 2), m occupied
+    cells, as the crate defines it (every entropy, marginal or joint, is corrected)."""
+    keys = np.stack(cols, axis=1)
+    _, counts = np.unique(keys, axis=0, return_counts=True)
+    return float(entropy(counts, base=2)) + (len(counts) - 1) / (2 * len(keys) * LN2)
+
+
+def reference_mm(s, a, sn):
+    """The metrics under Miller-Madow: the same combinations of the corrected entropies."""
+    e = {
+        "h_s": h_mm(s),
+        "h_a": h_mm(a),
+        "h_s_next": h_mm(sn),
+        "h_sa": h_mm(s, a),
+        "h_a_s_next": h_mm(a, sn),
+        "h_s_s_next": h_mm(s, sn),
+        "h_sa_s_next": h_mm(s, a, sn),
+    }
+    psi = e["h_sa"] + e["h_s_next"] - e["h_sa_s_next"]
+    i_a_sn = e["h_a"] + e["h_s_next"] - e["h_a_s_next"]
+    i_s_a = e["h_s"] + e["h_a"] - e["h_sa"]
+    denom = e["h_s"] + e["h_a"] + e["h_s_next"]
+    return {
+        "n": len(s),
+        **e,
+        "psi": psi,
+        "asymmetry": i_a_sn - i_s_a,
+        "memory": e["h_s"] + e["h_s_next"] - e["h_s_s_next"],
+        "bipredictability": psi / denom if denom > 0 else 0.0,
+    }
+
+
 def run_cli(binary, path, extra):
     out = subprocess.run(
         [binary, "metrics", "--input", path, *extra], check=True, capture_output=True, text=True
@@ -69,7 +106,12 @@ def run_cli(binary, path, extra):
     return [json.loads(line) for line in out.stdout.splitlines()]
 
 
+COMPARED = 0
+
+
 def compare(tag, got, want):
+    global COMPARED
+    COMPARED += 1
     worst = 0.0
     for k, v in want.items():
         worst = max(worst, abs(got[k] - v))
@@ -101,8 +143,17 @@ def main():
             ok, w = compare(f"symbols n={n} k={k} whole", whole, reference(s, a, sn))
             all_ok &= ok
             worst = max(worst, w)
+            (mm,) = run_cli(args.bin, path, ["--estimator", "miller-madow"])
+            ok, w = compare(f"symbols n={n} k={k} whole miller-madow", mm, reference_mm(s, a, sn))
+            all_ok &= ok
+            worst = max(worst, w)
             win, step = 256, 97
-            for obj in run_cli(args.bin, path, ["--window", str(win), "--step", str(step)]):
+            windows = run_cli(args.bin, path, ["--window", str(win), "--step", str(step)])
+            # one report per `step` rows once the window is full: a missing one is a failure
+            if len(windows) < (n - win) // step:
+                print(f"FAIL symbols n={n} k={k}: only {len(windows)} windows reported")
+                all_ok = False
+            for obj in windows:
                 e = obj["index"] + 1
                 ok, w = compare(
                     f"symbols n={n} k={k} window ending {obj['index']}",
@@ -130,7 +181,10 @@ def main():
         ok, w = compare("continuous x,u bins=12", cont, reference(bx[:-1], bu[:-1], bx[1:]))
         all_ok &= ok
         worst = max(worst, w)
-    print(f"{'PASS' if all_ok else 'FAIL'}: worst difference {worst:.3e} bits (tolerance {TOL:g})")
+    print(
+        f"{'PASS' if all_ok else 'FAIL'}: {COMPARED} outputs compared, worst difference "
+        f"{worst:.3e} bits (tolerance {TOL:g})"
+    )
     return 0 if all_ok else 1
 
 
