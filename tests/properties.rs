@@ -551,7 +551,8 @@ proptest! {
     // The sliding window against the reference on the same window contents, kept here in a
     // VecDeque: after every push (valid, out of range, or a clear) the seven entropies, ψ, Λψ,
     // μψ, P for both estimators, the samples, len, the rejection count and the saturation
-    // counts (occupied and singleton cells counted from the reference's BTreeMaps).
+    // counts (occupied and singleton cells counted from the reference's BTreeMaps), for small
+    // and large alphabets.
     #[test]
     fn streaming_window_matches_reference_after_any_pushes(
         window in 1usize..40,
@@ -562,8 +563,11 @@ proptest! {
             prop_oneof![30 => (0u32..7, 0u32..7, 0u32..7).prop_map(Some), 1 => Just(None)],
             1..200,
         ),
+        // alphabets and symbols scaled by 4099: up to 2^44 joint cells, so the estimator
+        // packs its keys in 64-bit words instead of 32-bit ones
+        scale in prop_oneof![Just(1u32), Just(4099u32)],
     ) {
-        let (ns, na, nn) = alphabets;
+        let (ns, na, nn) = (alphabets.0 * scale, alphabets.1 * scale, alphabets.2 * scale);
         let mut est = WindowedEntropies::new(ns, na, nn, window).unwrap();
         let mut contents: VecDeque<(u32, u32, u32)> = VecDeque::new();
         let mut rejected = 0;
@@ -574,6 +578,7 @@ proptest! {
                     contents.clear();
                 }
                 Some((s, a, sn)) => {
+                    let (s, a, sn) = (s * scale, a * scale, sn * scale);
                     let valid = s < ns && a < na && sn < nn;
                     prop_assert_eq!(est.push(s, a, sn).is_ok(), valid);
                     if valid {
