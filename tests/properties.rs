@@ -394,11 +394,17 @@ proptest! {
 
     // conditional_mutual_information(x, y, z) and (y, x, z) vs the reference KL sum;
     // 0 ≤ I(X;Y|Z) ≤ min(H(X|Z), H(Y|Z)) with H(X|Z) = H(X,Z) − H(Z) from the reference.
+    // Z is either the triples' third column (a function of X and Y in part of the cases, so
+    // conditioning can raise the information) or independent noise.
     #[test]
-    fn conditional_mutual_information_matches_reference((t, z) in triples(6, 200)
-        .prop_flat_map(|t| { let n = t.len(); (Just(t), prop::collection::vec(0u32..4, n)) }))
+    fn conditional_mutual_information_matches_reference((t, noise) in triples(6, 200)
+        .prop_flat_map(|t| {
+            let n = t.len();
+            (Just(t), prop::option::of(prop::collection::vec(0u32..4, n)))
+        }))
     {
-        let (x, y, _) = columns(&t);
+        let (x, y, third) = columns(&t);
+        let z = noise.unwrap_or(third);
         let want = reference::cmi(&x, &y, &z);
         let got = conditional_mutual_information(&x, &y, &z).unwrap();
         check(got, want, "I(X;Y|Z)")?;
