@@ -244,6 +244,10 @@ impl Cusum {
     }
 }
 
+/// The largest innovation dimension [`InnovationCusum::new`] accepts (the bank keeps a
+/// `dim × dim` Cholesky factor: 512 KiB at the maximum).
+pub const MAX_INNOVATION_DIM: usize = 256;
+
 /// A CUSUM bank on a Kalman filter's innovations: one two-sided CUSUM per component of the
 /// whitened innovation `L⁻¹ν` (`S = L Lᵀ`, so each component is N(0, 1) when the filter is
 /// consistent) and a one-sided CUSUM on the standardised NIS. Any of them alarming is an alarm.
@@ -252,6 +256,11 @@ pub struct InnovationCusum {
     components: Vec<Cusum>,
     nis: Cusum,
     white: Vec<f64>,
+    /// Cholesky factor of the last covariance, `dim × dim` row-major (kept: no allocation per
+    /// update).
+    chol: Vec<f64>,
+    /// Forward substitution target, swapped into `white` when every component is finite.
+    scratch: Vec<f64>,
     rejected: u64,
     alarms: u64,
 }
@@ -261,7 +270,8 @@ impl InnovationCusum {
     /// components, and `nis_drift`, `nis_threshold` on the NIS.
     ///
     /// # Errors
-    /// [`ClassicalError::Invalid`] for `dim = 0` or bad drifts/thresholds.
+    /// [`ClassicalError::Invalid`] for `dim = 0`, `dim >` [`MAX_INNOVATION_DIM`] or bad
+    /// drifts/thresholds.
     pub fn new(
         dim: usize,
         drift: f64,
@@ -269,7 +279,12 @@ impl InnovationCusum {
         nis_drift: f64,
         nis_threshold: f64,
     ) -> Result<Self, ClassicalError> {
-        check("innovation dimension", dim as f64, dim > 0, ">= 1")?;
+        check(
+            "innovation dimension",
+            dim as f64,
+            (1..=MAX_INNOVATION_DIM).contains(&dim),
+            "in 1..=256 (MAX_INNOVATION_DIM)",
+        )?;
         let unit = |drift, threshold| {
             Cusum::new(CusumConfig {
                 mean: 0.0,
@@ -290,6 +305,8 @@ impl InnovationCusum {
                 threshold: nis_threshold,
             })?,
             white: vec![0.0; dim],
+            chol: vec![0.0; dim * dim],
+            scratch: vec![0.0; dim],
             rejected: 0,
             alarms: 0,
         })
@@ -300,11 +317,16 @@ impl InnovationCusum {
     /// is a counted rejection (nothing changes).
     pub fn update(&mut self, nu: &[f64], s: &[f64]) -> bool {
         let m = self.components.len();
-        if nu.len() != m || s.len() != m * m || !self.whiten(nu, s) {
+        // m ≤ MAX_INNOVATION_DIM: m · m cannot overflow
+        let whitened = if nu.len() == m && s.len() == m * m {
+            self.whiten(nu, s)
+        } else {
+            None
+        };
+        let Some(nis) = whitened else {
             self.rejected += 1;
             return false;
-        }
-        let nis: f64 = self.white.iter().map(|w| w * w).sum();
+        };
         let mut alarm = false;
         for (c, &w) in self.components.iter_mut().zip(&self.white) {
             alarm |= c.update(w);
@@ -319,14 +341,14 @@ impl InnovationCusum {
         alarm
     }
 
-    /// Cholesky of `s` and forward substitution into `self.white`; false if `s` is not SPD or
-    /// anything is non-finite.
-    fn whiten(&mut self, nu: &[f64], s: &[f64]) -> bool {
+    /// Cholesky of `s` and forward substitution into `self.white`, answering the NIS; `None`
+    /// if `s` is not SPD or anything is non-finite (then `self.white` is untouched).
+    fn whiten(&mut self, nu: &[f64], s: &[f64]) -> Option<f64> {
         let m = self.components.len();
         if nu.iter().chain(s).any(|v| !v.is_finite()) {
-            return false;
+            return None;
         }
-        let mut l = vec![0.0; m * m];
+        let l = &mut self.chol;
         for i in 0..m {
             for j in 0..=i {
                 let mut sum = s[i * m + j];
@@ -334,8 +356,9 @@ impl InnovationCusum {
                     sum -= l[i * m + k] * l[j * m + k];
                 }
                 if i == j {
-                    if sum <= 0.0 {
-                        return false;
+                    // also refuses a NaN or infinite pivot (finite entries can overflow)
+                    if !(sum > 0.0 && sum.is_finite()) {
+                        return None;
                     }
                     l[i * m + i] = crate::math::sqrt(sum);
                 } else {
@@ -343,14 +366,21 @@ impl InnovationCusum {
                 }
             }
         }
+        let w = &mut self.scratch;
         for i in 0..m {
             let mut v = nu[i];
             for k in 0..i {
-                v -= l[i * m + k] * self.white[k];
+                v -= l[i * m + k] * w[k];
             }
-            self.white[i] = v / l[i * m + i];
+            w[i] = v / l[i * m + i];
         }
-        true
+        // non-finite when any component is (or the squares overflow)
+        let nis: f64 = w.iter().map(|v| v * v).sum();
+        if !nis.is_finite() {
+            return None;
+        }
+        core::mem::swap(&mut self.white, &mut self.scratch);
+        Some(nis)
     }
 
     /// The largest of the component statistics and the NIS's upward sum.
@@ -408,8 +438,9 @@ pub fn gumbel_level(maxima: &[f64], q: f64) -> Option<f64> {
 /// level a block maximum exceeds with probability `rate_per_hour · block · dt_s / 3600`.
 ///
 /// # Errors
-/// [`ClassicalError::Invalid`] for a zero block, a non-positive rate or step;
-/// [`ClassicalError::Empty`] with fewer than 5 complete blocks.
+/// [`ClassicalError::Invalid`] for a zero block, a non-positive rate or step, or an exceedance
+/// probability that underflows to 0; [`ClassicalError::Empty`] with fewer than 5 complete
+/// blocks.
 pub fn calibrate_gumbel(
     runs: &[Vec<f64>],
     block: usize,
@@ -441,6 +472,12 @@ pub fn calibrate_gumbel(
         })
         .collect();
     let q = (rate_per_hour * block as f64 * dt_s / 3600.0).min(0.5);
+    check(
+        "rate_per_hour * block * dt_s / 3600",
+        q,
+        q > 0.0,
+        "> 0 (the product underflows)",
+    )?;
     gumbel_level(&maxima, q).ok_or(ClassicalError::Empty {
         what: "calibration blocks (need 5)",
     })
@@ -479,7 +516,8 @@ pub fn calibrate_threshold(
     }
     let (mut a, mut b) = (lo, hi);
     while b - a > 1e-3 * b {
-        let mid = 0.5 * (a + b);
+        // not 0.5·(a + b): the sum overflows for bounds near f64::MAX
+        let mid = a + 0.5 * (b - a);
         if alarms(mid) <= max_alarms {
             b = mid;
         } else {

@@ -114,7 +114,7 @@ fn uniform_bins_are_equal_width() {
     let d = Uniform::new(-1.0, 1.0, 4).unwrap();
     let bins: Vec<u32> = [-1.0, -0.51, -0.49, 0.0, 0.49, 0.51, 1.0]
         .iter()
-        .map(|&x| d.bin_of(x).0)
+        .map(|&x| d.bin_of(x).unwrap().0)
         .collect();
     assert_eq!(bins, vec![0, 0, 1, 2, 2, 3, 3]);
 }

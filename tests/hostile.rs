@@ -25,8 +25,8 @@ use infotwin::traits::{
     TwinSignal,
 };
 use infotwin::twin::{
-    Baseline, BaselineLearner, ChannelLayout, ChannelSpec, Detector, DetectorConfig, Observation,
-    Twin, TwinChannel,
+    Baseline, BaselineLearner, ChannelLayout, ChannelSpec, Detector, DetectorConfig, HealthError,
+    Observation, Twin, TwinChannel, MAX_SHUFFLES,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm};
@@ -155,7 +155,7 @@ proptest! {
                 }
                 // binning is monotone in the value
                 finite.sort_by(f64::total_cmp);
-                let syms: Vec<u32> = finite.iter().map(|&x| u.bin_of(x).0).collect();
+                let syms: Vec<u32> = finite.iter().map(|&x| u.bin_of(x).unwrap().0).collect();
                 prop_assert!(syms.windows(2).all(|w| w[0] <= w[1]), "{finite:?} -> {syms:?}");
                 check_discretize(&mut u, &[1.0, 2.0])?;
             }
@@ -186,7 +186,7 @@ proptest! {
                 for &x in &xs {
                     check_discretize(&mut d, &[x])?;
                     if x.is_finite() {
-                        let (b, _) = d.bin_of(x);
+                        let (b, _) = d.bin_of(x).unwrap();
                         let e = d.edges();
                         // the bin holds x, or x was clipped into an edge bin
                         prop_assert!(x < e[0] || x > e[e.len() - 1]
@@ -653,6 +653,7 @@ proptest! {
     #[test]
     fn twin_any_push_any_lifecycle(
         steps in prop::collection::vec((0..8u8, hostile_f64(), vec_f64(3), vec_f64(3)), 0..60),
+        shuffles in prop_oneof![4 => 0..40usize, 1 => hostile_usize()],
     ) {
         let edges = vec![-1.0, 0.0, 1.0];
         let ch = TwinChannel::from_edges(spec(2, 8, vec![0, 1], vec![0]), vec![edges.clone(), edges.clone()], vec![edges]).unwrap();
@@ -682,8 +683,21 @@ proptest! {
                 }
             }
         }
-        let h = twin.health(4, 1);
-        prop_assert!(h.len() <= 1);
+        // the degeneracy check with any number of shuffles: bounded, or a typed error
+        match twin.health(shuffles, 1) {
+            Ok(h) => {
+                prop_assert!((1..=MAX_SHUFFLES).contains(&shuffles));
+                prop_assert!(h.len() <= 1);
+                for c in &h {
+                    prop_assert!(c.null_p95.is_finite() && c.i_a_s_next_given_s.is_finite());
+                }
+            }
+            Err(HealthError::Shuffles(n)) => {
+                prop_assert_eq!(n, shuffles);
+                prop_assert!(shuffles == 0 || shuffles > MAX_SHUFFLES);
+            }
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
     }
 }
 

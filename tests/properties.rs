@@ -231,7 +231,7 @@ proptest! {
         let mut digits = Vec::new();
         c.decode(sym, &mut digits);
         for (i, d) in singles.iter().enumerate() {
-            prop_assert_eq!(digits[i], d.bin_of(x[i]).0);
+            prop_assert_eq!(digits[i], d.bin_of(x[i]).unwrap().0);
         }
     }
 }

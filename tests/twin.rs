@@ -239,7 +239,7 @@ fn degenerate_channels_are_flagged() {
         ch.observe(&[x], &[u]).unwrap();
         x = 0.5 * x + 0.3 * rng.normal();
     }
-    let h = channel_health(0, &ch, 50, 1).unwrap();
+    let h = channel_health(0, &ch, 50, 1).unwrap().unwrap();
     assert!(h.action_determined_by_state, "{h:?}");
     assert!(h.is_degenerate());
     // (b) the action moves the next state: I(A;S'|S) well above its shuffled null
@@ -250,11 +250,11 @@ fn degenerate_channels_are_flagged() {
         ch.observe(&[x], &[u]).unwrap();
         x = 0.2 * x + 0.8 * u + 0.05 * rng.normal();
     }
-    let h = channel_health(0, &ch, 50, 1).unwrap();
+    let h = channel_health(0, &ch, 50, 1).unwrap().unwrap();
     assert!(!h.action_at_null && !h.action_determined_by_state, "{h:?}");
     assert!(h.i_a_s_next_given_s > h.null_p95 && h.null_mean >= 0.0);
     // same seed, same answer
-    assert_eq!(channel_health(0, &ch, 50, 1), Some(h));
+    assert_eq!(channel_health(0, &ch, 50, 1), Ok(Some(h)));
 }
 
 #[test]

@@ -377,10 +377,23 @@ impl Discretizer for HalvedUniform {
     fn alphabet_size(&self) -> u32 {
         self.0.alphabet_size()
     }
-    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(infotwin::traits::Placement)) -> u32 {
-        let (b, p) = self.0.bin_of(x[0] * 0.5);
+    fn locate(
+        &self,
+        x: &[f64],
+        on_place: &mut dyn FnMut(infotwin::traits::Placement),
+    ) -> Result<u32, DiscretizeError> {
+        let [v] = *x else {
+            return Err(DiscretizeError::DimensionMismatch {
+                expected: 1,
+                got: x.len(),
+            });
+        };
+        let (b, p) = self
+            .0
+            .bin_of(v * 0.5)
+            .ok_or(DiscretizeError::NonFinite { index: 0, value: v })?;
         on_place(p);
-        b
+        Ok(b)
     }
     fn counters(&self) -> &infotwin::traits::BinCounters {
         self.0.counters()

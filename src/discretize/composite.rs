@@ -31,8 +31,9 @@ impl Composite {
     /// Packs `parts` into one alphabet.
     ///
     /// # Errors
-    /// [`DiscretizeError::EmptyComposite`], or [`DiscretizeError::AlphabetOverflow`] when the
-    /// product of the part alphabets exceeds `u32::MAX`.
+    /// [`DiscretizeError::EmptyComposite`], [`DiscretizeError::AlphabetOverflow`] when the
+    /// product of the part alphabets exceeds `u32::MAX`, [`DiscretizeError::DimensionOverflow`]
+    /// when the sum of the part dimensions exceeds `usize::MAX`.
     pub fn new(parts: Vec<Box<dyn Discretizer + Send + Sync>>) -> Result<Self, DiscretizeError> {
         if parts.is_empty() {
             return Err(DiscretizeError::EmptyComposite);
@@ -46,7 +47,10 @@ impl Composite {
         if alphabet == 0 {
             return Err(DiscretizeError::ZeroBins);
         }
-        let dim = parts.iter().map(|p| p.dim()).sum();
+        let dim = parts
+            .iter()
+            .try_fold(0usize, |sum, p| sum.checked_add(p.dim()))
+            .ok_or(DiscretizeError::DimensionOverflow)?;
         Ok(Composite {
             parts,
             dim,
@@ -84,19 +88,55 @@ impl Discretizer for Composite {
         self.alphabet
     }
 
-    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32 {
+    fn locate(
+        &self,
+        x: &[f64],
+        on_place: &mut dyn FnMut(Placement),
+    ) -> Result<u32, DiscretizeError> {
+        if x.len() != self.dim {
+            return Err(DiscretizeError::DimensionMismatch {
+                expected: self.dim,
+                got: x.len(),
+            });
+        }
         let mut symbol = 0u32;
         let mut radix = 1u32;
-        let mut offset = 0;
+        let mut offset = 0usize;
         for p in &self.parts {
             let d = p.dim();
-            let b = p.locate(&x[offset..offset + d], on_place);
-            // cannot overflow: b < alphabet_size and the product was checked
-            symbol += b * radix;
+            // the parts' dims sum to `self.dim == x.len()`; checked all the same, since a part's
+            // `dim` is foreign code
+            let part_x = offset
+                .checked_add(d)
+                .and_then(|end| x.get(offset..end))
+                .ok_or(DiscretizeError::DimensionMismatch {
+                    expected: self.dim,
+                    got: x.len(),
+                })?;
+            let b = p.locate(part_x, on_place).map_err(|e| match e {
+                DiscretizeError::NonFinite { index, value } => DiscretizeError::NonFinite {
+                    index: offset + index,
+                    value,
+                },
+                e => e,
+            })?;
+            // a part answering a symbol outside its alphabet would break the packing
+            if b >= p.alphabet_size() {
+                return Err(DiscretizeError::PartSymbolOutOfRange {
+                    symbol: b,
+                    alphabet: p.alphabet_size(),
+                });
+            }
+            // cannot overflow (b < alphabet_size and the product was checked) unless a part's
+            // alphabet changed since construction: checked all the same
+            symbol = b
+                .checked_mul(radix)
+                .and_then(|v| symbol.checked_add(v))
+                .ok_or(DiscretizeError::AlphabetOverflow)?;
             radix = radix.wrapping_mul(p.alphabet_size());
             offset += d;
         }
-        symbol
+        Ok(symbol)
     }
 
     fn counters(&self) -> &BinCounters {

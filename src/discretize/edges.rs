@@ -1,6 +1,6 @@
 use alloc::vec::Vec;
 
-use super::DiscretizeError;
+use super::{locate_scalar, DiscretizeError};
 use crate::traits::{BinCounters, Discretizer, Placement};
 
 /// Bins between explicit, strictly increasing edges `e_0 < e_1 < … < e_n` (`n` bins).
@@ -45,18 +45,33 @@ impl NonUniform {
         &self.edges
     }
 
-    /// Symbol of a finite value, and where it fell.
+    /// Symbol of a finite value, and where it fell; `None` for NaN and ±∞, which never get a
+    /// bin (a value outside `[e_0, e_n]` is clipped into an edge bin only when it is finite).
+    ///
+    /// ```
+    /// use infotwin::discretize::NonUniform;
+    /// use infotwin::traits::Placement;
+    /// let d = NonUniform::new(&[0.0, 1.0, 10.0])?;
+    /// assert_eq!(d.bin_of(10.0), Some((1, Placement::Inside)));
+    /// assert_eq!(d.bin_of(-3.0), Some((0, Placement::Below)));
+    /// assert_eq!(d.bin_of(f64::NAN), None);
+    /// assert_eq!(d.bin_of(f64::INFINITY), None);
+    /// # Ok::<(), infotwin::discretize::DiscretizeError>(())
+    /// ```
     #[inline]
-    pub fn bin_of(&self, x: f64) -> (u32, Placement) {
+    pub fn bin_of(&self, x: f64) -> Option<(u32, Placement)> {
+        // n ≥ 1: `new` requires two edges and `edges` is never shrunk
         let n = self.edges.len() - 1;
-        if x < self.edges[0] {
-            (0, Placement::Below)
+        if !x.is_finite() {
+            None
+        } else if x < self.edges[0] {
+            Some((0, Placement::Below))
         } else if x > self.edges[n] {
-            (n as u32 - 1, Placement::Above)
+            Some((n as u32 - 1, Placement::Above))
         } else {
-            // number of edges ≤ x, minus one, is the bin; e_n maps to the last bin
+            // e_0 ≤ x, so at least one edge is ≤ x (k ≥ 1); e_n maps to the last bin
             let k = self.edges.partition_point(|&e| e <= x);
-            (((k - 1).min(n - 1)) as u32, Placement::Inside)
+            Some((k.saturating_sub(1).min(n - 1) as u32, Placement::Inside))
         }
     }
 }
@@ -70,10 +85,14 @@ impl Discretizer for NonUniform {
         (self.edges.len() - 1) as u32
     }
 
-    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32 {
-        let (b, p) = self.bin_of(x[0]);
+    fn locate(
+        &self,
+        x: &[f64],
+        on_place: &mut dyn FnMut(Placement),
+    ) -> Result<u32, DiscretizeError> {
+        let (b, p) = locate_scalar(x, |v| self.bin_of(v))?;
         on_place(p);
-        b
+        Ok(b)
     }
 
     fn counters(&self) -> &BinCounters {

@@ -86,6 +86,18 @@ pub enum DiscretizeError {
          most 2^32 - 1 symbols"
     )]
     AlphabetOverflow,
+    /// The sum of the part dimensions of a composite exceeds `usize::MAX`.
+    #[error("composite dimension (the sum of the part dimensions) overflows usize")]
+    DimensionOverflow,
+    /// A part of a composite answered a symbol outside its own alphabet (a faulty
+    /// [`Discretizer`](crate::traits::Discretizer) implementation); the sample was refused.
+    #[error("a composite part answered symbol {symbol} outside its alphabet of {alphabet}")]
+    PartSymbolOutOfRange {
+        /// The symbol the part answered.
+        symbol: u32,
+        /// The part's alphabet size.
+        alphabet: u32,
+    },
     /// A composite with no part.
     #[error("composite needs at least one part")]
     EmptyComposite,
@@ -105,4 +117,19 @@ pub enum DiscretizeError {
         /// The value.
         value: f64,
     },
+}
+
+/// The one value of a one-dimensional sample, binned by `bin_of`: the checks every scalar
+/// [`Discretizer::locate`](crate::traits::Discretizer::locate) makes (one value, finite).
+pub(crate) fn locate_scalar(
+    x: &[f64],
+    bin_of: impl FnOnce(f64) -> Option<(u32, crate::traits::Placement)>,
+) -> Result<(u32, crate::traits::Placement), DiscretizeError> {
+    match *x {
+        [v] => bin_of(v).ok_or(DiscretizeError::NonFinite { index: 0, value: v }),
+        _ => Err(DiscretizeError::DimensionMismatch {
+            expected: 1,
+            got: x.len(),
+        }),
+    }
 }

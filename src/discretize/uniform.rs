@@ -1,4 +1,4 @@
-use super::DiscretizeError;
+use super::{locate_scalar, DiscretizeError};
 use crate::math::floor;
 use crate::traits::{BinCounters, Discretizer, Placement};
 
@@ -90,17 +90,31 @@ impl Uniform {
         self.hi
     }
 
-    /// Symbol of a finite value, and where it fell.
+    /// Symbol of a finite value, and where it fell; `None` for NaN and ±∞, which never get a
+    /// bin (a value outside `[lo, hi]` is clipped into an edge bin only when it is finite).
+    ///
+    /// ```
+    /// use infotwin::discretize::Uniform;
+    /// use infotwin::traits::Placement;
+    /// let u = Uniform::new(0.0, 1.0, 4)?;
+    /// assert_eq!(u.bin_of(0.3), Some((1, Placement::Inside)));
+    /// assert_eq!(u.bin_of(7.0), Some((3, Placement::Above)));
+    /// assert_eq!(u.bin_of(f64::NAN), None);
+    /// assert_eq!(u.bin_of(f64::NEG_INFINITY), None);
+    /// # Ok::<(), infotwin::discretize::DiscretizeError>(())
+    /// ```
     #[inline]
-    pub fn bin_of(&self, x: f64) -> (u32, Placement) {
-        if x < self.lo {
-            (0, Placement::Below)
+    pub fn bin_of(&self, x: f64) -> Option<(u32, Placement)> {
+        if !x.is_finite() {
+            None
+        } else if x < self.lo {
+            Some((0, Placement::Below))
         } else if x > self.hi {
-            (self.bins - 1, Placement::Above)
+            Some((self.bins - 1, Placement::Above))
         } else {
             let i = floor((x * self.prescale - self.lo_scaled) * self.scale);
             // i ≥ 0 here; the cast saturates and the min keeps `hi` in the last bin
-            ((i as u32).min(self.bins - 1), Placement::Inside)
+            Some(((i as u32).min(self.bins - 1), Placement::Inside))
         }
     }
 }
@@ -114,10 +128,14 @@ impl Discretizer for Uniform {
         self.bins
     }
 
-    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32 {
-        let (b, p) = self.bin_of(x[0]);
+    fn locate(
+        &self,
+        x: &[f64],
+        on_place: &mut dyn FnMut(Placement),
+    ) -> Result<u32, DiscretizeError> {
+        let (b, p) = locate_scalar(x, |v| self.bin_of(v))?;
         on_place(p);
-        b
+        Ok(b)
     }
 
     fn counters(&self) -> &BinCounters {

@@ -36,6 +36,14 @@ pub enum ReportError {
         /// Its length.
         found: usize,
     },
+    /// More decimals than a [`TimeSeries`](super::TimeSeries) column may have.
+    #[error("decimals = {decimals} is invalid: it must be at most {max}")]
+    Decimals {
+        /// The rejected number of decimals.
+        decimals: usize,
+        /// [`TimeSeries::MAX_DECIMALS`](super::TimeSeries::MAX_DECIMALS).
+        max: usize,
+    },
     /// A column name that the [`TimeSeries`](super::TimeSeries) does not have.
     #[error("no column named '{0}'")]
     UnknownColumn(String),

@@ -162,10 +162,15 @@ impl RunRecorder {
 }
 
 /// One line per degeneracy of each channel's final window ([`Twin::health`] with `shuffles`
-/// permutations from `seed`), naming the channel; empty when no channel is degenerate.
+/// permutations from `seed`), naming the channel; empty when no channel is degenerate. A
+/// check that cannot run (`shuffles` out of range) is one line saying why.
 pub fn health_warnings(twin: &Twin, shuffles: usize, seed: u64) -> Vec<String> {
     let names: Vec<&str> = twin.channels().iter().map(|c| c.name()).collect();
-    twin.health(shuffles, seed)
+    let health = match twin.health(shuffles, seed) {
+        Ok(h) => h,
+        Err(e) => return vec![format!("channel health check not run: {e}")],
+    };
+    health
         .iter()
         .flat_map(|h| describe(h, names.get(h.channel).copied().unwrap_or("?")))
         .collect()

@@ -54,6 +54,10 @@ impl TimeSeries {
     /// Decimals of a column unless set otherwise.
     pub const DEFAULT_DECIMALS: usize = 6;
 
+    /// The most decimals a column may have: 1 100 digits write any `f64` exactly (the
+    /// smallest subnormal has 1 074 decimals), and the formatter refuses more than 65 535.
+    pub const MAX_DECIMALS: usize = 1100;
+
     /// An empty log with the given columns, each written with
     /// [`DEFAULT_DECIMALS`](Self::DEFAULT_DECIMALS) decimals.
     pub fn new(columns: Vec<String>) -> Self {
@@ -66,8 +70,15 @@ impl TimeSeries {
     }
 
     /// Sets the number of decimals of every column named `column`
-    /// ([`ReportError::UnknownColumn`] if there is none).
+    /// ([`ReportError::UnknownColumn`] if there is none, [`ReportError::Decimals`] above
+    /// [`MAX_DECIMALS`](Self::MAX_DECIMALS)).
     pub fn with_decimals(mut self, column: &str, decimals: usize) -> Result<Self, ReportError> {
+        if decimals > Self::MAX_DECIMALS {
+            return Err(ReportError::Decimals {
+                decimals,
+                max: Self::MAX_DECIMALS,
+            });
+        }
         let mut found = false;
         for (name, d) in self.columns.iter().zip(&mut self.decimals) {
             if name == column {

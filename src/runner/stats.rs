@@ -14,14 +14,31 @@ pub fn median_p99(sample: &mut [f64]) -> Option<(f64, f64)> {
         return None;
     }
     sample.sort_unstable_by(f64::total_cmp);
-    Some((quantile_sorted(sample, 0.5), quantile_sorted(sample, 0.99)))
+    Some((
+        quantile_sorted(sample, 0.5)?,
+        quantile_sorted(sample, 0.99)?,
+    ))
 }
 
-/// Nearest-rank quantile `q ∈ [0, 1]` of a sorted, non-empty sample.
-pub fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
+/// Nearest-rank quantile `q ∈ [0, 1]` of a sorted sample: the value of rank `⌈q·n⌉` (rank 1
+/// for `q = 0`). `None` when the sample is empty or `q` is NaN or outside `[0, 1]`.
+///
+/// ```
+/// use infotwin::runner::stats::quantile_sorted;
+/// assert_eq!(quantile_sorted(&[1.0, 2.0, 3.0, 4.0], 0.5), Some(2.0));
+/// assert_eq!(quantile_sorted(&[1.0, 2.0, 3.0, 4.0], 0.0), Some(1.0));
+/// assert_eq!(quantile_sorted(&[], 0.5), None);
+/// assert_eq!(quantile_sorted(&[1.0], f64::NAN), None);
+/// assert_eq!(quantile_sorted(&[1.0], 1.5), None);
+/// ```
+pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
     let n = sorted.len();
-    let rank = (q.clamp(0.0, 1.0) * n as f64).ceil() as usize;
-    sorted[rank.clamp(1, n) - 1]
+    if n == 0 || !(0.0..=1.0).contains(&q) {
+        return None;
+    }
+    // q·n ∈ [0, n], so the rank is in [1, n] (the cast saturates, the max lifts q = 0)
+    let rank = ((q * n as f64).ceil() as usize).clamp(1, n);
+    sorted.get(rank - 1).copied()
 }
 
 /// Root mean square, or `None` when empty.

@@ -36,7 +36,8 @@ pub enum Placement {
 /// Implementors provide [`locate`](Discretizer::locate) (pure: where does each value fall) and
 /// access to their [`BinCounters`]; the provided [`discretize`](Discretizer::discretize) checks
 /// the input, counts clipping and rejections, and returns the symbol. NaN and ±∞ are rejected
-/// and counted, never binned.
+/// and counted, never binned; `locate` itself also refuses them (and a wrong length) with an
+/// error rather than a symbol, so no input reaches a bin unchecked.
 ///
 /// Object safe: the composite discretizer holds `Box<dyn Discretizer + Send + Sync>`.
 pub trait Discretizer {
@@ -47,10 +48,19 @@ pub trait Discretizer {
     fn alphabet_size(&self) -> u32;
 
     /// The symbol of a finite sample `x` (`x.len() == dim()`), and for each value whether it
-    /// was clipped. `on_place` is called once per value, in order. Callers guarantee that every
-    /// value is finite and the length is right; use [`discretize`](Discretizer::discretize)
-    /// for checked input.
-    fn locate(&self, x: &[f64], on_place: &mut dyn FnMut(Placement)) -> u32;
+    /// was clipped. `on_place` is called once per value, in order, until a value is refused
+    /// (on an error, the placements reported so far are to be ignored). Pure: no counter
+    /// changes; use [`discretize`](Discretizer::discretize) to count.
+    ///
+    /// # Errors
+    /// [`DiscretizeError::DimensionMismatch`] when `x.len() != dim()`,
+    /// [`DiscretizeError::NonFinite`] when a value is NaN or ±∞. Implementations must check
+    /// both: a wrong length or a non-finite value never gets a symbol.
+    fn locate(
+        &self,
+        x: &[f64],
+        on_place: &mut dyn FnMut(Placement),
+    ) -> Result<u32, DiscretizeError>;
 
     /// Counters accumulated by [`discretize`](Discretizer::discretize).
     fn counters(&self) -> &BinCounters;
@@ -79,11 +89,22 @@ pub trait Discretizer {
             });
         }
         let (mut low, mut high) = (0u64, 0u64);
-        let symbol = self.locate(x, &mut |p| match p {
+        let located = self.locate(x, &mut |p| match p {
             Placement::Inside => {}
             Placement::Below => low += 1,
             Placement::Above => high += 1,
         });
+        let symbol = match located {
+            Ok(s) => s,
+            Err(e) => {
+                // only reachable through an implementation that refuses more than the checks
+                // above: a refused value is still a counted rejection
+                if matches!(e, DiscretizeError::NonFinite { .. }) {
+                    self.counters_mut().rejected_non_finite += 1;
+                }
+                return Err(e);
+            }
+        };
         let c = self.counters_mut();
         c.accepted += 1;
         c.clipped_low += low;

@@ -216,8 +216,14 @@ impl FrozenDistribution {
         }
     }
 
-    fn key(&self, s: u32, a: u32, s_next: u32) -> u64 {
-        (s as u64 * self.n_a as u64 + a as u64) * self.n_s_next as u64 + s_next as u64
+    /// The packed key of a triple; `None` when it does not fit a `u64` (only possible for a
+    /// hand-made or deserialised distribution, whose alphabets a learner would have refused:
+    /// such a triple cannot be in the table).
+    fn key(&self, s: u32, a: u32, s_next: u32) -> Option<u64> {
+        // s·n_a + a < 2^64 always; the product with n_s_next may not fit
+        (s as u64 * self.n_a as u64 + a as u64)
+            .checked_mul(self.n_s_next as u64)?
+            .checked_add(s_next as u64)
     }
 
     /// Alphabet sizes `(|S|, |A|, |S'|)`.
@@ -234,7 +240,8 @@ impl FrozenDistribution {
     pub fn conditional(&self, s: u32, a: u32, s_next: u32) -> f64 {
         let (c, c_sa) = if s < self.n_s && a < self.n_a && s_next < self.n_s_next {
             (
-                lookup(&self.triples, self.key(s, a, s_next)),
+                self.key(s, a, s_next)
+                    .map_or(0, |k| lookup(&self.triples, k)),
                 lookup(&self.pairs, s as u64 * self.n_a as u64 + a as u64),
             )
         } else {

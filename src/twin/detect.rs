@@ -413,22 +413,32 @@ impl BlockMaxima {
 /// below the largest value seen on the calibration data.
 #[derive(Clone, Debug)]
 pub struct Calibrator {
+    /// Per channel, grown as [`record`](Self::record) sees detectors (never beyond `channels`).
     maxima: Vec<[[BlockMaxima; N_TESTS]; N_METRICS]>,
+    channels: usize,
     block: usize,
 }
 
 impl Calibrator {
     /// A calibrator for `channels` channels with blocks of `block` cycles (choose several
-    /// windows, so that block maxima are nearly independent).
+    /// windows, so that block maxima are nearly independent; a `block` of 0 is taken as 1).
+    ///
+    /// Never fails: memory per channel is taken when [`record`](Self::record) first sees that
+    /// channel's detector, so any `channels` is accepted.
     pub fn new(channels: usize, block: usize) -> Self {
         Calibrator {
-            maxima: vec![Default::default(); channels],
+            maxima: Vec::new(),
+            channels,
             block: block.max(1),
         }
     }
 
-    /// Records one cycle's statistics of every detector.
+    /// Records one cycle's statistics of every detector (the first `channels` of them).
     pub fn record(&mut self, detectors: &[Detector]) {
+        let n = detectors.len().min(self.channels);
+        if self.maxima.len() < n {
+            self.maxima.resize_with(n, Default::default);
+        }
         for (maxima, d) in self.maxima.iter_mut().zip(detectors) {
             for (mi, row) in d.statistics().iter().enumerate() {
                 for (ti, &v) in row.iter().enumerate() {
@@ -466,7 +476,10 @@ impl Calibrator {
             .sum();
         let block_hours = self.block as f64 * dt_s / 3600.0;
         let q = rate_per_hour * block_hours / used.max(1) as f64;
-        for (ch, maxima) in baseline.channels.iter_mut().zip(&self.maxima) {
+        // a channel never recorded has no maxima: its thresholds become `None`, as before
+        let none = Default::default();
+        for (i, ch) in baseline.channels.iter_mut().take(self.channels).enumerate() {
+            let maxima: &[[BlockMaxima; N_TESTS]; N_METRICS] = self.maxima.get(i).unwrap_or(&none);
             for (mi, row) in maxima.iter().enumerate() {
                 for (ti, k) in row.iter().enumerate() {
                     ch.thresholds[mi][ti] = Some(k.threshold(q)).filter(|t| t.is_finite());

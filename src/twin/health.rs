@@ -5,6 +5,20 @@ use alloc::vec::Vec;
 use super::channel::TwinChannel;
 use crate::metrics::{conditional_mutual_information, entropy, mutual_information};
 
+/// The largest number of shuffles [`channel_health`] accepts (each one costs a batch
+/// evaluation of the window; 10 000 resolve the null's 95th percentile to well under a
+/// percentage point).
+pub const MAX_SHUFFLES: usize = 10_000;
+
+/// A health check that cannot run as asked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum HealthError {
+    /// The number of shuffles is 0 or above [`MAX_SHUFFLES`].
+    #[error("shuffles = {0} is invalid: it must be in 1..={MAX_SHUFFLES}")]
+    Shuffles(usize),
+}
+
 /// The health of one channel's current window.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ChannelHealth {
@@ -36,11 +50,26 @@ impl ChannelHealth {
 }
 
 /// Checks a channel's window against `shuffles` permutations of `S'` (seeded: the same seed
-/// gives the same answer). `None` when the window holds fewer than 2 triples or `shuffles` is 0.
+/// gives the same answer). `Ok(None)` when the window holds fewer than 2 triples.
 ///
 /// Cost: `shuffles + 1` batch evaluations of the window (sorting), so call it occasionally,
 /// not every cycle.
+///
+/// # Errors
+/// [`HealthError::Shuffles`] unless `1 ≤ shuffles ≤ MAX_SHUFFLES`.
 pub fn channel_health(
+    index: usize,
+    channel: &TwinChannel,
+    shuffles: usize,
+    seed: u64,
+) -> Result<Option<ChannelHealth>, HealthError> {
+    if shuffles == 0 || shuffles > MAX_SHUFFLES {
+        return Err(HealthError::Shuffles(shuffles));
+    }
+    Ok(window_health(index, channel, shuffles, seed))
+}
+
+fn window_health(
     index: usize,
     channel: &TwinChannel,
     shuffles: usize,
@@ -53,7 +82,7 @@ pub fn channel_health(
         sn.push(z);
     }
     let n = s.len();
-    if n < 2 || shuffles == 0 {
+    if n < 2 {
         return None;
     }
     let observed = conditional_mutual_information(&a, &sn, &s).ok()?;

@@ -35,7 +35,7 @@ pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES, MAX_LAG}
 pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
 pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{Diagnose, PaperRules};
-pub use health::{channel_health, ChannelHealth};
+pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
 #[cfg(feature = "std")]
 pub use parallel::{FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS};

@@ -10,7 +10,7 @@ use super::channel::{ChannelError, TwinChannel};
 use super::detect::{Calibrator, Detector, DetectorConfig, Observation};
 use super::deviation::Deviation;
 use super::diagnose::{Diagnose, PaperRules};
-use super::health::{channel_health, ChannelHealth};
+use super::health::{channel_health, ChannelHealth, HealthError};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{Cause, TwinSignal};
 
@@ -344,11 +344,16 @@ impl Twin {
     /// Degeneracy check of every channel's current window (see [`channel_health`]), with
     /// `shuffles` permutations of `S'` from `seed`. Channels with fewer than 2 triples are
     /// skipped.
-    pub fn health(&self, shuffles: usize, seed: u64) -> Vec<ChannelHealth> {
+    ///
+    /// # Errors
+    /// [`HealthError::Shuffles`] unless `1 ≤ shuffles ≤ MAX_SHUFFLES`.
+    pub fn health(&self, shuffles: usize, seed: u64) -> Result<Vec<ChannelHealth>, HealthError> {
         self.channels
             .iter()
             .enumerate()
-            .filter_map(|(i, c)| channel_health(i, c, shuffles, seed.wrapping_add(i as u64)))
+            .filter_map(|(i, c)| {
+                channel_health(i, c, shuffles, seed.wrapping_add(i as u64)).transpose()
+            })
             .collect()
     }
 
