@@ -5,14 +5,21 @@
 //!
 //! Case counts: each property names its default count (`cases(n)`); the environment variable
 //! `INFOTWIN_HOSTILE_CASES` scales them all by `INFOTWIN_HOSTILE_CASES / 1024` (unset: 1024,
-//! the defaults). At the defaults the properties run 104 960 cases in total (the per-property
+//! the defaults). At the defaults the properties run 109 568 cases in total (the per-property
 //! counts are listed in `docs/RELIABILITY.md`); `INFOTWIN_HOSTILE_CASES=10240` runs ten times as
 //! many.
 
 use std::sync::OnceLock;
 
-use infotwin::adapt::{BoundedParameter, Feedback, FeedbackSettings, PaperPolicy, PaperSettings};
-use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform};
+use infotwin::adapt::{
+    BoundedParameter, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings, Regressor,
+    ReidentSettings, ReidentificationPolicy,
+};
+use infotwin::classical::{
+    calibrate_gumbel, calibrate_threshold, gumbel_level, ClassicalError, Cusum, CusumConfig,
+    InnovationCusum, MAX_INNOVATION_DIM,
+};
+use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform, MAX_QUANTILE_BINS};
 use infotwin::estimate::KalmanFilter;
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
@@ -20,13 +27,17 @@ use infotwin::metrics::{
     WindowedEntropies, MAX_WINDOW,
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
+use infotwin::report::{
+    health_warnings, percentile, Percentiles, ReportError, TimeSeries, TrackingStats,
+};
+use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::traits::{
-    Adjustment, Cause, Controller, Discretizer, Parameter, ParameterSpec, StateEstimator,
-    TwinSignal,
+    AdaptationPolicy, Adjustment, Cause, Controller, Discretizer, Parameter, ParameterSpec, Plant,
+    PlantError, StateEstimator, TwinSignal,
 };
 use infotwin::twin::{
-    Baseline, BaselineLearner, ChannelLayout, ChannelSpec, Detector, DetectorConfig, HealthError,
-    Observation, Twin, TwinChannel, MAX_SHUFFLES,
+    channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
+    DetectorConfig, HealthError, Observation, Twin, TwinChannel, MAX_SHUFFLES,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm};
@@ -109,12 +120,34 @@ fn metrics_eq(a: &EntanglementMetrics, b: &EntanglementMetrics) -> bool {
         && close(a.bipredictability, b.bipredictability)
 }
 
+/// Equal answers of `locate` and `discretize` (a NaN in an error compared by its bits).
+fn same_answer(a: &Result<u32, DiscretizeError>, b: &Result<u32, DiscretizeError>) -> bool {
+    match (a, b) {
+        (
+            Err(DiscretizeError::NonFinite { index: i, value: v }),
+            Err(DiscretizeError::NonFinite { index: j, value: w }),
+        ) => i == j && v.to_bits() == w.to_bits(),
+        _ => a == b,
+    }
+}
+
 /// Checks one checked discretization: finite samples get an in-range symbol, others a counted
 /// rejection.
 fn check_discretize(d: &mut dyn Discretizer, x: &[f64]) -> Result<(), TestCaseError> {
     let before = *d.counters();
+    // the pure `locate`: the same answer as `discretize`, no counter moved
+    let mut placed = 0;
+    let located = d.locate(x, &mut |_| placed += 1);
+    prop_assert_eq!(before, *d.counters());
     let r = d.discretize(x);
     let after = *d.counters();
+    prop_assert!(
+        same_answer(&located, &r),
+        "locate {located:?}, discretize {r:?}"
+    );
+    if located.is_ok() {
+        prop_assert_eq!(placed, x.len());
+    }
     if x.len() != d.dim() {
         prop_assert!(
             matches!(r, Err(DiscretizeError::DimensionMismatch { .. })),
@@ -123,7 +156,12 @@ fn check_discretize(d: &mut dyn Discretizer, x: &[f64]) -> Result<(), TestCaseEr
         );
         prop_assert_eq!(before, after);
     } else if x.iter().any(|v| !v.is_finite()) {
-        prop_assert!(matches!(r, Err(DiscretizeError::NonFinite { .. })), "{r:?}");
+        match r {
+            Err(DiscretizeError::NonFinite { index, value }) => {
+                prop_assert!(!x[index].is_finite() && value.to_bits() == x[index].to_bits());
+            }
+            other => prop_assert!(false, "{:?}", other),
+        }
         prop_assert_eq!(after.rejected_non_finite, before.rejected_non_finite + 1);
         prop_assert_eq!(after.accepted, before.accepted);
     } else {
@@ -202,7 +240,11 @@ proptest! {
 
     /// `NonUniform::from_quantiles` on any sample (bins bounded: edges cost memory per bin).
     #[test]
-    fn quantiles_any_sample(sample in vec_f64(24), bins in 0..300u32, xs in vec_f64(6)) {
+    fn quantiles_any_sample(
+        sample in vec_f64(24),
+        bins in prop_oneof![16 => 0..300u32, 1 => (MAX_QUANTILE_BINS + 1)..=u32::MAX],
+        xs in vec_f64(6),
+    ) {
         match NonUniform::from_quantiles(&sample, bins) {
             Ok(mut d) => {
                 let finite = sample.iter().filter(|v| v.is_finite()).count() as u64;
@@ -215,6 +257,9 @@ proptest! {
                 }
             }
             Err(DiscretizeError::ZeroBins) => prop_assert_eq!(bins, 0),
+            Err(DiscretizeError::TooManyBins { bins: b, max }) => {
+                prop_assert!(b == bins && bins > max && max == MAX_QUANTILE_BINS);
+            }
             Err(DiscretizeError::EmptySample) => {
                 prop_assert!(sample.iter().all(|v| !v.is_finite()));
             }
@@ -263,9 +308,11 @@ proptest! {
         x in hostile_f64(),
     ) {
         if let Ok(mut u) = Uniform::new(lo, hi, bins) {
+            prop_assert_eq!(u.bin_of(x).is_none(), !x.is_finite());
             check_discretize(&mut u, &[x])?;
         }
         if let Ok(mut d) = NonUniform::new(&[lo, mid, hi]) {
+            prop_assert_eq!(d.bin_of(x).is_none(), !x.is_finite());
             check_discretize(&mut d, &[x])?;
         }
     }
@@ -951,4 +998,566 @@ fn extreme_lags_and_zero_windows_are_typed_errors() {
         triple: Some((0, 0, 0)),
     };
     assert!(d.observe(&obs).is_none());
+}
+
+// ---------------------------------------------------------------- the panics of issue 12
+
+/// `runner::stats::quantile_sorted(&[], q)` clamped the rank with inverted bounds
+/// (`usize::clamp(1, 0)`, a panic); a NaN or out-of-range `q` was silently clamped.
+#[test]
+fn quantile_sorted_of_an_empty_sample_is_none() {
+    for q in [0.0, 0.5, 1.0, f64::NAN, -1.0, 2.0, f64::INFINITY] {
+        assert_eq!(quantile_sorted(&[], q), None, "q = {q}");
+    }
+    assert_eq!(median_p99(&mut []), None);
+    for q in [f64::NAN, -0.01, 1.01, f64::INFINITY, f64::NEG_INFINITY] {
+        assert_eq!(quantile_sorted(&[1.0, 2.0], q), None, "q = {q}");
+    }
+    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.0), Some(1.0));
+    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.5), Some(1.0));
+    assert_eq!(quantile_sorted(&[1.0, 2.0], 1.0), Some(2.0));
+}
+
+/// `NonUniform::bin_of(NaN)` underflowed `k − 1` (a panic in debug, the last bin in release)
+/// and `Uniform::bin_of(NaN)` answered bin 0: NaN and ±∞ never get a bin, through any entry.
+#[test]
+fn nan_into_a_discretizer_never_gets_a_bin() {
+    let mut u = Uniform::new(-1.0, 1.0, 4).unwrap();
+    let mut e = NonUniform::new(&[-1.0, 0.0, 1.0]).unwrap();
+    let bad = [f64::NAN, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+    for x in bad {
+        assert_eq!(u.bin_of(x), None, "{x}");
+        assert_eq!(e.bin_of(x), None, "{x}");
+        for d in [&mut u as &mut dyn Discretizer, &mut e] {
+            let mut placed = 0;
+            assert!(matches!(
+                d.locate(&[x], &mut |_| placed += 1),
+                Err(DiscretizeError::NonFinite { index: 0, .. })
+            ));
+            assert_eq!(placed, 0);
+            assert!(matches!(
+                d.discretize(&[x]),
+                Err(DiscretizeError::NonFinite { index: 0, .. })
+            ));
+        }
+    }
+    for d in [&u as &dyn Discretizer, &e] {
+        assert_eq!(d.counters().rejected_non_finite, bad.len() as u64);
+        assert_eq!(d.counters().accepted, 0);
+    }
+    // in a composite, the index names the value of the whole sample
+    let mut c = Composite::new(vec![Box::new(u), Box::new(e)]).unwrap();
+    assert!(matches!(
+        c.locate(&[0.5, f64::NAN], &mut |_| {}),
+        Err(DiscretizeError::NonFinite { index: 1, .. })
+    ));
+    assert!(c.discretize(&[0.5, f64::NAN]).is_err());
+    assert_eq!(c.counters().rejected_non_finite, 1);
+}
+
+/// `Discretizer::locate(&[], …)` indexed `x[0]` out of bounds: a wrong length is an error.
+#[test]
+fn locate_of_an_empty_sample_is_an_error() {
+    let u = Uniform::new(0.0, 1.0, 3).unwrap();
+    let e = NonUniform::new(&[0.0, 1.0]).unwrap();
+    let c = Composite::new(vec![Box::new(u.clone()), Box::new(e.clone())]).unwrap();
+    for (d, dim) in [
+        (&u as &dyn Discretizer, 1),
+        (&e as &dyn Discretizer, 1),
+        (&c as &dyn Discretizer, 2),
+    ] {
+        for x in [&[][..], &[0.5, 0.5, 0.5][..]] {
+            let mut placed = 0;
+            assert_eq!(
+                d.locate(x, &mut |_| placed += 1),
+                Err(DiscretizeError::DimensionMismatch {
+                    expected: dim,
+                    got: x.len()
+                })
+            );
+            assert_eq!(placed, 0);
+        }
+    }
+}
+
+/// `Twin::health(usize::MAX, _)` overflowed the capacity of the shuffled null sample.
+#[test]
+fn twin_health_with_huge_shuffles_is_an_error() {
+    let edges = vec![-1.0, 0.0, 1.0];
+    let ch = TwinChannel::from_edges(
+        spec(1, 16, vec![0], vec![0]),
+        vec![edges.clone()],
+        vec![edges],
+    )
+    .unwrap();
+    let mut twin = Twin::new(vec![ch], 0.01);
+    for k in 0..40 {
+        let x = (k as f64 * 0.7).sin();
+        twin.push(k as f64 * 0.01, &[x], &[-x]).unwrap();
+    }
+    for shuffles in [usize::MAX, MAX_SHUFFLES + 1, 0] {
+        assert_eq!(
+            twin.health(shuffles, 7),
+            Err(HealthError::Shuffles(shuffles))
+        );
+        assert_eq!(
+            channel_health(0, &twin.channels()[0], shuffles, 7),
+            Err(HealthError::Shuffles(shuffles))
+        );
+        let w = health_warnings(&twin, shuffles, 7);
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains(&format!("shuffles = {shuffles}")), "{w:?}");
+    }
+    assert_eq!(twin.health(8, 7).unwrap().len(), 1);
+}
+
+/// `InnovationCusum::new` with a huge `dim` allocated `dim` CUSUMs without bound and
+/// overflowed `m · m` in debug.
+#[test]
+fn innovation_cusum_with_a_huge_dim_is_an_error() {
+    for dim in [
+        usize::MAX,
+        usize::MAX / 2 + 1,
+        1usize << 32,
+        MAX_INNOVATION_DIM + 1,
+        0,
+    ] {
+        match InnovationCusum::new(dim, 0.5, 5.0, 0.5, 5.0) {
+            Err(ClassicalError::Invalid { what, value, .. }) => {
+                assert_eq!(what, "innovation dimension");
+                assert_eq!(value, dim as f64);
+            }
+            other => panic!("dim {dim}: {other:?}"),
+        }
+    }
+    // the largest accepted: an identity covariance whitens to the innovation itself
+    let m = MAX_INNOVATION_DIM;
+    let mut b = InnovationCusum::new(m, 0.5, 5.0, 0.5, 5.0).unwrap();
+    let mut s = vec![0.0; m * m];
+    for i in 0..m {
+        s[i * m + i] = 1.0;
+    }
+    let nu: Vec<f64> = (0..m).map(|i| (i % 3) as f64 * 0.1).collect();
+    b.update(&nu, &s);
+    assert_eq!(b.rejected(), 0);
+    assert_eq!(b.whitened(), &nu[..]);
+    b.update(&nu, &s[1..]);
+    assert_eq!(b.rejected(), 1);
+}
+
+// ---------------------------------------------------------------- classical detectors
+
+fn any_cusum_config() -> impl Strategy<Value = CusumConfig> {
+    (hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64()).prop_map(
+        |(mean, std, drift, threshold)| CusumConfig {
+            mean,
+            std,
+            drift,
+            threshold,
+        },
+    )
+}
+
+/// The ranges of a CUSUM's settings, written out here rather than taken from `validate`.
+fn cusum_config_ok(c: &CusumConfig) -> bool {
+    c.mean.is_finite()
+        && c.std.is_finite()
+        && c.std > 0.0
+        && c.drift.is_finite()
+        && c.drift >= 0.0
+        && c.threshold > 0.0
+}
+
+/// A covariance for an innovation bank: diagonal (any entries), or arbitrary entries of any
+/// length.
+fn any_covariance() -> impl Strategy<Value = (Vec<f64>, bool)> {
+    prop_oneof![
+        2 => prop::collection::vec(hostile_f64(), 0..4).prop_map(|d| (d, true)),
+        1 => prop::collection::vec(hostile_f64(), 0..17).prop_map(|s| (s, false)),
+    ]
+}
+
+proptest! {
+    #![proptest_config(cases(1024))]
+
+    /// A CUSUM from any settings (or fitted on any sample), fed any values: non-finite values
+    /// are counted rejections, the sums stay in `[0, ∞]`.
+    #[test]
+    fn cusum_any_config_any_values(
+        cfg in any_cusum_config(), xs in vec_f64(24), upper in any::<bool>(),
+        fit in vec_f64(12), drift in hostile_f64(),
+    ) {
+        match Cusum::new(cfg) {
+            Ok(mut c) => {
+                prop_assert!(cusum_config_ok(&cfg));
+                let mut alarms = 0;
+                for &x in &xs {
+                    let before = (c.statistic(), c.rejected());
+                    let alarm = if upper { c.update_upper(x) } else { c.update(x) };
+                    if x.is_finite() {
+                        prop_assert_eq!(c.rejected(), before.1);
+                    } else {
+                        prop_assert!(!alarm);
+                        prop_assert_eq!((c.statistic(), c.rejected()), (before.0, before.1 + 1));
+                    }
+                    alarms += alarm as u64;
+                    prop_assert!(c.statistic() >= 0.0, "{}", c.statistic());
+                }
+                prop_assert_eq!(c.alarms(), alarms);
+                prop_assert_eq!(c.rejected(), xs.iter().filter(|x| !x.is_finite()).count() as u64);
+            }
+            Err(ClassicalError::Invalid { .. }) => prop_assert!(!cusum_config_ok(&cfg)),
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
+        let finite: Vec<f64> = fit.iter().copied().filter(|v| v.is_finite()).collect();
+        match CusumConfig::fit(&fit, drift) {
+            Ok(c) => {
+                prop_assert!(cusum_config_ok(&c) && c.threshold == f64::INFINITY);
+                let (lo, hi) = finite.iter().fold((f64::MAX, f64::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+                prop_assert!(c.mean >= lo && c.mean <= hi);
+            }
+            Err(ClassicalError::Empty { .. }) => prop_assert!(finite.is_empty()),
+            Err(ClassicalError::Invalid { .. }) => {}
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
+    }
+
+    /// An innovation bank of any dimension, fed innovations and covariances of any lengths and
+    /// values: a refused update is counted and changes nothing; with a diagonal covariance the
+    /// whitened innovation is `ν_i / √S_ii`, computed here.
+    #[test]
+    fn innovation_cusum_any_dim_any_update(
+        dim in prop_oneof![4 => 0..4usize, 1 => hostile_usize()],
+        settings in (hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64()),
+        updates in prop::collection::vec((vec_f64(4), any_covariance()), 0..12),
+    ) {
+        let built = InnovationCusum::new(dim, settings.0, settings.1, settings.2, settings.3);
+        let mut b = match built {
+            Ok(b) => b,
+            Err(ClassicalError::Invalid { .. }) => return Ok(()),
+            Err(e) => { prop_assert!(false, "unexpected {e}"); return Ok(()); }
+        };
+        prop_assert!((1..=MAX_INNOVATION_DIM).contains(&dim));
+        for (nu, (entries, diagonal)) in updates {
+            let s: Vec<f64> = if diagonal {
+                let m = entries.len();
+                (0..m * m).map(|k| if k % (m + 1) == 0 { entries[k / (m + 1)] } else { 0.0 }).collect()
+            } else {
+                entries.clone()
+            };
+            let before = (b.whitened().to_vec(), b.rejected(), b.alarms());
+            b.update(&nu, &s);
+            let expected: Option<Vec<f64>> = (diagonal && nu.len() == dim && entries.len() == dim
+                && entries.iter().all(|d| d.is_finite() && *d > 0.0))
+                .then(|| nu.iter().zip(&entries).map(|(v, d)| v / d.sqrt()).collect());
+            let usable = expected.as_ref().is_some_and(|w| {
+                w.iter().map(|v| v * v).sum::<f64>().is_finite()
+            });
+            if b.rejected() == before.1 {
+                // accepted: lengths right, everything finite
+                prop_assert!(nu.len() == dim && s.len() == dim * dim);
+                prop_assert!(nu.iter().chain(&s).all(|v| v.is_finite()));
+                if let (true, Some(w)) = (usable, &expected) {
+                    for (got, want) in b.whitened().iter().zip(w) {
+                        prop_assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "{got} vs {want}");
+                    }
+                }
+            } else {
+                prop_assert_eq!(b.rejected(), before.1 + 1);
+                prop_assert!(!usable, "a diagonal SPD update was refused: {:?} {:?}", nu, entries);
+                prop_assert_eq!(b.whitened(), &before.0[..]);
+                prop_assert_eq!(b.alarms(), before.2);
+            }
+            prop_assert!(b.statistic() >= 0.0);
+        }
+    }
+
+    /// Threshold calibration (Gumbel fit and bisection) from any runs, blocks, rates, steps and
+    /// brackets: a typed error or a threshold inside the bracket.
+    #[test]
+    fn calibration_any_inputs(
+        runs in prop::collection::vec(vec_f64(30), 0..4), block in hostile_usize(),
+        dt in hostile_f64(), rate in hostile_f64(), q in hostile_f64(),
+        lo in hostile_f64(), hi in hostile_f64(), max_alarms in 0..4u64,
+    ) {
+        let maxima: Vec<f64> = runs.iter().flatten().copied().collect();
+        let finite: Vec<f64> = maxima.iter().copied().filter(|v| v.is_finite()).collect();
+        match gumbel_level(&maxima, q) {
+            Some(level) => {
+                prop_assert!(finite.len() >= 5 && q > 0.0 && q < 1.0);
+                let top = finite.iter().copied().fold(f64::MIN, f64::max);
+                prop_assert!(level >= top, "{level} < {top}");
+            }
+            None => prop_assert!(finite.len() < 5 || !(q > 0.0 && q < 1.0)),
+        }
+        match calibrate_gumbel(&runs, block, dt, rate) {
+            Ok(h) => prop_assert!(!h.is_nan() && block >= 1 && dt > 0.0 && rate > 0.0),
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
+        // alarms(h): values above h, non-increasing in h
+        let count = |h: f64| finite.iter().filter(|&&v| v > h).count() as u64;
+        match calibrate_threshold(count, max_alarms, lo, hi) {
+            Ok(h) => prop_assert!(h.is_finite() && h >= lo && h <= hi, "{h} outside [{lo}, {hi}]"),
+            Err(ClassicalError::Invalid { .. }) => {
+                prop_assert!(!(lo.is_finite() && lo > 0.0 && hi.is_finite() && hi > lo));
+            }
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
+    }
+}
+
+// ---------------------------------------------------------------- run statistics, report helpers
+
+proptest! {
+    #![proptest_config(cases(1024))]
+
+    /// The run statistics (`runner::stats`) and the report's percentiles, tracking statistics
+    /// and time-series log on any samples, quantiles, lengths and decimals.
+    #[test]
+    fn run_statistics_any_sample(
+        sample in vec_f64(20), q in prop_oneof![2 => 0.0..=1.0f64, 1 => hostile_f64()],
+        p in hostile_f64(), times in vec_f64(20), fault in prop::option::of(hostile_f64()),
+        decimals in prop_oneof![4 => 0..20usize, 1 => hostile_usize()],
+    ) {
+        let mut sorted = sample.clone();
+        sorted.sort_by(f64::total_cmp);
+        match quantile_sorted(&sorted, q) {
+            Some(v) => {
+                prop_assert!(!sorted.is_empty() && (0.0..=1.0).contains(&q));
+                // nearest rank r = max(1, ⌈q·n⌉): fewer than r values sort below v, at least
+                // r sort at or below it
+                let n = sorted.len();
+                let r = ((q * n as f64).ceil() as usize).max(1);
+                let below = sorted.iter().filter(|x| x.total_cmp(&v).is_lt()).count();
+                let at_or_below = sorted.iter().filter(|x| x.total_cmp(&v).is_le()).count();
+                prop_assert!(below < r && r <= at_or_below, "{v} at rank {r} of {sorted:?}");
+            }
+            None => prop_assert!(sorted.is_empty() || !(0.0..=1.0).contains(&q)),
+        }
+        let mut scratch = sample.clone();
+        prop_assert_eq!(median_p99(&mut scratch).is_none(), sample.is_empty());
+        match rms(sample.iter().copied()) {
+            Some(v) => prop_assert!(!sample.is_empty() && (v >= 0.0 || v.is_nan())),
+            None => prop_assert!(sample.is_empty()),
+        }
+        let numbers: Vec<f64> = sample.iter().copied().filter(|v| !v.is_nan()).collect();
+        match percentile(&sample, p) {
+            Some(v) => {
+                prop_assert!(!numbers.is_empty() && !p.is_nan());
+                let lo = numbers.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = numbers.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                prop_assert!(v.is_nan() || (v >= lo && v <= hi), "{v} outside [{lo}, {hi}]");
+            }
+            None => prop_assert!(numbers.is_empty() || p.is_nan()),
+        }
+        let pc = Percentiles::from_samples(&sample);
+        prop_assert_eq!(pc.median.is_none(), numbers.is_empty());
+        match TrackingStats::from_series(&sample, &times, fault) {
+            Ok(t) => {
+                prop_assert_eq!(sample.len(), times.len());
+                prop_assert!(t.rmse.is_nan() || t.rmse >= 0.0);
+            }
+            Err(ReportError::LengthMismatch { expected, found, .. }) => {
+                prop_assert!(expected == times.len() && found == sample.len() && expected != found);
+            }
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
+        let log = TimeSeries::new(vec!["t".into(), "x,\"y\"".into()]).with_decimals("t", decimals);
+        match log {
+            Ok(mut log) => {
+                prop_assert!(decimals <= TimeSeries::MAX_DECIMALS);
+                for (&a, &b) in sample.iter().zip(&times) {
+                    log.push([a, b]).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                }
+                prop_assert!(log.push(&sample[..sample.len().min(1)]).is_err());
+                let mut out = Vec::new();
+                log.write_csv_to(&mut out).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                prop_assert_eq!(out.iter().filter(|&&c| c == b'\n').count(), log.len() + 1);
+            }
+            Err(ReportError::Decimals { decimals: d, max }) => {
+                prop_assert!(d == decimals && d > max && max == TimeSeries::MAX_DECIMALS);
+            }
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
+    }
+}
+
+// ---------------------------------------------------------------- calibrator, policies, faults
+
+/// A regressor passing one equation per transition, straight from the values it is given
+/// (hostile ones included): `φ = x[0]`, `y = x'[0] − u[0]`.
+struct Raw;
+
+impl Regressor for Raw {
+    fn parameter(&self) -> Parameter {
+        Parameter::DragCoefficient
+    }
+    fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
+        if let (Some(&x), Some(&u), Some(&xn)) = (x.first(), u.first(), x_next.first()) {
+            sink(Equation { phi: x, y: xn - u });
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(cases(256))]
+
+    /// The threshold calibrator for any channel count (`usize::MAX` included: memory is taken
+    /// per detector recorded, not per channel announced) and block, applied with any rate and
+    /// step: thresholds are finite or disabled.
+    #[test]
+    fn calibrator_any_channels_any_rate(
+        channels in hostile_usize(), block in hostile_usize(), rate in hostile_f64(),
+        dt in hostile_f64(), cycles in prop::collection::vec((hostile_f64(), prop::option::of((0..4u32, 0..4u32, 0..4u32))), 0..40),
+    ) {
+        let baseline = learned_baseline();
+        let mut detectors = Detector::for_baseline(baseline, DetectorConfig::default());
+        let mut cal = Calibrator::new(channels, block);
+        for (k, (t, triple)) in cycles.iter().enumerate() {
+            let obs = Observation { time_s: *t, metrics: EntanglementMetrics::default(), triple: *triple };
+            for d in &mut detectors {
+                d.observe(&obs);
+            }
+            cal.record(&detectors);
+            if k % 17 == 16 {
+                cal.end_run();
+            }
+        }
+        prop_assert!(cal.blocks() <= cycles.len());
+        let mut b = baseline.clone();
+        cal.apply(&mut b, rate, dt);
+        for t in b.channels.iter().flat_map(|c| c.thresholds.iter().flatten()) {
+            prop_assert!(t.is_none_or(|t| t.is_finite()));
+        }
+    }
+
+    /// The paper's laws and the re-identification policy from any settings, asked for any
+    /// signal over any envelopes, fed any transitions: proposals are finite, non-finite
+    /// equations are counted rejections.
+    #[test]
+    fn policies_any_settings_any_signal(
+        paper in (hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64()),
+        reident in (hostile_usize(), hostile_usize(), hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64()),
+        specs in prop::collection::vec(any_spec(), 0..4),
+        signals in prop::collection::vec((any_metrics(), any_metrics(), any::<bool>(), 0..7u8), 0..6),
+        transitions in prop::collection::vec((vec_f64(2), vec_f64(2), vec_f64(2)), 0..12),
+    ) {
+        let ps = PaperSettings {
+            beta: paper.0, alpha: paper.1, gamma: paper.2, delta: paper.3, epsilon: paper.4,
+            eta: paper.5, min_baseline_bits: paper.6, ..PaperSettings::default()
+        };
+        let rs = ReidentSettings {
+            capacity: reident.0, min_equations: reident.1, min_excitation: reident.2,
+            max_std_error: reident.3, noise_gain: reident.4, bound_gain: reident.5,
+            min_baseline_bits: reident.6, ..ReidentSettings::default()
+        };
+        let mut policies: Vec<Box<dyn AdaptationPolicy>> = Vec::new();
+        match PaperPolicy::new(ps) {
+            Ok(p) => policies.push(Box::new(p)),
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
+        match ReidentificationPolicy::new(Raw, rs) {
+            Ok(mut p) => {
+                let mut rejected = 0;
+                for (x, u, xn) in &transitions {
+                    if let (Some(&x0), Some(&u0), Some(&n0)) = (x.first(), u.first(), xn.first()) {
+                        rejected += !(x0.is_finite() && (n0 - u0).is_finite()) as u64;
+                    }
+                    p.observe_transition(x, u, xn);
+                }
+                prop_assert_eq!(p.rejected(), rejected);
+                prop_assert!(p.len() <= rs.capacity);
+                if let Some(fit) = p.estimate() {
+                    prop_assert!(fit.theta.is_finite() && fit.excitation > 0.0);
+                }
+                policies.push(Box::new(p));
+            }
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
+        let states: Vec<_> = specs.iter().filter_map(|s| BoundedParameter::new(*s).ok()).map(|b| b.state()).collect();
+        let causes = [Cause::Unknown, Cause::PredictionModelError, Cause::ModelMismatch,
+            Cause::EnvironmentChange, Cause::ConstraintsTooTight, Cause::Unknown, Cause::Unknown];
+        for (current, baseline, alarm, cause) in signals {
+            let sig = TwinSignal { time_s: 0.0, channel: 0, current, baseline, alarm, cause: alarm.then_some(causes[cause as usize]) };
+            for p in &mut policies {
+                let mut out = Vec::new();
+                p.propose(&sig, &states, &mut out);
+                for a in &out {
+                    prop_assert!(a.value.is_finite(), "{} proposed {:?}", p.name(), a);
+                    prop_assert!(states.iter().any(|s| s.spec.parameter == a.parameter));
+                }
+            }
+        }
+        for p in &mut policies {
+            p.reset();
+        }
+    }
+}
+
+/// `NanMeasurements::new` with any probability outside `[0, 1]` (NaN included) is a typed
+/// error; inside, the draws inject (or not) as asked.
+#[test]
+fn nan_measurement_probability_outside_the_unit_interval_is_an_error() {
+    use infotwin::runner::faults::NanMeasurements;
+    struct Still;
+    impl Plant for Still {
+        fn input_dim(&self) -> usize {
+            1
+        }
+        fn output_dim(&self) -> usize {
+            1
+        }
+        fn time_s(&self) -> f64 {
+            0.0
+        }
+        fn step(&mut self, _: &[f64], _: f64) -> Result<(), PlantError> {
+            Ok(())
+        }
+        fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
+            y.fill(0.0);
+            Ok(())
+        }
+    }
+    for p in [f64::NAN, -0.1, 1.1, f64::INFINITY, f64::NEG_INFINITY] {
+        assert!(NanMeasurements::new(Still, p, 1).is_err(), "{p}");
+    }
+    for p in [0.0, 0.5, 1.0] {
+        let mut m = NanMeasurements::new(Still, p, 1).unwrap();
+        let mut y = [1.0];
+        for _ in 0..10 {
+            m.measure(&mut y).unwrap();
+        }
+        assert_eq!(m.injected() == 0, p == 0.0);
+    }
+}
+
+/// A baseline file whose frozen distribution was edited to alphabets whose joint key does not
+/// fit a `u64` (the learner refuses such layouts; a file can still say so): every query and
+/// the detector answer without overflow.
+#[test]
+fn baseline_file_with_huge_alphabets_answers_every_query() {
+    let mut v = serde_json::to_value(learned_baseline()).unwrap();
+    let d = &mut v["channels"][0]["distribution"];
+    for k in ["n_s", "n_a", "n_s_next"] {
+        d[k] = serde_json::json!(u32::MAX);
+    }
+    let b: Baseline = serde_json::from_value(v).unwrap();
+    let dist = &b.channels[0].distribution;
+    for (s, a, sn) in [
+        (u32::MAX - 1, u32::MAX - 1, u32::MAX - 1),
+        (0, 0, 0),
+        (1, 2, 3),
+    ] {
+        assert!(dist.conditional(s, a, sn).is_finite());
+        let (ce, le) = dist.scores(s, a, sn);
+        assert!(!ce.is_nan() && !le.is_nan());
+    }
+    let mut det = Detector::new(0, b.channels[0].clone(), 0.01, DetectorConfig::default());
+    for k in 0..30u32 {
+        det.observe(&Observation {
+            time_s: k as f64 * 0.01,
+            metrics: EntanglementMetrics::default(),
+            triple: Some((u32::MAX - 1 - k, k, u32::MAX - 1)),
+        });
+    }
 }

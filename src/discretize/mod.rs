@@ -39,6 +39,11 @@ pub use composite::Composite;
 pub use edges::NonUniform;
 pub use uniform::Uniform;
 
+/// The most bins [`NonUniform::from_quantiles`] fits (`2^20`: 8 MiB of edges). Edges given
+/// explicitly to [`NonUniform::new`] are bounded by the caller's slice instead, and
+/// [`Uniform`] allocates nothing per bin.
+pub const MAX_QUANTILE_BINS: u32 = 1 << 20;
+
 /// Errors of discretizer construction and use.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -56,6 +61,14 @@ pub enum DiscretizeError {
         lo: f64,
         /// Upper end.
         hi: f64,
+    },
+    /// More bins than [`MAX_QUANTILE_BINS`] were asked of a quantile fit.
+    #[error("bins = {bins} is invalid: a quantile fit takes at most {max} bins")]
+    TooManyBins {
+        /// The bins asked for.
+        bins: u32,
+        /// [`MAX_QUANTILE_BINS`].
+        max: u32,
     },
     /// Fewer than two edges (one bin needs two).
     #[error("edges: {got} given, at least 2 are needed (one bin has two edges)")]

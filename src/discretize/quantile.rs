@@ -1,6 +1,6 @@
 use alloc::vec::Vec;
 
-use super::{DiscretizeError, NonUniform};
+use super::{DiscretizeError, NonUniform, MAX_QUANTILE_BINS};
 use crate::traits::BinCounters;
 
 impl NonUniform {
@@ -14,7 +14,9 @@ impl NonUniform {
     /// ([`alphabet_size`](crate::traits::Discretizer::alphabet_size) tells).
     ///
     /// # Errors
-    /// [`DiscretizeError::ZeroBins`], [`DiscretizeError::EmptySample`] when no value is finite,
+    /// [`DiscretizeError::ZeroBins`], [`DiscretizeError::TooManyBins`] above
+    /// [`MAX_QUANTILE_BINS`] (the edges are allocated: 8 bytes per bin),
+    /// [`DiscretizeError::EmptySample`] when no value is finite,
     /// [`DiscretizeError::DegenerateSample`] when all finite values are equal.
     ///
     /// # Example
@@ -30,6 +32,12 @@ impl NonUniform {
     pub fn from_quantiles(sample: &[f64], bins: u32) -> Result<Self, DiscretizeError> {
         if bins == 0 {
             return Err(DiscretizeError::ZeroBins);
+        }
+        if bins > MAX_QUANTILE_BINS {
+            return Err(DiscretizeError::TooManyBins {
+                bins,
+                max: MAX_QUANTILE_BINS,
+            });
         }
         let mut v: Vec<f64> = sample.iter().copied().filter(|x| x.is_finite()).collect();
         let rejected = (sample.len() - v.len()) as u64;

@@ -63,5 +63,17 @@ pub fn percentile(samples: &[f64], p: f64) -> Option<f64> {
     let lo = pos.floor() as usize;
     let hi = pos.ceil() as usize;
     let frac = pos - lo as f64;
-    Some(v[lo] + (v[hi] - v[lo]) * frac)
+    let (a, b) = (v[lo], v[hi]);
+    if frac == 0.0 || a == b {
+        return Some(a);
+    }
+    let gap = b - a;
+    // the gap overflows for values near ±f64::MAX (or is infinite): interpolate without it,
+    // and never outside the two order statistics (NaN only between -inf and +inf)
+    let x = if gap.is_finite() {
+        a + gap * frac
+    } else {
+        a * (1.0 - frac) + b * frac
+    };
+    Some(x.clamp(a, b))
 }
