@@ -5,7 +5,7 @@
 //!
 //! Case counts: each property names its default count (`cases(n)`); the environment variable
 //! `INFOTWIN_HOSTILE_CASES` scales them all by `INFOTWIN_HOSTILE_CASES / 1024` (unset: 1024,
-//! the defaults). At the defaults the properties run 109 568 cases in total (the per-property
+//! the defaults). At the defaults the properties run 109 632 cases in total (the per-property
 //! counts are listed in `docs/RELIABILITY.md`); `INFOTWIN_HOSTILE_CASES=10240` runs ten times as
 //! many.
 
@@ -28,7 +28,8 @@ use infotwin::metrics::{
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
 use infotwin::report::{
-    health_warnings, percentile, Percentiles, ReportError, TimeSeries, TrackingStats,
+    health_warnings, percentile, Figure, Marker, Panel, Percentiles, ReportError, Series,
+    TimeSeries, TrackingStats,
 };
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::traits::{
@@ -1559,5 +1560,45 @@ fn baseline_file_with_huge_alphabets_answers_every_query() {
             metrics: EntanglementMetrics::default(),
             triple: Some((u32::MAX - 1 - k, k, u32::MAX - 1)),
         });
+    }
+}
+
+proptest! {
+    #![proptest_config(cases(64))]
+
+    /// A figure of any times, values, lower bound, markers, fault time and size: an SVG or a
+    /// typed error (a series whose length differs from the times).
+    #[test]
+    fn figure_any_series(
+        points in prop::collection::vec((hostile_f64(), hostile_f64()), 0..10),
+        extra in prop_oneof![3 => Just(0usize), 1 => 1..3usize],
+        y_min in prop::option::of(hostile_f64()),
+        markers in prop::collection::vec(hostile_f64(), 0..3), fault in prop::option::of(hostile_f64()),
+        size in prop::option::of((hostile_u32(), hostile_u32())),
+    ) {
+        let time: Vec<f64> = points.iter().map(|p| p.0).collect();
+        let mut values: Vec<f64> = points.iter().map(|p| p.1).collect();
+        values.extend(std::iter::repeat_n(1.0, extra));
+        let mut panel = Panel::new("p", "y").series(Series::new("s", values.clone()));
+        if let Some(y) = y_min {
+            panel = panel.y_min(y);
+        }
+        let mut fig = Figure::new(time.clone())
+            .panel(panel)
+            .fault_time(fault)
+            .markers(markers.iter().map(|&t| Marker::detection(t)));
+        if let Some((w, h)) = size {
+            fig = fig.size(w, h);
+        }
+        match fig.render_svg() {
+            Ok(svg) => {
+                prop_assert_eq!(extra, 0);
+                prop_assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+            }
+            Err(ReportError::LengthMismatch { expected, found, .. }) => {
+                prop_assert!(expected == time.len() && found == values.len() && expected != found);
+            }
+            Err(e) => prop_assert!(false, "unexpected {e}"),
+        }
     }
 }

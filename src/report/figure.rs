@@ -72,6 +72,11 @@ impl Figure {
     pub const MIN_WIDTH: u32 = 200;
     /// Smallest panel height, pixels ([`size`](Self::size) clamps to it).
     pub const MIN_PANEL_HEIGHT: u32 = 120;
+    /// Largest width, pixels ([`size`](Self::size) clamps to it: the back end draws dashed
+    /// markers dash by dash, so a figure billions of pixels tall never finishes).
+    pub const MAX_WIDTH: u32 = 16_384;
+    /// Largest panel height, pixels ([`size`](Self::size) clamps to it).
+    pub const MAX_PANEL_HEIGHT: u32 = 16_384;
 
     /// A figure over the times `time` (s), without panels; time axis label `t [s]`.
     pub fn new(time: Vec<f64>) -> Self {
@@ -116,11 +121,12 @@ impl Figure {
         self
     }
 
-    /// Sets the width and the height of one panel, pixels (clamped to at least
-    /// [`MIN_WIDTH`](Self::MIN_WIDTH) × [`MIN_PANEL_HEIGHT`](Self::MIN_PANEL_HEIGHT)).
+    /// Sets the width and the height of one panel, pixels (clamped to
+    /// [`MIN_WIDTH`](Self::MIN_WIDTH)`..=`[`MAX_WIDTH`](Self::MAX_WIDTH) and
+    /// [`MIN_PANEL_HEIGHT`](Self::MIN_PANEL_HEIGHT)`..=`[`MAX_PANEL_HEIGHT`](Self::MAX_PANEL_HEIGHT)).
     pub fn size(mut self, width: u32, panel_height: u32) -> Self {
-        self.width = width.max(Self::MIN_WIDTH);
-        self.panel_height = panel_height.max(Self::MIN_PANEL_HEIGHT);
+        self.width = width.clamp(Self::MIN_WIDTH, Self::MAX_WIDTH);
+        self.panel_height = panel_height.clamp(Self::MIN_PANEL_HEIGHT, Self::MAX_PANEL_HEIGHT);
         self
     }
 
@@ -199,7 +205,8 @@ impl Figure {
         let (mut y0, mut y1) =
             finite_range(panel.series.iter().flat_map(|s| s.values.iter().copied()));
         if let Some(lo) = panel.y_min.filter(|v| v.is_finite()) {
-            y0 = lo;
+            // clamped like the data, so that the axis length stays finite
+            y0 = lo.clamp(-RANGE_LIMIT, RANGE_LIMIT);
             if y1 <= y0 {
                 y1 = y0 + min_pad(y0).max(1.0);
             }
@@ -223,6 +230,11 @@ impl Figure {
                 .colour
                 .map_or(PALETTE[k % PALETTE.len()], |[r, g, b]| RGBColor(r, g, b));
             let mut segments = segments(&self.time, &series.values);
+            // a value outside the axis (below `y_min`, or beyond `RANGE_LIMIT`) is drawn at
+            // its edge: far outside, the back end's pixel arithmetic overflows
+            for p in segments.iter_mut().flatten() {
+                p.1 = p.1.clamp(y0, y1);
+            }
             if segments.is_empty() {
                 segments.push(Vec::new()); // keeps the legend entry
             }

@@ -41,9 +41,9 @@ impl Panel {
         self
     }
 
-    /// Fixes the lower end of the y axis (e.g. `0` for a magnitude). Ignored if not finite;
-    /// if no value lies above it, the upper end becomes `y_min + 1` (or more for a huge
-    /// `y_min`).
+    /// Fixes the lower end of the y axis (e.g. `0` for a magnitude). Ignored if not finite,
+    /// clamped to `±f64::MAX / 4` like the data; values below it are drawn at it. If no value
+    /// lies above it, the upper end becomes `y_min + 1` (or more for a huge `y_min`).
     pub fn y_min(mut self, y_min: f64) -> Self {
         self.y_min = Some(y_min);
         self
