@@ -33,8 +33,8 @@ use infotwin::report::{
 };
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, Cause, Controller, Discretizer, Parameter, ParameterSpec, Plant,
-    PlantError, StateEstimator, TwinSignal,
+    AdaptationPolicy, Adjustment, BinCounters, Cause, Controller, Discretizer, Parameter,
+    ParameterSpec, Placement, Plant, PlantError, StateEstimator, TwinSignal,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
@@ -1079,6 +1079,68 @@ fn locate_of_an_empty_sample_is_an_error() {
             assert_eq!(placed, 0);
         }
     }
+}
+
+/// A foreign discretizer that misbehaves: a dimension it announces (and may change later), a
+/// symbol it answers (possibly outside its alphabet).
+struct Faulty {
+    dim: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    symbol: u32,
+    counters: BinCounters,
+}
+
+impl Discretizer for Faulty {
+    fn dim(&self) -> usize {
+        self.dim.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    fn alphabet_size(&self) -> u32 {
+        2
+    }
+    fn locate(&self, _: &[f64], _: &mut dyn FnMut(Placement)) -> Result<u32, DiscretizeError> {
+        Ok(self.symbol)
+    }
+    fn counters(&self) -> &BinCounters {
+        &self.counters
+    }
+    fn counters_mut(&mut self) -> &mut BinCounters {
+        &mut self.counters
+    }
+}
+
+/// A composite over faulty parts refuses rather than slicing out of bounds, overflowing its
+/// dimension or packing a symbol outside the alphabet.
+#[test]
+fn composite_of_faulty_parts_refuses() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+    let faulty = |dim: &Arc<AtomicUsize>, symbol| {
+        Box::new(Faulty {
+            dim: Arc::clone(dim),
+            symbol,
+            counters: BinCounters::default(),
+        }) as Box<dyn Discretizer + Send + Sync>
+    };
+    let huge = Arc::new(AtomicUsize::new(usize::MAX));
+    assert_eq!(
+        Composite::new(vec![faulty(&huge, 0), faulty(&huge, 0)]).unwrap_err(),
+        DiscretizeError::DimensionOverflow
+    );
+    let one = Arc::new(AtomicUsize::new(1));
+    let mut c = Composite::new(vec![faulty(&one, 1), faulty(&one, 2)]).unwrap();
+    assert_eq!(
+        c.discretize(&[0.0, 0.0]),
+        Err(DiscretizeError::PartSymbolOutOfRange {
+            symbol: 2,
+            alphabet: 2
+        })
+    );
+    assert_eq!(c.counters().accepted, 0);
+    // the parts grow after construction: their slices no longer fit the sample
+    one.store(5, Ordering::Relaxed);
+    assert!(matches!(
+        c.locate(&[0.0, 0.0], &mut |_| {}),
+        Err(DiscretizeError::DimensionMismatch { .. })
+    ));
 }
 
 /// `Twin::health(usize::MAX, _)` overflowed the capacity of the shuffled null sample.
