@@ -79,6 +79,8 @@
 extern crate alloc;
 
 pub mod adapt;
+#[cfg(feature = "std")]
+pub mod batch;
 pub mod classical;
 pub mod discretize;
 #[cfg(feature = "mpc")]
