@@ -108,7 +108,10 @@ fn failed_runs_are_listed_and_the_others_kept() {
     }
     assert!(out.check(&FailurePolicy::new(0.1).unwrap()).is_ok());
     // the message names every failed item with its seed
-    let msg = out.check(&FailurePolicy::default()).unwrap_err().to_string();
+    let msg = out
+        .check(&FailurePolicy::default())
+        .unwrap_err()
+        .to_string();
     for needle in [
         "4 of 42",
         "nominal seed 13: solver failed",

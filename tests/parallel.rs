@@ -1,8 +1,14 @@
 //! Parallel mode: the twin on its own thread behind a bounded queue.
 #![cfg(feature = "std")]
 
+use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
-use infotwin::traits::{Adjustment, Cause, Parameter};
+use infotwin::report::RunRecorder;
+use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
+use infotwin::traits::{
+    Adjustment, Cause, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
+    ParameterSpec, Plant, PlantError, SolveStatus, StateEstimator,
+};
 use infotwin::twin::{
     ChannelSpec, Deviation, Diagnose, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
 };
@@ -139,4 +145,448 @@ fn a_stopped_twin_is_reported_once() {
     wait_for(|| pt.processed() == 1);
     let twin = pt.stop();
     assert!(twin.is_some());
+}
+
+/// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.
+struct Integrator {
+    x: f64,
+    t: f64,
+    fault_s: f64,
+}
+
+impl Plant for Integrator {
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn output_dim(&self) -> usize {
+        1
+    }
+    fn time_s(&self) -> f64 {
+        self.t
+    }
+    fn step(&mut self, u: &[f64], dt: f64) -> Result<(), PlantError> {
+        let d = if self.t >= self.fault_s { 0.5 } else { 0.0 };
+        self.x += dt * (u[0] + d) + 0.01 * (self.t * 37.0).sin();
+        self.t += dt;
+        if self.x.abs() > 1e6 {
+            return Err(PlantError::Diverged { time_s: self.t });
+        }
+        Ok(())
+    }
+    fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
+        y[0] = self.x;
+        Ok(())
+    }
+}
+
+/// Passes the measurement through, refusing non-finite values.
+struct PassThrough;
+
+impl StateEstimator for PassThrough {
+    fn measurement_dim(&self) -> usize {
+        1
+    }
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn update(
+        &mut self,
+        y: &[f64],
+        _u: &[f64],
+        _dt: f64,
+        x: &mut [f64],
+    ) -> Result<(), EstimatorError> {
+        if !y[0].is_finite() {
+            return Err(EstimatorError::NonFinite {
+                what: "measurement",
+                index: 0,
+            });
+        }
+        x[0] = y[0];
+        Ok(())
+    }
+}
+
+struct Proportional {
+    gain: f64,
+    error: f64,
+    spec: [ParameterSpec; 1],
+}
+
+impl Controller for Proportional {
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn reference_dim(&self) -> usize {
+        1
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn compute(
+        &mut self,
+        x: &[f64],
+        r: &[f64],
+        u: &mut [f64],
+    ) -> Result<ControlReport, ControllerError> {
+        if !r[0].is_finite() {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index: 0,
+            });
+        }
+        self.error = x[0] - r[0];
+        u[0] = (-self.gain * self.error).clamp(-2.0, 2.0);
+        Ok(ControlReport {
+            status: SolveStatus::Solved,
+            cost: self.error.powi(2),
+            active_constraints: 0,
+        })
+    }
+    fn optimizer_input_dim(&self) -> usize {
+        2
+    }
+    fn optimizer_inputs(&self, out: &mut [f64]) {
+        out[0] = self.error;
+        out[1] = self.error.powi(2);
+    }
+    fn parameters(&self) -> &[ParameterSpec] {
+        &self.spec
+    }
+    fn apply(&mut self, adj: &Adjustment) -> Result<(), ControllerError> {
+        let s = self.spec[0];
+        if adj.parameter != s.parameter {
+            return Err(ControllerError::UnsupportedParameter(adj.parameter));
+        }
+        if adj.value < s.min || adj.value > s.max {
+            return Err(ControllerError::OutOfBounds {
+                parameter: s.parameter,
+                value: adj.value,
+                min: s.min,
+                max: s.max,
+            });
+        }
+        self.gain = adj.value;
+        Ok(())
+    }
+}
+
+fn loop_channel() -> TwinChannel {
+    TwinChannel::new(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![0],
+            a_features: vec![0],
+            lag: 1,
+            window: 50,
+            estimator: Estimator::MillerMadow,
+        },
+        Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
+        Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
+    )
+    .unwrap()
+}
+
+fn controller() -> Proportional {
+    Proportional {
+        gain: 2.0,
+        error: 0.0,
+        spec: [ParameterSpec {
+            parameter: Parameter::StateWeightScale,
+            nominal: 2.0,
+            min: 1.0,
+            max: 4.0,
+            max_rate_per_s: 1.0,
+        }],
+    }
+}
+
+/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
+struct RaiseGain;
+
+impl infotwin::traits::AdaptationPolicy for RaiseGain {
+    fn name(&self) -> &str {
+        "raise-gain"
+    }
+    fn propose(
+        &mut self,
+        signal: &infotwin::traits::TwinSignal,
+        _params: &[infotwin::traits::ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
+        if signal.alarm {
+            out.push(Adjustment {
+                parameter: Parameter::StateWeightScale,
+                value: 3.0,
+            });
+        }
+    }
+}
+
+/// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
+fn alarmed_loop(
+    policy: Box<dyn infotwin::traits::AdaptationPolicy + Send>,
+) -> ClosedLoop<Integrator, PassThrough, Proportional> {
+    let plant = Integrator {
+        x: 0.5,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp =
+        ClosedLoop::new(plant, PassThrough, controller(), vec![loop_channel()], 0.02).unwrap();
+    lp.twin_mut().unwrap().start_learning();
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), &mut ())
+        .unwrap();
+    let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
+    for row in b.channels[0].thresholds.iter_mut() {
+        row.fill(Some(0.0));
+    }
+    lp.twin_mut().unwrap().set_baseline(b).unwrap();
+    let feedback = infotwin::adapt::Feedback::new(&controller().spec, Default::default()).unwrap();
+    lp.set_feedback(feedback, policy);
+    lp
+}
+
+// ------------------------------------------------------------------------------------------
+// The twin dying beside a running loop: ClosedLoop::stop_twin, a panic inside the twin's
+// thread, ParallelTwin::kill and a dropped handle.
+// ------------------------------------------------------------------------------------------
+
+/// Like [`RaiseGain`], and panics once the twin's time reaches `at_s` (a bug in the policy,
+/// on the twin's thread).
+struct PanicsAt {
+    at_s: f64,
+}
+
+impl infotwin::traits::AdaptationPolicy for PanicsAt {
+    fn name(&self) -> &str {
+        "panics-at"
+    }
+    fn propose(
+        &mut self,
+        signal: &infotwin::traits::TwinSignal,
+        params: &[infotwin::traits::ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
+        if signal.time_s >= self.at_s {
+            panic!("policy bug at {} s (on purpose)", signal.time_s);
+        }
+        RaiseGain.propose(signal, params, out);
+    }
+}
+
+/// One cycle toward 0, paced like a real-time loop (the twin's thread keeps up), with what
+/// the runner says about it.
+struct Seen {
+    time_s: f64,
+    unmonitored: bool,
+    applied: usize,
+    twin_stopped_alert: bool,
+    gain: f64,
+}
+
+fn paced_step(
+    lp: &mut ClosedLoop<Integrator, PassThrough, Proportional>,
+    rec: &mut RunRecorder,
+) -> Seen {
+    std::thread::sleep(std::time::Duration::from_micros(500));
+    let c = lp.step(&[0.0]).unwrap();
+    rec.record(&c);
+    let seen = Seen {
+        time_s: c.time_s,
+        unmonitored: c.unmonitored,
+        applied: c.applied.len(),
+        twin_stopped_alert: c
+            .alerts
+            .iter()
+            .any(|a| a.to_string().contains("twin stopped")),
+        gain: 0.0,
+    };
+    Seen {
+        gain: lp.controller().gain,
+        ..seen
+    }
+}
+
+fn recorder() -> RunRecorder {
+    RunRecorder::new(
+        vec!["x".into()],
+        vec![(Parameter::StateWeightScale, 2.0)],
+        0.05,
+    )
+}
+
+/// Steps until the feedback stage has moved the gain off its nominal 2 (the twin is alive
+/// and adapting), at most 3000 cycles.
+fn until_adapting(
+    lp: &mut ClosedLoop<Integrator, PassThrough, Proportional>,
+    rec: &mut RunRecorder,
+) {
+    for _ in 0..3000 {
+        let s = paced_step(lp, rec);
+        assert!(!s.unmonitored);
+        if s.gain > 2.1 {
+            return;
+        }
+    }
+    panic!("the twin never adapted");
+}
+
+/// After the stop: the loop goes on, unmonitored, and the gain never moves again.
+fn flies_on_unmonitored_at(
+    lp: &mut ClosedLoop<Integrator, PassThrough, Proportional>,
+    rec: &mut RunRecorder,
+    gain: f64,
+) {
+    let t0 = lp.plant().time_s();
+    for k in 0..300 {
+        let s = paced_step(lp, rec);
+        assert!(s.unmonitored, "cycle {k}");
+        assert_eq!(s.applied, 0, "cycle {k}");
+        assert_eq!(
+            s.gain, gain,
+            "cycle {k}: the parameters moved after the stop"
+        );
+        assert!((s.time_s - (t0 + k as f64 * 0.02)).abs() < 1e-9);
+    }
+    assert!(
+        lp.plant().x.abs() < 1.0,
+        "the loop lost control: x = {}",
+        lp.plant().x
+    );
+}
+
+#[test]
+fn stop_twin_in_parallel_mode_kills_the_thread_and_keeps_the_last_parameters() {
+    let mut lp = alarmed_loop(Box::new(RaiseGain));
+    lp.go_parallel(256).unwrap();
+    let mut rec = recorder();
+    until_adapting(&mut lp, &mut rec);
+    assert!(lp.twin_running() && lp.twin_stop().is_none());
+    // mid-ramp: the gain is on its way from 2 to 3
+    let gain = lp.controller().gain;
+    assert!(gain > 2.0 && gain < 3.0, "{gain}");
+    let t_stop = lp.plant().time_s();
+    assert!(lp.stop_twin());
+    rec.twin_stopped(t_stop);
+    assert!(!lp.twin_running() && !lp.stop_twin());
+    assert_eq!(
+        lp.twin_stop(),
+        Some(TwinStop {
+            time_s: t_stop,
+            reason: TwinStopReason::Requested
+        })
+    );
+    // the adjustments still in flight from the dead thread are not applied
+    flies_on_unmonitored_at(&mut lp, &mut rec, gain);
+    assert_eq!(rec.twin_stopped_at_s(), Some(t_stop));
+    assert!(lp.take_twin().is_none());
+}
+
+#[test]
+fn stop_twin_in_the_loop_keeps_the_last_parameters() {
+    let mut lp = alarmed_loop(Box::new(RaiseGain));
+    let mut rec = recorder();
+    until_adapting(&mut lp, &mut rec);
+    let gain = lp.controller().gain;
+    assert!(gain > 2.0 && gain < 3.0, "{gain}");
+    let t_stop = lp.plant().time_s();
+    assert!(lp.stop_twin());
+    assert_eq!(lp.twin_stop().map(|s| s.time_s), Some(t_stop));
+    flies_on_unmonitored_at(&mut lp, &mut rec, gain);
+    // the recorder saw the first unmonitored cycle
+    assert_eq!(rec.twin_stopped_at_s(), Some(t_stop));
+}
+
+#[test]
+fn a_panic_inside_the_twin_thread_leaves_the_loop_flying_on_the_last_parameters() {
+    // the learning phase of `alarmed_loop` ends at 6 s; the policy panics at 6.5 s
+    let mut lp = alarmed_loop(Box::new(PanicsAt { at_s: 6.5 }));
+    lp.go_parallel(256).unwrap();
+    let mut rec = recorder();
+    let mut alert_at = None;
+    let mut last = None;
+    for _ in 0..5000 {
+        let s = paced_step(&mut lp, &mut rec);
+        if s.twin_stopped_alert {
+            alert_at = Some(s.time_s);
+        }
+        if s.unmonitored {
+            last = Some(s);
+            break;
+        }
+    }
+    let first = last.expect("the twin thread never died");
+    assert!(!lp.twin_running());
+    let stop = lp.twin_stop().expect("the stop was not recorded");
+    assert_eq!(stop.reason, TwinStopReason::Panicked);
+    // recorded at the first cycle the loop ran without it, with an alert, after the panic
+    assert_eq!(Some(stop.time_s), alert_at);
+    assert_eq!(stop.time_s, first.time_s);
+    assert!(stop.time_s >= 6.5, "{}", stop.time_s);
+    assert_eq!(rec.twin_stopped_at_s(), Some(stop.time_s));
+    // the twin had adapted before it died; the gain stays where it was left
+    assert!(first.gain > 2.0 && first.gain <= 3.0, "{}", first.gain);
+    flies_on_unmonitored_at(&mut lp, &mut rec, first.gain);
+}
+
+#[test]
+fn kill_ends_the_thread_without_draining_and_reports_once() {
+    let mut pt = ParallelTwin::spawn(trigger_happy_twin(), 64, None).unwrap();
+    // cycles processed before the kill send detections back; cycles queued behind a pause
+    // are never processed
+    for k in 0..10 {
+        let (x, u) = signal(k);
+        pt.push(k as f64 * 0.02, &[x], &[u]);
+    }
+    wait_for(|| pt.processed() == 10);
+    pt.set_paused(true);
+    for k in 10..40 {
+        let (x, u) = signal(k);
+        assert_eq!(pt.push(k as f64 * 0.02, &[x], &[u]), PushOutcome::Queued);
+    }
+    pt.kill();
+    assert!(!pt.is_alive());
+    assert_eq!(pt.push(1.0, &[0.1], &[0.1]), PushOutcome::Unmonitored);
+    pt.set_paused(false);
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    assert_eq!(pt.processed(), 10, "the queue was drained after the kill");
+    let mut msgs = Vec::new();
+    pt.poll(&mut msgs);
+    // the detections not yet polled are discarded: only the stop comes back, once
+    assert_eq!(msgs, [TwinMessage::Stopped { reason: "killed" }]);
+    msgs.clear();
+    pt.poll(&mut msgs);
+    pt.kill();
+    assert!(msgs.is_empty());
+    assert!(pt.stop().is_none(), "a killed twin is lost");
+}
+
+/// Diagnoses nothing; raises its flag when dropped (when the twin that owns it is).
+struct DropFlag(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Diagnose for DropFlag {
+    fn diagnose(&self, _: &[Deviation]) -> Cause {
+        Cause::Unknown
+    }
+}
+
+impl Drop for DropFlag {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+#[test]
+fn dropping_the_handle_ends_the_thread() {
+    let gone = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let twin = trigger_happy_twin().with_diagnosis(Box::new(DropFlag(gone.clone())));
+    let mut pt = ParallelTwin::spawn(twin, 1024, None).unwrap();
+    for k in 0..1000 {
+        let (x, u) = signal(k);
+        assert_eq!(pt.push(k as f64 * 0.02, &[x], &[u]), PushOutcome::Queued);
+    }
+    // the drop does not wait; the thread exits on its own and drops the twin
+    drop(pt);
+    wait_for(|| gone.load(std::sync::atomic::Ordering::SeqCst));
 }

@@ -10,6 +10,7 @@ use std::error::Error;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use infotwin::batch::{run_item, BatchSummary, FailurePolicy, Outcomes};
 use infotwin::classical::{
     calibrate_gumbel, calibrate_threshold, Cusum, CusumConfig, InnovationCusum,
 };
@@ -168,6 +169,35 @@ pub struct Settings {
     /// A smoke run of the machinery (for tests): 3 learning, 3 calibration and 3
     /// verification runs, 1 tuning seed, 2 configurations.
     pub quick: bool,
+    /// When the study fails as a whole: a closed loop that fails (an error, a non-finite
+    /// estimate, a panic) is listed and left out of every figure; the study stops only when
+    /// more than this share of the recorded (or of the adapting) loops failed.
+    pub failure: FailurePolicy,
+}
+
+impl Settings {
+    /// The test seeds `seed_start..seed_start + seeds` and the nominal test seeds
+    /// `seed_start..seed_start + NOMINAL_TEST_FACTOR * seeds` must be at least one and fit in
+    /// a `u64`.
+    ///
+    /// # Errors
+    /// A message naming `--seeds` or `--seed-start`.
+    pub fn check(&self) -> Result<(), String> {
+        if self.seeds == 0 {
+            return Err("--seeds must be at least 1 (the study needs test seeds)".into());
+        }
+        let last = self
+            .seeds
+            .checked_mul(NOMINAL_TEST_FACTOR)
+            .and_then(|n| self.seed_start.checked_add(n));
+        if last.is_none() {
+            return Err(format!(
+                "--seed-start {} with --seeds {}: the nominal test seeds (seed-start + {} × seeds) overflow a 64-bit seed",
+                self.seed_start, self.seeds, NOMINAL_TEST_FACTOR
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Alarm times closer than this many cycles count as one alarm.
@@ -1004,6 +1034,10 @@ pub struct Validation {
     pub wall_s: f64,
     /// Closed loops simulated.
     pub loops: usize,
+    /// Recorded loops (fixed MPC) that failed: left out of every figure above.
+    pub failed_recorded: BatchSummary,
+    /// Adapting loops that failed: left out of the adaptation figures.
+    pub failed_adapting: BatchSummary,
 }
 
 fn bar(n: usize, what: &str, quiet: bool) -> ProgressBar {
@@ -1059,6 +1093,7 @@ pub fn run(
     st: &Settings,
     quiet: bool,
 ) -> Result<Validation, Box<dyn Error + Send + Sync>> {
+    st.check()?;
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&st.out)?;
     // 1. record: training, tuning, test
@@ -1108,23 +1143,35 @@ pub fn run(
         &format!("{}: recording loops", plan.plant),
         quiet,
     );
-    let streams: Vec<Stream> = jobs
+    // a loop that fails (an error, a panic) is listed and left out; the study goes on
+    let results: Vec<Result<Stream, String>> = jobs
         .par_iter()
         .map(|(sc, sv, seed)| {
-            let r = (plan.record)(sc, *sv, *seed);
+            let r = run_item(|| (plan.record)(sc, *sv, *seed));
             pb.inc(1);
             r
         })
-        .collect::<Result<_, String>>()?;
+        .collect();
     pb.finish();
-    let mut it = streams.into_iter();
-    let edges = it.next().ok_or("no streams")?;
-    let learn: Vec<Stream> = it.by_ref().take(n_learn).collect();
-    let calibrate: Vec<Stream> = it.by_ref().take(n_cal).collect();
-    let verify: Vec<Stream> = it.by_ref().take(n_ver).collect();
-    let tuning: Vec<Stream> = it.by_ref().take(plan.faults.len() * n_tune).collect();
-    let tuning_nominal: Vec<Stream> = it.by_ref().take(n_ntune).collect();
-    let tests: Vec<Stream> = it.collect();
+    let recorded = Outcomes::from_results(
+        jobs.iter()
+            .zip(results)
+            .map(|((sc, sv, seed), r)| (run_label("record", sc, *sv), Some(*seed), r)),
+    );
+    recorded.check(&st.failure)?;
+    let failed_recorded = recorded.summary(&st.failure);
+    let mut it = recorded.into_slots().into_iter();
+    let edges = it
+        .next()
+        .flatten()
+        .ok_or("the nominal run the bin edges are fitted on failed")?;
+    let mut take = |n: usize| -> Vec<Stream> { it.by_ref().take(n).flatten().collect() };
+    let learn = take(n_learn);
+    let calibrate = take(n_cal);
+    let verify = take(n_ver);
+    let tuning = take(plan.faults.len() * n_tune);
+    let tuning_nominal = take(n_ntune);
+    let tests: Vec<Stream> = it.flatten().collect();
     let training = Training {
         edges,
         learn,
@@ -1347,15 +1394,24 @@ pub fn run(
         &format!("{}: adapting loops", plan.plant),
         quiet,
     );
-    let adapted: Vec<AdaptOutcome> = ajobs
+    let results: Vec<Result<AdaptOutcome, String>> = ajobs
         .par_iter()
         .map(|(f, s, a)| {
-            let r = (plan.adapt)(f, *s, *a, &adapt_baseline, &adapt_cfg);
+            let r = run_item(|| (plan.adapt)(f, *s, *a, &adapt_baseline, &adapt_cfg));
             pb.inc(1);
             r
         })
-        .collect::<Result<_, String>>()?;
+        .collect();
     pb.finish();
+    let adapting = Outcomes::from_results(
+        ajobs
+            .iter()
+            .zip(results)
+            .map(|((f, s, a), r)| (format!("adapt {} {f}", adapt_label(*a)), Some(*s), r)),
+    );
+    adapting.check(&st.failure)?;
+    let failed_adapting = adapting.summary(&st.failure);
+    let adapted = adapting.into_slots();
 
     // 5. per scenario
     let mut scenarios = Vec::new();
@@ -1469,7 +1525,7 @@ pub fn run(
                     .iter()
                     .zip(&adapted)
                     .filter(|((f, _, x), _)| *f == name && *x == a)
-                    .map(|(_, r)| r)
+                    .filter_map(|(_, r)| r.as_ref())
                     .collect(),
             };
             let v: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_fault).collect();
@@ -1610,6 +1666,8 @@ pub fn run(
         target_far_per_hour: st.far_per_hour,
         wall_s: t0.elapsed().as_secs_f64(),
         loops: jobs.len() + ajobs.len(),
+        failed_recorded,
+        failed_adapting,
     };
     let dir = st.out.join("figures");
     std::fs::create_dir_all(&dir)?;
@@ -1642,6 +1700,58 @@ pub fn run(
     Ok(v)
 }
 
+/// The label of a recorded loop in the list of failed runs.
+fn run_label(stage: &str, scenario: &str, severity: f64) -> String {
+    if scenario == "nominal" {
+        format!("{stage} nominal")
+    } else {
+        format!("{stage} {scenario} severity {severity}")
+    }
+}
+
+/// The name of an adapting loop's controller in the list of failed runs.
+fn adapt_label(a: Adapt) -> &'static str {
+    match a {
+        Adapt::Paper => "paper_policy",
+        Adapt::Reident => "reident_policy",
+        Adapt::Gated => "gated_offset_free",
+        Adapt::Classical => "baseline_adaptive",
+    }
+}
+
+/// The paragraph on failed loops: how many of each stage, which (label, seed, error), and the
+/// policy.
+fn failed_runs_section(s: &mut String, v: &Validation) {
+    let (r, a) = (&v.failed_recorded, &v.failed_adapting);
+    s.push_str("\n### Failed runs\n\n");
+    if r.failed == 0 && a.failed == 0 {
+        s.push_str(&format!(
+            "None: all {} recorded and {} adapting closed loops ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
+            r.items,
+            a.items,
+            100.0 * r.max_failed_share
+        ));
+        return;
+    }
+    s.push_str(&format!(
+        "{} of {} recorded loops (fixed MPC) and {} of {} adapting loops failed with an error; they are left out of every table and figure of this section (rates, delays and means are over the runs that completed), and the study stops only when more than {:.0} % of a stage fails.\n\n",
+        r.failed,
+        r.items,
+        a.failed,
+        a.items,
+        100.0 * r.max_failed_share
+    ));
+    s.push_str("| loop | seed | error |\n|---|---:|---|\n");
+    for f in r.failures.iter().chain(&a.failures) {
+        s.push_str(&format!(
+            "| {} | {} | {} |\n",
+            f.label,
+            f.seed.map_or("—".to_string(), |x| x.to_string()),
+            f.error.replace('|', "\\|")
+        ));
+    }
+}
+
 fn fmt_opt(v: Option<f64>, d: usize) -> String {
     v.map_or("—".to_string(), |x| format!("{x:.d$}"))
 }
@@ -1660,11 +1770,12 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     };
     w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
     let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
-    w(&mut s, format!("Command: `{command}` — {} closed loops, {:.0} s wall time on the development machine (2 cores). Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s, v.seed_start, v.seed_start + v.seeds - 1, v.seed_start, v.seed_start + n_test as u64 - 1, v.nominal_test_hours));
+    w(&mut s, format!("Command: `{command}` — {} closed loops, {:.0} s wall time on the development machine (2 cores). Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s, v.seed_start, v.seed_start.saturating_add(v.seeds).saturating_sub(1), v.seed_start, v.seed_start.saturating_add(NOMINAL_TEST_FACTOR.saturating_mul(v.seeds)).saturating_sub(1), v.nominal_test_hours));
     let c = &v.best_config;
     w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
     w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
-    w(&mut s, "### Detection (severity 1)\n".into());
+    failed_runs_section(&mut s, v);
+    w(&mut s, "\n### Detection (severity 1)\n".into());
     w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
     w(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |".into());
     w(

@@ -42,7 +42,8 @@ use scenario::Scenario;
 #[derive(Parser, Debug, Clone)]
 #[command(
     name = "cstr",
-    about = "Exothermic CSTR at its unstable operating point, under faults"
+    about = "Exothermic CSTR at its unstable operating point, under faults",
+    args_conflicts_with_subcommands = true
 )]
 struct Args {
     /// `validate`: the Monte-Carlo validation study (see `validate --help`).
@@ -63,25 +64,27 @@ struct Args {
     /// Print nothing.
     #[arg(long)]
     quiet: bool,
-    /// Print the scenario names, one per line, and exit.
-    #[arg(long)]
+    /// Print the scenario names, one per line, and exit (alone: no other flag).
+    #[arg(long, exclusive = true)]
     list_scenarios: bool,
     /// What the twin does: nothing, compute metrics, watch, or watch and adapt the MPC.
     #[arg(long, value_enum, default_value_t = TwinMode::Adapt)]
     twin: TwinMode,
-    /// Adaptation policy (see --list-policies).
-    #[arg(long, value_name = "NAME", default_value = "paper")]
-    policy: String,
-    /// Print the policy names, one per line, and exit.
-    #[arg(long)]
+    /// Adaptation policy (see --list-policies) [default: paper]; needs --twin adapt.
+    #[arg(long, value_name = "NAME")]
+    policy: Option<String>,
+    /// Print the policy names, one per line, and exit (alone: no other flag).
+    #[arg(long, exclusive = true)]
     list_policies: bool,
-    /// Run the twin on its own thread behind a bounded queue.
+    /// Run the twin on its own thread behind a bounded queue; needs a twin (--twin metrics,
+    /// monitor or adapt).
     #[arg(long)]
     parallel: bool,
-    /// The twin's baseline: loaded if present and matching, else learned and saved here.
-    #[arg(long, value_name = "FILE", default_value = "out/cstr/baseline.json")]
-    baseline: PathBuf,
-    /// Learn the baseline again even if the file exists.
+    /// The twin's baseline: loaded if present and matching, else learned and saved here
+    /// [default: out/cstr/baseline.json]; needs a twin.
+    #[arg(long, value_name = "FILE")]
+    baseline: Option<PathBuf>,
+    /// Learn the baseline again even if the file exists; needs a twin.
     #[arg(long)]
     rebuild_baseline: bool,
     /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
@@ -124,6 +127,10 @@ struct ValidateArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
+    /// The study fails only when more than this share of its closed loops fail (each failed
+    /// loop is listed with its seed and error and left out of the scores), 0..1.
+    #[arg(long, value_name = "P", default_value_t = infotwin::batch::DEFAULT_MAX_FAILED_SHARE)]
+    max_failed_share: f64,
 }
 
 /// What the twin does during a run.
@@ -205,6 +212,8 @@ pub struct Run {
     diverged_at_s: Option<f64>,
     solver_failures: u64,
     dropped: u64,
+    /// Why the twin stopped (`requested`, `panicked`, `stopped`).
+    twin_stop_reason: Option<String>,
     /// Per cycle: the MPC's optimizer inputs (6) and the coolant command.
     features: Vec<[f64; 7]>,
     twin: Option<Twin>,
@@ -272,8 +281,8 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     let mut engage_dob = false;
     for k in 0..n {
         let t = k as f64 * CONTROL_DT_S;
-        if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.twin().is_some() {
-            drop(lp.take_twin());
+        // in the loop or on its thread, the twin stops as if it died; the loop flies on
+        if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.stop_twin() {
             rec.twin_stopped(t);
         }
         setup
@@ -328,6 +337,7 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     }
     let dropped = lp.dropped_samples();
     let solver_failures = lp.controller().mpc().solver_failures();
+    let twin_stop_reason = lp.twin_stop().map(|s| s.reason.name().to_string());
     let twin = lp.take_twin();
     let warnings = twin
         .as_ref()
@@ -340,6 +350,7 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
         diverged_at_s,
         solver_failures,
         dropped,
+        twin_stop_reason,
         features,
         twin,
         warnings,
@@ -348,8 +359,54 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     })
 }
 
+/// The adaptation policy without `--policy`.
+const DEFAULT_POLICY: &str = "paper";
+/// The baseline file without `--baseline`.
+const DEFAULT_BASELINE: &str = "out/cstr/baseline.json";
+
+/// Refuses a flag that would do nothing, naming the flag it needs.
+fn check_flags(args: &Args) -> Result<(), String> {
+    if let Some(p) = &args.policy {
+        if args.twin != TwinMode::Adapt {
+            return Err(format!(
+                "--policy {p} needs --twin adapt (the twin is {}: nothing adapts)",
+                args.twin.name()
+            ));
+        }
+    }
+    if args.twin == TwinMode::Off {
+        for (flag, given) in [
+            ("--parallel", args.parallel),
+            ("--stop-twin-at", args.stop_twin_at.is_some()),
+            ("--baseline", args.baseline.is_some()),
+            ("--rebuild-baseline", args.rebuild_baseline),
+        ] {
+            if given {
+                return Err(format!(
+                    "{flag} needs a twin: --twin metrics, monitor or adapt (it is off)"
+                ));
+            }
+        }
+    }
+    if let Some(at) = args.stop_twin_at {
+        if !(at.is_finite() && at >= 0.0) {
+            return Err(format!(
+                "--stop-twin-at must be a time of at least 0 s, got {at}"
+            ));
+        }
+        if args.duration.is_finite() && at >= args.duration * 60.0 {
+            return Err(format!(
+                "--stop-twin-at {at} s is not before the end of the run (--duration {} min): the twin would never be stopped",
+                args.duration
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Runs the command line: simulates, writes the three files, returns the summary.
 fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
+    check_flags(args)?;
     let scenario = Scenario::from_name(&args.scenario).ok_or_else(|| {
         let names: Vec<&str> = Scenario::all().iter().map(|s| s.name()).collect();
         format!(
@@ -387,14 +444,19 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         );
         println!("writing to {}", out.display());
     }
-    let gated = args.twin == TwinMode::Adapt && args.policy == twin_setup::GATED;
+    let policy = args.policy.as_deref().unwrap_or(DEFAULT_POLICY);
+    let gated = args.twin == TwinMode::Adapt && policy == twin_setup::GATED;
     if args.twin == TwinMode::Adapt && !gated {
-        twin_setup::policy(&args.policy)?;
+        twin_setup::policy(policy)?;
     }
     let twin = match args.twin {
         TwinMode::Off => None,
         _ => {
-            let b = twin_setup::baseline(&args.baseline, args.rebuild_baseline, !args.quiet)?;
+            let file = args
+                .baseline
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(DEFAULT_BASELINE));
+            let b = twin_setup::baseline(&file, args.rebuild_baseline, !args.quiet)?;
             let mut t = Twin::new(twin_setup::channels_of(&b)?, CONTROL_DT_S);
             if args.twin != TwinMode::Metrics {
                 t.set_baseline(b)?;
@@ -407,7 +469,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         seed: args.seed,
         duration_min: args.duration,
         twin,
-        policy: (args.twin == TwinMode::Adapt && !gated).then(|| args.policy.clone()),
+        policy: (args.twin == TwinMode::Adapt && !gated).then(|| policy.to_string()),
         parallel: args.parallel,
         faults: Faults {
             solver_failures: args.inject_solver_failures,
@@ -432,7 +494,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
             args.twin.name(),
             controller::TWIN_LAG,
             controller::TWIN_WINDOW,
-            if args.twin == TwinMode::Adapt { format!(", policy {}", args.policy) } else { String::new() },
+            if args.twin == TwinMode::Adapt { format!(", policy {policy}") } else { String::new() },
             if args.parallel { ", parallel" } else { "" }
         ),
         rmse_tracking: stats.rmse,
@@ -444,6 +506,7 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         solver_failures: r.solver_failures,
         rejected_measurements: r.rec.rejected_measurements(),
         twin_stopped_at_s: r.rec.twin_stopped_at_s(),
+        twin_stop_reason: r.twin_stop_reason.clone(),
         mpc_solve_us: Percentiles::from_samples(r.rec.controller_us()),
         twin_update_us: Percentiles::from_samples(r.rec.twin_us()),
         twin_overhead_ratio: r.rec.overhead_ratio(),
@@ -613,13 +676,22 @@ fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
         out: v.out.clone(),
         far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
         quick: false,
+        failure: infotwin::batch::FailurePolicy::new(v.max_failed_share)
+            .map_err(|e| format!("--max-failed-share: {e}"))?,
     };
+    st.check()?;
+    if !(v.duration.is_finite() && v.duration > 0.0) {
+        return Err(format!("--duration must be positive, got {}", v.duration).into());
+    }
     let mut cmd = format!(
         "cargo run --release --example cstr -- validate --seeds {} --seed-start {}",
         v.seeds, v.seed_start
     );
     if v.duration != 120.0 {
         cmd.push_str(&format!(" --duration {}", v.duration));
+    }
+    if v.max_failed_share != infotwin::batch::DEFAULT_MAX_FAILED_SHARE {
+        cmd.push_str(&format!(" --max-failed-share {}", v.max_failed_share));
     }
     validation::cli(&plan(v.duration), &st, &cmd, v.write_doc, v.quiet)
 }
@@ -716,6 +788,7 @@ mod tests {
             out: dir.clone(),
             far_per_hour: 1.0,
             quick: true,
+            failure: infotwin::batch::FailurePolicy::default(),
         };
         let v = validation::run(&plan(70.0), &st, true).unwrap();
         assert_eq!(v.scenarios.len(), 4);
@@ -802,5 +875,106 @@ mod tests {
         );
         let d = Args::try_parse_from(["cstr"]).unwrap();
         assert_eq!((d.seed, d.duration, d.twin), (1, 120.0, TwinMode::Adapt));
+    }
+
+    #[test]
+    fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
+        let refused = |argv: &[&str], needle: &str| {
+            let a = Args::try_parse_from(argv).unwrap();
+            let e = check_flags(&a).unwrap_err();
+            assert!(e.contains(needle), "{argv:?}: {e}");
+            // `run` refuses before it writes anything
+            assert!(run(&a).unwrap_err().to_string().contains(needle));
+        };
+        refused(
+            &["cstr", "--twin", "monitor", "--policy", "reident"],
+            "--policy reident needs --twin adapt",
+        );
+        refused(
+            &["cstr", "--twin", "metrics", "--policy", "paper"],
+            "--policy paper needs --twin adapt",
+        );
+        refused(
+            &["cstr", "--twin", "off", "--policy", "paper"],
+            "needs --twin adapt",
+        );
+        for flag in ["--parallel", "--rebuild-baseline"] {
+            refused(
+                &["cstr", "--twin", "off", flag],
+                &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
+            );
+        }
+        refused(
+            &["cstr", "--twin", "off", "--stop-twin-at", "20"],
+            "--stop-twin-at needs a twin",
+        );
+        refused(
+            &["cstr", "--twin", "off", "--baseline", "b.json"],
+            "--baseline needs a twin",
+        );
+        // a stop at or after the end, or before the start, would never happen
+        refused(&["cstr", "--stop-twin-at", "7200"], "--duration");
+        refused(&["cstr", "--stop-twin-at=-1"], "--stop-twin-at");
+        refused(&["cstr", "--stop-twin-at", "NaN"], "--stop-twin-at");
+        // the listings take no other flag, and the study none of the single run's
+        for argv in [
+            &["cstr", "--list-scenarios", "--seed", "3"][..],
+            &["cstr", "--list-policies", "--twin", "off"],
+            &["cstr", "--list-scenarios", "--list-policies"],
+            &["cstr", "--seed", "3", "validate"],
+            &["cstr", "--twin", "off", "validate", "--seeds", "2"],
+        ] {
+            let e = Args::try_parse_from(argv).unwrap_err().to_string();
+            assert!(e.contains("cannot be used with"), "{argv:?}: {e}");
+        }
+        // what does something is accepted
+        for argv in [
+            &["cstr"][..],
+            &[
+                "cstr",
+                "--twin",
+                "adapt",
+                "--policy",
+                "reident",
+                "--parallel",
+            ],
+            &["cstr", "--parallel", "--stop-twin-at", "20"],
+            &[
+                "cstr",
+                "--twin",
+                "monitor",
+                "--parallel",
+                "--baseline",
+                "b.json",
+            ],
+            &["cstr", "--twin", "metrics", "--rebuild-baseline"],
+            &["cstr", "--twin", "off", "--inject-solver-failures", "0.1"],
+            &["cstr", "--list-scenarios"],
+        ] {
+            let a = Args::try_parse_from(argv).unwrap();
+            assert!(check_flags(&a).is_ok(), "{argv:?}");
+        }
+        assert!(Args::try_parse_from(["cstr", "validate", "--seeds", "2"]).is_ok());
+    }
+
+    #[test]
+    fn validate_refuses_no_seeds_and_a_bad_failure_share() {
+        let v = |argv: &[&str]| match Args::try_parse_from(argv).unwrap().command {
+            Some(Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
+            None => panic!("no subcommand"),
+        };
+        // `--seeds 0 --seed-start 0` used to underflow a u64
+        assert!(
+            v(&["cstr", "validate", "--seeds", "0", "--seed-start", "0"])
+                .contains("--seeds must be at least 1")
+        );
+        assert!(
+            v(&["cstr", "validate", "--seed-start", "18446744073709551615"])
+                .contains("--seed-start")
+        );
+        assert!(
+            v(&["cstr", "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share")
+        );
+        assert!(v(&["cstr", "validate", "--duration", "0"]).contains("--duration"));
     }
 }

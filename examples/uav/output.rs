@@ -255,6 +255,7 @@ mod tests {
             solver_failures: 0,
             rejected_measurements: 0,
             twin_stopped_at_s: None,
+            twin_stop_reason: None,
             mpc_solve_us: Percentiles::default(),
             twin_update_us: Percentiles::default(),
             twin_overhead_ratio: None,

@@ -40,6 +40,10 @@ pub struct RunSummary {
     /// When the twin was stopped, s (`null` if it ran to the end).
     #[serde(default)]
     pub twin_stopped_at_s: Option<f64>,
+    /// Why the twin stopped: `"requested"` (`--stop-twin-at`), `"panicked"` (its thread
+    /// panicked), `"stopped"` (its thread ended otherwise); `null` if it ran to the end.
+    #[serde(default)]
+    pub twin_stop_reason: Option<String>,
     /// Controller compute time, µs.
     pub mpc_solve_us: Percentiles,
     /// Twin update time, µs.

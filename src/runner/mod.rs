@@ -136,12 +136,45 @@ pub enum StopReason {
     Observer,
 }
 
+/// Why the twin left the loop ([`ClosedLoop::twin_stop`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TwinStopReason {
+    /// [`ClosedLoop::stop_twin`] was called.
+    Requested,
+    /// The twin's thread panicked (inside the twin, its diagnosis or its feedback stage).
+    Panicked,
+    /// The twin's thread ended otherwise.
+    Stopped,
+}
+
+impl TwinStopReason {
+    /// `"requested"`, `"panicked"` or `"stopped"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TwinStopReason::Requested => "requested",
+            TwinStopReason::Panicked => "panicked",
+            TwinStopReason::Stopped => "stopped",
+        }
+    }
+}
+
+/// When and why the twin left the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TwinStop {
+    /// Plant time of the first cycle run without the twin, s.
+    pub time_s: f64,
+    /// Why.
+    pub reason: TwinStopReason,
+}
+
 /// A plant, its estimator, a controller and the twin's channels, stepped together.
 pub struct ClosedLoop<P, E, C> {
     plant: P,
     estimator: E,
     controller: C,
     twin: TwinSlot,
+    twin_stop: Option<TwinStop>,
     feedback: Option<(Feedback, Box<dyn AdaptationPolicy + Send>)>,
     dt_s: f64,
     y: Vec<f64>,
@@ -236,6 +269,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             alerts: Vec::with_capacity(8),
             messages: Vec::with_capacity(16),
             twin: TwinSlot::Serial(Box::new(Twin::new(channels, dt_s))),
+            twin_stop: None,
             feedback: None,
             plant,
             estimator,
@@ -314,6 +348,54 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             TwinSlot::Serial(t) => Some(t),
             _ => None,
         }
+    }
+
+    /// Stops the twin, in the loop or on its thread, as if it had died; the loop flies on
+    /// unmonitored. Returns false when no twin was running.
+    ///
+    /// The controller keeps the parameters last applied (each within the feedback stage's
+    /// bounds): the feedback stage stops with the twin, and adjustments not yet applied —
+    /// queued by the feedback stage, waiting in the twin thread's return queue, or queued with
+    /// [`queue_adjustment`](Self::queue_adjustment) — are discarded. In parallel mode the
+    /// thread is not waited for and the cycles in its queue are not processed. The stop is
+    /// recorded ([`twin_stop`](Self::twin_stop), reason [`TwinStopReason::Requested`]) at the
+    /// plant's current time, the time of the next cycle.
+    pub fn stop_twin(&mut self) -> bool {
+        let running = match &mut self.twin {
+            TwinSlot::Serial(_) => true,
+            TwinSlot::Parallel(p) => {
+                let alive = p.is_alive();
+                p.kill();
+                alive
+            }
+            TwinSlot::Detached => false,
+        };
+        self.twin = TwinSlot::Detached;
+        self.feedback = None;
+        if running {
+            self.pending.clear();
+            self.twin_stop.get_or_insert(TwinStop {
+                time_s: self.plant.time_s(),
+                reason: TwinStopReason::Requested,
+            });
+        }
+        running
+    }
+
+    /// True while a twin runs: in the loop, or on a thread that is alive.
+    pub fn twin_running(&self) -> bool {
+        match &self.twin {
+            TwinSlot::Serial(_) => true,
+            TwinSlot::Parallel(p) => p.is_alive(),
+            TwinSlot::Detached => false,
+        }
+    }
+
+    /// When and why the twin left the loop: [`stop_twin`](Self::stop_twin), or its thread
+    /// dying (a panic, or it ended); `None` while it runs, and when it was taken out with
+    /// [`take_twin`](Self::take_twin) or never attached.
+    pub fn twin_stop(&self) -> Option<TwinStop> {
+        self.twin_stop
     }
 
     /// Moves the twin (and the feedback stage, if any) to its own thread behind a queue of
@@ -410,12 +492,23 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                     TwinMessage::Detection(d) => self.detections.push(d),
                     TwinMessage::Adjustment(a) => self.pending.push(a),
                     TwinMessage::Alert(a) => self.alerts.push(a),
-                    TwinMessage::Stopped { .. } => {
-                        self.alerts.push(Alert::twin_stopped(self.plant.time_s()))
+                    TwinMessage::Stopped { reason } => {
+                        let time_s = self.plant.time_s();
+                        self.alerts.push(Alert::twin_stopped(time_s));
+                        self.twin_stop.get_or_insert(TwinStop {
+                            time_s,
+                            reason: if reason == "panicked" {
+                                TwinStopReason::Panicked
+                            } else {
+                                TwinStopReason::Stopped
+                            },
+                        });
                     }
                 }
             }
             if !p.is_alive() {
+                // the loop flies on the parameters it has; the feedback stage died with the
+                // thread
                 self.twin = TwinSlot::Detached;
             }
         }

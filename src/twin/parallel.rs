@@ -40,9 +40,10 @@ pub enum TwinMessage {
     Adjustment(Adjustment),
     /// An alert from the feedback stage.
     Alert(Alert),
-    /// The twin thread stopped (it panicked or was stopped): the loop now runs unmonitored.
+    /// The twin thread stopped: the loop now runs unmonitored.
     Stopped {
-        /// Why.
+        /// Why: `"panicked"` (a panic inside the twin or its feedback stage), `"killed"`
+        /// ([`ParallelTwin::kill`]) or `"stopped"` (the thread ended otherwise).
         reason: &'static str,
     },
 }
@@ -72,6 +73,8 @@ struct Shared {
     messages: ArrayQueue<TwinMessage>,
     alive: AtomicBool,
     stop: AtomicBool,
+    /// Exit at once, without draining the queue.
+    kill: AtomicBool,
     paused: AtomicBool,
     processed: AtomicU64,
     lost_messages: AtomicU64,
@@ -84,12 +87,14 @@ struct Shared {
 /// adjustments come back through a second queue, read with [`poll`](Self::poll) at the start of
 /// the next cycle. If the twin thread panics or stops, pushes return
 /// [`PushOutcome::Unmonitored`], the control loop keeps running, and one
-/// [`TwinMessage::Stopped`] says so.
+/// [`TwinMessage::Stopped`] says so. [`kill`](Self::kill) ends the thread as if it had died;
+/// dropping the handle does the same. Neither waits for the thread.
 pub struct ParallelTwin {
     shared: Arc<Shared>,
     handle: Option<JoinHandle<Option<Twin>>>,
     dropped: u64,
     stop_reported: bool,
+    killed: bool,
 }
 
 impl core::fmt::Debug for ParallelTwin {
@@ -118,6 +123,7 @@ impl ParallelTwin {
             messages: ArrayQueue::new(capacity.max(64)),
             alive: AtomicBool::new(true),
             stop: AtomicBool::new(false),
+            kill: AtomicBool::new(false),
             paused: AtomicBool::new(false),
             processed: AtomicU64::new(0),
             lost_messages: AtomicU64::new(0),
@@ -141,6 +147,7 @@ impl ParallelTwin {
             handle: Some(handle),
             dropped: 0,
             stop_reported: false,
+            killed: false,
         })
     }
 
@@ -189,8 +196,18 @@ impl ParallelTwin {
         }
     }
 
-    /// Moves the messages that arrived since the last poll into `out`.
+    /// Moves the messages that arrived since the last poll into `out` (after
+    /// [`kill`](Self::kill): only the one [`TwinMessage::Stopped`]).
     pub fn poll(&mut self, out: &mut Vec<TwinMessage>) {
+        if self.killed {
+            // what the twin had not delivered is discarded
+            while self.shared.messages.pop().is_some() {}
+            if !self.stop_reported {
+                self.stop_reported = true;
+                out.push(TwinMessage::Stopped { reason: "killed" });
+            }
+            return;
+        }
         while let Some(m) = self.shared.messages.pop() {
             if matches!(m, TwinMessage::Stopped { .. }) {
                 self.stop_reported = true;
@@ -204,9 +221,26 @@ impl ParallelTwin {
         }
     }
 
-    /// True while the twin thread runs.
+    /// True while the twin thread runs (false from [`kill`](Self::kill) on).
     pub fn is_alive(&self) -> bool {
-        self.shared.alive.load(Ordering::Acquire)
+        !self.killed && self.shared.alive.load(Ordering::Acquire)
+    }
+
+    /// Ends the twin thread as if it had died, without waiting for it: from this call on,
+    /// pushes return [`PushOutcome::Unmonitored`], the queued cycles are not processed (the
+    /// thread exits after the cycle it is on, if any), the messages not yet polled are
+    /// discarded, the next [`poll`](Self::poll) reports one `Stopped { reason: "killed" }`, and
+    /// the twin is lost. Calling it again does nothing.
+    pub fn kill(&mut self) {
+        if self.killed {
+            return;
+        }
+        self.killed = true;
+        self.shared.kill.store(true, Ordering::Release);
+        // detach: the thread ends on its own
+        if let Some(h) = self.handle.take() {
+            h.thread().unpark();
+        }
     }
 
     /// Cycles dropped because the queue was full (or a cycle was too large).
@@ -238,12 +272,11 @@ impl ParallelTwin {
     }
 }
 
+/// Dropping the handle kills the thread ([`ParallelTwin::kill`]): it exits without draining the
+/// queue, and the drop does not wait for it.
 impl Drop for ParallelTwin {
     fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Release);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
+        self.kill();
     }
 }
 
@@ -256,6 +289,9 @@ fn send(shared: &Shared, m: TwinMessage) {
 fn run_twin(mut twin: Twin, mut feedback: Option<FeedbackFn>, shared: &Shared) -> Twin {
     let mut outbox = Vec::with_capacity(16);
     loop {
+        if shared.kill.load(Ordering::Acquire) {
+            return twin;
+        }
         let paused = shared.paused.load(Ordering::Acquire);
         match (!paused).then(|| shared.samples.pop()).flatten() {
             Some(s) => {
