@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use infotwin::batch::{run_item, FailurePolicy, Outcomes};
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
 use infotwin::twin::{Baseline, Calibrator, ChannelSpec, Twin, TwinChannel};
@@ -1024,6 +1025,17 @@ fn tep_file(dir: &Path, name: &str, defs: &[ChannelDef], set: &Settings) -> Res<
     cycles(&cols, defs, &t)
 }
 
+/// Runs fault `1..=n` with `run_one`, each on its own: a fault whose run errors or panics is
+/// listed (labelled with its file, `tep_braatz/dNN_te.csv`) and the others go on.
+fn fault_runs<T>(n: usize, mut run_one: impl FnMut(usize) -> Res<T>) -> Outcomes<T> {
+    let mut out = Outcomes::new();
+    for nn in 1..=n {
+        let r = run_item(|| run_one(nn));
+        out.push(format!("tep_braatz/d{nn:02}_te.csv"), None, r);
+    }
+    out
+}
+
 fn tep(dir: &Path) -> Res<Report> {
     let set = TEP_SETTINGS;
     let defs = &TEP_CHANNELS;
@@ -1047,20 +1059,30 @@ fn tep(dir: &Path) -> Res<Report> {
     // (false alarms, detected, detected within 8 h, earlier than the twin) per detector
     let mut tot = [[0usize; 3]; 3];
     let mut twin_vs = [[0usize; 3]; 2]; // vs error, vs S+A: twin earlier, same, later
-    let mut delays: Vec<[Option<usize>; 3]> = Vec::new(); // per fault: twin, error, S+A
-    for (f, what) in TEP_FAULTS.iter().enumerate() {
-        let nn = f + 1;
+    // per fault: twin, error, S+A (`None` for a fault whose run failed)
+    let mut delays: Vec<Option<[Option<usize>; 3]>> = Vec::new();
+    // one fault file that cannot be read or run is listed and left out; the batch goes on
+    let outcomes = fault_runs(TEP_FAULTS.len(), |nn| {
         let data = tep_file(dir, &format!("d{nn:02}_te.csv"), defs, &set)?;
         let twin_idx: Vec<usize> = run_twin(defs, &set, &fitted, &data)?
             .0
             .iter()
             .map(|a| a.index)
             .collect();
-        let scored = [
+        Ok([
             score(&twin_idx, 0, TEP_ONSET),
             score(&err_mon.run(&data), 0, TEP_ONSET),
             score(&sa_mon.run(&data), 0, TEP_ONSET),
-        ];
+        ])
+    });
+    outcomes.check(&FailurePolicy::default())?;
+    let n_ok = outcomes.succeeded();
+    for (f, what) in TEP_FAULTS.iter().enumerate() {
+        let nn = f + 1;
+        let Some(&scored) = outcomes.get(f) else {
+            delays.push(None);
+            continue;
+        };
         for (k, &(fa, first)) in scored.iter().enumerate() {
             tot[k][0] += fa;
             if let Some(i) = first {
@@ -1098,7 +1120,9 @@ fn tep(dir: &Path) -> Res<Report> {
             cell(scored[2].1),
             scored[2].0
         );
-        delays.push([scored[0].1, scored[1].1, scored[2].1].map(|f| f.map(|i| i - TEP_ONSET)));
+        delays.push(Some(
+            [scored[0].1, scored[1].1, scored[2].1].map(|f| f.map(|i| i - TEP_ONSET)),
+        ));
         let s_of = |i: Option<usize>| i.map(|i| i as f64 * set.dt_s);
         let d_of = |i: Option<usize>| i.map(|i| i - TEP_ONSET);
         runs.push(json!({
@@ -1118,7 +1142,7 @@ fn tep(dir: &Path) -> Res<Report> {
             "monitor_sa_false_alarms": scored[2].0,
         }));
     }
-    let pre_hours = (TEP_FAULTS.len() * TEP_ONSET) as f64 * set.dt_s / 3600.0;
+    let pre_hours = (n_ok * TEP_ONSET) as f64 * set.dt_s / 3600.0;
 
     let mut md = String::new();
     let _ = writeln!(
@@ -1190,7 +1214,7 @@ fn tep(dir: &Path) -> Res<Report> {
             md,
             "| {name} | {} / {} | {} | {} | {:.3} |",
             tot[k][1],
-            TEP_FAULTS.len(),
+            n_ok,
             tot[k][2],
             tot[k][0],
             rate
@@ -1228,6 +1252,7 @@ fn tep(dir: &Path) -> Res<Report> {
         "channels": defs.iter().map(ChannelDef::json).collect::<Vec<_>>(),
         "summary": summary,
         "runs": runs,
+        "failed_runs": serde_json::to_value(outcomes.summary(&FailurePolicy::default()))?,
     });
     // the verdict: where the twin leads or trails the S+A CUSUM (the same variables), and how
     // likely a lead that long is by chance at the twin's own pre-onset false-alarm rate
@@ -1235,6 +1260,7 @@ fn tep(dir: &Path) -> Res<Report> {
     let hours = |d: usize| d as f64 * set.dt_s / 3600.0;
     let (mut leads, mut trails, mut credible) = (Vec::new(), Vec::new(), Vec::new());
     for (f, d) in delays.iter().enumerate() {
+        let Some(d) = d else { continue };
         match (d[0], d[2]) {
             (Some(a), b) if b.is_none_or(|b| a < b) => {
                 let chance = 1.0 - (-twin_rate * hours(a)).exp();
@@ -1252,17 +1278,32 @@ fn tep(dir: &Path) -> Res<Report> {
             _ => {}
         }
     }
+    let fault4 = |k: usize| match delays.get(3) {
+        Some(Some(d)) => d[k].map_or_else(|| "none".to_string(), |d| d.to_string()),
+        _ => "— (its run failed)".to_string(),
+    };
+    let failed_note = if outcomes.failed().is_empty() {
+        String::new()
+    } else {
+        let list: Vec<String> = outcomes.failed().iter().map(ToString::to_string).collect();
+        format!(
+            "; {} of {} fault runs failed and are left out: {}",
+            outcomes.failed().len(),
+            outcomes.len(),
+            list.join("; ")
+        )
+    };
     let verdict = format!(
-        "* **TEP (21 simulated faults, 48 h each).** Against the S+A CUSUM, which watches the \
+        "* **TEP ({n_ok} simulated faults, 48 h each{failed_note}).** Against the S+A CUSUM, which watches the \
          same eight variables, the twin is later on {} faults — {} (delays in samples, twin \
          vs CUSUM) — and earlier on {}: {} (chance: the probability that the twin raises a \
          false alarm within that delay anyway, at its pre-onset rate of {:.3} per hour). A \
          lead whose chance is not small carries little weight; the leads with chance below \
          0.05: {}. The twin raised {} false alarms in the {:.0} h before onset ({:.3} per \
          hour, {:.1}× its {} per hour target), the S+A CUSUM {} ({:.3} per hour). The twin \
-         has an alarm after onset on {} of 21 faults ({} within 8 h), the S+A CUSUM on {} \
+         has an alarm after onset on {} of {n_ok} faults ({} within 8 h), the S+A CUSUM on {} \
          ({} within 8 h), but those counts reward a higher false-alarm rate. **The S+A \
-         CUSUM alarms first on {} of 21 faults, with {} false alarms against the twin's \
+         CUSUM alarms first on {} of {n_ok} faults, with {} false alarms against the twin's \
          {}.** SOURCE.md points to \
          fault 4 (XMV_10 moves while XMEAS_9 stays at its setpoint) as the case for the \
          twin: here the error CUSUM caught it in {} sample(s), the twin in {}.\n",
@@ -1298,8 +1339,8 @@ fn tep(dir: &Path) -> Res<Report> {
         trails.len(),
         tot[2][0],
         tot[0][0],
-        delays[3][1].map_or_else(|| "none".to_string(), |d| d.to_string()),
-        delays[3][0].map_or_else(|| "none".to_string(), |d| d.to_string()),
+        fault4(1),
+        fault4(0),
     );
     Ok(Report { json, md, verdict })
 }
@@ -1517,5 +1558,38 @@ mod tests {
         );
         let mon = Monitor::fit(vec![(0, true)], &set, &data[..1000], &data[1000..1800]);
         assert!(mon.run(&data[1000..1800]).len() <= mon.allowed);
+    }
+
+    #[test]
+    fn a_failed_fault_run_is_listed_and_the_others_kept() {
+        let out = fault_runs(21, |nn| -> Res<usize> {
+            match nn {
+                4 => Err("row 17 column 'xmv_10': 'x' is not a number".into()),
+                9 => panic!("index out of bounds (on purpose)"),
+                _ => Ok(nn * 10),
+            }
+        });
+        assert_eq!((out.len(), out.succeeded()), (21, 19));
+        let failed: Vec<String> = out.failed().iter().map(ToString::to_string).collect();
+        assert_eq!(
+            failed,
+            [
+                "tep_braatz/d04_te.csv: row 17 column 'xmv_10': 'x' is not a number",
+                "tep_braatz/d09_te.csv: panicked: index out of bounds (on purpose)"
+            ]
+        );
+        assert_eq!((out.get(0), out.get(3), out.get(20)), (Some(&10), None, Some(&210)));
+        // 2 of 21 is more than the default 5 %: the batch as a whole fails, naming both
+        let e = out.check(&FailurePolicy::default()).unwrap_err().to_string();
+        assert!(e.contains("d04_te.csv") && e.contains("d09_te.csv"), "{e}");
+        // one of 21 (4.8 %) is within it
+        let one = fault_runs(21, |nn| -> Res<usize> {
+            if nn == 21 {
+                Err("missing".into())
+            } else {
+                Ok(nn)
+            }
+        });
+        assert!(one.check(&FailurePolicy::default()).is_ok());
     }
 }
