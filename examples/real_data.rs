@@ -1059,9 +1059,8 @@ fn tep(dir: &Path) -> Res<Report> {
     // (false alarms, detected, detected within 8 h, earlier than the twin) per detector
     let mut tot = [[0usize; 3]; 3];
     let mut twin_vs = [[0usize; 3]; 2]; // vs error, vs S+A: twin earlier, same, later
-    // per fault: twin, error, S+A (`None` for a fault whose run failed)
-    let mut delays: Vec<Option<[Option<usize>; 3]>> = Vec::new();
-    // one fault file that cannot be read or run is listed and left out; the batch goes on
+    let mut delays: Vec<Option<[Option<usize>; 3]>> = Vec::new(); // twin, error, S+A; None: failed
+                                                                  // one fault file that cannot be read or run is listed and left out; the batch goes on
     let outcomes = fault_runs(TEP_FAULTS.len(), |nn| {
         let data = tep_file(dir, &format!("d{nn:02}_te.csv"), defs, &set)?;
         let twin_idx: Vec<usize> = run_twin(defs, &set, &fitted, &data)?
@@ -1213,11 +1212,7 @@ fn tep(dir: &Path) -> Res<Report> {
         let _ = writeln!(
             md,
             "| {name} | {} / {} | {} | {} | {:.3} |",
-            tot[k][1],
-            n_ok,
-            tot[k][2],
-            tot[k][0],
-            rate
+            tot[k][1], n_ok, tot[k][2], tot[k][0], rate
         );
         summary.push(json!({"detector": name, "detected": tot[k][1],
             "detected_within_160_samples": tot[k][2], "false_alarms_before_onset": tot[k][0],
@@ -1578,9 +1573,15 @@ mod tests {
                 "tep_braatz/d09_te.csv: panicked: index out of bounds (on purpose)"
             ]
         );
-        assert_eq!((out.get(0), out.get(3), out.get(20)), (Some(&10), None, Some(&210)));
+        assert_eq!(
+            (out.get(0), out.get(3), out.get(20)),
+            (Some(&10), None, Some(&210))
+        );
         // 2 of 21 is more than the default 5 %: the batch as a whole fails, naming both
-        let e = out.check(&FailurePolicy::default()).unwrap_err().to_string();
+        let e = out
+            .check(&FailurePolicy::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("d04_te.csv") && e.contains("d09_te.csv"), "{e}");
         // one of 21 (4.8 %) is within it
         let one = fault_runs(21, |nn| -> Res<usize> {
