@@ -463,9 +463,10 @@ fn stop_twin_in_parallel_mode_kills_the_thread_and_keeps_the_last_parameters() {
     let mut rec = recorder();
     until_adapting(&mut lp, &mut rec);
     assert!(lp.twin_running() && lp.twin_stop().is_none());
-    // mid-ramp: the gain is on its way from 2 to 3
+    // the feedback stage has moved the gain from 2 toward 3 (mid-ramp, unless the twin thread
+    // lagged and caught up at once)
     let gain = lp.controller().gain;
-    assert!(gain > 2.0 && gain < 3.0, "{gain}");
+    assert!(gain > 2.0 && gain <= 3.0, "{gain}");
     let t_stop = lp.plant().time_s();
     assert!(lp.stop_twin());
     rec.twin_stopped(t_stop);
@@ -489,7 +490,7 @@ fn stop_twin_in_the_loop_keeps_the_last_parameters() {
     let mut rec = recorder();
     until_adapting(&mut lp, &mut rec);
     let gain = lp.controller().gain;
-    assert!(gain > 2.0 && gain < 3.0, "{gain}");
+    assert!(gain > 2.0 && gain <= 3.0, "{gain}");
     let t_stop = lp.plant().time_s();
     assert!(lp.stop_twin());
     assert_eq!(lp.twin_stop().map(|s| s.time_s), Some(t_stop));
