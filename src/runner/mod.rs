@@ -391,9 +391,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         }
     }
 
-    /// When and why the twin left the loop: [`stop_twin`](Self::stop_twin), or its thread
-    /// dying (a panic, or it ended); `None` while it runs, and when it was taken out with
-    /// [`take_twin`](Self::take_twin) or never attached.
+    /// When and why the twin first left the loop: [`stop_twin`](Self::stop_twin), or its
+    /// thread dying (a panic, or it ended); `None` while it runs, and when it was taken out
+    /// with [`take_twin`](Self::take_twin) or never attached.
     pub fn twin_stop(&self) -> Option<TwinStop> {
         self.twin_stop
     }
