@@ -3,13 +3,19 @@
 //! writes a byte-identical `timeseries.csv` and `metrics.svg` and the same `summary.json` apart
 //! from its wall-clock fields.
 //!
-//! The baseline is learned once, by the examples themselves, into this test's target directory
-//! (`<target>/infotwin-determinism/`) and then loaded by both processes; the `#[ignore]`d
-//! variant has the first process learn it afresh (`--rebuild-baseline`) and the second load
-//! the saved file — the two ways a user's runs get their baseline (a minute or two: run it with
-//! `cargo test --release --test determinism -- --ignored`). The examples are built in release
-//! (`cargo build --release --example NAME`, into this test's target directory): a debug build
-//! would take minutes to learn a baseline.
+//! The examples are built in release (`cargo build --release --example NAME`, into this test's
+//! target directory: a debug build would take minutes to learn a baseline), so after a change
+//! to the crate the first run pays a release build and the baseline learning (about 90 s on 2
+//! cores); the tests are `#[ignore]`d to keep `cargo test` fast. Run them with
+//!
+//! ```text
+//! cargo test --release --test determinism -- --ignored
+//! ```
+//!
+//! The first two load a baseline learned once, by the examples themselves, into
+//! `<target>/infotwin-determinism/` (6 s when it and the build are there); the third has the
+//! first process learn a fresh baseline (`--rebuild-baseline`) and the second load the saved
+//! file — the two ways a user's runs get their baseline.
 #![cfg(all(feature = "mpc", feature = "report"))]
 
 use std::path::{Path, PathBuf};
@@ -135,11 +141,13 @@ const UAV: [&str; 6] = ["--scenario", "payload", "--seed", "3", "--duration", "3
 const CSTR: [&str; 6] = ["--scenario", "feed-temp", "--seed", "3", "--duration", "60"];
 
 #[test]
+#[ignore = "builds the examples in release: cargo test --release --test determinism -- --ignored"]
 fn uav_default_mode_is_identical_across_processes() {
     detected_and_adapted(&twice("uav", &UAV, false));
 }
 
 #[test]
+#[ignore = "builds the examples in release: cargo test --release --test determinism -- --ignored"]
 fn cstr_default_mode_is_identical_across_processes() {
     detected_and_adapted(&twice("cstr", &CSTR, false));
 }
