@@ -112,13 +112,36 @@ fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 || (a.is_nan() && b.is_nan())
 }
 
+/// The eleven values of a metrics record (seven entropies, ψ, Λψ, μψ, P), in a fixed order.
+fn fields(m: &EntanglementMetrics) -> [f64; 11] {
+    [
+        m.h_s,
+        m.h_a,
+        m.h_s_next,
+        m.h_sa,
+        m.h_a_s_next,
+        m.h_s_s_next,
+        m.h_sa_s_next,
+        m.psi,
+        m.asymmetry,
+        m.memory,
+        m.bipredictability,
+    ]
+}
+
+/// All eleven values within 1e-9 bits of each other (and the same `n`): for a streamed window
+/// against a batch recomputation of its contents, which sums in another order.
 fn metrics_eq(a: &EntanglementMetrics, b: &EntanglementMetrics) -> bool {
+    a.n == b.n && fields(a).iter().zip(fields(b)).all(|(&x, y)| close(x, y))
+}
+
+/// Bit-for-bit the same record (all eleven values and `n`): what a rejected push must leave.
+fn metrics_identical(a: &EntanglementMetrics, b: &EntanglementMetrics) -> bool {
     a.n == b.n
-        && close(a.psi, b.psi)
-        && close(a.asymmetry, b.asymmetry)
-        && close(a.memory, b.memory)
-        && close(a.h_sa_s_next, b.h_sa_s_next)
-        && close(a.bipredictability, b.bipredictability)
+        && fields(a)
+            .iter()
+            .zip(fields(b))
+            .all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// Equal answers of `locate` and `discretize` (a NaN in an error compared by its bits).
@@ -450,7 +473,7 @@ proptest! {
                 Err(MetricsError::SymbolOutOfRange { symbol, alphabet, .. }) => {
                     prop_assert!(symbol >= alphabet);
                     rejected += 1;
-                    prop_assert!(metrics_eq(&before, &est.metrics(Estimator::MillerMadow)));
+                    prop_assert!(metrics_identical(&before, &est.metrics(Estimator::MillerMadow)));
                     prop_assert_eq!(before_samples, est.samples().collect::<Vec<_>>());
                 }
                 Err(e) => prop_assert!(false, "unexpected {e}"),
@@ -491,7 +514,7 @@ proptest! {
                 Ok(()) => prop_assert_eq!(est.len(), (len + 1).min(w)),
                 Err(_) => {
                     prop_assert!(s >= k || a >= k || sn >= k);
-                    prop_assert!(metrics_eq(&before, &est.metrics(Estimator::PlugIn)));
+                    prop_assert!(metrics_identical(&before, &est.metrics(Estimator::PlugIn)));
                     prop_assert_eq!(est.len(), len);
                 }
             }
@@ -571,7 +594,7 @@ proptest! {
                 }
                 Ok(false) | Err(_) => {
                     prop_assert_eq!(before, ch.estimator().samples().collect::<Vec<_>>());
-                    prop_assert!(metrics_eq(&m_before, &ch.metrics()));
+                    prop_assert!(metrics_identical(&m_before, &ch.metrics()));
                     let bad = s_feat.iter().map(|&i| x.get(i)).chain(a_feat.iter().map(|&i| u.get(i)))
                         .any(|v| v.is_none_or(|v| !v.is_finite()));
                     if bad { prop_assert_eq!(ch.rejected(), rejected + 1); }
