@@ -685,6 +685,76 @@ fn feedback_rate_limits_and_emits_only_changes() {
     assert_eq!(fb.last_alarm_s(), Some(7.5));
 }
 
+/// The slower clock (`update_every = 4`): the stage acts on the first call, at once when an alarm
+/// is raised or clears, and otherwise every 4th call, moving by the rate limit times the time
+/// since its previous full update. Expected values are worked out by hand from that rule.
+#[test]
+fn feedback_slow_clock_acts_on_alarm_edges_and_every_k_calls_at_the_same_rate() {
+    let mut fb = Feedback::new(
+        &[spec(Parameter::PredictionHorizon, 20.0, 5.0, 30.0, 2.0)],
+        FeedbackSettings {
+            update_every: 4,
+            hold_s: 1.0,
+            ..FeedbackSettings::default()
+        },
+    )
+    .unwrap();
+    let mut policy = Fixed {
+        parameter: Parameter::PredictionHorizon,
+        value_for: vec![10.0],
+        when_alarm_only: true,
+    };
+    let dt = 0.25;
+    // (call, alarm) -> the value emitted at that call, if any
+    let mut emitted = Vec::new();
+    for call in 1..=40u32 {
+        let t = f64::from(call) * dt;
+        let alarm = (4..=13).contains(&call);
+        let mut out = Vec::new();
+        fb.update(t, dt, &[alarmed(t, 0, alarm)], &mut policy, &mut out);
+        assert!(out.len() <= 1);
+        if let Some(a) = out.first() {
+            emitted.push((call, a.value));
+        }
+    }
+    // call 1: first full update, quiet, at nominal: nothing to emit; calls 2-3 skipped.
+    // call 4: the alarm is raised -> full update at once, 0.75 s since call 1: 20 - 1.5.
+    // calls 8 and 12: the clock (4 calls, 1 s each time): 18.5 - 2, 16.5 - 2.
+    // call 14: the alarm clears -> full update at once, held (hold 1 s from the last alarm
+    // at call 13); calls 18, 22: the clock; at call 18 (t = 4.5 s) the hold has run out
+    // (last alarm 3.25 s): relax by 2 per second over the 1 s since call 14: 14.5 -> 16.5;
+    // call 22: 18.5; call 26: 20 (capped at nominal), then nothing.
+    assert_eq!(
+        emitted,
+        vec![(4, 18.5), (8, 16.5), (12, 14.5), (18, 16.5), (22, 18.5), (26, 20.0)]
+    );
+    assert_eq!(fb.value(Parameter::PredictionHorizon), Some(20.0));
+    assert_eq!(fb.last_alarm_s(), Some(13.0 * dt));
+    // the same stage updated on every call reaches 10 at the rate limit, one step per call
+    let mut every = horizon_feedback(2.0);
+    let mut out = Vec::new();
+    for call in 1..=8u32 {
+        let t = f64::from(call) * dt;
+        every.update(t, dt, &[alarmed(t, 0, true)], &mut policy, &mut out);
+    }
+    assert_eq!(out.len(), 8);
+    assert!(out.iter().zip(1..).all(|(a, k)| a.value == 20.0 - 0.5 * f64::from(k)));
+    // update_every = 0 is refused
+    assert!(matches!(
+        Feedback::new(
+            &[],
+            FeedbackSettings {
+                update_every: 0,
+                ..FeedbackSettings::default()
+            }
+        ),
+        Err(FeedbackError::Settings(SettingsError::Invalid {
+            name: "update_every",
+            ..
+        }))
+    ));
+}
+
 #[test]
 fn feedback_largest_move_wins_across_channels() {
     let mut fb = horizon_feedback(f64::INFINITY);

@@ -756,6 +756,7 @@ proptest! {
         let s = FeedbackSettings {
             hold_s: settings.0, pinned_alert_s: settings.1, clamp_alert_fraction: settings.2,
             unhandled_alarm_s: settings.3, change_tolerance: settings.4, alert_capacity: settings.5,
+            update_every: settings.5 as u32,
         };
         let mut fb = match Feedback::new(&specs, s) {
             Ok(fb) => fb,

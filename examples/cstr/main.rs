@@ -260,7 +260,9 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
     lp.controller_mut()
         .mpc_mut()
         .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
-    let mut rec = RunRecorder::new(channels.clone(), values, 2.5 * CONTROL_DT_S);
+    // one adaptation entry per ramp (the feedback stage steps once every FEEDBACK_EVERY cycles)
+    let ramp_gap_s = (f64::from(twin_setup::FEEDBACK_EVERY) + 1.5) * CONTROL_DT_S;
+    let mut rec = RunRecorder::new(channels.clone(), values, ramp_gap_s);
     let mut log = output::timeseries(&channels)?;
     let n = (setup.duration_min * 60.0 / CONTROL_DT_S).round() as usize;
     let mut features = Vec::with_capacity(n);
@@ -446,7 +448,9 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         twin_stopped_at_s: r.rec.twin_stopped_at_s(),
         mpc_solve_us: Percentiles::from_samples(r.rec.controller_us()),
         twin_update_us: Percentiles::from_samples(r.rec.twin_us()),
+        feedback_update_us: Percentiles::from_samples(r.rec.feedback_us()),
         twin_overhead_ratio: r.rec.overhead_ratio(),
+        twin_cost: r.rec.cost(),
         detections: r.rec.detections().to_vec(),
         adaptations: r.rec.adaptations().to_vec(),
         alerts: r.rec.alerts().to_vec(),

@@ -231,6 +231,10 @@ struct Flight {
     recorded: Recorded,
     /// Total twin time over total controller time.
     overhead_ratio: Option<f64>,
+    /// Wall time of each feedback-stage update, µs (0 where not timed).
+    feedback_us: Vec<f64>,
+    /// The twin's cost against the MPC's, the clock's own cost removed.
+    cost: Option<infotwin::report::TwinCost>,
     /// Degenerate-channel warnings from the final window.
     warnings: Vec<String>,
 }
@@ -294,8 +298,10 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
     lp.controller_mut()
         .mpc_mut()
         .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
-    // one adaptation entry per continuous ramp of a parameter
-    let mut rec = RunRecorder::new(names.clone(), values, 2.5 * controller::CONTROL_DT_S);
+    // one adaptation entry per continuous ramp of a parameter (the feedback stage steps once
+    // every FEEDBACK_EVERY cycles)
+    let ramp_gap_s = (f64::from(twin_setup::FEEDBACK_EVERY) + 1.5) * controller::CONTROL_DT_S;
+    let mut rec = RunRecorder::new(names.clone(), values, ramp_gap_s);
     let mut features = Vec::new();
     let mut recorded = Recorded::default();
     let mut whiten = infotwin::classical::InnovationCusum::new(
@@ -425,6 +431,8 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
         twin_stopped_at_s: rec.twin_stopped_at_s(),
         recorded,
         overhead_ratio: rec.overhead_ratio(),
+        feedback_us: rec.feedback_us().to_vec(),
+        cost: rec.cost(),
     })
 }
 
@@ -522,7 +530,9 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
         twin_stopped_at_s: flight.twin_stopped_at_s,
         mpc_solve_us: output::Percentiles::from_samples(&flight.mpc_us),
         twin_update_us: output::Percentiles::from_samples(&flight.twin_us),
+        feedback_update_us: output::Percentiles::from_samples(&flight.feedback_us),
         twin_overhead_ratio: flight.overhead_ratio,
+        twin_cost: flight.cost,
         detections: flight.detections.clone(),
         adaptations: flight.adaptations.clone(),
         alerts: flight.alerts.clone(),

@@ -204,7 +204,8 @@ pub fn learn(progress: bool) -> Result<Baseline, Box<dyn Error>> {
 
 /// The envelopes the feedback stage enforces: the MPC's adjustable parameters and the Kalman
 /// filter's process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the runner
-/// keeps a fixed 50 Hz cycle.
+/// keeps a fixed 50 Hz cycle. The stage runs on a 0.1 s clock ([`FEEDBACK_EVERY`] cycles) and
+/// at once when an alarm is raised or clears.
 pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
     let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
     specs.push(ParameterSpec {
@@ -214,8 +215,17 @@ pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
         max: 4.0,
         max_rate_per_s: 1.0,
     });
-    Ok(Feedback::new(&specs, FeedbackSettings::default())?)
+    let settings = FeedbackSettings {
+        update_every: FEEDBACK_EVERY,
+        ..FeedbackSettings::default()
+    };
+    Ok(Feedback::new(&specs, settings)?)
 }
+
+/// Cycles between full updates of the feedback stage: 0.1 s at 50 Hz, a tenth of the hold time
+/// and short against the seconds an adaptation takes; each step it emits makes the MPC
+/// re-derive its QP, so fewer, larger steps (same rate per second) cost the loop less.
+pub const FEEDBACK_EVERY: u32 = 5;
 
 /// Drag seen through the translational model: per axis i,
 /// `v⁺ − v − Ts·u = −Ts·(e_i/m)·v · c` (first order in `Ts`), one equation `y = c·φ` per axis.

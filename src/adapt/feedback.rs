@@ -33,6 +33,16 @@ pub struct FeedbackSettings {
     /// Most alerts kept until [`Feedback::drain_alerts`]; later ones are counted in
     /// [`Feedback::dropped_alerts`]. Allocated once. Default `64`.
     pub alert_capacity: usize,
+    /// The slower clock of the stage, in calls of [`Feedback::update`] (cycles, when it is
+    /// called once per control cycle): the full update — the policy's proposals, the moves,
+    /// the alerts — runs on the first call, on every call where the alarm state of the
+    /// signals changes (an alarm raised, or the last one cleared: the stage reacts at once),
+    /// and otherwise once every `update_every` calls. A call in between only notes whether an
+    /// alarm is up and the time elapsed; the next full update moves each parameter by at most
+    /// its rate limit times the time elapsed since the previous full update, so rates per
+    /// second hold while a controller sees fewer, larger steps (each step may cost it a
+    /// re-derivation). Default `1`: every call is a full update.
+    pub update_every: u32,
 }
 
 impl Default for FeedbackSettings {
@@ -44,6 +54,7 @@ impl Default for FeedbackSettings {
             unhandled_alarm_s: 5.0,
             change_tolerance: 1e-9,
             alert_capacity: 64,
+            update_every: 1,
         }
     }
 }
@@ -53,8 +64,15 @@ impl FeedbackSettings {
     ///
     /// # Errors
     /// [`SettingsError::Invalid`] when a time, the clamp fraction or the tolerance is
-    /// negative or not finite.
+    /// negative or not finite, or `update_every` is 0.
     pub fn validate(&self) -> Result<(), SettingsError> {
+        if self.update_every == 0 {
+            return Err(SettingsError::Invalid {
+                name: "update_every",
+                value: 0.0,
+                requirement: "at least 1",
+            });
+        }
         non_negative("hold_s", self.hold_s)?;
         non_negative("pinned_alert_s", self.pinned_alert_s)?;
         non_negative("clamp_alert_fraction", self.clamp_alert_fraction)?;
@@ -191,6 +209,17 @@ pub struct Feedback {
     displaced: bool,
     alerts: Vec<Alert>,
     dropped_alerts: u64,
+    /// The slower clock: calls since the last full update, the time they covered, and whether
+    /// an alarm was up at the last call (`None` before the first call).
+    clock: Clock,
+}
+
+/// State of the stage's slower clock ([`FeedbackSettings::update_every`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Clock {
+    calls: u32,
+    elapsed_s: f64,
+    alarmed: Option<bool>,
 }
 
 impl Feedback {
@@ -242,6 +271,7 @@ impl Feedback {
             displaced: false,
             alerts,
             dropped_alerts: 0,
+            clock: Clock::default(),
         })
     }
 
@@ -314,14 +344,19 @@ impl Feedback {
         self.displaced = false;
         self.alerts.clear();
         self.dropped_alerts = 0;
+        self.clock = Clock::default();
     }
 
     /// One feedback cycle at `time_s`, `dt_s` seconds after the previous one: collects the
     /// policy's proposals for `signals`, moves the parameters and pushes the adjustments that
     /// changed a value into `out` (which it does not clear). See the type's docs.
     ///
+    /// With [`update_every`](FeedbackSettings::update_every) above 1, most calls only note the
+    /// alarm state and the time (see the setting); the policy is then asked, and parameters
+    /// move, on the slower clock and whenever the alarm state changes.
+    ///
     /// A non-finite `time_s` makes the call a no-op; a non-positive or non-finite `dt_s`
-    /// moves nothing (alarm bookkeeping still runs).
+    /// adds no time to move by (alarm bookkeeping still runs).
     pub fn update(
         &mut self,
         time_s: f64,
@@ -334,6 +369,29 @@ impl Feedback {
             return;
         }
         let alarmed = signals.iter().find(|s| s.alarm);
+        let any_alarm = alarmed.is_some();
+        let clock = &mut self.clock;
+        if dt_s.is_finite() && dt_s > 0.0 {
+            clock.elapsed_s += dt_s;
+        }
+        clock.calls = clock.calls.saturating_add(1);
+        let due = clock.alarmed != Some(any_alarm) || clock.calls >= self.settings.update_every;
+        if !due {
+            // between full updates: keep the time of the last alarm exact (the hold runs
+            // from it); an alarm raised or cleared makes the call due, so `alarm_since_s`
+            // needs nothing here
+            if let Some(s) = alarmed {
+                self.last_alarm_s = Some(time_s);
+                self.last_source = (s.channel, s.cause.unwrap_or(Cause::Unknown));
+            }
+            return;
+        }
+        let dt_s = clock.elapsed_s;
+        *clock = Clock {
+            calls: 0,
+            elapsed_s: 0.0,
+            alarmed: Some(any_alarm),
+        };
         if let Some(s) = alarmed {
             self.last_alarm_s = Some(time_s);
             self.last_source = (s.channel, s.cause.unwrap_or(Cause::Unknown));
@@ -345,7 +403,6 @@ impl Feedback {
         } else {
             self.alarm_since_s = None;
         }
-        let any_alarm = alarmed.is_some();
 
         self.collect(signals, policy);
         let relax = self

@@ -70,6 +70,6 @@ pub use percentiles::{median, percentile, Percentiles};
 #[cfg(feature = "mpc")]
 pub use recorder::{health_warnings, RunRecorder};
 pub use series::Series;
-pub use summary::RunSummary;
+pub use summary::{RunSummary, TwinCost};
 pub use timeseries::TimeSeries;
 pub use tracking::TrackingStats;

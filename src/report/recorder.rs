@@ -2,7 +2,7 @@ use crate::runner::Cycle;
 use crate::traits::{EstimatorError, Parameter};
 use crate::twin::{ChannelHealth, Twin};
 
-use super::{Adaptation, Detection};
+use super::{median, Adaptation, Detection, TwinCost};
 
 /// Collects what a closed-loop run reports, cycle by cycle, into the pieces of a
 /// [`RunSummary`](super::RunSummary): timings, detections (with channel names), parameter
@@ -30,6 +30,9 @@ pub struct RunRecorder {
     alerts: Vec<String>,
     controller_us: Vec<f64>,
     twin_us: Vec<f64>,
+    feedback_us: Vec<f64>,
+    timer_us: Vec<f64>,
+    adjust_us: Vec<f64>,
     rejected_measurements: u64,
     twin_stopped_at_s: Option<f64>,
     monitored: bool,
@@ -50,6 +53,9 @@ impl RunRecorder {
             alerts: Vec::new(),
             controller_us: Vec::new(),
             twin_us: Vec::new(),
+            feedback_us: Vec::new(),
+            timer_us: Vec::new(),
+            adjust_us: Vec::new(),
             rejected_measurements: 0,
             twin_stopped_at_s: None,
         }
@@ -60,6 +66,9 @@ impl RunRecorder {
         let t = cycle.time_s;
         self.controller_us.push(cycle.controller_ns as f64 * 1e-3);
         self.twin_us.push(cycle.twin_ns as f64 * 1e-3);
+        self.feedback_us.push(cycle.feedback_ns as f64 * 1e-3);
+        self.timer_us.push(cycle.timer_ns as f64 * 1e-3);
+        self.adjust_us.push(cycle.adjust_ns as f64 * 1e-3);
         if matches!(
             cycle.estimator_error,
             Some(EstimatorError::NonFinite {
@@ -139,9 +148,26 @@ impl RunRecorder {
         &self.controller_us
     }
 
-    /// Twin time of each cycle, µs.
+    /// Twin time of each cycle ([`Cycle::twin_ns`]: metrics, detection and diagnosis, or
+    /// queueing in parallel mode), µs.
     pub fn twin_us(&self) -> &[f64] {
         &self.twin_us
+    }
+
+    /// Feedback-stage time of each cycle ([`Cycle::feedback_ns`]; 0 where it was not timed:
+    /// no feedback stage, or parallel mode), µs.
+    pub fn feedback_us(&self) -> &[f64] {
+        &self.feedback_us
+    }
+
+    /// The clock's own cost measured in each cycle ([`Cycle::timer_ns`]), µs.
+    pub fn timer_us(&self) -> &[f64] {
+        &self.timer_us
+    }
+
+    /// Time spent applying adjustments in each cycle ([`Cycle::adjust_ns`]; 0 where none), µs.
+    pub fn adjust_us(&self) -> &[f64] {
+        &self.adjust_us
     }
 
     /// Measurements the estimator rejected as non-finite.
@@ -154,10 +180,68 @@ impl RunRecorder {
         self.twin_stopped_at_s
     }
 
-    /// Total twin time over total controller time (`None` before any controller time).
+    /// Total twin time (the twin's part and the feedback stage) over total controller time, as
+    /// timed — each interval with the clock's own cost in it (`None` before any controller
+    /// time). See [`cost`](Self::cost) for the figures with that cost removed.
     pub fn overhead_ratio(&self) -> Option<f64> {
         let c: f64 = self.controller_us.iter().sum();
-        (c > 0.0).then(|| self.twin_us.iter().sum::<f64>() / c)
+        let t: f64 = self.twin_us.iter().sum::<f64>() + self.feedback_us.iter().sum::<f64>();
+        (c > 0.0).then(|| t / c)
+    }
+
+    /// The twin's cost against the controller's, with the clock's own cost removed (`None`
+    /// before any cycle or when the controller's time is not positive once corrected).
+    ///
+    /// Every timed interval includes one read of the clock on top of the work (about 50–90 ns
+    /// on the development machine, a fifth of the twin's work); the runner times an empty
+    /// interval in every cycle ([`Cycle::timer_ns`]). Each sum below has the median empty
+    /// interval taken off once per interval it adds (the median, not the mean: an empty
+    /// interval that was preempted says nothing about the clock), floored at 0.
+    ///
+    /// On a loaded machine the means are dominated by the few intervals the process was
+    /// preempted in (each adds the other process's time slice); the median ratio is robust to
+    /// that but hides work done on some cycles only, so both are given.
+    pub fn cost(&self) -> Option<TwinCost> {
+        let cycles = self.controller_us.len();
+        if cycles == 0 {
+            return None;
+        }
+        let timer = median(&self.timer_us).unwrap_or(0.0).max(0.0);
+        let net = |v: &[f64]| -> f64 {
+            let timed = v.iter().filter(|&&x| x > 0.0).count();
+            (v.iter().sum::<f64>() - timed as f64 * timer).max(0.0)
+        };
+        let per_cycle = |x: f64| x / cycles as f64;
+        let controller_us = per_cycle(net(&self.controller_us));
+        if controller_us <= 0.0 {
+            return None;
+        }
+        let twin_us = per_cycle(net(&self.twin_us));
+        let feedback_us = per_cycle(net(&self.feedback_us));
+        let adjust_us = per_cycle(net(&self.adjust_us));
+        let whole: Vec<f64> = self
+            .twin_us
+            .iter()
+            .zip(&self.feedback_us)
+            .map(|(t, f)| t + f)
+            .collect();
+        let median_ratio = match (median(&whole), median(&self.controller_us)) {
+            (Some(t), Some(c)) if c > 0.0 => Some(t / c),
+            _ => None,
+        };
+        Some(TwinCost {
+            cycles: cycles as u64,
+            timer_ns: timer * 1e3,
+            controller_us,
+            twin_us,
+            feedback_us,
+            adjust_us,
+            twin_ratio: twin_us / controller_us,
+            feedback_ratio: feedback_us / controller_us,
+            total_ratio: (twin_us + feedback_us) / controller_us,
+            adjust_ratio: adjust_us / controller_us,
+            median_ratio,
+        })
     }
 }
 

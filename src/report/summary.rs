@@ -42,10 +42,18 @@ pub struct RunSummary {
     pub twin_stopped_at_s: Option<f64>,
     /// Controller compute time, µs.
     pub mpc_solve_us: Percentiles,
-    /// Twin update time, µs.
+    /// Twin update time (metrics, detection and diagnosis; in parallel mode, queueing the
+    /// cycle), µs.
     pub twin_update_us: Percentiles,
-    /// Total twin time over total controller time.
+    /// Feedback-stage time in the loop (its policy included; 0 where not timed), µs.
+    #[serde(default)]
+    pub feedback_update_us: Percentiles,
+    /// Total twin time (update and feedback stage) over total controller time, as timed (the
+    /// clock's own cost included in each interval).
     pub twin_overhead_ratio: Option<f64>,
+    /// The twin's cost per cycle against the controller's, with the clock's own cost removed.
+    #[serde(default)]
+    pub twin_cost: Option<TwinCost>,
     /// Twin detections.
     pub detections: Vec<Detection>,
     /// Parameter adaptations (one entry per continuous ramp of a parameter).
@@ -56,4 +64,38 @@ pub struct RunSummary {
     pub dropped_twin_samples: u64,
     /// Degenerate-channel warnings (from the final window of the run).
     pub warnings: Vec<String>,
+}
+
+/// What the twin cost in the loop, per cycle, against the controller, with the clock's own cost
+/// removed from every timed interval (see
+/// [`RunRecorder::cost`](super::RunRecorder::cost), which computes it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwinCost {
+    /// Cycles timed.
+    pub cycles: u64,
+    /// Median cost of reading the clock (an empty interval), ns.
+    pub timer_ns: f64,
+    /// Controller compute time, mean per cycle, µs.
+    pub controller_us: f64,
+    /// Twin update time (metrics, detection, diagnosis; queueing in parallel mode), mean per
+    /// cycle, µs.
+    pub twin_us: f64,
+    /// Feedback-stage time (with its policy), mean per cycle, µs.
+    pub feedback_us: f64,
+    /// Time spent applying the adjustments that came back (the controller may re-derive
+    /// itself for each), mean per cycle, µs: work the twin's adaptation causes in the
+    /// controller, not counted in `total_ratio`.
+    pub adjust_us: f64,
+    /// `twin_us / controller_us`.
+    pub twin_ratio: f64,
+    /// `feedback_us / controller_us`.
+    pub feedback_ratio: f64,
+    /// `(twin_us + feedback_us) / controller_us`.
+    pub total_ratio: f64,
+    /// `adjust_us / controller_us`.
+    pub adjust_ratio: f64,
+    /// Median per-cycle twin time (update and feedback stage, as timed) over the median
+    /// controller time: robust to preemption on a loaded machine, blind to work done on a
+    /// minority of cycles.
+    pub median_ratio: Option<f64>,
 }

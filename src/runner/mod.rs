@@ -13,8 +13,8 @@
 //! 2. measure the plant; update the estimate with the measurement and the last action;
 //! 3. compute the action (timed: `controller_ns`);
 //! 4. hand the twin the controller's optimizer inputs and the action — in the loop
-//!    ([`Twin::push`] and the feedback stage), or queued for the twin's thread in parallel mode
-//!    (timed: `twin_ns`);
+//!    ([`Twin::push`], timed: `twin_ns`, then the feedback stage, timed: `feedback_ns`), or
+//!    queued for the twin's thread in parallel mode (timed: `twin_ns`);
 //! 5. advance the plant by `dt_s` under the action.
 
 use std::time::Instant;
@@ -104,8 +104,22 @@ pub struct Cycle<'a> {
     pub refused_adjustments: u32,
     /// Wall time of `Controller::compute`, nanoseconds.
     pub controller_ns: u64,
-    /// Wall time of feeding all twin channels and reading their metrics, nanoseconds.
+    /// Wall time of the twin's part of the cycle: [`Twin::push`] (every channel's metrics,
+    /// detection and diagnosis), or queueing the cycle for the twin's thread in parallel mode,
+    /// nanoseconds. The feedback stage is timed apart, in `feedback_ns`.
     pub twin_ns: u64,
+    /// Wall time of the feedback stage and its policy in the loop, nanoseconds (0 without a
+    /// feedback stage, and in parallel mode, where it runs on the twin's thread).
+    pub feedback_ns: u64,
+    /// An empty interval timed in this cycle, right after the others, nanoseconds: what reading
+    /// the clock twice costs. Each of `controller_ns`, `twin_ns` and `feedback_ns` includes
+    /// one such cost on top of the work it times; subtract it to compare work with work (see
+    /// [`RunRecorder`](crate::report::RunRecorder)'s cost figures).
+    pub timer_ns: u64,
+    /// Wall time of applying this cycle's adjustments to the estimator and the controller
+    /// (step 1; a controller may re-derive itself for each), nanoseconds; 0 when there was none.
+    /// Work the twin's adaptation causes, apart from `controller_ns` and `twin_ns`.
+    pub adjust_ns: u64,
 }
 
 /// Receives every cycle of [`ClosedLoop::run`].
@@ -419,7 +433,10 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 self.twin = TwinSlot::Detached;
             }
         }
+        let ta = Instant::now();
+        let had_pending = !self.pending.is_empty();
         let refused = self.apply_pending();
+        let adjust_ns = if had_pending { nanos(ta.elapsed()) } else { 0 };
         let time_s = self.plant.time_s();
         self.plant.measure(&mut self.y)?;
         let estimator_error = self
@@ -435,12 +452,14 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         self.controller.optimizer_inputs(&mut self.inputs);
         let t2 = Instant::now();
         let mut dropped = false;
+        let mut t_fb = None;
         match &mut self.twin {
             TwinSlot::Serial(twin) => {
                 let report = twin.push(time_s, &self.inputs, &self.u)?;
                 self.metrics.copy_from_slice(&report.metrics);
                 self.detections.extend_from_slice(&report.detections);
                 if let Some((fb, policy)) = &mut self.feedback {
+                    t_fb = Some(Instant::now());
                     if self.step > 0 {
                         policy.observe_transition(&self.x_prev, &self.u_prev, &self.x_hat);
                     }
@@ -461,6 +480,12 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             TwinSlot::Detached => {}
         }
         let t3 = Instant::now();
+        // an empty interval: the clock's own cost, included once in each interval above
+        let t4 = Instant::now();
+        let (twin_ns, feedback_ns) = match t_fb {
+            Some(tf) => (nanos(tf - t2), nanos(t3 - tf)),
+            None => (nanos(t3 - t2), 0),
+        };
 
         self.plant.step(&self.u, self.dt_s)?;
         self.u_prev.copy_from_slice(&self.u);
@@ -490,8 +515,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             dropped,
             estimator_error,
             refused_adjustments: refused,
-            controller_ns: (t1 - t0).as_nanos() as u64,
-            twin_ns: (t3 - t2).as_nanos() as u64,
+            controller_ns: nanos(t1 - t0),
+            twin_ns,
+            feedback_ns,
+            timer_ns: nanos(t4 - t3),
+            adjust_ns,
         })
     }
 
@@ -561,4 +589,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     pub fn channels(&self) -> &[TwinChannel] {
         self.twin().map_or(&[], Twin::channels)
     }
+}
+
+/// A duration in whole nanoseconds (saturating: a run would need 584 years to overflow).
+fn nanos(d: std::time::Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
 }
