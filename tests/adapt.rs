@@ -726,7 +726,14 @@ fn feedback_slow_clock_acts_on_alarm_edges_and_every_k_calls_at_the_same_rate() 
     // call 22: 18.5; call 26: 20 (capped at nominal), then nothing.
     assert_eq!(
         emitted,
-        vec![(4, 18.5), (8, 16.5), (12, 14.5), (18, 16.5), (22, 18.5), (26, 20.0)]
+        vec![
+            (4, 18.5),
+            (8, 16.5),
+            (12, 14.5),
+            (18, 16.5),
+            (22, 18.5),
+            (26, 20.0)
+        ]
     );
     assert_eq!(fb.value(Parameter::PredictionHorizon), Some(20.0));
     assert_eq!(fb.last_alarm_s(), Some(13.0 * dt));
@@ -738,7 +745,10 @@ fn feedback_slow_clock_acts_on_alarm_edges_and_every_k_calls_at_the_same_rate() 
         every.update(t, dt, &[alarmed(t, 0, true)], &mut policy, &mut out);
     }
     assert_eq!(out.len(), 8);
-    assert!(out.iter().zip(1..).all(|(a, k)| a.value == 20.0 - 0.5 * f64::from(k)));
+    assert!(out
+        .iter()
+        .zip(1..)
+        .all(|(a, k)| a.value == 20.0 - 0.5 * f64::from(k)));
     // update_every = 0 is refused
     assert!(matches!(
         Feedback::new(

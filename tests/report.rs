@@ -336,3 +336,71 @@ fn svg_for_normal_and_degenerate_input() {
     ));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `RunRecorder::cost` against sums worked out by hand: every timed interval loses the median
+/// empty interval once; an untimed one (0) loses nothing; the median ratio uses the raw times.
+#[cfg(feature = "mpc")]
+#[test]
+fn recorder_cost_removes_the_clock_once_per_timed_interval() {
+    use infotwin::report::RunRecorder;
+    use infotwin::runner::Cycle;
+    use infotwin::traits::{ControlReport, SolveStatus};
+
+    let mut rec = RunRecorder::new(vec!["x".into()], vec![], 0.05);
+    assert!(rec.cost().is_none());
+    // (controller, twin, feedback, timer, adjust) in ns
+    let cycles = [
+        (1_000_050, 550, 0, 50, 0),
+        (2_000_050, 450, 2_050, 40, 10_050),
+        (1_000_050, 350, 0, 60, 0),
+        (1_000_050, 650, 0, 50, 0),
+    ];
+    for (i, &(c, t, f, timer, adj)) in cycles.iter().enumerate() {
+        rec.record(&Cycle {
+            step: i as u64,
+            time_s: i as f64 * 0.02,
+            measurement: &[],
+            estimate: &[],
+            reference: &[],
+            action: &[],
+            report: ControlReport {
+                status: SolveStatus::Solved,
+                cost: 0.0,
+                active_constraints: 0,
+            },
+            optimizer_inputs: &[],
+            twin: &[],
+            detections: &[],
+            applied: &[],
+            alerts: &[],
+            unmonitored: false,
+            dropped: false,
+            estimator_error: None,
+            refused_adjustments: 0,
+            controller_ns: c,
+            twin_ns: t,
+            feedback_ns: f,
+            timer_ns: timer,
+            adjust_ns: adj,
+        });
+    }
+    let cost = rec.cost().unwrap();
+    // median empty interval: (50 + 50) / 2 = 50 ns
+    assert_eq!(cost.cycles, 4);
+    assert!((cost.timer_ns - 50.0).abs() < 1e-9);
+    // controller: (5 000 200 − 4·50) / 4 ns = 1250 µs
+    assert!((cost.controller_us - 1250.0).abs() < 1e-9);
+    // twin: (2000 − 4·50) / 4 = 450 ns; feedback: (2050 − 50) / 4 = 500 ns; adjust: 2500 ns
+    assert!((cost.twin_us - 0.45).abs() < 1e-9);
+    assert!((cost.feedback_us - 0.5).abs() < 1e-9);
+    assert!((cost.adjust_us - 2.5).abs() < 1e-9);
+    assert!((cost.twin_ratio - 0.45 / 1250.0).abs() < 1e-15);
+    assert!((cost.total_ratio - 0.95 / 1250.0).abs() < 1e-15);
+    assert!((cost.adjust_ratio - 2.5 / 1250.0).abs() < 1e-15);
+    // raw per-cycle twin + feedback: 550, 2500, 350, 650 -> median 600; controller median
+    // 1 000 050
+    assert!((cost.median_ratio.unwrap() - 600.0 / 1_000_050.0).abs() < 1e-15);
+    // the as-timed ratio of sums keeps the clock in
+    let raw = (2000.0 + 2050.0) / 5_000_200.0;
+    assert!((rec.overhead_ratio().unwrap() - raw).abs() < 1e-15);
+}

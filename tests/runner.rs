@@ -196,6 +196,8 @@ fn closed_loop_runs_observes_and_times_the_twin() {
         seen += 1;
         twin_ns += c.twin_ns;
         last_n = c.twin[0].n;
+        // no feedback stage and no adjustment: neither is timed
+        assert_eq!((c.feedback_ns, c.adjust_ns), (0, 0));
         true
     };
     let stop = lp
@@ -418,6 +420,29 @@ fn feedback_adjusts_the_controller_within_its_rate_limit() {
         "{applied:?}"
     );
     assert!((lp.controller().gain - 3.0).abs() < 1e-9);
+}
+
+#[test]
+fn feedback_and_adjustments_are_timed_apart_from_the_twin() {
+    let mut lp = alarmed_loop();
+    let (mut feedback_cycles, mut adjust_cycles, mut applied_cycles) = (0, 0, 0);
+    lp.run(100, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+        // with a feedback stage in the loop every cycle times it (the interval holds at least
+        // a read of the clock)
+        feedback_cycles += usize::from(c.feedback_ns > 0);
+        adjust_cycles += usize::from(c.adjust_ns > 0);
+        applied_cycles += usize::from(!c.applied.is_empty() || c.refused_adjustments > 0);
+        // an adjustment is timed exactly when one was applied or refused
+        assert_eq!(
+            c.adjust_ns > 0,
+            !c.applied.is_empty() || c.refused_adjustments > 0
+        );
+        true
+    })
+    .unwrap();
+    assert_eq!(feedback_cycles, 100);
+    assert!(applied_cycles > 0);
+    assert_eq!(adjust_cycles, applied_cycles);
 }
 
 #[test]
