@@ -131,7 +131,14 @@ pub struct Detector {
     active: Vec<Deviation>,
     /// The statistic of every (metric, test) in this cycle (NaN when not computed).
     stats: [[f64; N_TESTS]; N_METRICS],
+    /// Both per-sample scores of every `(s, a, s')` cell, tabulated once from the frozen
+    /// distribution (empty when it has more than [`SCORE_TABLE_CELLS`] cells): a cycle then
+    /// reads one entry instead of two binary searches and two logarithms.
+    score_table: Vec<(f64, f64)>,
 }
+
+/// Most cells of a tabulated score table (16 bytes each: 16 KiB).
+const SCORE_TABLE_CELLS: u64 = 1024;
 
 impl Detector {
     /// A detector for channel `channel` against `baseline`, at control period `dt_s`.
@@ -147,7 +154,22 @@ impl Detector {
     ) -> Self {
         // a hostile (deserialised) window is clamped to what a channel can have
         let w = baseline.window.clamp(1, crate::metrics::MAX_WINDOW);
+        let d = &baseline.distribution;
+        let (n_s, n_a, n_sn) = d.alphabets();
+        let cells = u64::from(n_s) * u64::from(n_a) * u64::from(n_sn);
+        let mut score_table = Vec::new();
+        if cells <= SCORE_TABLE_CELLS {
+            score_table.reserve_exact(cells as usize);
+            for s in 0..n_s {
+                for a in 0..n_a {
+                    for sn in 0..n_sn {
+                        score_table.push(d.scores(s, a, sn));
+                    }
+                }
+            }
+        }
         Detector {
+            score_table,
             channel,
             dt_s,
             config,
@@ -204,6 +226,20 @@ impl Detector {
         &self.stats
     }
 
+    /// The per-sample scores of a triple: from the table when there is one and the symbols
+    /// are in range, else from the frozen distribution (the same values either way).
+    fn scores(&self, s: u32, a: u32, sn: u32) -> (f64, f64) {
+        let d = &self.base.distribution;
+        let (n_s, n_a, n_sn) = d.alphabets();
+        if !self.score_table.is_empty() && s < n_s && a < n_a && sn < n_sn {
+            let i = (s as usize * n_a as usize + a as usize) * n_sn as usize + sn as usize;
+            if let Some(&v) = self.score_table.get(i) {
+                return v;
+            }
+        }
+        d.scores(s, a, sn)
+    }
+
     /// Processes one cycle. Returns the deviation that raised a new alarm, if one did.
     pub fn observe(&mut self, obs: &Observation) -> Option<Deviation> {
         self.active.clear();
@@ -215,8 +251,7 @@ impl Detector {
         let mut values = [None; N_METRICS];
         if let Some((s, a, sn)) = obs.triple {
             self.pushes += 1;
-            let d = &self.base.distribution;
-            let (ce, le) = d.scores(s, a, sn);
+            let (ce, le) = self.scores(s, a, sn);
             values[Metric::CrossEntropy.index()] = Some(ce);
             values[Metric::LocalEntanglement.index()] = Some(le);
             if self.ring_len == ring {

@@ -313,16 +313,22 @@ impl Twin {
                     metrics: m,
                     triple,
                 };
-                if let Some(dev) = d.observe(&obs) {
-                    let c = self.diagnose.diagnose(d.active());
+                let raised = d.observe(&obs);
+                alarm = d.alarm();
+                // one diagnosis per cycle and channel, shared by a new alarm's detection and
+                // the signal (a raised alarm always has active deviations)
+                if alarm && !d.active().is_empty() {
+                    cause = Some(self.diagnose.diagnose(d.active()));
+                }
+                if let Some(dev) = raised {
+                    let c = match cause {
+                        Some(c) => c,
+                        None => self.diagnose.diagnose(d.active()),
+                    };
                     r.detections.push(Detection {
                         deviation: dev,
                         cause: c,
                     });
-                }
-                alarm = d.alarm();
-                if alarm && !d.active().is_empty() {
-                    cause = Some(self.diagnose.diagnose(d.active()));
                 }
                 baseline_means = d.baseline().mean_metrics();
             }
