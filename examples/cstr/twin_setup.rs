@@ -190,8 +190,7 @@ pub fn baseline(path: &Path, rebuild: bool, progress: bool) -> Result<Baseline, 
 
 /// The envelopes the feedback stage enforces: the MPC's parameters and the filter's
 /// process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the runner keeps
-/// a fixed 3 s cycle. The stage runs on a 15 s clock ([`FEEDBACK_EVERY`] cycles) and at once
-/// when an alarm is raised or clears.
+/// a fixed 3 s cycle. The stage runs every cycle ([`FEEDBACK_EVERY`]).
 pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
     let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
     specs.push(ParameterSpec {
@@ -208,11 +207,11 @@ pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
     Ok(Feedback::new(&specs, settings)?)
 }
 
-/// Cycles between full updates of the feedback stage: 15 s at one cycle every 3 s, short
-/// against the minutes over which the reactor's faults develop and its parameters may move;
-/// each step it emits makes the MPC re-derive its QP, so fewer, larger steps (same rate per
-/// second) cost the loop less.
-pub const FEEDBACK_EVERY: u32 = 5;
+/// Cycles between full updates of the feedback stage: 1, every 3 s cycle. A 15 s clock (5)
+/// cut the stage's cost fivefold but its fewer, larger steps (same rate per second) ran the
+/// reactor away under the feed-temperature step (seed 1: RMSE 0.80 → 31.8 K) and worsened
+/// fouling (7.9 → 30.0 K): on this plant the rate limits were tuned for one step per cycle.
+pub const FEEDBACK_EVERY: u32 = 1;
 
 /// The catalyst activity seen through the concentration balance: over one cycle (trapezoid),
 /// `ΔC_A/Δt − q/V (C_Af − C̄_A) = α · (−k̄ C_A)` with `k` at the nominal `k₀`.
