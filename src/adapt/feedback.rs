@@ -122,7 +122,8 @@ struct Slot {
 /// to nominal once the alarms have cleared, and raises [`Alert`]s for deviations adaptation
 /// cannot absorb.
 ///
-/// Each [`update`](Self::update):
+/// Each full [`update`](Self::update) (every call by default; see
+/// [`update_every`](FeedbackSettings::update_every) for the slower clock):
 ///
 /// 1. asks the policy for proposals on every signal, showing it the current
 ///    [`states`](Self::states);
@@ -132,7 +133,8 @@ struct Slot {
 ///    name a parameter not built in are ignored;
 /// 3. moves each proposed parameter toward its proposal with
 ///    [`BoundedParameter::step_toward`] (clamped to `[min, max]`, at most
-///    `max_rate_per_s · dt_s`); a parameter without a proposal holds its value while any
+///    `max_rate_per_s · dt_s`, `dt_s` summed over the calls since the previous full update
+///    when [`update_every`](FeedbackSettings::update_every) > 1); a parameter without a proposal holds its value while any
 ///    channel is alarmed and for [`hold_s`](FeedbackSettings::hold_s) after the last alarm,
 ///    then returns toward nominal at its rate limit ([`BoundedParameter::relax`]);
 /// 4. pushes an [`Adjustment`] into `out` for each parameter whose value moved by more than
