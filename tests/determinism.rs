@@ -21,9 +21,16 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// The `summary.json` fields measured with the wall clock (controller and twin timings, in
-/// µs, and their ratio): everything else must be identical.
-const WALL_CLOCK_FIELDS: [&str; 3] = ["mpc_solve_us", "twin_update_us", "twin_overhead_ratio"];
+/// The `summary.json` fields measured with the wall clock (controller, twin and feedback
+/// timings in µs, their ratios, and the `twin_cost` breakdown): everything else must be
+/// identical.
+const WALL_CLOCK_FIELDS: [&str; 5] = [
+    "mpc_solve_us",
+    "twin_update_us",
+    "feedback_update_us",
+    "twin_overhead_ratio",
+    "twin_cost",
+];
 
 /// The target directory this test was built into (`<target>/<profile>/deps/<test>`).
 fn target_dir() -> PathBuf {
