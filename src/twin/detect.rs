@@ -156,7 +156,10 @@ impl Detector {
         let w = baseline.window.clamp(1, crate::metrics::MAX_WINDOW);
         let d = &baseline.distribution;
         let (n_s, n_a, n_sn) = d.alphabets();
-        let cells = u64::from(n_s) * u64::from(n_a) * u64::from(n_sn);
+        // saturating: the alphabets of a deserialised baseline can be anything up to u32::MAX
+        let cells = u64::from(n_s)
+            .saturating_mul(u64::from(n_a))
+            .saturating_mul(u64::from(n_sn));
         let mut score_table = Vec::new();
         if cells <= SCORE_TABLE_CELLS {
             score_table.reserve_exact(cells as usize);
