@@ -2,12 +2,13 @@
 //!
 //! The streaming estimator keeps, for each distribution, `Σ c log2 c` over its cells. Summing
 //! rounded `f64` terms and subtracting them again as samples leave the window would drift;
-//! instead each term is rounded once to a multiple of `2^-k` and the sums are exact `i64`
-//! integers. The streamed sum therefore equals, bit for bit, a fresh sum over the window's
-//! counts, whatever the history, and the only error is the one-time rounding of each term:
-//! at most `cells · 2^-(k+1) / N ≤ 2^-(k+1)` bits on an entropy. `k` is chosen so that
+//! instead each term is rounded once to a multiple of `2^-k` and the sums are exact integers
+//! (`i64` for a sliding window, `i128` for a cumulative estimator). The streamed sum therefore
+//! equals, bit for bit, a fresh sum over the window's counts, whatever the history, and the only
+//! error is the one-time rounding of each term: at most `cells · 2^-(k+1) / N ≤ 2^-(k+1)` bits
+//! on an entropy. For a tabulated (sliding-window) table `k` is chosen so that
 //! `max_count · log2(max_count) · 2^k < 2^62`; since `Σ c log2 c ≤ N log2 N` for counts summing
-//! to `N`, no sum can overflow.
+//! to `N ≤ max_count`, a sum of rounded terms stays below `2^62 + N/2 < 2^63` and fits in `i64`.
 
 use alloc::vec::Vec;
 
@@ -82,19 +83,65 @@ impl CLogC {
         }
     }
 
-    /// Converts a fixed-point sum back to `f64` (`Σ c log2 c`).
-    #[inline]
-    pub(crate) fn to_f64(&self, sum: i128) -> f64 {
-        // sliding-window sums fit in i64, whose conversion is one instruction
-        let v = match i64::try_from(sum) {
-            Ok(v) => v as f64,
-            Err(_) => sum as f64,
-        };
-        v * self.inv_scale
+    /// `F(c + 1) − F(c)` from the table. The caller guarantees `c < max_count` of a tabulated
+    /// table (a sliding window: a cell holds fewer than `W` samples before an increment).
+    #[inline(always)]
+    pub(crate) fn delta_tabulated(&self, c: u64) -> i64 {
+        self.delta[c as usize]
+    }
+
+    /// The scale `2^-k` of one unit of a fixed-point sum.
+    #[inline(always)]
+    pub(crate) fn inv_scale(&self) -> f64 {
+        self.inv_scale
     }
 
     pub(crate) fn heap_bytes(&self) -> usize {
         self.delta.capacity() * core::mem::size_of::<i64>()
+    }
+}
+
+/// A running fixed-point `Σ c log2 c` of one distribution.
+///
+/// A sliding window's sums fit in `i64` (the table's scale is chosen for that: see the module
+/// documentation) and use the tabulated differences; a cumulative estimator's sums need
+/// `i128` and compute differences on the fly.
+pub(crate) trait FixedSum: Copy + Default + core::fmt::Debug {
+    /// The sum after a cell went from `c` to `c + 1`.
+    fn plus(self, f: &CLogC, c: u64) -> Self;
+    /// The sum after a cell went from `c + 1` to `c`.
+    fn minus(self, f: &CLogC, c: u64) -> Self;
+    /// The fixed-point integer as a float (multiply by [`CLogC::inv_scale`] for `Σ c log2 c`).
+    fn as_f64(self) -> f64;
+}
+
+impl FixedSum for i64 {
+    #[inline(always)]
+    fn plus(self, f: &CLogC, c: u64) -> Self {
+        self + f.delta_tabulated(c)
+    }
+    #[inline(always)]
+    fn minus(self, f: &CLogC, c: u64) -> Self {
+        self - f.delta_tabulated(c)
+    }
+    #[inline(always)]
+    fn as_f64(self) -> f64 {
+        self as f64
+    }
+}
+
+impl FixedSum for i128 {
+    #[inline(always)]
+    fn plus(self, f: &CLogC, c: u64) -> Self {
+        self + f.delta(c)
+    }
+    #[inline(always)]
+    fn minus(self, f: &CLogC, c: u64) -> Self {
+        self - f.delta(c)
+    }
+    #[inline(always)]
+    fn as_f64(self) -> f64 {
+        self as f64
     }
 }
 
@@ -111,7 +158,10 @@ mod tests {
             } else {
                 c as f64 * (c as f64).log2()
             };
-            assert!((t.to_f64(t.get(c)) - exact).abs() < 1e-9, "c = {c}");
+            assert!(
+                (t.get(c) as f64 * t.inv_scale() - exact).abs() < 1e-9,
+                "c = {c}"
+            );
         }
         // differences, tabulated and beyond the table
         for c in [0u64, 1, 7, 1023, 1024, 5000] {

@@ -1,26 +1,29 @@
-//! Open-addressing count tables for the sparse joint histograms.
+//! Count tables for the streaming histograms: dense counter arrays, and open-addressing tables
+//! for joint alphabets too large to store densely.
 //!
-//! Each slot is one machine word holding `key << count_bits | count`; a zero word is an empty
-//! slot (a stored cell always has `count ≥ 1`). Linear probing with backward-shift deletion: no
-//! tombstones, so a sliding window can run forever without degrading. The capacity need not be a
-//! power of two (the home slot is `hash · capacity >> 32`), which lets the table be sized to
-//! `4/3` of the most cells a window can occupy.
+//! **Dense** (in the estimator's counter array): one `u8`, `u16` or `u32` counter per symbol of
+//! the (joint) alphabet, as narrow as the window allows. A sliding window of `W ≤ 2^b`
+//! samples stores each count modulo `2^b`: an increment always sees a true count `≤ W − 1 <
+//! 2^b` (the oldest sample has been evicted first), and a decrement sees a true count `c` in
+//! `1 ..= W`, recovered as `((stored − 1) mod 2^b) + 1`. So a 256-sample window counts in bytes
+//! although one cell may hold all 256 samples.
+//!
+//! **Sparse** ([`CountTable`]): each slot is one machine word holding `key << count_bits |
+//! count`; a zero word is an empty slot (a stored cell always has `count ≥ 1`). Linear probing
+//! with backward-shift deletion: no tombstones, so a sliding window can run forever without
+//! degrading. The capacity need not be a power of two (the home slot is `hash · capacity >> 32`),
+//! which lets the table be sized to `4/3` of the most cells a window can occupy.
 
 use alloc::vec;
 use alloc::vec::Vec;
 
-/// A packed slot word (`u32` or `u64`) and the matching dense counter type for marginals.
+/// A packed slot word of a sparse table and of the window's ring: `u32` or `u64`.
 pub(crate) trait Word: Copy + Eq + Default + core::fmt::Debug {
-    /// Dense counter type for the marginal histograms.
-    type Half: Copy + Default + core::fmt::Debug;
     fn from_u64(v: u64) -> Self;
     fn get(self) -> u64;
-    fn half_get(h: Self::Half) -> u64;
-    fn half_from(v: u64) -> Self::Half;
 }
 
 impl Word for u32 {
-    type Half = u16;
     #[inline(always)]
     fn from_u64(v: u64) -> Self {
         v as u32
@@ -29,18 +32,9 @@ impl Word for u32 {
     fn get(self) -> u64 {
         self as u64
     }
-    #[inline(always)]
-    fn half_get(h: u16) -> u64 {
-        h as u64
-    }
-    #[inline(always)]
-    fn half_from(v: u64) -> u16 {
-        v as u16
-    }
 }
 
 impl Word for u64 {
-    type Half = u32;
     #[inline(always)]
     fn from_u64(v: u64) -> Self {
         v
@@ -48,14 +42,6 @@ impl Word for u64 {
     #[inline(always)]
     fn get(self) -> u64 {
         self
-    }
-    #[inline(always)]
-    fn half_get(h: u32) -> u64 {
-        h as u64
-    }
-    #[inline(always)]
-    fn half_from(v: u64) -> u32 {
-        v as u32
     }
 }
 

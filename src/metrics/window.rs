@@ -3,7 +3,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::clogc::CLogC;
+use super::clogc::{CLogC, FixedSum};
 use super::count_table::{CountTable, Word};
 use super::{EntanglementMetrics, Entropies, Estimator, MetricsError, Saturation, Variable};
 use crate::math::{log2, LOG2_E};
@@ -41,43 +41,38 @@ pub struct WindowedEntropiesConfig {
     pub mode: WindowMode,
 }
 
-/// Per-distribution running state: exact fixed-point `Σ c log2 c` and cell counts.
-#[derive(Clone, Copy, Debug, Default)]
-struct Dist {
-    sum: i128,
-    occupied: u32,
-    singletons: u32,
+/// A dense counter: `u8`, `u16` or `u32`, counting modulo its range (see
+/// [`count_table`](super::count_table)).
+trait Counter: Copy + Default + core::fmt::Debug {
+    /// Largest sliding window whose counts this counter holds (modulo its range).
+    const MAX_WINDOW: u64;
+    fn get(self) -> u64;
+    fn inc(self) -> Self;
+    fn dec(self) -> Self;
 }
 
-impl Dist {
-    /// A cell of this distribution went from `c` to `c + 1`.
-    #[inline(always)]
-    fn added(&mut self, c: u64, f: &CLogC) {
-        self.sum += f.delta(c);
-        match c {
-            0 => {
-                self.occupied += 1;
-                self.singletons += 1;
+macro_rules! counter {
+    ($t:ty) => {
+        impl Counter for $t {
+            const MAX_WINDOW: u64 = 1 << <$t>::BITS;
+            #[inline(always)]
+            fn get(self) -> u64 {
+                self as u64
             }
-            1 => self.singletons -= 1,
-            _ => {}
-        }
-    }
-
-    /// A cell of this distribution went from `c ≥ 1` to `c − 1`.
-    #[inline(always)]
-    fn removed(&mut self, c: u64, f: &CLogC) {
-        self.sum -= f.delta(c - 1);
-        match c {
-            1 => {
-                self.occupied -= 1;
-                self.singletons -= 1;
+            #[inline(always)]
+            fn inc(self) -> Self {
+                self.wrapping_add(1)
             }
-            2 => self.singletons += 1,
-            _ => {}
+            #[inline(always)]
+            fn dec(self) -> Self {
+                self.wrapping_sub(1)
+            }
         }
-    }
+    };
 }
+counter!(u8);
+counter!(u16);
+counter!(u32);
 
 /// Division by a constant through a precomputed reciprocal (Lemire, Kaser & Kurz 2019,
 /// "Faster remainder by direct computation"): exact for 32-bit dividends, which is every key of
@@ -119,96 +114,50 @@ const D_ASN: usize = 4;
 const D_SSN: usize = 5;
 const D_SASN: usize = 6;
 
-/// The estimator for one slot word size.
+/// Memory a sliding estimator may spend to make joint tables dense, in bytes: the larger of
+/// this and [`DENSE_BUDGET_PER_SAMPLE`] per window sample, for the whole estimator (see
+/// [`Core::new`]).
+const DENSE_BUDGET_MIN: u64 = 10_000;
+/// See [`DENSE_BUDGET_MIN`].
+const DENSE_BUDGET_PER_SAMPLE: u64 = 40;
+
+/// The estimator for one slot word `W` (ring and sparse tables), one sum type `S` and one
+/// dense counter `C`.
+///
+/// The seven distributions, indexed by `D_*`, are `S, A, S', (S,A), (A,S'), (S,S'), (S,A,S')`.
+/// The marginals are dense; each joint is dense or sparse. All dense tables share one array
+/// (`counts`, table `i` from `offset[i]`); a sparse joint `i` lives in `sparse[i − 3]`.
 #[derive(Clone, Debug)]
-struct Core<W: Word> {
+struct Core<W: Word, S: FixedSum, C: Counter> {
     n_a: u64,
     n_sn: u64,
     div_a: Divider,
     div_sn: Divider,
-    m_s: Vec<W::Half>,
-    m_a: Vec<W::Half>,
-    m_sn: Vec<W::Half>,
-    sa: Joint<W>,
-    asn: Joint<W>,
-    ssn: Joint<W>,
-    sasn: Joint<W>,
-    dist: [Dist; 7],
+    counts: Vec<C>,
+    offset: [usize; 7],
+    sparse: [Option<CountTable<W>>; 4],
+    tally: Tally<S>,
     /// Packed `(s, a, s')` keys of the window, oldest at `head` once full. Empty when cumulative.
     ring: Vec<W>,
     head: usize,
     len: u64,
+    /// `log2 N`, `1 / N` and `2^-k / N` for the current `N` (0 when empty).
     log2_len: f64,
+    inv_len: f64,
+    sum_scale: f64,
     cumulative: bool,
     f: CLogC,
 }
 
-/// Counts of one joint distribution: a dense array when the joint alphabet is small enough to
-/// cost no more memory than a hash table sized for the window, else a sparse table.
-#[derive(Clone, Debug)]
-enum Joint<W: Word> {
-    Dense(Vec<W::Half>),
-    Sparse(CountTable<W>),
-}
-
-impl<W: Word> Joint<W> {
-    /// Storage for a joint of `cells` symbols holding at most `max_cells` occupied cells.
-    fn new(cells: u64, max_cells: u64, count_bits: u32, growable: bool) -> Self {
-        let cap = table_capacity(max_cells);
-        let dense_bytes = cells.saturating_mul(core::mem::size_of::<W::Half>() as u64);
-        let sparse_bytes = (cap * core::mem::size_of::<W>()) as u64;
-        if !growable && dense_bytes <= sparse_bytes {
-            Joint::Dense(vec![W::Half::default(); cells as usize])
-        } else {
-            Joint::Sparse(CountTable::new(cap, count_bits))
-        }
-    }
-
-    #[inline(always)]
-    fn increment(&mut self, key: u64) -> u64 {
-        match self {
-            Joint::Dense(v) => {
-                let c = W::half_get(v[key as usize]);
-                v[key as usize] = W::half_from(c + 1);
-                c
-            }
-            Joint::Sparse(t) => t.increment(key),
-        }
-    }
-
-    #[inline(always)]
-    fn decrement(&mut self, key: u64) -> u64 {
-        match self {
-            Joint::Dense(v) => {
-                let c = W::half_get(v[key as usize]);
-                v[key as usize] = W::half_from(c.saturating_sub(1));
-                c
-            }
-            Joint::Sparse(t) => t.decrement(key),
-        }
-    }
-
-    fn grow_if_needed(&mut self) {
-        if let Joint::Sparse(t) = self {
-            if t.needs_growth() {
-                t.grow();
-            }
-        }
-    }
-
-    fn clear(&mut self) {
-        match self {
-            Joint::Dense(v) => v.fill(W::Half::default()),
-            Joint::Sparse(t) => t.clear(),
-        }
-    }
-
-    fn heap_bytes(&self) -> usize {
-        match self {
-            Joint::Dense(v) => v.capacity() * core::mem::size_of::<W::Half>(),
-            Joint::Sparse(t) => t.heap_bytes(),
-        }
-    }
+/// Running sums and cell counts of the seven distributions.
+#[derive(Clone, Copy, Debug, Default)]
+struct Tally<S: FixedSum> {
+    /// Exact fixed-point `Σ c log2 c` per distribution.
+    sum: [S; 7],
+    /// Occupied cells per distribution.
+    occupied: [u32; 7],
+    /// Cells of `(S,A,S')` holding one sample.
+    singletons: u32,
 }
 
 /// Sizes a joint table for at most `max_cells` occupied cells: load at most 1/2 for small
@@ -222,120 +171,252 @@ fn table_capacity(max_cells: u64) -> usize {
     }
 }
 
-impl<W: Word> Core<W> {
+impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
+    /// Storage for alphabets `n_s, n_a, n_sn` over a sliding `window` (`≤ C::MAX_WINDOW`), or
+    /// cumulative (`None`).
+    ///
+    /// A joint table is dense when that costs no more memory than a sparse table sized for the
+    /// window. Beyond that, a sliding window makes further joints dense, cheapest first, while
+    /// the whole estimator stays within `max(DENSE_BUDGET_MIN, DENSE_BUDGET_PER_SAMPLE · W)`
+    /// bytes: with 16 bins every table is dense at W = 256 and 1024; with 50 bins at W = 256
+    /// the joints stay sparse and the estimator under 10 KB. A cumulative estimator keeps
+    /// sparse joints, which grow.
     fn new(n_s: u32, n_a: u32, n_sn: u32, window: Option<usize>, count_bits: u32) -> Self {
         let (n_s, n_a, n_sn) = (n_s as u64, n_a as u64, n_sn as u64);
-        let cells = [n_s * n_a, n_a * n_sn, n_s * n_sn, n_s * n_a * n_sn];
-        let (max_cells, ring, f) = match window {
-            Some(w) => {
-                let w = w as u64;
-                (
-                    cells.map(|c| w.min(c)),
-                    vec![W::default(); w as usize],
-                    CLogC::new(w, true),
-                )
-            }
-            None => ([48; 4], Vec::new(), CLogC::new(MAX_CUMULATIVE, false)),
+        let sizes = [
+            n_s,
+            n_a,
+            n_sn,
+            n_s * n_a,
+            n_a * n_sn,
+            n_s * n_sn,
+            n_s * n_a * n_sn,
+        ];
+        let (ring, f) = match window {
+            Some(w) => (vec![W::default(); w], CLogC::new(w as u64, true)),
+            None => (Vec::new(), CLogC::new(MAX_CUMULATIVE, false)),
         };
-        let growable = window.is_none();
-        let joint = |i: usize| Joint::new(cells[i], max_cells[i], count_bits, growable);
+        let counter = core::mem::size_of::<C>() as u64;
+        let word = core::mem::size_of::<W>() as u64;
+        let mut dense = [true; 7];
+        let mut sparse_cap = [table_capacity(48); 4];
+        if let Some(w) = window {
+            let w = w as u64;
+            let dense_bytes = sizes.map(|c| c.saturating_mul(counter));
+            let mut sparse_bytes = [0u64; 7];
+            for j in 0..4 {
+                sparse_cap[j] = table_capacity(w.min(sizes[3 + j]));
+                sparse_bytes[3 + j] = sparse_cap[j] as u64 * word;
+                dense[3 + j] = dense_bytes[3 + j] <= sparse_bytes[3 + j];
+            }
+            let mut total = core::mem::size_of::<WindowedEntropies>() as u64
+                + (ring.capacity() as u64) * word
+                + f.heap_bytes() as u64;
+            for i in 0..7 {
+                total += if dense[i] {
+                    dense_bytes[i]
+                } else {
+                    sparse_bytes[i]
+                };
+            }
+            let budget = DENSE_BUDGET_MIN.max(DENSE_BUDGET_PER_SAMPLE.saturating_mul(w));
+            let extra = |i: usize| dense_bytes[i].saturating_sub(sparse_bytes[i]);
+            let mut order = [D_SA, D_ASN, D_SSN, D_SASN];
+            order.sort_by_key(|&i| extra(i));
+            for i in order {
+                if !dense[i] && total.saturating_add(extra(i)) <= budget {
+                    dense[i] = true;
+                    total += extra(i);
+                }
+            }
+        } else {
+            dense[D_SA..].fill(false);
+        }
+        let mut offset = [0usize; 7];
+        let mut n_counts = 0usize;
+        for i in 0..7 {
+            offset[i] = n_counts;
+            if dense[i] {
+                n_counts += sizes[i] as usize;
+            }
+        }
+        let sparse = core::array::from_fn(|j| {
+            (!dense[3 + j]).then(|| CountTable::new(sparse_cap[j], count_bits))
+        });
         Core {
             n_a,
             n_sn,
             div_a: Divider::new(n_a as u32),
             div_sn: Divider::new(n_sn as u32),
-            m_s: vec![W::Half::default(); n_s as usize],
-            m_a: vec![W::Half::default(); n_a as usize],
-            m_sn: vec![W::Half::default(); n_sn as usize],
-            sa: joint(0),
-            asn: joint(1),
-            ssn: joint(2),
-            sasn: joint(3),
-            dist: [Dist::default(); 7],
+            counts: vec![C::default(); n_counts],
+            offset,
+            sparse,
+            tally: Tally::default(),
             ring,
             head: 0,
             len: 0,
             log2_len: 0.0,
+            inv_len: 0.0,
+            sum_scale: 0.0,
             cumulative: window.is_none(),
             f,
         }
     }
 
+    /// True when distribution `i` is stored densely.
+    #[cfg(test)]
+    fn is_dense(&self, i: usize) -> bool {
+        i < 3 || self.sparse[i - 3].is_none()
+    }
+
+    /// The cell of each distribution that triple `(s, a, s')` (packed as `key`) falls in.
     #[inline(always)]
-    fn bump_marginal(m: &mut [W::Half], i: usize, up: bool) -> u64 {
-        let c = W::half_get(m[i]);
-        m[i] = W::half_from(if up { c + 1 } else { c - 1 });
-        c
+    fn cells_of(&self, s: u64, a: u64, sn: u64, sa: u64, key: u64) -> [u64; 7] {
+        [s, a, sn, sa, a * self.n_sn + sn, s * self.n_sn + sn, key]
+    }
+
+    /// Cell `key` of distribution `i` goes up by one. Branch-free bookkeeping: on a saturated
+    /// window whether a cell was empty or a singleton is a coin toss, which a branch would
+    /// mispredict.
+    #[inline(always)]
+    fn up(&mut self, i: usize, key: u64) {
+        let sparse = if i >= 3 {
+            self.sparse[i - 3].as_mut()
+        } else {
+            None
+        };
+        let c = match sparse {
+            Some(table) => table.increment(key),
+            None => {
+                let slot = &mut self.counts[self.offset[i] + key as usize];
+                let c = *slot;
+                *slot = c.inc();
+                c.get()
+            }
+        };
+        let t = &mut self.tally;
+        t.sum[i] = t.sum[i].plus(&self.f, c);
+        let was_empty = (c == 0) as u32;
+        t.occupied[i] += was_empty;
+        if i == D_SASN {
+            let was_single = (c == 1) as u32;
+            t.singletons = t
+                .singletons
+                .wrapping_add(was_empty)
+                .wrapping_sub(was_single);
+        }
+    }
+
+    /// Cell `key` of distribution `i`, which holds at least one sample, goes down by one.
+    #[inline(always)]
+    fn down(&mut self, i: usize, key: u64) {
+        let sparse = if i >= 3 {
+            self.sparse[i - 3].as_mut()
+        } else {
+            None
+        };
+        let c = match sparse {
+            Some(table) => table.decrement(key),
+            None => {
+                let slot = &mut self.counts[self.offset[i] + key as usize];
+                let c = slot.dec();
+                *slot = c;
+                c.get() + 1
+            }
+        };
+        let t = &mut self.tally;
+        t.sum[i] = t.sum[i].minus(&self.f, c - 1);
+        let was_single = (c == 1) as u32;
+        t.occupied[i] -= was_single;
+        if i == D_SASN {
+            let was_pair = (c == 2) as u32;
+            t.singletons = t.singletons.wrapping_add(was_pair).wrapping_sub(was_single);
+        }
     }
 
     #[inline(always)]
-    fn add(&mut self, s: u64, a: u64, sn: u64) {
-        let f = &self.f;
-        let d = &mut self.dist;
-        d[D_S].added(Self::bump_marginal(&mut self.m_s, s as usize, true), f);
-        d[D_A].added(Self::bump_marginal(&mut self.m_a, a as usize, true), f);
-        d[D_SN].added(Self::bump_marginal(&mut self.m_sn, sn as usize, true), f);
-        let sa = s * self.n_a + a;
-        d[D_SA].added(self.sa.increment(sa), f);
-        d[D_ASN].added(self.asn.increment(a * self.n_sn + sn), f);
-        d[D_SSN].added(self.ssn.increment(s * self.n_sn + sn), f);
-        d[D_SASN].added(self.sasn.increment(sa * self.n_sn + sn), f);
+    fn add(&mut self, at: [u64; 7]) {
+        self.up(D_S, at[D_S]);
+        self.up(D_A, at[D_A]);
+        self.up(D_SN, at[D_SN]);
+        self.up(D_SA, at[D_SA]);
+        self.up(D_ASN, at[D_ASN]);
+        self.up(D_SSN, at[D_SSN]);
+        self.up(D_SASN, at[D_SASN]);
     }
 
     #[inline(always)]
     fn remove(&mut self, key: u64) {
         let (sa, sn) = self.div_sn.divmod(key);
         let (s, a) = self.div_a.divmod(sa);
-        let f = &self.f;
-        let d = &mut self.dist;
-        d[D_S].removed(Self::bump_marginal(&mut self.m_s, s as usize, false), f);
-        d[D_A].removed(Self::bump_marginal(&mut self.m_a, a as usize, false), f);
-        d[D_SN].removed(Self::bump_marginal(&mut self.m_sn, sn as usize, false), f);
-        d[D_SA].removed(self.sa.decrement(sa), f);
-        d[D_ASN].removed(self.asn.decrement(a * self.n_sn + sn), f);
-        d[D_SSN].removed(self.ssn.decrement(s * self.n_sn + sn), f);
-        d[D_SASN].removed(self.sasn.decrement(key), f);
+        let at = self.cells_of(s, a, sn, sa, key);
+        self.down(D_S, at[D_S]);
+        self.down(D_A, at[D_A]);
+        self.down(D_SN, at[D_SN]);
+        self.down(D_SA, at[D_SA]);
+        self.down(D_ASN, at[D_ASN]);
+        self.down(D_SSN, at[D_SSN]);
+        self.down(D_SASN, at[D_SASN]);
+    }
+
+    /// Sets the sample count and the values derived from it (outside the steady state only).
+    fn set_len(&mut self, len: u64) {
+        self.len = len;
+        if len == 0 {
+            (self.log2_len, self.inv_len, self.sum_scale) = (0.0, 0.0, 0.0);
+        } else {
+            let n = len as f64;
+            self.log2_len = log2(n);
+            self.inv_len = 1.0 / n;
+            // `inv_scale` is a power of two: the product is exact, so `sum · sum_scale` rounds
+            // exactly as `(sum · inv_scale) · inv_len` does
+            self.sum_scale = self.f.inv_scale() * self.inv_len;
+        }
     }
 
     /// Pushes a validated triple.
     #[inline]
     fn push(&mut self, s: u64, a: u64, sn: u64) {
-        let key = (s * self.n_a + a) * self.n_sn + sn;
+        let sa = s * self.n_a + a;
+        let key = sa * self.n_sn + sn;
+        let at = self.cells_of(s, a, sn, sa, key);
         if self.cumulative {
-            for t in [&mut self.sa, &mut self.asn, &mut self.ssn, &mut self.sasn] {
-                t.grow_if_needed();
+            for t in self.sparse.iter_mut().flatten() {
+                if t.needs_growth() {
+                    t.grow();
+                }
             }
-            self.add(s, a, sn);
-            self.len += 1;
-            self.log2_len = log2(self.len as f64);
+            self.add(at);
+            self.set_len(self.len + 1);
             return;
         }
         let w = self.ring.len();
-        if self.len == w as u64 {
-            let old = self.ring[self.head].get();
-            self.remove(old);
-        } else {
-            self.len += 1;
-            self.log2_len = log2(self.len as f64);
-        }
-        self.add(s, a, sn);
-        self.ring[self.head] = W::from_u64(key);
+        let Some(slot) = self.ring.get_mut(self.head) else {
+            return; // unreachable: `head < W` and the ring holds `W ≥ 1` keys
+        };
+        let old = core::mem::replace(slot, W::from_u64(key)).get();
         self.head += 1;
         if self.head == w {
             self.head = 0;
         }
+        if self.len == w as u64 {
+            self.remove(old);
+        } else {
+            self.set_len(self.len + 1);
+        }
+        self.add(at);
     }
 
     /// Entropy of distribution `i`; `mm` is the Miller–Madow term per extra cell,
     /// `log2(e) / (2N)` (0 for the plug-in estimate).
     #[inline(always)]
-    fn entropy(&self, i: usize, inv_len: f64, mm: f64) -> f64 {
-        let d = &self.dist[i];
-        if d.occupied <= 1 {
+    fn entropy(&self, i: usize, mm: f64) -> f64 {
+        let occupied = self.tally.occupied[i];
+        if occupied <= 1 {
             return 0.0; // exactly, not up to rounding
         }
-        let h = (self.log2_len - self.f.to_f64(d.sum) * inv_len).max(0.0);
-        h + (d.occupied - 1) as f64 * mm
+        let h = (self.log2_len - self.tally.sum[i].as_f64() * self.sum_scale).max(0.0);
+        h + (occupied - 1) as f64 * mm
     }
 
     #[inline]
@@ -343,46 +424,41 @@ impl<W: Word> Core<W> {
         if self.len == 0 {
             return Entropies::default();
         }
-        let inv = 1.0 / self.len as f64;
         // the same correction as `Estimator::correct`, with the division hoisted out
         let mm = match e {
             Estimator::PlugIn => 0.0,
-            Estimator::MillerMadow => 0.5 * LOG2_E * inv,
+            Estimator::MillerMadow => 0.5 * LOG2_E * self.inv_len,
         };
         Entropies {
-            h_s: self.entropy(D_S, inv, mm),
-            h_a: self.entropy(D_A, inv, mm),
-            h_s_next: self.entropy(D_SN, inv, mm),
-            h_sa: self.entropy(D_SA, inv, mm),
-            h_a_s_next: self.entropy(D_ASN, inv, mm),
-            h_s_s_next: self.entropy(D_SSN, inv, mm),
-            h_sa_s_next: self.entropy(D_SASN, inv, mm),
+            h_s: self.entropy(D_S, mm),
+            h_a: self.entropy(D_A, mm),
+            h_s_next: self.entropy(D_SN, mm),
+            h_sa: self.entropy(D_SA, mm),
+            h_a_s_next: self.entropy(D_ASN, mm),
+            h_s_s_next: self.entropy(D_SSN, mm),
+            h_sa_s_next: self.entropy(D_SASN, mm),
         }
     }
 
     fn saturation(&self) -> Saturation {
         Saturation {
             n: self.len,
-            occupied_sa: self.dist[D_SA].occupied as u64,
-            occupied_a_s_next: self.dist[D_ASN].occupied as u64,
-            occupied_s_s_next: self.dist[D_SSN].occupied as u64,
-            occupied_sa_s_next: self.dist[D_SASN].occupied as u64,
-            singletons_sa_s_next: self.dist[D_SASN].singletons as u64,
+            occupied_sa: self.tally.occupied[D_SA] as u64,
+            occupied_a_s_next: self.tally.occupied[D_ASN] as u64,
+            occupied_s_s_next: self.tally.occupied[D_SSN] as u64,
+            occupied_sa_s_next: self.tally.occupied[D_SASN] as u64,
+            singletons_sa_s_next: self.tally.singletons as u64,
         }
     }
 
     fn clear(&mut self) {
-        self.m_s.fill(W::Half::default());
-        self.m_a.fill(W::Half::default());
-        self.m_sn.fill(W::Half::default());
-        self.sa.clear();
-        self.asn.clear();
-        self.ssn.clear();
-        self.sasn.clear();
-        self.dist = [Dist::default(); 7];
+        self.counts.fill(C::default());
+        for t in self.sparse.iter_mut().flatten() {
+            t.clear();
+        }
+        self.tally = Tally::default();
         self.head = 0;
-        self.len = 0;
-        self.log2_len = 0.0;
+        self.set_len(0);
     }
 
     /// Triple key at window position `i` (0 = oldest).
@@ -394,30 +470,45 @@ impl<W: Word> Core<W> {
     }
 
     fn heap_bytes(&self) -> usize {
-        let h = core::mem::size_of::<W::Half>();
-        (self.m_s.capacity() + self.m_a.capacity() + self.m_sn.capacity()) * h
-            + self.sa.heap_bytes()
-            + self.asn.heap_bytes()
-            + self.ssn.heap_bytes()
-            + self.sasn.heap_bytes()
+        self.counts.capacity() * core::mem::size_of::<C>()
+            + self
+                .sparse
+                .iter()
+                .flatten()
+                .map(CountTable::heap_bytes)
+                .sum::<usize>()
             + self.ring.capacity() * core::mem::size_of::<W>()
             + self.f.heap_bytes()
     }
 }
 
+/// The estimator's storage: slot word, sum type and dense counter width, chosen at
+/// construction from the alphabets and the window.
 #[derive(Clone, Debug)]
 enum Storage {
-    /// 32-bit slots, 16-bit marginal counters: windows up to 65 535 with small alphabets.
-    Compact(Core<u32>),
-    /// 64-bit slots, 32-bit marginal counters.
-    Wide(Core<u64>),
+    /// 32-bit slots, byte counters: windows up to 256 with small alphabets.
+    Compact8(Core<u32, i64, u8>),
+    /// 32-bit slots, 16-bit counters: windows up to 65 535 with small alphabets.
+    Compact16(Core<u32, i64, u16>),
+    /// 64-bit slots, byte counters.
+    Wide8(Core<u64, i64, u8>),
+    /// 64-bit slots, 16-bit counters.
+    Wide16(Core<u64, i64, u16>),
+    /// 64-bit slots, 32-bit counters.
+    Wide32(Core<u64, i64, u32>),
+    /// 64-bit slots, `i128` sums, 32-bit counters and growing sparse joints.
+    Cumulative(Core<u64, i128, u32>),
 }
 
 macro_rules! dispatch {
     ($self:expr, $c:ident => $e:expr) => {
         match $self {
-            Storage::Compact($c) => $e,
-            Storage::Wide($c) => $e,
+            Storage::Compact8($c) => $e,
+            Storage::Compact16($c) => $e,
+            Storage::Wide8($c) => $e,
+            Storage::Wide16($c) => $e,
+            Storage::Wide32($c) => $e,
+            Storage::Cumulative($c) => $e,
         }
     };
 }
@@ -530,22 +621,23 @@ impl WindowedEntropies {
                     });
                 }
                 let count_bits = bit_len(window as u64);
+                let (n_s, n_a, n_sn) = (config.n_s, config.n_a, config.n_s_next);
+                let w = Some(window);
+                let small = window as u64 <= u8::MAX_WINDOW;
                 if window <= u16::MAX as usize && key_bits + count_bits <= 32 {
-                    Storage::Compact(Core::new(
-                        config.n_s,
-                        config.n_a,
-                        config.n_s_next,
-                        Some(window),
-                        count_bits,
-                    ))
+                    if small {
+                        Storage::Compact8(Core::new(n_s, n_a, n_sn, w, count_bits))
+                    } else {
+                        Storage::Compact16(Core::new(n_s, n_a, n_sn, w, count_bits))
+                    }
                 } else if key_bits + count_bits <= 64 {
-                    Storage::Wide(Core::new(
-                        config.n_s,
-                        config.n_a,
-                        config.n_s_next,
-                        Some(window),
-                        count_bits,
-                    ))
+                    if small {
+                        Storage::Wide8(Core::new(n_s, n_a, n_sn, w, count_bits))
+                    } else if window as u64 <= u16::MAX_WINDOW {
+                        Storage::Wide16(Core::new(n_s, n_a, n_sn, w, count_bits))
+                    } else {
+                        Storage::Wide32(Core::new(n_s, n_a, n_sn, w, count_bits))
+                    }
                 } else {
                     return Err(overflow(64 - count_bits));
                 }
@@ -555,7 +647,7 @@ impl WindowedEntropies {
                 if key_bits + count_bits > 64 {
                     return Err(overflow(64 - count_bits));
                 }
-                Storage::Wide(Core::new(
+                Storage::Cumulative(Core::new(
                     config.n_s,
                     config.n_a,
                     config.n_s_next,
@@ -760,14 +852,112 @@ mod tests {
     #[test]
     fn footprint_at_50_bins_and_256_window_is_under_10_kb() {
         let est = WindowedEntropies::new(50, 50, 50, 256).unwrap();
-        assert!(matches!(est.storage, Storage::Compact(_)));
+        let Storage::Compact8(core) = &est.storage else {
+            panic!("{:?}", est.storage)
+        };
+        // the 10 KB budget leaves the four joints sparse
+        assert!((D_SA..=D_SASN).all(|i| !core.is_dense(i)));
         assert!(est.footprint_bytes() < 10_000, "{}", est.footprint_bytes());
+    }
+
+    #[test]
+    fn sixteen_bins_are_dense_at_the_benchmarked_windows() {
+        for w in [256, 1024] {
+            let est = WindowedEntropies::new(16, 16, 16, w).unwrap();
+            let dense = dispatch!(&est.storage, c => (0..7).all(|i| c.is_dense(i)));
+            assert!(dense, "W = {w}");
+            let budget = DENSE_BUDGET_MIN.max(DENSE_BUDGET_PER_SAMPLE * w as u64);
+            assert!(
+                est.footprint_bytes() as u64 <= budget,
+                "{}",
+                est.footprint_bytes()
+            );
+        }
+        assert!(matches!(
+            WindowedEntropies::new(16, 16, 16, 256).unwrap().storage,
+            Storage::Compact8(_)
+        ));
+        assert!(matches!(
+            WindowedEntropies::new(16, 16, 16, 1024).unwrap().storage,
+            Storage::Compact16(_)
+        ));
+    }
+
+    /// Batch entropies of the window, through the samples the estimator reports.
+    fn batch_of(est: &WindowedEntropies) -> Entropies {
+        let (vs, rest): (Vec<u32>, Vec<(u32, u32)>) =
+            est.samples().map(|(s, a, sn)| (s, (a, sn))).unzip();
+        let (va, vsn): (Vec<u32>, Vec<u32>) = rest.into_iter().unzip();
+        triple_entropies(&vs, &va, &vsn, Estimator::PlugIn).unwrap()
+    }
+
+    fn assert_entropies_close(e: &Entropies, b: &Entropies, what: &str) {
+        for (x, y) in [
+            (e.h_s, b.h_s),
+            (e.h_a, b.h_a),
+            (e.h_s_next, b.h_s_next),
+            (e.h_sa, b.h_sa),
+            (e.h_a_s_next, b.h_a_s_next),
+            (e.h_s_s_next, b.h_s_s_next),
+            (e.h_sa_s_next, b.h_sa_s_next),
+        ] {
+            assert!((x - y).abs() < 1e-9, "{what}: {x} vs {y}");
+        }
+    }
+
+    /// A window whose every sample sits in one cell holds a count of `W` = 2^b, stored as 0 in
+    /// a `b`-bit counter: evicting from it must still be exact (byte counters at W = 256,
+    /// 16-bit counters at W = 65 536).
+    #[test]
+    fn a_full_window_in_one_cell_wraps_its_counter_exactly() {
+        for (bins, w) in [(2u32, 256usize), (16, 256), (2, 65_536)] {
+            let mut est = WindowedEntropies::new(bins, bins, bins, w).unwrap();
+            for _ in 0..w {
+                est.push(1, 0, 1).unwrap();
+            }
+            let e = est.entropies(Estimator::PlugIn);
+            assert_eq!(e, Entropies::default(), "bins {bins} W {w}: one cell");
+            assert_eq!(est.saturation().occupied_sa_s_next, 1);
+            let mut st = 5u64;
+            let checks = [1usize, 2, w / 2, w - 1, w, w + 3];
+            for t in 1..=w + 3 {
+                let s = lcg(&mut st) % bins;
+                let a = lcg(&mut st) % bins;
+                est.push(s, a, (s + a) % bins).unwrap();
+                if checks.contains(&t) {
+                    let what = format!("bins {bins} W {w} after {t} evictions");
+                    assert_entropies_close(
+                        &est.entropies(Estimator::PlugIn),
+                        &batch_of(&est),
+                        &what,
+                    );
+                    // the saturation counts follow the same cells
+                    let mut cells: Vec<_> = est.samples().collect();
+                    cells.sort_unstable();
+                    let mut runs = Vec::new();
+                    for c in &cells {
+                        match runs.last_mut() {
+                            Some((k, n)) if k == c => *n += 1,
+                            _ => runs.push((*c, 1usize)),
+                        }
+                    }
+                    let sat = est.saturation();
+                    assert_eq!(sat.occupied_sa_s_next, runs.len() as u64, "{what}");
+                    let singles = runs.iter().filter(|r| r.1 == 1).count() as u64;
+                    assert_eq!(sat.singletons_sa_s_next, singles, "{what}");
+                }
+            }
+        }
     }
 
     #[test]
     fn wide_storage_is_used_for_large_alphabets() {
         let est = WindowedEntropies::new(5000, 5000, 5000, 100).unwrap();
-        assert!(matches!(est.storage, Storage::Wide(_)));
+        assert!(matches!(est.storage, Storage::Wide8(_)));
+        let est = WindowedEntropies::new(5000, 5000, 5000, 1000).unwrap();
+        assert!(matches!(est.storage, Storage::Wide16(_)));
+        let est = WindowedEntropies::new(5000, 5000, 5000, 70_000).unwrap();
+        assert!(matches!(est.storage, Storage::Wide32(_)));
         assert!(matches!(
             WindowedEntropies::new(u32::MAX, u32::MAX, 1 << 20, 100),
             Err(MetricsError::AlphabetOverflow { .. })
