@@ -126,6 +126,7 @@ pub struct EntanglementMetrics {
 
 impl EntanglementMetrics {
     /// Derives ψ, Λψ, μψ and P from the seven entropies of `n` triples.
+    #[inline]
     pub fn from_entropies(n: u64, e: &Entropies) -> Self {
         let psi = e.h_sa + e.h_s_next - e.h_sa_s_next;
         let i_a_snext = e.h_a + e.h_s_next - e.h_a_s_next;

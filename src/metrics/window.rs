@@ -522,9 +522,12 @@ macro_rules! dispatch {
 /// so there is no floating drift: the streamed entropies equal a recomputation on the same
 /// window to within about `2^-30` bits, however long the stream.
 ///
-/// Storage: dense counters for the three marginals; open-addressing tables for the four
-/// joints, each sized for the most cells a window can occupy (`≤ W`), and a ring of `W` packed
-/// triples. Memory grows with `W` and the marginal alphabets, never with `bins³`
+/// Storage: dense counters for the three marginals; for each joint either a dense counter
+/// array (when it costs no more than a hash table, or fits the estimator's memory budget of
+/// `max(10 000, 40·W)` bytes) or an open-addressing table sized for the most cells a window
+/// can occupy (`≤ W`); and a ring of `W` packed triples. Counters are bytes up to W = 256 and
+/// 16-bit up to W = 65 536 (counting modulo their range, which is exact). Sparse joints keep
+/// the memory growing with `W` and the marginal alphabets, never with `bins³`
 /// ([`footprint_bytes`](Self::footprint_bytes) reports it).
 ///
 /// # Example
@@ -748,7 +751,9 @@ impl WindowedEntropies {
     /// Entropies and ψ, Λψ, μψ, P of the current window, in bits.
     #[inline]
     pub fn metrics(&self, estimator: Estimator) -> EntanglementMetrics {
-        EntanglementMetrics::from_entropies(self.len() as u64, &self.entropies(estimator))
+        dispatch!(&self.storage, core => {
+            EntanglementMetrics::from_entropies(core.len, &core.entropies(estimator))
+        })
     }
 
     /// Occupied and singleton cell counts of the current window.
