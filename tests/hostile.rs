@@ -24,7 +24,7 @@ use infotwin::estimate::KalmanFilter;
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
     triple_entropies, triple_metrics, EntanglementMetrics, Estimator, MetricsError,
-    WindowedEntropies, MAX_WINDOW,
+    WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
 use infotwin::report::{
@@ -458,6 +458,10 @@ proptest! {
                 prop_assert!(window > max);
                 return Ok(());
             }
+            Err(MetricsError::AlphabetTooLarge { size, max, .. }) => {
+                prop_assert!(size > max && [n_s, n_a, n_sn].iter().any(|&n| n > MAX_ALPHABET));
+                return Ok(());
+            }
             Err(e) => { prop_assert!(matches!(e, MetricsError::AlphabetOverflow { .. }), "{}", e); return Ok(()); }
         };
         let mut accepted: Vec<(u32, u32, u32)> = Vec::new();
@@ -524,16 +528,30 @@ proptest! {
 
 #[test]
 fn huge_alphabets_are_typed_errors() {
-    for (n, w) in [(u32::MAX, 100), (u32::MAX, MAX_WINDOW), (1 << 22, 1 << 20)] {
+    for (n, w) in [(1 << 24, 100), (1 << 24, MAX_WINDOW), (1 << 22, 1 << 20)] {
         assert!(matches!(
             WindowedEntropies::new(n, n, n, w),
             Err(MetricsError::AlphabetOverflow { .. })
         ));
     }
     assert!(matches!(
-        WindowedEntropies::cumulative(u32::MAX, u32::MAX, u32::MAX),
+        WindowedEntropies::cumulative(1 << 24, 1 << 24, 1 << 24),
         Err(MetricsError::AlphabetOverflow { .. })
     ));
+    // one huge alphabet alone: its dense marginal counters would ask for gigabytes
+    for (n_s, n_a, n_sn) in [(u32::MAX, 1, 1), (1, MAX_ALPHABET + 1, 1), (1, 1, u32::MAX)] {
+        for built in [
+            WindowedEntropies::new(n_s, n_a, n_sn, 100),
+            WindowedEntropies::cumulative(n_s, n_a, n_sn),
+        ] {
+            assert!(matches!(
+                built,
+                Err(MetricsError::AlphabetTooLarge { size, max: MAX_ALPHABET, .. }) if size > MAX_ALPHABET
+            ));
+        }
+    }
+    // the bound itself is accepted
+    assert!(WindowedEntropies::new(MAX_ALPHABET, 1, 1, 100).is_ok());
 }
 
 // ---------------------------------------------------------------- twin channel (weight 16)

@@ -38,7 +38,8 @@ pub use batch::{
     triple_entropies, triple_metrics,
 };
 pub use window::{
-    WindowMode, WindowedEntropies, WindowedEntropiesConfig, MAX_CUMULATIVE, MAX_WINDOW,
+    WindowMode, WindowedEntropies, WindowedEntropiesConfig, MAX_ALPHABET, MAX_CUMULATIVE,
+    MAX_WINDOW,
 };
 
 use crate::math::LOG2_E;
@@ -275,6 +276,17 @@ pub enum MetricsError {
     ZeroAlphabet {
         /// Which variable.
         variable: Variable,
+    },
+    /// An alphabet larger than [`MAX_ALPHABET`] was declared (its dense marginal counters would
+    /// ask for unbounded memory).
+    #[error("alphabet size of {variable} = {size} is invalid: it must be at most {max}")]
+    AlphabetTooLarge {
+        /// Which variable.
+        variable: Variable,
+        /// The declared size.
+        size: u32,
+        /// The largest size accepted ([`MAX_ALPHABET`]).
+        max: u32,
     },
     /// The joint alphabet `|S|·|A|·|S'|` does not fit the estimator's packed keys.
     #[error(

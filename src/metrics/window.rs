@@ -11,6 +11,11 @@ use crate::math::{log2, LOG2_E};
 /// Longest sliding window supported (`2^22` samples, about 70 minutes at 1 kHz).
 pub const MAX_WINDOW: usize = 1 << 22;
 
+/// Largest alphabet of one variable (`2^24` symbols): each marginal is a dense array of
+/// counters, so this bounds the memory an estimator asks for (a discretizer with more symbols
+/// than this is better relabelled to the symbols it actually emits, or given fewer bins).
+pub const MAX_ALPHABET: u32 = 1 << 24;
+
 /// Most samples a cumulative estimator accepts (`2^32 − 1`).
 pub const MAX_CUMULATIVE: u64 = u32::MAX as u64;
 
@@ -561,7 +566,8 @@ impl WindowedEntropies {
     ///
     /// # Errors
     /// [`MetricsError::ZeroWindow`], [`MetricsError::WindowTooLong`],
-    /// [`MetricsError::ZeroAlphabet`], or [`MetricsError::AlphabetOverflow`] when
+    /// [`MetricsError::ZeroAlphabet`], [`MetricsError::AlphabetTooLarge`] for an alphabet
+    /// above [`MAX_ALPHABET`], or [`MetricsError::AlphabetOverflow`] when
     /// `n_s · n_a · n_s_next` cannot be packed.
     pub fn new(n_s: u32, n_a: u32, n_s_next: u32, window: usize) -> Result<Self, MetricsError> {
         Self::with_config(WindowedEntropiesConfig {
@@ -598,6 +604,13 @@ impl WindowedEntropies {
         ] {
             if n == 0 {
                 return Err(MetricsError::ZeroAlphabet { variable });
+            }
+            if n > MAX_ALPHABET {
+                return Err(MetricsError::AlphabetTooLarge {
+                    variable,
+                    size: n,
+                    max: MAX_ALPHABET,
+                });
             }
         }
         let cells = config.n_s as u128 * config.n_a as u128 * config.n_s_next as u128;
