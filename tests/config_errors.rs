@@ -62,8 +62,12 @@ fn estimator_errors() {
         &["alphabet size of A = 0", "at least 1"],
     );
     says(
-        WindowedEntropies::new(u32::MAX, u32::MAX, 1 << 20, 100).unwrap_err(),
-        &["4294967295x4294967295x1048576", "at most 2^"],
+        WindowedEntropies::new(1 << 24, 1 << 24, 1 << 20, 100).unwrap_err(),
+        &["16777216x16777216x1048576", "at most 2^"],
+    );
+    says(
+        WindowedEntropies::new(u32::MAX, 1, 1, 100).unwrap_err(),
+        &["alphabet size of S = 4294967295", "at most 16777216"],
     );
 }
 

@@ -977,7 +977,7 @@ mod tests {
         let est = WindowedEntropies::new(5000, 5000, 5000, 70_000).unwrap();
         assert!(matches!(est.storage, Storage::Wide32(_)));
         assert!(matches!(
-            WindowedEntropies::new(u32::MAX, u32::MAX, 1 << 20, 100),
+            WindowedEntropies::new(1 << 24, 1 << 24, 1 << 20, 100),
             Err(MetricsError::AlphabetOverflow { .. })
         ));
     }
