@@ -5,16 +5,17 @@
 //!
 //! Case counts: each property names its default count (`cases(n)`); the environment variable
 //! `INFOTWIN_HOSTILE_CASES` scales them all by `INFOTWIN_HOSTILE_CASES / 1024` (unset: 1024,
-//! the defaults). At the defaults the properties run 109 632 cases in total (the per-property
+//! the defaults). At the defaults the properties run 110 496 cases in total (the per-property
 //! counts are listed in `docs/RELIABILITY.md`); `INFOTWIN_HOSTILE_CASES=10240` runs ten times as
 //! many.
 
 use std::sync::OnceLock;
 
 use infotwin::adapt::{
-    BoundedParameter, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings, Regressor,
-    ReidentSettings, ReidentificationPolicy,
+    Alert, BoundedParameter, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings,
+    Regressor, ReidentSettings, ReidentificationPolicy,
 };
+use infotwin::batch::{run_item, BatchError, FailurePolicy, Outcomes};
 use infotwin::classical::{
     calibrate_gumbel, calibrate_threshold, gumbel_level, ClassicalError, Cusum, CusumConfig,
     InnovationCusum, MAX_INNOVATION_DIM,
@@ -28,17 +29,22 @@ use infotwin::metrics::{
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
 use infotwin::report::{
-    health_warnings, percentile, Figure, Marker, Panel, Percentiles, ReportError, Series,
-    TimeSeries, TrackingStats,
+    health_warnings, percentile, Figure, Marker, Panel, Percentiles, ReportError, RunRecorder,
+    Series, TimeSeries, TrackingStats,
 };
+use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
+use infotwin::runner::{ClosedLoop, Cycle, RunnerError, TwinStopReason};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, BinCounters, Cause, Controller, Discretizer, Parameter,
-    ParameterSpec, Placement, Plant, PlantError, StateEstimator, TwinSignal,
+    AdaptationPolicy, Adjustment, BinCounters, Cause, ControlReport, Controller, Discretizer,
+    EstimatorError, Parameter, ParameterSpec, Placement, Plant, PlantError, SolveStatus,
+    StateEstimator, TwinSignal,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
-    DetectorConfig, HealthError, Observation, Twin, TwinChannel, MAX_SHUFFLES,
+    DetectorConfig, Deviation, Direction, HealthError, Metric, Observation, ParallelTwin,
+    PushOutcome, Test, Twin, TwinChannel, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
+    MAX_SHUFFLES,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm};
@@ -1561,7 +1567,6 @@ proptest! {
 /// error; inside, the draws inject (or not) as asked.
 #[test]
 fn nan_measurement_probability_outside_the_unit_interval_is_an_error() {
-    use infotwin::runner::faults::NanMeasurements;
     struct Still;
     impl Plant for Still {
         fn input_dim(&self) -> usize {
@@ -1663,4 +1668,647 @@ proptest! {
             Err(e) => prop_assert!(false, "unexpected {e}"),
         }
     }
+}
+
+// ---------------------------------------------------------------- the closed loop, its recorder, the twin's thread, batches
+
+/// A double integrator (`x'' = u`) measuring its position plus an offset the test sets
+/// (hostile values included). It refuses what a plant may refuse (a wrong length, a
+/// non-finite action or step) and reports a blow-up as a divergence.
+struct Cart {
+    x: [f64; 2],
+    t: f64,
+    offset: f64,
+}
+
+impl Plant for Cart {
+    fn input_dim(&self) -> usize {
+        1
+    }
+    fn output_dim(&self) -> usize {
+        1
+    }
+    fn time_s(&self) -> f64 {
+        self.t
+    }
+    fn step(&mut self, u: &[f64], dt_s: f64) -> Result<(), PlantError> {
+        let &[u] = u else {
+            return Err(PlantError::DimensionMismatch {
+                what: "action",
+                expected: 1,
+                got: u.len(),
+            });
+        };
+        if !u.is_finite() {
+            return Err(PlantError::NonFiniteAction { index: 0 });
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(PlantError::InvalidTimeStep { dt_s });
+        }
+        self.x = [self.x[0] + dt_s * self.x[1], self.x[1] + dt_s * u];
+        self.t += dt_s;
+        if !(self.x[0].abs() < 1e12 && self.x[1].abs() < 1e12) {
+            return Err(PlantError::Diverged { time_s: self.t });
+        }
+        Ok(())
+    }
+    fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
+        if let Some(y) = y.first_mut() {
+            *y = self.x[0] + self.offset;
+        }
+        Ok(())
+    }
+}
+
+type HostileLoop = ClosedLoop<NanMeasurements<Cart>, KalmanFilter, LinearMpc>;
+
+/// The crate's Kalman filter and MPC on the cart (horizon 3: a debug build solves it fast),
+/// NaN measurements injected with probability `p_nan`.
+fn hostile_loop(
+    channels: Vec<TwinChannel>,
+    dt_s: f64,
+    p_nan: f64,
+) -> Result<HostileLoop, RunnerError> {
+    let model = LinearModel::new(2, 1, &[1.0, 0.1, 0.0, 1.0], &[0.005, 0.1], 0.1).unwrap();
+    let kf = KalmanFilter::builder(model.clone(), &[1.0, 0.0], 1)
+        .build()
+        .unwrap();
+    let mpc = LinearMpc::builder(model)
+        .horizon(3)
+        .input_bounds(&[-1.0], &[1.0])
+        .build()
+        .unwrap();
+    let cart = Cart {
+        x: [0.5, 0.0],
+        t: 0.0,
+        offset: 0.0,
+    };
+    ClosedLoop::new(
+        NanMeasurements::new(cart, p_nan, 7).unwrap(),
+        kf,
+        mpc,
+        channels,
+        dt_s,
+    )
+}
+
+/// Channels reading features at any index (the MPC provides 6 optimizer inputs and 1 action:
+/// indices beyond them are the caller's configuration error): `(S features, A features, lag)`.
+type ChannelPlan = Vec<(Vec<usize>, Vec<usize>, usize)>;
+
+fn hostile_channels() -> impl Strategy<Value = ChannelPlan> {
+    let index = || prop_oneof![24 => 0..6usize, 1 => 6..8usize, 1 => Just(usize::MAX)];
+    prop::collection::vec(
+        (
+            prop::collection::vec(index(), 1..3),
+            prop::collection::vec(index(), 1..2),
+            1..3usize,
+        ),
+        0..3,
+    )
+}
+
+fn build_channels(plan: &ChannelPlan) -> Vec<TwinChannel> {
+    plan.iter()
+        .map(|(s, a, lag)| {
+            let e = vec![-1.0, 0.0, 1.0];
+            TwinChannel::from_edges(
+                spec(*lag, 8, s.clone(), a.clone()),
+                vec![e.clone(); s.len()],
+                vec![e; a.len()],
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+/// Queue capacities: small ones, and the extremes.
+fn capacity() -> impl Strategy<Value = usize> {
+    prop_oneof![
+        6 => 0..6usize,
+        1 => Just(MAX_QUEUE_CAPACITY),
+        1 => Just(MAX_QUEUE_CAPACITY + 1),
+        1 => Just(usize::MAX),
+    ]
+}
+
+/// One call on a closed loop.
+#[derive(Clone, Debug)]
+enum LoopCall {
+    Step(Vec<f64>),
+    Run(u64, Vec<f64>),
+    InitialAction(Vec<f64>),
+    Adjust(Parameter, f64),
+    MeasurementOffset(f64),
+    Feedback(Vec<ParameterSpec>, f64, usize),
+    SetTwin(ChannelPlan),
+    TakeTwin,
+    StopTwin,
+    GoParallel(usize),
+}
+
+fn loop_call() -> impl Strategy<Value = LoopCall> {
+    // the MPC's reference has 3 values (2 states, 1 input): that length is drawn often
+    let reference = || {
+        prop_oneof![
+            6 => prop::collection::vec(-2.0..2.0f64, 3),
+            2 => prop::collection::vec(hostile_f64(), 3),
+            1 => vec_f64(5),
+        ]
+    };
+    prop_oneof![
+        8 => reference().prop_map(LoopCall::Step),
+        1 => (0..4u64, reference()).prop_map(|(n, r)| LoopCall::Run(n, r)),
+        1 => prop_oneof![2 => prop::collection::vec(hostile_f64(), 1), 1 => vec_f64(3)]
+            .prop_map(LoopCall::InitialAction),
+        2 => (any_parameter(), hostile_f64()).prop_map(|(p, v)| LoopCall::Adjust(p, v)),
+        1 => hostile_f64().prop_map(LoopCall::MeasurementOffset),
+        1 => (prop::collection::vec(any_spec(), 0..3), hostile_f64(), 0..4usize)
+            .prop_map(|(s, h, c)| LoopCall::Feedback(s, h, c)),
+        1 => hostile_channels().prop_map(LoopCall::SetTwin),
+        1 => Just(LoopCall::TakeTwin),
+        1 => Just(LoopCall::StopTwin),
+        1 => capacity().prop_map(LoopCall::GoParallel),
+    ]
+}
+
+/// Checks one answer of `step`: a cycle consistent with the loop's counters, or a typed
+/// error. `Ok(None)` for a cycle, `Ok(Some(plant_failed))` for an error.
+fn check_cycle(
+    r: Result<Cycle<'_>, RunnerError>,
+    reference: &[f64],
+    before: (u64, f64),
+    recorder: &mut RunRecorder,
+    rejected: &mut u64,
+) -> Result<Option<bool>, TestCaseError> {
+    match r {
+        Ok(c) => {
+            prop_assert_eq!(c.step, before.0);
+            prop_assert_eq!(c.time_s.to_bits(), before.1.to_bits());
+            prop_assert_eq!(c.reference, reference);
+            prop_assert!(c.action.len() == 1 && c.action[0].is_finite());
+            prop_assert!(c.estimate.len() == 2);
+            prop_assert!(c.twin.len() <= 2);
+            if matches!(
+                c.estimator_error,
+                Some(EstimatorError::NonFinite {
+                    what: "measurement",
+                    ..
+                })
+            ) {
+                *rejected += 1;
+            }
+            recorder.record(&c);
+            Ok(None)
+        }
+        Err(e) => {
+            prop_assert!(!e.to_string().is_empty());
+            if reference.len() != 3 || reference.iter().any(|v| !v.is_finite()) {
+                prop_assert!(matches!(e, RunnerError::Controller(_)), "{e}");
+            }
+            Ok(Some(matches!(e, RunnerError::Plant(_))))
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(cases(48))]
+
+    /// A closed loop of the crate's Kalman filter and MPC from any period, twin channels that
+    /// read any feature, then any calls in any order: references, measurements, initial
+    /// actions and adjustments of any value, the twin replaced, taken, stopped (twice) and
+    /// moved to its thread (twice, with any capacity), steps after any of them. Each call
+    /// answers; an error leaves the cycle count and the plant's time as they were; the
+    /// recorder's counts follow the cycles it saw.
+    #[test]
+    fn closed_loop_any_calls_in_any_order(
+        dt in prop_oneof![4 => Just(0.1), 1 => hostile_f64()],
+        p_nan in prop_oneof![Just(0.0), Just(0.3)],
+        channels in hostile_channels(),
+        calls in prop::collection::vec(loop_call(), 0..20),
+    ) {
+        let channels = build_channels(&channels);
+        let names: Vec<String> = channels.iter().map(|c| c.name().to_string()).collect();
+        let mut lp = match hostile_loop(channels, dt, p_nan) {
+            Ok(lp) => lp,
+            Err(e) => {
+                prop_assert!(matches!(e, RunnerError::InvalidPeriod(v) if v.to_bits() == dt.to_bits()));
+                prop_assert!(!(dt.is_finite() && dt > 0.0));
+                return Ok(());
+            }
+        };
+        let mut recorder = RunRecorder::new(names, vec![(Parameter::PredictionHorizon, 3.0)], 0.05);
+        let (mut recorded, mut rejected) = (0usize, 0u64);
+        let mut stopped_once = false;
+        for call in calls {
+            let before = (lp.cycles(), lp.plant().time_s());
+            match call {
+                LoopCall::Step(r) => {
+                    let estimate: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
+                    let refused = r.len() != 3 || r.iter().any(|v| !v.is_finite());
+                    match check_cycle(lp.step(&r), &r, before, &mut recorder, &mut rejected)? {
+                        None => {
+                            recorded += 1;
+                            prop_assert_eq!(lp.cycles(), before.0 + 1);
+                        }
+                        Some(plant_failed) => {
+                            prop_assert_eq!(lp.cycles(), before.0);
+                            // only the plant's own failure (a step it diverged in) moves it
+                            if !plant_failed {
+                                prop_assert_eq!(lp.plant().time_s().to_bits(), before.1.to_bits());
+                            }
+                            // a refused reference moves nothing, not even the estimate
+                            if refused {
+                                let now: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
+                                prop_assert_eq!(now, estimate);
+                            }
+                        }
+                    }
+                }
+                LoopCall::Run(n, r) => {
+                    let mut seen = 0u64;
+                    let mut obs = |_: &Cycle<'_>| {
+                        seen += 1;
+                        true
+                    };
+                    let fixed = r.clone();
+                    match lp.run(n, |_, out| {
+                        for (o, v) in out.iter_mut().zip(fixed.iter().chain(std::iter::repeat(&0.0))) {
+                            *o = *v;
+                        }
+                    }, &mut obs) {
+                        Ok(_) => prop_assert!(seen <= n && lp.cycles() == before.0 + seen),
+                        Err(e) => prop_assert!(!e.to_string().is_empty() && seen < n),
+                    }
+                }
+                LoopCall::InitialAction(u) => match lp.set_initial_action(&u) {
+                    Ok(()) => prop_assert_eq!(u.len(), 1),
+                    Err(RunnerError::Mismatch { left_dim, right_dim, .. }) => {
+                        prop_assert!(left_dim == u.len() && right_dim == 1 && u.len() != 1);
+                    }
+                    Err(e) => prop_assert!(false, "unexpected {e}"),
+                },
+                LoopCall::Adjust(parameter, value) => lp.queue_adjustment(Adjustment { parameter, value }),
+                LoopCall::MeasurementOffset(v) => lp.plant_mut().inner_mut().offset = v,
+                LoopCall::Feedback(specs, hold_s, alert_capacity) => {
+                    let s = FeedbackSettings { hold_s, alert_capacity, ..FeedbackSettings::default() };
+                    match Feedback::new(&specs, s) {
+                        Ok(fb) => lp.set_feedback(fb, Box::new(PaperPolicy::new(PaperSettings::default()).unwrap())),
+                        Err(e) => prop_assert!(!e.to_string().is_empty()),
+                    }
+                }
+                LoopCall::SetTwin(chs) => {
+                    let n = chs.len();
+                    lp.set_twin(Twin::new(build_channels(&chs), 0.1));
+                    prop_assert!(lp.twin_running() && lp.channels().len() == n);
+                }
+                LoopCall::TakeTwin => {
+                    let running = lp.twin_running();
+                    let t = lp.take_twin();
+                    prop_assert_eq!(t.is_some(), running);
+                    prop_assert!(!lp.twin_running() && lp.twin().is_none() && lp.take_twin().is_none());
+                }
+                LoopCall::StopTwin => {
+                    let running = lp.twin_running();
+                    prop_assert_eq!(lp.stop_twin(), running);
+                    prop_assert!(!lp.stop_twin() && !lp.twin_running());
+                    if running && !stopped_once {
+                        stopped_once = true;
+                        let stop = lp.twin_stop().unwrap();
+                        prop_assert_eq!(stop.reason, TwinStopReason::Requested);
+                        prop_assert_eq!(stop.time_s.to_bits(), before.1.to_bits());
+                    }
+                }
+                LoopCall::GoParallel(cap) => {
+                    let serial = lp.twin().is_some();
+                    match lp.go_parallel(cap) {
+                        Ok(()) => {
+                            prop_assert!(cap <= MAX_QUEUE_CAPACITY || !serial);
+                            prop_assert!(lp.twin().is_none());
+                            if serial { prop_assert!(lp.twin_running()); }
+                        }
+                        Err(e) => {
+                            prop_assert!(cap > MAX_QUEUE_CAPACITY && serial, "{e}");
+                            // the twin stays in the loop
+                            prop_assert!(lp.twin().is_some());
+                        }
+                    }
+                    prop_assert!(lp.go_parallel(cap).is_ok() || lp.twin().is_some());
+                }
+            }
+        }
+        prop_assert_eq!(recorder.controller_us().len(), recorded);
+        prop_assert_eq!(recorder.rejected_measurements(), rejected);
+        prop_assert!(recorder.adaptations().iter().all(|a| a.to.is_finite() || a.parameter != "prediction_horizon"));
+        let _ = lp.take_twin();
+    }
+}
+
+/// A cycle of the runner built by hand, with any values (a foreign loop can hand the recorder
+/// anything).
+#[allow(clippy::too_many_arguments)]
+fn hand_cycle<'a>(
+    step: u64,
+    time_s: f64,
+    values: &'a [f64],
+    detections: &'a [infotwin::twin::Detection],
+    applied: &'a [Adjustment],
+    alerts: &'a [Alert],
+    unmonitored: bool,
+    estimator_error: Option<EstimatorError>,
+    ns: (u64, u64),
+) -> Cycle<'a> {
+    Cycle {
+        step,
+        time_s,
+        measurement: values,
+        estimate: values,
+        reference: values,
+        action: values,
+        report: ControlReport {
+            status: SolveStatus::Solved,
+            cost: f64::NAN,
+            active_constraints: 0,
+        },
+        optimizer_inputs: values,
+        twin: &[],
+        detections,
+        applied,
+        alerts,
+        unmonitored,
+        dropped: false,
+        estimator_error,
+        refused_adjustments: 0,
+        controller_ns: ns.0,
+        twin_ns: ns.1,
+    }
+}
+
+fn any_detection() -> impl Strategy<Value = infotwin::twin::Detection> {
+    (hostile_usize(), hostile_f64(), hostile_f64(), any::<bool>()).prop_map(
+        |(channel, z, t, up)| infotwin::twin::Detection {
+            deviation: Deviation {
+                channel,
+                metric: Metric::Psi,
+                direction: if up { Direction::Up } else { Direction::Down },
+                z,
+                test: Test::Cusum,
+                time_s: t,
+                onset_s: t,
+            },
+            cause: Cause::Unknown,
+        },
+    )
+}
+
+proptest! {
+    #![proptest_config(cases(256))]
+
+    /// The run recorder from any channel names, initial values and ramp gap, fed cycles of
+    /// any time, detections naming any channel, adjustments of any parameter and value, any
+    /// timings: its counts follow the cycles, a ramp ends on the last value applied, the twin's
+    /// stop is the first unmonitored cycle.
+    #[test]
+    fn run_recorder_any_cycles(
+        names in prop::collection::vec("[a-z]{0,3}", 0..3),
+        initial in prop::collection::vec((any_parameter(), hostile_f64()), 0..3),
+        gap in hostile_f64(),
+        cycles in prop::collection::vec((
+            hostile_f64(), vec_f64(3), prop::collection::vec(any_detection(), 0..2),
+            prop::collection::vec((any_parameter(), hostile_f64()), 0..3),
+            any::<bool>(), any::<bool>(), (any::<u64>(), any::<u64>()),
+        ), 0..12),
+    ) {
+        let mut rec = RunRecorder::new(names.clone(), initial.clone(), gap);
+        let (mut detections, mut rejected, mut first_unmonitored) = (0usize, 0u64, None);
+        // the value each logged parameter was last set to (the first entry of a parameter
+        // named twice is the one logged)
+        let mut last: Vec<(Parameter, f64)> = Vec::new();
+        for &(p, v) in &initial {
+            if !last.iter().any(|l| l.0 == p) { last.push((p, v)); }
+        }
+        for (k, (t, values, dets, applied, unmonitored, bad, ns)) in cycles.iter().enumerate() {
+            let applied: Vec<Adjustment> = applied.iter().map(|&(parameter, value)| Adjustment { parameter, value }).collect();
+            let alerts = [Alert::twin_stopped(*t)];
+            let err = bad.then_some(EstimatorError::NonFinite { what: "measurement", index: 0 });
+            let c = hand_cycle(k as u64, *t, values, dets, &applied, &alerts[..*unmonitored as usize], *unmonitored, err, *ns);
+            rec.record(&c);
+            detections += dets.len();
+            rejected += *bad as u64;
+            if *unmonitored && first_unmonitored.is_none() { first_unmonitored = Some(*t); }
+            for a in &applied {
+                if let Some(slot) = last.iter_mut().find(|v| v.0 == a.parameter) { slot.1 = a.value; }
+            }
+        }
+        prop_assert_eq!(rec.controller_us().len(), cycles.len());
+        prop_assert_eq!(rec.twin_us().len(), cycles.len());
+        prop_assert_eq!(rec.detections().len(), detections);
+        for d in rec.detections() {
+            prop_assert!(d.channel.is_empty() || names.contains(&d.channel));
+        }
+        prop_assert_eq!(rec.rejected_measurements(), rejected);
+        prop_assert_eq!(rec.alerts().len(), cycles.iter().filter(|c| c.4).count());
+        let expected_stop = if names.is_empty() { None } else { first_unmonitored };
+        prop_assert_eq!(rec.twin_stopped_at_s().map(f64::to_bits), expected_stop.map(f64::to_bits));
+        // the last ramp of each parameter ends on the last value applied to it
+        for (p, v) in &last {
+            if let Some(a) = rec.adaptations().iter().rev().find(|a| a.parameter == p.name()) {
+                prop_assert_eq!(a.to.to_bits(), v.to_bits());
+            }
+        }
+        let total: f64 = cycles.iter().map(|c| c.6 .0 as f64 * 1e-3).sum();
+        prop_assert_eq!(rec.overhead_ratio().is_some(), total > 0.0);
+    }
+}
+
+/// One call on a parallel twin.
+#[derive(Clone, Debug)]
+enum ThreadCall {
+    Push(f64, Vec<f64>, Vec<f64>),
+    PushWithEstimate(f64, Vec<f64>, Vec<f64>, Vec<f64>),
+    Poll,
+    Kill,
+    Paused(bool),
+}
+
+fn thread_call() -> impl Strategy<Value = ThreadCall> {
+    let values = |n: usize| prop_oneof![6 => prop::collection::vec(hostile_f64(), 0..n), 1 => prop::collection::vec(hostile_f64(), 33..40)];
+    prop_oneof![
+        6 => (hostile_f64(), values(8), values(3)).prop_map(|(t, x, u)| ThreadCall::Push(t, x, u)),
+        2 => (hostile_f64(), values(8), values(3), values(4)).prop_map(|(t, x, u, e)| ThreadCall::PushWithEstimate(t, x, u, e)),
+        2 => Just(ThreadCall::Poll),
+        1 => Just(ThreadCall::Kill),
+        1 => any::<bool>().prop_map(ThreadCall::Paused),
+    ]
+}
+
+proptest! {
+    #![proptest_config(cases(48))]
+
+    /// The twin's thread from channels reading any feature and any capacity, then pushes of
+    /// any time, length and value, polls, kills (twice) and pauses in any order, and a final
+    /// stop: every push answers at once and is counted, a killed twin reports its stop once.
+    #[test]
+    fn parallel_twin_any_calls_in_any_order(
+        channels in hostile_channels(), cap in capacity(),
+        calls in prop::collection::vec(thread_call(), 0..40),
+    ) {
+        let mut pt = match ParallelTwin::spawn(Twin::new(build_channels(&channels), 0.01), cap, None) {
+            Ok(pt) => { prop_assert!(cap <= MAX_QUEUE_CAPACITY); pt }
+            Err(e) => {
+                prop_assert!(cap > MAX_QUEUE_CAPACITY && e.kind() == std::io::ErrorKind::InvalidInput, "{e}");
+                return Ok(());
+            }
+        };
+        let (mut killed, mut dropped, mut stops) = (false, 0u64, 0usize);
+        let mut msgs = Vec::new();
+        for call in calls {
+            let outcome = match call {
+                ThreadCall::Push(t, x, u) => Some((pt.push(t, &x, &u), x.len(), u.len(), 0)),
+                ThreadCall::PushWithEstimate(t, x, u, e) => {
+                    Some((pt.push_with_estimate(t, &x, &u, &e), x.len(), u.len(), e.len()))
+                }
+                ThreadCall::Poll => {
+                    msgs.clear();
+                    pt.poll(&mut msgs);
+                    for m in &msgs {
+                        match m {
+                            TwinMessage::Stopped { reason } => {
+                                stops += 1;
+                                prop_assert!(killed && *reason == "killed", "{reason}");
+                            }
+                            TwinMessage::Detection(_) => prop_assert!(!killed),
+                            other => prop_assert!(false, "no feedback stage, yet {other:?}"),
+                        }
+                    }
+                    None
+                }
+                ThreadCall::Kill => {
+                    pt.kill();
+                    killed = true;
+                    prop_assert!(!pt.is_alive());
+                    None
+                }
+                ThreadCall::Paused(p) => { pt.set_paused(p); None }
+            };
+            if let Some((o, nx, nu, ne)) = outcome {
+                match o {
+                    PushOutcome::Unmonitored => prop_assert!(killed),
+                    PushOutcome::TooLarge => {
+                        prop_assert!(!killed && (nx > MAX_INPUTS || nu > MAX_ACTION || ne > MAX_INPUTS));
+                        dropped += 1;
+                    }
+                    PushOutcome::Dropped => { prop_assert!(!killed); dropped += 1; }
+                    PushOutcome::Queued => prop_assert!(!killed && nx <= MAX_INPUTS && nu <= MAX_ACTION),
+                }
+            }
+            prop_assert_eq!(pt.dropped(), dropped);
+        }
+        prop_assert!(stops <= 1);
+        msgs.clear();
+        pt.poll(&mut msgs);
+        pt.poll(&mut msgs);
+        let later = msgs.iter().filter(|m| matches!(m, TwinMessage::Stopped { .. })).count();
+        prop_assert_eq!(stops + later, killed as usize);
+        // stop drains the queue and hands the twin back, unless it was killed
+        prop_assert_eq!(pt.stop().is_some(), !killed);
+    }
+}
+
+/// `ParallelTwin::spawn` and `ClosedLoop::go_parallel` with a capacity of `usize::MAX` asked
+/// the queue for that many slots (an overflow in the queue's constructor, or an allocation
+/// that aborts the process): a capacity beyond `MAX_QUEUE_CAPACITY` is an error, and the loop
+/// keeps its twin.
+#[test]
+fn huge_queue_capacities_are_errors() {
+    for cap in [
+        usize::MAX,
+        usize::MAX / 2 + 1,
+        1 << 40,
+        MAX_QUEUE_CAPACITY + 1,
+    ] {
+        let e = ParallelTwin::spawn(Twin::new(vec![], 0.01), cap, None).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput, "{e}");
+        assert!(e.to_string().contains(&cap.to_string()), "{e}");
+        let mut lp = hostile_loop(vec![], 0.1, 0.0).unwrap();
+        assert!(lp.go_parallel(cap).is_err());
+        assert!(lp.twin().is_some());
+        lp.step(&[0.0; 3]).unwrap();
+    }
+    let pt = ParallelTwin::spawn(Twin::new(vec![], 0.01), MAX_QUEUE_CAPACITY, None).unwrap();
+    assert!(pt.stop().is_some());
+}
+
+proptest! {
+    #![proptest_config(cases(512))]
+
+    /// A batch of any results (labels, seeds, errors) under any share (NaN and ±∞ included,
+    /// through the constructor and the public field): the counts add up, every failed item
+    /// points at an empty slot in plan order, and the verdict is the share's.
+    #[test]
+    fn batch_any_results_any_share(
+        items in prop::collection::vec(("[a-z]{0,4}", prop::option::of(any::<u64>()), prop::result::maybe_ok(any::<u32>(), "[a-z ]{0,6}")), 0..24),
+        share in prop_oneof![2 => 0.0..=1.0f64, 1 => hostile_f64()],
+    ) {
+        let out = Outcomes::from_results(items.iter().cloned());
+        let failed: Vec<usize> = items.iter().enumerate().filter(|(_, i)| i.2.is_err()).map(|(k, _)| k).collect();
+        prop_assert_eq!(out.len(), items.len());
+        prop_assert_eq!(out.succeeded() + out.failed().len(), items.len());
+        prop_assert_eq!(out.failed().iter().map(|f| f.index).collect::<Vec<_>>(), failed.clone());
+        for f in out.failed() {
+            prop_assert!(out.get(f.index).is_none() && out.slots()[f.index].is_none());
+            prop_assert_eq!(&f.label, &items[f.index].0);
+            prop_assert_eq!(f.seed, items[f.index].1);
+        }
+        prop_assert!(out.get(usize::MAX).is_none());
+        let share_failed = out.failed_share();
+        prop_assert!((0.0..=1.0).contains(&share_failed));
+        let policies = match FailurePolicy::new(share) {
+            Ok(p) => { prop_assert!((0.0..=1.0).contains(&share)); vec![p] }
+            Err(BatchError::InvalidShare(v)) => {
+                prop_assert!(!(0.0..=1.0).contains(&share) && v.to_bits() == share.to_bits());
+                vec![]
+            }
+            Err(e) => { prop_assert!(false, "unexpected {e}"); vec![] }
+        };
+        // a share outside [0, 1] written into the public field still answers
+        for p in policies.into_iter().chain([FailurePolicy { max_failed_share: share }]) {
+            // the verdict from the counts of the plan itself (not through `Outcomes`):
+            // failed ≤ share · items, up to rounding; a NaN share allows only an empty batch
+            let (f, n, share) = (failed.len() as f64, items.len() as f64, p.max_failed_share);
+            let slack = 1e-9 * n;
+            match out.check(&p) {
+                Ok(()) => prop_assert!(items.is_empty() || f <= share * n + slack, "{f} of {n} at {share}"),
+                Err(e) => {
+                    prop_assert!(!items.is_empty(), "an empty batch failed");
+                    prop_assert!(share.is_nan() || f >= share * n - slack, "{f} of {n} at {share}");
+                    match &e {
+                        BatchError::TooManyFailed { failed: n, items: m, failures, .. } => {
+                            prop_assert!(*n == failed.len() && *m == items.len() && failures.len() == failed.len());
+                        }
+                        other => prop_assert!(false, "unexpected {other}"),
+                    }
+                    prop_assert!(!e.to_string().is_empty());
+                }
+            }
+            let s = out.summary(&p);
+            prop_assert!(s.items == items.len() && s.failed == failed.len());
+        }
+    }
+}
+
+/// `run_item` turns any panic payload (a `&str`, a `String`, anything else) into an error and
+/// passes values and errors through.
+#[test]
+fn run_item_answers_every_kind_of_end() {
+    assert_eq!(run_item(|| Ok::<_, String>(3)), Ok(3));
+    assert_eq!(run_item(|| Err::<u8, _>("no")), Err("no".to_string()));
+    let e = run_item::<u8, String>(|| panic!("boom {}", 1)).unwrap_err();
+    assert_eq!(e, "panicked: boom 1");
+    let e = run_item::<u8, String>(|| std::panic::panic_any(42u32)).unwrap_err();
+    assert_eq!(e, "panicked: a panic without a message");
+    let mut out = Outcomes::<u8>::new();
+    out.push("x", None, run_item::<u8, String>(|| panic!("static")));
+    assert_eq!(out.failed()[0].error, "panicked: static");
+    assert_eq!(out.failed()[0].to_string(), "x: panicked: static");
 }

@@ -403,9 +403,14 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// the cycle and counts it, and if the thread stops the loop runs on unmonitored.
     ///
     /// # Errors
-    /// The operating system's error when the thread cannot be started (the twin is then lost
-    /// and the loop runs unmonitored).
+    /// [`std::io::ErrorKind::InvalidInput`] when `capacity` exceeds
+    /// [`MAX_QUEUE_CAPACITY`](crate::twin::MAX_QUEUE_CAPACITY) (nothing changes: the twin
+    /// stays in the loop), or the operating system's error when the thread cannot be started
+    /// (the twin is then lost and the loop runs unmonitored).
     pub fn go_parallel(&mut self, capacity: usize) -> std::io::Result<()> {
+        if matches!(self.twin, TwinSlot::Serial(_)) {
+            crate::twin::check_capacity(capacity)?;
+        }
         let TwinSlot::Serial(twin) = std::mem::replace(&mut self.twin, TwinSlot::Detached) else {
             return Ok(());
         };
@@ -470,7 +475,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// Runs one control cycle toward `reference` (`controller.reference_dim()` values).
     ///
     /// # Errors
-    /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (bad reference),
+    /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (a reference of
+    /// the wrong length or with a non-finite value: refused before anything changes),
     /// [`RunnerError::Channel`] (a channel's feature index beyond the optimizer inputs).
     pub fn step(&mut self, reference: &[f64]) -> Result<Cycle<'_>, RunnerError> {
         if reference.len() != self.reference.len() {
@@ -478,6 +484,14 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 what: "reference",
                 expected: self.reference.len(),
                 got: reference.len(),
+            }
+            .into());
+        }
+        // refused before anything moves (the estimator, the twin's queue, pending adjustments)
+        if let Some(index) = reference.iter().position(|v| !v.is_finite()) {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index,
             }
             .into());
         }

@@ -38,4 +38,7 @@ pub use diagnose::{Diagnose, PaperRules};
 pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
 #[cfg(feature = "std")]
-pub use parallel::{FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS};
+pub(crate) use parallel::check_capacity;
+pub use parallel::{
+    FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
+};

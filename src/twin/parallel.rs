@@ -17,6 +17,9 @@ use crate::traits::Adjustment;
 pub const MAX_INPUTS: usize = 32;
 /// Most action values a queued cycle carries.
 pub const MAX_ACTION: usize = 16;
+/// Largest queue [`ParallelTwin::spawn`] accepts, in cycles (the queue is allocated up front,
+/// about 0.7 kB per cycle: 16 384 cycles are 11 MB, minutes of a 100 Hz loop).
+pub const MAX_QUEUE_CAPACITY: usize = 1 << 14;
 
 /// One cycle, copied into the queue (fixed size: queueing allocates nothing).
 #[derive(Clone, Copy, Debug)]
@@ -107,16 +110,19 @@ impl core::fmt::Debug for ParallelTwin {
 }
 
 impl ParallelTwin {
-    /// Starts `twin` on a new thread with room for `capacity` queued cycles (and as many
-    /// messages back). `feedback`, if given, runs on the twin thread after every cycle.
+    /// Starts `twin` on a new thread with room for `capacity` queued cycles (at least 1, at
+    /// most [`MAX_QUEUE_CAPACITY`]; and as many messages back, at least 64). `feedback`, if
+    /// given, runs on the twin thread after every cycle.
     ///
     /// # Errors
-    /// The operating system's error when the thread cannot be started.
+    /// [`std::io::ErrorKind::InvalidInput`] when `capacity` exceeds [`MAX_QUEUE_CAPACITY`]
+    /// (`twin` is dropped), or the operating system's error when the thread cannot be started.
     pub fn spawn(
         twin: Twin,
         capacity: usize,
         feedback: Option<FeedbackFn>,
     ) -> std::io::Result<Self> {
+        check_capacity(capacity)?;
         let capacity = capacity.max(1);
         let shared = Arc::new(Shared {
             samples: ArrayQueue::new(capacity),
@@ -278,6 +284,17 @@ impl Drop for ParallelTwin {
     fn drop(&mut self) {
         self.kill();
     }
+}
+
+/// `Ok` for a queue capacity [`ParallelTwin::spawn`] accepts.
+pub(crate) fn check_capacity(capacity: usize) -> std::io::Result<()> {
+    if capacity > MAX_QUEUE_CAPACITY {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("twin queue capacity {capacity} exceeds {MAX_QUEUE_CAPACITY} cycles"),
+        ));
+    }
+    Ok(())
 }
 
 fn send(shared: &Shared, m: TwinMessage) {
