@@ -1723,7 +1723,7 @@ impl Plant for Cart {
 type HostileLoop = ClosedLoop<NanMeasurements<Cart>, KalmanFilter, LinearMpc>;
 
 /// The crate's Kalman filter and MPC on the cart (horizon 3: a debug build solves it fast),
-/// NaN measurements injected with probability `p_nan`.
+/// NaN measurements injected with probability `p_nan` (which must be in `[0, 1]`).
 fn hostile_loop(
     channels: Vec<TwinChannel>,
     dt_s: f64,
@@ -1733,9 +1733,19 @@ fn hostile_loop(
     let kf = KalmanFilter::builder(model.clone(), &[1.0, 0.0], 1)
         .build()
         .unwrap();
+    let spec = |parameter, nominal, min, max| ParameterSpec {
+        parameter,
+        nominal,
+        min,
+        max,
+        max_rate_per_s: 20.0,
+    };
     let mpc = LinearMpc::builder(model)
         .horizon(3)
         .input_bounds(&[-1.0], &[1.0])
+        .parameter(spec(Parameter::PredictionHorizon, 3.0, 2.0, 5.0))
+        .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0))
+        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 1.5))
         .build()
         .unwrap();
     let cart = Cart {
@@ -1757,11 +1767,12 @@ fn hostile_loop(
 type ChannelPlan = Vec<(Vec<usize>, Vec<usize>, usize)>;
 
 fn hostile_channels() -> impl Strategy<Value = ChannelPlan> {
-    let index = || prop_oneof![24 => 0..6usize, 1 => 6..8usize, 1 => Just(usize::MAX)];
+    let s_index = prop_oneof![24 => 0..6usize, 1 => 6..8usize, 1 => Just(usize::MAX)];
+    let a_index = prop_oneof![24 => Just(0usize), 1 => 1..3usize, 1 => Just(usize::MAX)];
     prop::collection::vec(
         (
-            prop::collection::vec(index(), 1..3),
-            prop::collection::vec(index(), 1..2),
+            prop::collection::vec(s_index, 1..3),
+            prop::collection::vec(a_index, 1..2),
             1..3usize,
         ),
         0..3,
@@ -1801,7 +1812,9 @@ enum LoopCall {
     Adjust(Parameter, f64),
     MeasurementOffset(f64),
     Feedback(Vec<ParameterSpec>, f64, usize),
-    SetTwin(ChannelPlan),
+    SetTwin(ChannelPlan, f64),
+    /// A twin with a baseline whose thresholds are all 0: every cycle can raise an alarm.
+    AlarmedTwin,
     TakeTwin,
     StopTwin,
     GoParallel(usize),
@@ -1817,32 +1830,51 @@ fn loop_call() -> impl Strategy<Value = LoopCall> {
         ]
     };
     prop_oneof![
-        8 => reference().prop_map(LoopCall::Step),
+        12 => reference().prop_map(LoopCall::Step),
         1 => (0..4u64, reference()).prop_map(|(n, r)| LoopCall::Run(n, r)),
         1 => prop_oneof![2 => prop::collection::vec(hostile_f64(), 1), 1 => vec_f64(3)]
             .prop_map(LoopCall::InitialAction),
         2 => (any_parameter(), hostile_f64()).prop_map(|(p, v)| LoopCall::Adjust(p, v)),
-        1 => hostile_f64().prop_map(LoopCall::MeasurementOffset),
+        1 => prop_oneof![2 => -1.0..1.0f64, 1 => hostile_f64()].prop_map(LoopCall::MeasurementOffset),
         1 => (prop::collection::vec(any_spec(), 0..3), hostile_f64(), 0..4usize)
             .prop_map(|(s, h, c)| LoopCall::Feedback(s, h, c)),
-        1 => hostile_channels().prop_map(LoopCall::SetTwin),
+        // the controller's own envelopes, a short hold: the policy acts on the alarms
+        1 => (prop_oneof![Just(0.0), Just(0.2), hostile_f64()], 0..4usize)
+            .prop_map(|(h, c)| LoopCall::Feedback(Vec::new(), h, c)),
+        1 => (hostile_channels(), prop_oneof![3 => Just(0.1), 1 => hostile_f64()])
+            .prop_map(|(c, dt)| LoopCall::SetTwin(c, dt)),
+        1 => Just(LoopCall::AlarmedTwin),
         1 => Just(LoopCall::TakeTwin),
         1 => Just(LoopCall::StopTwin),
         1 => capacity().prop_map(LoopCall::GoParallel),
     ]
 }
 
+/// What one `step` answered.
+struct Answer {
+    /// `None` for a cycle, `Some(plant_failed)` for an error.
+    failed: Option<bool>,
+    /// Adjustments the cycle applied or refused.
+    settled: usize,
+    /// The cycle's sample was dropped by the twin's queue.
+    dropped: bool,
+}
+
 /// Checks one answer of `step`: a cycle consistent with the loop's counters, or a typed
-/// error. `Ok(None)` for a cycle, `Ok(Some(plant_failed))` for an error.
+/// error.
 fn check_cycle(
     r: Result<Cycle<'_>, RunnerError>,
     reference: &[f64],
     before: (u64, f64),
     recorder: &mut RunRecorder,
     rejected: &mut u64,
-) -> Result<Option<bool>, TestCaseError> {
+) -> Result<Answer, TestCaseError> {
     match r {
         Ok(c) => {
+            // the controller (and the estimator) accept only values they can use
+            for a in c.applied {
+                prop_assert!(a.value.is_finite(), "applied {:?}", a);
+            }
             prop_assert_eq!(c.step, before.0);
             prop_assert_eq!(c.time_s.to_bits(), before.1.to_bits());
             prop_assert_eq!(c.reference, reference);
@@ -1859,14 +1891,22 @@ fn check_cycle(
                 *rejected += 1;
             }
             recorder.record(&c);
-            Ok(None)
+            Ok(Answer {
+                failed: None,
+                settled: c.applied.len() + c.refused_adjustments as usize,
+                dropped: c.dropped,
+            })
         }
         Err(e) => {
             prop_assert!(!e.to_string().is_empty());
             if reference.len() != 3 || reference.iter().any(|v| !v.is_finite()) {
                 prop_assert!(matches!(e, RunnerError::Controller(_)), "{e}");
             }
-            Ok(Some(matches!(e, RunnerError::Plant(_))))
+            Ok(Answer {
+                failed: Some(matches!(e, RunnerError::Plant(_))),
+                settled: 0,
+                dropped: false,
+            })
         }
     }
 }
@@ -1883,12 +1923,16 @@ proptest! {
     #[test]
     fn closed_loop_any_calls_in_any_order(
         dt in prop_oneof![4 => Just(0.1), 1 => hostile_f64()],
-        p_nan in prop_oneof![Just(0.0), Just(0.3)],
+        p_nan in prop_oneof![2 => Just(0.0), 2 => Just(0.3), 1 => hostile_f64()],
         channels in hostile_channels(),
-        calls in prop::collection::vec(loop_call(), 0..20),
+        calls in prop::collection::vec(loop_call(), 0..28),
     ) {
         let channels = build_channels(&channels);
         let names: Vec<String> = channels.iter().map(|c| c.name().to_string()).collect();
+        if let Err(e) = NanMeasurements::new(Cart { x: [0.0; 2], t: 0.0, offset: 0.0 }, p_nan, 7) {
+            prop_assert!(!(0.0..=1.0).contains(&p_nan) && e.value.to_bits() == p_nan.to_bits());
+            return Ok(());
+        }
         let mut lp = match hostile_loop(channels, dt, p_nan) {
             Ok(lp) => lp,
             Err(e) => {
@@ -1897,19 +1941,34 @@ proptest! {
                 return Ok(());
             }
         };
-        let mut recorder = RunRecorder::new(names, vec![(Parameter::PredictionHorizon, 3.0)], 0.05);
+        let initial: Vec<(Parameter, f64)> = lp.controller().parameters().iter().map(|p| (p.parameter, p.nominal)).collect();
+        let mut recorder = RunRecorder::new(names, initial, 0.05);
         let (mut recorded, mut rejected) = (0usize, 0u64);
         let mut stopped_once = false;
+        // adjustments queued and not yet applied or refused (exact while no feedback stage
+        // adds its own)
+        let (mut queued, mut feedback_set, mut exact) = (0usize, false, true);
         for call in calls {
             let before = (lp.cycles(), lp.plant().time_s());
+            let dropped_before = lp.dropped_samples();
             match call {
                 LoopCall::Step(r) => {
                     let estimate: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
                     let refused = r.len() != 3 || r.iter().any(|v| !v.is_finite());
-                    match check_cycle(lp.step(&r), &r, before, &mut recorder, &mut rejected)? {
+                    let answer = check_cycle(lp.step(&r), &r, before, &mut recorder, &mut rejected)?;
+                    match answer.failed {
                         None => {
                             recorded += 1;
                             prop_assert_eq!(lp.cycles(), before.0 + 1);
+                            if feedback_set || !exact {
+                                prop_assert!(answer.settled >= queued);
+                            } else {
+                                prop_assert_eq!(answer.settled, queued);
+                            }
+                            (queued, exact) = (0, true);
+                            if lp.twin_running() && lp.twin().is_none() {
+                                prop_assert_eq!(lp.dropped_samples(), dropped_before + answer.dropped as u64);
+                            }
                         }
                         Some(plant_failed) => {
                             prop_assert_eq!(lp.cycles(), before.0);
@@ -1918,9 +1977,12 @@ proptest! {
                                 prop_assert_eq!(lp.plant().time_s().to_bits(), before.1.to_bits());
                             }
                             // a refused reference moves nothing, not even the estimate
+                            // (and its queued adjustments wait for the next cycle)
                             if refused {
                                 let now: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
                                 prop_assert_eq!(now, estimate);
+                            } else {
+                                queued = 0;
                             }
                         }
                     }
@@ -1940,6 +2002,10 @@ proptest! {
                         Ok(_) => prop_assert!(seen <= n && lp.cycles() == before.0 + seen),
                         Err(e) => prop_assert!(!e.to_string().is_empty() && seen < n),
                     }
+                    if n > 0 {
+                        // whether its first cycle took the queue is the reference's business
+                        (queued, exact) = (0, false);
+                    }
                 }
                 LoopCall::InitialAction(u) => match lp.set_initial_action(&u) {
                     Ok(()) => prop_assert_eq!(u.len(), 1),
@@ -1948,19 +2014,38 @@ proptest! {
                     }
                     Err(e) => prop_assert!(false, "unexpected {e}"),
                 },
-                LoopCall::Adjust(parameter, value) => lp.queue_adjustment(Adjustment { parameter, value }),
+                LoopCall::Adjust(parameter, value) => {
+                    lp.queue_adjustment(Adjustment { parameter, value });
+                    queued += 1;
+                }
                 LoopCall::MeasurementOffset(v) => lp.plant_mut().inner_mut().offset = v,
                 LoopCall::Feedback(specs, hold_s, alert_capacity) => {
+                    let specs = if specs.is_empty() { lp.controller().parameters().to_vec() } else { specs };
                     let s = FeedbackSettings { hold_s, alert_capacity, ..FeedbackSettings::default() };
                     match Feedback::new(&specs, s) {
-                        Ok(fb) => lp.set_feedback(fb, Box::new(PaperPolicy::new(PaperSettings::default()).unwrap())),
+                        Ok(fb) => {
+                            lp.set_feedback(fb, Box::new(PaperPolicy::new(PaperSettings::default()).unwrap()));
+                            feedback_set = true;
+                        }
                         Err(e) => prop_assert!(!e.to_string().is_empty()),
                     }
                 }
-                LoopCall::SetTwin(chs) => {
+                LoopCall::SetTwin(chs, twin_dt) => {
                     let n = chs.len();
-                    lp.set_twin(Twin::new(build_channels(&chs), 0.1));
+                    lp.set_twin(Twin::new(build_channels(&chs), twin_dt));
                     prop_assert!(lp.twin_running() && lp.channels().len() == n);
+                }
+                LoopCall::AlarmedTwin => {
+                    let mut b = learned_baseline().clone();
+                    for row in b.channels[0].thresholds.iter_mut() {
+                        row.iter_mut().for_each(|t| *t = Some(0.0));
+                    }
+                    let e = vec![-1.0, -0.3, 0.3, 1.0];
+                    let ch = TwinChannel::from_edges(spec(1, 20, vec![0], vec![0]), vec![e.clone()], vec![e]).unwrap();
+                    let mut twin = Twin::new(vec![ch], 0.1);
+                    twin.set_baseline(b).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                    lp.set_twin(twin);
+                    prop_assert!(lp.twin().is_some_and(|t| t.baseline().is_some()));
                 }
                 LoopCall::TakeTwin => {
                     let running = lp.twin_running();
@@ -1971,6 +2056,11 @@ proptest! {
                 LoopCall::StopTwin => {
                     let running = lp.twin_running();
                     prop_assert_eq!(lp.stop_twin(), running);
+                    if running {
+                        // what was queued is discarded with the twin
+                        queued = 0;
+                    }
+                    feedback_set = false;
                     prop_assert!(!lp.stop_twin() && !lp.twin_running());
                     if running && !stopped_once {
                         stopped_once = true;
