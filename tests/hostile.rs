@@ -29,12 +29,13 @@ use infotwin::metrics::{
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
 use infotwin::report::{
-    health_warnings, percentile, Figure, Marker, Panel, Percentiles, ReportError, RunRecorder,
-    Series, TimeSeries, TrackingStats,
+    health_warnings, percentile, to_json_pretty, Adaptation, Detection as ReportDetection, Figure,
+    Marker, Panel, Percentiles, ReportError, RunRecorder, RunSummary, Series, TimeSeries,
+    TrackingStats,
 };
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
-use infotwin::runner::{ClosedLoop, Cycle, RunnerError, TwinStopReason};
+use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
 use infotwin::traits::{
     AdaptationPolicy, Adjustment, BinCounters, Cause, ControlReport, Controller, Discretizer,
     EstimatorError, Parameter, ParameterSpec, Placement, Plant, PlantError, SolveStatus,
@@ -42,9 +43,9 @@ use infotwin::traits::{
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
-    DetectorConfig, Deviation, Direction, HealthError, Metric, Observation, ParallelTwin,
-    PushOutcome, Test, Twin, TwinChannel, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
-    MAX_SHUFFLES,
+    DetectorConfig, Deviation, Direction, FeedbackFn, HealthError, Metric, Observation,
+    ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinMessage, MAX_ACTION, MAX_INPUTS,
+    MAX_QUEUE_CAPACITY, MAX_SHUFFLES,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm};
@@ -1807,7 +1808,9 @@ fn capacity() -> impl Strategy<Value = usize> {
 #[derive(Clone, Debug)]
 enum LoopCall {
     Step(Vec<f64>),
-    Run(u64, Vec<f64>),
+    /// Cycles, the reference (padded or cut to the controller's length), the cycle the
+    /// observer stops the run at.
+    Run(u64, Vec<f64>, u64),
     InitialAction(Vec<f64>),
     Adjust(Parameter, f64),
     MeasurementOffset(f64),
@@ -1831,7 +1834,7 @@ fn loop_call() -> impl Strategy<Value = LoopCall> {
     };
     prop_oneof![
         12 => reference().prop_map(LoopCall::Step),
-        1 => (0..4u64, reference()).prop_map(|(n, r)| LoopCall::Run(n, r)),
+        1 => (0..4u64, reference(), 0..5u64).prop_map(|(n, r, k)| LoopCall::Run(n, r, k)),
         1 => prop_oneof![2 => prop::collection::vec(hostile_f64(), 1), 1 => vec_f64(3)]
             .prop_map(LoopCall::InitialAction),
         2 => (any_parameter(), hostile_f64()).prop_map(|(p, v)| LoopCall::Adjust(p, v)),
@@ -1987,11 +1990,12 @@ proptest! {
                         }
                     }
                 }
-                LoopCall::Run(n, r) => {
+                LoopCall::Run(n, r, stop_at) => {
+                    let stop_at = stop_at.max(1);
                     let mut seen = 0u64;
                     let mut obs = |_: &Cycle<'_>| {
                         seen += 1;
-                        true
+                        seen < stop_at
                     };
                     let fixed = r.clone();
                     match lp.run(n, |_, out| {
@@ -1999,7 +2003,8 @@ proptest! {
                             *o = *v;
                         }
                     }, &mut obs) {
-                        Ok(_) => prop_assert!(seen <= n && lp.cycles() == before.0 + seen),
+                        Ok(StopReason::Completed) => prop_assert!(seen == n && n < stop_at && lp.cycles() == before.0 + n),
+                        Ok(StopReason::Observer) => prop_assert!(seen == stop_at && stop_at <= n && lp.cycles() == before.0 + seen),
                         Err(e) => prop_assert!(!e.to_string().is_empty() && seen < n),
                     }
                     if n > 0 {
@@ -2059,6 +2064,9 @@ proptest! {
                     if running {
                         // what was queued is discarded with the twin
                         queued = 0;
+                    } else if feedback_set {
+                        // a twin that had died kept what its feedback stage queued
+                        exact = false;
                     }
                     feedback_set = false;
                     prop_assert!(!lp.stop_twin() && !lp.twin_running());
@@ -2083,7 +2091,15 @@ proptest! {
                             prop_assert!(lp.twin().is_some());
                         }
                     }
-                    prop_assert!(lp.go_parallel(cap).is_ok() || lp.twin().is_some());
+                    // a second call changes nothing: a twin on its thread stays alive there
+                    let running = lp.twin_running();
+                    let serial = lp.twin().is_some();
+                    prop_assert!(lp.go_parallel(cap).is_ok() || serial);
+                    prop_assert_eq!(lp.twin_running(), running);
+                    if !serial {
+                        prop_assert!(lp.go_parallel(usize::MAX).is_ok());
+                        prop_assert_eq!(lp.twin_running(), running);
+                    }
                 }
             }
         }
@@ -2235,15 +2251,23 @@ fn thread_call() -> impl Strategy<Value = ThreadCall> {
 proptest! {
     #![proptest_config(cases(48))]
 
-    /// The twin's thread from channels reading any feature and any capacity, then pushes of
-    /// any time, length and value, polls, kills (twice) and pauses in any order, and a final
-    /// stop: every push answers at once and is counted, a killed twin reports its stop once.
+    /// The twin's thread from channels reading any feature, any period and any capacity, with
+    /// or without a feedback stage that floods the return queue (more alerts per cycle than it
+    /// holds), then pushes of any time, length and value, polls, kills (twice) and pauses in
+    /// any order, and a final stop: every push answers at once and is counted, a killed twin
+    /// reports its stop once, a message beyond the return queue is counted as lost.
     #[test]
     fn parallel_twin_any_calls_in_any_order(
-        channels in hostile_channels(), cap in capacity(),
+        channels in hostile_channels(), cap in capacity(), dt in prop_oneof![3 => Just(0.01), 1 => hostile_f64()],
+        flood in prop::option::of(0..100usize),
         calls in prop::collection::vec(thread_call(), 0..40),
     ) {
-        let mut pt = match ParallelTwin::spawn(Twin::new(build_channels(&channels), 0.01), cap, None) {
+        let feedback = flood.map(|k| -> FeedbackFn {
+            Box::new(move |report, _, _, out| {
+                out.extend((0..k).map(|_| TwinMessage::Alert(Alert::twin_stopped(report.time_s))));
+            })
+        });
+        let mut pt = match ParallelTwin::spawn(Twin::new(build_channels(&channels), dt), cap, feedback) {
             Ok(pt) => { prop_assert!(cap <= MAX_QUEUE_CAPACITY); pt }
             Err(e) => {
                 prop_assert!(cap > MAX_QUEUE_CAPACITY && e.kind() == std::io::ErrorKind::InvalidInput, "{e}");
@@ -2268,7 +2292,8 @@ proptest! {
                                 prop_assert!(killed && *reason == "killed", "{reason}");
                             }
                             TwinMessage::Detection(_) => prop_assert!(!killed),
-                            other => prop_assert!(false, "no feedback stage, yet {other:?}"),
+                            TwinMessage::Alert(_) => prop_assert!(!killed && flood.is_some_and(|k| k > 0)),
+                            other => prop_assert!(false, "the feedback stage sends alerts only, yet {other:?}"),
                         }
                     }
                     None
@@ -2300,6 +2325,9 @@ proptest! {
         pt.poll(&mut msgs);
         let later = msgs.iter().filter(|m| matches!(m, TwinMessage::Stopped { .. })).count();
         prop_assert_eq!(stops + later, killed as usize);
+        // the return queue holds at least 64 messages: a flood beyond it is counted
+        let k = flood.unwrap_or(0) as u64;
+        prop_assert!(pt.lost_messages() <= pt.processed() * k);
         // stop drains the queue and hands the twin back, unless it was killed
         prop_assert_eq!(pt.stop().is_some(), !killed);
     }
@@ -2401,4 +2429,91 @@ fn run_item_answers_every_kind_of_end() {
     out.push("x", None, run_item::<u8, String>(|| panic!("static")));
     assert_eq!(out.failed()[0].error, "panicked: static");
     assert_eq!(out.failed()[0].to_string(), "x: panicked: static");
+}
+
+proptest! {
+    #![proptest_config(cases(256))]
+
+    /// The `summary.json` schema with any values (a diverged run has a NaN or infinite
+    /// tracking error): it is written, and it reads back with every count and text as written
+    /// and every float as written or, where JSON has no number for it (NaN, ±∞ are written as
+    /// `null`), as NaN.
+    #[test]
+    fn run_summary_any_values_writes_and_reads_back(
+        floats in prop::collection::vec(hostile_f64(), 12),
+        options in prop::collection::vec(prop::option::of(hostile_f64()), 5),
+        counts in (any::<u64>(), any::<u64>(), any::<u64>(), any::<u64>()),
+        texts in prop::collection::vec("[a-z\"\\\\ ]{0,5}", 4),
+        diverged in any::<bool>(),
+    ) {
+        let f = &floats;
+        let summary = RunSummary {
+            scenario: texts[0].clone(),
+            seed: counts.0,
+            duration_s: f[0],
+            fault_time_s: options[0],
+            controller: texts[1].clone(),
+            rmse_tracking: f[1],
+            rmse_tracking_after_fault: options[1],
+            max_tracking_error: f[2],
+            tracking_units: texts[2].clone(),
+            diverged,
+            diverged_at_s: options[2],
+            solver_failures: counts.1,
+            rejected_measurements: counts.2,
+            twin_stopped_at_s: options[3],
+            twin_stop_reason: Some(texts[3].clone()),
+            mpc_solve_us: Percentiles { median: options[4], p99: Some(f[3]) },
+            twin_update_us: Percentiles::from_samples(f),
+            twin_overhead_ratio: Some(f[4]),
+            detections: vec![ReportDetection {
+                time_s: f[5], channel: texts[0].clone(), metric: "psi".into(),
+                direction: "up".into(), z: f[6], cause: texts[1].clone(),
+            }],
+            adaptations: vec![Adaptation { time_s: f[7], parameter: texts[2].clone(), from: f[8], to: f[9] }],
+            alerts: texts.clone(),
+            dropped_twin_samples: counts.3,
+            warnings: vec![],
+        };
+        let text = to_json_pretty(&summary).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        prop_assert!(text.ends_with("}\n"), "no final newline");
+        let back: RunSummary = serde_json::from_str(&text).map_err(|e| TestCaseError::fail(format!("{e}\n{text}")))?;
+        // as written, or NaN where JSON had null
+        let same = |a: f64, b: f64| if a.is_finite() { a.to_bits() == b.to_bits() || a == b } else { b.is_nan() };
+        let same_opt = |a: Option<f64>, b: Option<f64>| match a {
+            Some(a) if a.is_finite() => b.is_some_and(|b| a == b),
+            _ => b.is_none(),
+        };
+        prop_assert!(same(summary.duration_s, back.duration_s) && same(summary.rmse_tracking, back.rmse_tracking));
+        prop_assert!(same(summary.max_tracking_error, back.max_tracking_error));
+        prop_assert!(same(f[5], back.detections[0].time_s) && same(f[6], back.detections[0].z));
+        prop_assert!(same(f[7], back.adaptations[0].time_s) && same(f[8], back.adaptations[0].from) && same(f[9], back.adaptations[0].to));
+        for (a, b) in summary.fault_time_s.into_iter().zip(back.fault_time_s) { prop_assert!(same_opt(Some(a), Some(b))); }
+        prop_assert!(same_opt(summary.rmse_tracking_after_fault, back.rmse_tracking_after_fault));
+        prop_assert!(same_opt(summary.twin_overhead_ratio, back.twin_overhead_ratio));
+        prop_assert_eq!((back.seed, back.solver_failures, back.rejected_measurements, back.dropped_twin_samples), counts);
+        prop_assert_eq!(&back.scenario, &summary.scenario);
+        prop_assert_eq!(&back.alerts, &summary.alerts);
+        prop_assert_eq!(&back.detections[0].channel, &summary.detections[0].channel);
+    }
+}
+
+/// `ClosedLoop::go_parallel` called on a loop whose twin already ran on its thread replaced the
+/// running twin by nothing: the handle was dropped, which kills the thread, and the loop flew
+/// on unmonitored with no stop recorded. A second call now changes nothing.
+#[test]
+fn go_parallel_twice_keeps_the_twin_alive() {
+    let mut lp = hostile_loop(build_channels(&vec![(vec![0], vec![0], 1)]), 0.1, 0.0).unwrap();
+    lp.go_parallel(4).unwrap();
+    for cap in [4, 0, usize::MAX] {
+        lp.go_parallel(cap).unwrap();
+        assert!(lp.twin_running());
+    }
+    for _ in 0..3 {
+        let c = lp.step(&[0.0; 3]).unwrap();
+        assert!(!c.unmonitored);
+    }
+    assert_eq!(lp.twin_stop(), None);
+    let twin = lp.take_twin().expect("the twin comes back from its thread");
+    assert_eq!(twin.channels().len(), 1);
 }

@@ -22,11 +22,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Adaptation {
     /// Time, s.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub time_s: f64,
     /// Parameter name.
     pub parameter: String,
     /// Old value.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub from: f64,
     /// New value.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub to: f64,
 }

@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
     /// Time, s.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub time_s: f64,
     /// Twin channel.
     pub channel: String,
@@ -32,6 +33,7 @@ pub struct Detection {
     /// `up` or `down`.
     pub direction: String,
     /// Standardised deviation.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub z: f64,
     /// Attributed cause.
     pub cause: String,

@@ -45,3 +45,10 @@ pub fn write_json<T: Serialize + ?Sized>(
     std::fs::write(path, to_json_pretty(value)?)?;
     Ok(())
 }
+
+/// Reads a float that JSON may hold as `null`: serde_json writes NaN and ±∞ as `null` (see
+/// [`to_json_pretty`]), and such a file must still load; `null` reads as NaN.
+pub(crate) fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}

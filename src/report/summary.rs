@@ -15,16 +15,19 @@ pub struct RunSummary {
     /// Seed.
     pub seed: u64,
     /// Simulated duration, s.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub duration_s: f64,
     /// Fault onset, s (`null` for nominal).
     pub fault_time_s: Option<f64>,
     /// Which controller ran, in words.
     pub controller: String,
     /// RMS of the tracking error over the run.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub rmse_tracking: f64,
     /// RMS of the tracking error from the fault on (`null` without a fault inside the run).
     pub rmse_tracking_after_fault: Option<f64>,
     /// Largest tracking error.
+    #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub max_tracking_error: f64,
     /// Units of the tracking figures (e.g. `"m"`, `"K"`).
     pub tracking_units: String,

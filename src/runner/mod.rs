@@ -400,7 +400,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
 
     /// Moves the twin (and the feedback stage, if any) to its own thread behind a queue of
     /// `capacity` cycles. From then on the loop never waits for the twin: a full queue drops
-    /// the cycle and counts it, and if the thread stops the loop runs on unmonitored.
+    /// the cycle and counts it, and if the thread stops the loop runs on unmonitored. Does
+    /// nothing when the twin already runs on its thread, or when there is no twin.
     ///
     /// # Errors
     /// [`std::io::ErrorKind::InvalidInput`] when `capacity` exceeds
@@ -408,9 +409,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// stays in the loop), or the operating system's error when the thread cannot be started
     /// (the twin is then lost and the loop runs unmonitored).
     pub fn go_parallel(&mut self, capacity: usize) -> std::io::Result<()> {
-        if matches!(self.twin, TwinSlot::Serial(_)) {
-            crate::twin::check_capacity(capacity)?;
+        // a twin already on its thread stays there (replacing it would drop, and so kill, it)
+        if !matches!(self.twin, TwinSlot::Serial(_)) {
+            return Ok(());
         }
+        crate::twin::check_capacity(capacity)?;
         let TwinSlot::Serial(twin) = std::mem::replace(&mut self.twin, TwinSlot::Detached) else {
             return Ok(());
         };
