@@ -1855,8 +1855,9 @@ fn loop_call() -> impl Strategy<Value = LoopCall> {
 
 /// What one `step` answered.
 struct Answer {
-    /// `None` for a cycle, `Some(plant_failed)` for an error.
-    failed: Option<bool>,
+    /// `None` for a cycle, `Some(what failed)` for an error: `"plant"`, `"twin"` (a channel
+    /// reads a feature the controller does not provide) or `"other"`.
+    failed: Option<&'static str>,
     /// Adjustments the cycle applied or refused.
     settled: usize,
     /// The cycle's sample was dropped by the twin's queue.
@@ -1906,7 +1907,11 @@ fn check_cycle(
                 prop_assert!(matches!(e, RunnerError::Controller(_)), "{e}");
             }
             Ok(Answer {
-                failed: Some(matches!(e, RunnerError::Plant(_))),
+                failed: Some(match e {
+                    RunnerError::Plant(_) => "plant",
+                    RunnerError::Channel(_) => "twin",
+                    _ => "other",
+                }),
                 settled: 0,
                 dropped: false,
             })
@@ -1973,15 +1978,16 @@ proptest! {
                                 prop_assert_eq!(lp.dropped_samples(), dropped_before + answer.dropped as u64);
                             }
                         }
-                        Some(plant_failed) => {
+                        Some(failed) => {
                             prop_assert_eq!(lp.cycles(), before.0);
                             // only the plant's own failure (a step it diverged in) moves it
-                            if !plant_failed {
+                            if failed != "plant" {
                                 prop_assert_eq!(lp.plant().time_s().to_bits(), before.1.to_bits());
                             }
-                            // a refused reference moves nothing, not even the estimate
-                            // (and its queued adjustments wait for the next cycle)
-                            if refused {
+                            // a refused reference, or a twin whose channels do not fit the
+                            // controller, moves nothing, not even the estimate (and the queued
+                            // adjustments wait for the next cycle)
+                            if refused || failed == "twin" {
                                 let now: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
                                 prop_assert_eq!(now, estimate);
                             } else {

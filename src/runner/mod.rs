@@ -174,6 +174,8 @@ pub struct ClosedLoop<P, E, C> {
     estimator: E,
     controller: C,
     twin: TwinSlot,
+    /// The first channel of the serial twin reading a feature the controller does not provide.
+    twin_misfit: Option<ChannelError>,
     twin_stop: Option<TwinStop>,
     feedback: Option<(Feedback, Box<dyn AdaptationPolicy + Send>)>,
     dt_s: f64,
@@ -254,6 +256,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             }
         }
         let n_channels = channels.len();
+        let twin_misfit = misfit(
+            &channels,
+            controller.optimizer_input_dim(),
+            controller.action_dim(),
+        );
         Ok(ClosedLoop {
             y: vec![0.0; plant.output_dim()],
             x_hat: vec![0.0; estimator.state_dim()],
@@ -269,6 +276,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             alerts: Vec::with_capacity(8),
             messages: Vec::with_capacity(16),
             twin: TwinSlot::Serial(Box::new(Twin::new(channels, dt_s))),
+            twin_misfit,
             twin_stop: None,
             feedback: None,
             plant,
@@ -329,6 +337,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// channels must read features the controller provides. A parallel twin is stopped first.
     pub fn set_twin(&mut self, twin: Twin) {
         self.metrics = vec![EntanglementMetrics::default(); twin.channels().len()];
+        self.twin_misfit = misfit(twin.channels(), self.inputs.len(), self.u.len());
         self.twin = TwinSlot::Serial(Box::new(twin));
     }
 
@@ -480,7 +489,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// # Errors
     /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (a reference of
     /// the wrong length or with a non-finite value: refused before anything changes),
-    /// [`RunnerError::Channel`] (a channel's feature index beyond the optimizer inputs).
+    /// [`RunnerError::Channel`] (a channel of the twin running in the loop reads a feature
+    /// beyond the optimizer inputs or the action: refused before anything changes; on the
+    /// twin's thread such a cycle is skipped and counted by the channel instead).
     pub fn step(&mut self, reference: &[f64]) -> Result<Cycle<'_>, RunnerError> {
         if reference.len() != self.reference.len() {
             return Err(ControllerError::DimensionMismatch {
@@ -497,6 +508,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 index,
             }
             .into());
+        }
+        if let (TwinSlot::Serial(_), Some(e)) = (&self.twin, &self.twin_misfit) {
+            return Err(e.clone().into());
         }
         self.reference.copy_from_slice(reference);
         self.detections.clear();
@@ -671,4 +685,28 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     pub fn channels(&self) -> &[TwinChannel] {
         self.twin().map_or(&[], Twin::channels)
     }
+}
+
+/// The first feature a channel reads beyond the controller's optimizer inputs (`S`) or action
+/// (`A`), as the channel itself would report it.
+fn misfit(channels: &[TwinChannel], n_inputs: usize, n_action: usize) -> Option<ChannelError> {
+    channels.iter().find_map(|ch| {
+        let spec = ch.spec();
+        [
+            ("S", &spec.s_features, n_inputs),
+            ("A", &spec.a_features, n_action),
+        ]
+        .into_iter()
+        .find_map(|(side, features, len)| {
+            features
+                .iter()
+                .find(|&&i| i >= len)
+                .map(|&index| ChannelError::FeatureIndex {
+                    channel: spec.name.clone(),
+                    side,
+                    index,
+                    len,
+                })
+        })
+    })
 }
