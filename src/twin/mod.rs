@@ -39,6 +39,7 @@ pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
 #[cfg(feature = "std")]
 pub(crate) use parallel::check_capacity;
+#[cfg(feature = "std")]
 pub use parallel::{
     FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
 };
