@@ -1821,6 +1821,8 @@ enum LoopCall {
     TakeTwin,
     StopTwin,
     GoParallel(usize),
+    /// The MPC's injected solve failures, with any probability.
+    SolveFailures(f64),
 }
 
 fn loop_call() -> impl Strategy<Value = LoopCall> {
@@ -1850,6 +1852,7 @@ fn loop_call() -> impl Strategy<Value = LoopCall> {
         1 => Just(LoopCall::TakeTwin),
         1 => Just(LoopCall::StopTwin),
         1 => capacity().prop_map(LoopCall::GoParallel),
+        1 => prop_oneof![Just(0.5), hostile_f64()].prop_map(LoopCall::SolveFailures),
     ]
 }
 
@@ -1956,11 +1959,14 @@ proptest! {
         // adjustments queued and not yet applied or refused (exact while no feedback stage
         // adds its own)
         let (mut queued, mut feedback_set, mut exact) = (0usize, false, true);
+        // cycles that may have reached the controller
+        let mut attempts = 0u64;
         for call in calls {
             let before = (lp.cycles(), lp.plant().time_s());
             let dropped_before = lp.dropped_samples();
             match call {
                 LoopCall::Step(r) => {
+                    attempts += 1;
                     let estimate: Vec<u64> = lp.estimator().state().iter().map(|v| v.to_bits()).collect();
                     let refused = r.len() != 3 || r.iter().any(|v| !v.is_finite());
                     let answer = check_cycle(lp.step(&r), &r, before, &mut recorder, &mut rejected)?;
@@ -1997,6 +2003,7 @@ proptest! {
                     }
                 }
                 LoopCall::Run(n, r, stop_at) => {
+                    attempts += n;
                     let stop_at = stop_at.max(1);
                     let mut seen = 0u64;
                     let mut obs = |_: &Cycle<'_>| {
@@ -2083,6 +2090,16 @@ proptest! {
                         prop_assert_eq!(stop.time_s.to_bits(), before.1.to_bits());
                     }
                 }
+                LoopCall::SolveFailures(p) => {
+                    let before = lp.controller().injected_failures();
+                    match lp.controller_mut().inject_solve_failures(p, 3) {
+                        Ok(()) => prop_assert!((0.0..=1.0).contains(&p)),
+                        Err(e) => {
+                            prop_assert!(!(0.0..=1.0).contains(&p), "{e}");
+                            prop_assert_eq!(lp.controller().injected_failures(), before);
+                        }
+                    }
+                }
                 LoopCall::GoParallel(cap) => {
                     let serial = lp.twin().is_some();
                     match lp.go_parallel(cap) {
@@ -2109,6 +2126,7 @@ proptest! {
                 }
             }
         }
+        prop_assert!(lp.controller().injected_failures() <= attempts);
         prop_assert_eq!(recorder.controller_us().len(), recorded);
         prop_assert_eq!(recorder.rejected_measurements(), rejected);
         prop_assert!(recorder.adaptations().iter().all(|a| a.to.is_finite() || a.parameter != "prediction_horizon"));
