@@ -5,7 +5,7 @@
 //!
 //! Case counts: each property names its default count (`cases(n)`); the environment variable
 //! `INFOTWIN_HOSTILE_CASES` scales them all by `INFOTWIN_HOSTILE_CASES / 1024` (unset: 1024,
-//! the defaults). At the defaults the properties run 110 496 cases in total (the per-property
+//! the defaults). At the defaults the properties run 110 752 cases in total (the per-property
 //! counts are listed in `docs/RELIABILITY.md`); `INFOTWIN_HOSTILE_CASES=10240` runs ten times as
 //! many.
 
