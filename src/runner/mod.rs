@@ -188,6 +188,8 @@ pub struct ClosedLoop<P, E, C> {
     estimator: E,
     controller: C,
     twin: TwinSlot,
+    /// The first channel of the serial twin reading a feature the controller does not provide.
+    twin_misfit: Option<ChannelError>,
     twin_stop: Option<TwinStop>,
     feedback: Option<(Feedback, Box<dyn AdaptationPolicy + Send>)>,
     dt_s: f64,
@@ -268,6 +270,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             }
         }
         let n_channels = channels.len();
+        let twin_misfit = misfit(
+            &channels,
+            controller.optimizer_input_dim(),
+            controller.action_dim(),
+        );
         Ok(ClosedLoop {
             y: vec![0.0; plant.output_dim()],
             x_hat: vec![0.0; estimator.state_dim()],
@@ -283,6 +290,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             alerts: Vec::with_capacity(8),
             messages: Vec::with_capacity(16),
             twin: TwinSlot::Serial(Box::new(Twin::new(channels, dt_s))),
+            twin_misfit,
             twin_stop: None,
             feedback: None,
             plant,
@@ -343,6 +351,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// channels must read features the controller provides. A parallel twin is stopped first.
     pub fn set_twin(&mut self, twin: Twin) {
         self.metrics = vec![EntanglementMetrics::default(); twin.channels().len()];
+        self.twin_misfit = misfit(twin.channels(), self.inputs.len(), self.u.len());
         self.twin = TwinSlot::Serial(Box::new(twin));
     }
 
@@ -414,12 +423,20 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
 
     /// Moves the twin (and the feedback stage, if any) to its own thread behind a queue of
     /// `capacity` cycles. From then on the loop never waits for the twin: a full queue drops
-    /// the cycle and counts it, and if the thread stops the loop runs on unmonitored.
+    /// the cycle and counts it, and if the thread stops the loop runs on unmonitored. Does
+    /// nothing when the twin already runs on its thread, or when there is no twin.
     ///
     /// # Errors
-    /// The operating system's error when the thread cannot be started (the twin is then lost
-    /// and the loop runs unmonitored).
+    /// [`std::io::ErrorKind::InvalidInput`] when `capacity` exceeds
+    /// [`MAX_QUEUE_CAPACITY`](crate::twin::MAX_QUEUE_CAPACITY) (nothing changes: the twin
+    /// stays in the loop), or the operating system's error when the thread cannot be started
+    /// (the twin is then lost and the loop runs unmonitored).
     pub fn go_parallel(&mut self, capacity: usize) -> std::io::Result<()> {
+        // a twin already on its thread stays there (replacing it would drop, and so kill, it)
+        if !matches!(self.twin, TwinSlot::Serial(_)) {
+            return Ok(());
+        }
+        crate::twin::check_capacity(capacity)?;
         let TwinSlot::Serial(twin) = std::mem::replace(&mut self.twin, TwinSlot::Detached) else {
             return Ok(());
         };
@@ -484,8 +501,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// Runs one control cycle toward `reference` (`controller.reference_dim()` values).
     ///
     /// # Errors
-    /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (bad reference),
-    /// [`RunnerError::Channel`] (a channel's feature index beyond the optimizer inputs).
+    /// [`RunnerError::Plant`] (e.g. divergence), [`RunnerError::Controller`] (a reference of
+    /// the wrong length or with a non-finite value: refused before anything changes),
+    /// [`RunnerError::Channel`] (a channel of the twin running in the loop reads a feature
+    /// beyond the optimizer inputs or the action: refused before anything changes; on the
+    /// twin's thread such a cycle is skipped and counted by the channel instead).
     pub fn step(&mut self, reference: &[f64]) -> Result<Cycle<'_>, RunnerError> {
         if reference.len() != self.reference.len() {
             return Err(ControllerError::DimensionMismatch {
@@ -494,6 +514,17 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 got: reference.len(),
             }
             .into());
+        }
+        // refused before anything moves (the estimator, the twin's queue, pending adjustments)
+        if let Some(index) = reference.iter().position(|v| !v.is_finite()) {
+            return Err(ControllerError::NonFinite {
+                what: "reference",
+                index,
+            }
+            .into());
+        }
+        if let (TwinSlot::Serial(_), Some(e)) = (&self.twin, &self.twin_misfit) {
+            return Err(e.clone().into());
         }
         self.reference.copy_from_slice(reference);
         self.detections.clear();
@@ -687,4 +718,28 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
 /// A duration in whole nanoseconds (saturating: a run would need 584 years to overflow).
 fn nanos(d: std::time::Duration) -> u64 {
     u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// The first feature a channel reads beyond the controller's optimizer inputs (`S`) or action
+/// (`A`), as the channel itself would report it.
+fn misfit(channels: &[TwinChannel], n_inputs: usize, n_action: usize) -> Option<ChannelError> {
+    channels.iter().find_map(|ch| {
+        let spec = ch.spec();
+        [
+            ("S", &spec.s_features, n_inputs),
+            ("A", &spec.a_features, n_action),
+        ]
+        .into_iter()
+        .find_map(|(side, features, len)| {
+            features
+                .iter()
+                .find(|&&i| i >= len)
+                .map(|&index| ChannelError::FeatureIndex {
+                    channel: spec.name.clone(),
+                    side,
+                    index,
+                    len,
+                })
+        })
+    })
 }
