@@ -86,7 +86,7 @@ fn calibrated_twin() -> Twin {
 }
 
 #[test]
-fn detects_an_actuator_fault_without_false_alarms() {
+fn detects_an_actuator_fault_with_at_most_one_false_alarm_in_ten_nominal_minutes() {
     let mut twin = calibrated_twin();
     let b = twin.baseline().unwrap();
     assert_eq!(b.runs, 10);
@@ -96,7 +96,11 @@ fn detects_an_actuator_fault_without_false_alarms() {
         .threshold(Metric::CrossEntropy, Test::Cusum)
         .is_finite());
 
-    // nominal runs on fresh seeds: false alarms counted (10 minutes of operation)
+    // nominal runs on fresh seeds: false alarms counted (10 minutes of operation). The
+    // thresholds are calibrated for 1 false alarm per hour (`finish_calibration(1.0)`), so 10
+    // minutes expect 1/6 of one, and about 15 % of ten-minute stretches (Poisson, 1 - e^(-1/6))
+    // hold one at the target rate: 0 is not what the calibration promises, and requiring it
+    // would only pin these seeds. At most 1 is required (these seeds give 0, printed below).
     let mut false_alarms = 0;
     for seed in 300..310 {
         false_alarms += run(&mut twin, seed, f64::INFINITY, 0.5).len();
