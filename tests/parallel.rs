@@ -64,8 +64,11 @@ fn wait_for(mut cond: impl FnMut() -> bool) {
     panic!("timed out");
 }
 
+/// With the twin thread paused, a push into the full queue returns `Dropped` and is counted.
+/// That it returns at once is not measured (no timing in tests): a blocking push would hang
+/// this test rather than fail it.
 #[test]
-fn a_full_queue_drops_and_counts_without_blocking() {
+fn a_full_queue_drops_and_counts() {
     let mut pt = ParallelTwin::spawn(Twin::new(vec![channel()], 0.02), 4, None).unwrap();
     pt.set_paused(true);
     let outcomes: Vec<PushOutcome> = (0..10).map(|k| pt.push(k as f64, &[0.1], &[0.2])).collect();
@@ -138,13 +141,48 @@ fn a_panicking_twin_leaves_the_loop_running_unmonitored_with_an_alert() {
     assert!(pt.stop().is_none());
 }
 
+/// The `Stopped` messages in `msgs`.
+fn stops(msgs: &[TwinMessage]) -> Vec<&TwinMessage> {
+    msgs.iter()
+        .filter(|m| matches!(m, TwinMessage::Stopped { .. }))
+        .collect()
+}
+
 #[test]
 fn a_stopped_twin_is_reported_once() {
+    // a twin stopped with `stop` is handed back (there is no handle left to poll)
     let mut pt = ParallelTwin::spawn(Twin::new(vec![channel()], 0.02), 8, None).unwrap();
     assert_eq!(pt.push(0.0, &[0.1], &[0.1]), PushOutcome::Queued);
     wait_for(|| pt.processed() == 1);
     let twin = pt.stop();
     assert!(twin.is_some());
+
+    // a twin thread that stops on its own (here: it panics on its first detection) while the
+    // loop polls every cycle: every message polled is kept, and the stop is in them once
+    let twin = trigger_happy_twin().with_diagnosis(Box::new(Panics));
+    let mut pt = ParallelTwin::spawn(twin, 64, None).unwrap();
+    for k in 0..40 {
+        let (x, u) = signal(k);
+        assert_eq!(pt.push(k as f64 * 0.02, &[x], &[u]), PushOutcome::Queued);
+    }
+    let mut msgs = Vec::new();
+    wait_for(|| {
+        pt.poll(&mut msgs);
+        !stops(&msgs).is_empty()
+    });
+    assert!(!pt.is_alive());
+    // polls after the stop report nothing more
+    for _ in 0..20 {
+        pt.poll(&mut msgs);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert_eq!(
+        stops(&msgs),
+        [&TwinMessage::Stopped { reason: "panicked" }],
+        "{msgs:?}"
+    );
+    assert_eq!(pt.push(1.0, &[0.1], &[0.1]), PushOutcome::Unmonitored);
+    assert!(pt.stop().is_none());
 }
 
 /// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.

@@ -501,12 +501,14 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         if let TwinSlot::Parallel(p) = &mut self.twin {
             self.messages.clear();
             p.poll(&mut self.messages);
+            let mut stopped = false;
             for m in self.messages.drain(..) {
                 match m {
                     TwinMessage::Detection(d) => self.detections.push(d),
                     TwinMessage::Adjustment(a) => self.pending.push(a),
                     TwinMessage::Alert(a) => self.alerts.push(a),
                     TwinMessage::Stopped { reason } => {
+                        stopped = true;
                         let time_s = self.plant.time_s();
                         self.alerts.push(Alert::twin_stopped(time_s));
                         self.twin_stop.get_or_insert(TwinStop {
@@ -520,9 +522,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                     }
                 }
             }
-            if !p.is_alive() {
+            if stopped {
                 // the loop flies on the parameters it has; the feedback stage died with the
-                // thread
+                // thread (a poll that sees the thread dead reports its stop)
                 self.twin = TwinSlot::Detached;
             }
         }

@@ -133,13 +133,14 @@ impl ParallelTwin {
             .name("infotwin".into())
             .spawn(move || {
                 let result = catch_unwind(AssertUnwindSafe(|| run_twin(twin, feedback, &worker)));
-                worker.alive.store(false, Ordering::Release);
                 let reason = if result.is_ok() {
                     "stopped"
                 } else {
                     "panicked"
                 };
+                // the message first: a poll that sees the thread dead also finds it
                 send(&worker, TwinMessage::Stopped { reason });
+                worker.alive.store(false, Ordering::Release);
                 result.ok()
             })?;
         Ok(ParallelTwin {
@@ -208,14 +209,20 @@ impl ParallelTwin {
             }
             return;
         }
+        // read before the queue: once the thread is seen dead, its `Stopped` (sent before it
+        // cleared `alive`) is in the queue, unless the queue was full
+        let dead = !self.is_alive();
         while let Some(m) = self.shared.messages.pop() {
             if matches!(m, TwinMessage::Stopped { .. }) {
+                if self.stop_reported {
+                    continue;
+                }
                 self.stop_reported = true;
             }
             out.push(m);
         }
-        if !self.is_alive() && !self.stop_reported {
-            // the thread died before it could report
+        if dead && !self.stop_reported {
+            // the thread could not report (the return queue was full)
             self.stop_reported = true;
             out.push(TwinMessage::Stopped { reason: "stopped" });
         }
