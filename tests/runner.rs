@@ -445,14 +445,80 @@ fn feedback_and_adjustments_are_timed_apart_from_the_twin() {
     assert_eq!(adjust_cycles, applied_cycles);
 }
 
+/// Holds the twin's thread inside its first diagnosis until [`Gate::open`]; counts the
+/// diagnoses entered, and gives up after 60 s, holding no later diagnosis (so that a loop that
+/// waited for its twin fails the test instead of hanging it; the 60 s are a guard, not a
+/// measurement).
+#[derive(Clone, Default)]
+struct Gate(std::sync::Arc<GateState>);
+
+#[derive(Default)]
+struct GateState {
+    open: std::sync::Mutex<bool>,
+    opened: std::sync::Condvar,
+    entered: std::sync::atomic::AtomicUsize,
+    gave_up: std::sync::atomic::AtomicBool,
+}
+
+impl Gate {
+    fn open(&self) {
+        *self.0.open.lock().unwrap() = true;
+        self.0.opened.notify_all();
+    }
+    fn entered(&self) -> usize {
+        self.0.entered.load(std::sync::atomic::Ordering::SeqCst)
+    }
+    fn gave_up(&self) -> bool {
+        self.0.gave_up.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
+impl infotwin::twin::Diagnose for Gate {
+    fn diagnose(&self, _: &[infotwin::twin::Deviation]) -> infotwin::traits::Cause {
+        self.0
+            .entered
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if self.gave_up() {
+            return infotwin::traits::Cause::Unknown;
+        }
+        let open = self.0.open.lock().unwrap();
+        let (open, timeout) = self
+            .0
+            .opened
+            .wait_timeout_while(open, std::time::Duration::from_secs(60), |o| !*o)
+            .unwrap();
+        if timeout.timed_out() && !*open {
+            self.0
+                .gave_up
+                .store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        infotwin::traits::Cause::Unknown
+    }
+}
+
 #[test]
 fn parallel_mode_runs_the_twin_off_the_loop() {
     let mut lp = alarmed_loop();
+    // the twin's thread will be held inside its first diagnosis for the whole run
+    let gate = Gate::default();
+    let twin = std::mem::replace(
+        lp.twin_mut().unwrap(),
+        infotwin::twin::Twin::new(Vec::new(), 0.02),
+    );
+    *lp.twin_mut().unwrap() = twin.with_diagnosis(Box::new(gate.clone()));
     // room for the whole run: a loop running flat out outpaces the twin thread
     lp.go_parallel(1024).unwrap();
     assert!(lp.twin().is_none());
-    let mut seen = 0;
     let mut detections = 0;
+    // cycles until the twin's thread is held (its first detection)
+    let mut waited = 0;
+    while gate.entered() == 0 {
+        assert!(waited < 5000, "the twin never detected");
+        waited += 1;
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        detections += lp.step(&[0.0]).unwrap().detections.len();
+    }
+    let mut seen = 0;
     lp.run(400, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
         assert!(c.twin.is_empty() && !c.unmonitored);
         detections += c.detections.len();
@@ -460,11 +526,25 @@ fn parallel_mode_runs_the_twin_off_the_loop() {
         true
     })
     .unwrap();
+    // the loop did not wait for the twin: it ran all its cycles while the twin's thread was
+    // held in its first diagnosis, so nothing came back
     assert_eq!(seen, 400);
-    // the loop did not wait for the twin: what it found arrives with later cycles
-    std::thread::sleep(std::time::Duration::from_millis(50));
-    detections += lp.step(&[0.0]).unwrap().detections.len();
+    assert_eq!(gate.entered(), 1);
+    assert!(!gate.gave_up(), "the loop waited for its twin");
+    assert_eq!(detections, 0);
+    assert_eq!(lp.controller().gain, 2.0);
+    assert_eq!(lp.dropped_samples(), 0);
+    eprintln!("{waited} cycles before the twin was held");
+    // released, the twin works through the queue: what it found arrives with later cycles
+    gate.open();
+    for _ in 0..5000 {
+        if detections >= 1 && lp.controller().gain > 2.0 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        detections += lp.step(&[0.0]).unwrap().detections.len();
+    }
     assert!(detections >= 1, "no detection came back");
     assert!(lp.controller().gain > 2.0, "no adjustment came back");
-    assert_eq!(lp.dropped_samples(), 0);
+    assert!(!gate.gave_up());
 }
