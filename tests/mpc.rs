@@ -537,8 +537,11 @@ fn optimizer_inputs_layout() {
     assert_eq!(&traj[..2], &x1);
 }
 
-/// `compute` itself does not allocate; Clarabel 0.11 makes one small allocation per solve
-/// (it clears and refills a nested map of its internal timers).
+/// At most one allocation per `compute` call, each call measured: Clarabel 0.11 makes one
+/// small allocation per solve (it clears and refills a nested map of its internal timers).
+/// `compute`'s own code around the solve allocates nothing: measured on cycles whose solve is
+/// skipped (injected failures, which take the fallback path). That the one allocation of a
+/// solved cycle is Clarabel's is not separated here.
 #[test]
 fn compute_allocates_at_most_once_per_solve() {
     let model = double_integrator(TS);
@@ -550,18 +553,39 @@ fn compute_allocates_at_most_once_per_solve() {
         .unwrap();
     let mut u = [0.0];
     mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
-    let before = allocations();
+    let mut per_call = Vec::with_capacity(50);
+    let mut statuses = Vec::with_capacity(50);
     for k in 0..50 {
         let x = if k % 10 == 9 {
             [50.0, 0.0]
         } else {
             [1.0 + 0.1 * k as f64, 0.0]
         };
-        mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
+        let before = allocations();
+        let rep = mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
+        per_call.push(allocations() - before);
+        statuses.push(rep.status);
     }
-    let n = allocations() - before;
-    println!("allocations in 50 compute calls: {n}");
-    assert!(n <= 50, "{n} allocations in 50 cycles");
+    println!("allocations per compute call: {per_call:?}");
+    // solved and infeasible cycles both call the solver
+    assert!(statuses.iter().any(|s| s.is_solved()));
+    assert!(statuses.contains(&SolveStatus::Infeasible));
+    for (k, &n) in per_call.iter().enumerate() {
+        assert!(n <= 1, "call {k} ({:?}): {n} allocations", statuses[k]);
+    }
+
+    // the solve skipped: compute's own work (residual, fallback, prediction, report)
+    mpc.inject_solve_failures(1.0, 7).unwrap();
+    for k in 0..20 {
+        let before = allocations();
+        let rep = mpc
+            .compute(&[1.0 + 0.1 * k as f64, 0.0], &[0.0; 3], &mut u)
+            .unwrap();
+        let n = allocations() - before;
+        assert_eq!(rep.status, SolveStatus::NumericalError);
+        assert_eq!(n, 0, "call {k} without a solve: {n} allocations");
+    }
+    assert_eq!(mpc.injected_failures(), 20);
 }
 
 // ---------------------------------------------------------------- adjustments
@@ -849,21 +873,44 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
     let mut u = [0.0];
     let mut v = [0.0];
     let mut statuses = Vec::new();
+    // the plan of the last solved cycle and the failures in a row since, kept by the test
+    let mut last_plan: Option<Vec<f64>> = None;
+    let mut in_a_row = 0;
+    let (mut from_plan, mut exhausted) = (0, 0);
     for k in 0..1000 {
         let x = [(k as f64 * 0.01).sin(), 0.0];
-        let plan = mpc.planned_inputs().map(<[f64]>::to_vec);
         let rep = mpc.compute(&x, &[0.0, 0.0, 0.0], &mut u).unwrap();
         twin.compute(&x, &[0.0, 0.0, 0.0], &mut v).unwrap();
         assert_eq!(u, v, "same seed, same actions");
-        if !rep.status.is_solved() {
+        if rep.status.is_solved() {
+            let plan = mpc.planned_inputs().unwrap().to_vec();
+            assert_eq!(plan.len(), 10);
+            assert_eq!(
+                u[0], plan[0],
+                "cycle {k}: a solved cycle applies the plan's first move"
+            );
+            last_plan = Some(plan);
+            in_a_row = 0;
+        } else {
             assert_eq!(rep.status, SolveStatus::NumericalError);
-            // the fallback is the next move of the shifted plan (or u_ref = 0)
-            if let Some(p) = plan {
-                assert!(p.contains(&u[0]) || u[0] == 0.0);
+            in_a_row += 1;
+            // the fallback is the next move of the shifted plan: move j after j failures in a
+            // row; u_ref = 0 (inside the bounds) once the plan is exhausted or if there is none
+            match &last_plan {
+                Some(p) if in_a_row < p.len() => {
+                    assert_eq!(u[0], p[in_a_row], "cycle {k}: failure {in_a_row} in a row");
+                    from_plan += 1;
+                }
+                _ => {
+                    assert_eq!(u[0], 0.0, "cycle {k}: failure {in_a_row} in a row");
+                    exhausted += 1;
+                }
             }
         }
         statuses.push(rep.status.is_solved());
     }
+    eprintln!("fallbacks from the shifted plan: {from_plan}, to u_ref: {exhausted}");
+    assert!(from_plan > 0);
     let failed = statuses.iter().filter(|s| !**s).count() as u64;
     assert_eq!(failed, mpc.injected_failures());
     assert_eq!(failed, mpc.solver_failures());
