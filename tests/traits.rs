@@ -180,6 +180,8 @@ fn toy_loop_through_trait_objects() {
     let (mut y, mut u, mut feat) = ([0.0], [0.0], [0.0]);
     let mut prev: Option<(u32, u32)> = None;
     let mut proposals = Vec::new();
+    // the controller's gain after each cycle
+    let mut gains = Vec::with_capacity(400);
     for k in 0..400 {
         if k == 200 {
             // a disturbance appears halfway
@@ -222,8 +224,33 @@ fn toy_loop_through_trait_objects() {
             .unwrap();
         }
         plant.step(&u, dt).unwrap();
+        gains.push(ctrl.parameter_value(Parameter::StateWeightScale).unwrap());
     }
-    // the policy asked for 10x; the envelope held it at max, reached at the rate limit
+    // the policy asked for 10x; the envelope held it at max, reached at the rate limit:
+    // nominal until the alarm at cycle 200, then up by max_rate_per_s·dt = 0.025 every cycle
+    // until 4.0 (3.0/0.025 = 120 steps: cycle 319, up to rounding of the sum), then held there
+    assert!(
+        gains[..200].iter().all(|&g| g == 1.0),
+        "moved before the alarm"
+    );
+    let step = spec.max_rate_per_s * dt;
+    for (k, &g) in gains.iter().enumerate().skip(200) {
+        let expected = (1.0 + step * (k - 199) as f64).min(4.0);
+        assert!(
+            (g - expected).abs() < 1e-12,
+            "cycle {k}: {g}, expected {expected}"
+        );
+        assert!(
+            g - gains[k - 1] <= step + 1e-12,
+            "cycle {k}: faster than the rate limit"
+        );
+    }
+    let reached = gains
+        .iter()
+        .position(|&g| g == 4.0)
+        .expect("max never reached");
+    assert!((319..=320).contains(&reached), "{reached}");
+    assert!(gains[reached..].iter().all(|&g| g == 4.0));
     assert_eq!(ctrl.parameter_value(Parameter::StateWeightScale), Some(4.0));
     // an out-of-envelope request is refused and changes nothing
     let refused = ctrl.apply(&Adjustment {
