@@ -1638,14 +1638,19 @@ fn nan_measurement_probability_outside_the_unit_interval_is_an_error() {
 
 /// A baseline file whose frozen distribution was edited to alphabets whose joint key does not
 /// fit a `u64` (the learner refuses such layouts; a file can still say so): every query and
-/// the detector answer without overflow.
+/// the detector answer without overflow. The triples fed to the detector were never seen, so
+/// their scores are known in closed form (`p(s'|s,a) = 1/|S'|`, `p(s') = α/(N + α|S'|)`):
+/// the detector's statistics are finite, NaN only where not computed, and equal the CUSUM of
+/// those scores; with no calibrated threshold it raises no alarm.
 #[test]
 fn baseline_file_with_huge_alphabets_answers_every_query() {
+    use infotwin::twin::{Metric, Test};
     let mut v = serde_json::to_value(learned_baseline()).unwrap();
     let d = &mut v["channels"][0]["distribution"];
     for k in ["n_s", "n_a", "n_s_next"] {
         d[k] = serde_json::json!(u32::MAX);
     }
+    let alpha = d["alpha"].as_f64().unwrap();
     let b: Baseline = serde_json::from_value(v).unwrap();
     let dist = &b.channels[0].distribution;
     for (s, a, sn) in [
@@ -1657,13 +1662,70 @@ fn baseline_file_with_huge_alphabets_answers_every_query() {
         let (ce, le) = dist.scores(s, a, sn);
         assert!(!ce.is_nan() && !le.is_nan());
     }
-    let mut det = Detector::new(0, b.channels[0].clone(), 0.01, DetectorConfig::default());
+    // an unseen triple: p(s'|s,a) = α/(α|S'|), p(s') = α/(N + α|S'|)
+    let n = f64::from(u32::MAX);
+    let ce = n.log2();
+    let le = (1.0 + dist.total() as f64 / (alpha * n)).log2();
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * y.abs().max(1.0);
+    let (ce_s, le_s) = dist.scores(u32::MAX - 1, 7, u32::MAX - 1);
+    assert!(
+        close(ce_s, ce) && close(le_s, le),
+        "{ce_s} {le_s}, expected {ce} {le}"
+    );
+
+    let config = DetectorConfig::default();
+    let mut det = Detector::new(0, b.channels[0].clone(), 0.01, config);
+    let z = |m: Metric, v: f64| {
+        let st = b.channels[0].stats(m);
+        (v - st.mean) / st.std
+    };
+    let (z_ce, z_le) = (
+        z(Metric::CrossEntropy, ce),
+        z(Metric::LocalEntanglement, le),
+    );
+    let window = b.channels[0].window;
     for k in 0..30u32 {
-        det.observe(&Observation {
+        let fired = det.observe(&Observation {
             time_s: k as f64 * 0.01,
             metrics: EntanglementMetrics::default(),
             triple: Some((u32::MAX - 1 - k, k, u32::MAX - 1)),
         });
+        assert_eq!(fired, None, "observation {k}: no threshold is calibrated");
+        assert!(!det.alarm());
+        let st = det.statistics();
+        for m in Metric::ALL {
+            for t in Test::ALL {
+                let x = st[m.index()][t.index()];
+                assert!(x.is_finite() || x.is_nan(), "{m:?} {t:?}: {x}");
+            }
+        }
+        // the per-sample scores' CUSUM, up for the cross-entropy, down for the local
+        // entanglement (both far from their baseline)
+        let steps = f64::from(k + 1);
+        let cusum = |m: Metric| st[m.index()][Test::Cusum.index()];
+        let drift = config.cusum_drift;
+        let (up, down) = (steps * (z_ce - drift), steps * (-z_le - drift));
+        assert!(
+            close(cusum(Metric::CrossEntropy), up),
+            "observation {k}: {st:?}, {up}"
+        );
+        assert!(
+            close(cusum(Metric::LocalEntanglement), down),
+            "observation {k}: {st:?}, {down}"
+        );
+        // the window means exist once the window is full, never the windowed metrics (n = 0)
+        let full = k as usize + 1 >= window;
+        let mean_mag = st[Metric::CrossEntropyMean.index()][Test::Magnitude.index()];
+        if full {
+            let expected = z(Metric::CrossEntropyMean, ce).abs();
+            assert!(
+                close(mean_mag, expected),
+                "observation {k}: {mean_mag}, {expected}"
+            );
+        } else {
+            assert!(mean_mag.is_nan());
+        }
+        assert!(st[Metric::Psi.index()].iter().all(|x| x.is_nan()));
     }
 }
 
