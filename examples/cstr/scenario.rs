@@ -141,7 +141,7 @@ pub fn set_point(t_s: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::CstrParams;
+    use crate::plant::{CstrParams, Faults};
 
     #[test]
     fn names_round_trip_and_faults_start_at_40_min() {
@@ -159,6 +159,67 @@ mod tests {
         let mut c = Cstr::new(CstrParams::default(), 0.5, 350.0, 300.0, 1);
         Scenario::CatalystDecay.apply(120.0 * 60.0, &mut c);
         assert!((c.faults.activity - 0.7).abs() < 1e-12);
+
+        // the onset itself: nothing 1 ms before 40 min; at 40 min the abrupt faults are at full
+        // size and the gradual ones start from zero (continuous), departing 1 ms later
+        let faults_at = |s: Scenario, t_s: f64| {
+            let mut c = Cstr::new(CstrParams::default(), 0.5, 350.0, 300.0, 1);
+            s.apply(t_s, &mut c);
+            c.faults
+        };
+        let none = crate::plant::Faults::default();
+        let onset = 40.0 * 60.0;
+        for &s in Scenario::all() {
+            let expected_onset = (s != Scenario::Nominal).then_some(onset);
+            assert_eq!(s.fault_time_s(), expected_onset, "{s:?}");
+            assert_eq!(faults_at(s, onset - 1e-3), none, "{s:?} before 40 min");
+            let (at, after) = (faults_at(s, onset), faults_at(s, onset + 1e-3));
+            match s {
+                Scenario::Nominal => assert!(at == none && after == none),
+                Scenario::FeedTemp => {
+                    assert_eq!(
+                        at,
+                        Faults {
+                            tf_offset: 5.0,
+                            ..none
+                        }
+                    );
+                    assert_eq!(after, at);
+                }
+                Scenario::FeedConc => {
+                    assert_eq!(
+                        at,
+                        Faults {
+                            caf_offset: -0.1,
+                            ..none
+                        }
+                    );
+                    assert_eq!(after, at);
+                }
+                Scenario::CatalystDecay => {
+                    assert_eq!(at, none);
+                    assert!(after.activity < 1.0, "{after:?}");
+                    assert_eq!(
+                        after,
+                        Faults {
+                            activity: after.activity,
+                            ..none
+                        }
+                    );
+                }
+                Scenario::Fouling => {
+                    assert_eq!(at, none);
+                    assert!(after.ua_scale < 1.0, "{after:?}");
+                    assert_eq!(
+                        after,
+                        Faults {
+                            ua_scale: after.ua_scale,
+                            ..none
+                        }
+                    );
+                }
+            }
+        }
     }
 
     #[test]
