@@ -167,7 +167,7 @@ mod tests {
             s.apply(t_s, &mut c);
             c.faults
         };
-        let none = crate::plant::Faults::default();
+        let none = Faults::default();
         let onset = 40.0 * 60.0;
         for &s in Scenario::all() {
             let expected_onset = (s != Scenario::Nominal).then_some(onset);
