@@ -47,34 +47,42 @@ pub struct Observation {
     pub triple: Option<(u32, u32, u32)>,
 }
 
-/// Per-metric running state.
-#[derive(Clone, Debug)]
+/// Per-metric running state read every cycle (kept small and together: the detector runs
+/// right after the controller's solve, with cold caches).
+#[derive(Clone, Copy, Debug)]
 struct Track {
     up: f64,
     down: f64,
     up_since: f64,
     down_since: f64,
-    /// Gradient samples (ring) and how many were taken.
-    grad: [f64; GRADIENT_POINTS],
-    grad_len: usize,
-    grad_pos: usize,
     /// The gradient of the current samples (recomputed when a sample is taken).
     grad_value: Option<f64>,
 }
 
 impl Track {
-    fn new() -> Self {
-        Track {
-            up: 0.0,
-            down: 0.0,
-            up_since: 0.0,
-            down_since: 0.0,
-            grad: [0.0; GRADIENT_POINTS],
-            grad_len: 0,
-            grad_pos: 0,
-            grad_value: None,
-        }
-    }
+    const NEW: Track = Track {
+        up: 0.0,
+        down: 0.0,
+        up_since: 0.0,
+        down_since: 0.0,
+        grad_value: None,
+    };
+}
+
+/// Per-metric gradient samples (ring), touched only when a sample is taken.
+#[derive(Clone, Copy, Debug)]
+struct GradRing {
+    grad: [f64; GRADIENT_POINTS],
+    grad_len: usize,
+    grad_pos: usize,
+}
+
+impl GradRing {
+    const NEW: GradRing = GradRing {
+        grad: [0.0; GRADIENT_POINTS],
+        grad_len: 0,
+        grad_pos: 0,
+    };
 
     /// Least-squares change over the gradient span, in the units of the samples.
     fn gradient(&self) -> Option<f64> {
@@ -116,10 +124,13 @@ pub struct Detector {
     dt_s: f64,
     base: ChannelBaseline,
     config: DetectorConfig,
-    tracks: Vec<Track>,
+    tracks: [Track; N_METRICS],
+    /// The baseline's thresholds, NaN where disabled (they never change after construction).
+    thresholds: [[f64; N_TESTS]; N_METRICS],
+    grads: [GradRing; N_METRICS],
     /// Rings of the per-sample scores for the window means.
-    ce_ring: Vec<f64>,
-    le_ring: Vec<f64>,
+    /// `(cross-entropy, local entanglement)` per slot: one cache line per cycle, not two.
+    score_ring: Vec<(f64, f64)>,
     ring_pos: usize,
     ring_len: usize,
     ce_sum: f64,
@@ -176,9 +187,12 @@ impl Detector {
             channel,
             dt_s,
             config,
-            tracks: vec![Track::new(); N_METRICS],
-            ce_ring: vec![0.0; w],
-            le_ring: vec![0.0; w],
+            tracks: [Track::NEW; N_METRICS],
+            thresholds: baseline
+                .thresholds
+                .map(|row| row.map(|t| t.unwrap_or(f64::NAN))),
+            grads: [GradRing::NEW; N_METRICS],
+            score_ring: vec![(0.0, 0.0); w],
             ring_pos: 0,
             ring_len: 0,
             ce_sum: 0.0,
@@ -250,7 +264,7 @@ impl Detector {
         let t = obs.time_s;
         let window = self.base.window;
         // the rings hold `max(window, 1)` scores: a (hostile) zero window must not divide by 0
-        let ring = self.ce_ring.len();
+        let ring = self.score_ring.len();
         let mut values = [None; N_METRICS];
         if let Some((s, a, sn)) = obs.triple {
             self.pushes += 1;
@@ -258,13 +272,13 @@ impl Detector {
             values[Metric::CrossEntropy.index()] = Some(ce);
             values[Metric::LocalEntanglement.index()] = Some(le);
             if self.ring_len == ring {
-                self.ce_sum -= self.ce_ring[self.ring_pos];
-                self.le_sum -= self.le_ring[self.ring_pos];
+                let (ce0, le0) = self.score_ring[self.ring_pos];
+                self.ce_sum -= ce0;
+                self.le_sum -= le0;
             } else {
                 self.ring_len += 1;
             }
-            self.ce_ring[self.ring_pos] = ce;
-            self.le_ring[self.ring_pos] = le;
+            self.score_ring[self.ring_pos] = (ce, le);
             self.ce_sum += ce;
             self.le_sum += le;
             self.ring_pos = (self.ring_pos + 1) % ring;
@@ -291,7 +305,7 @@ impl Detector {
             }
             let st = self.base.stats[m.index()];
             let z = st.z(v);
-            let thresholds = self.base.thresholds[m.index()].map(|t| t.unwrap_or(f64::NAN));
+            let thresholds = self.thresholds[m.index()];
             let k = self.config.cusum_drift;
             let tr = &mut self.tracks[m.index()];
             // persistence
@@ -322,10 +336,11 @@ impl Detector {
                 }
                 // gradient
                 if take_grad {
-                    tr.grad[tr.grad_pos] = v;
-                    tr.grad_pos = (tr.grad_pos + 1) % GRADIENT_POINTS;
-                    tr.grad_len = (tr.grad_len + 1).min(GRADIENT_POINTS);
-                    tr.grad_value = tr.gradient();
+                    let g = &mut self.grads[m.index()];
+                    g.grad[g.grad_pos] = v;
+                    g.grad_pos = (g.grad_pos + 1) % GRADIENT_POINTS;
+                    g.grad_len = (g.grad_len + 1).min(GRADIENT_POINTS);
+                    tr.grad_value = g.gradient();
                 }
                 if let Some(g) = tr.grad_value {
                     let gz = g / st.std;

@@ -41,8 +41,10 @@ impl Metric {
     ];
 
     /// Position in [`Metric::ALL`].
+    #[inline]
     pub fn index(self) -> usize {
-        Metric::ALL.iter().position(|&m| m == self).unwrap_or(0)
+        // the declaration order is the order of `ALL` (checked by `metric_index_matches_all`)
+        self as usize
     }
 
     /// True for the per-sample measures (tested by CUSUM only).
@@ -109,6 +111,7 @@ impl Test {
     pub const ALL: [Test; 3] = [Test::Magnitude, Test::Cusum, Test::Gradient];
 
     /// Position in [`Test::ALL`].
+    #[inline]
     pub fn index(self) -> usize {
         match self {
             Test::Magnitude => 0,
@@ -145,4 +148,19 @@ pub struct Deviation {
     pub time_s: f64,
     /// Estimated onset of the change, s (for CUSUM: when the statistic last left zero).
     pub onset_s: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metric_index_matches_all() {
+        for (i, m) in Metric::ALL.iter().enumerate() {
+            assert_eq!(m.index(), i, "{m}");
+        }
+        for (i, t) in Test::ALL.iter().enumerate() {
+            assert_eq!(t.index(), i, "{}", t.name());
+        }
+    }
 }
