@@ -2,7 +2,7 @@
 #![cfg(feature = "std")]
 
 mod common;
-use common::{Integrator, PassThrough, Proportional};
+use common::{Integrator, PassThrough, Proportional, RaiseGain};
 use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
 use infotwin::report::RunRecorder;
@@ -211,28 +211,6 @@ fn controller() -> Proportional {
             max: 4.0,
             max_rate_per_s: 1.0,
         }],
-    }
-}
-
-/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
-struct RaiseGain;
-
-impl infotwin::traits::AdaptationPolicy for RaiseGain {
-    fn name(&self) -> &str {
-        "raise-gain"
-    }
-    fn propose(
-        &mut self,
-        signal: &infotwin::traits::TwinSignal,
-        _params: &[infotwin::traits::ParameterState],
-        out: &mut Vec<Adjustment>,
-    ) {
-        if signal.alarm {
-            out.push(Adjustment {
-                parameter: Parameter::StateWeightScale,
-                value: 3.0,
-            });
-        }
     }
 }
 

@@ -8,7 +8,7 @@ use infotwin::traits::{Adjustment, ControllerError, Parameter, ParameterSpec};
 use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
 
 mod common;
-use common::{Integrator, PassThrough, Proportional};
+use common::{Integrator, PassThrough, Proportional, RaiseGain};
 
 fn channel(lag: usize, window: usize, s_feature: usize) -> Result<TwinChannel, ChannelError> {
     TwinChannel::new(
@@ -224,28 +224,6 @@ fn non_finite_cycles_are_rejected_without_losing_the_window() {
         channel(1, 0, 0),
         Err(ChannelError::Metrics { .. })
     ));
-}
-
-/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
-struct RaiseGain;
-
-impl infotwin::traits::AdaptationPolicy for RaiseGain {
-    fn name(&self) -> &str {
-        "raise-gain"
-    }
-    fn propose(
-        &mut self,
-        signal: &infotwin::traits::TwinSignal,
-        _params: &[infotwin::traits::ParameterState],
-        out: &mut Vec<Adjustment>,
-    ) {
-        if signal.alarm {
-            out.push(Adjustment {
-                parameter: Parameter::StateWeightScale,
-                value: 3.0,
-            });
-        }
-    }
 }
 
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).

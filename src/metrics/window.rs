@@ -823,22 +823,11 @@ mod tests {
                 let sn = lcg(&mut st) % bins;
                 est.push(s, a, sn).unwrap();
                 if t % 997 == 0 || t == 4_999 {
-                    let (vs, rest): (Vec<u32>, Vec<(u32, u32)>) =
-                        est.samples().map(|(s, a, sn)| (s, (a, sn))).unzip();
-                    let (va, vsn): (Vec<u32>, Vec<u32>) = rest.into_iter().unzip();
-                    let b = triple_entropies(&vs, &va, &vsn, Estimator::PlugIn).unwrap();
-                    let e = est.entropies(Estimator::PlugIn);
-                    for (x, y) in [
-                        (e.h_s, b.h_s),
-                        (e.h_a, b.h_a),
-                        (e.h_s_next, b.h_s_next),
-                        (e.h_sa, b.h_sa),
-                        (e.h_a_s_next, b.h_a_s_next),
-                        (e.h_s_s_next, b.h_s_s_next),
-                        (e.h_sa_s_next, b.h_sa_s_next),
-                    ] {
-                        assert!((x - y).abs() < 1e-9, "bins {bins} w {w} t {t}: {x} vs {y}");
-                    }
+                    assert_entropies_close(
+                        &est.entropies(Estimator::PlugIn),
+                        &batch_of(&est),
+                        &format!("bins {bins} w {w} t {t}"),
+                    );
                 }
             }
         }

@@ -131,3 +131,25 @@ impl Controller for Proportional {
         Ok(())
     }
 }
+
+/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
+pub struct RaiseGain;
+
+impl infotwin::traits::AdaptationPolicy for RaiseGain {
+    fn name(&self) -> &str {
+        "raise-gain"
+    }
+    fn propose(
+        &mut self,
+        signal: &infotwin::traits::TwinSignal,
+        _params: &[infotwin::traits::ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
+        if signal.alarm {
+            out.push(Adjustment {
+                parameter: infotwin::traits::Parameter::StateWeightScale,
+                value: 3.0,
+            });
+        }
+    }
+}
