@@ -85,6 +85,7 @@ pub mod classical;
 pub mod discretize;
 #[cfg(feature = "mpc")]
 pub mod estimate;
+pub mod fit;
 mod math;
 pub mod metrics;
 #[cfg(feature = "mpc")]
