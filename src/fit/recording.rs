@@ -187,7 +187,7 @@ impl Recording {
             return Err(RecordingError::BadPeriod(self.dt_s));
         }
         if let Some(t) = self.labels.fault_onset_s {
-            if !(t >= 0.0) {
+            if t.is_nan() || t < 0.0 {
                 return Err(RecordingError::BadLabel {
                     what: "fault_onset_s",
                     value: t,
