@@ -94,6 +94,7 @@ pub mod mpc;
 pub mod report;
 #[cfg(feature = "std")]
 pub mod runner;
+pub mod score;
 pub mod traits;
 pub mod twin;
 

@@ -1,11 +1,102 @@
+use super::detect::Detector;
 use super::deviation::{Deviation, Direction, Metric};
+use super::monitor::Detection;
 use crate::traits::Cause;
 
 /// Turns the deviations of an alarm into a cause. Object safe: the twin holds
 /// `Box<dyn Diagnose + Send>`, so a user can replace the rules.
+///
+/// Two ways to answer, both called by [`Twin::push`](super::Twin::push):
+///
+/// * [`diagnose`](Self::diagnose) — at the alarm, from the deviations firing at that cycle
+///   (the answer goes into [`Detection::cause`] and the channel's
+///   [`TwinSignal`](crate::traits::TwinSignal));
+/// * [`on_cycle`](Self::on_cycle) — once per monitored cycle, after the detectors ran, with
+///   the cycle's new alarms and every channel's active deviations: an online diagnosis can
+///   watch the cycles after an alarm and name the cause later (the answer goes into
+///   [`TwinReport::diagnoses`](super::TwinReport::diagnoses)). The default does nothing, so
+///   rules that only read the alarm (such as [`PaperRules`]) implement `diagnose` alone.
 pub trait Diagnose {
     /// The cause of an alarm whose firing deviations are `evidence` (never empty).
     fn diagnose(&self, evidence: &[Deviation]) -> Cause;
+
+    /// Sees one monitored cycle; returns a cause named at this cycle for an earlier (or this)
+    /// alarm, if any. Called after every push while the twin has detectors (calibrating or
+    /// monitoring). The default names nothing.
+    fn on_cycle(&mut self, cycle: &CycleEvidence<'_>) -> Option<LateDiagnosis> {
+        let _ = cycle;
+        None
+    }
+
+    /// Forgets any alarm being watched: called by [`Twin::end_run`](super::Twin::end_run) and
+    /// whenever the twin installs a baseline. The default does nothing.
+    fn reset(&mut self) {}
+}
+
+/// What an online diagnosis sees of one monitored cycle (see [`Diagnose::on_cycle`]).
+#[derive(Clone, Copy, Debug)]
+pub struct CycleEvidence<'a> {
+    /// Time of the cycle, s.
+    pub time_s: f64,
+    /// The alarms raised at this cycle (empty on most cycles).
+    pub detections: &'a [Detection],
+    /// Every channel's deviations firing at this cycle.
+    pub active: ActiveDeviations<'a>,
+}
+
+/// The deviations firing at one cycle, per channel: a view of the twin's detectors (no copy)
+/// or of slices a caller assembled.
+#[derive(Clone, Copy, Debug)]
+pub struct ActiveDeviations<'a>(ActiveInner<'a>);
+
+#[derive(Clone, Copy, Debug)]
+enum ActiveInner<'a> {
+    Detectors(&'a [Detector]),
+    Slices(&'a [&'a [Deviation]]),
+}
+
+impl<'a> ActiveDeviations<'a> {
+    /// The active deviations of each detector (channel `i` is `detectors[i]`).
+    pub fn from_detectors(detectors: &'a [Detector]) -> Self {
+        ActiveDeviations(ActiveInner::Detectors(detectors))
+    }
+
+    /// Deviations given per channel (channel `i` is `per_channel[i]`).
+    pub fn from_slices(per_channel: &'a [&'a [Deviation]]) -> Self {
+        ActiveDeviations(ActiveInner::Slices(per_channel))
+    }
+
+    /// Number of channels.
+    pub fn channels(&self) -> usize {
+        match self.0 {
+            ActiveInner::Detectors(d) => d.len(),
+            ActiveInner::Slices(s) => s.len(),
+        }
+    }
+
+    /// Channel `i`'s active deviations (empty when `i` is out of range).
+    pub fn channel(&self, i: usize) -> &'a [Deviation] {
+        match self.0 {
+            ActiveInner::Detectors(d) => d.get(i).map_or(&[], Detector::active),
+            ActiveInner::Slices(s) => s.get(i).copied().unwrap_or(&[]),
+        }
+    }
+
+    /// True when no channel has an active deviation.
+    pub fn is_empty(&self) -> bool {
+        (0..self.channels()).all(|i| self.channel(i).is_empty())
+    }
+}
+
+/// A cause named by an online diagnosis some cycles after the alarm it explains.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LateDiagnosis {
+    /// Time of the alarm the cause is for, s.
+    pub alarm_time_s: f64,
+    /// Time of the cycle at which the cause was named, s.
+    pub time_s: f64,
+    /// The cause.
+    pub cause: Cause,
 }
 
 /// The paper's reading (section V.B), as a rule list applied in order:

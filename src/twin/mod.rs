@@ -15,7 +15,8 @@
 //! * `ParallelTwin` (feature `std`) — the twin on its own thread behind a bounded lock-free
 //!   queue, so the control loop never waits.
 //! * [`Diagnose`] — turns deviations into a [`Cause`](crate::traits::Cause); [`PaperRules`] is
-//!   the paper's reading.
+//!   the paper's reading; [`SignatureDiagnosis`] is the learned, online one (it names a cause
+//!   a stated number of cycles after the alarm, or `Unknown` far from every fitted class).
 
 mod baseline;
 mod channel;
@@ -24,6 +25,7 @@ mod deviation;
 mod diagnose;
 mod health;
 mod monitor;
+mod signature;
 #[cfg(feature = "std")]
 mod parallel;
 
@@ -34,9 +36,14 @@ pub use baseline::{
 pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES, MAX_LAG};
 pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
 pub use deviation::{Deviation, Direction, Metric, Test};
-pub use diagnose::{Diagnose, PaperRules};
+pub use diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
+pub(crate) use signature::quantile_linear;
+pub use signature::{
+    cause_from_name, signature_index, signature_len, SignatureClass, SignatureConfig,
+    SignatureDiagnosis, SignatureError, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,
+};
 #[cfg(feature = "std")]
 pub(crate) use parallel::check_capacity;
 #[cfg(feature = "std")]

@@ -9,7 +9,7 @@ use super::baseline::{Baseline, BaselineError, BaselineLearner};
 use super::channel::{ChannelError, TwinChannel};
 use super::detect::{Calibrator, Detector, DetectorConfig, Observation};
 use super::deviation::Deviation;
-use super::diagnose::{Diagnose, PaperRules};
+use super::diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 use super::health::{channel_health, ChannelHealth, HealthError};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{Cause, TwinSignal};
@@ -34,6 +34,9 @@ pub struct TwinReport {
     pub signals: Vec<TwinSignal>,
     /// Alarms raised at this cycle.
     pub detections: Vec<Detection>,
+    /// Causes an online diagnosis named at this cycle for earlier alarms
+    /// ([`Diagnose::on_cycle`]; always empty with [`PaperRules`]).
+    pub diagnoses: Vec<LateDiagnosis>,
 }
 
 /// What the twin is doing with the data it is fed.
@@ -181,6 +184,7 @@ impl Twin {
         for ch in &mut self.channels {
             ch.reset();
         }
+        self.diagnose.reset();
         if let Some(b) = &self.baseline {
             self.detectors = Detector::for_baseline(b, self.config);
         }
@@ -276,6 +280,7 @@ impl Twin {
 
     fn install(&mut self, b: Baseline) {
         self.detectors = Detector::for_baseline(&b, self.config);
+        self.diagnose.reset();
         self.baseline = Some(b);
         self.mode = Mode::Monitoring;
     }
@@ -296,6 +301,7 @@ impl Twin {
         r.time_s = time_s;
         r.signals.clear();
         r.detections.clear();
+        r.diagnoses.clear();
         for (i, ch) in self.channels.iter_mut().enumerate() {
             ch.observe(optimizer_inputs, action)?;
             let m = ch.metrics();
@@ -343,6 +349,17 @@ impl Twin {
         }
         if let Some(c) = &mut self.calibrator {
             c.record(&self.detectors);
+        }
+        // the online diagnosis sees every cycle that has detectors (late causes)
+        if !self.detectors.is_empty() {
+            let cycle = CycleEvidence {
+                time_s,
+                detections: &r.detections,
+                active: ActiveDeviations::from_detectors(&self.detectors),
+            };
+            if let Some(d) = self.diagnose.on_cycle(&cycle) {
+                r.diagnoses.push(d);
+            }
         }
         Ok(&self.report)
     }

@@ -1,0 +1,667 @@
+//! Scoring a monitor on recorded runs: alarm events, the first alarm after a fault's onset
+//! within a deadline, its delay and the cause named, false alarms per hour on nominal runs, and
+//! the aggregates a study reports (detection rate, delays, diagnosis accuracy per expected
+//! cause).
+//!
+//! All times are seconds on the recording's clock (cycle `k` at `k · dt_s`); rates are per
+//! hour. Alarms are merged into **events**: an alarm within `gap_s` of the start of the current
+//! event belongs to it ([`Alarms::push`]), so a fault that keeps a detector firing counts
+//! once. Any monitor can be scored — the twin through [`TwinAlarms`] / [`twin_alarms`], a
+//! classical monitor through [`Alarms::from_times`].
+//!
+//! ```
+//! use infotwin::fit::Labels;
+//! use infotwin::score::{score_run, AlarmEvent, Alarms};
+//!
+//! // a fault at 30 s; alarms at 10 s (false), 31, 31.5 (the same event) and 50 s
+//! let alarms = Alarms::from_times(&[10.0, 31.0, 31.5, 50.0], 2.0)?;
+//! let labels = Labels { scenario: "actuator".into(), severity: 1.0, fault_onset_s: Some(30.0),
+//!                       cause: Some("model_mismatch".into()), seed: Some(1) };
+//! let run = score_run(&alarms, &labels, 60.0, 10.0)?;
+//! let fault = run.fault.unwrap();
+//! assert_eq!(fault.delay_s, Some(1.0));
+//! assert_eq!(fault.false_alarms, 1);
+//! assert_eq!(run.alarms, 3);
+//! # Ok::<(), infotwin::score::ScoreError>(())
+//! ```
+
+use alloc::collections::BTreeMap;
+use alloc::string::{String, ToString};
+use alloc::vec::Vec;
+
+use crate::fit::{Labels, Recording, RecordingError};
+use crate::traits::Cause;
+use crate::twin::{
+    cause_from_name, ActiveDeviations, ChannelError, SignatureConfig, SignatureDiagnosis,
+    SignatureError, SignatureWindow, Twin, TwinReport,
+};
+
+/// Errors of scoring.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScoreError {
+    /// The merge gap is negative or not finite.
+    #[error("merge gap {0} s is not finite and >= 0")]
+    Gap(f64),
+    /// The detection deadline is NaN or negative (`+∞` means none).
+    #[error("detection deadline {0} s is NaN or negative")]
+    Deadline(f64),
+    /// The fault onset is not finite or negative.
+    #[error("fault onset {0} s is not finite and >= 0")]
+    Onset(f64),
+    /// A run's duration is not finite or negative.
+    #[error("run duration {0} s is not finite and >= 0")]
+    Duration(f64),
+    /// A recording is malformed.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    /// The twin refused a recorded cycle.
+    #[error(transparent)]
+    Channel(#[from] ChannelError),
+    /// The learned diagnosis could not be fitted.
+    #[error(transparent)]
+    Signature(#[from] SignatureError),
+}
+
+/// One alarm event: when it started, and what the monitor said about it.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct AlarmEvent {
+    /// Start of the event, s.
+    pub time_s: f64,
+    /// Cause named at the alarm ([`Cause::name`] for the twin; `None` for a monitor that
+    /// names none).
+    pub cause: Option<String>,
+    /// The measure that raised it (`None` when not known).
+    pub metric: Option<String>,
+    /// Cause named later by an online diagnosis (the twin's
+    /// [`TwinReport::diagnoses`]), if any.
+    pub late_cause: Option<String>,
+    /// When the late cause was named, s.
+    pub late_cause_time_s: Option<f64>,
+}
+
+impl AlarmEvent {
+    /// An event at `time_s` with nothing named.
+    pub fn at(time_s: f64) -> Self {
+        AlarmEvent {
+            time_s,
+            ..AlarmEvent::default()
+        }
+    }
+}
+
+/// One run's alarm events, merged: an alarm within `gap_s` of the current event's start
+/// belongs to that event. Alarms at non-finite times are rejected and counted.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Alarms {
+    gap_s: f64,
+    events: Vec<AlarmEvent>,
+    rejected: usize,
+}
+
+fn check_gap(gap_s: f64) -> Result<(), ScoreError> {
+    if gap_s.is_finite() && gap_s >= 0.0 {
+        Ok(())
+    } else {
+        Err(ScoreError::Gap(gap_s))
+    }
+}
+
+impl Alarms {
+    /// No events yet, merging at `gap_s`.
+    ///
+    /// # Errors
+    /// [`ScoreError::Gap`] unless `gap_s` is finite and `≥ 0`.
+    pub fn new(gap_s: f64) -> Result<Self, ScoreError> {
+        check_gap(gap_s)?;
+        Ok(Alarms {
+            gap_s,
+            ..Alarms::default()
+        })
+    }
+
+    /// Adds an alarm (in time order): it starts a new event when it is more than `gap_s`
+    /// after the current event's start (returns true), else it belongs to that event (what it
+    /// names is dropped). A non-finite time is rejected (counted).
+    pub fn push(&mut self, alarm: AlarmEvent) -> bool {
+        if !alarm.time_s.is_finite() {
+            self.rejected += 1;
+            return false;
+        }
+        if let Some(last) = self.events.last() {
+            if alarm.time_s - last.time_s <= self.gap_s {
+                return false;
+            }
+        }
+        self.events.push(alarm);
+        true
+    }
+
+    /// Merges alarms given in any order (sorted by time first; at equal times the first
+    /// given names the event).
+    ///
+    /// # Errors
+    /// [`ScoreError::Gap`].
+    pub fn merge(
+        alarms: impl IntoIterator<Item = AlarmEvent>,
+        gap_s: f64,
+    ) -> Result<Self, ScoreError> {
+        let mut out = Alarms::new(gap_s)?;
+        let mut raw: Vec<AlarmEvent> = alarms.into_iter().collect();
+        // NaN sorts last with total_cmp; push rejects it
+        raw.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        for a in raw {
+            out.push(a);
+        }
+        Ok(out)
+    }
+
+    /// Merges bare alarm times (a classical monitor's).
+    ///
+    /// # Errors
+    /// [`ScoreError::Gap`].
+    pub fn from_times(times: &[f64], gap_s: f64) -> Result<Self, ScoreError> {
+        Alarms::merge(times.iter().map(|&t| AlarmEvent::at(t)), gap_s)
+    }
+
+    /// Records a cause named at `time_s` for the alarm at `alarm_time_s`: on the last event
+    /// started at or before that alarm, unless it already has a late cause. Returns whether it
+    /// was recorded (not when there is no such event or a time is not finite).
+    pub fn attach_late(&mut self, alarm_time_s: f64, time_s: f64, cause: &str) -> bool {
+        if !(alarm_time_s.is_finite() && time_s.is_finite()) {
+            return false;
+        }
+        match self
+            .events
+            .iter_mut()
+            .rev()
+            .find(|e| e.time_s <= alarm_time_s)
+        {
+            Some(e) if e.late_cause.is_none() => {
+                e.late_cause = Some(cause.to_string());
+                e.late_cause_time_s = Some(time_s);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The merge gap, s.
+    pub fn gap_s(&self) -> f64 {
+        self.gap_s
+    }
+
+    /// The events, in time order.
+    pub fn events(&self) -> &[AlarmEvent] {
+        &self.events
+    }
+
+    /// The events' start times, s.
+    pub fn times(&self) -> Vec<f64> {
+        self.events.iter().map(|e| e.time_s).collect()
+    }
+
+    /// Number of events.
+    pub fn len(&self) -> usize {
+        self.events.len()
+    }
+
+    /// True without events.
+    pub fn is_empty(&self) -> bool {
+        self.events.is_empty()
+    }
+
+    /// Alarms rejected for a non-finite time.
+    pub fn rejected(&self) -> usize {
+        self.rejected
+    }
+
+    /// The first event starting at or after `t0_s`, with its index (`None` for a NaN `t0_s`).
+    pub fn first_at_or_after(&self, t0_s: f64) -> Option<(usize, &AlarmEvent)> {
+        self.events
+            .iter()
+            .enumerate()
+            .find(|(_, e)| e.time_s >= t0_s)
+    }
+
+    /// Events starting before `t_s` (all of them for `t_s = +∞`, none for NaN).
+    pub fn count_before(&self, t_s: f64) -> usize {
+        self.events.iter().filter(|e| e.time_s < t_s).count()
+    }
+}
+
+/// The score of one fault run.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FaultScore {
+    /// Fault onset, s.
+    pub onset_s: f64,
+    /// True when an event started at or after the onset and no later than onset + deadline.
+    pub detected: bool,
+    /// Start of that event, s.
+    pub alarm_time_s: Option<f64>,
+    /// Its delay after the onset, s.
+    pub delay_s: Option<f64>,
+    /// The cause named at that alarm.
+    pub cause: Option<String>,
+    /// The cause an online diagnosis named later for it.
+    pub late_cause: Option<String>,
+    /// The measure that raised it.
+    pub metric: Option<String>,
+    /// Events that started before the onset (false alarms).
+    pub false_alarms: usize,
+}
+
+/// Scores a fault run: the first event starting at or after `onset_s` counts as the detection
+/// when it starts no later than `onset_s + deadline_s` (`deadline_s = +∞`: no deadline); an
+/// event after the deadline is not a detection. Events before the onset are false alarms. An
+/// event that started before the onset and continues past it is a false alarm, not the
+/// detection.
+///
+/// # Errors
+/// [`ScoreError::Onset`] for a non-finite or negative onset; [`ScoreError::Deadline`] for a
+/// NaN or negative deadline.
+pub fn score_fault(alarms: &Alarms, onset_s: f64, deadline_s: f64) -> Result<FaultScore, ScoreError> {
+    if !(onset_s.is_finite() && onset_s >= 0.0) {
+        return Err(ScoreError::Onset(onset_s));
+    }
+    if deadline_s.is_nan() || deadline_s < 0.0 {
+        return Err(ScoreError::Deadline(deadline_s));
+    }
+    let mut s = FaultScore {
+        onset_s,
+        false_alarms: alarms.count_before(onset_s),
+        ..FaultScore::default()
+    };
+    if let Some((_, e)) = alarms.first_at_or_after(onset_s) {
+        let delay = e.time_s - onset_s;
+        if delay <= deadline_s {
+            s.detected = true;
+            s.alarm_time_s = Some(e.time_s);
+            s.delay_s = Some(delay);
+            s.cause.clone_from(&e.cause);
+            s.late_cause.clone_from(&e.late_cause);
+            s.metric.clone_from(&e.metric);
+        }
+    }
+    Ok(s)
+}
+
+/// The score of one run, fault or nominal, with its labels.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct RunScore {
+    /// Scenario name.
+    pub scenario: String,
+    /// Fault severity (0 for nominal).
+    pub severity: f64,
+    /// Seed of the run.
+    pub seed: Option<u64>,
+    /// The cause a diagnosis should name.
+    pub expected_cause: Option<String>,
+    /// Duration of the run, s.
+    pub duration_s: f64,
+    /// Alarm events in the whole run.
+    pub alarms: usize,
+    /// The fault's score (`None` for a nominal run).
+    pub fault: Option<FaultScore>,
+}
+
+/// Scores one run from its alarm events, labels and duration (s); `deadline_s` as in
+/// [`score_fault`].
+///
+/// # Errors
+/// [`ScoreError::Duration`], and those of [`score_fault`] for a fault run.
+pub fn score_run(
+    alarms: &Alarms,
+    labels: &Labels,
+    duration_s: f64,
+    deadline_s: f64,
+) -> Result<RunScore, ScoreError> {
+    if !(duration_s.is_finite() && duration_s >= 0.0) {
+        return Err(ScoreError::Duration(duration_s));
+    }
+    let fault = match labels.fault_onset_s {
+        Some(t) => Some(score_fault(alarms, t, deadline_s)?),
+        None => None,
+    };
+    Ok(RunScore {
+        scenario: labels.scenario.clone(),
+        severity: labels.severity,
+        seed: labels.seed,
+        expected_cause: labels.cause.clone(),
+        duration_s,
+        alarms: alarms.len(),
+        fault,
+    })
+}
+
+/// Scores a recording's alarm events (its labels and duration).
+///
+/// # Errors
+/// As [`score_run`].
+pub fn score_recording(
+    alarms: &Alarms,
+    recording: &Recording,
+    deadline_s: f64,
+) -> Result<RunScore, ScoreError> {
+    score_run(alarms, &recording.labels, recording.duration_s(), deadline_s)
+}
+
+/// False alarms per hour over nominal runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FalseAlarmRate {
+    /// Nominal runs counted.
+    pub runs: usize,
+    /// Alarm events in them.
+    pub alarms: usize,
+    /// Their total duration, hours.
+    pub hours: f64,
+    /// `alarms / hours` (`None` for no hours).
+    pub per_hour: Option<f64>,
+}
+
+impl FalseAlarmRate {
+    /// From `(alarm events, duration in s)` per run; runs with a non-finite or negative
+    /// duration are skipped.
+    pub fn from_counts(runs: impl IntoIterator<Item = (usize, f64)>) -> Self {
+        let mut r = FalseAlarmRate::default();
+        for (alarms, duration_s) in runs {
+            if duration_s.is_finite() && duration_s >= 0.0 {
+                r.runs += 1;
+                r.alarms += alarms;
+                r.hours += duration_s / 3600.0;
+            }
+        }
+        r.per_hour = (r.hours > 0.0).then(|| r.alarms as f64 / r.hours);
+        r
+    }
+}
+
+/// False alarms per hour over the nominal runs among `runs` (fault runs are ignored).
+pub fn false_alarm_rate<'a>(runs: impl IntoIterator<Item = &'a RunScore>) -> FalseAlarmRate {
+    FalseAlarmRate::from_counts(
+        runs.into_iter()
+            .filter(|r| r.fault.is_none())
+            .map(|r| (r.alarms, r.duration_s)),
+    )
+}
+
+/// Detection over fault runs.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct DetectionSummary {
+    /// Fault runs counted.
+    pub runs: usize,
+    /// Of them, detected within the deadline.
+    pub detected: usize,
+    /// `detected / runs` (`None` for no run).
+    pub rate: Option<f64>,
+    /// Delays of the detected runs, s, in run order.
+    pub delays_s: Vec<f64>,
+    /// Their median (linear interpolation between order statistics; `None` when none was
+    /// detected).
+    pub median_delay_s: Option<f64>,
+    /// False alarms before the onset, summed over the runs.
+    pub false_alarms_before_onset: usize,
+}
+
+/// Detection over the fault runs among `runs` (nominal runs are ignored).
+pub fn detection_summary<'a>(runs: impl IntoIterator<Item = &'a RunScore>) -> DetectionSummary {
+    let mut s = DetectionSummary::default();
+    for f in runs.into_iter().filter_map(|r| r.fault.as_ref()) {
+        s.runs += 1;
+        s.false_alarms_before_onset += f.false_alarms;
+        if let (true, Some(d)) = (f.detected, f.delay_s) {
+            s.detected += 1;
+            s.delays_s.push(d);
+        }
+    }
+    s.rate = (s.runs > 0).then(|| s.detected as f64 / s.runs as f64);
+    let mut sorted: Vec<f64> = s.delays_s.iter().copied().filter(|d| !d.is_nan()).collect();
+    sorted.sort_unstable_by(f64::total_cmp);
+    s.median_delay_s = crate::twin::quantile_linear(&sorted, 0.5);
+    s
+}
+
+/// Which diagnosis of a detected run to score.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Diagnoser {
+    /// The cause named at the alarm ([`FaultScore::cause`]).
+    AtAlarm,
+    /// The cause an online diagnosis named later ([`FaultScore::late_cause`]).
+    Late,
+}
+
+/// Name under which a detected run without a cause is counted in [`DiagnosisSummary::named`].
+pub const NO_CAUSE: &str = "none";
+
+/// One expected cause's diagnosis row: what was named for the detected runs.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct DiagnosisSummary {
+    /// The expected cause.
+    pub expected: String,
+    /// Fault runs expecting it.
+    pub runs: usize,
+    /// Of them, detected.
+    pub detected: usize,
+    /// The causes named for the detected runs, with counts, by name ([`NO_CAUSE`] when none
+    /// was named).
+    pub named: Vec<(String, usize)>,
+    /// Detected runs whose named cause is the expected one.
+    pub correct: usize,
+    /// `correct / detected` (`None` when none was detected).
+    pub accuracy: Option<f64>,
+}
+
+/// Diagnosis accuracy per expected cause over the fault runs among `runs` that have one
+/// (rows ordered by the expected cause's name).
+pub fn diagnosis_by_cause<'a>(
+    runs: impl IntoIterator<Item = &'a RunScore>,
+    which: Diagnoser,
+) -> Vec<DiagnosisSummary> {
+    let mut rows: BTreeMap<String, (DiagnosisSummary, BTreeMap<String, usize>)> = BTreeMap::new();
+    for r in runs {
+        let (Some(f), Some(expected)) = (&r.fault, &r.expected_cause) else {
+            continue;
+        };
+        let (row, named) = rows.entry(expected.clone()).or_insert_with(|| {
+            (
+                DiagnosisSummary {
+                    expected: expected.clone(),
+                    ..DiagnosisSummary::default()
+                },
+                BTreeMap::new(),
+            )
+        });
+        row.runs += 1;
+        if !f.detected {
+            continue;
+        }
+        row.detected += 1;
+        let c = match which {
+            Diagnoser::AtAlarm => f.cause.as_deref(),
+            Diagnoser::Late => f.late_cause.as_deref(),
+        };
+        row.correct += usize::from(c == Some(expected.as_str()));
+        *named.entry(c.unwrap_or(NO_CAUSE).to_string()).or_insert(0) += 1;
+    }
+    rows.into_values()
+        .map(|(mut row, named)| {
+            row.named = named.into_iter().collect();
+            row.accuracy = (row.detected > 0).then(|| row.correct as f64 / row.detected as f64);
+            row
+        })
+        .collect()
+}
+
+// ------------------------------------------------------------------------ the twin's side
+
+/// Collects a twin's alarm events while it runs: feed it every [`TwinReport`] (after each
+/// [`Twin::push`]). Each detection is an alarm with its cause and measure; each late
+/// diagnosis is attached to the event of the alarm it explains.
+#[derive(Clone, Debug, Default)]
+pub struct TwinAlarms {
+    alarms: Alarms,
+}
+
+impl TwinAlarms {
+    /// A collector merging at `gap_s`.
+    ///
+    /// # Errors
+    /// [`ScoreError::Gap`].
+    pub fn new(gap_s: f64) -> Result<Self, ScoreError> {
+        Ok(TwinAlarms {
+            alarms: Alarms::new(gap_s)?,
+        })
+    }
+
+    /// Takes in one cycle's report.
+    pub fn observe(&mut self, report: &TwinReport) {
+        for d in &report.detections {
+            self.alarms.push(AlarmEvent {
+                time_s: d.deviation.time_s,
+                cause: Some(d.cause.name().to_string()),
+                metric: Some(d.deviation.metric.name().to_string()),
+                ..AlarmEvent::default()
+            });
+        }
+        for l in &report.diagnoses {
+            self.alarms
+                .attach_late(l.alarm_time_s, l.time_s, l.cause.name());
+        }
+    }
+
+    /// The events so far.
+    pub fn alarms(&self) -> &Alarms {
+        &self.alarms
+    }
+
+    /// The events.
+    pub fn into_alarms(self) -> Alarms {
+        self.alarms
+    }
+}
+
+/// Pushes every cycle of `recording` into `twin` (cycle `k` at `k · dt_s`), calling
+/// `each(k, twin)` after each, then ends the run ([`Twin::end_run`]) — also on error.
+fn replay(
+    twin: &mut Twin,
+    recording: &Recording,
+    mut each: impl FnMut(usize, &Twin),
+) -> Result<(), ScoreError> {
+    recording.validate()?;
+    let mut out = Ok(());
+    for k in 0..recording.len() {
+        let (Some(inputs), Some(action)) = (recording.inputs_at(k), recording.actions_at(k))
+        else {
+            break;
+        };
+        if let Err(e) = twin.push(recording.time_s(k), inputs, action) {
+            out = Err(e.into());
+            break;
+        }
+        each(k, twin);
+    }
+    twin.end_run();
+    out
+}
+
+/// Replays `recording` through `twin` and returns its merged alarm events (with the causes
+/// named at the alarms and later). The twin should be at the start of a run (fresh, or after
+/// [`Twin::end_run`]); the run is ended afterwards.
+///
+/// # Errors
+/// [`ScoreError::Gap`], [`ScoreError::Recording`] for a malformed recording,
+/// [`ScoreError::Channel`] when the twin refuses a cycle.
+pub fn twin_alarms(twin: &mut Twin, recording: &Recording, gap_s: f64) -> Result<Alarms, ScoreError> {
+    let mut col = TwinAlarms::new(gap_s)?;
+    replay(twin, recording, |_, t| col.observe(t.report()))?;
+    Ok(col.into_alarms())
+}
+
+/// The deviation signature ([`SignatureWindow`]) of the first alarm of `twin` on `recording`
+/// raised at or after `from_s` (for a fault run, its onset): over `window_cycles` cycles from
+/// that alarm's cycle on. `None` when no alarm is raised then or the recording ends before
+/// the window is complete. The twin is replayed as in [`twin_alarms`].
+///
+/// # Errors
+/// [`ScoreError::Signature`] for a bad `window_cycles`, and as [`twin_alarms`].
+pub fn alarm_signature(
+    twin: &mut Twin,
+    recording: &Recording,
+    from_s: f64,
+    window_cycles: usize,
+) -> Result<Option<Vec<f64>>, ScoreError> {
+    let channels = twin.channels().len();
+    let mut window = SignatureWindow::new(window_cycles, channels, 0.0)?;
+    let mut started = false;
+    replay(twin, recording, |_, t| {
+        let r = t.report();
+        if !started && r.time_s >= from_s && !r.detections.is_empty() {
+            started = true;
+            window.restart(channels, r.time_s);
+        }
+        if started {
+            window.add(&ActiveDeviations::from_detectors(t.detectors()));
+        }
+    })?;
+    Ok((started && window.is_complete()).then(|| window.signature()))
+}
+
+/// Labelled training signatures from fault recordings.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelledSignatures {
+    /// `(expected cause, signature of the first alarm at or after the onset)`.
+    pub samples: Vec<(Cause, Vec<f64>)>,
+    /// Fault recordings without a usable sample: no cause label, a cause name that is not a
+    /// [`Cause`], no alarm after the onset, or a window cut short by the recording's end.
+    /// Nominal recordings are ignored (not counted).
+    pub skipped: usize,
+}
+
+/// The signature of every labelled fault recording's first post-onset alarm, replayed through
+/// `twin` one after the other (see [`alarm_signature`]).
+///
+/// # Errors
+/// As [`alarm_signature`].
+pub fn labelled_signatures(
+    twin: &mut Twin,
+    recordings: &[Recording],
+    window_cycles: usize,
+) -> Result<LabelledSignatures, ScoreError> {
+    let mut out = LabelledSignatures::default();
+    for rec in recordings {
+        let Some(onset) = rec.labels.fault_onset_s else {
+            continue;
+        };
+        let Some(cause) = rec.labels.cause.as_deref().and_then(cause_from_name) else {
+            out.skipped += 1;
+            continue;
+        };
+        match alarm_signature(twin, rec, onset, window_cycles)? {
+            Some(sig) => out.samples.push((cause, sig)),
+            None => out.skipped += 1,
+        }
+    }
+    Ok(out)
+}
+
+/// Fits the learned diagnosis on labelled fault recordings replayed through `twin` (a
+/// calibrated twin, e.g. the fitted one), with the signature window of `config`.
+///
+/// # Errors
+/// As [`labelled_signatures`], and [`ScoreError::Signature`] when nothing usable is left.
+pub fn fit_signature_diagnosis(
+    twin: &mut Twin,
+    recordings: &[Recording],
+    config: SignatureConfig,
+) -> Result<SignatureDiagnosis, ScoreError> {
+    config.check()?;
+    let l = labelled_signatures(twin, recordings, config.window_cycles)?;
+    Ok(SignatureDiagnosis::fit(&l.samples, config)?)
+}
