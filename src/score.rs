@@ -263,7 +263,11 @@ pub struct FaultScore {
 /// # Errors
 /// [`ScoreError::Onset`] for a non-finite or negative onset; [`ScoreError::Deadline`] for a
 /// NaN or negative deadline.
-pub fn score_fault(alarms: &Alarms, onset_s: f64, deadline_s: f64) -> Result<FaultScore, ScoreError> {
+pub fn score_fault(
+    alarms: &Alarms,
+    onset_s: f64,
+    deadline_s: f64,
+) -> Result<FaultScore, ScoreError> {
     if !(onset_s.is_finite() && onset_s >= 0.0) {
         return Err(ScoreError::Onset(onset_s));
     }
@@ -347,7 +351,12 @@ pub fn score_recording(
     recording: &Recording,
     deadline_s: f64,
 ) -> Result<RunScore, ScoreError> {
-    score_run(alarms, &recording.labels, recording.duration_s(), deadline_s)
+    score_run(
+        alarms,
+        &recording.labels,
+        recording.duration_s(),
+        deadline_s,
+    )
 }
 
 /// False alarms per hour over nominal runs.
@@ -557,8 +566,7 @@ fn replay(
     recording.validate()?;
     let mut out = Ok(());
     for k in 0..recording.len() {
-        let (Some(inputs), Some(action)) = (recording.inputs_at(k), recording.actions_at(k))
-        else {
+        let (Some(inputs), Some(action)) = (recording.inputs_at(k), recording.actions_at(k)) else {
             break;
         };
         if let Err(e) = twin.push(recording.time_s(k), inputs, action) {
@@ -578,7 +586,11 @@ fn replay(
 /// # Errors
 /// [`ScoreError::Gap`], [`ScoreError::Recording`] for a malformed recording,
 /// [`ScoreError::Channel`] when the twin refuses a cycle.
-pub fn twin_alarms(twin: &mut Twin, recording: &Recording, gap_s: f64) -> Result<Alarms, ScoreError> {
+pub fn twin_alarms(
+    twin: &mut Twin,
+    recording: &Recording,
+    gap_s: f64,
+) -> Result<Alarms, ScoreError> {
     let mut col = TwinAlarms::new(gap_s)?;
     replay(twin, recording, |_, t| col.observe(t.report()))?;
     Ok(col.into_alarms())

@@ -37,8 +37,8 @@ fn alarms_merge_into_events_gap_apart() {
 
 #[test]
 fn non_finite_alarm_times_are_rejected_and_counted() {
-    let a = Alarms::from_times(&[f64::NAN, 3.0, f64::INFINITY, f64::NEG_INFINITY, 9.0], 1.0)
-        .unwrap();
+    let a =
+        Alarms::from_times(&[f64::NAN, 3.0, f64::INFINITY, f64::NEG_INFINITY, 9.0], 1.0).unwrap();
     assert_eq!(a.times(), vec![3.0, 9.0]);
     assert_eq!(a.rejected(), 3);
     let mut b = Alarms::new(1.0).unwrap();
@@ -55,13 +55,31 @@ fn bad_settings_are_errors() {
         assert!(Alarms::from_times(&[1.0], g).is_err());
     }
     let a = Alarms::from_times(&[1.0], 1.0).unwrap();
-    assert!(matches!(score_fault(&a, f64::NAN, 5.0), Err(ScoreError::Onset(_))));
-    assert!(matches!(score_fault(&a, -1.0, 5.0), Err(ScoreError::Onset(_))));
-    assert!(matches!(score_fault(&a, 0.0, f64::NAN), Err(ScoreError::Deadline(_))));
-    assert!(matches!(score_fault(&a, 0.0, -0.1), Err(ScoreError::Deadline(_))));
+    assert!(matches!(
+        score_fault(&a, f64::NAN, 5.0),
+        Err(ScoreError::Onset(_))
+    ));
+    assert!(matches!(
+        score_fault(&a, -1.0, 5.0),
+        Err(ScoreError::Onset(_))
+    ));
+    assert!(matches!(
+        score_fault(&a, 0.0, f64::NAN),
+        Err(ScoreError::Deadline(_))
+    ));
+    assert!(matches!(
+        score_fault(&a, 0.0, -0.1),
+        Err(ScoreError::Deadline(_))
+    ));
     let l = fault_labels(0.0, "x");
-    assert!(matches!(score_run(&a, &l, f64::NAN, 5.0), Err(ScoreError::Duration(_))));
-    assert!(matches!(score_run(&a, &l, -5.0, 5.0), Err(ScoreError::Duration(_))));
+    assert!(matches!(
+        score_run(&a, &l, f64::NAN, 5.0),
+        Err(ScoreError::Duration(_))
+    ));
+    assert!(matches!(
+        score_run(&a, &l, -5.0, 5.0),
+        Err(ScoreError::Duration(_))
+    ));
 }
 
 #[test]
@@ -83,8 +101,14 @@ fn the_deadline_is_inclusive_and_a_later_alarm_is_no_detection() {
     // a deadline of 9.5 s: the alarm at 40 s comes too late
     let late = score_fault(&a, 30.0, 9.5).unwrap();
     assert!(!late.detected);
-    assert_eq!((late.alarm_time_s, late.delay_s, late.cause), (None, None, None));
-    assert_eq!(late.false_alarms, 0, "an alarm after the deadline is not a false alarm");
+    assert_eq!(
+        (late.alarm_time_s, late.delay_s, late.cause),
+        (None, None, None)
+    );
+    assert_eq!(
+        late.false_alarms, 0,
+        "an alarm after the deadline is not a false alarm"
+    );
     // no deadline
     assert!(score_fault(&a, 30.0, f64::INFINITY).unwrap().detected);
 }
@@ -112,7 +136,11 @@ fn empty_runs_score_as_nothing_detected() {
     assert!(diagnosis_by_cause(&[], Diagnoser::AtAlarm).is_empty());
     let nominal = score_run(&a, &Labels::nominal(None), 0.0, 5.0).unwrap();
     let f = false_alarm_rate([&nominal]);
-    assert_eq!((f.runs, f.alarms, f.per_hour), (1, 0, None), "zero hours: no rate");
+    assert_eq!(
+        (f.runs, f.alarms, f.per_hour),
+        (1, 0, None),
+        "zero hours: no rate"
+    );
 }
 
 #[test]
@@ -158,13 +186,33 @@ fn fault_run(onset: f64, times: &[(f64, &str, Option<&str>)], expected: &str) ->
 #[test]
 fn detection_rate_delays_and_diagnosis_per_cause() {
     let runs = vec![
-        fault_run(10.0, &[(11.0, "model_mismatch", Some("model_mismatch"))], "model_mismatch"),
-        fault_run(10.0, &[(5.0, "unknown", None), (13.0, "unknown", Some("model_mismatch"))], "model_mismatch"),
+        fault_run(
+            10.0,
+            &[(11.0, "model_mismatch", Some("model_mismatch"))],
+            "model_mismatch",
+        ),
+        fault_run(
+            10.0,
+            &[
+                (5.0, "unknown", None),
+                (13.0, "unknown", Some("model_mismatch")),
+            ],
+            "model_mismatch",
+        ),
         fault_run(10.0, &[(12.0, "model_mismatch", None)], "model_mismatch"),
         fault_run(10.0, &[(25.0, "model_mismatch", None)], "model_mismatch"), // after the deadline
-        fault_run(10.0, &[(10.5, "sensor_degradation", Some("unknown"))], "sensor_degradation"),
-        score_run(&Alarms::from_times(&[3.0], 1.0).unwrap(), &Labels::nominal(None), 60.0, 10.0)
-            .unwrap(),
+        fault_run(
+            10.0,
+            &[(10.5, "sensor_degradation", Some("unknown"))],
+            "sensor_degradation",
+        ),
+        score_run(
+            &Alarms::from_times(&[3.0], 1.0).unwrap(),
+            &Labels::nominal(None),
+            60.0,
+            10.0,
+        )
+        .unwrap(),
     ];
     let d = detection_summary(&runs);
     assert_eq!((d.runs, d.detected), (5, 4));
@@ -179,7 +227,10 @@ fn detection_rate_delays_and_diagnosis_per_cause() {
     assert_eq!((at[0].runs, at[0].detected, at[0].correct), (4, 3, 2));
     assert_eq!(
         at[0].named,
-        vec![("model_mismatch".to_string(), 2), ("unknown".to_string(), 1)]
+        vec![
+            ("model_mismatch".to_string(), 2),
+            ("unknown".to_string(), 1)
+        ]
     );
     assert_eq!(at[0].accuracy, Some(2.0 / 3.0));
     assert_eq!(at[1].expected, "sensor_degradation");
@@ -223,8 +274,16 @@ fn twin_alarms_collects_causes_and_attaches_late_diagnoses() {
         deviation: dev(t, m),
         cause: c,
     };
-    col.observe(&report(1.0, vec![det(1.0, Metric::Psi, Cause::ModelMismatch)], vec![]));
-    col.observe(&report(1.5, vec![det(1.5, Metric::Memory, Cause::EnvironmentChange)], vec![]));
+    col.observe(&report(
+        1.0,
+        vec![det(1.0, Metric::Psi, Cause::ModelMismatch)],
+        vec![],
+    ));
+    col.observe(&report(
+        1.5,
+        vec![det(1.5, Metric::Memory, Cause::EnvironmentChange)],
+        vec![],
+    ));
     col.observe(&report(
         2.0,
         vec![],
@@ -234,7 +293,11 @@ fn twin_alarms_collects_causes_and_attaches_late_diagnoses() {
             cause: Cause::SensorDegradation,
         }],
     ));
-    col.observe(&report(9.0, vec![det(9.0, Metric::Asymmetry, Cause::ConstraintsTooTight)], vec![]));
+    col.observe(&report(
+        9.0,
+        vec![det(9.0, Metric::Asymmetry, Cause::ConstraintsTooTight)],
+        vec![],
+    ));
     // a late diagnosis for an alarm before every event is dropped
     col.observe(&report(
         9.5,
@@ -263,7 +326,11 @@ fn twin_alarms_collects_causes_and_attaches_late_diagnoses() {
 #[cfg(feature = "serde")]
 #[test]
 fn run_scores_and_alarms_round_trip_through_json() {
-    let r = fault_run(10.0, &[(11.0, "model_mismatch", Some("unknown"))], "model_mismatch");
+    let r = fault_run(
+        10.0,
+        &[(11.0, "model_mismatch", Some("unknown"))],
+        "model_mismatch",
+    );
     let json = serde_json::to_string(&r).unwrap();
     let back: RunScore = serde_json::from_str(&json).unwrap();
     assert_eq!(back, r);

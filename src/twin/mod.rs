@@ -25,9 +25,9 @@ mod deviation;
 mod diagnose;
 mod health;
 mod monitor;
-mod signature;
 #[cfg(feature = "std")]
 mod parallel;
+mod signature;
 
 pub use baseline::{
     Baseline, BaselineError, BaselineLearner, ChannelBaseline, ChannelLayout, FrozenDistribution,
@@ -39,14 +39,14 @@ pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
 pub use monitor::{Detection, Mode, Twin, TwinReport};
-pub(crate) use signature::quantile_linear;
-pub use signature::{
-    cause_from_name, signature_index, signature_len, SignatureClass, SignatureConfig,
-    SignatureDiagnosis, SignatureError, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,
-};
 #[cfg(feature = "std")]
 pub(crate) use parallel::check_capacity;
 #[cfg(feature = "std")]
 pub use parallel::{
     FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
+};
+pub(crate) use signature::quantile_linear;
+pub use signature::{
+    cause_from_name, signature_index, signature_len, SignatureClass, SignatureConfig,
+    SignatureDiagnosis, SignatureError, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,
 };

@@ -7,12 +7,16 @@
 //! active — whichever test fired it, counted once per cycle. A vector of
 //! `channels × N_METRICS × 2` values in `[0, 1]`, laid out by [`signature_index`].
 //!
-//! **Classes.** Per cause: the centroid of its training signatures and an acceptance radius —
-//! the `quantile` of the training signatures' leave-one-out distances to their class centroid
-//! (Euclidean, in share units), times `margin`, at least `floor`. A signature is named after the
-//! class it is nearest to *relative to that class's radius*, and only when it lies within the
-//! radius; otherwise the answer is [`Cause::Unknown`] (open set: a fault unlike every fitted
-//! class is not forced into one).
+//! **Classes.** Per cause: the centroid of its training signatures, a per-entry spread (the
+//! sample standard deviation, at least `spread_floor`), and an acceptance radius. Distances to
+//! a class are standardised by its spread — `sqrt(Σ ((x − centroid) / spread)²)`, a diagonal
+//! Mahalanobis distance — so a deviation the class never showed (spread at its floor) weighs
+//! heavily, and one that varies within the class weighs little. The radius is the `quantile`
+//! of the training signatures' leave-one-out distances (each to the centroid of the others),
+//! times `margin`, at least `floor`. A signature is named after the class it is nearest to
+//! *relative to that class's radius*, and only when it lies within the radius; otherwise the
+//! answer is [`Cause::Unknown`] (open set: a fault unlike every fitted class is not forced
+//! into one).
 
 use alloc::vec::Vec;
 
@@ -235,22 +239,26 @@ pub struct SignatureConfig {
     /// last of them (`window_cycles − 1` cycles after the alarm's cycle). Default 100.
     pub window_cycles: usize,
     /// Quantile of a class's leave-one-out training distances that sets its radius, in
-    /// `[0, 1]` (linear interpolation between order statistics). Default 0.95.
+    /// `[0, 1]` (linear interpolation between order statistics). Default 0.9.
     pub quantile: f64,
     /// Factor on that quantile, finite and `> 0`. Default 1.5.
     pub margin: f64,
-    /// Smallest radius, share units (finite, `≥ 0`); also the radius of a class with one
-    /// training signature. Default 0.1.
+    /// Smallest radius, in spreads (finite, `≥ 0`); also the radius of a class with one
+    /// training signature. Default 3.
     pub floor: f64,
+    /// Smallest per-entry spread, share units (finite, `> 0`). Default 0.05 (5 cycles in a
+    /// window of 100).
+    pub spread_floor: f64,
 }
 
 impl Default for SignatureConfig {
     fn default() -> Self {
         SignatureConfig {
             window_cycles: DEFAULT_WINDOW_CYCLES,
-            quantile: 0.95,
+            quantile: 0.9,
             margin: 1.5,
-            floor: 0.1,
+            floor: 3.0,
+            spread_floor: 0.05,
         }
     }
 }
@@ -272,6 +280,9 @@ impl SignatureConfig {
         if !(self.floor.is_finite() && self.floor >= 0.0) {
             return bad("floor", self.floor, "finite, >= 0");
         }
+        if !(self.spread_floor.is_finite() && self.spread_floor > 0.0) {
+            return bad("spread_floor", self.spread_floor, "finite, > 0");
+        }
         Ok(())
     }
 }
@@ -285,7 +296,10 @@ pub struct SignatureClass {
     pub cause: Cause,
     /// Mean of its training signatures.
     pub centroid: Vec<f64>,
-    /// Acceptance radius (Euclidean distance to the centroid, share units).
+    /// Per-entry spread: the sample standard deviation of its training signatures, at least
+    /// [`SignatureConfig::spread_floor`].
+    pub spread: Vec<f64>,
+    /// Acceptance radius, in spreads (standardised distance to the centroid).
     pub radius: f64,
     /// Training signatures it was fitted on.
     pub samples: usize,
@@ -349,8 +363,15 @@ pub(crate) fn quantile_linear(sorted: &[f64], q: f64) -> Option<f64> {
     Some(sorted[lo] + f * (sorted[hi] - sorted[lo]))
 }
 
-fn distance(a: &[f64], b: &[f64]) -> f64 {
-    crate::math::sqrt(a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum())
+/// `sqrt(Σ ((a − b) / spread)²)`.
+fn distance(a: &[f64], b: &[f64], spread: &[f64]) -> f64 {
+    crate::math::sqrt(
+        a.iter()
+            .zip(b)
+            .zip(spread)
+            .map(|((x, y), s)| ((x - y) / s) * ((x - y) / s))
+            .sum(),
+    )
 }
 
 impl SignatureDiagnosis {
@@ -361,7 +382,10 @@ impl SignatureDiagnosis {
     /// # Errors
     /// [`SignatureError::Config`] for a bad setting; [`SignatureError::NoTraining`] when no
     /// signature is usable.
-    pub fn fit(samples: &[(Cause, Vec<f64>)], config: SignatureConfig) -> Result<Self, SignatureError> {
+    pub fn fit(
+        samples: &[(Cause, Vec<f64>)],
+        config: SignatureConfig,
+    ) -> Result<Self, SignatureError> {
         config.check()?;
         let usable = |s: &[f64]| !s.is_empty() && s.iter().all(|x| x.is_finite());
         // the length: the most common among usable signatures (ties: the shorter), so that it
@@ -409,6 +433,22 @@ impl SignatureDiagnosis {
                 sum.iter_mut().zip(*s).for_each(|(a, x)| *a += x);
             }
             let centroid: Vec<f64> = sum.iter().map(|x| x / n as f64).collect();
+            let mut spread = alloc::vec![0.0; dims];
+            if n >= 2 {
+                for (_, s) in group {
+                    for ((v, x), m) in spread.iter_mut().zip(*s).zip(&centroid) {
+                        *v += (x - m) * (x - m);
+                    }
+                }
+            }
+            for v in &mut spread {
+                let sd = if n >= 2 {
+                    crate::math::sqrt(*v / (n - 1) as f64)
+                } else {
+                    0.0
+                };
+                *v = sd.max(config.spread_floor);
+            }
             let radius = if n >= 2 {
                 let mut loo: Vec<f64> = group
                     .iter()
@@ -418,7 +458,7 @@ impl SignatureDiagnosis {
                             .zip(*s)
                             .map(|(a, x)| (a - x) / (n - 1) as f64)
                             .collect();
-                        distance(s, &others)
+                        distance(s, &others, &spread)
                     })
                     .collect();
                 loo.sort_unstable_by(f64::total_cmp);
@@ -430,6 +470,7 @@ impl SignatureDiagnosis {
             classes.push(SignatureClass {
                 cause: group[0].0,
                 centroid,
+                spread,
                 radius,
                 samples: n,
             });
@@ -463,8 +504,8 @@ impl SignatureDiagnosis {
     }
 
     /// The class nearest to the signature `share(0..len)` relative to its radius, with that
-    /// ratio (distance / radius). Classes of another length or with a non-finite or negative
-    /// radius (a hostile file) are skipped; `None` when none is left or the signature has a
+    /// ratio (distance / radius). Classes of another length, or with a non-positive spread or
+    /// a non-finite or negative radius (a hostile file) are skipped; `None` when none is left or the signature has a
     /// non-finite value.
     fn nearest_by(&self, len: usize, share: impl Fn(usize) -> f64) -> Option<(Cause, f64)> {
         if (0..len).any(|i| !share(i).is_finite()) {
@@ -472,14 +513,20 @@ impl SignatureDiagnosis {
         }
         let mut best: Option<(Cause, f64)> = None;
         for c in &self.classes {
-            if c.centroid.len() != len || !(c.radius.is_finite() && c.radius >= 0.0) {
+            let spread_ok = c.spread.iter().all(|s| s.is_finite() && *s > 0.0);
+            if c.centroid.len() != len
+                || c.spread.len() != len
+                || !spread_ok
+                || !(c.radius.is_finite() && c.radius >= 0.0)
+            {
                 continue;
             }
             let d2: f64 = c
                 .centroid
                 .iter()
+                .zip(&c.spread)
                 .enumerate()
-                .map(|(i, m)| (share(i) - m) * (share(i) - m))
+                .map(|(i, (m, s))| ((share(i) - m) / s) * ((share(i) - m) / s))
                 .sum();
             let d = crate::math::sqrt(d2);
             let ratio = if c.radius > 0.0 {
