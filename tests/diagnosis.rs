@@ -480,6 +480,12 @@ fn online_the_cause_is_named_at_the_last_cycle_of_the_window_after_the_alarm() {
                 .filter(|x| *x.1 > 0.0)
                 .collect::<Vec<_>>()
         );
+        // the collected events of a replay carry the same alarm time and late cause
+        let events = twin_alarms(&mut twin, &rec, N as f64 * DT).unwrap();
+        let e = &events.events()[0];
+        assert_eq!(e.time_s, rec.time_s(alarms[0].0));
+        assert_eq!(e.late_cause.as_deref(), Some(d.cause.name()));
+        assert_eq!(e.late_cause_time_s, Some(d.time_s));
         // the offline signature of the same alarm is the same
         let off = alarm_signature(&mut twin, &rec, ONSET_S, N).unwrap();
         if rec.time_s(k0) >= ONSET_S {
