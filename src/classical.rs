@@ -531,6 +531,17 @@ pub fn calibrate_threshold(
 mod tests {
     use super::*;
 
+    /// A CUSUM on unit-variance, zero-mean values with drift 0.5 and threshold `h`.
+    fn standard(h: f64) -> Cusum {
+        Cusum::new(CusumConfig {
+            mean: 0.0,
+            std: 1.0,
+            drift: 0.5,
+            threshold: h,
+        })
+        .unwrap()
+    }
+
     fn gauss(n: usize, seed: u64) -> Vec<f64> {
         // Box–Muller on a splitmix stream: enough for in-control tests
         let mut s = seed;
@@ -569,13 +580,7 @@ mod tests {
     #[test]
     fn in_control_run_length_is_long_and_shifts_are_found() {
         let x = gauss(200_000, 3);
-        let mut c = Cusum::new(CusumConfig {
-            mean: 0.0,
-            std: 1.0,
-            drift: 0.5,
-            threshold: 5.0,
-        })
-        .unwrap();
+        let mut c = standard(5.0);
         let alarms = x.iter().filter(|&&v| c.update(v)).count();
         // two-sided ARL₀ at k = 0.5, h = 5 is about 465 samples
         let arl = x.len() as f64 / alarms as f64;
@@ -583,13 +588,7 @@ mod tests {
         // a one-σ shift is found in about 10 samples
         let mut delays = Vec::new();
         for seed in 0..200 {
-            let mut c = Cusum::new(CusumConfig {
-                mean: 0.0,
-                std: 1.0,
-                drift: 0.5,
-                threshold: 5.0,
-            })
-            .unwrap();
+            let mut c = standard(5.0);
             let d = gauss(200, 100 + seed)
                 .iter()
                 .position(|v| c.update(v + 1.0))
@@ -604,13 +603,7 @@ mod tests {
     fn calibration_meets_the_rate_on_its_data() {
         let x = gauss(50_000, 9);
         let count = |h: f64| {
-            let mut c = Cusum::new(CusumConfig {
-                mean: 0.0,
-                std: 1.0,
-                drift: 0.5,
-                threshold: h,
-            })
-            .unwrap();
+            let mut c = standard(h);
             x.iter().filter(|&&v| c.update(v)).count() as u64
         };
         let h = calibrate_threshold(count, 2, 0.5, 50.0).unwrap();
@@ -622,13 +615,7 @@ mod tests {
     fn gumbel_calibration_meets_the_rate_out_of_sample() {
         // CUSUM statistics of iid noise: calibrate on 40 runs, count alarms on 40 others
         let path = |seed| {
-            let mut c = Cusum::new(CusumConfig {
-                mean: 0.0,
-                std: 1.0,
-                drift: 0.5,
-                threshold: f64::INFINITY,
-            })
-            .unwrap();
+            let mut c = standard(f64::INFINITY);
             gauss(20_000, seed)
                 .into_iter()
                 .map(|v| {
@@ -642,13 +629,7 @@ mod tests {
         let h = calibrate_gumbel(&runs, 500, 1.0, 1.0).unwrap();
         let mut alarms = 0;
         for seed in 100..140 {
-            let mut c = Cusum::new(CusumConfig {
-                mean: 0.0,
-                std: 1.0,
-                drift: 0.5,
-                threshold: h,
-            })
-            .unwrap();
+            let mut c = standard(h);
             alarms += gauss(20_000, seed).iter().filter(|&&v| c.update(v)).count();
         }
         let per_hour = alarms as f64 / (40.0 * 20_000.0 / 3600.0);

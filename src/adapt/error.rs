@@ -1,3 +1,5 @@
+use alloc::vec::Vec;
+
 /// A setting of a policy or of the feedback stage that cannot be used.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -14,28 +16,44 @@ pub enum SettingsError {
     },
 }
 
+/// `Ok` when `ok`, else [`SettingsError::Invalid`] for setting `name` = `value`.
+pub(crate) fn require(
+    ok: bool,
+    name: &'static str,
+    value: f64,
+    requirement: &'static str,
+) -> Result<(), SettingsError> {
+    ok.then_some(()).ok_or(SettingsError::Invalid {
+        name,
+        value,
+        requirement,
+    })
+}
+
 /// `Ok` when `value` is finite and `>= 0`.
 pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<(), SettingsError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(SettingsError::Invalid {
-            name,
-            value,
-            requirement: "finite and >= 0",
-        })
-    }
+    let ok = value.is_finite() && value >= 0.0;
+    require(ok, name, value, "finite and >= 0")
 }
 
 /// `Ok` when `value` is finite and `> 0`.
 pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), SettingsError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(SettingsError::Invalid {
-            name,
-            value,
-            requirement: "finite and > 0",
-        })
-    }
+    let ok = value.is_finite() && value > 0.0;
+    require(ok, name, value, "finite and > 0")
+}
+
+/// `Ok` when the count `value` is at least 1.
+pub(crate) fn at_least_one(name: &'static str, value: u64) -> Result<(), SettingsError> {
+    require(value >= 1, name, value as f64, "at least 1")
+}
+
+/// Reserves room for exactly `n` more elements in `v`, or [`SettingsError::Invalid`] for
+/// setting `name` = `n` when that cannot be allocated.
+pub(crate) fn reserve_exact<T>(
+    v: &mut Vec<T>,
+    n: usize,
+    name: &'static str,
+) -> Result<(), SettingsError> {
+    let ok = v.try_reserve_exact(n).is_ok();
+    require(ok, name, n as f64, "small enough to allocate")
 }

@@ -2,7 +2,7 @@ use alloc::vec::Vec;
 
 use super::alert::{Alert, AlertKind, Bound};
 use super::bounded::{BoundedParameter, SpecError};
-use super::error::{non_negative, SettingsError};
+use super::error::{at_least_one, non_negative, reserve_exact, SettingsError};
 use crate::traits::{
     AdaptationPolicy, Adjustment, Cause, Parameter, ParameterSpec, ParameterState, TwinSignal,
 };
@@ -66,13 +66,7 @@ impl FeedbackSettings {
     /// [`SettingsError::Invalid`] when a time, the clamp fraction or the tolerance is
     /// negative or not finite, or `update_every` is 0.
     pub fn validate(&self) -> Result<(), SettingsError> {
-        if self.update_every == 0 {
-            return Err(SettingsError::Invalid {
-                name: "update_every",
-                value: 0.0,
-                requirement: "at least 1",
-            });
-        }
+        at_least_one("update_every", self.update_every.into())?;
         non_negative("hold_s", self.hold_s)?;
         non_negative("pinned_alert_s", self.pinned_alert_s)?;
         non_negative("clamp_alert_fraction", self.clamp_alert_fraction)?;
@@ -252,13 +246,7 @@ impl Feedback {
             })
             .collect();
         let mut alerts = Vec::new();
-        alerts
-            .try_reserve_exact(settings.alert_capacity)
-            .map_err(|_| SettingsError::Invalid {
-                name: "alert_capacity",
-                value: settings.alert_capacity as f64,
-                requirement: "small enough to allocate",
-            })?;
+        reserve_exact(&mut alerts, settings.alert_capacity, "alert_capacity")?;
         Ok(Feedback {
             settings,
             proposals: Vec::with_capacity(2 * params.len() + 8),

@@ -65,13 +65,7 @@ impl<R: Regressor + ?Sized> Regressor for Box<R> {
         (**self).parameter()
     }
 
-    fn equations(
-        &self,
-        estimate: &[f64],
-        action: &[f64],
-        next_estimate: &[f64],
-        sink: &mut dyn FnMut(Equation),
-    ) {
-        (**self).equations(estimate, action, next_estimate, sink);
+    fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
+        (**self).equations(x, u, x_next, sink);
     }
 }

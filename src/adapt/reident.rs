@@ -1,7 +1,7 @@
 use alloc::boxed::Box;
 use alloc::vec::Vec;
 
-use super::error::{non_negative, positive, SettingsError};
+use super::error::{at_least_one, non_negative, positive, require, reserve_exact, SettingsError};
 use super::paper::{finite, relative_loss};
 use super::regressor::{Equation, Regressor};
 use crate::traits::{AdaptationPolicy, Adjustment, Cause, Parameter, ParameterState, TwinSignal};
@@ -64,28 +64,20 @@ impl ReidentSettings {
     /// `max_std_error` is NaN or not positive, or `min_baseline_bits` is not finite and
     /// positive.
     pub fn validate(&self) -> Result<(), SettingsError> {
-        if self.capacity == 0 {
-            return Err(SettingsError::Invalid {
-                name: "capacity",
-                value: 0.0,
-                requirement: "at least 1",
-            });
-        }
-        if self.min_equations == 0 || self.min_equations > self.capacity {
-            return Err(SettingsError::Invalid {
-                name: "min_equations",
-                value: self.min_equations as f64,
-                requirement: "between 1 and capacity",
-            });
-        }
+        at_least_one("capacity", self.capacity as u64)?;
+        require(
+            self.min_equations != 0 && self.min_equations <= self.capacity,
+            "min_equations",
+            self.min_equations as f64,
+            "between 1 and capacity",
+        )?;
         non_negative("min_excitation", self.min_excitation)?;
-        if self.max_std_error.is_nan() || self.max_std_error <= 0.0 {
-            return Err(SettingsError::Invalid {
-                name: "max_std_error",
-                value: self.max_std_error,
-                requirement: "positive (it may be +inf)",
-            });
-        }
+        require(
+            !(self.max_std_error.is_nan() || self.max_std_error <= 0.0),
+            "max_std_error",
+            self.max_std_error,
+            "positive (it may be +inf)",
+        )?;
         non_negative("noise_gain", self.noise_gain)?;
         non_negative("bound_gain", self.bound_gain)?;
         positive("min_baseline_bits", self.min_baseline_bits)
@@ -161,12 +153,7 @@ impl<R: Regressor> ReidentificationPolicy<R> {
     pub fn new(regressor: R, settings: ReidentSettings) -> Result<Self, SettingsError> {
         settings.validate()?;
         let mut ring = Vec::new();
-        ring.try_reserve_exact(settings.capacity)
-            .map_err(|_| SettingsError::Invalid {
-                name: "capacity",
-                value: settings.capacity as f64,
-                requirement: "small enough to allocate",
-            })?;
+        reserve_exact(&mut ring, settings.capacity, "capacity")?;
         Ok(ReidentificationPolicy {
             regressor,
             settings,

@@ -1,7 +1,7 @@
 use alloc::vec::Vec;
 
-use super::{locate_scalar, DiscretizeError};
-use crate::traits::{BinCounters, Discretizer, Placement};
+use super::DiscretizeError;
+use crate::traits::{BinCounters, Placement};
 
 /// Bins between explicit, strictly increasing edges `e_0 < e_1 < … < e_n` (`n` bins).
 ///
@@ -76,30 +76,4 @@ impl NonUniform {
     }
 }
 
-impl Discretizer for NonUniform {
-    fn dim(&self) -> usize {
-        1
-    }
-
-    fn alphabet_size(&self) -> u32 {
-        (self.edges.len() - 1) as u32
-    }
-
-    fn locate(
-        &self,
-        x: &[f64],
-        on_place: &mut dyn FnMut(Placement),
-    ) -> Result<u32, DiscretizeError> {
-        let (b, p) = locate_scalar(x, |v| self.bin_of(v))?;
-        on_place(p);
-        Ok(b)
-    }
-
-    fn counters(&self) -> &BinCounters {
-        &self.counters
-    }
-
-    fn counters_mut(&mut self) -> &mut BinCounters {
-        &mut self.counters
-    }
-}
+scalar_discretizer!(NonUniform, |this| (this.edges.len() - 1) as u32);

@@ -30,6 +30,42 @@
 //! # Ok::<(), infotwin::discretize::DiscretizeError>(())
 //! ```
 
+/// The [`Discretizer`](crate::traits::Discretizer) impl of a one-value discretizer: a type with
+/// a `counters: BinCounters` field and a `bin_of(f64) -> Option<(u32, Placement)>` method, whose
+/// alphabet size is `$alphabet` (an expression of `$this`, the discretizer).
+macro_rules! scalar_discretizer {
+    ($ty:ty, |$this:ident| $alphabet:expr) => {
+        impl $crate::traits::Discretizer for $ty {
+            fn dim(&self) -> usize {
+                1
+            }
+
+            fn alphabet_size(&self) -> u32 {
+                let $this = self;
+                $alphabet
+            }
+
+            fn locate(
+                &self,
+                x: &[f64],
+                on_place: &mut dyn FnMut($crate::traits::Placement),
+            ) -> Result<u32, $crate::discretize::DiscretizeError> {
+                let (b, p) = $crate::discretize::locate_scalar(x, |v| self.bin_of(v))?;
+                on_place(p);
+                Ok(b)
+            }
+
+            fn counters(&self) -> &$crate::traits::BinCounters {
+                &self.counters
+            }
+
+            fn counters_mut(&mut self) -> &mut $crate::traits::BinCounters {
+                &mut self.counters
+            }
+        }
+    };
+}
+
 mod composite;
 mod edges;
 mod quantile;

@@ -1,6 +1,6 @@
-use super::{locate_scalar, DiscretizeError};
+use super::DiscretizeError;
 use crate::math::floor;
-use crate::traits::{BinCounters, Discretizer, Placement};
+use crate::traits::{BinCounters, Placement};
 
 /// `bins` equal-width bins over `[lo, hi]`.
 ///
@@ -119,30 +119,4 @@ impl Uniform {
     }
 }
 
-impl Discretizer for Uniform {
-    fn dim(&self) -> usize {
-        1
-    }
-
-    fn alphabet_size(&self) -> u32 {
-        self.bins
-    }
-
-    fn locate(
-        &self,
-        x: &[f64],
-        on_place: &mut dyn FnMut(Placement),
-    ) -> Result<u32, DiscretizeError> {
-        let (b, p) = locate_scalar(x, |v| self.bin_of(v))?;
-        on_place(p);
-        Ok(b)
-    }
-
-    fn counters(&self) -> &BinCounters {
-        &self.counters
-    }
-
-    fn counters_mut(&mut self) -> &mut BinCounters {
-        &mut self.counters
-    }
-}
+scalar_discretizer!(Uniform, |this| this.bins);

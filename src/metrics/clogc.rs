@@ -115,35 +115,27 @@ pub(crate) trait FixedSum: Copy + Default + core::fmt::Debug {
     fn as_f64(self) -> f64;
 }
 
-impl FixedSum for i64 {
-    #[inline(always)]
-    fn plus(self, f: &CLogC, c: u64) -> Self {
-        self + f.delta_tabulated(c)
-    }
-    #[inline(always)]
-    fn minus(self, f: &CLogC, c: u64) -> Self {
-        self - f.delta_tabulated(c)
-    }
-    #[inline(always)]
-    fn as_f64(self) -> f64 {
-        self as f64
-    }
+/// `FixedSum` for an integer type whose steps are `CLogC::$delta`.
+macro_rules! fixed_sum {
+    ($($t:ty => $delta:ident),*) => {$(
+        impl FixedSum for $t {
+            #[inline(always)]
+            fn plus(self, f: &CLogC, c: u64) -> Self {
+                self + f.$delta(c)
+            }
+            #[inline(always)]
+            fn minus(self, f: &CLogC, c: u64) -> Self {
+                self - f.$delta(c)
+            }
+            #[inline(always)]
+            fn as_f64(self) -> f64 {
+                self as f64
+            }
+        }
+    )*};
 }
 
-impl FixedSum for i128 {
-    #[inline(always)]
-    fn plus(self, f: &CLogC, c: u64) -> Self {
-        self + f.delta(c)
-    }
-    #[inline(always)]
-    fn minus(self, f: &CLogC, c: u64) -> Self {
-        self - f.delta(c)
-    }
-    #[inline(always)]
-    fn as_f64(self) -> f64 {
-        self as f64
-    }
-}
+fixed_sum!(i64 => delta_tabulated, i128 => delta);
 
 #[cfg(test)]
 mod tests {

@@ -23,27 +23,23 @@ pub(crate) trait Word: Copy + Eq + Default + core::fmt::Debug {
     fn get(self) -> u64;
 }
 
-impl Word for u32 {
-    #[inline(always)]
-    fn from_u64(v: u64) -> Self {
-        v as u32
-    }
-    #[inline(always)]
-    fn get(self) -> u64 {
-        self as u64
-    }
+/// `Word` for an unsigned integer type: a plain cast.
+macro_rules! word {
+    ($($t:ty),*) => {$(
+        impl Word for $t {
+            #[inline(always)]
+            fn from_u64(v: u64) -> Self {
+                v as $t
+            }
+            #[inline(always)]
+            fn get(self) -> u64 {
+                self as u64
+            }
+        }
+    )*};
 }
 
-impl Word for u64 {
-    #[inline(always)]
-    fn from_u64(v: u64) -> Self {
-        v
-    }
-    #[inline(always)]
-    fn get(self) -> u64 {
-        self
-    }
-}
+word!(u32, u64);
 
 #[derive(Clone, Debug)]
 pub(crate) struct CountTable<W: Word> {
@@ -80,6 +76,20 @@ impl<W: Word> CountTable<W> {
         }
     }
 
+    /// The slot of `key` and its word, or the empty slot (word 0) where `key` would go: the
+    /// linear probe from `key`'s home. The caller keeps the load below 1, so a probe ends.
+    #[inline(always)]
+    fn probe(&self, key: u64) -> (usize, u64) {
+        let mut i = self.home(key);
+        loop {
+            let v = self.slots[i].get();
+            if v == 0 || v >> self.count_bits == key {
+                return (i, v);
+            }
+            i = self.next(i);
+        }
+    }
+
     /// Occupied cells.
     #[cfg(test)]
     pub(crate) fn len(&self) -> usize {
@@ -97,19 +107,14 @@ impl<W: Word> CountTable<W> {
     /// a cumulative one calls [`grow`](Self::grow)).
     #[inline]
     pub(crate) fn increment(&mut self, key: u64) -> u64 {
-        let mut i = self.home(key);
-        loop {
-            let v = self.slots[i].get();
-            if v == 0 {
-                self.slots[i] = W::from_u64((key << self.count_bits) | 1);
-                self.len += 1;
-                return 0;
-            }
-            if v >> self.count_bits == key {
-                self.slots[i] = W::from_u64(v + 1);
-                return v & self.count_mask;
-            }
-            i = self.next(i);
+        let (i, v) = self.probe(key);
+        if v == 0 {
+            self.slots[i] = W::from_u64((key << self.count_bits) | 1);
+            self.len += 1;
+            0
+        } else {
+            self.slots[i] = W::from_u64(v + 1);
+            v & self.count_mask
         }
     }
 
@@ -117,23 +122,14 @@ impl<W: Word> CountTable<W> {
     /// in which case nothing changes).
     #[inline]
     pub(crate) fn decrement(&mut self, key: u64) -> u64 {
-        let mut i = self.home(key);
-        loop {
-            let v = self.slots[i].get();
-            if v == 0 {
-                return 0;
-            }
-            if v >> self.count_bits == key {
-                let c = v & self.count_mask;
-                if c == 1 {
-                    self.remove_at(i);
-                } else {
-                    self.slots[i] = W::from_u64(v - 1);
-                }
-                return c;
-            }
-            i = self.next(i);
+        let (i, v) = self.probe(key);
+        let c = v & self.count_mask;
+        if c == 1 {
+            self.remove_at(i);
+        } else if v != 0 {
+            self.slots[i] = W::from_u64(v - 1);
         }
+        c
     }
 
     /// Backward-shift deletion of slot `hole`.
@@ -164,17 +160,7 @@ impl<W: Word> CountTable<W> {
     /// Count of `key` (0 when absent).
     #[cfg(test)]
     pub(crate) fn count(&self, key: u64) -> u64 {
-        let mut i = self.home(key);
-        loop {
-            let v = self.slots[i].get();
-            if v == 0 {
-                return 0;
-            }
-            if v >> self.count_bits == key {
-                return v & self.count_mask;
-            }
-            i = self.next(i);
-        }
+        self.probe(key).1 & self.count_mask
     }
 
     /// Empties the table, keeping its capacity.
@@ -196,10 +182,8 @@ impl<W: Word> CountTable<W> {
         for w in old {
             let v = w.get();
             if v != 0 {
-                let mut i = self.home(v >> self.count_bits);
-                while self.slots[i].get() != 0 {
-                    i = self.next(i);
-                }
+                // keys are distinct: the probe ends on an empty slot
+                let (i, _) = self.probe(v >> self.count_bits);
                 self.slots[i] = w;
             }
         }

@@ -280,25 +280,37 @@ impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
         [s, a, sn, sa, a * self.n_sn + sn, s * self.n_sn + sn, key]
     }
 
+    /// Changes cell `key` of distribution `i` by `sparse` when the distribution is stored in a
+    /// sparse table, by `dense` on its dense counter otherwise; returns what they return.
+    #[inline(always)]
+    fn count_cell(
+        &mut self,
+        i: usize,
+        key: u64,
+        sparse: impl FnOnce(&mut CountTable<W>, u64) -> u64,
+        dense: impl FnOnce(&mut C) -> u64,
+    ) -> u64 {
+        let table = if i >= 3 {
+            self.sparse[i - 3].as_mut()
+        } else {
+            None
+        };
+        match table {
+            Some(table) => sparse(table, key),
+            None => dense(&mut self.counts[self.offset[i] + key as usize]),
+        }
+    }
+
     /// Cell `key` of distribution `i` goes up by one. Branch-free bookkeeping: on a saturated
     /// window whether a cell was empty or a singleton is a coin toss, which a branch would
     /// mispredict.
     #[inline(always)]
     fn up(&mut self, i: usize, key: u64) {
-        let sparse = if i >= 3 {
-            self.sparse[i - 3].as_mut()
-        } else {
-            None
-        };
-        let c = match sparse {
-            Some(table) => table.increment(key),
-            None => {
-                let slot = &mut self.counts[self.offset[i] + key as usize];
-                let c = *slot;
-                *slot = c.inc();
-                c.get()
-            }
-        };
+        let c = self.count_cell(i, key, CountTable::increment, |slot| {
+            let c = *slot;
+            *slot = c.inc();
+            c.get()
+        });
         let t = &mut self.tally;
         t.sum[i] = t.sum[i].plus(&self.f, c);
         let was_empty = (c == 0) as u32;
@@ -315,20 +327,11 @@ impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
     /// Cell `key` of distribution `i`, which holds at least one sample, goes down by one.
     #[inline(always)]
     fn down(&mut self, i: usize, key: u64) {
-        let sparse = if i >= 3 {
-            self.sparse[i - 3].as_mut()
-        } else {
-            None
-        };
-        let c = match sparse {
-            Some(table) => table.decrement(key),
-            None => {
-                let slot = &mut self.counts[self.offset[i] + key as usize];
-                let c = slot.dec();
-                *slot = c;
-                c.get() + 1
-            }
-        };
+        let c = self.count_cell(i, key, CountTable::decrement, |slot| {
+            let c = slot.dec();
+            *slot = c;
+            c.get() + 1
+        });
         let t = &mut self.tally;
         t.sum[i] = t.sum[i].minus(&self.f, c - 1);
         let was_single = (c == 1) as u32;
@@ -339,15 +342,22 @@ impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
         }
     }
 
+    /// `change(self, i, at[i])` for each of the seven distributions, unrolled (each call sees
+    /// a constant `i`, so whether the distribution is dense folds away).
+    #[inline(always)]
+    fn each_cell(&mut self, at: [u64; 7], change: impl Fn(&mut Self, usize, u64)) {
+        change(self, D_S, at[D_S]);
+        change(self, D_A, at[D_A]);
+        change(self, D_SN, at[D_SN]);
+        change(self, D_SA, at[D_SA]);
+        change(self, D_ASN, at[D_ASN]);
+        change(self, D_SSN, at[D_SSN]);
+        change(self, D_SASN, at[D_SASN]);
+    }
+
     #[inline(always)]
     fn add(&mut self, at: [u64; 7]) {
-        self.up(D_S, at[D_S]);
-        self.up(D_A, at[D_A]);
-        self.up(D_SN, at[D_SN]);
-        self.up(D_SA, at[D_SA]);
-        self.up(D_ASN, at[D_ASN]);
-        self.up(D_SSN, at[D_SSN]);
-        self.up(D_SASN, at[D_SASN]);
+        self.each_cell(at, Self::up);
     }
 
     #[inline(always)]
@@ -355,13 +365,7 @@ impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
         let (sa, sn) = self.div_sn.divmod(key);
         let (s, a) = self.div_a.divmod(sa);
         let at = self.cells_of(s, a, sn, sa, key);
-        self.down(D_S, at[D_S]);
-        self.down(D_A, at[D_A]);
-        self.down(D_SN, at[D_SN]);
-        self.down(D_SA, at[D_SA]);
-        self.down(D_ASN, at[D_ASN]);
-        self.down(D_SSN, at[D_SSN]);
-        self.down(D_SASN, at[D_SASN]);
+        self.each_cell(at, Self::down);
     }
 
     /// Sets the sample count and the values derived from it (outside the steady state only).
