@@ -17,6 +17,17 @@ use rand_distr::{Distribution, Normal};
 
 const TOL: f64 = 1e-12;
 
+/// `Settings::with(|s| ...)`: the default settings changed by `set` (one entry of a table).
+trait With: Default {
+    fn with(set: impl FnOnce(&mut Self)) -> Self {
+        let mut t = Self::default();
+        set(&mut t);
+        t
+    }
+}
+
+impl<T: Default> With for T {}
+
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= TOL * (1.0 + b.abs())
 }
@@ -100,6 +111,25 @@ fn propose_all(policy: &mut dyn AdaptationPolicy, s: &TwinSignal) -> Vec<Adjustm
     out
 }
 
+/// The paper policy's proposals for one alarmed signal (t = 1 s, channel 0, no cause).
+fn paper_on_alarm(
+    settings: PaperSettings,
+    current: EntanglementMetrics,
+    baseline: EntanglementMetrics,
+) -> Vec<Adjustment> {
+    let s = signal(1.0, 0, current, baseline, true, None);
+    propose_all(&mut paper(settings), &s)
+}
+
+/// `parameter` was proposed, at `value` (to [`close`]).
+fn assert_proposed(out: &[Adjustment], parameter: Parameter, value: f64) {
+    let got = proposal(out, parameter);
+    assert!(
+        got.is_some_and(|v| close(v, value)),
+        "{parameter:?}: {got:?}, expected {value}"
+    );
+}
+
 fn paper(settings: PaperSettings) -> PaperPolicy {
     PaperPolicy::new(settings).unwrap()
 }
@@ -124,10 +154,7 @@ fn tuned() -> PaperSettings {
 fn paper_laws_on_known_numbers_positive_asymmetry() {
     let baseline = metrics(2.0, 0.1, 1.0);
     let current = metrics(1.5, 0.4, 0.8);
-    let out = propose_all(
-        &mut paper(tuned()),
-        &signal(1.0, 0, current, baseline, true, None),
-    );
+    let out = paper_on_alarm(tuned(), current, baseline);
     assert_eq!(out.len(), 7);
     let get = |p| proposal(&out, p).unwrap();
     // eq. 8: 20·(1 − 0.5·(2 − 1.5)/2) = 20·0.875
@@ -150,10 +177,7 @@ fn paper_laws_on_known_numbers_negative_asymmetry() {
     let baseline = metrics(2.0, 0.1, 1.0);
     // the state share collapses, the action share is kept (clamped to 1)
     let current = metrics(1.5, -0.6, 0.3);
-    let out = propose_all(
-        &mut paper(tuned()),
-        &signal(1.0, 0, current, baseline, true, None),
-    );
+    let out = paper_on_alarm(tuned(), current, baseline);
     let get = |p| proposal(&out, p).unwrap();
     // eq. 9: max(0, −0.6) = 0
     assert!(close(get(Parameter::InputBoundScale), 1.0));
@@ -175,35 +199,14 @@ fn paper_asymmetry_relative_to_baseline() {
     };
     let baseline = metrics(2.0, -1.0, 1.0);
     // Λψ = −0.2 is negative, but 0.8 bits above baseline
-    let out = propose_all(
-        &mut paper(settings),
-        &signal(1.0, 0, metrics(2.0, -0.2, 1.0), baseline, true, None),
-    );
-    assert!(close(
-        proposal(&out, Parameter::InputBoundScale).unwrap(),
-        1.4
-    ));
-    assert!(close(
-        proposal(&out, Parameter::DragCoefficient).unwrap(),
-        0.3
-    ));
-    let out = propose_all(
-        &mut paper(settings),
-        &signal(1.0, 0, metrics(2.0, -1.4, 1.0), baseline, true, None),
-    );
-    assert!(close(
-        proposal(&out, Parameter::DragCoefficient).unwrap(),
-        0.3 * (1.0 + 0.25 * 0.4)
-    ));
+    let out = paper_on_alarm(settings, metrics(2.0, -0.2, 1.0), baseline);
+    assert_proposed(&out, Parameter::InputBoundScale, 1.4);
+    assert_proposed(&out, Parameter::DragCoefficient, 0.3);
+    let out = paper_on_alarm(settings, metrics(2.0, -1.4, 1.0), baseline);
+    assert_proposed(&out, Parameter::DragCoefficient, 0.3 * (1.0 + 0.25 * 0.4));
     // the same numbers as written (absolute Λψ = −1.4)
-    let out = propose_all(
-        &mut paper(tuned()),
-        &signal(1.0, 0, metrics(2.0, -1.4, 1.0), baseline, true, None),
-    );
-    assert!(close(
-        proposal(&out, Parameter::DragCoefficient).unwrap(),
-        0.3 * (1.0 + 0.25 * 1.4)
-    ));
+    let out = paper_on_alarm(tuned(), metrics(2.0, -1.4, 1.0), baseline);
+    assert_proposed(&out, Parameter::DragCoefficient, 0.3 * (1.0 + 0.25 * 1.4));
 }
 
 #[test]
@@ -215,29 +218,14 @@ fn paper_minimums_and_rises_as_written() {
         ..tuned()
     };
     // ψ = 0 and μψ = 0: eq. 8 gives 20·(1 − 2) < 5, eq. 11 gives 0.02·(1 − 3) < 0.005
-    let out = propose_all(
-        &mut paper(settings),
-        &signal(1.0, 0, metrics(0.0, 0.0, 0.0), baseline, true, None),
-    );
+    let out = paper_on_alarm(settings, metrics(0.0, 0.0, 0.0), baseline);
     assert_eq!(proposal(&out, Parameter::PredictionHorizon), Some(5.0));
     assert_eq!(proposal(&out, Parameter::SamplingTime), Some(0.005));
     // ψ and μψ above baseline lengthen horizon and sampling time (the laws as written)
-    let out = propose_all(
-        &mut paper(tuned()),
-        &signal(1.0, 0, metrics(2.5, 0.0, 1.2), baseline, true, None),
-    );
-    assert!(close(
-        proposal(&out, Parameter::PredictionHorizon).unwrap(),
-        22.5
-    ));
-    assert!(close(
-        proposal(&out, Parameter::SamplingTime).unwrap(),
-        0.022
-    ));
-    assert!(close(
-        proposal(&out, Parameter::EstimatorNoiseScale).unwrap(),
-        0.6
-    ));
+    let out = paper_on_alarm(tuned(), metrics(2.5, 0.0, 1.2), baseline);
+    assert_proposed(&out, Parameter::PredictionHorizon, 22.5);
+    assert_proposed(&out, Parameter::SamplingTime, 0.022);
+    assert_proposed(&out, Parameter::EstimatorNoiseScale, 0.6);
     // ψ above baseline: no rebalancing, both weights at nominal
     assert_eq!(proposal(&out, Parameter::StateWeightScale), Some(1.0));
     assert_eq!(proposal(&out, Parameter::InputWeightScale), Some(1.0));
@@ -330,22 +318,10 @@ fn paper_guards() {
 #[test]
 fn paper_settings_validated() {
     for bad in [
-        PaperSettings {
-            beta: -1.0,
-            ..PaperSettings::default()
-        },
-        PaperSettings {
-            alpha: f64::NAN,
-            ..PaperSettings::default()
-        },
-        PaperSettings {
-            eta: f64::INFINITY,
-            ..PaperSettings::default()
-        },
-        PaperSettings {
-            min_baseline_bits: 0.0,
-            ..PaperSettings::default()
-        },
+        PaperSettings::with(|s| s.beta = -1.0),
+        PaperSettings::with(|s| s.alpha = f64::NAN),
+        PaperSettings::with(|s| s.eta = f64::INFINITY),
+        PaperSettings::with(|s| s.min_baseline_bits = 0.0),
     ] {
         assert!(matches!(
             PaperPolicy::new(bad),
@@ -524,17 +500,11 @@ fn reident_cause_mapping() {
     // μψ fell by 40 %: Q = 1·(1 + 1·0.4)
     let out = ask(true, Some(Cause::EnvironmentChange));
     assert_eq!(out.len(), 1);
-    assert!(close(
-        proposal(&out, Parameter::EstimatorNoiseScale).unwrap(),
-        1.4
-    ));
+    assert_proposed(&out, Parameter::EstimatorNoiseScale, 1.4);
     // Λψ rose by 0.8 bits: u = 1·(1 + 0.5·0.8)
     let out = ask(true, Some(Cause::ConstraintsTooTight));
     assert_eq!(out.len(), 1);
-    assert!(close(
-        proposal(&out, Parameter::InputBoundScale).unwrap(),
-        1.4
-    ));
+    assert_proposed(&out, Parameter::InputBoundScale, 1.4);
     for cause in [None, Some(Cause::SensorDegradation), Some(Cause::Unknown)] {
         assert!(ask(true, cause).is_empty(), "{cause:?}");
     }
@@ -573,27 +543,14 @@ fn reident_settings_validated() {
         mass_kg: MASS,
     };
     for bad in [
-        ReidentSettings {
-            capacity: 0,
-            ..ReidentSettings::default()
-        },
-        ReidentSettings {
-            min_equations: 501,
-            ..ReidentSettings::default()
-        },
-        ReidentSettings {
-            min_excitation: f64::NAN,
-            ..ReidentSettings::default()
-        },
-        ReidentSettings {
-            max_std_error: 0.0,
-            ..ReidentSettings::default()
-        },
-        ReidentSettings {
-            capacity: usize::MAX,
-            min_equations: 1,
-            ..ReidentSettings::default()
-        },
+        ReidentSettings::with(|s| s.capacity = 0),
+        ReidentSettings::with(|s| s.min_equations = 501),
+        ReidentSettings::with(|s| s.min_excitation = f64::NAN),
+        ReidentSettings::with(|s| s.max_std_error = 0.0),
+        ReidentSettings::with(|s| {
+            s.capacity = usize::MAX;
+            s.min_equations = 1;
+        }),
     ] {
         assert!(ReidentificationPolicy::new(toy(), bad).is_err(), "{bad:?}");
     }
@@ -631,12 +588,27 @@ impl AdaptationPolicy for Fixed {
     }
 }
 
-fn horizon_feedback(rate: f64) -> Feedback {
+/// Proposes `value_for[channel]` for the prediction horizon while the channel is alarmed.
+fn horizon_policy(value_for: Vec<f64>) -> Fixed {
+    Fixed {
+        parameter: Parameter::PredictionHorizon,
+        value_for,
+        when_alarm_only: true,
+    }
+}
+
+/// A stage adapting the prediction horizon (20 in [5, 30], at `rate` per second), with the
+/// default settings changed by `set`.
+fn horizon_feedback_with(rate: f64, set: impl FnOnce(&mut FeedbackSettings)) -> Feedback {
     Feedback::new(
         &[spec(Parameter::PredictionHorizon, 20.0, 5.0, 30.0, rate)],
-        FeedbackSettings::default(),
+        FeedbackSettings::with(set),
     )
     .unwrap()
+}
+
+fn horizon_feedback(rate: f64) -> Feedback {
+    horizon_feedback_with(rate, |_| ())
 }
 
 fn alarmed(t: f64, channel: usize, alarm: bool) -> TwinSignal {
@@ -654,11 +626,7 @@ fn alarmed(t: f64, channel: usize, alarm: bool) -> TwinSignal {
 #[test]
 fn feedback_rate_limits_and_emits_only_changes() {
     let mut fb = horizon_feedback(2.0);
-    let mut policy = Fixed {
-        parameter: Parameter::PredictionHorizon,
-        value_for: vec![10.0],
-        when_alarm_only: true,
-    };
+    let mut policy = horizon_policy(vec![10.0]);
     let mut out = Vec::new();
     fb.update(0.25, 0.25, &[alarmed(0.25, 0, true)], &mut policy, &mut out);
     assert_eq!(out.len(), 1);
@@ -690,20 +658,8 @@ fn feedback_rate_limits_and_emits_only_changes() {
 /// since its previous full update. Expected values are worked out by hand from that rule.
 #[test]
 fn feedback_slow_clock_acts_on_alarm_edges_and_every_k_calls_at_the_same_rate() {
-    let mut fb = Feedback::new(
-        &[spec(Parameter::PredictionHorizon, 20.0, 5.0, 30.0, 2.0)],
-        FeedbackSettings {
-            update_every: 4,
-            hold_s: 1.0,
-            ..FeedbackSettings::default()
-        },
-    )
-    .unwrap();
-    let mut policy = Fixed {
-        parameter: Parameter::PredictionHorizon,
-        value_for: vec![10.0],
-        when_alarm_only: true,
-    };
+    let mut fb = horizon_feedback_with(2.0, |s| (s.update_every, s.hold_s) = (4, 1.0));
+    let mut policy = horizon_policy(vec![10.0]);
     let dt = 0.25;
     // (call, alarm) -> the value emitted at that call, if any
     let mut emitted = Vec::new();
@@ -768,11 +724,7 @@ fn feedback_slow_clock_acts_on_alarm_edges_and_every_k_calls_at_the_same_rate() 
 #[test]
 fn feedback_largest_move_wins_across_channels() {
     let mut fb = horizon_feedback(f64::INFINITY);
-    let mut policy = Fixed {
-        parameter: Parameter::PredictionHorizon,
-        value_for: vec![15.0, 28.0, 12.0],
-        when_alarm_only: true,
-    };
+    let mut policy = horizon_policy(vec![15.0, 28.0, 12.0]);
     let mut out = Vec::new();
     let signals = [
         alarmed(0.1, 0, true),
@@ -808,18 +760,21 @@ fn feedback_hysteresis_holds_before_returning() {
     let baseline = metrics(2.0, 0.0, 1.0);
     let low = metrics(1.0, 0.0, 1.0);
     let dt = 0.05;
+    // one call at time `t` with the metrics `current` on channel 0
+    let mut step = |fb: &mut Feedback,
+                    t: f64,
+                    current: EntanglementMetrics,
+                    alarm: bool,
+                    out: &mut Vec<Adjustment>| {
+        let s = signal(t, 0, current, baseline, alarm, None);
+        fb.update(t, dt, &[s], &mut policy, out);
+    };
     let mut out = Vec::new();
     let mut t = 0.0;
     // 3 s of alarm: 20 → 17
     for _ in 0..60 {
         t += dt;
-        fb.update(
-            t,
-            dt,
-            &[signal(t, 0, low, baseline, true, None)],
-            &mut policy,
-            &mut out,
-        );
+        step(&mut fb, t, low, true, &mut out);
     }
     let held = fb.value(Parameter::PredictionHorizon).unwrap();
     assert!((held - 17.0).abs() < 1e-9, "{held}");
@@ -829,13 +784,7 @@ fn feedback_hysteresis_holds_before_returning() {
     for _ in 0..200 {
         t += dt;
         out.clear();
-        fb.update(
-            t,
-            dt,
-            &[signal(t, 0, low, baseline, false, None)],
-            &mut policy,
-            &mut out,
-        );
+        step(&mut fb, t, low, false, &mut out);
         let v = fb.value(Parameter::PredictionHorizon).unwrap();
         if t - last_alarm < 2.0 - 1e-9 {
             assert_eq!(v, held, "moved at t = {t}");
@@ -851,29 +800,15 @@ fn feedback_hysteresis_holds_before_returning() {
     // a new alarm during the hold restarts it
     let mut fb = horizon_feedback(1.0);
     let mut t = 0.0;
-    let mut step = |fb: &mut Feedback, t: f64, alarm: bool| {
-        fb.update(
-            t,
-            dt,
-            &[signal(
-                t,
-                0,
-                if alarm { low } else { baseline },
-                baseline,
-                alarm,
-                None,
-            )],
-            &mut policy,
-            &mut Vec::new(),
-        );
-    };
     for _ in 0..20 {
         t += dt;
-        step(&mut fb, t, true);
+        step(&mut fb, t, low, true, &mut Vec::new());
     }
     for k in 0..80 {
         t += dt;
-        step(&mut fb, t, k == 30); // one blip of alarm after 1.5 s
+        let alarm = k == 30; // one blip of alarm after 1.5 s
+        let current = if alarm { low } else { baseline };
+        step(&mut fb, t, current, alarm, &mut Vec::new());
     }
     // 4 s after the first clear, 2.5 s after the blip: returning, not back yet
     let v = fb.value(Parameter::PredictionHorizon).unwrap();
@@ -883,11 +818,7 @@ fn feedback_hysteresis_holds_before_returning() {
 #[test]
 fn feedback_alerts_when_pinned_and_clamped() {
     let mut fb = horizon_feedback(10.0);
-    let mut policy = Fixed {
-        parameter: Parameter::PredictionHorizon,
-        value_for: vec![100.0],
-        when_alarm_only: true,
-    };
+    let mut policy = horizon_policy(vec![100.0]);
     let mut out = Vec::new();
     let dt = 0.1;
     let mut pinned_at = None;
@@ -971,20 +902,8 @@ fn feedback_alerts_an_unanswered_alarm() {
 
 #[test]
 fn feedback_alert_capacity() {
-    let mut fb = Feedback::new(
-        &[spec(Parameter::PredictionHorizon, 20.0, 5.0, 30.0, 1.0)],
-        FeedbackSettings {
-            alert_capacity: 1,
-            unhandled_alarm_s: 0.0,
-            ..FeedbackSettings::default()
-        },
-    )
-    .unwrap();
-    let mut policy = Fixed {
-        parameter: Parameter::PredictionHorizon,
-        value_for: vec![],
-        when_alarm_only: true,
-    };
+    let mut fb = horizon_feedback_with(1.0, |s| (s.alert_capacity, s.unhandled_alarm_s) = (1, 0.0));
+    let mut policy = horizon_policy(vec![]);
     let mut out = Vec::new();
     // two separate unanswered alarms: the second alert does not fit
     fb.update(1.0, 0.1, &[alarmed(1.0, 0, true)], &mut policy, &mut out);
@@ -1018,18 +937,9 @@ fn feedback_construction_errors() {
         Err(FeedbackError::Spec(SpecError::InvalidRate { .. }))
     ));
     for bad in [
-        FeedbackSettings {
-            hold_s: -1.0,
-            ..FeedbackSettings::default()
-        },
-        FeedbackSettings {
-            change_tolerance: f64::NAN,
-            ..FeedbackSettings::default()
-        },
-        FeedbackSettings {
-            alert_capacity: usize::MAX,
-            ..FeedbackSettings::default()
-        },
+        FeedbackSettings::with(|s| s.hold_s = -1.0),
+        FeedbackSettings::with(|s| s.change_tolerance = f64::NAN),
+        FeedbackSettings::with(|s| s.alert_capacity = usize::MAX),
     ] {
         assert!(matches!(
             Feedback::new(&[s], bad),
@@ -1162,12 +1072,12 @@ enum Which {
 }
 
 fn which() -> impl Strategy<Value = Which> {
-    prop_oneof![
-        Just(Which::Paper),
-        Just(Which::PaperAlwaysRelative),
-        Just(Which::Reident),
-        Just(Which::ReidentKeep),
-    ]
+    prop::sample::select(vec![
+        Which::Paper,
+        Which::PaperAlwaysRelative,
+        Which::Reident,
+        Which::ReidentKeep,
+    ])
 }
 
 fn make(which: Which) -> Box<dyn AdaptationPolicy> {
