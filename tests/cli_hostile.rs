@@ -74,6 +74,14 @@ fn same_numbers(name: &str, got: &Output, want: &Output) {
     }
 }
 
+/// Exited 0 (without a panic), printing the same numbers as `want`.
+fn succeeds_like(name: &str, got: &Output, want: &Output) {
+    no_panic(name, got);
+    let err = String::from_utf8_lossy(&got.stderr);
+    assert!(got.status.success(), "{name}: {err}");
+    same_numbers(name, got, want);
+}
+
 fn no_panic(name: &str, o: &Output) {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_ne!(o.status.code(), Some(101), "{name} panicked: {err}");
@@ -202,13 +210,7 @@ fn valid_symbol_csv_variants_give_the_clean_numbers() {
         for (name, bytes) in &variants {
             let f = dir.write("variant.csv", bytes);
             let got = run(&f, extra);
-            no_panic(name, &got);
-            assert!(
-                got.status.success(),
-                "{name}: {}",
-                String::from_utf8_lossy(&got.stderr)
-            );
-            same_numbers(name, &got, &want);
+            succeeds_like(name, &got, &want);
         }
     }
 }
@@ -263,13 +265,7 @@ fn huge_and_subnormal_values_bin_like_the_clean_values() {
     ] {
         assert!((100.0 * scale).is_finite() && 100.0 * scale != 0.0);
         let got = run(&file(scale, "scaled.csv"), &args);
-        no_panic(name, &got);
-        assert!(
-            got.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&got.stderr)
-        );
-        same_numbers(name, &got, &want);
+        succeeds_like(name, &got, &want);
     }
     // quantile edges over values near the float limits
     let rows = ["-1.7e308,1", "1.7e308,-1", "0,1", "1e308,1", "-1e308,-1"];
@@ -292,124 +288,100 @@ fn malformed_csv_exits_2_naming_row_and_column() {
     let dir = Scratch::new("bad");
     let sym: &[&str] = &[];
     let cont: &[&str] = &["--s", "x", "--a", "u", "--bins", "2"];
-    // (name, file contents, extra arguments, what the message must contain)
-    type Case<'a> = (&'a str, Vec<u8>, &'a [&'a str], &'a [&'a str]);
-    let cases: Vec<Case> = vec![
-        ("empty file", b"".to_vec(), sym, &["empty input"]),
-        (
-            "only a BOM",
-            b"\xef\xbb\xbf".to_vec(),
-            sym,
-            &["empty input"],
-        ),
-        (
-            "header only",
-            b"s,a,s_next\n".to_vec(),
-            sym,
-            &["empty input"],
-        ),
+    // symbol mode: (name, file contents, what the message must contain)
+    type Case<'a> = (&'a str, &'a [u8], &'a [&'a str]);
+    let symbol_cases: &[Case] = &[
+        ("empty file", b"", &["empty input"]),
+        ("only a BOM", b"\xef\xbb\xbf", &["empty input"]),
+        ("header only", b"s,a,s_next\n", &["empty input"]),
         (
             "no header",
-            b"0,1,1\n1,0,1\n".to_vec(),
-            sym,
+            b"0,1,1\n1,0,1\n",
             &["line 1", "column 's' not found"],
         ),
         (
             "short ragged row",
-            b"s,a,s_next\n0,1,1\n1,0\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1\n1,0\n",
             &["row 2 (line 3)", "2 field(s)", "header has 3"],
         ),
         (
             "long ragged row",
-            b"s,a,s_next\n0,1,1,7\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1,7\n",
             &["row 1 (line 2)", "4 field(s)"],
         ),
         (
             "unterminated quote",
-            b"s,a,s_next\n0,1,1\n\"1,0,1\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1\n\"1,0,1\n",
             &["row 2 (line 3)"],
         ),
         (
             "non-UTF-8 in a used column",
-            b"s,a,s_next\n0,1,1\n1,\xff,1\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1\n1,\xff,1\n",
             &["row 2 (line 3)", "column 'a'", "UTF-8"],
         ),
         (
             "non-UTF-8 header name",
-            b"s,\xe1,s_next\n0,1,1\n".to_vec(),
-            sym,
+            b"s,\xe1,s_next\n0,1,1\n",
             &["line 1", "column 'a' not found"],
         ),
         (
             "duplicated used column",
-            b"s,a,s,s_next\n0,1,2,1\n".to_vec(),
-            sym,
+            b"s,a,s,s_next\n0,1,2,1\n",
             &["line 1", "column 's'", "columns 1 and 3"],
         ),
         (
             "text where a symbol belongs",
-            b"s,a,s_next\n0,1,1\n1,0,1\nx,0,1\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1\n1,0,1\nx,0,1\n",
             &["row 3 (line 4)", "column 's'"],
         ),
         (
             "symbol too large",
-            b"s,a,s_next\n0,1,1\n1,1e300,1\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,1\n1,1e300,1\n",
             &["row 2 (line 3)", "column 'a'", "too large"],
         ),
         (
             "negative zero point five",
-            b"s,a,s_next\n0,1,-0.5\n".to_vec(),
-            sym,
+            b"s,a,s_next\n0,1,-0.5\n",
             &["row 1 (line 2)", "column 's_next'"],
         ),
         (
             "CRLF file with a bad cell",
-            b"s,a,s_next\r\n0,1,1\r\n1,?,1\r\n".to_vec(),
-            sym,
+            b"s,a,s_next\r\n0,1,1\r\n1,?,1\r\n",
             &["row 2 (line 3)", "column 'a'"],
         ),
-        (
-            "overflowing float",
-            b"x,u\n0,1\n1e400,0\n".to_vec(),
-            cont,
-            &["row 2 (line 3)", "column 'x'", "infinite"],
-        ),
-        (
-            "NaN float",
-            b"x,u\n0,1\n1,NaN\n".to_vec(),
-            cont,
-            &["row 2 (line 3)", "column 'u'", "NaN"],
-        ),
+    ];
+    // continuous mode: a valid row 1, then a bad row 2 (line 3) in column x or u, with what
+    // the message must say about it
+    let continuous_cases: &[(&str, &[u8], &str, &str)] = &[
+        ("overflowing float", b"1e400,0", "x", "infinite"),
+        ("NaN float", b"1,NaN", "u", "NaN"),
         (
             "quoted text in a float column",
-            b"x,u\n0,1\n\"1,5\",0\n".to_vec(),
-            cont,
-            &["row 2 (line 3)", "column 'x'", "not a number"],
+            b"\"1,5\",0",
+            "x",
+            "not a number",
         ),
-        (
-            "non-UTF-8 in a float column",
-            b"x,u\n0,1\n1,\xc3\x28\n".to_vec(),
-            cont,
-            &["row 2 (line 3)", "column 'u'", "UTF-8"],
-        ),
+        ("non-UTF-8 in a float column", b"1,\xc3\x28", "u", "UTF-8"),
     ];
-    for (name, bytes, args, needles) in &cases {
+    let check = |name: &str, bytes: &[u8], args: &[&str], needles: &[&str]| {
         let f = dir.write("bad.csv", bytes);
         let o = run(&f, args);
         no_panic(name, &o);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{name}: {err}");
         assert_eq!(err.lines().count(), 1, "{name}: {err}");
-        for n in *needles {
+        for n in needles {
             assert!(err.contains(n), "{name}: '{n}' not in: {err}");
         }
         assert!(o.stdout.is_empty(), "{name}");
+    };
+    for &(name, bytes, needles) in symbol_cases {
+        check(name, bytes, sym, needles);
+    }
+    for &(name, row, column, what) in continuous_cases {
+        let bytes = [&b"x,u\n0,1\n"[..], row, b"\n"].concat();
+        let column = format!("column '{column}'");
+        check(name, &bytes, cont, &["row 2 (line 3)", &column, what]);
     }
 }
 
