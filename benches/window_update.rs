@@ -13,28 +13,16 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use infotwin::metrics::{Estimator, WindowedEntropies};
+use rand::{Rng as _, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 const BINS: u32 = 16;
 
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 33) as u32) % BINS
-    }
-    fn triple(&mut self) -> (u32, u32, u32) {
-        (self.next(), self.next(), self.next())
-    }
-}
-
 /// A pre-generated stream, so the benchmark measures the estimator, not the generator.
 fn stream(n: usize) -> Vec<(u32, u32, u32)> {
-    let mut g = Lcg(0x5eed);
-    (0..n).map(|_| g.triple()).collect()
+    let mut g = ChaCha8Rng::seed_from_u64(0x5eed);
+    let mut symbol = move || g.random_range(0..BINS);
+    (0..n).map(|_| (symbol(), symbol(), symbol())).collect()
 }
 
 fn window_update(c: &mut Criterion) {

@@ -15,6 +15,9 @@ use std::hint::black_box;
 use infotwin::discretize::Uniform;
 use infotwin::metrics::{Estimator, MetricsError, WindowedEntropies};
 use infotwin::twin::{ChannelSpec, Mode, Twin, TwinChannel};
+use rand::{Rng as _, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 // ------------------------------------------------ allocation counter (armed threads only)
 
@@ -77,24 +80,14 @@ fn heap_ops<R>(f: impl FnOnce() -> R) -> ((u64, u64), R) {
 
 // ------------------------------------------------ deterministic data
 
-struct Rng(u64);
+/// The seeded generator of the test data.
+fn rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
 
-impl Rng {
-    fn next_u32(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 33) as u32
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u32() as f64 + 0.5) / (1u64 << 31) as f64
-    }
-    /// Standard normal by Box–Muller.
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
+/// A standard normal draw.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    rng.sample(StandardNormal)
 }
 
 // ------------------------------------------------ the counter itself
@@ -133,12 +126,12 @@ fn windowed_push_and_reads_allocate_nothing() {
     ];
     for ((n_s, n_a, n_sn), w) in configs {
         let mut est = WindowedEntropies::new(n_s, n_a, n_sn, w).unwrap();
-        let mut rng = Rng(u64::from(n_s) * 1_000 + w as u64);
+        let mut rng = rng(u64::from(n_s) * 1_000 + w as u64);
         let mut triple = move || {
             (
-                rng.next_u32() % n_s,
-                rng.next_u32() % n_a,
-                rng.next_u32() % n_sn,
+                rng.random_range(0..n_s),
+                rng.random_range(0..n_a),
+                rng.random_range(0..n_sn),
             )
         };
         // warm-up: fill the window twice over
@@ -202,12 +195,12 @@ fn channel_observe_and_reads_allocate_nothing() {
         vec![edges.clone(), edges],
     )
     .unwrap();
-    let mut rng = Rng(11);
+    let mut rng = rng(11);
     let mut cycle = |t: usize| {
-        let x = [rng.normal(), 0.5 * rng.normal()];
+        let x = [normal(&mut rng), 0.5 * normal(&mut rng)];
         // a non-finite cycle now and then: a counted rejection
         let x = if t % 101 == 50 { [f64::NAN, x[1]] } else { x };
-        let u = [-0.8 * x[0] + 0.2 * rng.normal(), 3.0 * rng.normal()];
+        let u = [-0.8 * x[0] + 0.2 * normal(&mut rng), 3.0 * normal(&mut rng)];
         (x, u)
     };
     for t in 0..1_000 {
@@ -246,27 +239,27 @@ const DT: f64 = 0.02;
 /// x⁺ = 0.9 x + b u + w, u = −0.8 x + v, plus a second, independent axis; the gain `b` of
 /// the first axis drops from 0.5 to 0.1 at step `fault_at`.
 struct Plant {
-    rng: Rng,
+    rng: ChaCha8Rng,
     x: [f64; 2],
 }
 
 impl Plant {
     fn new(seed: u64) -> Self {
         Plant {
-            rng: Rng(seed),
+            rng: rng(seed),
             x: [0.0; 2],
         }
     }
     fn cycle(&mut self, k: usize, fault_at: usize) -> ([f64; 2], [f64; 2]) {
         let x = self.x;
         let u = [
-            -0.8 * x[0] + 0.3 * self.rng.normal(),
-            -0.5 * x[1] + 0.3 * self.rng.normal(),
+            -0.8 * x[0] + 0.3 * normal(&mut self.rng),
+            -0.5 * x[1] + 0.3 * normal(&mut self.rng),
         ];
         let b = if k >= fault_at { 0.1 } else { 0.5 };
         self.x = [
-            0.9 * x[0] + b * u[0] + 0.2 * self.rng.normal(),
-            0.8 * x[1] + 0.4 * u[1] + 0.2 * self.rng.normal(),
+            0.9 * x[0] + b * u[0] + 0.2 * normal(&mut self.rng),
+            0.8 * x[1] + 0.4 * u[1] + 0.2 * normal(&mut self.rng),
         ];
         (x, u)
     }
@@ -294,25 +287,22 @@ fn twin_channels() -> Vec<TwinChannel> {
 fn monitoring_twin() -> Twin {
     const RUN: usize = 1_500;
     let mut twin = Twin::new(twin_channels(), DT);
-    twin.start_learning();
-    for seed in 0..4 {
-        let mut p = Plant::new(100 + seed);
-        for k in 0..RUN {
-            let (x, u) = p.cycle(k, usize::MAX);
-            twin.push(k as f64 * DT, &x, &u).unwrap();
+    // one nominal run of the plant per seed, each closed by `end_run`
+    let feed = |twin: &mut Twin, seeds: std::ops::Range<u64>| {
+        for seed in seeds {
+            let mut p = Plant::new(seed);
+            for k in 0..RUN {
+                let (x, u) = p.cycle(k, usize::MAX);
+                twin.push(k as f64 * DT, &x, &u).unwrap();
+            }
+            twin.end_run();
         }
-        twin.end_run();
-    }
+    };
+    twin.start_learning();
+    feed(&mut twin, 100..104);
     twin.finish_learning(0.5).unwrap();
     twin.start_calibration().unwrap();
-    for seed in 0..4 {
-        let mut p = Plant::new(200 + seed);
-        for k in 0..RUN {
-            let (x, u) = p.cycle(k, usize::MAX);
-            twin.push(k as f64 * DT, &x, &u).unwrap();
-        }
-        twin.end_run();
-    }
+    feed(&mut twin, 200..204);
     twin.finish_calibration(1.0).unwrap();
     twin
 }

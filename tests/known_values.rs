@@ -25,53 +25,63 @@ fn streamed(s: &[u32], a: &[u32], sn: &[u32]) -> EntanglementMetrics {
     w.metrics(Estimator::PlugIn)
 }
 
+/// The plug-in metrics of the triples, computed in batch and streamed through a window.
+fn batch_and_streamed(s: &[u32], a: &[u32], sn: &[u32]) -> [EntanglementMetrics; 2] {
+    [
+        triple_metrics(s, a, sn, Estimator::PlugIn).unwrap(),
+        streamed(s, a, sn),
+    ]
+}
+
 fn assert_close(x: f64, y: f64, what: &str) {
     assert!((x - y).abs() < 1e-12, "{what}: {x} != {y}");
 }
 
+/// A metric of a record, its expected value and its name.
+type Expected<'a> = (fn(&EntanglementMetrics) -> f64, f64, &'a str);
+
+/// `S' = next(S, A)` over 25 copies of the four pairs of fair bits: the plug-in metrics,
+/// batch and streamed, have the `expected` values.
+fn assert_on_fair_bits(next: fn(u32, u32) -> u32, expected: &[Expected]) {
+    let (s, a) = fair_bits(25);
+    let sn: Vec<u32> = s.iter().zip(&a).map(|(&x, &y)| next(x, y)).collect();
+    for m in batch_and_streamed(&s, &a, &sn) {
+        for &(metric, want, what) in expected {
+            assert_close(metric(&m), want, what);
+        }
+    }
+}
+
 #[test]
 fn xor_binds_only_jointly() {
-    let (s, a) = fair_bits(25);
-    let sn: Vec<u32> = s.iter().zip(&a).map(|(x, y)| x ^ y).collect();
-    for m in [
-        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
-        streamed(&s, &a, &sn),
-    ] {
-        assert_close(m.psi, 1.0, "psi");
-        assert_close(m.memory, 0.0, "memory");
-        assert_close(m.i_a_s_next(), 0.0, "I(A;S')");
-        assert_close(m.i_s_a(), 0.0, "I(S;A)");
-        assert_close(m.asymmetry, 0.0, "asymmetry");
-        assert_close(m.bipredictability, 1.0 / 3.0, "P");
-    }
+    assert_on_fair_bits(
+        |s, a| s ^ a,
+        &[
+            (|m| m.psi, 1.0, "psi"),
+            (|m| m.memory, 0.0, "memory"),
+            (|m| m.i_a_s_next(), 0.0, "I(A;S')"),
+            (|m| m.i_s_a(), 0.0, "I(S;A)"),
+            (|m| m.asymmetry, 0.0, "asymmetry"),
+            (|m| m.bipredictability, 1.0 / 3.0, "P"),
+        ],
+    );
 }
 
+/// `S' = S` gives ψ = μψ = H(S) = 1 bit; `S' = A` gives Λψ = ψ = 1 bit and μψ = 0.
 #[test]
-fn copy_gives_psi_equal_memory_equal_entropy() {
-    let (s, a) = fair_bits(25);
-    let sn = s.clone();
-    for m in [
-        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
-        streamed(&s, &a, &sn),
-    ] {
-        assert_close(m.psi, 1.0, "psi");
-        assert_close(m.memory, 1.0, "memory");
-        assert_close(m.h_s, 1.0, "H(S)");
-    }
-}
-
-#[test]
-fn next_state_equal_to_action_gives_asymmetry_one() {
-    let (s, a) = fair_bits(25);
-    let sn = a.clone();
-    for m in [
-        triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap(),
-        streamed(&s, &a, &sn),
-    ] {
-        assert_close(m.asymmetry, 1.0, "asymmetry");
-        assert_close(m.psi, 1.0, "psi");
-        assert_close(m.memory, 0.0, "memory");
-    }
+fn copying_the_state_or_the_action() {
+    let copy_state: &[Expected] = &[
+        (|m| m.psi, 1.0, "psi"),
+        (|m| m.memory, 1.0, "memory"),
+        (|m| m.h_s, 1.0, "H(S)"),
+    ];
+    assert_on_fair_bits(|s, _| s, copy_state);
+    let copy_action: &[Expected] = &[
+        (|m| m.asymmetry, 1.0, "asymmetry"),
+        (|m| m.psi, 1.0, "psi"),
+        (|m| m.memory, 0.0, "memory"),
+    ];
+    assert_on_fair_bits(|_, a| a, copy_action);
 }
 
 #[test]
