@@ -574,6 +574,17 @@ fn spec(lag: usize, window: usize, s: Vec<usize>, a: Vec<usize>) -> ChannelSpec 
     }
 }
 
+/// A twin of one channel (lag 1, S and A one feature each, both binned by `edges`) at `dt`.
+fn scalar_twin(window: usize, edges: Vec<f64>, dt: f64) -> Twin {
+    let ch = TwinChannel::from_edges(
+        spec(1, window, vec![0], vec![0]),
+        vec![edges.clone()],
+        vec![edges],
+    )
+    .unwrap();
+    Twin::new(vec![ch], dt)
+}
+
 proptest! {
     #![proptest_config(cases(1024))]
 
@@ -638,13 +649,7 @@ fn learned_baseline() -> &'static Baseline {
     static B: OnceLock<Baseline> = OnceLock::new();
     B.get_or_init(|| {
         let edges = vec![-1.0, -0.3, 0.3, 1.0];
-        let ch = TwinChannel::from_edges(
-            spec(1, 20, vec![0], vec![0]),
-            vec![edges.clone()],
-            vec![edges],
-        )
-        .unwrap();
-        let mut twin = Twin::new(vec![ch], 0.01);
+        let mut twin = scalar_twin(20, edges, 0.01);
         twin.start_learning();
         for run in 0..2 {
             for k in 0..400 {
@@ -1196,13 +1201,7 @@ fn composite_of_faulty_parts_refuses() {
 #[test]
 fn twin_health_with_huge_shuffles_is_an_error() {
     let edges = vec![-1.0, 0.0, 1.0];
-    let ch = TwinChannel::from_edges(
-        spec(1, 16, vec![0], vec![0]),
-        vec![edges.clone()],
-        vec![edges],
-    )
-    .unwrap();
-    let mut twin = Twin::new(vec![ch], 0.01);
+    let mut twin = scalar_twin(16, edges, 0.01);
     for k in 0..40 {
         let x = (k as f64 * 0.7).sin();
         twin.push(k as f64 * 0.01, &[x], &[-x]).unwrap();
@@ -1610,30 +1609,17 @@ proptest! {
 /// error; inside, the draws inject (or not) as asked.
 #[test]
 fn nan_measurement_probability_outside_the_unit_interval_is_an_error() {
-    struct Still;
-    impl Plant for Still {
-        fn input_dim(&self) -> usize {
-            1
-        }
-        fn output_dim(&self) -> usize {
-            1
-        }
-        fn time_s(&self) -> f64 {
-            0.0
-        }
-        fn step(&mut self, _: &[f64], _: f64) -> Result<(), PlantError> {
-            Ok(())
-        }
-        fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
-            y.fill(0.0);
-            Ok(())
-        }
-    }
+    // a cart at rest, measuring 0
+    let still = || Cart {
+        x: [0.0; 2],
+        t: 0.0,
+        offset: 0.0,
+    };
     for p in [f64::NAN, -0.1, 1.1, f64::INFINITY, f64::NEG_INFINITY] {
-        assert!(NanMeasurements::new(Still, p, 1).is_err(), "{p}");
+        assert!(NanMeasurements::new(still(), p, 1).is_err(), "{p}");
     }
     for p in [0.0, 0.5, 1.0] {
-        let mut m = NanMeasurements::new(Still, p, 1).unwrap();
+        let mut m = NanMeasurements::new(still(), p, 1).unwrap();
         let mut y = [1.0];
         for _ in 0..10 {
             m.measure(&mut y).unwrap();
@@ -2163,8 +2149,7 @@ proptest! {
                         row.iter_mut().for_each(|t| *t = Some(0.0));
                     }
                     let e = vec![-1.0, -0.3, 0.3, 1.0];
-                    let ch = TwinChannel::from_edges(spec(1, 20, vec![0], vec![0]), vec![e.clone()], vec![e]).unwrap();
-                    let mut twin = Twin::new(vec![ch], 0.1);
+                    let mut twin = scalar_twin(20, e, 0.1);
                     twin.set_baseline(b).map_err(|e| TestCaseError::fail(e.to_string()))?;
                     lp.set_twin(twin);
                     prop_assert!(lp.twin().is_some_and(|t| t.baseline().is_some()));

@@ -229,6 +229,12 @@ mod reference {
 
 use reference::Reference;
 
+/// The reference's and the crate's metrics of the triples `t` under `e`.
+fn reference_and_crate(t: &[(u32, u32, u32)], e: Estimator) -> (Reference, EntanglementMetrics) {
+    let (s, a, sn) = columns(t);
+    (reference::of(t, e), triple_metrics(&s, &a, &sn, e).unwrap())
+}
+
 fn entropies_array(e: &Entropies) -> [f64; 7] {
     [
         e.h_s,
@@ -447,9 +453,7 @@ proptest! {
     //   `bipredictability_half_is_attained`), so ½ is the true bound, not 1.
     #[test]
     fn plug_in_metrics_respect_their_bounds(t in triples(8, 250)) {
-        let (s, a, sn) = columns(&t);
-        let r = reference::of(&t, Estimator::PlugIn);
-        let m = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
+        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
         let [hs, ha, hsn, hsa, ..] = r.h;
         for (tol, who, psi, i_a_sn, i_s_a, asym, mem, p) in [
             (REF_TOL, "reference", r.psi, r.i_a_sn, r.i_s_a, r.asymmetry, r.memory, r.bipredictability),
@@ -471,9 +475,7 @@ proptest! {
     // P_MM ≤ 1. Checked on the reference and on the crate.
     #[test]
     fn miller_madow_metrics_respect_their_bounds(t in triples(8, 250)) {
-        let (s, a, sn) = columns(&t);
-        let r = reference::of(&t, Estimator::MillerMadow);
-        let m = triple_metrics(&s, &a, &sn, Estimator::MillerMadow).unwrap();
+        let (r, m) = reference_and_crate(&t, Estimator::MillerMadow);
         let [hs, _, hsn, hsa, ..] = r.h;
         for (tol, who, psi, mem, p) in [
             (REF_TOL, "reference", r.psi, r.memory, r.bipredictability),
@@ -496,8 +498,7 @@ proptest! {
         g in prop::collection::vec(0u32..8, 8),
     ) {
         let (s, a, sn) = columns(&t);
-        let r = reference::of(&t, Estimator::PlugIn);
-        let m = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
+        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
         let ia = mutual_information(&a, &sn).unwrap();
         for (tol, who, psi, mem, i_a_sn) in [
             (REF_TOL, "reference", r.psi, r.memory, r.i_a_sn),
@@ -529,9 +530,7 @@ proptest! {
     // I(A;S') + I(S;S'|A) with the right-hand terms from the reference KL sums.
     #[test]
     fn chain_rule_for_psi(t in triples(6, 250)) {
-        let (s, a, sn) = columns(&t);
-        let r = reference::of(&t, Estimator::PlugIn);
-        let m = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
+        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
         check(m.psi, r.memory + r.i_a_sn_given_s, "psi = I(S;S') + I(A;S'|S)")?;
         check(m.psi, r.i_a_sn + r.i_s_sn_given_a, "psi = I(A;S') + I(S;S'|A)")?;
     }

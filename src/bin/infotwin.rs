@@ -578,24 +578,23 @@ fn continuous_samples(args: &MetricsArgs) -> Result<Samples, Failure> {
 fn json_line(out: &mut String, index: usize, m: &EntanglementMetrics) {
     out.clear();
     // `{}` on f64 prints the shortest representation that round-trips: valid JSON numbers
-    let _ = write!(
-        out,
-        "{{\"index\":{index},\"n\":{},\"h_s\":{},\"h_a\":{},\"h_s_next\":{},\"h_sa\":{},\
-         \"h_a_s_next\":{},\"h_s_s_next\":{},\"h_sa_s_next\":{},\"psi\":{},\"asymmetry\":{},\
-         \"memory\":{},\"bipredictability\":{}}}",
-        m.n,
-        m.h_s,
-        m.h_a,
-        m.h_s_next,
-        m.h_sa,
-        m.h_a_s_next,
-        m.h_s_s_next,
-        m.h_sa_s_next,
-        m.psi,
-        m.asymmetry,
-        m.memory,
-        m.bipredictability
-    );
+    let _ = write!(out, "{{\"index\":{index},\"n\":{}", m.n);
+    for (key, value) in [
+        ("h_s", m.h_s),
+        ("h_a", m.h_a),
+        ("h_s_next", m.h_s_next),
+        ("h_sa", m.h_sa),
+        ("h_a_s_next", m.h_a_s_next),
+        ("h_s_s_next", m.h_s_s_next),
+        ("h_sa_s_next", m.h_sa_s_next),
+        ("psi", m.psi),
+        ("asymmetry", m.asymmetry),
+        ("memory", m.memory),
+        ("bipredictability", m.bipredictability),
+    ] {
+        let _ = write!(out, ",\"{key}\":{value}");
+    }
+    out.push('}');
 }
 
 fn run_metrics(args: &MetricsArgs) -> Result<(), Failure> {

@@ -903,17 +903,21 @@ mod tests {
     }
 
     fn assert_entropies_close(e: &Entropies, b: &Entropies, what: &str) {
-        for (x, y) in [
-            (e.h_s, b.h_s),
-            (e.h_a, b.h_a),
-            (e.h_s_next, b.h_s_next),
-            (e.h_sa, b.h_sa),
-            (e.h_a_s_next, b.h_a_s_next),
-            (e.h_s_s_next, b.h_s_s_next),
-            (e.h_sa_s_next, b.h_sa_s_next),
-        ] {
-            assert!((x - y).abs() < 1e-9, "{what}: {x} vs {y}");
+        macro_rules! each_close {
+            ($($field:ident),*) => {$(
+                let (x, y) = (e.$field, b.$field);
+                assert!((x - y).abs() < 1e-9, "{what}, {}: {x} vs {y}", stringify!($field));
+            )*};
         }
+        each_close!(
+            h_s,
+            h_a,
+            h_s_next,
+            h_sa,
+            h_a_s_next,
+            h_s_s_next,
+            h_sa_s_next
+        );
     }
 
     /// A window whose every sample sits in one cell holds a count of `W` = 2^b, stored as 0 in
