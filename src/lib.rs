@@ -17,18 +17,20 @@
 //!
 //! | module | what |
 //! |---|---|
-//! | [`traits`] | the plug-in points: [`Plant`](traits::Plant), [`Controller`](traits::Controller), [`Discretizer`](traits::Discretizer), [`AdaptationPolicy`](traits::AdaptationPolicy) |
+//! | [`traits`] | the plug-in points: [`Plant`](traits::Plant), [`Controller`](traits::Controller), [`StateEstimator`](traits::StateEstimator), [`Discretizer`](traits::Discretizer) (imports nothing else of the crate) |
+//! | [`signal`] | the twin's output vocabulary: [`Cause`](signal::Cause), [`TwinSignal`](signal::TwinSignal) |
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
-//! | [`adapt`] | adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
+//! | [`adapt`] | the [`AdaptationPolicy`](adapt::AdaptationPolicy) seam, adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
 //! | [`classical`] | the classical bar: CUSUM on a standardised error, a CUSUM bank on Kalman innovations and NIS, threshold calibration |
 //! | [`twin`] | channels, baseline, detection, diagnosis, the [`Twin`](twin::Twin) push API, parallel mode |
+//! | `model` | linear models, matrix exponential, Riccati equation, the shared `ModelError` (feature `model`: faer) |
 //! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
-//! | `estimate` | Kalman filter (feature `mpc`) |
+//! | [`estimate`] | the pass-through estimator; the Kalman filter (feature `model`) |
 //! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
 //! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
 //!
-//! `discretize`, `metrics`, `traits`, `twin` and `adapt` build without the standard library
+//! `discretize`, `metrics`, `traits`, `twin`, `adapt` and `estimate` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
 //!
 //! # Example
@@ -67,8 +69,9 @@
 //! # Features
 //!
 //! * `std` (default) — the standard library, the runner and the parallel twin; without it
-//!   `discretize`, `metrics`, `traits`, `twin` and `adapt` are `no_std` + `alloc`.
-//! * `mpc` (default) — the linear MPC on Clarabel and the Kalman filter.
+//!   `discretize`, `metrics`, `traits`, `twin`, `adapt` and `estimate` are `no_std` + `alloc`.
+//! * `model` — linear models and the Kalman filter (faer; no QP solver).
+//! * `mpc` (default) — the linear MPC on Clarabel (implies `model`).
 //! * `report` (default) — CSV, JSON and SVG output writers.
 //! * `serde` — serialisation of baselines and detector settings.
 //! * `cli` — the `infotwin` command-line tool for CSV logs.
@@ -83,17 +86,21 @@ pub mod adapt;
 pub mod batch;
 pub mod classical;
 pub mod discretize;
-#[cfg(feature = "mpc")]
 pub mod estimate;
 pub mod fit;
 mod math;
 pub mod metrics;
+#[cfg(feature = "model")]
+pub mod model;
 #[cfg(feature = "mpc")]
 pub mod mpc;
 #[cfg(feature = "report")]
 pub mod report;
 #[cfg(feature = "std")]
+mod rng;
+#[cfg(feature = "std")]
 pub mod runner;
+pub mod signal;
 pub mod traits;
 pub mod twin;
 

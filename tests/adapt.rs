@@ -1,15 +1,15 @@
 //! Adaptation: the paper's laws on known numbers, re-identification on synthetic data, and the
 //! feedback stage's envelope, rate limit, hysteresis and alerts for every input.
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     AdaptWhen, AlertKind, AsymmetryReference, Bound, Equation, Feedback, FeedbackError,
     FeedbackSettings, PaperPolicy, PaperSettings, Regressor, ReidentSettings,
     ReidentificationPolicy, SettingsError, Severity, SpecError,
 };
 use infotwin::metrics::EntanglementMetrics;
-use infotwin::traits::{
-    AdaptationPolicy, Adjustment, Cause, Parameter, ParameterSpec, ParameterState, TwinSignal,
-};
+use infotwin::signal::{Cause, TwinSignal};
+use infotwin::traits::{Adjustment, Parameter, ParameterSpec, ParameterState};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -11,6 +11,7 @@
 
 use std::sync::OnceLock;
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     Alert, BoundedParameter, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings,
     Regressor, ReidentSettings, ReidentificationPolicy,
@@ -36,10 +37,10 @@ use infotwin::report::{
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
+use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, BinCounters, Cause, ControlReport, Controller, Discretizer,
-    EstimatorError, Parameter, ParameterSpec, Placement, Plant, PlantError, SolveStatus,
-    StateEstimator, TwinSignal,
+    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, Parameter,
+    ParameterSpec, Placement, Plant, PlantError, SolveStatus, StateEstimator,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,

@@ -7,7 +7,8 @@ use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
 use infotwin::report::RunRecorder;
 use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
-use infotwin::traits::{Adjustment, Cause, Parameter, ParameterSpec, Plant};
+use infotwin::signal::Cause;
+use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
 use infotwin::twin::{
     ChannelSpec, Deviation, Diagnose, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
 };
@@ -216,7 +217,7 @@ fn controller() -> Proportional {
 
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
 fn alarmed_loop(
-    policy: Box<dyn infotwin::traits::AdaptationPolicy + Send>,
+    policy: Box<dyn infotwin::adapt::AdaptationPolicy + Send>,
 ) -> ClosedLoop<Integrator, PassThrough, Proportional> {
     let plant = Integrator {
         x: 0.5,
@@ -249,13 +250,13 @@ struct PanicsAt {
     at_s: f64,
 }
 
-impl infotwin::traits::AdaptationPolicy for PanicsAt {
+impl infotwin::adapt::AdaptationPolicy for PanicsAt {
     fn name(&self) -> &str {
         "panics-at"
     }
     fn propose(
         &mut self,
-        signal: &infotwin::traits::TwinSignal,
+        signal: &infotwin::signal::TwinSignal,
         params: &[infotwin::traits::ParameterState],
         out: &mut Vec<Adjustment>,
     ) {

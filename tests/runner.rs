@@ -328,12 +328,12 @@ impl Gate {
 }
 
 impl infotwin::twin::Diagnose for Gate {
-    fn diagnose(&self, _: &[infotwin::twin::Deviation]) -> infotwin::traits::Cause {
+    fn diagnose(&self, _: &[infotwin::twin::Deviation]) -> infotwin::signal::Cause {
         self.0
             .entered
             .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         if self.gave_up() {
-            return infotwin::traits::Cause::Unknown;
+            return infotwin::signal::Cause::Unknown;
         }
         let open = self.0.open.lock().unwrap();
         let (open, timeout) = self
@@ -346,7 +346,7 @@ impl infotwin::twin::Diagnose for Gate {
                 .gave_up
                 .store(true, std::sync::atomic::Ordering::SeqCst);
         }
-        infotwin::traits::Cause::Unknown
+        infotwin::signal::Cause::Unknown
     }
 }
 

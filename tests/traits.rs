@@ -1,11 +1,13 @@
 //! The trait shapes, shown by toy implementations driven through `dyn` objects.
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::BoundedParameter;
 use infotwin::discretize::Uniform;
 use infotwin::metrics::{Estimator, WindowedEntropies};
+use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, Cause, ControlReport, Controller, ControllerError, Discretizer,
-    Parameter, ParameterSpec, ParameterState, Plant, PlantError, SolveStatus, TwinSignal,
+    Adjustment, ControlReport, Controller, ControllerError, Discretizer, Parameter, ParameterSpec,
+    ParameterState, Plant, PlantError, SolveStatus,
 };
 
 /// x' = x + dt·(u + d): a first-order plant with a constant disturbance.

@@ -3,7 +3,7 @@
 //! measured, diagnosis rules, and baseline persistence.
 
 use infotwin::metrics::Estimator;
-use infotwin::traits::Cause;
+use infotwin::signal::Cause;
 use infotwin::twin::{
     Baseline, BaselineError, ChannelSpec, Deviation, Diagnose, Direction, Metric, Mode, PaperRules,
     Test, Twin, TwinChannel,

@@ -13,13 +13,14 @@
 use std::error::Error;
 use std::path::Path;
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor, ReidentSettings,
     ReidentificationPolicy,
 };
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
-use infotwin::traits::{AdaptationPolicy, Controller, Parameter, ParameterSpec};
+use infotwin::traits::{Controller, Parameter, ParameterSpec};
 use infotwin::twin::{Baseline, ChannelSpec, Twin, TwinChannel};
 
 use crate::controller::{CONTROL_DT_S, TWIN_LAG, TWIN_WINDOW};

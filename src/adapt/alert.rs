@@ -1,4 +1,5 @@
-use crate::traits::{Cause, Parameter};
+use crate::signal::Cause;
+use crate::traits::Parameter;
 
 /// How urgent an [`Alert`] is (ordered: `Info < Warning < Critical`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]

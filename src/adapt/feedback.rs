@@ -3,9 +3,9 @@ use alloc::vec::Vec;
 use super::alert::{Alert, AlertKind, Bound};
 use super::bounded::{BoundedParameter, SpecError};
 use super::error::{non_negative, SettingsError};
-use crate::traits::{
-    AdaptationPolicy, Adjustment, Cause, Parameter, ParameterSpec, ParameterState, TwinSignal,
-};
+use crate::adapt::AdaptationPolicy;
+use crate::signal::{Cause, TwinSignal};
+use crate::traits::{Adjustment, Parameter, ParameterSpec, ParameterState};
 
 /// Settings of [`Feedback`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -151,7 +151,8 @@ struct Slot {
 /// ```
 /// use infotwin::adapt::{Feedback, FeedbackSettings, PaperPolicy};
 /// use infotwin::metrics::EntanglementMetrics;
-/// use infotwin::traits::{Parameter, ParameterSpec, TwinSignal};
+/// use infotwin::signal::TwinSignal;
+/// use infotwin::traits::{Parameter, ParameterSpec};
 ///
 /// let horizon = ParameterSpec {
 ///     parameter: Parameter::PredictionHorizon,

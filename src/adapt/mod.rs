@@ -1,8 +1,8 @@
 //! Feedback: adaptation policies, and the stage that keeps every adjustment inside its safe
 //! envelope (section VI, module 6 of the paper).
 //!
-//! Policies ([`AdaptationPolicy`](crate::traits::AdaptationPolicy)) propose; [`Feedback`]
-//! enforces.
+//! Policies ([`AdaptationPolicy`]) propose from the twin's
+//! [`TwinSignal`](crate::signal::TwinSignal); [`Feedback`] enforces.
 //!
 //! | type | role |
 //! |---|---|
@@ -19,6 +19,7 @@ mod bounded;
 mod error;
 mod feedback;
 mod paper;
+mod policy;
 mod regressor;
 mod reident;
 
@@ -27,5 +28,6 @@ pub use bounded::{BoundedParameter, SpecError};
 pub use error::SettingsError;
 pub use feedback::{Feedback, FeedbackError, FeedbackSettings};
 pub use paper::{AdaptWhen, AsymmetryReference, PaperPolicy, PaperSettings};
+pub use policy::AdaptationPolicy;
 pub use regressor::{Equation, Regressor};
 pub use reident::{LeastSquaresEstimate, ReidentSettings, ReidentificationPolicy};

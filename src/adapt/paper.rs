@@ -1,8 +1,10 @@
 use alloc::vec::Vec;
 
 use super::error::{non_negative, positive, SettingsError};
+use crate::adapt::AdaptationPolicy;
 use crate::metrics::EntanglementMetrics;
-use crate::traits::{AdaptationPolicy, Adjustment, Parameter, ParameterState, TwinSignal};
+use crate::signal::TwinSignal;
+use crate::traits::{Adjustment, Parameter, ParameterState};
 
 /// When a policy acts on a signal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -154,7 +156,9 @@ impl PaperSettings {
 /// ```
 /// use infotwin::adapt::PaperPolicy;
 /// use infotwin::metrics::EntanglementMetrics;
-/// use infotwin::traits::{AdaptationPolicy, Parameter, ParameterSpec, ParameterState, TwinSignal};
+/// use infotwin::adapt::AdaptationPolicy;
+/// use infotwin::signal::TwinSignal;
+/// use infotwin::traits::{Parameter, ParameterSpec, ParameterState};
 ///
 /// let horizon = ParameterSpec {
 ///     parameter: Parameter::PredictionHorizon,
@@ -233,6 +237,8 @@ impl PaperPolicy {
             }
             Parameter::StateWeightScale => nominal * self.rebalance(current, baseline)?,
             Parameter::InputWeightScale => nominal / self.rebalance(current, baseline)?,
+            // no law in the paper: left to other policies (re-identification, the user's)
+            Parameter::ActuatorGain | Parameter::Custom(_) => return None,
         };
         finite(value)
     }

@@ -4,7 +4,9 @@ use alloc::vec::Vec;
 use super::error::{non_negative, positive, SettingsError};
 use super::paper::{finite, relative_loss};
 use super::regressor::{Equation, Regressor};
-use crate::traits::{AdaptationPolicy, Adjustment, Cause, Parameter, ParameterState, TwinSignal};
+use crate::adapt::AdaptationPolicy;
+use crate::signal::{Cause, TwinSignal};
+use crate::traits::{Adjustment, Parameter, ParameterState};
 
 /// Settings of [`ReidentificationPolicy`].
 #[derive(Clone, Copy, Debug, PartialEq)]

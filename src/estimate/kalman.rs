@@ -1,89 +1,9 @@
-use crate::mpc::dense::{
+use crate::model::dense::{
     check_dims_nonzero, check_pd, check_psd, check_vec, cholesky_in_place, cholesky_solve_in_place,
     mat_vec, matmul, matmul_bt, symmetrize,
 };
-use crate::mpc::{ContinuousModel, LinearModel, MpcError};
+use crate::model::{ContinuousModel, LinearModel, ModelError};
 use crate::traits::{EstimatorError, StateEstimator};
-
-/// Errors of [`KalmanFilter`] construction and reconfiguration.
-///
-/// Matrices are row-major `f64` slices; `what` names the offending argument.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum KalmanError {
-    /// A dimension is zero.
-    #[error("{what} = 0 is invalid: the dimension must be at least 1")]
-    EmptyDimension {
-        /// Which dimension.
-        what: &'static str,
-    },
-    /// A slice has the wrong length.
-    #[error("{what}: expected {expected} values, got {got}")]
-    DimensionMismatch {
-        /// Which argument.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Given length.
-        got: usize,
-    },
-    /// A value is NaN or ±∞.
-    #[error("{what}[{index}] is not finite (NaN or ±inf): every entry must be finite")]
-    NonFinite {
-        /// Which argument.
-        what: &'static str,
-        /// Row-major index of the bad value.
-        index: usize,
-    },
-    /// A covariance is not symmetric.
-    #[error("{what} is not symmetric")]
-    NotSymmetric {
-        /// Which matrix.
-        what: &'static str,
-    },
-    /// A covariance that must be positive semidefinite is not.
-    #[error("{what} is not positive semidefinite")]
-    NotPositiveSemidefinite {
-        /// Which matrix.
-        what: &'static str,
-    },
-    /// A covariance that must be positive definite is not.
-    #[error("{what} is not positive definite")]
-    NotPositiveDefinite {
-        /// Which matrix.
-        what: &'static str,
-    },
-    /// The process-noise scale is not positive and finite.
-    #[error("noise scale = {0} is invalid: it must be finite and > 0")]
-    InvalidNoiseScale(f64),
-    /// The model (or its discretisation) is invalid.
-    #[error("model: {0}")]
-    Model(MpcError),
-}
-
-impl From<MpcError> for KalmanError {
-    fn from(e: MpcError) -> Self {
-        match e {
-            MpcError::EmptyDimension { what } => KalmanError::EmptyDimension { what },
-            MpcError::DimensionMismatch {
-                what,
-                expected,
-                got,
-            } => KalmanError::DimensionMismatch {
-                what,
-                expected,
-                got,
-            },
-            MpcError::NonFinite { what, index } => KalmanError::NonFinite { what, index },
-            MpcError::NotSymmetric { what } => KalmanError::NotSymmetric { what },
-            MpcError::NotPositiveSemidefinite { what } => {
-                KalmanError::NotPositiveSemidefinite { what }
-            }
-            MpcError::NotPositiveDefinite { what } => KalmanError::NotPositiveDefinite { what },
-            other => KalmanError::Model(other),
-        }
-    }
-}
 
 #[derive(Clone, Debug)]
 enum Source {
@@ -92,7 +12,7 @@ enum Source {
 }
 
 /// A matrix given as a diagonal (`n` values) or in full (`n·n` row-major), expanded.
-fn expand(what: &'static str, v: Option<&[f64]>, n: usize) -> Result<Vec<f64>, MpcError> {
+fn expand(what: &'static str, v: Option<&[f64]>, n: usize) -> Result<Vec<f64>, ModelError> {
     let mut m = vec![0.0; n * n];
     match v {
         None => (0..n).for_each(|i| m[i * n + i] = 1.0),
@@ -114,7 +34,7 @@ fn expand(what: &'static str, v: Option<&[f64]>, n: usize) -> Result<Vec<f64>, M
 /// symmetric).
 #[derive(Clone, Debug)]
 pub struct KalmanFilterBuilder {
-    model: Result<LinearModel, MpcError>,
+    model: Result<LinearModel, ModelError>,
     source: Source,
     c: Vec<f64>,
     ny: usize,
@@ -196,17 +116,17 @@ impl KalmanFilterBuilder {
     /// Validates and builds the filter.
     ///
     /// # Errors
-    /// [`KalmanError`] naming the first invalid argument.
-    pub fn build(self) -> Result<KalmanFilter, KalmanError> {
+    /// [`ModelError`] naming the first invalid argument.
+    pub fn build(self) -> Result<KalmanFilter, ModelError> {
         let model = self.model?;
         let (nx, nu, ny) = (model.nx(), model.nu(), self.ny);
         if ny == 0 {
-            return Err(KalmanError::EmptyDimension { what: "ny" });
+            return Err(ModelError::EmptyDimension { what: "ny" });
         }
         check_dims_nonzero(nx, nu)?;
-        check_vec("C", &self.c, crate::mpc::dense::area("C", ny, nx)?)?;
+        check_vec("C", &self.c, crate::model::dense::area("C", ny, nx)?)?;
         // R is ny × ny
-        crate::mpc::dense::area("R", ny, ny)?;
+        crate::model::dense::area("R", ny, ny)?;
         let q = expand("Q", self.q.as_deref(), nx)?;
         check_psd("Q", &q, nx)?;
         let r = expand("R", self.r.as_deref(), ny)?;
@@ -222,7 +142,11 @@ impl KalmanFilterBuilder {
         };
         let s = self.noise_scale;
         if !(s.is_finite() && s > 0.0) {
-            return Err(KalmanError::InvalidNoiseScale(s));
+            return Err(ModelError::InvalidSetting {
+                what: "noise scale",
+                value: s,
+                reason: "must be finite and > 0",
+            });
         }
         let q_eff = q.iter().map(|v| v * s).collect();
         Ok(KalmanFilter {
@@ -372,17 +296,17 @@ impl KalmanFilter {
     /// `dt_s` changes.
     ///
     /// # Errors
-    /// [`KalmanError::DimensionMismatch`]; the model is then unchanged.
-    pub fn set_model(&mut self, model: LinearModel) -> Result<(), KalmanError> {
+    /// [`ModelError::DimensionMismatch`]; the model is then unchanged.
+    pub fn set_model(&mut self, model: LinearModel) -> Result<(), ModelError> {
         if model.nx() != self.nx {
-            return Err(KalmanError::DimensionMismatch {
+            return Err(ModelError::DimensionMismatch {
                 what: "model nx",
                 expected: self.nx,
                 got: model.nx(),
             });
         }
         if model.nu() != self.nu {
-            return Err(KalmanError::DimensionMismatch {
+            return Err(ModelError::DimensionMismatch {
                 what: "model nu",
                 expected: self.nu,
                 got: model.nu(),
@@ -447,8 +371,8 @@ impl KalmanFilter {
     /// Resets the estimate and covariance.
     ///
     /// # Errors
-    /// [`KalmanError`] on a bad `x0` or `p0` (diagonal or full); nothing changes then.
-    pub fn reset(&mut self, x0: &[f64], p0: &[f64]) -> Result<(), KalmanError> {
+    /// [`ModelError`] on a bad `x0` or `p0` (diagonal or full); nothing changes then.
+    pub fn reset(&mut self, x0: &[f64], p0: &[f64]) -> Result<(), ModelError> {
         check_vec("x0", x0, self.nx)?;
         let p = expand("P0", Some(p0), self.nx)?;
         check_psd("P0", &p, self.nx)?;

@@ -2,10 +2,10 @@ use crate::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
 };
 
-use super::dense::{check_pd, check_psd, check_vec, quad_form_diff};
 use super::qp::{QpSpec, SparseQp};
-use super::riccati::{dare, RiccatiOptions};
-use super::{ContinuousModel, LinearModel, MpcError, MAX_HORIZON};
+use crate::model::dense::{check_pd, check_psd, check_vec, quad_form_diff};
+use crate::model::{dare, RiccatiOptions};
+use crate::model::{ContinuousModel, LinearModel, ModelError, MAX_HORIZON};
 
 /// Terminal weight `P` of the MPC cost.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -174,7 +174,7 @@ impl LinearMpcBuilder {
     /// [`Controller::apply`] on [`LinearMpc`]). Default: none adjustable.
     ///
     /// The controller starts at its configured value (horizon, sampling time, drag
-    /// coefficient, and 1 for the scales), which must lie in `[min, max]`; `nominal` is the
+    /// coefficient, and 1 for the scales and the actuator gain), which must lie in `[min, max]`; `nominal` is the
     /// envelope's design value for adaptation policies. The rate limit is enforced by the
     /// adaptation layer ([`BoundedParameter`](crate::adapt::BoundedParameter)), not here.
     pub fn parameter(mut self, spec: ParameterSpec) -> Self {
@@ -185,18 +185,18 @@ impl LinearMpcBuilder {
     /// Validates the configuration, computes the terminal weight and sets up the QP.
     ///
     /// # Errors
-    /// Any [`MpcError`] describing the first invalid setting, a failed Riccati iteration
-    /// ([`MpcError::RiccatiNotConverged`]) or a refused QP setup.
-    pub fn build(self) -> Result<LinearMpc, MpcError> {
+    /// Any [`ModelError`] describing the first invalid setting, a failed Riccati iteration
+    /// ([`ModelError::RiccatiNotConverged`]) or a refused QP setup.
+    pub fn build(self) -> Result<LinearMpc, ModelError> {
         let (nx, nu, drag, has_drag) = match &self.source {
             ModelSource::Discrete(m) => (m.nx(), m.nu(), 0.0, false),
             ModelSource::Continuous(c) => (c.nx(), c.nu(), c.drag(), c.has_drag_sensitivity()),
         };
         if !(self.ts_s.is_finite() && self.ts_s > 0.0) {
-            return Err(MpcError::InvalidSamplingTime(self.ts_s));
+            return Err(ModelError::InvalidSamplingTime(self.ts_s));
         }
         if self.horizon == 0 || self.horizon > MAX_HORIZON {
-            return Err(MpcError::InvalidHorizon(self.horizon));
+            return Err(ModelError::InvalidHorizon(self.horizon));
         }
         let q_nom = expand_weight("Q", self.state_weight.as_deref(), nx)?;
         check_psd("Q", &q_nom, nx)?;
@@ -209,7 +209,7 @@ impl LinearMpcBuilder {
                 Some(p)
             }
         };
-        let (u_lo, u_hi) = self.input_bounds.ok_or(MpcError::InvalidSetting {
+        let (u_lo, u_hi) = self.input_bounds.ok_or(ModelError::InvalidSetting {
             what: "input bounds",
             value: f64::NAN,
             reason: "input bounds are required",
@@ -217,7 +217,7 @@ impl LinearMpcBuilder {
         check_vec("u_lo", &u_lo, nu)?;
         check_vec("u_hi", &u_hi, nu)?;
         if let Some(index) = (0..nu).find(|&i| u_lo[i] > u_hi[i]) {
-            return Err(MpcError::InvertedBounds {
+            return Err(ModelError::InvertedBounds {
                 what: "input bounds",
                 index,
                 lo: u_lo[index],
@@ -227,16 +227,16 @@ impl LinearMpcBuilder {
         let (x_lo, x_hi) = match self.state_bounds {
             None => (None, None),
             Some((lo, hi)) => {
-                super::dense::check_len("x_lo", &lo, nx)?;
-                super::dense::check_len("x_hi", &hi, nx)?;
+                crate::model::dense::check_len("x_lo", &lo, nx)?;
+                crate::model::dense::check_len("x_hi", &hi, nx)?;
                 if let Some(index) = lo.iter().position(|v| v.is_nan()) {
-                    return Err(MpcError::NonFinite {
+                    return Err(ModelError::NonFinite {
                         what: "x_lo",
                         index,
                     });
                 }
                 if let Some(index) = hi.iter().position(|v| v.is_nan()) {
-                    return Err(MpcError::NonFinite {
+                    return Err(ModelError::NonFinite {
                         what: "x_hi",
                         index,
                     });
@@ -244,7 +244,7 @@ impl LinearMpcBuilder {
                 if let Some(index) = (0..nx).find(|&i| {
                     lo[i] > hi[i] || lo[i] == f64::INFINITY || hi[i] == f64::NEG_INFINITY
                 }) {
-                    return Err(MpcError::InvertedBounds {
+                    return Err(ModelError::InvertedBounds {
                         what: "state bounds",
                         index,
                         lo: lo[index],
@@ -255,7 +255,7 @@ impl LinearMpcBuilder {
             }
         };
         if self.max_iter == 0 {
-            return Err(MpcError::InvalidSetting {
+            return Err(ModelError::InvalidSetting {
                 what: "max_iterations",
                 value: 0.0,
                 reason: "must be positive",
@@ -265,7 +265,7 @@ impl LinearMpcBuilder {
             None => f64::INFINITY,
             Some(t) if t > 0.0 && !t.is_nan() => t,
             Some(t) => {
-                return Err(MpcError::InvalidSetting {
+                return Err(ModelError::InvalidSetting {
                     what: "time_limit",
                     value: t,
                     reason: "must be positive",
@@ -273,14 +273,14 @@ impl LinearMpcBuilder {
             }
         };
         if !(self.tolerance > 0.0 && self.tolerance < 1.0) {
-            return Err(MpcError::InvalidSetting {
+            return Err(ModelError::InvalidSetting {
                 what: "solver_tolerance",
                 value: self.tolerance,
                 reason: "must be in (0, 1)",
             });
         }
         if !(self.active_tolerance > 0.0 && self.active_tolerance.is_finite()) {
-            return Err(MpcError::InvalidSetting {
+            return Err(ModelError::InvalidSetting {
                 what: "active_tolerance",
                 value: self.active_tolerance,
                 reason: "must be positive and finite",
@@ -295,6 +295,7 @@ impl LinearMpcBuilder {
             q_scale: 1.0,
             r_scale: 1.0,
             u_scale: 1.0,
+            input_gain: 1.0,
         };
         validate_specs(&self.parameters, &tuning, continuous, has_drag)?;
 
@@ -345,7 +346,7 @@ impl LinearMpcBuilder {
 }
 
 /// A weight given as a diagonal or in full, expanded to a full row-major matrix.
-fn expand_weight(what: &'static str, w: Option<&[f64]>, n: usize) -> Result<Vec<f64>, MpcError> {
+fn expand_weight(what: &'static str, w: Option<&[f64]>, n: usize) -> Result<Vec<f64>, ModelError> {
     match w {
         None => Ok(identity(n)),
         Some(v) if v.len() == n => {
@@ -371,8 +372,8 @@ fn identity(n: usize) -> Vec<f64> {
     m
 }
 
-fn spec_error(parameter: Parameter, reason: &'static str) -> MpcError {
-    MpcError::InvalidParameterSpec { parameter, reason }
+fn spec_error(parameter: Parameter, reason: &'static str) -> ModelError {
+    ModelError::InvalidParameterSpec { parameter, reason }
 }
 
 fn validate_specs(
@@ -380,7 +381,7 @@ fn validate_specs(
     t: &Tuning,
     continuous: bool,
     has_drag: bool,
-) -> Result<(), MpcError> {
+) -> Result<(), ModelError> {
     for (i, s) in specs.iter().enumerate() {
         let p = s.parameter;
         if specs[..i].iter().any(|o| o.parameter == p) {
@@ -407,7 +408,8 @@ fn validate_specs(
             }
             Parameter::InputBoundScale
             | Parameter::StateWeightScale
-            | Parameter::InputWeightScale => {
+            | Parameter::InputWeightScale
+            | Parameter::ActuatorGain => {
                 if s.min <= 0.0 {
                     return Err(spec_error(p, "a scale envelope must be positive"));
                 }
@@ -415,7 +417,7 @@ fn validate_specs(
             }
             Parameter::SamplingTime => {
                 if !continuous {
-                    return Err(MpcError::UnsupportedParameter(p));
+                    return Err(ModelError::UnsupportedParameter(p));
                 }
                 if s.min <= 0.0 {
                     return Err(spec_error(p, "sampling time envelope must be positive"));
@@ -424,11 +426,11 @@ fn validate_specs(
             }
             Parameter::DragCoefficient => {
                 if !has_drag {
-                    return Err(MpcError::UnsupportedParameter(p));
+                    return Err(ModelError::UnsupportedParameter(p));
                 }
                 t.drag
             }
-            _ => return Err(MpcError::UnsupportedParameter(p)),
+            _ => return Err(ModelError::UnsupportedParameter(p)),
         };
         if !(s.min <= current && current <= s.max) {
             return Err(spec_error(
@@ -471,6 +473,8 @@ struct Tuning {
     q_scale: f64,
     r_scale: f64,
     u_scale: f64,
+    /// Scale on the model's `B` ([`Parameter::ActuatorGain`]).
+    input_gain: f64,
 }
 
 /// What follows from the design and the tuning.
@@ -498,11 +502,17 @@ fn scaled_input_bounds(design: &Design, scale: f64) -> (Vec<f64>, Vec<f64>) {
     (lo, hi)
 }
 
-fn derive(design: &Design, t: &Tuning) -> Result<Derived, MpcError> {
+fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
     let (nx, nu) = (design.nx, design.nu);
     let model = match &design.source {
         ModelSource::Discrete(m) => m.clone(),
         ModelSource::Continuous(c) => c.clone().with_drag(t.drag)?.discretize(t.ts)?,
+    };
+    // exact for the zero-order hold too: B_d = ∫ e^{A s} ds · (g·B_c) = g·B_d
+    let model = if t.input_gain == 1.0 {
+        model
+    } else {
+        model.with_input_gain(t.input_gain)?
     };
     let q: Vec<f64> = design.q_nom.iter().map(|v| v * t.q_scale).collect();
     let r: Vec<f64> = design.r_nom.iter().map(|v| v * t.r_scale).collect();
@@ -569,7 +579,7 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, MpcError> {
 ///
 /// and applies `u₀`. `Q` and `R` may be full symmetric matrices (diagonal ones are given as
 /// their diagonal); `P` solves the discrete algebraic Riccati equation of `(A, B, Q, R)`
-/// ([`dare`](super::dare)) unless a fixed [`TerminalCost::Matrix`] is given. The reference
+/// ([`dare`](crate::model::dare)) unless a fixed [`TerminalCost::Matrix`] is given. The reference
 /// is `[x_ref (nx values), u_ref (nu values)]`, so `reference_dim() = nx + nu`.
 ///
 /// # Formulation: sparse
@@ -615,7 +625,11 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, MpcError> {
 /// * [`Parameter::StateWeightScale`] (`Q ← s·Q`, also scales a fixed terminal matrix),
 ///   [`Parameter::InputWeightScale`] (`R ← s·R`),
 /// * [`Parameter::DragCoefficient`] (continuous model with a drag sensitivity),
-///   [`Parameter::SamplingTime`] (continuous model; re-discretised).
+///   [`Parameter::SamplingTime`] (continuous model; re-discretised),
+/// * [`Parameter::ActuatorGain`] `g` (any model; starts at 1): the prediction model's input
+///   matrix becomes `g·B` — an actuator delivering `g` times its command, as re-identified
+///   after an actuator fault. The Riccati terminal weight, the QP and the one-step prediction
+///   behind the residual follow; the input bounds stay the commanded ones.
 ///
 /// `P` and the QP are rebuilt as needed; if that fails the previous configuration stays
 /// ([`ControllerError::RebuildFailed`]). Adjustments take effect at the next `compute`.
@@ -684,7 +698,7 @@ pub struct LinearMpc {
 /// [`LinearMpc::inject_solve_failures`]).
 #[derive(Clone, Copy, Debug, Default)]
 struct FailureInjection {
-    draws: crate::runner::faults::Draws,
+    draws: crate::rng::Draws,
     injected: u64,
 }
 
@@ -839,17 +853,17 @@ impl LinearMpc {
     /// and in [`injected_failures`](Self::injected_failures). `probability = 0` turns it off.
     ///
     /// # Errors
-    /// [`MpcError::InvalidSetting`] unless `0 ≤ probability ≤ 1` (nothing changes).
-    pub fn inject_solve_failures(&mut self, probability: f64, seed: u64) -> Result<(), MpcError> {
+    /// [`ModelError::InvalidSetting`] unless `0 ≤ probability ≤ 1` (nothing changes).
+    pub fn inject_solve_failures(&mut self, probability: f64, seed: u64) -> Result<(), ModelError> {
         if !(0.0..=1.0).contains(&probability) {
-            return Err(MpcError::InvalidSetting {
+            return Err(ModelError::InvalidSetting {
                 what: "solve failure probability",
                 value: probability,
                 reason: "must be in [0, 1]",
             });
         }
         self.injection = FailureInjection {
-            draws: crate::runner::faults::Draws::new(probability, seed),
+            draws: crate::rng::Draws::new(probability, seed),
             injected: 0,
         };
         Ok(())
@@ -1012,10 +1026,10 @@ impl Controller for LinearMpc {
         self.last_cost = cost;
         self.last_active = active;
         self.cycles += 1;
-        Ok(ControlReport {
-            status,
-            cost,
-            active_constraints: active,
+        Ok(if status.is_solved() {
+            ControlReport::solved(status, Some(cost), Some(active))
+        } else {
+            ControlReport::solved(status, None, None)
         })
     }
 
@@ -1052,6 +1066,7 @@ impl Controller for LinearMpc {
             Parameter::InputWeightScale => Some(t.r_scale),
             Parameter::DragCoefficient => Some(t.drag),
             Parameter::SamplingTime => Some(t.ts),
+            Parameter::ActuatorGain => Some(t.input_gain),
             _ => None,
         }
     }
@@ -1082,6 +1097,7 @@ impl Controller for LinearMpc {
             Parameter::InputWeightScale => t.r_scale = value,
             Parameter::DragCoefficient => t.drag = value,
             Parameter::SamplingTime => t.ts = value,
+            Parameter::ActuatorGain => t.input_gain = value,
             _ => return Err(ControllerError::UnsupportedParameter(parameter)),
         }
         if t == self.tuning {

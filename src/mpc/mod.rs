@@ -2,13 +2,11 @@
 //!
 //! | item | what |
 //! |---|---|
-//! | [`LinearModel`] | discrete-time `x⁺ = A x + B u + d` with sampling time `Ts` |
-//! | [`ContinuousModel`] | `ẋ = (Ac0 + c·E) x + Bc u + cc`, exact zero-order-hold discretisation |
-//! | [`expm`] | matrix exponential (scaling and squaring, Padé) |
-//! | [`dare`] | discrete algebraic Riccati equation (doubling iteration) and LQR gain |
 //! | [`LinearMpc`] | the MPC, a [`Controller`](crate::traits::Controller), built by [`LinearMpcBuilder`] |
+//! | [`LinearModel`], [`ContinuousModel`], [`expm`], [`dare`] | re-exported from [`model`](crate::model), where they live (feature `model`, no QP solver) |
 //!
-//! Matrices are passed as row-major `f64` slices throughout; errors are [`MpcError`].
+//! Matrices are passed as row-major `f64` slices throughout; errors are
+//! [`ModelError`](crate::model::ModelError) (also named [`MpcError`] here).
 //!
 //! # Example
 //!
@@ -36,18 +34,12 @@
 //! ```
 
 mod controller;
-pub(crate) mod dense;
-mod error;
-mod expm;
-mod model;
 mod qp;
-mod riccati;
 
+pub use crate::model::{
+    dare, expm, ContinuousModel, LinearModel, RiccatiOptions, RiccatiSolution, MAX_HORIZON,
+};
 pub use controller::{LinearMpc, LinearMpcBuilder, TerminalCost};
-pub use error::MpcError;
-pub use expm::expm;
-pub use model::{ContinuousModel, LinearModel};
-pub use riccati::{dare, RiccatiOptions, RiccatiSolution};
 
-/// Largest prediction horizon a [`LinearMpc`] accepts, in steps.
-pub const MAX_HORIZON: usize = 1000;
+/// The MPC's errors: the linear stack's shared [`ModelError`](crate::model::ModelError).
+pub type MpcError = crate::model::ModelError;

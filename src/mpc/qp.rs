@@ -19,8 +19,8 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use super::dense::mat_vec;
-use super::MpcError;
+use crate::model::dense::mat_vec;
+use crate::model::ModelError;
 use crate::traits::SolveStatus;
 
 /// Everything needed to assemble the QP.
@@ -70,7 +70,7 @@ pub(crate) struct SparseQp {
     p_w: Vec<f64>,
 }
 
-fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, MpcError> {
+fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, ModelError> {
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
@@ -83,11 +83,11 @@ fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, MpcError> {
         .max_threads(1)
         .iterative_refinement_enable(spec.iterative_refinement)
         .build()
-        .map_err(|e| MpcError::SolverSetup(e.to_string()))
+        .map_err(|e| ModelError::SolverSetup(e.to_string()))
 }
 
 impl SparseQp {
-    pub(crate) fn new(spec: &QpSpec<'_>) -> Result<Self, MpcError> {
+    pub(crate) fn new(spec: &QpSpec<'_>) -> Result<Self, ModelError> {
         let (nx, nu, np) = (spec.nx, spec.nu, spec.horizon);
         let w = nx + nu;
         let n = np * w;
@@ -195,9 +195,9 @@ impl SparseQp {
             SupportedConeT::NonnegativeConeT(m - m_eq),
         ];
         let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &qp_b, &cones, settings(spec)?)
-            .map_err(|e| MpcError::SolverSetup(e.to_string()))?;
+            .map_err(|e| ModelError::SolverSetup(e.to_string()))?;
         if !solver.is_data_update_allowed() {
-            return Err(MpcError::SolverSetup(
+            return Err(ModelError::SolverSetup(
                 "in-place data updates are not allowed".into(),
             ));
         }
@@ -240,12 +240,12 @@ impl SparseQp {
     }
 
     /// Replaces the input bounds in place; nothing changes if Clarabel refuses.
-    pub(crate) fn set_input_bounds(&mut self, lo: &[f64], hi: &[f64]) -> Result<(), MpcError> {
+    pub(crate) fn set_input_bounds(&mut self, lo: &[f64], hi: &[f64]) -> Result<(), ModelError> {
         let mut b = self.b.clone();
         Self::write_input_bounds(&mut b, self.m_eq, self.horizon, self.nu, lo, hi);
         self.solver
             .update_b(&b)
-            .map_err(|e| MpcError::SolverSetup(e.to_string()))?;
+            .map_err(|e| ModelError::SolverSetup(e.to_string()))?;
         self.b = b;
         Ok(())
     }

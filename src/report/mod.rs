@@ -11,7 +11,7 @@
 //! | [`TrackingStats`] | RMS, RMS after the fault, maximum of a tracking error |
 //! | [`Detection`], [`Adaptation`] | twin detections and parameter adaptations, as reported |
 //! | [`RunSummary`] | the `summary.json` schema every example writes |
-//! | [`RunRecorder`], [`health_warnings`] | collect a run's timings, detections, adaptations, alerts and injected faults from the runner's cycles (with feature `mpc`) |
+//! | [`RunRecorder`], [`health_warnings`] | collect a run's timings, detections, adaptations, alerts and injected faults from the runner's cycles (an [`Observer`](crate::runner::Observer)) |
 //! | [`write_json`], [`to_json_pretty`] | pretty JSON with a final newline, for any `Serialize` value |
 //! | [`Figure`], [`Panel`], [`Series`], [`Marker`] | panels over a shared time axis, with the fault time and markers |
 //! | [`ReportError`] | what can go wrong (i/o, JSON, plotting, mismatched lengths) |
@@ -52,7 +52,6 @@ mod json;
 mod marker;
 mod panel;
 mod percentiles;
-#[cfg(feature = "mpc")]
 mod recorder;
 mod series;
 mod summary;
@@ -67,7 +66,6 @@ pub use json::{to_json_pretty, write_json};
 pub use marker::{Marker, MarkerKind};
 pub use panel::Panel;
 pub use percentiles::{median, percentile, Percentiles};
-#[cfg(feature = "mpc")]
 pub use recorder::{health_warnings, RunRecorder};
 pub use series::Series;
 pub use summary::{RunSummary, TwinCost};

@@ -38,6 +38,14 @@ pub struct RunRecorder {
     monitored: bool,
 }
 
+/// Records every cycle and never stops the run.
+impl crate::runner::Observer for RunRecorder {
+    fn observe(&mut self, cycle: &Cycle<'_>) -> bool {
+        self.record(cycle);
+        true
+    }
+}
+
 impl RunRecorder {
     /// A recorder for a twin with these channel names, the adaptable parameters' values at the
     /// start (adjustments of other parameters are not logged), and the ramp-merging gap.

@@ -2,7 +2,8 @@
 //! cycle and timed apart from the controller.
 //!
 //! [`ClosedLoop::step`] runs one control cycle and returns a typed [`Cycle`] snapshot;
-//! [`ClosedLoop::run`] loops over it and hands each snapshot to an [`Observer`]. Buffers are
+//! [`ClosedLoop::run`] loops over it, applies a hook before each cycle (faults, disturbances,
+//! set-point changes) and hands each snapshot to one or several [`Observer`]s. Buffers are
 //! allocated once, at construction: a cycle allocates nothing in the runner (the controller
 //! and the plant may, if they do).
 //!
@@ -19,11 +20,12 @@
 
 use std::time::Instant;
 
+use crate::adapt::AdaptationPolicy;
 use crate::adapt::{Alert, Feedback};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{
-    AdaptationPolicy, Adjustment, ControlReport, Controller, ControllerError, EstimatorError,
-    Parameter, Plant, PlantError, StateEstimator,
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter, Plant,
+    PlantError, StateEstimator,
 };
 use crate::twin::{
     ChannelError, Detection, FeedbackFn, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
@@ -123,6 +125,11 @@ pub struct Cycle<'a> {
 }
 
 /// Receives every cycle of [`ClosedLoop::run`].
+///
+/// Implemented by closures `FnMut(&Cycle) -> bool`, by `()` (observes nothing), by
+/// [`RunRecorder`](crate::report::RunRecorder) (feature `report`), and by tuples of up to four
+/// observers and arrays `[&mut dyn Observer; N]`, so one run feeds several: each sees every
+/// cycle, in order, and the run stops after a cycle any of them refused.
 pub trait Observer {
     /// Called after each cycle. Return `false` to stop the run.
     fn observe(&mut self, cycle: &Cycle<'_>) -> bool;
@@ -140,6 +147,36 @@ impl<F: FnMut(&Cycle<'_>) -> bool> Observer for F {
         self(cycle)
     }
 }
+
+macro_rules! observer_tuple {
+    ($($name:ident . $index:tt),+) => {
+        /// Every observer sees the cycle; the run goes on only if all agree.
+        impl<$($name: Observer),+> Observer for ($($name,)+) {
+            fn observe(&mut self, cycle: &Cycle<'_>) -> bool {
+                let mut go_on = true;
+                $(go_on &= self.$index.observe(cycle);)+
+                go_on
+            }
+        }
+    };
+}
+observer_tuple!(A.0, B.1);
+observer_tuple!(A.0, B.1, C.2);
+observer_tuple!(A.0, B.1, C.2, D.3);
+
+/// Every observer sees the cycle; the run goes on only if all agree.
+impl<const N: usize> Observer for [&mut dyn Observer; N] {
+    fn observe(&mut self, cycle: &Cycle<'_>) -> bool {
+        let mut go_on = true;
+        for o in self.iter_mut() {
+            go_on &= o.observe(cycle);
+        }
+        go_on
+    }
+}
+
+/// A hook for [`ClosedLoop::run`] that changes nothing.
+pub fn no_hook<P, E, C>(_time_s: f64, _plant: &mut P, _estimator: &mut E, _controller: &mut C) {}
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -649,8 +686,12 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         })
     }
 
-    /// Runs up to `cycles` cycles. Before each, `reference(t, out)` writes the reference for
-    /// time `t`; after each, `observer` sees the cycle and may stop the run.
+    /// Runs up to `cycles` cycles. Before each, at the plant's time `t` (the time the cycle's
+    /// measurement is taken), `hook(t, plant, estimator, controller)` may change any part of
+    /// the loop — inject a fault, a disturbance, a sensor failure, a parameter change — and
+    /// then `reference(t, out)` writes the reference; after each, `observer` sees the cycle
+    /// and may stop the run. Pass [`no_hook`] for none; several observers go in a tuple or an
+    /// array (see [`Observer`]).
     ///
     /// # Errors
     /// As [`step`](Self::step); cycles completed before the error were observed.
@@ -658,11 +699,19 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         &mut self,
         cycles: u64,
         mut reference: impl FnMut(f64, &mut [f64]),
+        mut hook: impl FnMut(f64, &mut P, &mut E, &mut C),
         observer: &mut dyn Observer,
     ) -> Result<StopReason, RunnerError> {
         let mut r = vec![0.0; self.reference.len()];
         for _ in 0..cycles {
-            reference(self.plant.time_s(), &mut r);
+            let t = self.plant.time_s();
+            hook(
+                t,
+                &mut self.plant,
+                &mut self.estimator,
+                &mut self.controller,
+            );
+            reference(t, &mut r);
             let cycle = self.step(&r)?;
             if !observer.observe(&cycle) {
                 return Ok(StopReason::Observer);

@@ -24,14 +24,61 @@ impl SolveStatus {
 }
 
 /// What a controller reports about one cycle, beside the action itself.
-#[derive(Clone, Copy, Debug, PartialEq)]
+///
+/// The fields are what an optimizing controller knows about its solve; a controller without an
+/// optimizer (a PID, a lookup table) reports none of them: [`ControlReport::plain`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ControlReport {
-    /// Solver outcome.
-    pub status: SolveStatus,
-    /// Optimal cost of the cycle's problem (NaN when unavailable).
-    pub cost: f64,
-    /// Number of inequality constraints active at the solution.
-    pub active_constraints: u32,
+    /// Solver outcome (`None`: the controller has no solver).
+    pub status: Option<SolveStatus>,
+    /// Optimal cost of the cycle's problem (`None` when the controller has no cost, or the
+    /// solve failed).
+    pub cost: Option<f64>,
+    /// Number of inequality constraints active at the solution (`None` when the controller
+    /// has no constraints to report, or the solve failed).
+    pub active_constraints: Option<u32>,
+}
+
+impl ControlReport {
+    /// The report of a controller without an optimizer: no status, cost or constraints.
+    pub fn plain() -> Self {
+        ControlReport::default()
+    }
+
+    /// The report of an optimizer's solve.
+    pub fn solved(status: SolveStatus, cost: Option<f64>, active_constraints: Option<u32>) -> Self {
+        ControlReport {
+            status: Some(status),
+            cost,
+            active_constraints,
+        }
+    }
+
+    /// False only when an optimizer reported a failed solve (the action is then a fallback);
+    /// true for a plain report.
+    pub fn action_is_solution(&self) -> bool {
+        self.status.is_none_or(SolveStatus::is_solved)
+    }
+}
+
+/// A parameter a user's controller defines: its own `snake_case` name and unit, reported under
+/// that name. Its envelope comes from its [`ParameterSpec`] like any other parameter's.
+///
+/// Two custom parameters are the same parameter when name and unit agree.
+///
+/// ```
+/// use infotwin::traits::{CustomParameter, Parameter};
+/// const KP: Parameter = Parameter::Custom(CustomParameter { name: "kp", unit: "1/m" });
+/// assert_eq!(KP.name(), "kp");
+/// assert_eq!(KP.unit(), "1/m");
+/// assert_eq!(KP.to_string(), "kp");
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CustomParameter {
+    /// `snake_case` name, as written in reports.
+    pub name: &'static str,
+    /// Unit of the value (`""` for dimensionless).
+    pub unit: &'static str,
 }
 
 /// A tunable controller parameter the twin may adjust (the paper's eq. 8–12 and the cost
@@ -53,6 +100,11 @@ pub enum Parameter {
     StateWeightScale,
     /// Scale on the nominal input weight of the cost, dimensionless.
     InputWeightScale,
+    /// Scale on the prediction model's input matrix `B` (input effectiveness: 1 nominal, 0.5
+    /// an actuator delivering half its command), dimensionless.
+    ActuatorGain,
+    /// A parameter defined by the user's controller, under its own name and unit.
+    Custom(CustomParameter),
 }
 
 impl Parameter {
@@ -66,6 +118,24 @@ impl Parameter {
             Parameter::EstimatorNoiseScale => "estimator_noise_scale",
             Parameter::StateWeightScale => "state_weight_scale",
             Parameter::InputWeightScale => "input_weight_scale",
+            Parameter::ActuatorGain => "actuator_gain",
+            Parameter::Custom(c) => c.name,
+        }
+    }
+
+    /// Unit of the value: `"steps"`, `"s"`, the custom parameter's own, or `""` for the
+    /// dimensionless scales and the drag coefficient (whose unit is the model's).
+    pub fn unit(self) -> &'static str {
+        match self {
+            Parameter::PredictionHorizon => "steps",
+            Parameter::SamplingTime => "s",
+            Parameter::DragCoefficient
+            | Parameter::InputBoundScale
+            | Parameter::EstimatorNoiseScale
+            | Parameter::StateWeightScale
+            | Parameter::InputWeightScale
+            | Parameter::ActuatorGain => "",
+            Parameter::Custom(c) => c.unit,
         }
     }
 }
@@ -183,7 +253,8 @@ pub trait Controller {
     /// Computes the action for this cycle into `action`.
     ///
     /// A numerical failure of the optimizer is not an error: it is reported in
-    /// [`ControlReport::status`] and a documented fallback action is written.
+    /// [`ControlReport::status`] and a documented fallback action is written. A controller
+    /// without an optimizer returns [`ControlReport::plain`].
     ///
     /// # Errors
     /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is

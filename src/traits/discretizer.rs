@@ -1,4 +1,90 @@
-use crate::discretize::DiscretizeError;
+/// Errors of discretizer construction and use.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DiscretizeError {
+    /// A discretizer with zero bins was requested.
+    #[error("bins = 0 is invalid: the number of bins must be at least 1")]
+    ZeroBins,
+    /// The range is empty, reversed or not finite.
+    #[error(
+        "range [lo, hi] = [{lo:?}, {hi:?}] is invalid: lo and hi must be finite, with lo < hi \
+         and hi - lo finite"
+    )]
+    InvalidRange {
+        /// Lower end.
+        lo: f64,
+        /// Upper end.
+        hi: f64,
+    },
+    /// More bins than [`MAX_QUANTILE_BINS`](crate::discretize::MAX_QUANTILE_BINS) were asked of a quantile fit.
+    #[error("bins = {bins} is invalid: a quantile fit takes at most {max} bins")]
+    TooManyBins {
+        /// The bins asked for.
+        bins: u32,
+        /// [`MAX_QUANTILE_BINS`](crate::discretize::MAX_QUANTILE_BINS).
+        max: u32,
+    },
+    /// Fewer than two edges (one bin needs two).
+    #[error("edges: {got} given, at least 2 are needed (one bin has two edges)")]
+    TooFewEdges {
+        /// Number of edges given.
+        got: usize,
+    },
+    /// Edge `index` is not strictly greater than edge `index − 1`, or not finite.
+    #[error("edges[{index}] = {value:?} is invalid: edges must be finite and strictly increasing")]
+    UnsortedEdges {
+        /// Index of the offending edge.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// The fitting sample holds no finite value.
+    #[error("fitting sample has no finite value: it needs at least 2 distinct finite values")]
+    EmptySample,
+    /// The fitting sample's finite values are all equal: no range to split.
+    #[error("fitting sample is constant ({value:?}): it needs at least 2 distinct finite values")]
+    DegenerateSample {
+        /// The constant value.
+        value: f64,
+    },
+    /// The product of the part alphabets exceeds `u32::MAX`.
+    #[error(
+        "composite alphabet (the product of the part alphabets) is invalid: it must be at \
+         most 2^32 - 1 symbols"
+    )]
+    AlphabetOverflow,
+    /// The sum of the part dimensions of a composite exceeds `usize::MAX`.
+    #[error("composite dimension (the sum of the part dimensions) overflows usize")]
+    DimensionOverflow,
+    /// A part of a composite answered a symbol outside its own alphabet (a faulty
+    /// [`Discretizer`] implementation); the sample was refused.
+    #[error("a composite part answered symbol {symbol} outside its alphabet of {alphabet}")]
+    PartSymbolOutOfRange {
+        /// The symbol the part answered.
+        symbol: u32,
+        /// The part's alphabet size.
+        alphabet: u32,
+    },
+    /// A composite with no part.
+    #[error("composite needs at least one part")]
+    EmptyComposite,
+    /// A sample has the wrong number of values.
+    #[error("expected {expected} values per sample, got {got}")]
+    DimensionMismatch {
+        /// Expected number of values.
+        expected: usize,
+        /// Number given.
+        got: usize,
+    },
+    /// Value `index` of the sample is NaN or ±∞; the sample was rejected and counted.
+    #[error("value {index} = {value:?} is not finite: every value must be finite")]
+    NonFinite {
+        /// Index of the value within the sample.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}
 
 /// Counts of what a discretizer did with the values it was given.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

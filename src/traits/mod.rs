@@ -1,5 +1,8 @@
-//! The plug-in points: what a plant, a controller, a discretizer and an adaptation policy
-//! must provide.
+//! The plug-in points: what a plant, a controller, a state estimator and a discretizer must
+//! provide. (The fourth seam, the adaptation policy, lives with its signal in
+//! [`adapt::AdaptationPolicy`](crate::adapt::AdaptationPolicy).)
+//!
+//! This module imports nothing else of the crate: every other module builds on it.
 //!
 //! | trait | used as `dyn`? | role |
 //! |---|---|---|
@@ -7,22 +10,19 @@
 //! | [`Controller`] | yes (object safe) | computes the action and reports the optimizer inputs the twin watches; applies validated adjustments |
 //! | [`Discretizer`] | yes (object safe; the composite holds `Box<dyn Discretizer>`) | maps real values to a symbol, counting rejections |
 //! | [`StateEstimator`] | yes (object safe) | turns measurements into the estimate the controller acts on |
-//! | [`AdaptationPolicy`] | yes (object safe) | turns a twin signal and the current parameters into bounded adjustments |
 //!
-//! All four take and return plain `f64` slices and small structs, write into caller-provided
+//! All take and return plain `f64` slices and small structs, write into caller-provided
 //! buffers on the per-cycle path, and report failures as typed errors, never panics.
 
-mod adaptation;
 mod controller;
 mod discretizer;
 mod estimator;
 mod plant;
 
-pub use adaptation::{AdaptationPolicy, Cause, TwinSignal};
 pub use controller::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec,
-    ParameterState, SolveStatus,
+    Adjustment, ControlReport, Controller, ControllerError, CustomParameter, Parameter,
+    ParameterSpec, ParameterState, SolveStatus,
 };
-pub use discretizer::{BinCounters, Discretizer, Placement};
+pub use discretizer::{BinCounters, DiscretizeError, Discretizer, Placement};
 pub use estimator::{EstimatorError, StateEstimator};
 pub use plant::{Plant, PlantError};

@@ -1,5 +1,5 @@
 use super::deviation::{Deviation, Direction, Metric};
-use crate::traits::Cause;
+use crate::signal::Cause;
 
 /// Turns the deviations of an alarm into a cause. Object safe: the twin holds
 /// `Box<dyn Diagnose + Send>`, so a user can replace the rules.

@@ -14,7 +14,7 @@
 //! * [`Twin`] — all of it behind one push per control cycle, for users with their own loop.
 //! * `ParallelTwin` (feature `std`) — the twin on its own thread behind a bounded lock-free
 //!   queue, so the control loop never waits.
-//! * [`Diagnose`] — turns deviations into a [`Cause`](crate::traits::Cause); [`PaperRules`] is
+//! * [`Diagnose`] — turns deviations into a [`Cause`](crate::signal::Cause); [`PaperRules`] is
 //!   the paper's reading.
 
 mod baseline;

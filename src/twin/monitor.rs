@@ -12,7 +12,7 @@ use super::deviation::Deviation;
 use super::diagnose::{Diagnose, PaperRules};
 use super::health::{channel_health, ChannelHealth, HealthError};
 use crate::metrics::EntanglementMetrics;
-use crate::traits::{Cause, TwinSignal};
+use crate::signal::{Cause, TwinSignal};
 
 /// A new alarm: the deviation that raised it and the diagnosed cause.
 #[derive(Clone, Copy, Debug, PartialEq)]

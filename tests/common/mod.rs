@@ -135,13 +135,13 @@ impl Controller for Proportional {
 /// Proposes a state-weight scale of 3 whenever any channel is alarmed.
 pub struct RaiseGain;
 
-impl infotwin::traits::AdaptationPolicy for RaiseGain {
+impl infotwin::adapt::AdaptationPolicy for RaiseGain {
     fn name(&self) -> &str {
         "raise-gain"
     }
     fn propose(
         &mut self,
-        signal: &infotwin::traits::TwinSignal,
+        signal: &infotwin::signal::TwinSignal,
         _params: &[infotwin::traits::ParameterState],
         out: &mut Vec<Adjustment>,
     ) {

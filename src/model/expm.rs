@@ -6,7 +6,7 @@ use faer::prelude::*;
 use faer::Mat;
 
 use super::dense::{check_vec, from_mat, to_mat};
-use super::MpcError;
+use super::ModelError;
 
 /// `θ_m` of Higham (2005), table 2.3: the largest 1-norm for which the degree-`m` Padé
 /// approximant is accurate to double precision.
@@ -69,19 +69,19 @@ const MAX_SQUARINGS: i32 = 60;
 /// 1-norm of `M` (Higham 2005).
 ///
 /// # Errors
-/// [`MpcError::DimensionMismatch`] / [`MpcError::NonFinite`] on a bad input,
-/// [`MpcError::DiscretizationFailed`] when the result overflows.
+/// [`ModelError::DimensionMismatch`] / [`ModelError::NonFinite`] on a bad input,
+/// [`ModelError::DiscretizationFailed`] when the result overflows.
 ///
 /// # Example
 /// ```
 /// // e^[[0, t], [0, 0]] = [[1, t], [0, 1]]
-/// let e = infotwin::mpc::expm(&[0.0, 0.3, 0.0, 0.0], 2)?;
+/// let e = infotwin::model::expm(&[0.0, 0.3, 0.0, 0.0], 2)?;
 /// assert!((e[0] - 1.0).abs() < 1e-15 && (e[1] - 0.3).abs() < 1e-15);
-/// # Ok::<(), infotwin::mpc::MpcError>(())
+/// # Ok::<(), infotwin::model::ModelError>(())
 /// ```
-pub fn expm(m: &[f64], n: usize) -> Result<Vec<f64>, MpcError> {
+pub fn expm(m: &[f64], n: usize) -> Result<Vec<f64>, ModelError> {
     if n == 0 {
-        return Err(MpcError::EmptyDimension { what: "expm" });
+        return Err(ModelError::EmptyDimension { what: "expm" });
     }
     check_vec("expm", m, super::dense::area("expm", n, n)?)?;
     let e = expm_mat(&to_mat(m, n, n))?;
@@ -106,10 +106,10 @@ fn lin_comb(n: usize, c_id: f64, terms: &[(f64, &Mat<f64>)]) -> Mat<f64> {
 }
 
 /// `e^M` of a square `faer` matrix.
-pub(crate) fn expm_mat(a: &Mat<f64>) -> Result<Mat<f64>, MpcError> {
+pub(crate) fn expm_mat(a: &Mat<f64>) -> Result<Mat<f64>, ModelError> {
     let n = a.nrows();
     if a.ncols() != n {
-        return Err(MpcError::DimensionMismatch {
+        return Err(ModelError::DimensionMismatch {
             what: "expm",
             expected: n,
             got: a.ncols(),
@@ -117,7 +117,7 @@ pub(crate) fn expm_mat(a: &Mat<f64>) -> Result<Mat<f64>, MpcError> {
     }
     let norm = norm1(a);
     if !norm.is_finite() {
-        return Err(MpcError::DiscretizationFailed);
+        return Err(ModelError::DiscretizationFailed);
     }
 
     // Low degrees: no scaling needed.
@@ -133,7 +133,7 @@ pub(crate) fn expm_mat(a: &Mat<f64>) -> Result<Mat<f64>, MpcError> {
     } else {
         let s = (norm / theta13).log2().ceil();
         if s > f64::from(MAX_SQUARINGS) {
-            return Err(MpcError::DiscretizationFailed);
+            return Err(ModelError::DiscretizationFailed);
         }
         s as i32
     };
@@ -141,7 +141,7 @@ pub(crate) fn expm_mat(a: &Mat<f64>) -> Result<Mat<f64>, MpcError> {
 }
 
 /// Degree-`m` Padé approximant of `e^(A / 2^s)`, squared `s` times.
-fn pade(a: &Mat<f64>, m: usize, s: i32) -> Result<Mat<f64>, MpcError> {
+fn pade(a: &Mat<f64>, m: usize, s: i32) -> Result<Mat<f64>, ModelError> {
     let n = a.nrows();
     let scale = 0.5_f64.powi(s);
     let a = lin_comb(n, 0.0, &[(scale, a)]);
@@ -203,7 +203,7 @@ fn pade(a: &Mat<f64>, m: usize, s: i32) -> Result<Mat<f64>, MpcError> {
         r = &r * &r;
     }
     if r.col_iter().any(|c| c.iter().any(|x| !x.is_finite())) {
-        return Err(MpcError::DiscretizationFailed);
+        return Err(ModelError::DiscretizationFailed);
     }
     Ok(r)
 }
@@ -252,7 +252,7 @@ mod tests {
 
     #[test]
     fn overflow_is_an_error() {
-        assert_eq!(expm(&[1e6], 1), Err(MpcError::DiscretizationFailed));
+        assert_eq!(expm(&[1e6], 1), Err(ModelError::DiscretizationFailed));
         assert!(expm(&[f64::NAN], 1).is_err());
     }
 }

@@ -1,6 +1,9 @@
-use alloc::vec::Vec;
+//! What the twin tells the rest of the loop: the diagnosed [`Cause`] of a deviation and the
+//! per-channel [`TwinSignal`] an adaptation policy reads.
+//!
+//! Below both the twin (which produces them) and the adaptation layer (which consumes them);
+//! it depends on [`metrics`](crate::metrics) only. Builds without the standard library.
 
-use super::{Adjustment, ParameterState};
 use crate::metrics::EntanglementMetrics;
 
 /// What the twin's diagnosis attributes a deviation to (the paper's section V.B reading, plus
@@ -58,33 +61,4 @@ pub struct TwinSignal {
     pub alarm: bool,
     /// The diagnosed cause while an alarm is raised.
     pub cause: Option<Cause>,
-}
-
-/// Turns twin signals into parameter adjustments.
-///
-/// A policy proposes; it does not enforce. The caller (the twin's feedback stage) clamps every
-/// proposal into the parameter's envelope and rate limit before
-/// [`Controller::apply`](super::Controller::apply) sees it.
-///
-/// Object safe: the twin holds `Box<dyn AdaptationPolicy + Send>`.
-pub trait AdaptationPolicy {
-    /// Short `kebab-case` name, as given on command lines.
-    fn name(&self) -> &str;
-
-    /// Appends proposed adjustments for `signal` to `out`, given the current `parameters`.
-    fn propose(
-        &mut self,
-        signal: &TwinSignal,
-        parameters: &[ParameterState],
-        out: &mut Vec<Adjustment>,
-    );
-
-    /// Sees one control cycle's state estimate, applied action and the next estimate, for
-    /// policies that learn from data (re-identification). No-op by default.
-    fn observe_transition(&mut self, estimate: &[f64], action: &[f64], next_estimate: &[f64]) {
-        let _ = (estimate, action, next_estimate);
-    }
-
-    /// Forgets any internal state (called when a run restarts). No-op by default.
-    fn reset(&mut self) {}
 }

@@ -3,18 +3,18 @@
 
 use faer::{Mat, Side};
 
-use super::MpcError;
+use super::ModelError;
 
 /// Relative tolerance of the symmetry check.
 const SYMMETRY_TOL: f64 = 1e-9;
 /// Relative tolerance of the positive-semidefiniteness check.
 const PSD_TOL: f64 = 1e-10;
 
-pub(crate) fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), MpcError> {
+pub(crate) fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), ModelError> {
     if v.len() == expected {
         Ok(())
     } else {
-        Err(MpcError::DimensionMismatch {
+        Err(ModelError::DimensionMismatch {
             what,
             expected,
             got: v.len(),
@@ -22,32 +22,32 @@ pub(crate) fn check_len(what: &'static str, v: &[f64], expected: usize) -> Resul
     }
 }
 
-/// `rows · cols`, or [`MpcError::DimensionTooLarge`] when the product overflows `usize`.
-pub(crate) fn area(what: &'static str, rows: usize, cols: usize) -> Result<usize, MpcError> {
+/// `rows · cols`, or [`ModelError::DimensionTooLarge`] when the product overflows `usize`.
+pub(crate) fn area(what: &'static str, rows: usize, cols: usize) -> Result<usize, ModelError> {
     rows.checked_mul(cols)
-        .ok_or(MpcError::DimensionTooLarge { what, rows, cols })
+        .ok_or(ModelError::DimensionTooLarge { what, rows, cols })
 }
 
 /// Both dimensions positive.
-pub(crate) fn check_dims_nonzero(nx: usize, nu: usize) -> Result<(), MpcError> {
+pub(crate) fn check_dims_nonzero(nx: usize, nu: usize) -> Result<(), ModelError> {
     if nx == 0 {
-        return Err(MpcError::EmptyDimension { what: "nx" });
+        return Err(ModelError::EmptyDimension { what: "nx" });
     }
     if nu == 0 {
-        return Err(MpcError::EmptyDimension { what: "nu" });
+        return Err(ModelError::EmptyDimension { what: "nu" });
     }
     Ok(())
 }
 
-pub(crate) fn check_finite(what: &'static str, v: &[f64]) -> Result<(), MpcError> {
+pub(crate) fn check_finite(what: &'static str, v: &[f64]) -> Result<(), ModelError> {
     match v.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
-        Some(index) => Err(MpcError::NonFinite { what, index }),
+        Some(index) => Err(ModelError::NonFinite { what, index }),
     }
 }
 
 /// Length and finiteness.
-pub(crate) fn check_vec(what: &'static str, v: &[f64], expected: usize) -> Result<(), MpcError> {
+pub(crate) fn check_vec(what: &'static str, v: &[f64], expected: usize) -> Result<(), ModelError> {
     check_len(what, v, expected)?;
     check_finite(what, v)
 }
@@ -56,12 +56,12 @@ fn max_abs(v: &[f64]) -> f64 {
     v.iter().fold(0.0_f64, |m, x| m.max(x.abs()))
 }
 
-pub(crate) fn check_symmetric(what: &'static str, m: &[f64], n: usize) -> Result<(), MpcError> {
+pub(crate) fn check_symmetric(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
     let tol = SYMMETRY_TOL * max_abs(m).max(1.0);
     for i in 0..n {
         for j in (i + 1)..n {
             if (m[i * n + j] - m[j * n + i]).abs() > tol {
-                return Err(MpcError::NotSymmetric { what });
+                return Err(ModelError::NotSymmetric { what });
             }
         }
     }
@@ -69,28 +69,28 @@ pub(crate) fn check_symmetric(what: &'static str, m: &[f64], n: usize) -> Result
 }
 
 /// Symmetric, finite, square `n × n`, positive semidefinite.
-pub(crate) fn check_psd(what: &'static str, m: &[f64], n: usize) -> Result<(), MpcError> {
+pub(crate) fn check_psd(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
     check_vec(what, m, n * n)?;
     check_symmetric(what, m, n)?;
     let mat = sym_mat(m, n);
     let eig = mat
         .self_adjoint_eigenvalues(Side::Lower)
-        .map_err(|_| MpcError::NotPositiveSemidefinite { what })?;
+        .map_err(|_| ModelError::NotPositiveSemidefinite { what })?;
     let scale = eig.iter().fold(1.0_f64, |s, e| s.max(e.abs()));
     if eig.iter().any(|&e| !e.is_finite() || e < -PSD_TOL * scale) {
-        return Err(MpcError::NotPositiveSemidefinite { what });
+        return Err(ModelError::NotPositiveSemidefinite { what });
     }
     Ok(())
 }
 
 /// Symmetric, finite, square `n × n`, positive definite.
-pub(crate) fn check_pd(what: &'static str, m: &[f64], n: usize) -> Result<(), MpcError> {
+pub(crate) fn check_pd(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
     check_vec(what, m, n * n)?;
     check_symmetric(what, m, n)?;
     let mat = sym_mat(m, n);
     mat.llt(Side::Lower)
         .map(|_| ())
-        .map_err(|_| MpcError::NotPositiveDefinite { what })
+        .map_err(|_| ModelError::NotPositiveDefinite { what })
 }
 
 /// Row-major slice to a `faer` matrix.
@@ -155,6 +155,7 @@ pub(crate) fn mat_vec_add(out: &mut [f64], m: &[f64], x: &[f64], rows: usize, co
 }
 
 /// `(x − r)ᵀ M (x − r)` for a row-major `n × n` `M`.
+#[cfg(feature = "mpc")]
 pub(crate) fn quad_form_diff(m: &[f64], x: &[f64], r: &[f64], n: usize) -> f64 {
     let mut acc = 0.0;
     for i in 0..n {

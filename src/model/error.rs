@@ -1,13 +1,14 @@
 use crate::traits::Parameter;
 
-/// Errors raised while building or reconfiguring a model, a Riccati solution or a
-/// [`LinearMpc`](super::LinearMpc).
+/// Errors raised while building or reconfiguring a model, a Riccati solution, a Kalman filter
+/// or a linear MPC (one type for the whole linear stack: the same mistake reads the same
+/// wherever it is made).
 ///
 /// Matrices are given as row-major `f64` slices; `what` names the offending argument
 /// (`"A"`, `"Q"`, `"u_max"`, …).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
-pub enum MpcError {
+pub enum ModelError {
     /// A dimension is zero where at least one entry is needed.
     #[error("{what} = 0 is invalid: the dimension must be at least 1")]
     EmptyDimension {

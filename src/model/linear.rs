@@ -1,6 +1,6 @@
 use super::dense::{area, check_dims_nonzero, check_vec, mat_vec, mat_vec_add, to_mat};
 use super::expm::expm_mat;
-use super::MpcError;
+use super::ModelError;
 use faer::Mat;
 
 /// A discrete-time linear model `x⁺ = A x + B u + d` with sampling time `Ts`.
@@ -10,13 +10,13 @@ use faer::Mat;
 ///
 /// # Example
 /// ```
-/// use infotwin::mpc::LinearModel;
+/// use infotwin::model::LinearModel;
 /// // double integrator, Ts = 0.1 s
 /// let m = LinearModel::new(2, 1, &[1.0, 0.1, 0.0, 1.0], &[0.005, 0.1], 0.1)?;
 /// let mut x1 = [0.0; 2];
 /// m.step(&[1.0, 0.0], &[1.0], &mut x1);
 /// assert_eq!(x1, [1.005, 0.1]);
-/// # Ok::<(), infotwin::mpc::MpcError>(())
+/// # Ok::<(), infotwin::model::ModelError>(())
 /// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearModel {
@@ -28,11 +28,11 @@ pub struct LinearModel {
     ts: f64,
 }
 
-fn check_ts(ts: f64) -> Result<(), MpcError> {
+fn check_ts(ts: f64) -> Result<(), ModelError> {
     if ts.is_finite() && ts > 0.0 {
         Ok(())
     } else {
-        Err(MpcError::InvalidSamplingTime(ts))
+        Err(ModelError::InvalidSamplingTime(ts))
     }
 }
 
@@ -41,9 +41,9 @@ impl LinearModel {
     /// values) and `b` (`nx·nu` values), and sampling time `ts_s` in seconds.
     ///
     /// # Errors
-    /// [`MpcError::EmptyDimension`], [`MpcError::DimensionMismatch`],
-    /// [`MpcError::NonFinite`] or [`MpcError::InvalidSamplingTime`].
-    pub fn new(nx: usize, nu: usize, a: &[f64], b: &[f64], ts_s: f64) -> Result<Self, MpcError> {
+    /// [`ModelError::EmptyDimension`], [`ModelError::DimensionMismatch`],
+    /// [`ModelError::NonFinite`] or [`ModelError::InvalidSamplingTime`].
+    pub fn new(nx: usize, nu: usize, a: &[f64], b: &[f64], ts_s: f64) -> Result<Self, ModelError> {
         check_dims_nonzero(nx, nu)?;
         check_vec("A", a, area("A", nx, nx)?)?;
         check_vec("B", b, area("B", nx, nu)?)?;
@@ -61,10 +61,30 @@ impl LinearModel {
     /// The same model with the affine term `d` (`nx` values).
     ///
     /// # Errors
-    /// [`MpcError::DimensionMismatch`] or [`MpcError::NonFinite`].
-    pub fn with_affine(mut self, d: &[f64]) -> Result<Self, MpcError> {
+    /// [`ModelError::DimensionMismatch`] or [`ModelError::NonFinite`].
+    pub fn with_affine(mut self, d: &[f64]) -> Result<Self, ModelError> {
         check_vec("d", d, self.nx)?;
         self.d.copy_from_slice(d);
+        Ok(self)
+    }
+
+    /// The same model with `B` scaled by `gain` (an actuator delivering `gain` times its
+    /// command). Under a zero-order hold this is exact: scaling the continuous `Bc` scales
+    /// the discrete `B` alike.
+    ///
+    /// # Errors
+    /// [`ModelError::InvalidSetting`] when `gain` is not finite; [`ModelError::NonFinite`]
+    /// when the scaled `B` overflows.
+    pub fn with_input_gain(mut self, gain: f64) -> Result<Self, ModelError> {
+        if !gain.is_finite() {
+            return Err(ModelError::InvalidSetting {
+                what: "input gain",
+                value: gain,
+                reason: "must be finite",
+            });
+        }
+        self.b.iter_mut().for_each(|v| *v *= gain);
+        check_vec("B (scaled)", &self.b, self.b.len())?;
         Ok(self)
     }
 
@@ -126,13 +146,13 @@ impl LinearModel {
 ///
 /// # Example
 /// ```
-/// use infotwin::mpc::ContinuousModel;
+/// use infotwin::model::ContinuousModel;
 /// // ṗ = v, v̇ = −c·v + u
 /// let cm = ContinuousModel::new(2, 1, &[0.0, 1.0, 0.0, 0.0], &[0.0, 1.0])?
 ///     .with_drag_sensitivity(&[0.0, 0.0, 0.0, -1.0], 0.5)?;
 /// let m = cm.discretize(0.1)?;
 /// assert!((m.a()[3] - (-0.05_f64).exp()).abs() < 1e-14);
-/// # Ok::<(), infotwin::mpc::MpcError>(())
+/// # Ok::<(), infotwin::model::ModelError>(())
 /// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct ContinuousModel {
@@ -149,15 +169,15 @@ impl ContinuousModel {
     /// A model with row-major `ac` (`nx·nx` values) and `bc` (`nx·nu` values).
     ///
     /// # Errors
-    /// [`MpcError::EmptyDimension`], [`MpcError::DimensionMismatch`] or
-    /// [`MpcError::NonFinite`].
-    pub fn new(nx: usize, nu: usize, ac: &[f64], bc: &[f64]) -> Result<Self, MpcError> {
+    /// [`ModelError::EmptyDimension`], [`ModelError::DimensionMismatch`] or
+    /// [`ModelError::NonFinite`].
+    pub fn new(nx: usize, nu: usize, ac: &[f64], bc: &[f64]) -> Result<Self, ModelError> {
         check_dims_nonzero(nx, nu)?;
         check_vec("Ac", ac, area("Ac", nx, nx)?)?;
         check_vec("Bc", bc, area("Bc", nx, nu)?)?;
         // the augmented exponential of `discretize` is (nx + nu + 1)²
         let aug = nx.checked_add(nu).and_then(|n| n.checked_add(1)).ok_or(
-            MpcError::DimensionTooLarge {
+            ModelError::DimensionTooLarge {
                 what: "[Ac Bc c]",
                 rows: nx,
                 cols: nu,
@@ -178,8 +198,8 @@ impl ContinuousModel {
     /// The same model with the continuous affine term `cc` (`nx` values, e.g. gravity).
     ///
     /// # Errors
-    /// [`MpcError::DimensionMismatch`] or [`MpcError::NonFinite`].
-    pub fn with_affine(mut self, cc: &[f64]) -> Result<Self, MpcError> {
+    /// [`ModelError::DimensionMismatch`] or [`ModelError::NonFinite`].
+    pub fn with_affine(mut self, cc: &[f64]) -> Result<Self, ModelError> {
         check_vec("c", cc, self.nx)?;
         self.cc.copy_from_slice(cc);
         Ok(self)
@@ -189,8 +209,8 @@ impl ContinuousModel {
     /// `drag`, so that `Ac = Ac0 + drag·E`.
     ///
     /// # Errors
-    /// [`MpcError::DimensionMismatch`] or [`MpcError::NonFinite`].
-    pub fn with_drag_sensitivity(mut self, e: &[f64], drag: f64) -> Result<Self, MpcError> {
+    /// [`ModelError::DimensionMismatch`] or [`ModelError::NonFinite`].
+    pub fn with_drag_sensitivity(mut self, e: &[f64], drag: f64) -> Result<Self, ModelError> {
         check_vec("E", e, self.nx * self.nx)?;
         check_vec("drag coefficient", &[drag], 1)?;
         self.e = Some(e.to_vec());
@@ -201,8 +221,8 @@ impl ContinuousModel {
     /// The same model with drag coefficient `drag`.
     ///
     /// # Errors
-    /// [`MpcError::NonFinite`].
-    pub fn with_drag(mut self, drag: f64) -> Result<Self, MpcError> {
+    /// [`ModelError::NonFinite`].
+    pub fn with_drag(mut self, drag: f64) -> Result<Self, ModelError> {
         check_vec("drag coefficient", &[drag], 1)?;
         self.drag = drag;
         Ok(self)
@@ -255,9 +275,9 @@ impl ContinuousModel {
     /// `exp([[Ac, Bc, cc], [0, 0, 0]]·Ts) = [[A, B, d], [0, I, 0]]`.
     ///
     /// # Errors
-    /// [`MpcError::InvalidSamplingTime`], [`MpcError::NonFinite`] (drag coefficient times
-    /// `E` overflowed) or [`MpcError::DiscretizationFailed`].
-    pub fn discretize(&self, ts_s: f64) -> Result<LinearModel, MpcError> {
+    /// [`ModelError::InvalidSamplingTime`], [`ModelError::NonFinite`] (drag coefficient times
+    /// `E` overflowed) or [`ModelError::DiscretizationFailed`].
+    pub fn discretize(&self, ts_s: f64) -> Result<LinearModel, ModelError> {
         check_ts(ts_s)?;
         let (nx, nu) = (self.nx, self.nu);
         let ac = self.state_matrix();

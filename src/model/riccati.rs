@@ -4,7 +4,7 @@ use faer::{Mat, Side};
 use super::dense::{
     check_dims_nonzero, check_pd, check_psd, check_vec, from_mat, sym_mat, symmetrize_mat, to_mat,
 };
-use super::MpcError;
+use super::ModelError;
 
 /// Settings of the discrete algebraic Riccati solver [`dare`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,18 +62,18 @@ pub struct RiccatiSolution {
 /// positive semidefinite), `r` (`nu × nu`, symmetric positive definite).
 ///
 /// # Errors
-/// Shape and value errors ([`MpcError::DimensionMismatch`], [`MpcError::NonFinite`],
-/// [`MpcError::NotSymmetric`], [`MpcError::NotPositiveSemidefinite`],
-/// [`MpcError::NotPositiveDefinite`], [`MpcError::InvalidSetting`]) and
-/// [`MpcError::RiccatiNotConverged`].
+/// Shape and value errors ([`ModelError::DimensionMismatch`], [`ModelError::NonFinite`],
+/// [`ModelError::NotSymmetric`], [`ModelError::NotPositiveSemidefinite`],
+/// [`ModelError::NotPositiveDefinite`], [`ModelError::InvalidSetting`]) and
+/// [`ModelError::RiccatiNotConverged`].
 ///
 /// # Example
 /// ```
-/// use infotwin::mpc::{dare, RiccatiOptions};
+/// use infotwin::model::{dare, RiccatiOptions};
 /// // scalar x⁺ = x + u, Q = R = 1: P = (1 + √5)/2
 /// let s = dare(&[1.0], &[1.0], &[1.0], &[1.0], 1, 1, &RiccatiOptions::default())?;
 /// assert!((s.p[0] - (1.0 + 5f64.sqrt()) / 2.0).abs() < 1e-12);
-/// # Ok::<(), infotwin::mpc::MpcError>(())
+/// # Ok::<(), infotwin::model::ModelError>(())
 /// ```
 pub fn dare(
     a: &[f64],
@@ -83,21 +83,21 @@ pub fn dare(
     nx: usize,
     nu: usize,
     options: &RiccatiOptions,
-) -> Result<RiccatiSolution, MpcError> {
+) -> Result<RiccatiSolution, ModelError> {
     check_dims_nonzero(nx, nu)?;
     check_vec("A", a, super::dense::area("A", nx, nx)?)?;
     check_vec("B", b, super::dense::area("B", nx, nu)?)?;
     check_psd("Q", q, nx)?;
     check_pd("R", r, nu)?;
     if !(options.tolerance.is_finite() && options.tolerance > 0.0) {
-        return Err(MpcError::InvalidSetting {
+        return Err(ModelError::InvalidSetting {
             what: "riccati tolerance",
             value: options.tolerance,
             reason: "must be positive and finite",
         });
     }
     if !(options.residual_tolerance.is_finite() && options.residual_tolerance > 0.0) {
-        return Err(MpcError::InvalidSetting {
+        return Err(ModelError::InvalidSetting {
             what: "riccati residual tolerance",
             value: options.residual_tolerance,
             reason: "must be positive and finite",
@@ -107,7 +107,7 @@ pub fn dare(
     let b = to_mat(b, nx, nu);
     let q = sym_mat(q, nx);
     let r = sym_mat(r, nu);
-    let not_converged = |iterations: usize, residual: f64| MpcError::RiccatiNotConverged {
+    let not_converged = |iterations: usize, residual: f64| ModelError::RiccatiNotConverged {
         iterations,
         residual: if residual.is_finite() {
             residual
@@ -118,7 +118,7 @@ pub fn dare(
 
     let r_llt = r
         .llt(Side::Lower)
-        .map_err(|_| MpcError::NotPositiveDefinite { what: "R" })?;
+        .map_err(|_| ModelError::NotPositiveDefinite { what: "R" })?;
     // G = B R⁻¹ Bᵀ
     let r_inv_bt = r_llt.solve(b.transpose());
     let mut g = &b * &r_inv_bt;
