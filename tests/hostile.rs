@@ -36,11 +36,11 @@ use infotwin::report::{
 };
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
-use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
+use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
     Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, Parameter,
-    ParameterSpec, Placement, Plant, PlantError, SolveStatus, StateEstimator,
+    ParameterSpec, Placement, Plant, PlantError, StateEstimator,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
@@ -2120,7 +2120,7 @@ proptest! {
                         for (o, v) in out.iter_mut().zip(fixed.iter().chain(std::iter::repeat(&0.0))) {
                             *o = *v;
                         }
-                    }, &mut obs) {
+                    }, no_hook, &mut obs) {
                         Ok(StopReason::Completed) => prop_assert!(seen == n && n < stop_at && lp.cycles() == before.0 + n),
                         Ok(StopReason::Observer) => prop_assert!(seen == stop_at && stop_at <= n && lp.cycles() == before.0 + seen),
                         Err(e) => prop_assert!(!e.to_string().is_empty() && seen < n),
@@ -2260,11 +2260,7 @@ fn hand_cycle<'a>(
         estimate: values,
         reference: values,
         action: values,
-        report: ControlReport {
-            status: SolveStatus::Solved,
-            cost: f64::NAN,
-            active_constraints: 0,
-        },
+        report: ControlReport::plain(),
         optimizer_inputs: values,
         twin: &[],
         detections,

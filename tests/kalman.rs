@@ -5,7 +5,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use infotwin::estimate::{KalmanError, KalmanFilter};
+use infotwin::estimate::KalmanFilter;
+use infotwin::model::ModelError;
 use infotwin::mpc::{dare, ContinuousModel, LinearModel, RiccatiOptions};
 use infotwin::traits::{EstimatorError, StateEstimator};
 
@@ -328,7 +329,7 @@ fn continuous_model_rediscretises_with_dt() {
     let wrong = LinearModel::new(1, 1, &[1.0], &[1.0], 0.1).unwrap();
     assert!(matches!(
         kf.set_model(wrong),
-        Err(KalmanError::DimensionMismatch { .. })
+        Err(ModelError::DimensionMismatch { .. })
     ));
 }
 
@@ -337,40 +338,44 @@ fn builder_validation() {
     let b = || KalmanFilter::builder(cv_model(), &C, 1);
     assert!(matches!(
         KalmanFilter::builder(cv_model(), &[1.0], 1).build(),
-        Err(KalmanError::DimensionMismatch { what: "C", .. })
+        Err(ModelError::DimensionMismatch { what: "C", .. })
     ));
     assert!(matches!(
         KalmanFilter::builder(cv_model(), &[], 0).build(),
-        Err(KalmanError::EmptyDimension { .. })
+        Err(ModelError::EmptyDimension { .. })
     ));
     assert!(matches!(
         b().measurement_noise(&[0.0]).build(),
-        Err(KalmanError::NotPositiveDefinite { what: "R" })
+        Err(ModelError::NotPositiveDefinite { what: "R" })
     ));
     assert!(matches!(
         b().process_noise(&[1.0, 2.0, 2.0, 1.0]).build(),
-        Err(KalmanError::NotPositiveSemidefinite { what: "Q" })
+        Err(ModelError::NotPositiveSemidefinite { what: "Q" })
     ));
     assert!(matches!(
         b().process_noise(&[1.0, 0.1, 0.2, 1.0]).build(),
-        Err(KalmanError::NotSymmetric { what: "Q" })
+        Err(ModelError::NotSymmetric { what: "Q" })
     ));
     assert!(matches!(
         b().initial_state(&[f64::NAN, 0.0]).build(),
-        Err(KalmanError::NonFinite { what: "x0", .. })
+        Err(ModelError::NonFinite { what: "x0", .. })
     ));
     assert!(matches!(
         b().initial_covariance(&[1.0, -1.0]).build(),
-        Err(KalmanError::NotPositiveSemidefinite { what: "P0" })
+        Err(ModelError::NotPositiveSemidefinite { what: "P0" })
     ));
     assert_eq!(
         b().noise_scale(0.0).build().unwrap_err(),
-        KalmanError::InvalidNoiseScale(0.0)
+        ModelError::InvalidSetting {
+            what: "noise scale",
+            value: 0.0,
+            reason: "must be finite and > 0"
+        }
     );
     let cm = ContinuousModel::new(1, 1, &[0.0], &[1.0]).unwrap();
     assert!(matches!(
         KalmanFilter::builder_continuous(cm, -1.0, &[1.0], 1).build(),
-        Err(KalmanError::Model(_))
+        Err(ModelError::InvalidSamplingTime(_))
     ));
     let mut kf = b().build().unwrap();
     assert!(kf.reset(&[1.0, 2.0], &[1.0, 1.0]).is_ok());

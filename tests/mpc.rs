@@ -199,20 +199,20 @@ fn unconstrained_mpc_equals_lqr() {
         for x0 in [[1.0, 0.0], [-2.0, 0.5], [0.3, -1.7], [10.0, 3.0]] {
             let mut u = [0.0];
             let rep = mpc.compute(&x0, &[0.0; 3], &mut u).unwrap();
-            assert_eq!(rep.status, SolveStatus::Solved);
+            assert_eq!(rep.status, Some(SolveStatus::Solved));
             let lqr = -(ric.k[0] * x0[0] + ric.k[1] * x0[1]);
             assert!(
                 (u[0] - lqr).abs() < 1e-6,
                 "Np={np} x0={x0:?}: {} vs {lqr}",
                 u[0]
             );
-            assert_eq!(rep.active_constraints, 0);
+            assert_eq!(rep.active_constraints, Some(0));
             // the optimal cost of the unconstrained problem is x0ᵀ P x0
             let p = &ric.p;
             let v = x0[0] * (p[0] * x0[0] + p[1] * x0[1]) + x0[1] * (p[2] * x0[0] + p[3] * x0[1]);
             assert!(
-                (rep.cost - v).abs() < 1e-6 * v.max(1.0),
-                "{} vs {v}",
+                (rep.cost.unwrap() - v).abs() < 1e-6 * v.max(1.0),
+                "{:?} vs {v}",
                 rep.cost
             );
         }
@@ -279,9 +279,9 @@ fn input_bounds_hold_in_closed_loop() {
         for _ in 0..40 {
             let mut u = [0.0];
             let rep = mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
-            assert!(rep.status.is_solved(), "{rep:?}");
+            assert!(rep.action_is_solution(), "{rep:?}");
             assert!((-1.0..=0.5).contains(&u[0]), "u = {}", u[0]);
-            if rep.active_constraints > 0 {
+            if rep.active_constraints.unwrap() > 0 {
                 saturated += 1;
             }
             let plan = mpc.planned_inputs().unwrap();
@@ -325,16 +325,16 @@ fn analytic_qp_with_active_input_bound() {
     assert!(unconstrained < -1.0);
     let mut u = [0.0];
     let rep = mpc.compute(&[x0], &[0.0, 0.0], &mut u).unwrap();
-    assert_eq!(rep.status, SolveStatus::Solved);
+    assert_eq!(rep.status, Some(SolveStatus::Solved));
     assert!((u[0] + 1.0).abs() < 1e-7, "{}", u[0]);
     let x1 = a * x0 - b;
     let cost = q * x0 * x0 + r + p * x1 * x1;
     assert!(
-        (rep.cost - cost).abs() < 1e-6 * cost,
-        "{} vs {cost}",
+        (rep.cost.unwrap() - cost).abs() < 1e-6 * cost,
+        "{:?} vs {cost}",
         rep.cost
     );
-    assert_eq!(rep.active_constraints, 1);
+    assert_eq!(rep.active_constraints, Some(1));
     assert_close(mpc.predicted_trajectory().unwrap(), &[x0, x1], 1e-7);
 
     // small x0: interior solution
@@ -353,9 +353,9 @@ fn analytic_qp_with_active_state_bound() {
     assert!(a * x0 + b * unconstrained > 2.0);
     let mut u = [0.0];
     let rep = mpc.compute(&[x0], &[10.0, 0.0], &mut u).unwrap();
-    assert_eq!(rep.status, SolveStatus::Solved);
+    assert_eq!(rep.status, Some(SolveStatus::Solved));
     assert!((u[0] - (2.0 - a * x0) / b).abs() < 1e-6, "{}", u[0]);
-    assert_eq!(rep.active_constraints, 1);
+    assert_eq!(rep.active_constraints, Some(1));
     assert_eq!(mpc.inequality_constraints(), 4);
 }
 
@@ -374,9 +374,10 @@ fn infeasible_state_bounds_fall_back_safely() {
 
     // no plan yet: fallback is u_ref clamped into the bounds
     let rep = mpc.compute(&[50.0, 0.0], &[0.0, 0.0, 3.0], &mut u).unwrap();
-    assert_eq!(rep.status, SolveStatus::Infeasible);
+    assert_eq!(rep.status, Some(SolveStatus::Infeasible));
     assert_eq!(u, [1.0]);
-    assert!(rep.cost.is_nan());
+    // a failed solve reports no cost and no active set (no NaN stand-ins)
+    assert_eq!((rep.cost, rep.active_constraints), (None, None));
     assert_eq!(mpc.solver_failures(), 1);
     assert!(mpc.predicted_trajectory().is_none());
     let mut s = vec![0.0; mpc.optimizer_input_dim()];
@@ -385,13 +386,13 @@ fn infeasible_state_bounds_fall_back_safely() {
 
     // a feasible cycle gives a plan …
     let rep = mpc.compute(&[0.0, 0.0], &[5.0, 0.0, 0.0], &mut u).unwrap();
-    assert!(rep.status.is_solved());
+    assert!(rep.action_is_solution());
     let plan = mpc.planned_inputs().unwrap().to_vec();
     assert_eq!(plan.len(), 10);
     // … which is shifted on the next failures
     for (j, &expected) in plan.iter().enumerate().skip(1) {
         let rep = mpc.compute(&[50.0, 0.0], &[0.0, 0.0, 0.0], &mut u).unwrap();
-        assert_eq!(rep.status, SolveStatus::Infeasible);
+        assert_eq!(rep.status, Some(SolveStatus::Infeasible));
         assert_eq!(u[0], expected, "step {j}");
     }
     // exhausted: fallback again
@@ -413,7 +414,7 @@ fn iteration_limit_is_reported() {
         .unwrap();
     let mut u = [0.0];
     let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, 0.5], &mut u).unwrap();
-    assert_eq!(rep.status, SolveStatus::IterationLimit);
+    assert_eq!(rep.status, Some(SolveStatus::IterationLimit));
     assert_eq!(u, [0.5]);
 }
 
@@ -427,7 +428,7 @@ fn time_limit_is_reported() {
         .unwrap();
     let mut u = [0.0];
     let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, -4.0], &mut u).unwrap();
-    assert_eq!(rep.status, SolveStatus::TimeLimit);
+    assert_eq!(rep.status, Some(SolveStatus::TimeLimit));
     assert_eq!(u, [-1.0]);
     assert_eq!(mpc.solver_failures(), 1);
 }
@@ -458,7 +459,7 @@ fn extreme_finite_inputs_do_not_panic() {
     }
     // and it recovers
     let rep = mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
-    assert!(rep.status.is_solved());
+    assert!(rep.action_is_solution());
 }
 
 #[test]
@@ -521,8 +522,8 @@ fn optimizer_inputs_layout() {
     let mut s = [0.0; 6];
     mpc.optimizer_inputs(&mut s);
     assert_eq!(&s[..4], &[2.0, -1.0, 0.0, 0.0]);
-    assert_eq!(s[4], rep.cost);
-    assert_eq!(s[5], f64::from(rep.active_constraints));
+    assert_eq!(Some(s[4]), rep.cost);
+    assert_eq!(Some(s[5]), rep.active_constraints.map(f64::from));
     assert_eq!(s[4], mpc.last_cost());
 
     // second cycle: residual against A x0 + B u
@@ -564,7 +565,7 @@ fn compute_allocates_at_most_once_per_solve() {
         let before = allocations();
         let rep = mpc.compute(&x, &[0.0; 3], &mut u).unwrap();
         per_call.push(allocations() - before);
-        statuses.push(rep.status);
+        statuses.push(rep.status.unwrap());
     }
     println!("allocations per compute call: {per_call:?}");
     // solved and infeasible cycles both call the solver
@@ -582,7 +583,7 @@ fn compute_allocates_at_most_once_per_solve() {
             .compute(&[1.0 + 0.1 * k as f64, 0.0], &[0.0; 3], &mut u)
             .unwrap();
         let n = allocations() - before;
-        assert_eq!(rep.status, SolveStatus::NumericalError);
+        assert_eq!(rep.status, Some(SolveStatus::NumericalError));
         assert_eq!(n, 0, "call {k} without a solve: {n} allocations");
     }
     assert_eq!(mpc.injected_failures(), 20);
@@ -655,7 +656,7 @@ fn horizon_change_takes_effect() {
     assert_eq!(mpc.horizon(), 7);
     assert_eq!(mpc.parameter_value(Parameter::PredictionHorizon), Some(7.0));
     let rep = mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
-    assert!(rep.status.is_solved());
+    assert!(rep.action_is_solution());
     assert_eq!(mpc.planned_inputs().unwrap().len(), 7);
     assert_eq!(mpc.predicted_trajectory().unwrap().len(), 8 * 2);
     mpc.apply(&adj(Parameter::PredictionHorizon, 30.0)).unwrap();
@@ -683,8 +684,7 @@ fn sampling_time_and_drag_changes_rediscretise() {
     assert!(mpc
         .compute(&[1.0, 0.0], &[0.0; 3], &mut u)
         .unwrap()
-        .status
-        .is_solved());
+        .action_is_solution());
 }
 
 #[test]
@@ -711,8 +711,7 @@ fn failed_rebuild_leaves_the_controller_unchanged() {
     assert!(mpc
         .compute(&[0.1], &[0.0, 0.0], &mut u)
         .unwrap()
-        .status
-        .is_solved());
+        .action_is_solution());
 }
 
 #[test]
@@ -882,7 +881,7 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
         let rep = mpc.compute(&x, &[0.0, 0.0, 0.0], &mut u).unwrap();
         twin.compute(&x, &[0.0, 0.0, 0.0], &mut v).unwrap();
         assert_eq!(u, v, "same seed, same actions");
-        if rep.status.is_solved() {
+        if rep.action_is_solution() {
             let plan = mpc.planned_inputs().unwrap().to_vec();
             assert_eq!(plan.len(), 10);
             assert_eq!(
@@ -892,7 +891,7 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
             last_plan = Some(plan);
             in_a_row = 0;
         } else {
-            assert_eq!(rep.status, SolveStatus::NumericalError);
+            assert_eq!(rep.status, Some(SolveStatus::NumericalError));
             in_a_row += 1;
             // the fallback is the next move of the shifted plan: move j after j failures in a
             // row; u_ref = 0 (inside the bounds) once the plan is exhausted or if there is none
@@ -907,7 +906,7 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
                 }
             }
         }
-        statuses.push(rep.status.is_solved());
+        statuses.push(rep.action_is_solution());
     }
     eprintln!("fallbacks from the shifted plan: {from_plan}, to u_ref: {exhausted}");
     assert!(from_plan > 0);
@@ -917,5 +916,109 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
     assert!((240..360).contains(&failed), "{failed} of 1000 at p = 0.3");
     mpc.inject_solve_failures(0.0, 0).unwrap();
     let rep = mpc.compute(&[0.5, 0.0], &[0.0, 0.0, 0.0], &mut u).unwrap();
-    assert!(rep.status.is_solved());
+    assert!(rep.action_is_solution());
+}
+
+// ------------------------------------------------ actuator gain (input effectiveness)
+
+/// RMS tracking error of a first-order plant `x⁺ = 0.9 x + b_true u + w` (seeded noise `w`)
+/// toward `x_ref = 1` under the MPC, after a 50-cycle transient. The input reference is the
+/// steady state of the controller's own model, `u_ref = (1 − a)/b_model`.
+fn tracking_rms(mpc: &mut LinearMpc, b_true: f64, seed: u64) -> f64 {
+    let (a, x_ref) = (0.9, 1.0);
+    let mut state = seed;
+    let mut noise = || {
+        // splitmix64 → uniform in [−0.01, 0.01)
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        ((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+    };
+    let u_ref = (1.0 - a) / mpc.model().b()[0] * x_ref;
+    let (mut x, mut u, mut sq, mut n) = (0.0, [0.0], 0.0, 0);
+    for k in 0..300 {
+        let rep = mpc.compute(&[x], &[x_ref, u_ref], &mut u).unwrap();
+        assert!(rep.action_is_solution(), "{rep:?}");
+        x = a * x + b_true * u[0] + noise();
+        if k >= 50 {
+            sq += (x - x_ref) * (x - x_ref);
+            n += 1;
+        }
+    }
+    (sq / n as f64).sqrt()
+}
+
+fn first_order(with_gain: bool) -> LinearMpc {
+    let model = LinearModel::new(1, 1, &[0.9], &[0.1], 0.1).unwrap();
+    let mut b = LinearMpc::builder(model)
+        .horizon(15)
+        .state_weight(&[10.0])
+        .input_weight(&[0.1])
+        .input_bounds(&[-10.0], &[10.0]);
+    if with_gain {
+        b = b.parameter(spec(Parameter::ActuatorGain, 1.0, 0.2, 1.5));
+    }
+    b.build().unwrap()
+}
+
+#[test]
+fn actuator_gain_rescales_b_and_restores_tracking_after_an_actuator_fault() {
+    // not declared: not exposed, and refused
+    let mut plain = first_order(false);
+    assert!(plain
+        .parameters()
+        .iter()
+        .all(|s| s.parameter != Parameter::ActuatorGain));
+    assert_eq!(plain.parameter_value(Parameter::ActuatorGain), None);
+    assert_eq!(
+        plain.apply(&adj(Parameter::ActuatorGain, 0.5)),
+        Err(ControllerError::UnsupportedParameter(
+            Parameter::ActuatorGain
+        ))
+    );
+    // declared: exposed at 1, and setting it rescales B (A untouched)
+    let mut fitted = first_order(true);
+    assert!(fitted
+        .parameters()
+        .iter()
+        .any(|s| s.parameter == Parameter::ActuatorGain));
+    assert_eq!(fitted.parameter_value(Parameter::ActuatorGain), Some(1.0));
+    fitted.apply(&adj(Parameter::ActuatorGain, 0.5)).unwrap();
+    assert_eq!(fitted.parameter_value(Parameter::ActuatorGain), Some(0.5));
+    assert_eq!(fitted.model().b(), &[0.05]);
+    assert_eq!(fitted.model().a(), &[0.9]);
+    // the Riccati terminal weight follows B: it equals the DARE of the rescaled model
+    let p = dare(
+        &[0.9],
+        &[0.05],
+        &[10.0],
+        &[0.1],
+        1,
+        1,
+        &RiccatiOptions::default(),
+    )
+    .unwrap();
+    assert_close(fitted.terminal_weight(), &p.p, 1e-9);
+    assert!(fitted
+        .apply(&adj(Parameter::ActuatorGain, 0.1))
+        .is_err_and(|e| matches!(e, ControllerError::OutOfBounds { .. })));
+
+    // the plant's actuator delivers half its command
+    let b_true = 0.05;
+    let mut unfitted = first_order(true);
+    let seed = 2026;
+    let rms_fault = tracking_rms(&mut unfitted, b_true, seed);
+    let rms_fitted = tracking_rms(&mut fitted, b_true, seed);
+    // and with a healthy actuator, the nominal model, for scale
+    let rms_nominal = tracking_rms(&mut first_order(false), 0.1, seed);
+    println!(
+        "tracking RMS: nominal {rms_nominal:.4}, fault {rms_fault:.4}, gain set {rms_fitted:.4}"
+    );
+    assert!(rms_fitted < 0.25 * rms_fault, "{rms_fitted} vs {rms_fault}");
+    assert!(
+        rms_fitted < 2.0 * rms_nominal,
+        "{rms_fitted} vs {rms_nominal}"
+    );
 }

@@ -6,7 +6,7 @@ use common::{Integrator, PassThrough, Proportional, RaiseGain};
 use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
 use infotwin::report::RunRecorder;
-use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
+use infotwin::runner::{no_hook, ClosedLoop, TwinStop, TwinStopReason};
 use infotwin::signal::Cause;
 use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
 use infotwin::twin::{
@@ -224,10 +224,16 @@ fn alarmed_loop(
         t: 0.0,
         fault_s: f64::INFINITY,
     };
-    let mut lp =
-        ClosedLoop::new(plant, PassThrough, controller(), vec![loop_channel()], 0.02).unwrap();
+    let mut lp = ClosedLoop::new(
+        plant,
+        PassThrough::new(1),
+        controller(),
+        vec![loop_channel()],
+        0.02,
+    )
+    .unwrap();
     lp.twin_mut().unwrap().start_learning();
-    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), &mut ())
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
         .unwrap();
     let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
     for row in b.channels[0].thresholds.iter_mut() {

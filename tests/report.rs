@@ -344,7 +344,7 @@ fn svg_for_normal_and_degenerate_input() {
 fn recorder_cost_removes_the_clock_once_per_timed_interval() {
     use infotwin::report::RunRecorder;
     use infotwin::runner::Cycle;
-    use infotwin::traits::{ControlReport, SolveStatus};
+    use infotwin::traits::ControlReport;
 
     let mut rec = RunRecorder::new(vec!["x".into()], vec![], 0.05);
     assert!(rec.cost().is_none());
@@ -363,11 +363,7 @@ fn recorder_cost_removes_the_clock_once_per_timed_interval() {
             estimate: &[],
             reference: &[],
             action: &[],
-            report: ControlReport {
-                status: SolveStatus::Solved,
-                cost: 0.0,
-                active_constraints: 0,
-            },
+            report: ControlReport::plain(),
             optimizer_inputs: &[],
             twin: &[],
             detections: &[],

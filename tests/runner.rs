@@ -1,10 +1,11 @@
 //! The closed-loop runner and the twin channels, on a toy loop.
 #![cfg(feature = "std")]
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
-use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason};
-use infotwin::traits::{Adjustment, ControllerError, Parameter, ParameterSpec};
+use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason};
+use infotwin::traits::{Adjustment, ControllerError, CustomParameter, Parameter, ParameterSpec};
 use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
 
 mod common;
@@ -55,7 +56,7 @@ fn closed_loop_runs_observes_and_times_the_twin() {
     };
     let mut lp = ClosedLoop::new(
         plant,
-        PassThrough,
+        PassThrough::new(1),
         controller(),
         vec![channel(3, 100, 0).unwrap()],
         0.02,
@@ -77,7 +78,12 @@ fn closed_loop_runs_observes_and_times_the_twin() {
         true
     };
     let stop = lp
-        .run(500, |t, r| r[0] = if t < 2.0 { 0.0 } else { 0.1 }, &mut obs)
+        .run(
+            500,
+            |t, r| r[0] = if t < 2.0 { 0.0 } else { 0.1 },
+            no_hook,
+            &mut obs,
+        )
         .unwrap();
     assert_eq!(stop, StopReason::Completed);
     assert_eq!(seen, 500);
@@ -95,7 +101,7 @@ fn adjustments_apply_at_the_next_cycle_and_refusals_are_counted() {
         t: 0.0,
         fault_s: f64::INFINITY,
     };
-    let mut lp = ClosedLoop::new(plant, PassThrough, controller(), vec![], 0.02).unwrap();
+    let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
     lp.queue_adjustment(Adjustment {
         parameter: Parameter::StateWeightScale,
         value: 3.0,
@@ -123,7 +129,7 @@ fn observer_can_stop_and_errors_are_typed() {
     };
     let mut lp = ClosedLoop::new(
         plant,
-        PassThrough,
+        PassThrough::new(1),
         controller(),
         vec![channel(1, 10, 0).unwrap()],
         0.02,
@@ -131,7 +137,7 @@ fn observer_can_stop_and_errors_are_typed() {
     .unwrap();
     let mut n = 0;
     let stop = lp
-        .run(100, |_, r| r[0] = 0.0, &mut |_: &Cycle<'_>| {
+        .run(100, |_, r| r[0] = 0.0, no_hook, &mut |_: &Cycle<'_>| {
             n += 1;
             n < 7
         })
@@ -152,7 +158,7 @@ fn observer_can_stop_and_errors_are_typed() {
                 t: 0.0,
                 fault_s: 0.0
             },
-            PassThrough,
+            PassThrough::new(1),
             controller(),
             vec![],
             0.0
@@ -166,7 +172,7 @@ fn observer_can_stop_and_errors_are_typed() {
             t: 0.0,
             fault_s: 0.0,
         },
-        PassThrough,
+        PassThrough::new(1),
         controller(),
         vec![channel(1, 10, 5).unwrap()],
         0.02,
@@ -228,29 +234,38 @@ fn non_finite_cycles_are_rejected_without_losing_the_window() {
 
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
 fn alarmed_loop() -> ClosedLoop<Integrator, PassThrough, Proportional> {
+    alarmed_loop_with(controller(), Box::new(RaiseGain))
+}
+
+/// [`alarmed_loop`] with its controller and feedback policy given.
+fn alarmed_loop_with(
+    controller: Proportional,
+    policy: Box<dyn AdaptationPolicy + Send>,
+) -> ClosedLoop<Integrator, PassThrough, Proportional> {
     let plant = Integrator {
         x: 0.5,
         t: 0.0,
         fault_s: f64::INFINITY,
     };
+    let spec = controller.spec;
     let mut lp = ClosedLoop::new(
         plant,
-        PassThrough,
-        controller(),
+        PassThrough::new(1),
+        controller,
         vec![channel(1, 50, 0).unwrap()],
         0.02,
     )
     .unwrap();
     lp.twin_mut().unwrap().start_learning();
-    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), &mut ())
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
         .unwrap();
     let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
     for row in b.channels[0].thresholds.iter_mut() {
         row.fill(Some(0.0));
     }
     lp.twin_mut().unwrap().set_baseline(b).unwrap();
-    let feedback = infotwin::adapt::Feedback::new(&controller().spec, Default::default()).unwrap();
-    lp.set_feedback(feedback, Box::new(RaiseGain));
+    let feedback = infotwin::adapt::Feedback::new(&spec, Default::default()).unwrap();
+    lp.set_feedback(feedback, policy);
     lp
 }
 
@@ -259,7 +274,7 @@ fn feedback_adjusts_the_controller_within_its_rate_limit() {
     let mut lp = alarmed_loop();
     let mut detections = 0;
     let mut applied = Vec::new();
-    lp.run(200, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+    lp.run(200, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
         detections += c.detections.len();
         applied.extend(c.applied.iter().map(|a| a.value));
         true
@@ -280,7 +295,7 @@ fn feedback_adjusts_the_controller_within_its_rate_limit() {
 fn feedback_and_adjustments_are_timed_apart_from_the_twin() {
     let mut lp = alarmed_loop();
     let (mut feedback_cycles, mut adjust_cycles, mut applied_cycles) = (0, 0, 0);
-    lp.run(100, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+    lp.run(100, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
         // with a feedback stage in the loop every cycle times it (the interval holds at least
         // a read of the clock)
         feedback_cycles += usize::from(c.feedback_ns > 0);
@@ -373,7 +388,7 @@ fn parallel_mode_runs_the_twin_off_the_loop() {
         detections += lp.step(&[0.0]).unwrap().detections.len();
     }
     let mut seen = 0;
-    lp.run(400, |_, r| r[0] = 0.0, &mut |c: &Cycle<'_>| {
+    lp.run(400, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
         assert!(c.twin.is_empty() && !c.unmonitored);
         detections += c.detections.len();
         seen += 1;
@@ -401,4 +416,198 @@ fn parallel_mode_runs_the_twin_off_the_loop() {
     assert!(detections >= 1, "no detection came back");
     assert!(lp.controller().gain > 2.0, "no adjustment came back");
     assert!(!gate.gave_up());
+}
+
+/// A user-defined gain, under its own name and unit.
+const KP: Parameter = Parameter::Custom(CustomParameter {
+    name: "kp",
+    unit: "1/s",
+});
+
+/// Proposes `kp = 3` whenever a channel is alarmed.
+struct RaiseKp;
+
+impl AdaptationPolicy for RaiseKp {
+    fn name(&self) -> &str {
+        "raise-kp"
+    }
+    fn propose(
+        &mut self,
+        signal: &infotwin::signal::TwinSignal,
+        _: &[infotwin::traits::ParameterState],
+        out: &mut Vec<Adjustment>,
+    ) {
+        if signal.alarm {
+            out.push(Adjustment {
+                parameter: KP,
+                value: 3.0,
+            });
+        }
+    }
+}
+
+#[cfg(feature = "report")]
+#[test]
+fn a_custom_gain_adapted_by_the_feedback_stage_is_recorded_under_its_own_name() {
+    use infotwin::report::RunRecorder;
+    let mut ctrl = controller();
+    ctrl.spec[0].parameter = KP;
+    let mut lp = alarmed_loop_with(ctrl, Box::new(RaiseKp));
+    let mut recorder = RunRecorder::new(vec!["x".into()], vec![(KP, 2.0)], 0.05);
+    let mut applied = 0usize;
+    let mut count = |c: &Cycle<'_>| {
+        applied += c.applied.iter().filter(|a| a.parameter == KP).count();
+        true
+    };
+    // two observers in one run: the recorder and a counter
+    let mut observers: [&mut dyn infotwin::runner::Observer; 2] = [&mut recorder, &mut count];
+    lp.run(200, |_, r| r[0] = 0.0, no_hook, &mut observers)
+        .unwrap();
+    assert!(applied > 0);
+    // the gain went 2 → 3 at 1 per second (0.02 per cycle), applied to the controller
+    assert!((lp.controller().gain - 3.0).abs() < 1e-9);
+    let adaptations = recorder.adaptations();
+    assert!(!adaptations.is_empty());
+    assert!(
+        adaptations.iter().all(|a| a.parameter == "kp"),
+        "{adaptations:?}"
+    );
+    assert_eq!(adaptations[0].from, 2.0);
+    assert!((adaptations.last().unwrap().to - 3.0).abs() < 1e-9);
+    let json = serde_json::to_string(&adaptations[0]).unwrap();
+    assert!(json.contains(r#""parameter":"kp""#), "{json}");
+}
+
+#[test]
+fn the_hook_changes_the_loop_before_each_cycle() {
+    let plant = Integrator {
+        x: 0.0,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
+    let mut hook_times = Vec::new();
+    let mut cycle_times = Vec::new();
+    let mut seen = Vec::new();
+    lp.run(
+        50,
+        |_, r| r[0] = 0.0,
+        |t: f64, plant: &mut Integrator, _: &mut PassThrough, ctrl: &mut Proportional| {
+            hook_times.push(t);
+            if hook_times.len() == 11 {
+                plant.x = 5.0; // a step disturbance before cycle 10
+                ctrl.gain = 1.0; // and a retuned controller
+            }
+        },
+        &mut |c: &Cycle<'_>| {
+            cycle_times.push(c.time_s);
+            seen.push((c.step, c.measurement[0], c.action[0]));
+            true
+        },
+    )
+    .unwrap();
+    // once per cycle, at the cycle's time
+    assert_eq!(hook_times, cycle_times);
+    // the disturbance is in the very cycle's measurement, and the new gain in its action:
+    // u = clamp(−gain·x) = −1·5 clamped into [−2, 2]
+    assert_eq!(seen[10].0, 10);
+    assert_eq!(seen[10].1, 5.0);
+    assert_eq!(seen[10].2, -2.0);
+    assert!(seen[9].1.abs() < 0.1);
+    assert_eq!(lp.controller().gain, 1.0);
+}
+
+#[test]
+fn several_observers_see_every_cycle_and_any_stops_the_run() {
+    let plant = Integrator {
+        x: 1.0,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
+    let (mut a, mut b) = (0u64, 0u64);
+    let mut first = |_: &Cycle<'_>| {
+        a += 1;
+        true
+    };
+    let mut second = |c: &Cycle<'_>| {
+        b += 1;
+        c.step < 29 // refuses after cycle 29
+    };
+    let mut all: [&mut dyn infotwin::runner::Observer; 2] = [&mut first, &mut second];
+    let stop = lp.run(100, |_, r| r[0] = 0.0, no_hook, &mut all).unwrap();
+    assert_eq!(stop, StopReason::Observer);
+    // both saw the cycle that stopped the run
+    assert_eq!((a, b, lp.cycles()), (30, 30, 30));
+
+    let (mut c1, mut c2, mut c3) = (0u64, 0u64, 0u64);
+    let stop = lp
+        .run(
+            20,
+            |_, r| r[0] = 0.0,
+            no_hook,
+            &mut (
+                |_: &Cycle<'_>| {
+                    c1 += 1;
+                    true
+                },
+                |_: &Cycle<'_>| {
+                    c2 += 1;
+                    true
+                },
+                |_: &Cycle<'_>| {
+                    c3 += 1;
+                    true
+                },
+            ),
+        )
+        .unwrap();
+    assert_eq!(stop, StopReason::Completed);
+    assert_eq!((c1, c2, c3, lp.cycles()), (20, 20, 20, 50));
+}
+
+#[test]
+fn the_pass_through_estimator_in_the_loop() {
+    use infotwin::runner::faults::NanMeasurements;
+    use infotwin::traits::EstimatorError;
+    // its dimension is checked against the plant and the controller at construction
+    let plant = || Integrator {
+        x: 1.0,
+        t: 0.0,
+        fault_s: f64::INFINITY,
+    };
+    assert!(matches!(
+        ClosedLoop::new(plant(), PassThrough::new(2), controller(), vec![], 0.02),
+        Err(RunnerError::Mismatch {
+            what: "measurement",
+            ..
+        })
+    ));
+    // a share of the measurements lost: the estimate is the measurement, or the last good one
+    let lossy = NanMeasurements::new(plant(), 0.3, 11).unwrap();
+    let mut lp = ClosedLoop::new(lossy, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
+    let (mut last_good, mut refused, mut passed) = (0.0, 0u32, 0u32);
+    lp.run(300, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
+        if c.measurement[0].is_finite() {
+            assert_eq!(c.estimate, c.measurement);
+            assert!(c.estimator_error.is_none());
+            last_good = c.measurement[0];
+            passed += 1;
+        } else {
+            assert_eq!(c.estimate[0], last_good);
+            assert!(matches!(
+                c.estimator_error,
+                Some(EstimatorError::NonFinite {
+                    what: "measurement",
+                    index: 0
+                })
+            ));
+            refused += 1;
+        }
+        true
+    })
+    .unwrap();
+    assert_eq!(u64::from(refused), lp.plant().injected());
+    assert!(refused > 50 && passed > 150, "{refused} {passed}");
+    assert!(lp.estimator().last()[0].is_finite());
 }

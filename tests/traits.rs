@@ -7,7 +7,7 @@ use infotwin::metrics::{Estimator, WindowedEntropies};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Discretizer, Parameter, ParameterSpec,
-    ParameterState, Plant, PlantError, SolveStatus,
+    ParameterState, Plant, PlantError,
 };
 
 /// x' = x + dt·(u + d): a first-order plant with a constant disturbance.
@@ -93,10 +93,11 @@ impl Controller for Proportional {
         self.last_error = x[0] - r[0];
         let raw = -self.gain * self.last_error;
         u[0] = raw.clamp(-1.0, 1.0);
+        // no solver (no status), but a cost and a saturation to report
         Ok(ControlReport {
-            status: SolveStatus::Solved,
-            cost: self.last_error * self.last_error,
-            active_constraints: u32::from(raw.abs() > 1.0),
+            status: None,
+            cost: Some(self.last_error * self.last_error),
+            active_constraints: Some(u32::from(raw.abs() > 1.0)),
         })
     }
     fn optimizer_input_dim(&self) -> usize {

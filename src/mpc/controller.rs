@@ -667,7 +667,7 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
 ///
 /// let mut u = [0.0];
 /// let report = mpc.compute(&[2.0, 0.0], &[0.0, 0.0, 0.0], &mut u)?;
-/// assert!(report.status.is_solved());
+/// assert!(report.action_is_solution());
 /// assert!((u[0] + 1.0).abs() < 1e-6); // far from the origin: saturated braking
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```

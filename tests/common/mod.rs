@@ -1,11 +1,10 @@
 //! The toy loop shared by the closed-loop tests (`tests/runner.rs`, `tests/parallel.rs`): an
-//! integrator plant, a pass-through estimator and a proportional controller with one adaptable
+//! integrator plant, the library's pass-through estimator and a proportional controller with one adaptable
 //! gain.
 #![allow(dead_code)]
 
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, ParameterSpec, Plant,
-    PlantError, SolveStatus, StateEstimator,
+    Adjustment, ControlReport, Controller, ControllerError, ParameterSpec, Plant, PlantError,
 };
 
 /// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.
@@ -40,33 +39,8 @@ impl Plant for Integrator {
     }
 }
 
-/// Passes the measurement through, refusing non-finite values.
-pub struct PassThrough;
-
-impl StateEstimator for PassThrough {
-    fn measurement_dim(&self) -> usize {
-        1
-    }
-    fn state_dim(&self) -> usize {
-        1
-    }
-    fn update(
-        &mut self,
-        y: &[f64],
-        _u: &[f64],
-        _dt: f64,
-        x: &mut [f64],
-    ) -> Result<(), EstimatorError> {
-        if !y[0].is_finite() {
-            return Err(EstimatorError::NonFinite {
-                what: "measurement",
-                index: 0,
-            });
-        }
-        x[0] = y[0];
-        Ok(())
-    }
-}
+/// The library's pass-through estimator (the measurement is the state).
+pub use infotwin::estimate::PassThrough;
 
 pub struct Proportional {
     pub gain: f64,
@@ -98,11 +72,8 @@ impl Controller for Proportional {
         }
         self.error = x[0] - r[0];
         u[0] = (-self.gain * self.error).clamp(-2.0, 2.0);
-        Ok(ControlReport {
-            status: SolveStatus::Solved,
-            cost: self.error.powi(2),
-            active_constraints: 0,
-        })
+        // no optimizer: no status, cost or constraints to report
+        Ok(ControlReport::plain())
     }
     fn optimizer_input_dim(&self) -> usize {
         2
