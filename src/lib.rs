@@ -18,6 +18,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`traits`] | the plug-in points: [`Plant`](traits::Plant), [`Controller`](traits::Controller), [`StateEstimator`](traits::StateEstimator), [`Discretizer`](traits::Discretizer) (imports nothing else of the crate) |
+//! | [`stats`] | the one quantile convention (linear between order statistics) |
 //! | [`signal`] | the twin's output vocabulary: [`Cause`](signal::Cause), [`TwinSignal`](signal::TwinSignal) |
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
@@ -101,6 +102,7 @@ mod rng;
 #[cfg(feature = "std")]
 pub mod runner;
 pub mod signal;
+pub mod stats;
 pub mod traits;
 pub mod twin;
 

@@ -164,3 +164,66 @@ fn composite_packs_mixed_radix() {
     c.decode(23, &mut digits);
     assert_eq!(digits, vec![2, 1, 3]);
 }
+
+/// The quantile edges before the crate had one quantile function (`stats`), as written in
+/// `discretize/quantile.rs` then: the reference the shared interpolation must reproduce bit
+/// for bit, since the edges feed every fitted baseline.
+fn edges_before_unification(sample: &[f64], bins: u32) -> Vec<f64> {
+    let mut v: Vec<f64> = sample.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_unstable_by(f64::total_cmp);
+    let hi = v[v.len() - 1];
+    let last = (v.len() - 1) as f64;
+    let mut edges: Vec<f64> = Vec::new();
+    for i in 0..=bins {
+        let pos = last * i as f64 / bins as f64;
+        let j = pos as usize;
+        let frac = pos - j as f64;
+        let q = if j + 1 < v.len() {
+            let gap = v[j + 1] - v[j];
+            if gap.is_finite() {
+                v[j] + frac * gap
+            } else {
+                (v[j] * (1.0 - frac) + v[j + 1] * frac).clamp(v[j], v[j + 1])
+            }
+        } else {
+            v[j]
+        };
+        if edges.last().is_none_or(|&e| q > e) {
+            edges.push(q);
+        }
+    }
+    let top = edges.len() - 1;
+    edges[top] = hi;
+    edges
+}
+
+#[test]
+fn quantile_edges_are_bit_identical_to_the_former_formula() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for case in 0..400 {
+        let n = rng.random_range(2..3000);
+        let scale = 10f64.powi(rng.random_range(-300..300));
+        let sample: Vec<f64> = (0..n)
+            .map(|_| match case % 4 {
+                0 => rng.random::<f64>() * scale,
+                1 => (rng.random::<f64>() - 0.5) * scale,
+                // ties
+                2 => (rng.random_range(0..8) as f64) * 0.1,
+                // heavy tails up to the float limit
+                _ => (rng.random::<f64>() - 0.5) * f64::MAX * rng.random::<f64>().powi(8),
+            })
+            .collect();
+        let bins = rng.random_range(1..200);
+        let Ok(q) = NonUniform::from_quantiles(&sample, bins) else {
+            continue;
+        };
+        let reference = edges_before_unification(&sample, bins);
+        let same = q.edges().len() == reference.len()
+            && q.edges()
+                .iter()
+                .zip(&reference)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "case {case}: {:?} vs {reference:?}", q.edges());
+    }
+}

@@ -1065,7 +1065,7 @@ fn quantile_sorted_of_an_empty_sample_is_none() {
         assert_eq!(quantile_sorted(&[1.0, 2.0], q), None, "q = {q}");
     }
     assert_eq!(quantile_sorted(&[1.0, 2.0], 0.0), Some(1.0));
-    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.5), Some(1.0));
+    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.5), Some(1.5));
     assert_eq!(quantile_sorted(&[1.0, 2.0], 1.0), Some(2.0));
 }
 
@@ -1437,13 +1437,17 @@ proptest! {
         match quantile_sorted(&sorted, q) {
             Some(v) => {
                 prop_assert!(!sorted.is_empty() && (0.0..=1.0).contains(&q));
-                // nearest rank r = max(1, ⌈q·n⌉): fewer than r values sort below v, at least
-                // r sort at or below it
-                let n = sorted.len();
-                let r = ((q * n as f64).ceil() as usize).max(1);
-                let below = sorted.iter().filter(|x| x.total_cmp(&v).is_lt()).count();
-                let at_or_below = sorted.iter().filter(|x| x.total_cmp(&v).is_le()).count();
-                prop_assert!(below < r && r <= at_or_below, "{v} at rank {r} of {sorted:?}");
+                // linear between the order statistics around position q·(n − 1)
+                let pos = q * (sorted.len() - 1) as f64;
+                let (lo, hi) = (sorted[pos.floor() as usize], sorted[pos.ceil() as usize]);
+                if v.is_nan() {
+                    prop_assert!(
+                        lo.is_nan() || hi.is_nan() || (lo == f64::NEG_INFINITY && hi == f64::INFINITY),
+                        "NaN between {lo} and {hi}"
+                    );
+                } else {
+                    prop_assert!(lo <= v && v <= hi, "{v} outside [{lo}, {hi}] of {sorted:?}");
+                }
             }
             None => prop_assert!(sorted.is_empty() || !(0.0..=1.0).contains(&q)),
         }

@@ -5,7 +5,8 @@ use crate::traits::BinCounters;
 
 impl NonUniform {
     /// Edges at the `i/bins` quantiles of the finite values of a baseline `sample`
-    /// (`i = 0 … bins`, linear interpolation between order statistics), so that each bin holds
+    /// (`i = 0 … bins`, linear interpolation between order statistics: the crate's one
+    /// convention, [`stats`](crate::stats), at position `(n − 1)·i/bins`), so that each bin holds
     /// about the same share of the baseline.
     ///
     /// Non-finite values of the sample are skipped and counted in
@@ -53,19 +54,7 @@ impl NonUniform {
         let mut edges: Vec<f64> = Vec::with_capacity(bins as usize + 1);
         for i in 0..=bins {
             let pos = last * i as f64 / bins as f64;
-            let j = pos as usize; // floor, pos ≥ 0
-            let frac = pos - j as f64;
-            let q = if j + 1 < v.len() {
-                let gap = v[j + 1] - v[j];
-                if gap.is_finite() {
-                    v[j] + frac * gap
-                } else {
-                    // the gap overflows (values near ±f64::MAX): interpolate without it
-                    (v[j] * (1.0 - frac) + v[j + 1] * frac).clamp(v[j], v[j + 1])
-                }
-            } else {
-                v[j]
-            };
+            let q = crate::stats::interpolate_sorted(&v, pos);
             // merge ties; the final edge is exactly the maximum
             if edges.last().is_none_or(|&e| q > e) {
                 edges.push(q);

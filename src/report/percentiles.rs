@@ -3,9 +3,8 @@ use serde::{Deserialize, Serialize};
 /// Median and 99th percentile of a sample (e.g. a timing in µs); `null` in JSON when there
 /// were no samples.
 ///
-/// Percentiles interpolate linearly between order statistics (NumPy's default, see
-/// [`percentile`]); [`runner::stats::median_p99`](crate::runner::stats::median_p99) uses the
-/// nearest rank instead.
+/// Percentiles interpolate linearly between order statistics (NumPy's default, the crate's
+/// one convention: [`stats::quantile_sorted`](crate::stats::quantile_sorted)).
 ///
 /// # Example
 ///
@@ -59,21 +58,5 @@ pub fn percentile(samples: &[f64], p: f64) -> Option<f64> {
         return None;
     }
     v.sort_by(f64::total_cmp);
-    let pos = (p / 100.0).clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    let frac = pos - lo as f64;
-    let (a, b) = (v[lo], v[hi]);
-    if frac == 0.0 || a == b {
-        return Some(a);
-    }
-    let gap = b - a;
-    // the gap overflows for values near ±f64::MAX (or is infinite): interpolate without it,
-    // and never outside the two order statistics (NaN only between -inf and +inf)
-    let x = if gap.is_finite() {
-        a + gap * frac
-    } else {
-        a * (1.0 - frac) + b * frac
-    };
-    Some(x.clamp(a, b))
+    crate::stats::quantile_sorted(&v, (p / 100.0).clamp(0.0, 1.0))
 }
