@@ -10,9 +10,10 @@
 //!   manipulated variable). Edges and baseline from `d00_train.csv`, thresholds from
 //!   `d00_te.csv`, then each `dNN_te.csv` (fault NN from sample 160) is run and scored.
 //!
-//! Both are compared with a two-sided CUSUM on the standardised tracking errors (the "error
-//! monitor", [`Cusum`]) and on the errors and the actions together ("S+A monitor"), whose
-//! threshold gives at most the twin's target false-alarm rate on the same calibration data.
+//! Both are compared with the library's two-sided CUSUM ([`Cusum`]) on the standardised
+//! tracking errors (the "error monitor") and on the errors and the actions together ("S+A
+//! monitor"), whose threshold gives at most the twin's target false-alarm rate on the same
+//! calibration data.
 //!
 //! The data are not in the repository: they are read from `--data` (default `../shared/data`,
 //! the folder with `uav_dronekit_log171/` and `tep_braatz/`).
@@ -32,6 +33,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use infotwin::batch::{run_item, FailurePolicy, Outcomes};
+use infotwin::classical::{calibrate_threshold_to, Cusum, CusumConfig};
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;
 use infotwin::twin::{Baseline, Calibrator, ChannelSpec, Twin, TwinChannel};
@@ -353,113 +355,76 @@ fn run_twin(
 // The simple monitor
 // ------------------------------------------------------------------------------------------
 
-/// Two-sided CUSUM on one standardised signal (Page's test; Montgomery's tabular form).
+/// The library's two-sided CUSUM ([`Cusum`]: Page's test, Montgomery's tabular form) on each
+/// standardised signal, with reference `k = 0.5` (a drift of half a standard deviation: tuned
+/// to a one-σ shift): an alarm when `max(S⁺, S⁻) > h`, and both sums then restart from zero;
+/// a non-finite sample is skipped (the sums keep their values). `h` comes from
+/// [`calibrate_threshold`].
 ///
-/// With nominal mean `m` and standard deviation `σ` (from the same nominal segment the twin
-/// learns on), each sample gives `z = (x − m) / σ` and
-///
-/// ```text
-/// S⁺ ← max(0, S⁺ + z − k)        S⁻ ← max(0, S⁻ − z − k)
-/// ```
-///
-/// with reference `k = 0.5` (a drift of half a standard deviation: tuned to a one-σ shift). An
-/// alarm is raised when `max(S⁺, S⁻) ≥ h`, and both sums then restart from zero. A non-finite
-/// sample is skipped (the sums keep their values). `h` comes from [`calibrate_threshold`].
-#[derive(Clone, Copy, Debug)]
-struct Cusum {
-    mean: f64,
-    std: f64,
-    k: f64,
-    up: f64,
-    down: f64,
-}
-
-impl Cusum {
-    fn new(mean: f64, std: f64, k: f64) -> Self {
-        Cusum {
-            mean,
-            std,
-            k,
-            up: 0.0,
-            down: 0.0,
+/// Mean and σ of each signal from [`CusumConfig::fit`] on the nominal segment, σ floored at
+/// `1e-12` (a signal constant on it still gets a monitor).
+fn fit_config(x: &[f64], k: f64) -> CusumConfig {
+    match CusumConfig::fit(x, k) {
+        Ok(c) => CusumConfig {
+            std: c.std.max(1e-12),
+            ..c
+        },
+        // constant (σ = 0) or without finite samples: the mean as `fit` computes it
+        Err(_) => {
+            let (n, sum) = x
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold((0usize, 0.0), |(n, s), v| (n + 1, s + v));
+            CusumConfig {
+                mean: sum / n.max(1) as f64,
+                std: 1e-12,
+                drift: k,
+                threshold: f64::INFINITY,
+            }
         }
     }
-
-    /// Updates with `x`; the statistic `max(S⁺, S⁻)`, or `None` for a skipped sample.
-    fn step(&mut self, x: f64) -> Option<f64> {
-        if !x.is_finite() {
-            return None;
-        }
-        let z = (x - self.mean) / self.std;
-        self.up = (self.up + z - self.k).max(0.0);
-        self.down = (self.down - z - self.k).max(0.0);
-        Some(self.up.max(self.down))
-    }
-
-    fn restart(&mut self) {
-        self.up = 0.0;
-        self.down = 0.0;
-    }
-}
-
-/// Mean and standard deviation (floored at 1e-12) of the finite values.
-fn mean_std(x: &[f64]) -> (f64, f64) {
-    let v: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
-    let n = v.len().max(1) as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt().max(1e-12))
 }
 
 /// Alarms `(sample index, signal)` of one CUSUM per signal with a common threshold `h`.
-fn cusum_alarms(signals: &[Vec<f64>], stats: &[(f64, f64)], k: f64, h: f64) -> Vec<(usize, usize)> {
-    let mut bank: Vec<Cusum> = stats.iter().map(|&(m, s)| Cusum::new(m, s, k)).collect();
+fn cusum_alarms(signals: &[Vec<f64>], configs: &[CusumConfig], h: f64) -> Vec<(usize, usize)> {
+    let mut bank: Vec<Cusum> = configs
+        .iter()
+        .map(|c| Cusum::new(CusumConfig { threshold: h, ..*c }).expect("validated config"))
+        .collect();
     let n = signals.iter().map(Vec::len).max().unwrap_or(0);
     let mut out = Vec::new();
     for t in 0..n {
         for (j, (sig, c)) in signals.iter().zip(&mut bank).enumerate() {
-            if let Some(g) = sig.get(t).and_then(|&x| c.step(x)) {
-                if g >= h {
-                    out.push((t, j));
-                    c.restart();
-                }
+            if sig.get(t).is_some_and(|&x| c.update(x)) {
+                out.push((t, j));
             }
         }
     }
     out
 }
 
-/// The smallest threshold (bisection, 100 steps) for which the bank raises at most `allowed`
-/// alarms on the calibration signals.
-fn calibrate_threshold(signals: &[Vec<f64>], stats: &[(f64, f64)], k: f64, allowed: usize) -> f64 {
+/// The smallest threshold for which the bank raises at most `allowed` alarms on the
+/// calibration signals ([`calibrate_threshold_to`] run to adjacent floats).
+fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumConfig], allowed: usize) -> f64 {
     // without restarts the statistic bounds the restarted one: above its maximum nothing fires
     let mut top: f64 = 0.0;
-    for (sig, &(m, s)) in signals.iter().zip(stats) {
-        let mut c = Cusum::new(m, s, k);
+    for (sig, c) in signals.iter().zip(configs) {
+        let mut c = Cusum::new(*c).expect("validated config");
         for &x in sig {
-            if let Some(g) = c.step(x) {
-                top = top.max(g);
-            }
+            c.update(x);
+            top = top.max(c.statistic());
         }
     }
-    let (mut lo, mut hi) = (0.0, top * (1.0 + 1e-12) + 1e-12);
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if cusum_alarms(signals, stats, k, mid).len() <= allowed {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    hi
+    let hi = top * (1.0 + 1e-12) + 1e-12;
+    let alarms = |h: f64| cusum_alarms(signals, configs, h).len() as u64;
+    calibrate_threshold_to(alarms, allowed as u64, f64::MIN_POSITIVE, hi, 0.0).unwrap_or(hi)
 }
 
 /// A calibrated bank of CUSUMs over some of the twin's variables.
 struct Monitor {
     /// Which variable of each cycle: `(channel, true for S / false for A)`.
     vars: Vec<(usize, bool)>,
-    stats: Vec<(f64, f64)>,
-    k: f64,
+    configs: Vec<CusumConfig>,
     h: f64,
     allowed: usize,
 }
@@ -482,14 +447,16 @@ impl Monitor {
         learn: &[Cycle],
         calibration: &[Cycle],
     ) -> Self {
-        let stats: Vec<(f64, f64)> = signals(learn, &vars).iter().map(|s| mean_std(s)).collect();
+        let configs: Vec<CusumConfig> = signals(learn, &vars)
+            .iter()
+            .map(|s| fit_config(s, set.cusum_k))
+            .collect();
         let hours = calibration.len() as f64 * set.dt_s / 3600.0;
         let allowed = (set.far_per_hour * hours + 1e-9).floor() as usize;
-        let h = calibrate_threshold(&signals(calibration, &vars), &stats, set.cusum_k, allowed);
+        let h = calibrate_threshold(&signals(calibration, &vars), &configs, allowed);
         Monitor {
             vars,
-            stats,
-            k: set.cusum_k,
+            configs,
             h,
             allowed,
         }
@@ -497,7 +464,7 @@ impl Monitor {
 
     /// Alarm sample indices (one per signal crossing).
     fn run(&self, data: &[Cycle]) -> Vec<usize> {
-        cusum_alarms(&signals(data, &self.vars), &self.stats, self.k, self.h)
+        cusum_alarms(&signals(data, &self.vars), &self.configs, self.h)
             .into_iter()
             .map(|(t, _)| t)
             .collect()
@@ -1471,20 +1438,27 @@ mod tests {
 
     #[test]
     fn cusum_detects_a_step_with_the_textbook_delay() {
+        let unit = [fit_config(&[-1.0, 1.0], 0.5)];
+        assert_eq!((unit[0].mean, unit[0].std), (0.0, 2f64.sqrt()));
+        let unit = [CusumConfig {
+            mean: 0.0,
+            std: 1.0,
+            drift: 0.5,
+            threshold: f64::INFINITY,
+        }];
         let mut x = vec![0.0; 50];
         x.extend(vec![2.0; 20]); // +2σ from sample 50
-        let alarms = cusum_alarms(&[x.clone()], &[(0.0, 1.0)], 0.5, 5.0);
-        // S⁺ grows by 2 − 0.5 = 1.5 per sample: 1.5, 3, 4.5, 6 ≥ 5 at the 4th sample
+        let alarms = cusum_alarms(&[x.clone()], &unit, 5.0);
+        // S⁺ grows by 2 − 0.5 = 1.5 per sample: 1.5, 3, 4.5, 6 > 5 at the 4th sample
         assert_eq!(alarms.first(), Some(&(53, 0)));
         // restarted, it fires again every 4 samples
         assert_eq!(alarms.len(), 5);
         // two-sided: a negative step fires too
         let neg: Vec<f64> = x.iter().map(|v| -v).collect();
-        assert_eq!(cusum_alarms(&[neg], &[(0.0, 1.0)], 0.5, 5.0)[0], (53, 0));
-        // NaN samples are skipped, not alarms
-        let mut c = Cusum::new(0.0, 1.0, 0.5);
-        assert_eq!(c.step(f64::NAN), None);
-        assert_eq!(c.step(1.5), Some(1.0));
+        assert_eq!(cusum_alarms(&[neg], &unit, 5.0)[0], (53, 0));
+        // a constant nominal signal still gets a monitor
+        let flat = fit_config(&[3.0; 10], 0.5);
+        assert_eq!((flat.mean, flat.std), (3.0, 1e-12));
     }
 
     #[test]
@@ -1494,15 +1468,12 @@ mod tests {
             .map(|i| ((i as f64 * 0.618_033_988_75).fract() - 0.5) * 3.0)
             .collect();
         let signals = vec![sig];
-        let stats = vec![mean_std(&signals[0])];
+        let configs = vec![fit_config(&signals[0], 0.5)];
         for allowed in [0, 3] {
-            let h = calibrate_threshold(&signals, &stats, 0.5, allowed);
-            assert!(cusum_alarms(&signals, &stats, 0.5, h).len() <= allowed);
-            assert!(cusum_alarms(&signals, &stats, 0.5, h * 0.99).len() > allowed);
+            let h = calibrate_threshold(&signals, &configs, allowed);
+            assert!(cusum_alarms(&signals, &configs, h).len() <= allowed);
+            assert!(cusum_alarms(&signals, &configs, h * 0.99).len() > allowed);
         }
-        let (m, s) = mean_std(&[1.0, 3.0, f64::NAN]);
-        assert_eq!(m, 2.0);
-        assert!((s - 2f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]

@@ -486,15 +486,34 @@ pub fn calibrate_gumbel(
 /// The smallest threshold in `[lo, hi]` (to a relative `1e-3`) for which `alarms(h)` — the
 /// number of alarms a detector with threshold `h` raises on the nominal data — is at most
 /// `max_alarms`. `alarms` must not increase with `h` (true for a CUSUM with restart).
+/// [`calibrate_threshold_to`] with `rel_tol = 1e-3`.
 ///
 /// # Errors
 /// [`ClassicalError::Invalid`] unless `0 < lo < hi` are finite; if even `hi` gives too many
 /// alarms, `hi` is returned.
 pub fn calibrate_threshold(
+    alarms: impl FnMut(f64) -> u64,
+    max_alarms: u64,
+    lo: f64,
+    hi: f64,
+) -> Result<f64, ClassicalError> {
+    calibrate_threshold_to(alarms, max_alarms, lo, hi, 1e-3)
+}
+
+/// [`calibrate_threshold`] to a relative tolerance `rel_tol` (bisection while
+/// `b − a > rel_tol·b`). With `rel_tol = 0` the bisection runs until the bracket is two
+/// adjacent floats and returns the smallest float threshold that keeps the alarms within
+/// `max_alarms` — a value that does not depend on the bracket.
+///
+/// # Errors
+/// As [`calibrate_threshold`], and [`ClassicalError::Invalid`] unless `rel_tol` is finite and
+/// `≥ 0`.
+pub fn calibrate_threshold_to(
     mut alarms: impl FnMut(f64) -> u64,
     max_alarms: u64,
     lo: f64,
     hi: f64,
+    rel_tol: f64,
 ) -> Result<f64, ClassicalError> {
     check(
         "lower threshold",
@@ -508,6 +527,12 @@ pub fn calibrate_threshold(
         hi.is_finite() && hi > lo,
         "finite and above the lower",
     )?;
+    check(
+        "relative tolerance",
+        rel_tol,
+        rel_tol.is_finite() && rel_tol >= 0.0,
+        "finite and >= 0",
+    )?;
     if alarms(lo) <= max_alarms {
         return Ok(lo);
     }
@@ -515,9 +540,12 @@ pub fn calibrate_threshold(
         return Ok(hi);
     }
     let (mut a, mut b) = (lo, hi);
-    while b - a > 1e-3 * b {
+    while b - a > rel_tol * b {
         // not 0.5·(a + b): the sum overflows for bounds near f64::MAX
         let mid = a + 0.5 * (b - a);
+        if mid <= a || mid >= b {
+            break; // adjacent floats: nothing left between them
+        }
         if alarms(mid) <= max_alarms {
             b = mid;
         } else {

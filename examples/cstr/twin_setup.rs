@@ -14,10 +14,9 @@
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
-    Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor, ReidentSettings,
-    ReidentificationPolicy,
+    AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor,
+    ReidentSettings, ReidentificationPolicy,
 };
 use infotwin::discretize::NonUniform;
 use infotwin::metrics::Estimator;

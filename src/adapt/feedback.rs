@@ -3,7 +3,7 @@ use alloc::vec::Vec;
 use super::alert::{Alert, AlertKind, Bound};
 use super::bounded::{BoundedParameter, SpecError};
 use super::error::{non_negative, SettingsError};
-use crate::adapt::AdaptationPolicy;
+use super::AdaptationPolicy;
 use crate::signal::{Cause, TwinSignal};
 use crate::traits::{Adjustment, Parameter, ParameterSpec, ParameterState};
 

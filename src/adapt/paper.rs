@@ -1,7 +1,7 @@
 use alloc::vec::Vec;
 
 use super::error::{non_negative, positive, SettingsError};
-use crate::adapt::AdaptationPolicy;
+use super::AdaptationPolicy;
 use crate::metrics::EntanglementMetrics;
 use crate::signal::TwinSignal;
 use crate::traits::{Adjustment, Parameter, ParameterState};

@@ -4,7 +4,7 @@ use alloc::vec::Vec;
 use super::error::{non_negative, positive, SettingsError};
 use super::paper::{finite, relative_loss};
 use super::regressor::{Equation, Regressor};
-use crate::adapt::AdaptationPolicy;
+use super::AdaptationPolicy;
 use crate::signal::{Cause, TwinSignal};
 use crate::traits::{Adjustment, Parameter, ParameterState};
 

@@ -20,8 +20,7 @@
 
 use std::time::Instant;
 
-use crate::adapt::AdaptationPolicy;
-use crate::adapt::{Alert, Feedback};
+use crate::adapt::{AdaptationPolicy, Alert, Feedback};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{
     Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter, Plant,
