@@ -1,13 +1,13 @@
 //! Linear Kalman filter: convergence, steady-state gain, noise scale, bad measurements,
-//! allocation-free updates.
-#![cfg(feature = "mpc")]
+//! allocation-free updates. Needs only the `model` feature (no QP solver).
+#![cfg(feature = "model")]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use infotwin::estimate::KalmanFilter;
 use infotwin::model::ModelError;
-use infotwin::mpc::{dare, ContinuousModel, LinearModel, RiccatiOptions};
+use infotwin::model::{dare, ContinuousModel, LinearModel, RiccatiOptions};
 use infotwin::traits::{EstimatorError, StateEstimator};
 
 // ------------------------------------------------ allocation counter (this thread only)
