@@ -1027,9 +1027,9 @@ impl Controller for LinearMpc {
         self.last_active = active;
         self.cycles += 1;
         Ok(if status.is_solved() {
-            ControlReport::solved(status, Some(cost), Some(active))
+            ControlReport::from_solver(status, Some(cost), Some(active))
         } else {
-            ControlReport::solved(status, None, None)
+            ControlReport::from_solver(status, None, None)
         })
     }
 

@@ -45,8 +45,12 @@ impl ControlReport {
         ControlReport::default()
     }
 
-    /// The report of an optimizer's solve.
-    pub fn solved(status: SolveStatus, cost: Option<f64>, active_constraints: Option<u32>) -> Self {
+    /// The report of an optimizer's solve (cost and active constraints `None` on a failed one).
+    pub fn from_solver(
+        status: SolveStatus,
+        cost: Option<f64>,
+        active_constraints: Option<u32>,
+    ) -> Self {
         ControlReport {
             status: Some(status),
             cost,
