@@ -30,7 +30,7 @@ use alloc::string::{String, ToString};
 use alloc::vec::Vec;
 
 use crate::fit::{Labels, Recording, RecordingError};
-use crate::traits::Cause;
+use crate::signal::Cause;
 use crate::twin::{
     cause_from_name, ActiveDeviations, ChannelError, SignatureConfig, SignatureDiagnosis,
     SignatureError, SignatureWindow, Twin, TwinReport,

@@ -8,7 +8,7 @@ use std::collections::HashSet;
 use infotwin::fit::{Labels, Recording};
 use infotwin::metrics::Estimator;
 use infotwin::score::{alarm_signature, fit_signature_diagnosis, score_fault, twin_alarms};
-use infotwin::traits::Cause;
+use infotwin::signal::Cause;
 use infotwin::twin::{
     signature_index, signature_len, ChannelSpec, Diagnose, Direction, Metric, Mode, PaperRules,
     SignatureConfig, SignatureDiagnosis, SignatureError, Twin, TwinChannel,

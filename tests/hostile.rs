@@ -11,6 +11,7 @@
 
 use std::sync::OnceLock;
 
+use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     Alert, BoundedParameter, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings,
     Regressor, ReidentSettings, ReidentificationPolicy,
@@ -35,11 +36,11 @@ use infotwin::report::{
 };
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
-use infotwin::runner::{ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
+use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
+use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    AdaptationPolicy, Adjustment, BinCounters, Cause, ControlReport, Controller, Discretizer,
-    EstimatorError, Parameter, ParameterSpec, Placement, Plant, PlantError, SolveStatus,
-    StateEstimator, TwinSignal,
+    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, Parameter,
+    ParameterSpec, Placement, Plant, PlantError, StateEstimator,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
@@ -1069,7 +1070,7 @@ fn quantile_sorted_of_an_empty_sample_is_none() {
         assert_eq!(quantile_sorted(&[1.0, 2.0], q), None, "q = {q}");
     }
     assert_eq!(quantile_sorted(&[1.0, 2.0], 0.0), Some(1.0));
-    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.5), Some(1.0));
+    assert_eq!(quantile_sorted(&[1.0, 2.0], 0.5), Some(1.5));
     assert_eq!(quantile_sorted(&[1.0, 2.0], 1.0), Some(2.0));
 }
 
@@ -1435,13 +1436,17 @@ proptest! {
         match quantile_sorted(&sorted, q) {
             Some(v) => {
                 prop_assert!(!sorted.is_empty() && (0.0..=1.0).contains(&q));
-                // nearest rank r = max(1, ⌈q·n⌉): fewer than r values sort below v, at least
-                // r sort at or below it
-                let n = sorted.len();
-                let r = ((q * n as f64).ceil() as usize).max(1);
-                let below = sorted.iter().filter(|x| x.total_cmp(&v).is_lt()).count();
-                let at_or_below = sorted.iter().filter(|x| x.total_cmp(&v).is_le()).count();
-                prop_assert!(below < r && r <= at_or_below, "{v} at rank {r} of {sorted:?}");
+                // linear between the order statistics around position q·(n − 1)
+                let pos = q * (sorted.len() - 1) as f64;
+                let (lo, hi) = (sorted[pos.floor() as usize], sorted[pos.ceil() as usize]);
+                if v.is_nan() {
+                    prop_assert!(
+                        lo.is_nan() || hi.is_nan() || (lo == f64::NEG_INFINITY && hi == f64::INFINITY),
+                        "NaN between {lo} and {hi}"
+                    );
+                } else {
+                    prop_assert!(lo <= v && v <= hi, "{v} outside [{lo}, {hi}] of {sorted:?}");
+                }
             }
             None => prop_assert!(sorted.is_empty() || !(0.0..=1.0).contains(&q)),
         }
@@ -2105,7 +2110,7 @@ proptest! {
                         for (o, v) in out.iter_mut().zip(fixed.iter().chain(std::iter::repeat(&0.0))) {
                             *o = *v;
                         }
-                    }, &mut obs) {
+                    }, no_hook, &mut obs) {
                         Ok(StopReason::Completed) => prop_assert!(seen == n && n < stop_at && lp.cycles() == before.0 + n),
                         Ok(StopReason::Observer) => prop_assert!(seen == stop_at && stop_at <= n && lp.cycles() == before.0 + seen),
                         Err(e) => prop_assert!(!e.to_string().is_empty() && seen < n),
@@ -2244,11 +2249,7 @@ fn hand_cycle<'a>(
         estimate: values,
         reference: values,
         action: values,
-        report: ControlReport {
-            status: SolveStatus::Solved,
-            cost: f64::NAN,
-            active_constraints: 0,
-        },
+        report: ControlReport::plain(),
         optimizer_inputs: values,
         twin: &[],
         detections,

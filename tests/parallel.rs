@@ -6,8 +6,9 @@ use common::{Integrator, PassThrough, Proportional, RaiseGain};
 use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
 use infotwin::report::RunRecorder;
-use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
-use infotwin::traits::{Adjustment, Cause, Parameter, ParameterSpec, Plant};
+use infotwin::runner::{no_hook, ClosedLoop, TwinStop, TwinStopReason};
+use infotwin::signal::Cause;
+use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
 use infotwin::twin::{
     ChannelSpec, Deviation, Diagnose, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
 };
@@ -216,17 +217,23 @@ fn controller() -> Proportional {
 
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
 fn alarmed_loop(
-    policy: Box<dyn infotwin::traits::AdaptationPolicy + Send>,
+    policy: Box<dyn infotwin::adapt::AdaptationPolicy + Send>,
 ) -> ClosedLoop<Integrator, PassThrough, Proportional> {
     let plant = Integrator {
         x: 0.5,
         t: 0.0,
         fault_s: f64::INFINITY,
     };
-    let mut lp =
-        ClosedLoop::new(plant, PassThrough, controller(), vec![loop_channel()], 0.02).unwrap();
+    let mut lp = ClosedLoop::new(
+        plant,
+        PassThrough::new(1),
+        controller(),
+        vec![loop_channel()],
+        0.02,
+    )
+    .unwrap();
     lp.twin_mut().unwrap().start_learning();
-    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), &mut ())
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
         .unwrap();
     let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
     for row in b.channels[0].thresholds.iter_mut() {
@@ -249,13 +256,13 @@ struct PanicsAt {
     at_s: f64,
 }
 
-impl infotwin::traits::AdaptationPolicy for PanicsAt {
+impl infotwin::adapt::AdaptationPolicy for PanicsAt {
     fn name(&self) -> &str {
         "panics-at"
     }
     fn propose(
         &mut self,
-        signal: &infotwin::traits::TwinSignal,
+        signal: &infotwin::signal::TwinSignal,
         params: &[infotwin::traits::ParameterState],
         out: &mut Vec<Adjustment>,
     ) {

@@ -7,7 +7,7 @@ use infotwin::score::{
     detection_summary, diagnosis_by_cause, false_alarm_rate, score_fault, score_run, AlarmEvent,
     Alarms, Diagnoser, FalseAlarmRate, RunScore, ScoreError, TwinAlarms, NO_CAUSE,
 };
-use infotwin::traits::Cause;
+use infotwin::signal::Cause;
 use infotwin::twin::{Detection, Deviation, Direction, LateDiagnosis, Metric, Test, TwinReport};
 
 fn fault_labels(onset_s: f64, cause: &str) -> Labels {

@@ -3,9 +3,9 @@ use alloc::vec::Vec;
 use super::alert::{Alert, AlertKind, Bound};
 use super::bounded::{BoundedParameter, SpecError};
 use super::error::{at_least_one, non_negative, reserve_exact, SettingsError};
-use crate::traits::{
-    AdaptationPolicy, Adjustment, Cause, Parameter, ParameterSpec, ParameterState, TwinSignal,
-};
+use super::AdaptationPolicy;
+use crate::signal::{Cause, TwinSignal};
+use crate::traits::{Adjustment, Parameter, ParameterSpec, ParameterState};
 
 /// Settings of [`Feedback`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -145,7 +145,8 @@ struct Slot {
 /// ```
 /// use infotwin::adapt::{Feedback, FeedbackSettings, PaperPolicy};
 /// use infotwin::metrics::EntanglementMetrics;
-/// use infotwin::traits::{Parameter, ParameterSpec, TwinSignal};
+/// use infotwin::signal::TwinSignal;
+/// use infotwin::traits::{Parameter, ParameterSpec};
 ///
 /// let horizon = ParameterSpec {
 ///     parameter: Parameter::PredictionHorizon,

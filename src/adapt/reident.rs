@@ -4,7 +4,9 @@ use alloc::vec::Vec;
 use super::error::{at_least_one, non_negative, positive, require, reserve_exact, SettingsError};
 use super::paper::{finite, relative_loss};
 use super::regressor::{Equation, Regressor};
-use crate::traits::{AdaptationPolicy, Adjustment, Cause, Parameter, ParameterState, TwinSignal};
+use super::AdaptationPolicy;
+use crate::signal::{Cause, TwinSignal};
+use crate::traits::{Adjustment, Parameter, ParameterState};
 
 /// Settings of [`ReidentificationPolicy`].
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,7 +1,7 @@
 use super::detect::Detector;
 use super::deviation::{Deviation, Direction, Metric};
 use super::monitor::Detection;
-use crate::traits::Cause;
+use crate::signal::Cause;
 
 /// Turns the deviations of an alarm into a cause. Object safe: the twin holds
 /// `Box<dyn Diagnose + Send>`, so a user can replace the rules.
@@ -10,7 +10,7 @@ use crate::traits::Cause;
 ///
 /// * [`diagnose`](Self::diagnose) — at the alarm, from the deviations firing at that cycle
 ///   (the answer goes into [`Detection::cause`] and the channel's
-///   [`TwinSignal`](crate::traits::TwinSignal));
+///   [`TwinSignal`](crate::signal::TwinSignal));
 /// * [`on_cycle`](Self::on_cycle) — once per monitored cycle, after the detectors ran, with
 ///   the cycle's new alarms and every channel's active deviations: an online diagnosis can
 ///   watch the cycles after an alarm and name the cause later (the answer goes into

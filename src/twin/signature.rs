@@ -23,7 +23,7 @@ use alloc::vec::Vec;
 use super::baseline::N_METRICS;
 use super::deviation::{Deviation, Direction, Metric};
 use super::diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
-use crate::traits::Cause;
+use crate::signal::Cause;
 
 /// Default signature window, cycles.
 pub const DEFAULT_WINDOW_CYCLES: usize = 100;
@@ -66,7 +66,7 @@ const CAUSES: [Cause; 6] = [
 /// The cause whose [`Cause::name`] is `name` (`"model_mismatch"`, …), if any.
 ///
 /// ```
-/// use infotwin::traits::Cause;
+/// use infotwin::signal::Cause;
 /// use infotwin::twin::cause_from_name;
 /// assert_eq!(cause_from_name("sensor_degradation"), Some(Cause::SensorDegradation));
 /// assert_eq!(cause_from_name("gremlins"), None);
@@ -315,7 +315,7 @@ pub struct SignatureClass {
 /// With feature `serde` the fitted classes and settings serialise (the watch state does not).
 ///
 /// ```
-/// use infotwin::traits::Cause;
+/// use infotwin::signal::Cause;
 /// use infotwin::twin::{SignatureConfig, SignatureDiagnosis};
 /// let train = vec![
 ///     (Cause::ModelMismatch, vec![0.9, 0.1, 0.0]),
