@@ -294,6 +294,8 @@ fn fit_twin(
     }
     twin.end_run();
     twin.finish_learning(set.smoothing)?;
+    // the statistics are recorded by the public Calibrator, not the twin's own calibration
+    twin.allow_uncalibrated(true);
     let mut cal = Calibrator::new(defs.len(), set.window);
     for c in calibration {
         twin.push(c.time_s, &c.s, &c.a)?;

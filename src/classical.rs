@@ -407,6 +407,9 @@ impl InnovationCusum {
     }
 }
 
+/// Fewest finite maxima [`gumbel_level`] fits a Gumbel law to.
+pub const MIN_GUMBEL_MAXIMA: usize = 5;
+
 /// The level a block maximum exceeds with probability `q`, from a Gumbel law fitted to
 /// `maxima` by the method of moments (`β = s·√6/π`, `μ = m − γβ`): `μ − β ln(−ln(1 − q))`,
 /// and never below the largest maximum seen. `None` with fewer than 5 finite maxima or `q`
@@ -418,7 +421,7 @@ impl InnovationCusum {
 pub fn gumbel_level(maxima: &[f64], q: f64) -> Option<f64> {
     let m: Vec<f64> = maxima.iter().copied().filter(|v| v.is_finite()).collect();
     let n = m.len();
-    if n < 5 || !(q > 0.0 && q < 1.0) {
+    if n < MIN_GUMBEL_MAXIMA || !(q > 0.0 && q < 1.0) {
         return None;
     }
     let mean = m.iter().sum::<f64>() / n as f64;

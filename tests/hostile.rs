@@ -43,8 +43,8 @@ use infotwin::traits::{
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
-    DetectorConfig, Deviation, Direction, FeedbackFn, HealthError, Metric, Observation,
-    ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinMessage, MAX_ACTION, MAX_INPUTS,
+    DetectorConfig, Deviation, Direction, FeedbackFn, HealthError, Metric, Mode, Observation,
+    ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinError, TwinMessage, MAX_ACTION, MAX_INPUTS,
     MAX_QUEUE_CAPACITY, MAX_SHUFFLES,
 };
 use proptest::prelude::*;
@@ -772,7 +772,11 @@ proptest! {
                             prop_assert_eq!(r.signals.len(), 1);
                         }
                         Err(e) => {
-                            prop_assert!(!ok, "{e}");
+                            // a learned but uncalibrated twin refuses to monitor
+                            let uncalibrated = matches!(e, TwinError::Uncalibrated)
+                                && twin.mode() == Mode::Monitoring
+                                && !twin.is_calibrated();
+                            prop_assert!(!ok || uncalibrated, "{e}");
                             prop_assert_eq!(before, twin.channels()[0].estimator().samples().collect::<Vec<_>>());
                         }
                     }
@@ -2159,6 +2163,7 @@ proptest! {
                 }
                 LoopCall::AlarmedTwin => {
                     let mut b = learned_baseline().clone();
+                    b.dt_s = 0.1; // the twin's period (a baseline at another one is refused)
                     for row in b.channels[0].thresholds.iter_mut() {
                         row.iter_mut().for_each(|t| *t = Some(0.0));
                     }

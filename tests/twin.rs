@@ -6,7 +6,7 @@ use infotwin::metrics::Estimator;
 use infotwin::traits::Cause;
 use infotwin::twin::{
     Baseline, BaselineError, ChannelSpec, Deviation, Diagnose, Direction, Metric, Mode, PaperRules,
-    Test, Twin, TwinChannel,
+    Test, Twin, TwinChannel, TwinError,
 };
 
 const DT: f64 = 0.02;
@@ -145,7 +145,7 @@ fn baseline_round_trips_and_mismatches_are_refused() {
     old.version = 0;
     assert!(matches!(
         fresh.set_baseline(old),
-        Err(BaselineError::Version { found: 0, .. })
+        Err(TwinError::Baseline(BaselineError::Version { found: 0, .. }))
     ));
 
     let other = TwinChannel::from_edges(
@@ -164,7 +164,7 @@ fn baseline_round_trips_and_mismatches_are_refused() {
     let mut wrong = Twin::new(vec![other], DT);
     assert!(matches!(
         wrong.set_baseline(back),
-        Err(BaselineError::Layout(_))
+        Err(TwinError::Layout { .. })
     ));
 }
 
@@ -220,7 +220,7 @@ fn learning_without_data_is_an_error() {
     twin.push(0.0, &[0.0], &[0.0]).unwrap();
     assert!(matches!(
         twin.finish_learning(0.5),
-        Err(BaselineError::NotEnoughData(_))
+        Err(TwinError::Baseline(BaselineError::NotEnoughData(_)))
     ));
     assert!(twin.push(0.0, &[], &[0.0]).is_err());
 }

@@ -366,6 +366,8 @@ fn replay(
     mut each: impl FnMut(usize, &Twin),
 ) -> Result<(), Box<dyn Error + Send + Sync>> {
     let mut twin = Twin::new(channels_of(plan, cfg, template)?, plan.dt_s);
+    // the template may be the uncalibrated fleet baseline (statistics for the calibration)
+    twin.allow_uncalibrated(true);
     let learn_until = if cfg.baseline == "per_run" {
         twin.start_learning();
         ((plan.per_run_learn_s / plan.dt_s).round() as usize).max(1)

@@ -46,6 +46,11 @@ use crate::math::LOG2_E;
 
 /// Which entropy estimate to report.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 #[non_exhaustive]
 pub enum Estimator {
     /// Maximum-likelihood ("plug-in") estimate `−Σ p̂ log2 p̂`.

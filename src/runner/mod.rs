@@ -62,6 +62,9 @@ pub enum RunnerError {
     /// A twin channel is misconfigured for this controller.
     #[error("twin: {0}")]
     Channel(#[from] ChannelError),
+    /// The twin refused the cycle (e.g. monitoring without thresholds).
+    #[error("twin: {0}")]
+    Twin(#[from] crate::twin::TwinError),
 }
 
 /// A snapshot of one control cycle, borrowed from the runner's buffers.

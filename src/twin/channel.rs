@@ -16,6 +16,7 @@ pub const MAX_LAG: usize = crate::metrics::MAX_WINDOW;
 
 /// What a channel watches.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct ChannelSpec {
     /// Name used in reports (`"x"`, `"z"`, `"yaw"`, …).
     pub name: String,

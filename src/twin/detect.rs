@@ -8,6 +8,12 @@ use super::baseline::{windowed_values, Baseline, ChannelBaseline, N_METRICS, N_T
 use super::deviation::{Deviation, Direction, Metric, Test};
 use crate::metrics::EntanglementMetrics;
 
+/// Fewest block maxima a threshold's Gumbel law is fitted from
+/// ([`gumbel_level`](crate::classical::gumbel_level)): a [`Calibrator`] with fewer complete
+/// blocks sets no threshold, and [`Twin::finish_calibration`](super::Twin::finish_calibration)
+/// refuses.
+pub const MIN_CALIBRATION_BLOCKS: usize = crate::classical::MIN_GUMBEL_MAXIMA;
+
 /// Points in the gradient test's regression.
 const GRADIENT_POINTS: usize = 8;
 
@@ -444,7 +450,7 @@ impl BlockMaxima {
 
     /// The level a block maximum exceeds with probability `q`, from a Gumbel law fitted to the
     /// block maxima by the method of moments (`β = s·√6/π`, `μ = m − γβ`): `μ − β ln(−ln(1 − q))`.
-    /// With fewer than 5 blocks: NaN (not calibrated).
+    /// With fewer than [`MIN_CALIBRATION_BLOCKS`] blocks: NaN (not calibrated).
     fn threshold(&self, q: f64) -> f64 {
         crate::classical::gumbel_level(&self.maxima, q).unwrap_or(f64::NAN)
     }

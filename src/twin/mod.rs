@@ -22,6 +22,7 @@ mod channel;
 mod detect;
 mod deviation;
 mod diagnose;
+mod error;
 mod health;
 mod monitor;
 #[cfg(feature = "std")]
@@ -32,10 +33,12 @@ pub use baseline::{
     MetricStats, BASELINE_VERSION, N_METRICS, N_TESTS,
 };
 pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES, MAX_LAG};
-pub use detect::{Calibrator, Detector, DetectorConfig, Observation};
+pub use detect::{Calibrator, Detector, DetectorConfig, Observation, MIN_CALIBRATION_BLOCKS};
 pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{Diagnose, PaperRules};
+pub use error::TwinError;
 pub use health::{channel_health, ChannelHealth, HealthError, MAX_SHUFFLES};
+pub(crate) use monitor::same_period;
 pub use monitor::{Detection, Mode, Twin, TwinReport};
 #[cfg(feature = "std")]
 pub(crate) use parallel::check_capacity;

@@ -5,11 +5,12 @@ use alloc::boxed::Box;
 use alloc::format;
 use alloc::vec::Vec;
 
-use super::baseline::{Baseline, BaselineError, BaselineLearner};
-use super::channel::{ChannelError, TwinChannel};
-use super::detect::{Calibrator, Detector, DetectorConfig, Observation};
+use super::baseline::{Baseline, BaselineLearner};
+use super::channel::TwinChannel;
+use super::detect::{Calibrator, Detector, DetectorConfig, Observation, MIN_CALIBRATION_BLOCKS};
 use super::deviation::Deviation;
 use super::diagnose::{Diagnose, PaperRules};
+use super::error::TwinError;
 use super::health::{channel_health, ChannelHealth, HealthError};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{Cause, TwinSignal};
@@ -45,7 +46,9 @@ pub enum Mode {
     Learning,
     /// Recording detector statistics to calibrate thresholds.
     Calibrating,
-    /// Detecting against the baseline.
+    /// Detecting against the baseline. A baseline without thresholds (learned, not
+    /// calibrated) would never alarm: [`Twin::push`] then refuses with
+    /// [`TwinError::Uncalibrated`] unless [`Twin::allow_uncalibrated`] was chosen.
     Monitoring,
 }
 
@@ -57,14 +60,21 @@ pub enum Mode {
 ///
 /// A baseline comes from nominal operation: [`start_learning`](Self::start_learning), push
 /// nominal cycles (over one or many runs, calling [`end_run`](Self::end_run) between them),
-/// [`finish_learning`](Self::finish_learning); optionally calibrate thresholds on further
-/// nominal runs ([`start_calibration`](Self::start_calibration) …
+/// [`finish_learning`](Self::finish_learning); then calibrate thresholds on further nominal
+/// runs ([`start_calibration`](Self::start_calibration) …
 /// [`finish_calibration`](Self::finish_calibration)); or load a saved [`Baseline`] with
-/// [`set_baseline`](Self::set_baseline).
+/// [`set_baseline`](Self::set_baseline), or a whole fitted twin with
+/// [`Twin::from_fitted`](crate::fit::FittedTwin). The fit pipeline ([`crate::fit::fit`]) does
+/// all of it, verification included, from recorded runs.
+///
+/// Every misuse is a [`TwinError`] of its own, and a twin never monitors silently without
+/// thresholds: a learned but uncalibrated twin refuses [`push`](Self::push)
+/// ([`TwinError::Uncalibrated`]) unless [`allow_uncalibrated`](Self::allow_uncalibrated) says
+/// it is meant.
 ///
 /// ```
 /// use infotwin::metrics::Estimator;
-/// use infotwin::twin::{ChannelSpec, Twin, TwinChannel};
+/// use infotwin::twin::{ChannelSpec, Twin, TwinChannel, TwinError};
 ///
 /// let edges = vec![-1.0, -0.1, 0.1, 1.0];
 /// let spec = ChannelSpec { name: "x".into(), s_features: vec![0], a_features: vec![0],
@@ -80,8 +90,13 @@ pub enum Mode {
 /// }
 /// let baseline = twin.finish_learning(0.5)?;
 /// assert_eq!(baseline.runs, 3);
-/// let report = twin.push(0.0, &[0.3], &[-0.3])?;
-/// assert!(report.detections.is_empty()); // no thresholds yet: calibrate or load them
+/// // no thresholds yet: monitoring now would never alarm, so the twin refuses
+/// assert!(matches!(twin.push(0.0, &[0.3], &[-0.3]), Err(TwinError::Uncalibrated)));
+/// twin.start_calibration()?;
+/// twin.push(0.0, &[0.3], &[-0.3])?; // recording statistics for the thresholds
+/// assert_eq!(twin.calibration_blocks(), Some(0));
+/// // one cycle is far from the 5 blocks of 3 windows a threshold needs
+/// assert!(matches!(twin.finish_calibration(1.0), Err(TwinError::TooLittleCalibration { .. })));
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Twin {
@@ -95,6 +110,12 @@ pub struct Twin {
     config: DetectorConfig,
     diagnose: Box<dyn Diagnose + Send>,
     report: TwinReport,
+    /// True when the baseline in use has at least one threshold.
+    calibrated: bool,
+    /// Monitoring without thresholds was chosen.
+    allow_uncalibrated: bool,
+    /// Calibration block length, in windows of the longest channel.
+    block_windows: usize,
 }
 
 impl core::fmt::Debug for Twin {
@@ -127,7 +148,55 @@ impl Twin {
                 detections: Vec::with_capacity(n),
                 ..TwinReport::default()
             },
+            calibrated: false,
+            allow_uncalibrated: false,
+            block_windows: DEFAULT_BLOCK_WINDOWS,
         }
+    }
+
+    /// Calibrates on blocks of `windows` windows of the longest channel (default 3, at least
+    /// 1): longer blocks give more nearly independent maxima, shorter ones need less data.
+    /// Takes effect at the next [`start_calibration`](Self::start_calibration).
+    pub fn with_calibration_block(mut self, windows: usize) -> Self {
+        self.block_windows = windows.max(1);
+        self
+    }
+
+    /// Chooses (or refuses) monitoring with a baseline that has no threshold — metrics and
+    /// detector statistics are computed but nothing can alarm. Off by default: such a twin's
+    /// [`push`](Self::push) returns [`TwinError::Uncalibrated`].
+    pub fn allow_uncalibrated(&mut self, allow: bool) -> &mut Self {
+        self.allow_uncalibrated = allow;
+        self
+    }
+
+    /// True when the baseline in use has at least one detection threshold.
+    pub fn is_calibrated(&self) -> bool {
+        self.calibrated
+    }
+
+    /// Cycles per calibration block: [`with_calibration_block`](Self::with_calibration_block)
+    /// windows of the longest channel.
+    pub fn calibration_block_cycles(&self) -> usize {
+        self.block_windows
+            * self
+                .channels
+                .iter()
+                .map(|c| c.spec().window)
+                .max()
+                .unwrap_or(1)
+    }
+
+    /// Complete calibration blocks recorded so far (`None` when not calibrating);
+    /// [`finish_calibration`](Self::finish_calibration) needs
+    /// [`MIN_CALIBRATION_BLOCKS`].
+    pub fn calibration_blocks(&self) -> Option<usize> {
+        self.calibrator.as_ref().map(Calibrator::blocks)
+    }
+
+    /// The control period, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
     }
 
     /// Replaces the diagnosis rules.
@@ -152,7 +221,8 @@ impl Twin {
         self.mode
     }
 
-    /// The baseline in use, if any.
+    /// The baseline in use, if any. With [`DetectorConfig::evolve_rate`] > 0 its statistics
+    /// are the evolved ones (the detectors and the twin share one baseline).
     pub fn baseline(&self) -> Option<&Baseline> {
         self.baseline.as_ref()
     }
@@ -162,8 +232,11 @@ impl Twin {
         &self.detectors
     }
 
-    /// Starts learning a baseline from the cycles pushed from now on.
+    /// Starts learning a baseline from the cycles pushed from now on (a learning or a
+    /// calibration in progress is dropped). Detection goes on against the baseline in use,
+    /// if any.
     pub fn start_learning(&mut self) {
+        self.calibrator = None;
         let layouts = self.channels.iter().map(TwinChannel::layout).collect();
         self.learner = Some(BaselineLearner::new(layouts, self.dt_s));
         self.mode = Mode::Learning;
@@ -187,36 +260,50 @@ impl Twin {
     }
 
     /// Finishes learning with add-`alpha` smoothing (e.g. 0.5) and starts monitoring with the
-    /// new baseline (uncalibrated: no thresholds, nothing fires until calibrated or set).
+    /// new baseline — uncalibrated: it has no thresholds, so [`push`](Self::push) refuses
+    /// ([`TwinError::Uncalibrated`]) until it is calibrated, a calibrated baseline is set, or
+    /// [`allow_uncalibrated`](Self::allow_uncalibrated) is chosen.
     ///
     /// # Errors
-    /// [`BaselineError`] when learning was not started or saw too little data.
-    pub fn finish_learning(&mut self, alpha: f64) -> Result<&Baseline, BaselineError> {
-        let learner = self
-            .learner
-            .take()
-            .ok_or_else(|| BaselineError::NotEnoughData("(learning not started)".into()))?;
-        let b = learner.finish(alpha)?;
+    /// [`TwinError::NotLearning`]; [`TwinError::Baseline`] when learning saw too little data
+    /// or `alpha` is invalid (the learning is then lost: start again).
+    pub fn finish_learning(&mut self, alpha: f64) -> Result<&Baseline, TwinError> {
+        let learner = self.learner.take().ok_or(TwinError::NotLearning(self.mode))?;
+        let b = match learner.finish(alpha) {
+            Ok(b) => b,
+            Err(e) => {
+                self.mode = if self.baseline.is_some() {
+                    Mode::Monitoring
+                } else {
+                    Mode::Metrics
+                };
+                return Err(e.into());
+            }
+        };
         self.install(b);
         Ok(self.baseline.as_ref().expect("just installed"))
     }
 
-    /// Starts recording detector statistics to calibrate thresholds (needs a baseline).
+    /// Starts recording detector statistics to calibrate thresholds against the baseline in
+    /// use, on blocks of [`calibration_block_cycles`](Self::calibration_block_cycles).
     ///
     /// # Errors
-    /// [`BaselineError::Layout`] when there is no baseline.
-    pub fn start_calibration(&mut self) -> Result<(), BaselineError> {
-        if self.baseline.is_none() {
-            return Err(BaselineError::Layout("no baseline to calibrate".into()));
+    /// [`TwinError::LearningInProgress`], [`TwinError::CalibrationInProgress`],
+    /// [`TwinError::NoBaseline`].
+    pub fn start_calibration(&mut self) -> Result<(), TwinError> {
+        if self.learner.is_some() {
+            return Err(TwinError::LearningInProgress("start_calibration"));
         }
-        // blocks of three windows: long enough for nearly independent maxima
-        let block = 3 * self
-            .channels
-            .iter()
-            .map(|c| c.spec().window)
-            .max()
-            .unwrap_or(1);
-        self.calibrator = Some(Calibrator::new(self.channels.len(), block));
+        if self.calibrator.is_some() {
+            return Err(TwinError::CalibrationInProgress("start_calibration"));
+        }
+        if self.baseline.is_none() {
+            return Err(TwinError::NoBaseline);
+        }
+        self.calibrator = Some(Calibrator::new(
+            self.channels.len(),
+            self.calibration_block_cycles(),
+        ));
         self.mode = Mode::Calibrating;
         Ok(())
     }
@@ -225,34 +312,69 @@ impl Twin {
     /// and starts monitoring.
     ///
     /// # Errors
-    /// [`BaselineError::Layout`] when calibration was not started.
-    pub fn finish_calibration(&mut self, rate_per_hour: f64) -> Result<&Baseline, BaselineError> {
-        let cal = self
-            .calibrator
-            .take()
-            .ok_or_else(|| BaselineError::Layout("calibration not started".into()))?;
-        let mut b = self
-            .baseline
-            .take()
-            .ok_or_else(|| BaselineError::Layout("no baseline to calibrate".into()))?;
+    /// [`TwinError::NotCalibrating`], [`TwinError::BadRate`],
+    /// [`TwinError::TooLittleCalibration`] (fewer than [`MIN_CALIBRATION_BLOCKS`] blocks),
+    /// [`TwinError::NoThresholds`]. On every error the calibration goes on with what it
+    /// recorded: push more nominal runs and call again.
+    pub fn finish_calibration(&mut self, rate_per_hour: f64) -> Result<&Baseline, TwinError> {
+        let Some(cal) = &self.calibrator else {
+            return Err(TwinError::NotCalibrating(self.mode));
+        };
+        if !(rate_per_hour.is_finite() && rate_per_hour > 0.0) {
+            return Err(TwinError::BadRate(rate_per_hour));
+        }
+        let blocks = cal.blocks();
+        if blocks < MIN_CALIBRATION_BLOCKS {
+            let block_cycles = self.calibration_block_cycles();
+            let block_s = block_cycles as f64 * self.dt_s;
+            return Err(TwinError::TooLittleCalibration {
+                blocks,
+                needed: MIN_CALIBRATION_BLOCKS,
+                block_cycles,
+                block_s,
+                needed_hours: MIN_CALIBRATION_BLOCKS as f64 * block_s / 3600.0,
+            });
+        }
+        let mut b = self.baseline.clone().ok_or(TwinError::NoBaseline)?;
         cal.apply(&mut b, rate_per_hour, self.dt_s);
+        if !has_thresholds(&b) {
+            return Err(TwinError::NoThresholds {
+                rate_per_hour,
+                blocks,
+            });
+        }
+        self.calibrator = None;
         self.install(b);
         Ok(self.baseline.as_ref().expect("just installed"))
     }
 
-    /// Uses a saved baseline.
+    /// Uses a saved baseline (and starts monitoring with it).
     ///
     /// # Errors
-    /// [`BaselineError::Version`], or [`BaselineError::Layout`] when its channels differ from
-    /// the twin's (count, names, lags, windows, alphabets or bin edges).
-    pub fn set_baseline(&mut self, baseline: Baseline) -> Result<(), BaselineError> {
+    /// [`TwinError::LearningInProgress`], [`TwinError::CalibrationInProgress`];
+    /// [`TwinError::Baseline`] for another format version; [`TwinError::DtMismatch`] when it
+    /// was learned at another control period (relative difference above 1e-9);
+    /// [`TwinError::ChannelCount`], or [`TwinError::Layout`] when a channel differs from the
+    /// twin's (name, lag, window, alphabets or bin edges). The twin is unchanged on error.
+    pub fn set_baseline(&mut self, baseline: Baseline) -> Result<(), TwinError> {
+        if self.learner.is_some() {
+            return Err(TwinError::LearningInProgress("set_baseline"));
+        }
+        if self.calibrator.is_some() {
+            return Err(TwinError::CalibrationInProgress("set_baseline"));
+        }
         baseline.check_version()?;
+        if !same_period(baseline.dt_s, self.dt_s) {
+            return Err(TwinError::DtMismatch {
+                baseline_dt_s: baseline.dt_s,
+                twin_dt_s: self.dt_s,
+            });
+        }
         if baseline.channels.len() != self.channels.len() {
-            return Err(BaselineError::Layout(format!(
-                "baseline has {} channels, the twin {}",
-                baseline.channels.len(),
-                self.channels.len()
-            )));
+            return Err(TwinError::ChannelCount {
+                baseline: baseline.channels.len(),
+                twin: self.channels.len(),
+            });
         }
         for (b, ch) in baseline.channels.iter().zip(&self.channels) {
             let l = ch.layout();
@@ -264,10 +386,26 @@ impl Twin {
                 && n_a == l.n_a
                 && (l.s_edges.is_empty() || (b.s_edges == l.s_edges && b.a_edges == l.a_edges));
             if !same {
-                return Err(BaselineError::Layout(format!(
-                    "channel '{}' (lag {}, window {}, {}x{} symbols) does not match baseline channel '{}' (lag {}, window {}, {}x{} symbols) or its bin edges",
-                    l.name, l.lag, l.window, l.n_s, l.n_a, b.name, b.lag, b.window, n_s, n_a
-                )));
+                return Err(TwinError::Layout {
+                    channel: l.name.clone(),
+                    detail: format!(
+                        "the twin's channel has lag {}, window {}, {}x{} symbols; the baseline's channel '{}' lag {}, window {}, {}x{} symbols{}",
+                        l.lag,
+                        l.window,
+                        l.n_s,
+                        l.n_a,
+                        b.name,
+                        b.lag,
+                        b.window,
+                        n_s,
+                        n_a,
+                        if b.s_edges != l.s_edges || b.a_edges != l.a_edges {
+                            " (and other bin edges)"
+                        } else {
+                            ""
+                        }
+                    ),
+                });
             }
         }
         self.install(baseline);
@@ -276,6 +414,7 @@ impl Twin {
 
     fn install(&mut self, b: Baseline) {
         self.detectors = Detector::for_baseline(&b, self.config);
+        self.calibrated = has_thresholds(&b);
         self.baseline = Some(b);
         self.mode = Mode::Monitoring;
     }
@@ -284,14 +423,19 @@ impl Twin {
     /// applied, at time `time_s`.
     ///
     /// # Errors
-    /// [`ChannelError::FeatureIndex`] when a channel selects a feature beyond the given
-    /// vectors. Non-finite values are counted rejections, not errors.
+    /// [`TwinError::Channel`] ([`ChannelError::FeatureIndex`](super::ChannelError)) when a
+    /// channel selects a feature beyond the given vectors; [`TwinError::Uncalibrated`] when
+    /// monitoring without thresholds was not chosen (the cycle is then not processed).
+    /// Non-finite values are counted rejections, not errors.
     pub fn push(
         &mut self,
         time_s: f64,
         optimizer_inputs: &[f64],
         action: &[f64],
-    ) -> Result<&TwinReport, ChannelError> {
+    ) -> Result<&TwinReport, TwinError> {
+        if self.mode == Mode::Monitoring && !self.calibrated && !self.allow_uncalibrated {
+            return Err(TwinError::Uncalibrated);
+        }
         let r = &mut self.report;
         r.time_s = time_s;
         r.signals.clear();
@@ -344,6 +488,14 @@ impl Twin {
         if let Some(c) = &mut self.calibrator {
             c.record(&self.detectors);
         }
+        // one owner of the baseline: statistics that evolve in the detectors are the twin's
+        if self.config.evolve_rate > 0.0 {
+            if let Some(b) = &mut self.baseline {
+                for (c, d) in b.channels.iter_mut().zip(&self.detectors) {
+                    c.stats = d.baseline().stats;
+                }
+            }
+        }
         Ok(&self.report)
     }
 
@@ -367,4 +519,18 @@ impl Twin {
     pub fn report(&self) -> &TwinReport {
         &self.report
     }
+}
+
+/// Default calibration block, in windows.
+const DEFAULT_BLOCK_WINDOWS: usize = 3;
+
+fn has_thresholds(b: &Baseline) -> bool {
+    b.channels
+        .iter()
+        .any(|c| c.thresholds.iter().flatten().any(Option::is_some))
+}
+
+/// Two control periods are the same when they differ by at most 1e-9 relatively.
+pub(crate) fn same_period(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
 }
