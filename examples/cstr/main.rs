@@ -80,11 +80,11 @@ struct Args {
     /// monitor or adapt).
     #[arg(long)]
     parallel: bool,
-    /// The twin's baseline: loaded if present and matching, else learned and saved here
-    /// [default: out/cstr/baseline.json]; needs a twin.
+    /// The fitted twin (edges, baseline, verified thresholds): loaded if present and matching,
+    /// else fitted and saved here [default: out/cstr/fitted_twin.json]; needs a twin.
     #[arg(long, value_name = "FILE")]
     baseline: Option<PathBuf>,
-    /// Learn the baseline again even if the file exists; needs a twin.
+    /// Fit the twin again even if the file matches; needs a twin.
     #[arg(long)]
     rebuild_baseline: bool,
     /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
@@ -215,7 +215,9 @@ pub struct Run {
     /// Why the twin stopped (`requested`, `panicked`, `stopped`).
     twin_stop_reason: Option<String>,
     /// Per cycle: the MPC's optimizer inputs (6) and the coolant command.
+    #[allow(dead_code)] // kept for experiments; the fit works on recordings
     features: Vec<[f64; 7]>,
+    #[allow(dead_code)]
     twin: Option<Twin>,
     warnings: Vec<String>,
     /// `(t, |T − T_sp|)` per cycle.
@@ -364,7 +366,7 @@ pub fn fly(mut setup: RunSetup) -> Result<Run, Box<dyn Error>> {
 /// The adaptation policy without `--policy`.
 const DEFAULT_POLICY: &str = "paper";
 /// The baseline file without `--baseline`.
-const DEFAULT_BASELINE: &str = "out/cstr/baseline.json";
+const DEFAULT_BASELINE: &str = "out/cstr/fitted_twin.json";
 
 /// Refuses a flag that would do nothing, naming the flag it needs.
 fn check_flags(args: &Args) -> Result<(), String> {
@@ -458,12 +460,12 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
                 .baseline
                 .clone()
                 .unwrap_or_else(|| PathBuf::from(DEFAULT_BASELINE));
-            let b = twin_setup::baseline(&file, args.rebuild_baseline, !args.quiet)?;
-            let mut t = Twin::new(twin_setup::channels_of(&b)?, CONTROL_DT_S);
-            if args.twin != TwinMode::Metrics {
-                t.set_baseline(b)?;
-            }
-            Some(t)
+            let f = twin_setup::fitted(&file, args.rebuild_baseline, !args.quiet)?;
+            Some(if args.twin == TwinMode::Metrics {
+                Twin::new(twin_setup::channels_of(&f)?, CONTROL_DT_S)
+            } else {
+                Twin::from_fitted(&f)?
+            })
         }
     };
     let r = fly(RunSetup {

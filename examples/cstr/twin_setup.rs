@@ -6,10 +6,12 @@
 //!   `T_resid`: the MPC's one-step prediction residual of `T` (what its model failed to
 //!   predict) and the coolant. `S' = S(t + 5 cycles)` (15 s), window 200 cycles (10 min),
 //!   Miller–Madow, 6 quantile bins per feature from a nominal run.
-//! * **Baseline** — pooled over nominal runs: edges from seed 1000, distribution and metric
-//!   statistics from seeds 1001–1010, thresholds for one false alarm per hour from seeds
-//!   1011–1020 (none of them is a scenario's reference seed). Saved as JSON and reused while it
-//!   fits.
+//! * **Fit** — the library's fit (`infotwin::fit`) on nominal runs: edges from seed 1000,
+//!   distribution and metric statistics from seeds 1001–1010, thresholds for one false alarm
+//!   per hour from seeds 1011–1020, verified on the held-out seeds 1021–1025 (five two-hour
+//!   runs: 10 h, above the 3 h the rule of three asks for at 1/h). None of them is a
+//!   scenario's reference seed. Saved as one fitted-twin JSON file and reused while it
+//!   matches.
 
 use std::error::Error;
 use std::path::Path;
@@ -18,10 +20,10 @@ use infotwin::adapt::{
     Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor, ReidentSettings,
     ReidentificationPolicy,
 };
-use infotwin::discretize::NonUniform;
+use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::Estimator;
 use infotwin::traits::{AdaptationPolicy, Controller, Parameter, ParameterSpec};
-use infotwin::twin::{Baseline, ChannelSpec, Twin, TwinChannel};
+use infotwin::twin::{ChannelSpec, TwinChannel};
 
 use crate::controller::{CONTROL_DT_S, TWIN_LAG, TWIN_WINDOW};
 use crate::plant::CstrParams;
@@ -39,6 +41,8 @@ pub const EDGE_SEED: u64 = 1000;
 pub const LEARN_SEEDS: std::ops::RangeInclusive<u64> = 1001..=1010;
 /// Seeds of the runs the thresholds are calibrated on.
 pub const CALIBRATION_SEEDS: std::ops::RangeInclusive<u64> = 1011..=1020;
+/// Seeds of the held-out runs the thresholds are verified on.
+pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1025;
 /// Length of each fleet run, min.
 pub const FLEET_RUN_MIN: f64 = 120.0;
 
@@ -65,20 +69,26 @@ pub const POLICIES: [(&str, &str); 3] = [
     ),
 ];
 
+/// The channel `i` of [`CHANNELS`].
+fn spec_of(i: usize) -> ChannelSpec {
+    let (name, feature) = CHANNELS[i];
+    ChannelSpec {
+        name: name.to_string(),
+        s_features: vec![feature],
+        a_features: vec![0],
+        lag: TWIN_LAG,
+        window: TWIN_WINDOW,
+        estimator: Estimator::MillerMadow,
+    }
+}
+
 /// The channels, from per-channel `(S edges, A edges)`.
+#[cfg_attr(not(test), allow(dead_code))] // the tests build a metrics-only twin on fixed edges
 pub fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
     let mut out = Vec::new();
-    for (&(name, feature), (s, a)) in CHANNELS.iter().zip(edges) {
-        let spec = ChannelSpec {
-            name: name.to_string(),
-            s_features: vec![feature],
-            a_features: vec![0],
-            lag: TWIN_LAG,
-            window: TWIN_WINDOW,
-            estimator: Estimator::MillerMadow,
-        };
+    for (i, (s, a)) in edges.iter().enumerate().take(CHANNELS.len()) {
         out.push(TwinChannel::from_edges(
-            spec,
+            spec_of(i),
             vec![s.clone()],
             vec![a.clone()],
         )?);
@@ -86,106 +96,98 @@ pub fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Result<Vec<TwinChannel>, Box<
     Ok(out)
 }
 
-/// The channels a saved baseline was learned with.
-pub fn channels_of(baseline: &Baseline) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
-    let e: Vec<(Vec<f64>, Vec<f64>)> = baseline
-        .channels
-        .iter()
-        .map(|c| {
-            (
-                c.s_edges.first().cloned().unwrap_or_default(),
-                c.a_edges.first().cloned().unwrap_or_default(),
-            )
-        })
-        .collect();
-    channels(&e)
+/// The channels of a fitted twin, without its baseline (a metrics-only twin).
+pub fn channels_of(f: &FittedTwin) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
+    let mut out = Vec::new();
+    for c in &f.channels {
+        out.push(TwinChannel::from_edges(
+            c.spec(),
+            c.edges.s.clone(),
+            c.edges.a.clone(),
+        )?);
+    }
+    Ok(out)
 }
 
-/// Loads the baseline at `path` if it fits this build's channels, else learns one from the
-/// nominal fleet and saves it there.
-pub fn baseline(path: &Path, rebuild: bool, progress: bool) -> Result<Baseline, Box<dyn Error>> {
-    if !rebuild {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            if let Ok(b) = serde_json::from_str::<Baseline>(&text) {
-                let fits = channels_of(&b)
-                    .ok()
-                    .map(|c| Twin::new(c, CONTROL_DT_S))
-                    .is_some_and(|mut t| {
-                        b.dt_s == CONTROL_DT_S && t.set_baseline(b.clone()).is_ok()
-                    });
-                if fits {
-                    if progress {
-                        println!(
-                            "baseline: {} (pooled over {} nominal runs)",
-                            path.display(),
-                            b.runs
-                        );
-                    }
-                    return Ok(b);
-                }
-            }
-            if progress {
-                println!(
-                    "baseline {} does not fit this build: learning a new one",
-                    path.display()
-                );
-            }
-        }
-    }
+/// What the library fits: the three channels, 6 quantile bins, one false alarm per hour.
+pub fn fit_spec() -> FitSpec {
+    let mut spec = FitSpec::new(
+        CONTROL_DT_S,
+        (0..CHANNELS.len()).map(spec_of).collect(),
+        BINS,
+    );
+    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
+    spec.smoothing = SMOOTHING;
+    spec.data_tag = format!(
+        "cstr nominal {FLEET_RUN_MIN} min runs: edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{}",
+        LEARN_SEEDS.start(),
+        LEARN_SEEDS.end(),
+        CALIBRATION_SEEDS.start(),
+        CALIBRATION_SEEDS.end(),
+        VERIFICATION_SEEDS.start(),
+        VERIFICATION_SEEDS.end()
+    );
+    spec
+}
+
+/// One recorded nominal run (no twin in the loop).
+pub fn record_nominal(seed: u64) -> Result<Recording, String> {
+    let mut setup = crate::RunSetup::bare(Scenario::Nominal, seed, FLEET_RUN_MIN);
+    setup.record = true;
+    let r = crate::fly(setup).map_err(|e| format!("nominal run, seed {seed}: {e}"))?;
+    let mut rec = Recording::new(CONTROL_DT_S, 6, 1, 2, Labels::nominal(Some(seed)))
+        .map_err(|e| e.to_string())?;
+    let [inputs, actions, whitened] = r.recorded;
+    rec.inputs = inputs;
+    rec.actions = actions;
+    rec.innovations = whitened;
+    rec.error = r.errors.iter().map(|e| e.1).collect();
+    rec.validate().map_err(|e| format!("seed {seed}: {e}"))?;
+    Ok(rec)
+}
+
+/// The nominal runs of the fit.
+pub fn fit_data(progress: bool) -> Result<FitData, String> {
     if progress {
         println!(
-            "learning the twin's baseline: edges from seed {EDGE_SEED}, baseline from seeds {}-{}, thresholds from seeds {}-{}",
+            "fitting the twin: edges from seed {EDGE_SEED}, baseline from seeds {}-{}, thresholds from seeds {}-{}, verified on seeds {}-{}",
             LEARN_SEEDS.start(),
             LEARN_SEEDS.end(),
             CALIBRATION_SEEDS.start(),
-            CALIBRATION_SEEDS.end()
+            CALIBRATION_SEEDS.end(),
+            VERIFICATION_SEEDS.start(),
+            VERIFICATION_SEEDS.end()
         );
     }
-    let probe = crate::fly(crate::RunSetup::bare(
-        Scenario::Nominal,
-        EDGE_SEED,
-        FLEET_RUN_MIN,
-    ))?;
-    let mut edges = Vec::new();
-    for &(_, feature) in &CHANNELS {
-        let s: Vec<f64> = probe.features.iter().map(|f| f[feature]).collect();
-        let a: Vec<f64> = probe.features.iter().map(|f| f[6]).collect();
-        edges.push((
-            NonUniform::from_quantiles(&s, BINS)?.edges().to_vec(),
-            NonUniform::from_quantiles(&a, BINS)?.edges().to_vec(),
-        ));
-    }
-    let mut twin = Twin::new(channels(&edges)?, CONTROL_DT_S);
-    let fleet =
-        |mut twin: Twin, seeds: std::ops::RangeInclusive<u64>| -> Result<Twin, Box<dyn Error>> {
-            for seed in seeds {
-                let mut setup = crate::RunSetup::bare(Scenario::Nominal, seed, FLEET_RUN_MIN);
-                setup.twin = Some(twin);
-                twin = crate::fly(setup)?
-                    .twin
-                    .ok_or("the twin was lost during a fleet run")?;
-                twin.end_run();
-            }
-            Ok(twin)
-        };
-    twin.start_learning();
-    twin = fleet(twin, LEARN_SEEDS)?;
-    twin.finish_learning(SMOOTHING)?;
-    twin.start_calibration()?;
-    twin = fleet(twin, CALIBRATION_SEEDS)?;
-    let b = twin.finish_calibration(FALSE_ALARMS_PER_HOUR)?.clone();
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    infotwin::report::write_json(path, &b)?;
+    let all = |seeds: std::ops::RangeInclusive<u64>| -> Result<Vec<Recording>, String> {
+        seeds.map(record_nominal).collect()
+    };
+    Ok(FitData {
+        edges: all(EDGE_SEED..=EDGE_SEED)?,
+        learning: all(LEARN_SEEDS)?,
+        calibration: all(CALIBRATION_SEEDS)?,
+        verification: all(VERIFICATION_SEEDS)?,
+    })
+}
+
+/// The fitted twin at `path` if it matches this build's spec, else fitted on the nominal runs
+/// and saved there; says which, and why.
+pub fn fitted(path: &Path, refit: bool, progress: bool) -> Result<FittedTwin, Box<dyn Error>> {
+    let (f, origin) = load_or_fit(path, &fit_spec(), refit, || fit_data(progress))?;
     if progress {
+        match &origin {
+            FitOrigin::Loaded => println!("fitted twin: {} (reused)", path.display()),
+            FitOrigin::Fitted(why) => {
+                println!("fitted twin saved to {} ({why})", path.display())
+            }
+        }
+        let v = &f.verification;
         println!(
-            "baseline learned from {} runs, saved to {}",
-            b.runs,
-            path.display()
+            "twin fitted on {} runs; thresholds verified on {} held-out runs ({:.1} h): factor {:.3}, {} merged false alarms ({} allowed; {} before the factor)",
+            f.learning.runs, v.runs, v.hours, v.factor, v.alarms, v.allowed_alarms, v.alarms_at_calibration
         );
     }
-    Ok(b)
+    Ok(f)
 }
 
 /// The envelopes the feedback stage enforces: the MPC's parameters and the filter's

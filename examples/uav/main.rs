@@ -85,11 +85,12 @@ struct Args {
     /// monitor or adapt).
     #[arg(long)]
     parallel: bool,
-    /// The twin's baseline: loaded if present and matching, else learned from a nominal fleet
-    /// and saved here [default: out/uav/baseline.json]; needs a twin.
+    /// The fitted twin (edges, baseline, verified thresholds): loaded if present and matching,
+    /// else fitted on a nominal fleet and saved here [default: out/uav/fitted_twin.json];
+    /// needs a twin.
     #[arg(long, value_name = "FILE")]
     baseline: Option<PathBuf>,
-    /// Learn the baseline again even if the file exists; needs a twin.
+    /// Fit the twin again even if the file matches; needs a twin.
     #[arg(long)]
     rebuild_baseline: bool,
     /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
@@ -234,8 +235,10 @@ struct Flight {
     /// feedback stage; in parallel mode: queueing the cycle), µs.
     twin_us: Vec<f64>,
     /// Per cycle: the MPC's tracking error (x, y, z) and the acceleration command (x, y, z).
+    #[allow(dead_code)] // kept for experiments; the fit works on recordings
     features: Vec<[f64; 6]>,
     /// The twin, back from the flight.
+    #[allow(dead_code)]
     twin: Option<Twin>,
     detections: Vec<Detection>,
     adaptations: Vec<Adaptation>,
@@ -460,7 +463,7 @@ fn fly(mut setup: FlightSetup) -> Result<Flight, Box<dyn Error>> {
 /// The adaptation policy without `--policy`.
 const DEFAULT_POLICY: &str = "paper";
 /// The baseline file without `--baseline`.
-const DEFAULT_BASELINE: &str = "out/uav/baseline.json";
+const DEFAULT_BASELINE: &str = "out/uav/fitted_twin.json";
 
 /// Refuses a flag that would do nothing, naming the flag it needs.
 fn check_flags(args: &Args) -> Result<(), String> {
@@ -544,12 +547,12 @@ fn run(args: &Args) -> Result<Summary, Box<dyn Error>> {
                 .baseline
                 .clone()
                 .unwrap_or_else(|| PathBuf::from(DEFAULT_BASELINE));
-            let b = twin_setup::baseline(&file, args.rebuild_baseline, !args.quiet)?;
-            let mut t = Twin::new(twin_setup::channels_of(&b)?, controller::CONTROL_DT_S);
-            if args.twin != TwinMode::Metrics {
-                t.set_baseline(b)?;
-            }
-            Some(t)
+            let f = twin_setup::fitted(&file, args.rebuild_baseline, !args.quiet)?;
+            Some(if args.twin == TwinMode::Metrics {
+                Twin::new(twin_setup::channels_of(&f)?, controller::CONTROL_DT_S)
+            } else {
+                Twin::from_fitted(&f)?
+            })
         }
     };
     let flight = fly(FlightSetup {

@@ -5,10 +5,12 @@
 //!   MPC's optimizer input), `A` = the axis' acceleration command, `S' = S(t + 10 cycles)`
 //!   (0.2 s), window 250 cycles (5 s), Miller–Madow. Bin edges are quantiles (6 bins) of a
 //!   nominal flight, so that each bin holds about a sixth of nominal operation.
-//! * **Baseline** — pooled over a fleet of nominal flights: edges from seed 1000, the
-//!   distribution and metric statistics from seeds 1001–1010, thresholds calibrated to one
-//!   false alarm per hour on seeds 1011–1020. None of these seeds is used for the scenarios'
-//!   reference runs (seed 1). Saved as JSON and reused while its layout matches.
+//! * **Fit** — the library's fit (`infotwin::fit`) on nominal flights: edges from seed 1000,
+//!   the fleet baseline from seeds 1001–1010, thresholds calibrated to one false alarm per
+//!   hour on seeds 1011–1020, then verified on the held-out seeds 1021–1200 (180 one-minute
+//!   flights: the 3 h the rule of three asks for at 1/h), which must raise at most 3 merged
+//!   alarms. None of these seeds is used for the scenarios' reference runs (seed 1) or the
+//!   validation study's. Saved as one fitted-twin JSON file and reused while it matches.
 
 use std::error::Error;
 use std::path::Path;
@@ -17,10 +19,11 @@ use infotwin::adapt::{
     Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor, ReidentSettings,
     ReidentificationPolicy,
 };
-use infotwin::discretize::NonUniform;
+use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::Estimator;
 use infotwin::traits::{AdaptationPolicy, Controller, Parameter, ParameterSpec};
-use infotwin::twin::{Baseline, ChannelSpec, Twin, TwinChannel};
+use infotwin::twin::{ChannelSpec, TwinChannel};
+use rayon::prelude::*;
 
 use crate::controller::{CONTROL_DT_S, TWIN_LAG, TWIN_WINDOW};
 use crate::scenario::Scenario;
@@ -37,6 +40,8 @@ pub const EDGE_SEED: u64 = 1000;
 pub const LEARN_SEEDS: std::ops::RangeInclusive<u64> = 1001..=1010;
 /// Seeds of the flights the thresholds are calibrated on.
 pub const CALIBRATION_SEEDS: std::ops::RangeInclusive<u64> = 1011..=1020;
+/// Seeds of the held-out flights the thresholds are verified on (3 h of one-minute flights).
+pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1200;
 /// Duration of each fleet flight, s.
 pub const FLEET_FLIGHT_S: f64 = 60.0;
 
@@ -63,25 +68,117 @@ pub const POLICIES: [(&str, &str); 3] = [
     ),
 ];
 
-/// Quantile edges of one feature.
-fn edges(values: &[f64]) -> Result<Vec<f64>, Box<dyn Error>> {
-    Ok(NonUniform::from_quantiles(values, BINS)?.edges().to_vec())
+/// The channel of axis `k`.
+fn spec_of(k: usize) -> ChannelSpec {
+    ChannelSpec {
+        name: AXES[k].to_string(),
+        s_features: vec![k],
+        a_features: vec![k],
+        lag: TWIN_LAG,
+        window: TWIN_WINDOW,
+        estimator: Estimator::MillerMadow,
+    }
+}
+
+/// What the library fits: the three axis channels, 6 quantile bins, one false alarm per hour.
+pub fn fit_spec() -> FitSpec {
+    let mut spec = FitSpec::new(CONTROL_DT_S, (0..3).map(spec_of).collect(), BINS);
+    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
+    spec.smoothing = SMOOTHING;
+    spec.data_tag = format!(
+        "uav nominal {FLEET_FLIGHT_S} s flights: edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{}",
+        LEARN_SEEDS.start(),
+        LEARN_SEEDS.end(),
+        CALIBRATION_SEEDS.start(),
+        CALIBRATION_SEEDS.end(),
+        VERIFICATION_SEEDS.start(),
+        VERIFICATION_SEEDS.end()
+    );
+    spec
+}
+
+/// One recorded nominal flight (no twin in the loop).
+pub fn record_nominal(seed: u64) -> Result<Recording, String> {
+    let mut setup = crate::FlightSetup::bare(Scenario::Nominal, seed, FLEET_FLIGHT_S);
+    setup.record = true;
+    let f = crate::fly(setup).map_err(|e| format!("nominal flight, seed {seed}: {e}"))?;
+    let nx = crate::controller::NX;
+    let mut r = Recording::new(
+        CONTROL_DT_S,
+        2 * nx + 2,
+        crate::controller::NU,
+        nx,
+        Labels::nominal(Some(seed)),
+    )
+    .map_err(|e| e.to_string())?;
+    r.inputs = f.recorded.inputs;
+    r.actions = f.recorded.actions;
+    r.innovations = f.recorded.whitened;
+    r.error = f.log.rows().iter().map(|row| row.tracking_error).collect();
+    r.validate().map_err(|e| format!("seed {seed}: {e}"))?;
+    Ok(r)
+}
+
+/// The nominal flights of the fit, recorded in parallel (each from its own seed).
+pub fn fit_data(progress: bool) -> Result<FitData, String> {
+    if progress {
+        println!(
+            "fitting the twin: {} nominal flights of {FLEET_FLIGHT_S} s (edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{})",
+            1 + LEARN_SEEDS.count() + CALIBRATION_SEEDS.count() + VERIFICATION_SEEDS.count(),
+            LEARN_SEEDS.start(),
+            LEARN_SEEDS.end(),
+            CALIBRATION_SEEDS.start(),
+            CALIBRATION_SEEDS.end(),
+            VERIFICATION_SEEDS.start(),
+            VERIFICATION_SEEDS.end()
+        );
+    }
+    let all = |seeds: Vec<u64>| -> Result<Vec<Recording>, String> {
+        seeds.into_par_iter().map(record_nominal).collect()
+    };
+    Ok(FitData {
+        edges: all(vec![EDGE_SEED])?,
+        learning: all(LEARN_SEEDS.collect())?,
+        calibration: all(CALIBRATION_SEEDS.collect())?,
+        verification: all(VERIFICATION_SEEDS.collect())?,
+    })
+}
+
+/// The fitted twin at `path` if it matches this build's spec, else fitted on the nominal fleet
+/// and saved there; says which, and why.
+pub fn fitted(path: &Path, refit: bool, progress: bool) -> Result<FittedTwin, Box<dyn Error>> {
+    let (f, origin) = load_or_fit(path, &fit_spec(), refit, || fit_data(progress))?;
+    if progress {
+        match &origin {
+            FitOrigin::Loaded => println!("fitted twin: {} (reused)", path.display()),
+            FitOrigin::Fitted(why) => println!(
+                "fitted twin saved to {} ({why})",
+                path.display()
+            ),
+        }
+        let v = &f.verification;
+        println!(
+            "twin fitted on {} flights; thresholds verified on {} held-out flights ({:.2} h): factor {:.3}, {} merged false alarms ({} allowed at {} per hour; {} before the factor)",
+            f.learning.runs,
+            v.runs,
+            v.hours,
+            v.factor,
+            v.alarms,
+            v.allowed_alarms,
+            f.far_per_hour,
+            v.alarms_at_calibration
+        );
+    }
+    Ok(f)
 }
 
 /// The channels, from per-axis `(S edges, A edges)`.
+#[cfg_attr(not(test), allow(dead_code))] // the tests build a metrics-only twin on fixed edges
 pub fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
     let mut out = Vec::new();
     for (k, (s, a)) in edges.iter().enumerate() {
-        let spec = ChannelSpec {
-            name: AXES[k].to_string(),
-            s_features: vec![k],
-            a_features: vec![k],
-            lag: TWIN_LAG,
-            window: TWIN_WINDOW,
-            estimator: Estimator::MillerMadow,
-        };
         out.push(TwinChannel::from_edges(
-            spec,
+            spec_of(k),
             vec![s.clone()],
             vec![a.clone()],
         )?);
@@ -89,117 +186,17 @@ pub fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Result<Vec<TwinChannel>, Box<
     Ok(out)
 }
 
-/// The channels a saved baseline was learned with.
-pub fn channels_of(baseline: &Baseline) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
-    let e: Vec<(Vec<f64>, Vec<f64>)> = baseline
-        .channels
-        .iter()
-        .map(|c| {
-            (
-                c.s_edges.first().cloned().unwrap_or_default(),
-                c.a_edges.first().cloned().unwrap_or_default(),
-            )
-        })
-        .collect();
-    channels(&e)
-}
-
-/// Loads the baseline at `path` if it exists and fits this build's channels, else learns a new
-/// one from the nominal fleet and saves it there.
-pub fn baseline(path: &Path, rebuild: bool, progress: bool) -> Result<Baseline, Box<dyn Error>> {
-    if !rebuild && path.exists() {
-        let text = std::fs::read_to_string(path)?;
-        match serde_json::from_str::<Baseline>(&text) {
-            Ok(b) => {
-                let mut probe = Twin::new(channels_of(&b)?, CONTROL_DT_S);
-                if b.dt_s == CONTROL_DT_S && probe.set_baseline(b.clone()).is_ok() {
-                    if progress {
-                        println!(
-                            "baseline: {} (pooled over {} nominal flights)",
-                            path.display(),
-                            b.runs
-                        );
-                    }
-                    return Ok(b);
-                }
-                if progress {
-                    println!(
-                        "baseline {} does not fit this build: learning a new one",
-                        path.display()
-                    );
-                }
-            }
-            Err(e) => {
-                if progress {
-                    println!(
-                        "baseline {} unreadable ({e}): learning a new one",
-                        path.display()
-                    );
-                }
-            }
-        }
+/// The channels of a fitted twin, without its baseline (a metrics-only twin).
+pub fn channels_of(f: &FittedTwin) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
+    let mut out = Vec::new();
+    for c in &f.channels {
+        out.push(TwinChannel::from_edges(
+            c.spec(),
+            c.edges.s.clone(),
+            c.edges.a.clone(),
+        )?);
     }
-    let b = learn(progress)?;
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    infotwin::report::write_json(path, &b)?;
-    if progress {
-        println!("baseline saved to {}", path.display());
-    }
-    Ok(b)
-}
-
-/// Learns the fleet baseline (about 21 one-minute nominal flights).
-pub fn learn(progress: bool) -> Result<Baseline, Box<dyn Error>> {
-    let say = |m: String| {
-        if progress {
-            println!("{m}");
-        }
-    };
-    say(format!(
-        "learning the twin's baseline: edges from seed {EDGE_SEED}, baseline from seeds {}-{}, thresholds from seeds {}-{}",
-        LEARN_SEEDS.start(),
-        LEARN_SEEDS.end(),
-        CALIBRATION_SEEDS.start(),
-        CALIBRATION_SEEDS.end()
-    ));
-    let probe = crate::fly(crate::FlightSetup::bare(
-        Scenario::Nominal,
-        EDGE_SEED,
-        FLEET_FLIGHT_S,
-    ))?;
-    let mut per_axis = Vec::new();
-    for k in 0..3 {
-        let s: Vec<f64> = probe.features.iter().map(|f| f[k]).collect();
-        let a: Vec<f64> = probe.features.iter().map(|f| f[3 + k]).collect();
-        per_axis.push((edges(&s)?, edges(&a)?));
-    }
-    let mut twin = Twin::new(channels(&per_axis)?, CONTROL_DT_S);
-    twin.start_learning();
-    for seed in LEARN_SEEDS {
-        let mut setup = crate::FlightSetup::bare(Scenario::Nominal, seed, FLEET_FLIGHT_S);
-        setup.twin = Some(twin);
-        let flight = crate::fly(setup)?;
-        twin = flight
-            .twin
-            .ok_or("the twin was lost during a learning flight")?;
-        twin.end_run();
-    }
-    twin.finish_learning(SMOOTHING)?;
-    twin.start_calibration()?;
-    for seed in CALIBRATION_SEEDS {
-        let mut setup = crate::FlightSetup::bare(Scenario::Nominal, seed, FLEET_FLIGHT_S);
-        setup.twin = Some(twin);
-        let flight = crate::fly(setup)?;
-        twin = flight
-            .twin
-            .ok_or("the twin was lost during a calibration flight")?;
-        twin.end_run();
-    }
-    let b = twin.finish_calibration(FALSE_ALARMS_PER_HOUR)?.clone();
-    say(format!("baseline learned from {} flights", b.runs));
-    Ok(b)
+    Ok(out)
 }
 
 /// The envelopes the feedback stage enforces: the MPC's adjustable parameters and the Kalman
