@@ -108,7 +108,10 @@ fn temp(name: &str) -> PathBuf {
 }
 
 /// Per cycle: every channel's ψ and memory, and the alarms raised (channel, metric, test, time).
-type Trace = Vec<(Vec<(f64, f64)>, Vec<(usize, &'static str, &'static str, f64)>)>;
+type Trace = Vec<(
+    Vec<(f64, f64)>,
+    Vec<(usize, &'static str, &'static str, f64)>,
+)>;
 
 fn trace(twin: &mut Twin, rec: &Recording) -> Trace {
     let mut out = Vec::new();
@@ -213,7 +216,10 @@ fn the_file_holds_the_required_keys() {
     }
     assert_eq!(chans[1]["s_features"], serde_json::json!([0, 1]));
     for k in ["runs", "hours", "alarms", "factor"] {
-        assert!(v["verification"].get(k).is_some(), "verification.{k} missing");
+        assert!(
+            v["verification"].get(k).is_some(),
+            "verification.{k} missing"
+        );
     }
     for role in ["learning", "calibration", "edges_from"] {
         assert!(v[role]["runs"].is_number() && v[role]["hours"].is_number());
@@ -298,14 +304,20 @@ fn verification_factor_matches_a_brute_force_scan() {
                 prev = Some(g);
                 g *= 1.0 + 1e-4;
             }
-            assert!(total(c) <= allowed, "seed {seed} allowed {allowed}: c = {c}");
+            assert!(
+                total(c) <= allowed,
+                "seed {seed} allowed {allowed}: c = {c}"
+            );
             assert!(c >= 1.0);
             if let Some(prev) = prev {
                 assert!(c > prev, "seed {seed} allowed {allowed}: {c} <= {prev}");
             } else {
                 assert_eq!(c, 1.0, "seed {seed} allowed {allowed}");
             }
-            assert!(c <= g * (1.0 + 2e-3), "seed {seed} allowed {allowed}: {c} vs {g}");
+            assert!(
+                c <= g * (1.0 + 2e-3),
+                "seed {seed} allowed {allowed}: {c} vs {g}"
+            );
         }
     }
 }
@@ -446,11 +458,18 @@ fn the_fit_refuses_too_little_or_wrong_data_naming_the_need() {
     s.channels[0].s_features = vec![2];
     assert!(matches!(
         fit(&s, &data()),
-        Err(FitError::FeatureIndex { feature: 2, width: 2, .. })
+        Err(FitError::FeatureIndex {
+            feature: 2,
+            width: 2,
+            ..
+        })
     ));
     let mut d = data();
     d.learning.clear();
-    assert!(matches!(fit(&spec(), &d), Err(FitError::NoData("learning"))));
+    assert!(matches!(
+        fit(&spec(), &d),
+        Err(FitError::NoData("learning"))
+    ));
     let mut s = spec();
     s.far_per_hour = f64::NAN;
     assert!(matches!(
@@ -508,9 +527,17 @@ fn monitoring_without_thresholds_is_an_error_unless_chosen() {
         twin.push(0.0, &[0.1], &[0.0]),
         Err(TwinError::Uncalibrated)
     ));
-    assert_eq!(twin.channels()[0].estimator().len(), before, "the cycle is not processed");
+    assert_eq!(
+        twin.channels()[0].estimator().len(),
+        before,
+        "the cycle is not processed"
+    );
     twin.allow_uncalibrated(true);
-    assert!(twin.push(0.0, &[0.1], &[0.0]).unwrap().detections.is_empty());
+    assert!(twin
+        .push(0.0, &[0.1], &[0.0])
+        .unwrap()
+        .detections
+        .is_empty());
 }
 
 #[test]
@@ -587,7 +614,10 @@ fn every_lifecycle_misuse_has_its_error() {
         twin.finish_learning(0.5),
         Err(TwinError::NotLearning(Mode::Metrics))
     ));
-    assert!(matches!(twin.start_calibration(), Err(TwinError::NoBaseline)));
+    assert!(matches!(
+        twin.start_calibration(),
+        Err(TwinError::NoBaseline)
+    ));
     assert!(matches!(
         twin.finish_calibration(1.0),
         Err(TwinError::NotCalibrating(Mode::Metrics))
@@ -618,7 +648,10 @@ fn every_lifecycle_misuse_has_its_error() {
         TwinError::NoBaseline,
         TwinError::Uncalibrated,
     ] {
-        assert!(e.to_string().contains("call") || e.to_string().contains("learn"), "{e}");
+        assert!(
+            e.to_string().contains("call") || e.to_string().contains("learn"),
+            "{e}"
+        );
     }
 }
 

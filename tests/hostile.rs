@@ -44,8 +44,8 @@ use infotwin::traits::{
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
     DetectorConfig, Deviation, Direction, FeedbackFn, HealthError, Metric, Mode, Observation,
-    ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinError, TwinMessage, MAX_ACTION, MAX_INPUTS,
-    MAX_QUEUE_CAPACITY, MAX_SHUFFLES,
+    ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinError, TwinMessage, MAX_ACTION,
+    MAX_INPUTS, MAX_QUEUE_CAPACITY, MAX_SHUFFLES,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm};

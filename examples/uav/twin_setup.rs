@@ -151,10 +151,7 @@ pub fn fitted(path: &Path, refit: bool, progress: bool) -> Result<FittedTwin, Bo
     if progress {
         match &origin {
             FitOrigin::Loaded => println!("fitted twin: {} (reused)", path.display()),
-            FitOrigin::Fitted(why) => println!(
-                "fitted twin saved to {} ({why})",
-                path.display()
-            ),
+            FitOrigin::Fitted(why) => println!("fitted twin saved to {} ({why})", path.display()),
         }
         let v = &f.verification;
         println!(

@@ -254,22 +254,46 @@ impl FittedTwin {
             )));
         }
         let settings: [(&str, String, String); 8] = [
-            ("far_per_hour", format!("{}", mine.far_per_hour), format!("{}", spec.far_per_hour)),
-            ("smoothing", format!("{}", mine.smoothing), format!("{}", spec.smoothing)),
-            ("block_windows", format!("{}", mine.block_windows), format!("{}", spec.block_windows)),
+            (
+                "far_per_hour",
+                format!("{}", mine.far_per_hour),
+                format!("{}", spec.far_per_hour),
+            ),
+            (
+                "smoothing",
+                format!("{}", mine.smoothing),
+                format!("{}", spec.smoothing),
+            ),
+            (
+                "block_windows",
+                format!("{}", mine.block_windows),
+                format!("{}", spec.block_windows),
+            ),
             (
                 "merge_gap_cycles",
                 format!("{}", mine.merge_gap_cycles),
                 format!("{}", spec.merge_gap_cycles),
             ),
-            ("detector", format!("{:?}", mine.detector), format!("{:?}", spec.detector)),
-            ("verify", format!("{}", mine.verify), format!("{}", spec.verify)),
+            (
+                "detector",
+                format!("{:?}", mine.detector),
+                format!("{:?}", spec.detector),
+            ),
+            (
+                "verify",
+                format!("{}", mine.verify),
+                format!("{}", spec.verify),
+            ),
             (
                 "min_verification_hours",
                 format!("{:?}", mine.min_verification_hours),
                 format!("{:?}", spec.min_verification_hours),
             ),
-            ("data_tag", format!("{:?}", mine.data_tag), format!("{:?}", spec.data_tag)),
+            (
+                "data_tag",
+                format!("{:?}", mine.data_tag),
+                format!("{:?}", spec.data_tag),
+            ),
         ];
         for (field, file, wanted) in settings {
             if file != wanted {

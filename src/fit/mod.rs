@@ -20,9 +20,9 @@
 //! With feature `report`, a [`FittedTwin`] is saved and loaded as one versioned JSON file, and
 //! [`load_or_fit`] reuses it while it matches the spec.
 
-mod fitted;
 #[cfg(feature = "report")]
 mod file;
+mod fitted;
 mod pipeline;
 mod recording;
 mod spec;

@@ -140,17 +140,16 @@ pub fn threshold_ratio(detectors: &[Detector], thresholds: &Baseline) -> f64 {
 }
 
 /// Checks the recordings of one role.
-fn check_role(
-    spec: &FitSpec,
-    role: &'static str,
-    recs: &[Recording],
-) -> Result<(), FitError> {
+fn check_role(spec: &FitSpec, role: &'static str, recs: &[Recording]) -> Result<(), FitError> {
     if recs.is_empty() {
         return Err(FitError::NoData(role));
     }
     for (index, r) in recs.iter().enumerate() {
-        r.validate()
-            .map_err(|source| FitError::Recording { role, index, source })?;
+        r.validate().map_err(|source| FitError::Recording {
+            role,
+            index,
+            source,
+        })?;
         if !same_period(r.dt_s, spec.dt_s) {
             return Err(FitError::DtMismatch {
                 role,
@@ -201,7 +200,12 @@ fn blocks_in(spec: &FitSpec, len: usize) -> usize {
 fn too_little_calibration(spec: &FitSpec, recs: &[Recording], blocks: usize) -> FitError {
     let need = spec.need();
     let per_run = {
-        let w = spec.channels.iter().map(|c| c.window + c.lag).max().unwrap_or(0);
+        let w = spec
+            .channels
+            .iter()
+            .map(|c| c.window + c.lag)
+            .max()
+            .unwrap_or(0);
         (mean_cycles(recs) as usize).saturating_sub(w) / need.calibration_block_cycles
     };
     FitError::TooLittleCalibration {
@@ -220,7 +224,11 @@ fn too_little_calibration(spec: &FitSpec, recs: &[Recording], blocks: usize) -> 
 fn make_twin(spec: &FitSpec, edges: &[FeatureEdges]) -> Result<Twin, FitError> {
     let mut channels = Vec::with_capacity(spec.channels.len());
     for (c, e) in spec.channels.iter().zip(edges) {
-        channels.push(TwinChannel::from_edges(c.clone(), e.s.clone(), e.a.clone())?);
+        channels.push(TwinChannel::from_edges(
+            c.clone(),
+            e.s.clone(),
+            e.a.clone(),
+        )?);
     }
     Ok(Twin::new(channels, spec.dt_s)
         .with_detector_config(spec.detector)
@@ -270,7 +278,11 @@ pub fn fit(spec: &FitSpec, data: &FitData) -> Result<FittedTwin, FitError> {
     check_role(spec, "learning", &data.learning)?;
     check_role(spec, "calibration", &data.calibration)?;
     let need = spec.need();
-    let possible: usize = data.calibration.iter().map(|r| blocks_in(spec, r.len())).sum();
+    let possible: usize = data
+        .calibration
+        .iter()
+        .map(|r| blocks_in(spec, r.len()))
+        .sum();
     if possible < MIN_CALIBRATION_BLOCKS {
         return Err(too_little_calibration(spec, &data.calibration, possible));
     }

@@ -7,7 +7,9 @@ use alloc::vec::Vec;
 
 use super::RecordingError;
 use crate::discretize::DiscretizeError;
-use crate::twin::{BaselineError, ChannelError, ChannelSpec, DetectorConfig, TwinChannel, TwinError};
+use crate::twin::{
+    BaselineError, ChannelError, ChannelSpec, DetectorConfig, TwinChannel, TwinError,
+};
 
 /// Blocks of nominal data a threshold's Gumbel law needs
 /// ([`MIN_CALIBRATION_BLOCKS`](crate::twin::MIN_CALIBRATION_BLOCKS)).
@@ -158,7 +160,11 @@ impl FitSpec {
             return bad("smoothing", format!("{}", self.smoothing), "finite and > 0");
         }
         if !(self.far_per_hour.is_finite() && self.far_per_hour > 0.0) {
-            return bad("far_per_hour", format!("{}", self.far_per_hour), "finite and > 0");
+            return bad(
+                "far_per_hour",
+                format!("{}", self.far_per_hour),
+                "finite and > 0",
+            );
         }
         if self.block_windows == 0 {
             return bad("block_windows", "0".into(), ">= 1");
@@ -174,7 +180,11 @@ impl FitSpec {
             }
             // building the channel checks lag, window and feature counts
             let unit = |n: usize| vec![vec![0.0, 1.0]; n];
-            TwinChannel::from_edges(c.clone(), unit(c.s_features.len()), unit(c.a_features.len()))?;
+            TwinChannel::from_edges(
+                c.clone(),
+                unit(c.s_features.len()),
+                unit(c.a_features.len()),
+            )?;
         }
         Ok(())
     }
@@ -303,7 +313,9 @@ pub enum FitError {
     },
     /// Even the largest verification factor left more alarms than allowed (a statistic that
     /// alarms at any threshold).
-    #[error("verification failed: {alarms} merged alarms at factor {factor}, at most {allowed} allowed")]
+    #[error(
+        "verification failed: {alarms} merged alarms at factor {factor}, at most {allowed} allowed"
+    )]
     VerificationFailed {
         /// Alarms at the factor.
         alarms: u64,

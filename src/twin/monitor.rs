@@ -268,7 +268,10 @@ impl Twin {
     /// [`TwinError::NotLearning`]; [`TwinError::Baseline`] when learning saw too little data
     /// or `alpha` is invalid (the learning is then lost: start again).
     pub fn finish_learning(&mut self, alpha: f64) -> Result<&Baseline, TwinError> {
-        let learner = self.learner.take().ok_or(TwinError::NotLearning(self.mode))?;
+        let learner = self
+            .learner
+            .take()
+            .ok_or(TwinError::NotLearning(self.mode))?;
         let b = match learner.finish(alpha) {
             Ok(b) => b,
             Err(e) => {
