@@ -58,6 +58,10 @@ pub enum ScoreError {
     /// The twin refused a recorded cycle.
     #[error(transparent)]
     Channel(#[from] ChannelError),
+    /// The recording could not be replayed through the twin (malformed, another period, or
+    /// a cycle the twin refused).
+    #[error(transparent)]
+    Replay(#[from] crate::fit::FitError),
     /// The learned diagnosis could not be fitted.
     #[error(transparent)]
     Signature(#[from] SignatureError),
@@ -556,27 +560,15 @@ impl TwinAlarms {
     }
 }
 
-/// Pushes every cycle of `recording` into `twin` (cycle `k` at `k · dt_s`), calling
-/// `each(k, twin)` after each, then ends the run ([`Twin::end_run`]) — also on error.
+/// [`fit::replay`](crate::fit::replay), then [`Twin::end_run`] — also on error.
 fn replay(
     twin: &mut Twin,
     recording: &Recording,
-    mut each: impl FnMut(usize, &Twin),
+    each: impl FnMut(usize, &Twin),
 ) -> Result<(), ScoreError> {
-    recording.validate()?;
-    let mut out = Ok(());
-    for k in 0..recording.len() {
-        let (Some(inputs), Some(action)) = (recording.inputs_at(k), recording.actions_at(k)) else {
-            break;
-        };
-        if let Err(e) = twin.push(recording.time_s(k), inputs, action) {
-            out = Err(e.into());
-            break;
-        }
-        each(k, twin);
-    }
+    let out = crate::fit::replay(twin, recording, each);
     twin.end_run();
-    out
+    out.map_err(ScoreError::from)
 }
 
 /// Replays `recording` through `twin` and returns its merged alarm events (with the causes
