@@ -2258,6 +2258,7 @@ fn hand_cycle<'a>(
         optimizer_inputs: values,
         twin: &[],
         detections,
+        diagnoses: &[],
         applied,
         alerts,
         unmonitored,

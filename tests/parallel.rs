@@ -10,7 +10,8 @@ use infotwin::runner::{no_hook, ClosedLoop, TwinStop, TwinStopReason};
 use infotwin::signal::Cause;
 use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
 use infotwin::twin::{
-    ChannelSpec, Deviation, Diagnose, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
+    ChannelSpec, CycleEvidence, Deviation, Diagnose, LateDiagnosis, ParallelTwin, PushOutcome,
+    Twin, TwinChannel, TwinMessage,
 };
 
 fn channel() -> TwinChannel {
@@ -488,4 +489,61 @@ fn dropping_the_handle_ends_the_thread() {
     // the drop does not wait; the thread exits on its own and drops the twin
     drop(pt);
     wait_for(|| gone.load(std::sync::atomic::Ordering::SeqCst));
+}
+
+/// Names `SensorDegradation` five cycles after each alarm it sees (an online diagnosis).
+struct LateByFive(Option<(f64, usize)>);
+
+impl Diagnose for LateByFive {
+    fn diagnose(&self, _: &[Deviation]) -> Cause {
+        Cause::Unknown
+    }
+    fn on_cycle(&mut self, cycle: &CycleEvidence<'_>) -> Option<LateDiagnosis> {
+        if self.0.is_none() {
+            self.0 = cycle.detections.first().map(|d| (d.deviation.time_s, 0));
+        }
+        let (alarm_time_s, n) = self.0.as_mut()?;
+        *n += 1;
+        (*n == 5).then_some(LateDiagnosis {
+            alarm_time_s: *alarm_time_s,
+            time_s: cycle.time_s,
+            cause: Cause::SensorDegradation,
+        })
+    }
+}
+
+/// A late diagnosis made on the twin's thread comes back through the queue, the same as the
+/// twin in the loop reports it.
+#[test]
+fn late_diagnoses_come_back_from_the_twin_thread() {
+    let mut serial = trigger_happy_twin().with_diagnosis(Box::new(LateByFive(None)));
+    let mut expected = Vec::new();
+    for k in 0..40 {
+        let (x, u) = signal(k);
+        let r = serial.push(k as f64 * 0.02, &[x], &[u]).unwrap();
+        expected.extend(r.diagnoses.iter().copied());
+    }
+    assert_eq!(expected.len(), 1, "{expected:?}");
+    let twin = trigger_happy_twin().with_diagnosis(Box::new(LateByFive(None)));
+    let mut pt = ParallelTwin::spawn(twin, 64, None).unwrap();
+    for k in 0..40 {
+        let (x, u) = signal(k);
+        assert_eq!(pt.push(k as f64 * 0.02, &[x], &[u]), PushOutcome::Queued);
+    }
+    let mut got = Vec::new();
+    let mut msgs = Vec::new();
+    wait_for(|| {
+        pt.poll(&mut msgs);
+        got.extend(msgs.drain(..).filter_map(|m| match m {
+            TwinMessage::Diagnosis(d) => Some(d),
+            _ => None,
+        }));
+        pt.processed() == 40
+    });
+    pt.poll(&mut msgs);
+    got.extend(msgs.drain(..).filter_map(|m| match m {
+        TwinMessage::Diagnosis(d) => Some(d),
+        _ => None,
+    }));
+    assert_eq!(got, expected);
 }

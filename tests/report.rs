@@ -367,6 +367,7 @@ fn recorder_cost_removes_the_clock_once_per_timed_interval() {
             optimizer_inputs: &[],
             twin: &[],
             detections: &[],
+            diagnoses: &[],
             applied: &[],
             alerts: &[],
             unmonitored: false,

@@ -27,7 +27,8 @@ use crate::traits::{
     PlantError, StateEstimator,
 };
 use crate::twin::{
-    ChannelError, Detection, FeedbackFn, ParallelTwin, PushOutcome, Twin, TwinChannel, TwinMessage,
+    ChannelError, Detection, FeedbackFn, LateDiagnosis, ParallelTwin, PushOutcome, Twin,
+    TwinChannel, TwinMessage,
 };
 
 pub mod faults;
@@ -92,6 +93,10 @@ pub struct Cycle<'a> {
     pub twin: &'a [EntanglementMetrics],
     /// Alarms raised this cycle (in parallel mode: those that came back since the last cycle).
     pub detections: &'a [Detection],
+    /// Causes named this cycle by an online diagnosis, some cycles after the alarm they
+    /// explain ([`Diagnose::on_cycle`](crate::twin::Diagnose::on_cycle); in parallel mode:
+    /// those that came back since the last cycle).
+    pub diagnoses: &'a [LateDiagnosis],
     /// Adjustments applied at the start of this cycle.
     pub applied: &'a [Adjustment],
     /// Alerts raised this cycle by the feedback stage (or by the runner when the twin's thread
@@ -241,6 +246,7 @@ pub struct ClosedLoop<P, E, C> {
     inputs: Vec<f64>,
     metrics: Vec<EntanglementMetrics>,
     detections: Vec<Detection>,
+    diagnoses: Vec<LateDiagnosis>,
     pending: Vec<Adjustment>,
     applied: Vec<Adjustment>,
     alerts: Vec<Alert>,
@@ -324,6 +330,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             inputs: vec![0.0; controller.optimizer_input_dim()],
             metrics: vec![EntanglementMetrics::default(); n_channels],
             detections: Vec::with_capacity(n_channels),
+            diagnoses: Vec::with_capacity(n_channels),
             pending: Vec::with_capacity(16),
             applied: Vec::with_capacity(16),
             alerts: Vec::with_capacity(8),
@@ -567,6 +574,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         }
         self.reference.copy_from_slice(reference);
         self.detections.clear();
+        self.diagnoses.clear();
         self.alerts.clear();
         if let TwinSlot::Parallel(p) = &mut self.twin {
             self.messages.clear();
@@ -575,6 +583,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             for m in self.messages.drain(..) {
                 match m {
                     TwinMessage::Detection(d) => self.detections.push(d),
+                    TwinMessage::Diagnosis(d) => self.diagnoses.push(d),
                     TwinMessage::Adjustment(a) => self.pending.push(a),
                     TwinMessage::Alert(a) => self.alerts.push(a),
                     TwinMessage::Stopped { reason } => {
@@ -623,6 +632,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 let report = twin.push(time_s, &self.inputs, &self.u)?;
                 self.metrics.copy_from_slice(&report.metrics);
                 self.detections.extend_from_slice(&report.detections);
+                self.diagnoses.extend_from_slice(&report.diagnoses);
                 if let Some((fb, policy)) = &mut self.feedback {
                     t_fb = Some(Instant::now());
                     if self.step > 0 {
@@ -674,6 +684,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 &self.metrics
             },
             detections: &self.detections,
+            diagnoses: &self.diagnoses,
             applied: &self.applied,
             alerts: &self.alerts,
             unmonitored,

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use crossbeam_queue::ArrayQueue;
 
+use super::diagnose::LateDiagnosis;
 use super::monitor::{Detection, Twin};
 use crate::adapt::Alert;
 use crate::traits::Adjustment;
@@ -39,6 +40,8 @@ struct CycleSample {
 pub enum TwinMessage {
     /// An alarm was raised.
     Detection(Detection),
+    /// An online diagnosis named a cause some cycles after its alarm.
+    Diagnosis(LateDiagnosis),
     /// An adjustment for the controller, to apply at the start of the next cycle.
     Adjustment(Adjustment),
     /// An alert from the feedback stage.
@@ -326,6 +329,9 @@ fn run_twin(mut twin: Twin, mut feedback: Option<FeedbackFn>, shared: &Shared) -
                 {
                     for d in &report.detections {
                         send(shared, TwinMessage::Detection(*d));
+                    }
+                    for d in &report.diagnoses {
+                        send(shared, TwinMessage::Diagnosis(*d));
                     }
                     if let Some(f) = feedback.as_mut() {
                         f(
