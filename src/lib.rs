@@ -27,6 +27,7 @@
 //! | `estimate` | Kalman filter (feature `mpc`) |
 //! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
 //! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
+//! | `study` | the Monte-Carlo study over a user plan: seed roles, shards and their merge, JSON/markdown/SVG writers (feature `study`) |
 //!
 //! `discretize`, `metrics`, `traits`, `twin` and `adapt` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
@@ -70,6 +71,7 @@
 //!   `discretize`, `metrics`, `traits`, `twin` and `adapt` are `no_std` + `alloc`.
 //! * `mpc` (default) — the linear MPC on Clarabel and the Kalman filter.
 //! * `report` (default) — CSV, JSON and SVG output writers.
+//! * `study` (default) — the Monte-Carlo study (`infotwin::study`; pulls rayon).
 //! * `serde` — serialisation of baselines and detector settings.
 //! * `cli` — the `infotwin` command-line tool for CSV logs.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -94,6 +96,8 @@ pub mod mpc;
 pub mod report;
 #[cfg(feature = "std")]
 pub mod runner;
+#[cfg(feature = "study")]
+pub mod study;
 pub mod traits;
 pub mod twin;
 

@@ -19,8 +19,8 @@ mod plant;
 #[allow(dead_code)]
 mod scenario;
 mod twin_setup;
-#[path = "../common/validation.rs"]
-mod validation;
+#[path = "../common/cli.rs"]
+mod cli;
 
 use std::error::Error;
 use std::path::PathBuf;
@@ -103,34 +103,7 @@ struct Args {
 enum Command {
     /// Seeds × scenarios × severities, every detector scored on the recorded runs, the
     /// adaptation compared in closed loop; writes DIR/validation.json and DIR/validation.md.
-    Validate(ValidateArgs),
-}
-
-/// Flags of `validate`.
-#[derive(clap::Args, Debug, Clone)]
-struct ValidateArgs {
-    /// Test seeds per scenario and severity.
-    #[arg(long, value_name = "N", default_value_t = 50)]
-    seeds: u64,
-    /// First test seed.
-    #[arg(long, value_name = "K", default_value_t = 1)]
-    seed_start: u64,
-    /// Output directory.
-    #[arg(long, value_name = "DIR", default_value = "out/cstr-validation")]
-    out: PathBuf,
-    /// Run length, min.
-    #[arg(long, value_name = "MINUTES", default_value_t = 120.0)]
-    duration: f64,
-    /// Also write this plant's section of docs/VALIDATION.md.
-    #[arg(long)]
-    write_doc: bool,
-    /// No progress bars.
-    #[arg(long)]
-    quiet: bool,
-    /// The study fails only when more than this share of its closed loops fail (each failed
-    /// loop is listed with its seed and error and left out of the scores), 0..1.
-    #[arg(long, value_name = "P", default_value_t = infotwin::batch::DEFAULT_MAX_FAILED_SHARE)]
-    max_failed_share: f64,
+    Validate(cli::ValidateArgs),
 }
 
 /// What the twin does during a run.
@@ -578,93 +551,112 @@ fn run(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
 /// constant at 3 s).
 const DOB_GAIN: f64 = 0.05;
 
-/// The validation study's view of this example.
-fn plan(duration_min: f64) -> validation::Plan {
-    use validation::{Adapt, Features, Plan, Stream};
-    Plan {
-        plant: "cstr",
-        dt_s: CONTROL_DT_S,
-        faults: vec![
-            ("catalyst-decay", "gradual", "model_mismatch"),
-            ("fouling", "gradual", "model_mismatch"),
-            ("feed-temp", "abrupt", "environment_change"),
-            ("feed-conc", "abrupt", "environment_change"),
-        ],
-        features: vec![
-            Features {
-                name: "error+residual",
-                channels: vec![("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)],
-            },
-            Features {
-                name: "error",
-                channels: vec![("T", 1, 0), ("CA", 0, 0)],
-            },
-        ],
-        lag: controller::TWIN_LAG,
-        window: controller::TWIN_WINDOW,
-        lags: vec![1, 2, 5, 10],
-        // the faults start at 40 min
-        per_run_learn_s: 36.0 * 60.0,
-        tube: TUBE_K,
-        error_unit: "K",
-        record: Box::new(move |sc, sv, seed| {
-            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
-            let mut setup = RunSetup::bare(scenario, seed, duration_min);
-            setup.severity = sv;
-            setup.record = true;
-            let r = fly(setup).map_err(|e| e.to_string())?;
-            let fault = scenario.fault_time_s();
-            let stats = TrackingStats::from_pairs(r.errors.iter().copied(), fault);
-            let n = r.errors.len().max(1) as f64;
-            let [inputs, actions, whitened] = r.recorded;
-            Ok(Stream {
-                scenario: sc.to_string(),
-                severity: sv,
-                fault_time_s: fault,
-                ni: 6,
-                na: 1,
-                nw: 2,
-                inputs,
-                actions,
-                error: r.errors.iter().map(|e| e.1).collect(),
-                whitened,
+/// The validation study's view of this example: runs of `duration_min` minutes.
+struct CstrPlan {
+    duration_min: f64,
+    spec: infotwin::study::Spec,
+}
+
+/// The study's plan of this example.
+fn plan(duration_min: f64) -> CstrPlan {
+    use infotwin::study::{Fault, Features, Spec};
+    CstrPlan {
+        duration_min,
+        spec: Spec {
+            plant: "cstr".into(),
+            dt_s: CONTROL_DT_S,
+            faults: vec![
+                Fault::new("catalyst-decay", "gradual", "model_mismatch"),
+                Fault::new("fouling", "gradual", "model_mismatch"),
+                Fault::new("feed-temp", "abrupt", "environment_change"),
+                Fault::new("feed-conc", "abrupt", "environment_change"),
+            ],
+            features: vec![
+                Features::new("error+residual", &[("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)]),
+                Features::new("error", &[("T", 1, 0), ("CA", 0, 0)]),
+            ],
+            lag: controller::TWIN_LAG,
+            window: controller::TWIN_WINDOW,
+            lags: vec![1, 2, 5, 10],
+            // the faults start at 40 min
+            per_run_learn_s: 36.0 * 60.0,
+            tube: TUBE_K,
+            error_unit: "K".into(),
+        },
+    }
+}
+
+impl infotwin::study::Plan for CstrPlan {
+    fn spec(&self) -> &infotwin::study::Spec {
+        &self.spec
+    }
+
+    fn record(
+        &self,
+        sc: &str,
+        sv: f64,
+        seed: u64,
+    ) -> Result<infotwin::study::Recorded, String> {
+        use infotwin::fit::{Labels, Recording};
+        let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+        let mut setup = RunSetup::bare(scenario, seed, self.duration_min);
+        setup.severity = sv;
+        setup.record = true;
+        let r = fly(setup).map_err(|e| e.to_string())?;
+        let fault = scenario.fault_time_s();
+        let stats = TrackingStats::from_pairs(r.errors.iter().copied(), fault);
+        let n = r.errors.len().max(1) as f64;
+        let [inputs, actions, innovations] = r.recorded;
+        let labels = Labels {
+            scenario: sc.to_string(),
+            severity: sv,
+            fault_onset_s: fault,
+            cause: None,
+            seed: Some(seed),
+        };
+        let mut recording =
+            Recording::new(CONTROL_DT_S, 6, 1, 2, labels).map_err(|e| e.to_string())?;
+        recording.inputs = inputs;
+        recording.actions = actions;
+        recording.error = r.errors.iter().map(|e| e.1).collect();
+        recording.innovations = innovations;
+        recording.validate().map_err(|e| e.to_string())?;
+        Ok(infotwin::study::Recorded {
+            recording,
+            outcome: infotwin::study::Outcome {
                 diverged: r.diverged_at_s.is_some(),
                 rmse_after_fault: stats.rmse_after_fault,
                 max_error: stats.max,
-                mpc_us: r.rec.controller_us().iter().sum::<f64>() / n,
-            })
-        }),
-        adapt: Box::new(move |sc, seed, how, baseline, cfg| {
-            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
-            let mut setup = RunSetup::bare(scenario, seed, duration_min);
-            match how {
-                Adapt::Paper | Adapt::Reident | Adapt::Gated => {
-                    let p = plan(duration_min);
-                    let mut t = Twin::new(
-                        validation::channels_of(&p, cfg, baseline).map_err(|e| e.to_string())?,
-                        CONTROL_DT_S,
-                    );
-                    t.set_baseline(baseline.clone())
-                        .map_err(|e| e.to_string())?;
-                    setup.twin = Some(t);
-                    match how {
-                        Adapt::Paper => setup.policy = Some("paper".into()),
-                        Adapt::Reident => setup.policy = Some("reident".into()),
-                        _ => setup.dob_on_alarm = true,
-                    }
-                }
-                Adapt::Classical => setup.dob_gain = DOB_GAIN,
-            }
-            let r = fly(setup).map_err(|e| e.to_string())?;
-            let stats =
-                TrackingStats::from_pairs(r.errors.iter().copied(), scenario.fault_time_s());
-            Ok(validation::AdaptOutcome {
-                rmse_after_fault: stats.rmse_after_fault,
-                max_error: stats.max,
-                diverged: r.diverged_at_s.is_some(),
-                error: r.errors.iter().map(|p| p.1).collect(),
-            })
-        }),
+                controller_us: r.rec.controller_us().iter().sum::<f64>() / n,
+            },
+        })
+    }
+
+    fn adapt(
+        &self,
+        sc: &str,
+        seed: u64,
+        how: infotwin::study::Adapt,
+        twin: Option<Twin>,
+    ) -> Result<infotwin::study::AdaptOutcome, String> {
+        use infotwin::study::Adapt;
+        let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+        let mut setup = RunSetup::bare(scenario, seed, self.duration_min);
+        setup.twin = twin;
+        match how {
+            Adapt::Paper => setup.policy = Some("paper".into()),
+            Adapt::Reident => setup.policy = Some("reident".into()),
+            Adapt::Gated => setup.dob_on_alarm = true,
+            Adapt::Classical => setup.dob_gain = DOB_GAIN,
+        }
+        let r = fly(setup).map_err(|e| e.to_string())?;
+        let stats = TrackingStats::from_pairs(r.errors.iter().copied(), scenario.fault_time_s());
+        Ok(infotwin::study::AdaptOutcome {
+            rmse_after_fault: stats.rmse_after_fault,
+            max_error: stats.max,
+            diverged: r.diverged_at_s.is_some(),
+            error: r.errors.iter().map(|p| p.1).collect(),
+        })
     }
 }
 
@@ -673,31 +665,13 @@ fn plan(duration_min: f64) -> validation::Plan {
 const TUBE_K: f64 = 3.0;
 
 /// `cstr validate`.
-fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
-    let st = validation::Settings {
-        seeds: v.seeds,
-        seed_start: v.seed_start,
-        out: v.out.clone(),
+fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let ex = cli::Example {
+        name: "cstr",
+        default_duration: 120.0,
         far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
-        quick: false,
-        failure: infotwin::batch::FailurePolicy::new(v.max_failed_share)
-            .map_err(|e| format!("--max-failed-share: {e}"))?,
     };
-    st.check()?;
-    if !(v.duration.is_finite() && v.duration > 0.0) {
-        return Err(format!("--duration must be positive, got {}", v.duration).into());
-    }
-    let mut cmd = format!(
-        "cargo run --release --example cstr -- validate --seeds {} --seed-start {}",
-        v.seeds, v.seed_start
-    );
-    if v.duration != 120.0 {
-        cmd.push_str(&format!(" --duration {}", v.duration));
-    }
-    if v.max_failed_share != infotwin::batch::DEFAULT_MAX_FAILED_SHARE {
-        cmd.push_str(&format!(" --max-failed-share {}", v.max_failed_share));
-    }
-    validation::cli(&plan(v.duration), &st, &cmd, v.write_doc, v.quiet)
+    cli::validate(v, &ex, plan)
 }
 
 fn main() {
@@ -786,15 +760,14 @@ mod tests {
     #[ignore = "slow in debug builds; CI runs it in release"]
     fn validation_study_runs_end_to_end_on_one_seed() {
         let dir = std::env::temp_dir().join(format!("cstr-validation-{}", std::process::id()));
-        let st = validation::Settings {
-            seeds: 1,
-            seed_start: 1,
-            out: dir.clone(),
+        let st = infotwin::study::Settings {
+            seeds: infotwin::study::SeedRoles::standard(1, 1, true).unwrap(),
             far_per_hour: 1.0,
             quick: true,
             failure: infotwin::batch::FailurePolicy::default(),
         };
-        let v = validation::run(&plan(70.0), &st, true).unwrap();
+        let v = infotwin::study::run(&plan(70.0), &st, &dir, &()).unwrap();
+        infotwin::study::write_validation(&dir, &v, true).unwrap();
         assert_eq!(v.scenarios.len(), 4);
         assert_eq!(v.configs.len(), 2);
         for s in &v.scenarios {
@@ -849,14 +822,14 @@ mod tests {
             assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");
         }
         assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
-        assert_eq!(v.nominal_runs[4], validation::NOMINAL_TEST_FACTOR as usize);
+        assert_eq!(v.nominal_runs[4], infotwin::study::NOMINAL_TEST_FACTOR as usize);
         // the figures exist and are SVG
         assert_eq!(v.figures.len(), 4, "{:?}", v.figures);
         for f in &v.figures {
             let svg = std::fs::read_to_string(dir.join(f)).unwrap();
             assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{f}");
         }
-        let md = validation::markdown(&v, "test");
+        let md = infotwin::study::markdown(&v, "test");
         assert!(md.contains("### Verdict") && md.contains("| catalyst-decay |"));
         assert!(md.contains("![figures/cstr-sensitivity.svg]"));
         std::fs::remove_dir_all(&dir).unwrap();

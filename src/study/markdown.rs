@@ -1,0 +1,465 @@
+//! The validation document: one markdown section per plant, and its place in
+//! `docs/VALIDATION.md`.
+
+use std::path::Path;
+
+use super::results::{MeanStd, Validation};
+use super::NOMINAL_TEST_FACTOR;
+
+/// The paragraph on failed loops: how many of each stage, which (label, seed, error), and the
+/// policy.
+fn failed_runs_section(s: &mut String, v: &Validation) {
+    let (r, a) = (&v.failed_recorded, &v.failed_adapting);
+    s.push_str("\n### Failed runs\n\n");
+    if r.failed == 0 && a.failed == 0 {
+        s.push_str(&format!(
+            "None: all {} recorded and {} adapting closed loops ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
+            r.items,
+            a.items,
+            100.0 * r.max_failed_share
+        ));
+        return;
+    }
+    s.push_str(&format!(
+        "{} of {} recorded loops (fixed MPC) and {} of {} adapting loops failed with an error; they are left out of every table and figure of this section (rates, delays and means are over the runs that completed), and the study stops only when more than {:.0} % of a stage fails.\n\n",
+        r.failed,
+        r.items,
+        a.failed,
+        a.items,
+        100.0 * r.max_failed_share
+    ));
+    s.push_str("| loop | seed | error |\n|---|---:|---|\n");
+    for f in r.failures.iter().chain(&a.failures) {
+        s.push_str(&format!(
+            "| {} | {} | {} |\n",
+            f.label,
+            f.seed.map_or("—".to_string(), |x| x.to_string()),
+            f.error.replace('|', "\\|")
+        ));
+    }
+}
+
+fn fmt_opt(v: Option<f64>, d: usize) -> String {
+    v.map_or("—".to_string(), |x| format!("{x:.d$}"))
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.0} %", 100.0 * v)
+}
+
+/// The markdown section of one plant (deterministic given `validation.json`; the wall time
+/// and the cost paragraph only when the study was timed).
+pub fn markdown(v: &Validation, command: &str) -> String {
+    let mut s = String::new();
+    let w = |s: &mut String, t: String| {
+        s.push_str(&t);
+        s.push('\n');
+    };
+    w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
+    let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
+    w(&mut s, format!("Command: `{command}` — {} closed loops{}. Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), v.seed_start, v.seed_start.saturating_add(v.seeds).saturating_sub(1), v.seed_start, v.seed_start.saturating_add(NOMINAL_TEST_FACTOR.saturating_mul(v.seeds)).saturating_sub(1), v.nominal_test_hours));
+    let c = &v.best_config;
+    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
+    w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
+    failed_runs_section(&mut s, v);
+    w(&mut s, "\n### Detection (severity 1)\n".into());
+    w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
+    w(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |".into());
+    w(
+        &mut s,
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|".into(),
+    );
+    for r in &v.scenarios {
+        let q = r
+            .details
+            .delay_quartiles_s
+            .twin
+            .map_or(String::new(), |q| format!(" [{:.1}–{:.1}]", q.q25, q.q75));
+        w(
+            &mut s,
+            format!(
+                "| {} | {} | {} | {} | {} | {}{} | {} | {} | {} | {} | {} |",
+                r.name,
+                r.kind,
+                pct(r.detection_rate.twin),
+                pct(r.detection_rate.error_cusum),
+                pct(r.detection_rate.innovation_cusum),
+                fmt_opt(r.median_delay_s.twin, 2),
+                q,
+                fmt_opt(r.median_delay_s.error_cusum, 2),
+                fmt_opt(r.median_delay_s.innovation_cusum, 2),
+                fmt_opt(r.lead_time_s, 2),
+                fmt_opt(r.spearman_psi_vs_error, 2),
+                r.diagnosis_accuracy.map_or("—".into(), pct)
+            ),
+        );
+    }
+    measure_table(&mut s, v);
+    w(
+        &mut s,
+        "\n### Weaker faults: detection rate / median delay (s) by severity\n".into(),
+    );
+    w(
+        &mut s,
+        "| scenario | severity | twin | error CUSUM | innovation CUSUM |".into(),
+    );
+    w(&mut s, "|---|---:|---|---|---|".into());
+    for r in &v.scenarios {
+        for (sv, rate, d) in &r.details.by_severity {
+            w(
+                &mut s,
+                format!(
+                    "| {} | {} | {} / {} | {} / {} | {} / {} |",
+                    r.name,
+                    sv,
+                    pct(rate.twin),
+                    fmt_opt(d.twin, 1),
+                    pct(rate.error_cusum),
+                    fmt_opt(d.error_cusum, 1),
+                    pct(rate.innovation_cusum),
+                    fmt_opt(d.innovation_cusum, 1)
+                ),
+            );
+        }
+    }
+    w(
+        &mut s,
+        "\n### Diagnosis (cause named for the twin's first alarm after the fault)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next 100 cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause 100 cycles after the alarm.\n".into(),
+    );
+    w(
+        &mut s,
+        "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |".into(),
+    );
+    w(&mut s, "|---|---|---|---:|---|---:|---|".into());
+    for r in &v.scenarios {
+        let d: Vec<String> = r
+            .details
+            .diagnosed
+            .iter()
+            .map(|(c, n)| format!("{c} {n}"))
+            .collect();
+        let m: Vec<String> = r
+            .details
+            .first_measure
+            .iter()
+            .map(|(c, n)| format!("{c} {n}"))
+            .collect();
+        let l: Vec<String> = r
+            .details
+            .learned_diagnosed
+            .iter()
+            .map(|(c, n)| format!("{c} {n}"))
+            .collect();
+        w(
+            &mut s,
+            format!(
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                r.name,
+                r.details.expected_cause,
+                d.join(", "),
+                r.diagnosis_accuracy.map_or("—".into(), pct),
+                l.join(", "),
+                r.details.learned_diagnosis_accuracy.map_or("—".into(), pct),
+                m.join(", ")
+            ),
+        );
+    }
+    let a = &v.adapt_config;
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Best twin policy (lowest post-fault RMSE relative to the fixed MPC's, averaged over the faults): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
+    w(
+        &mut s,
+        "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |"
+            .into(),
+    );
+    w(&mut s, "|---|---|---|---|---|---|".into());
+    for r in &v.scenarios {
+        let cell = |k: &str| {
+            let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
+            let find =
+                |l: &[(String, Option<MeanStd>)]| l.iter().find(|x| x.0 == k).and_then(|x| x.1);
+            let count = |l: &[(String, usize)]| l.iter().find(|x| x.0 == k).map_or(0, |x| x.1);
+            let ms = |m: Option<MeanStd>, d: usize| {
+                m.map_or("—".into(), |m| format!("{:.d$} ± {:.d$}", m.mean, m.std))
+            };
+            format!(
+                "{}; max {}; tube {} s ({} runs); div {}",
+                ms(m, 4),
+                ms(find(&r.details.max_error), 3),
+                ms(find(&r.details.tube_violation_s), 1),
+                count(&r.details.runs_outside_tube),
+                count(&r.details.divergences)
+            )
+        };
+        w(
+            &mut s,
+            format!(
+                "| {} | {} | {} | {} | {} | {} |",
+                r.name,
+                cell("fixed"),
+                cell("paper_policy"),
+                cell("reident_policy"),
+                cell("gated_offset_free"),
+                cell("baseline_adaptive")
+            ),
+        );
+    }
+    w(
+        &mut s,
+        "\n### Sensitivity: every configuration (test seeds; severity 1, all faults pooled)\n"
+            .into(),
+    );
+    config_table(&mut s, v);
+    if !v.figures.is_empty() {
+        w(&mut s, "\n### Figures\n".into());
+        for f in &v.figures {
+            w(&mut s, format!("![{f}]({f})\n"));
+        }
+        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate of the three detectors at severities ¼, ½, 1. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
+    }
+    if let (Some(twin), Some(mpc)) = (v.twin_us_per_cycle, v.mpc_us_per_cycle) {
+        w(&mut s, format!("\n### Cost\n\nTwin (all channels, with detection) {twin:.2} µs per cycle when replaying the recorded test runs (a hot loop, not inside the control loop), against the MPC's {mpc:.0} µs in the loop (medians of the per-run means): ratio {:.4}.\n", twin / mpc));
+    }
+    s.push_str(&verdict(v));
+    s
+}
+
+/// Plain-language verdicts, computed from the numbers.
+pub fn verdict(v: &Validation) -> String {
+    let mut s = String::from("### Verdict\n\n");
+    let worst = v
+        .scenarios
+        .iter()
+        .min_by(|a, b| a.detection_rate.twin.total_cmp(&b.detection_rate.twin));
+    let far_ok = v.far_per_hour.twin <= v.target_far_per_hour;
+    if let Some(w) = worst {
+        let met = w.detection_rate.twin >= 0.95 && far_ok;
+        s.push_str(&format!("* **Detection ≥ 95 % at ≤ 1 false alarm per hour on every fault: {}.** Worst fault: {} at {}; realised false alarms {:.2}/h.\n", if met { "met" } else { "not met" }, w.name, pct(w.detection_rate.twin), v.far_per_hour.twin));
+    }
+    let mut abrupt = Vec::new();
+    let mut gradual = Vec::new();
+    for r in &v.scenarios {
+        let best_classical = [
+            r.median_delay_s.error_cusum,
+            r.median_delay_s.innovation_cusum,
+        ]
+        .into_iter()
+        .flatten()
+        .fold(f64::INFINITY, f64::min);
+        let t = r.median_delay_s.twin.unwrap_or(f64::INFINITY);
+        if r.kind == "abrupt" {
+            abrupt.push((r.name.clone(), t <= 1.5 * best_classical, t, best_classical));
+        } else {
+            let both = [
+                r.median_delay_s.error_cusum,
+                r.median_delay_s.innovation_cusum,
+            ];
+            gradual.push((
+                r.name.clone(),
+                both.iter().all(|d| d.is_none_or(|d| t < d)),
+                t,
+                best_classical,
+            ));
+        }
+    }
+    let list = |v: &[(String, bool, f64, f64)]| {
+        v.iter()
+            .map(|(n, ok, t, c)| {
+                format!(
+                    "{n} {} (twin {}, best classical {})",
+                    if *ok { "yes" } else { "no" },
+                    fmt_opt(t.is_finite().then_some(*t), 1),
+                    fmt_opt(c.is_finite().then_some(*c), 1)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    s.push_str(&format!(
+        "* **Median delay within 1.5× of the best classical monitor on abrupt faults:** {}.\n",
+        list(&abrupt)
+    ));
+    s.push_str(&format!(
+        "* **Earlier than both classical monitors on gradual faults:** {}.\n",
+        list(&gradual)
+    ));
+    let diag: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {}",
+                r.name,
+                r.diagnosis_accuracy.map_or("—".into(), pct)
+            )
+        })
+        .collect();
+    let diag_ok = v
+        .scenarios
+        .iter()
+        .all(|r| r.diagnosis_accuracy.is_some_and(|a| a >= 0.8));
+    s.push_str(&format!(
+        "* **Diagnosis names the fault class ≥ 80 % of the time — the paper's rules: {}** ({}).\n",
+        if diag_ok { "met" } else { "not met" },
+        diag.join(", ")
+    ));
+    let learned: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {}",
+                r.name,
+                r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
+            )
+        })
+        .collect();
+    let learned_ok = v.scenarios.iter().all(|r| {
+        r.details
+            .learned_diagnosis_accuracy
+            .is_some_and(|a| a >= 0.8)
+    });
+    s.push_str(&format!(
+        "* **— the learned signature diagnosis (100 cycles after the alarm): {}** ({}).\n",
+        if learned_ok { "met" } else { "not met" },
+        learned.join(", ")
+    ));
+    let cuts: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| {
+            let cut = match (r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy) {
+                (Some(f), Some(b)) if f > 0.0 => format!("{:+.0} %", 100.0 * (b - f) / f),
+                _ => "—".into(),
+            };
+            format!("{} {cut}", r.name)
+        })
+        .collect();
+    let cut_ok = v.scenarios.iter().all(|r| matches!((r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy), (Some(f), Some(b)) if b <= 0.7 * f));
+    s.push_str(&format!("* **Adaptation cuts post-fault RMSE ≥ 30 % vs the fixed MPC: {}** (best policy `{}`: {}).\n", if cut_ok { "met" } else { "not met" }, v.best_policy_name, cuts.join(", ")));
+    let leads: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| format!("{} {}", r.name, fmt_opt(r.lead_time_s, 1)))
+        .collect();
+    s.push_str(&format!("* **Eq. 6 (entanglement falls before tracking degrades):** median lead of the twin's alarm over the error CUSUM's, s (positive = twin first): {}.\n", leads.join(", ")));
+    let rho: Vec<String> = v
+        .scenarios
+        .iter()
+        .map(|r| format!("{} {}", r.name, fmt_opt(r.spearman_psi_vs_error, 2)))
+        .collect();
+    s.push_str(&format!("* **Eq. 5 (performance follows the metrics):** median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {}.\n", rho.join(", ")));
+    s
+}
+
+/// Writes (or replaces) this plant's section of `doc` between markers.
+pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Result<()> {
+    let begin = format!("<!-- BEGIN {plant} -->");
+    let end = format!("<!-- END {plant} -->");
+    let mut text = std::fs::read_to_string(doc).unwrap_or_else(|_| HEADER.to_string());
+    let block = format!("{begin}\n{section}\n{end}");
+    // the text above the first section is this study's description: keep it current
+    if let Some(first) = text.find("<!-- BEGIN ") {
+        text.replace_range(..first, &format!("{HEADER}\n"));
+    }
+    match (text.find(&begin), text.find(&end)) {
+        (Some(a), Some(b)) if b > a => text.replace_range(a..b + end.len(), &block),
+        _ => {
+            text.push('\n');
+            text.push_str(&block);
+            text.push('\n');
+        }
+    }
+    std::fs::write(doc, text)
+}
+
+
+/// The table of every configuration.
+fn config_table(s: &mut String, v: &Validation) {
+    s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing. `per_run`: the baseline is learned on the first part of the monitored run itself (before the fault), thresholds from the fleet's calibration. Threshold factor: what the verification runs raised the Gumbel thresholds by.\n\n");
+    s.push_str("| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms | threshold factor |\n");
+    s.push_str("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in &v.configs {
+        let c = &r.config;
+        let head = format!(
+            "| {} | {} | {} | {} | {} |",
+            c.features, c.bins, c.window, c.lag, c.baseline
+        );
+        if r.calibrated {
+            s.push_str(&format!(
+                "{head} {:.2} | {} | {} | {} | {} | {} | {:.2} |\n",
+                r.far_per_hour,
+                pct(r.detection_rate),
+                fmt_opt(r.median_delay_s, 2),
+                pct(r.tuning_detection_rate),
+                fmt_opt(r.tuning_median_delay_s, 2),
+                r.tuning_false_alarms,
+                r.threshold_factor
+            ));
+        } else {
+            s.push_str(&format!("{head} not calibrated | | | | | | |\n"));
+        }
+    }
+    for (c, e) in &v.failed_configs {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | not trained: {} | | | | | | |\n",
+            c.features,
+            c.bins,
+            c.window,
+            c.lag,
+            c.baseline,
+            e.rsplit(": ").next().unwrap_or(e)
+        ));
+    }
+}
+
+/// The table of every measure.
+fn measure_table(s: &mut String, v: &Validation) {
+    s.push_str("\n### Every twin measure on its own (best configuration, severity 1, all faults pooled)\n\nEach measure's own firing (any channel, any of its tests), whatever the other measures do; the twin's alarm is the first of them. False alarms are counted on the held-out nominal runs.\n\n");
+    s.push_str("| measure | firing events / h (nominal) | detection rate | median delay (s) |\n|---|---:|---:|---:|\n");
+    for m in &v.measures {
+        s.push_str(&format!(
+            "| {} | {:.2} | {} | {} |\n",
+            m.measure,
+            m.far_per_hour,
+            pct(m.detection_rate),
+            fmt_opt(m.median_delay_s, 2)
+        ));
+    }
+}
+
+
+/// Copies the real-data section written by `cargo run --release --example real_data` (its
+/// `out/real_data/real_data.md`) into `doc`, when it exists.
+pub fn include_real_data(doc: &Path) -> std::io::Result<bool> {
+    match std::fs::read_to_string("out/real_data/real_data.md") {
+        Ok(md) => write_doc_section(doc, "real-data", md.trim_end()).map(|()| true),
+        Err(_) => Ok(false),
+    }
+}
+
+/// The top of `docs/VALIDATION.md`.
+pub const HEADER: &str = "# Validation study: does the twin do what the paper says?
+
+The paper is a hypothesis: entanglement falls before tracking degrades (eq. 6), performance
+follows the metrics (eq. 5), and adapting on them helps. This page measures it on both
+plants, against the classical monitors a control engineer would use today. It is written by
+the commands named in each section (`validate --write-doc`), not by hand; each plant's
+section (and its figures in `docs/figures/`) is replaced when its study is rerun.
+
+How the study works: every seed × scenario × severity is simulated once with the fixed MPC
+and recorded (optimizer inputs, actions, tracking error, whitened Kalman innovations); every
+detector configuration is then trained, calibrated and scored on the recorded streams. Bin
+edges come from one nominal training run and baselines from ten (fleet), or from the first
+part of the monitored run itself (per-run). Thresholds, the twin's and the classical
+monitors' alike, are calibrated to one false alarm per hour in two stages: a Gumbel law on
+block maxima of twenty calibration runs, then the smallest common factor raising them until
+120 verification runs held out of the fit raise at most ⌊rate × their hours⌋ alarms. The
+twin's configuration is picked on five tuning seeds per fault and twenty nominal tuning runs
+(among calibrated configurations: within the false-alarm budget on the nominal tuning runs,
+then highest detection rate, then shortest delay, then fewest false alarms); every number in the tables comes from separate test seeds, with four
+held-out nominal test runs per fault test seed to measure the false-alarm rate. ψ and the
+tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
+window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
+closed loops of its own (test seeds, severity 1).
+";
+

@@ -1,0 +1,225 @@
+//! The Monte-Carlo study (feature `study`): record closed loops once, then train, calibrate,
+//! verify and score every twin configuration and the classical monitors on the recordings,
+//! and compare adapting controllers in closed loop — over a user [`Plan`].
+//!
+//! What is plant-specific comes in through [`Plan`]: its [`Spec`] (plant name, control
+//! period, fault scenarios, feature sets, lag and window, safety tube) and two closures of the
+//! user's loop, [`Plan::record`] (one monitor-free closed loop, recorded as a
+//! [`Recording`](crate::fit::Recording)) and [`Plan::adapt`] (one adapting loop). Seeds come
+//! in disjoint roles ([`SeedRoles`]); every choice the study makes (the configurations'
+//! thresholds, the best configuration, the learned diagnosis) depends on the training and
+//! tuning seeds only, so a study splits into [`Shard`]s that each score a share of the test
+//! seeds and write a [`Part`]; [`merge`] joins the parts into the same [`Validation`] the
+//! one-process [`run`] gives, byte for byte once written without timing
+//! ([`write_validation`] with `timing = false`).
+//!
+//! Writers: [`write_validation`] (JSON), [`markdown`] and [`write_doc_section`] (the
+//! validation document), and the SVG figures written by [`run`] and [`merge`].
+//!
+//! The controllers compared are a fixed set ([`Adapt`]): the twin with the paper's laws, the
+//! twin with the plan's re-identification policy, the twin timing the classical remedy, and
+//! the classical remedy alone — the plan says how to run each.
+
+mod figures;
+mod markdown;
+mod results;
+mod run;
+mod seeds;
+mod train;
+
+pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
+pub use results::{
+    seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles,
+    Rmse, ScenarioDetails, ScenarioResult, Validation,
+};
+pub use run::{
+    merge, read_part, run, run_shard, write_part, write_validation, MergeError, Part, Settings,
+    StudyError,
+};
+pub use seeds::{SeedError, SeedRoles, Shard, NOMINAL_TEST_FACTOR};
+pub use train::TwinConfig;
+
+use crate::fit::Recording;
+use crate::twin::Twin;
+
+/// Severities of the study's fault runs.
+pub const SEVERITIES: [f64; 3] = [1.0, 0.5, 0.25];
+
+/// A fault scenario of the plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fault {
+    /// Scenario name, as [`Plan::record`] knows it.
+    pub name: String,
+    /// `"abrupt"` or `"gradual"`.
+    pub kind: String,
+    /// The cause a diagnosis should name (`"model_mismatch"`, …).
+    pub cause: String,
+}
+
+impl Fault {
+    /// A fault scenario.
+    pub fn new(name: &str, kind: &str, cause: &str) -> Self {
+        Fault {
+            name: name.into(),
+            kind: kind.into(),
+            cause: cause.into(),
+        }
+    }
+}
+
+/// A feature set of the twin's channels: `(name, S feature, A feature)` per channel, indices
+/// into the recorded optimizer inputs and actions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Features {
+    /// Name in the report.
+    pub name: String,
+    /// Channels.
+    pub channels: Vec<(String, usize, usize)>,
+}
+
+impl Features {
+    /// A feature set.
+    pub fn new(name: &str, channels: &[(&str, usize, usize)]) -> Self {
+        Features {
+            name: name.into(),
+            channels: channels
+                .iter()
+                .map(|&(n, s, a)| (n.to_string(), s, a))
+                .collect(),
+        }
+    }
+}
+
+/// What a plan is: everything but its loops.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Spec {
+    /// Plant name (`"uav"`), used in file names and headings.
+    pub plant: String,
+    /// Control period, s.
+    pub dt_s: f64,
+    /// Fault scenarios.
+    pub faults: Vec<Fault>,
+    /// Feature sets; the first is the default.
+    pub features: Vec<Features>,
+    /// Default lag, cycles.
+    pub lag: usize,
+    /// Default window, cycles.
+    pub window: usize,
+    /// Lags tried.
+    pub lags: Vec<usize>,
+    /// A per-run baseline is learned on the first this many seconds of each run (before any
+    /// fault onset), then the run is monitored from there on.
+    pub per_run_learn_s: f64,
+    /// The safety tube: a tracking error above this is a state-constraint violation.
+    pub tube: f64,
+    /// Unit of the tracking error (`"m"`, `"K"`).
+    pub error_unit: String,
+}
+
+/// How a recorded (fixed-controller) loop ended, beside its [`Recording`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Outcome {
+    /// Whether the loop diverged.
+    pub diverged: bool,
+    /// Tracking RMSE from the fault on.
+    pub rmse_after_fault: Option<f64>,
+    /// Largest tracking error.
+    pub max_error: f64,
+    /// Mean controller time per cycle, µs (wall clock).
+    pub controller_us: f64,
+}
+
+/// One recorded loop: the recording (its labels name the scenario, severity, onset, seed) and
+/// how it ended.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Recorded {
+    /// Per-cycle inputs, actions, tracking error, whitened innovations, labels.
+    pub recording: Recording,
+    /// How it ended.
+    pub outcome: Outcome,
+}
+
+/// Which adapting loop to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Adapt {
+    /// The twin with the paper's laws.
+    Paper,
+    /// The twin with the plan's own policy (re-identification).
+    Reident,
+    /// The twin times the classical remedy: it is switched on at the twin's first alarm.
+    Gated,
+    /// No twin; the classical remedy (e.g. offset-free MPC) from the start.
+    Classical,
+}
+
+impl Adapt {
+    /// Every adapting loop, in the report's order.
+    pub const ALL: [Adapt; 4] = [Adapt::Paper, Adapt::Reident, Adapt::Gated, Adapt::Classical];
+
+    /// Its name in the report (`"paper_policy"`, …).
+    pub fn label(self) -> &'static str {
+        match self {
+            Adapt::Paper => "paper_policy",
+            Adapt::Reident => "reident_policy",
+            Adapt::Gated => "gated_offset_free",
+            Adapt::Classical => "baseline_adaptive",
+        }
+    }
+
+    /// Whether the loop runs the twin.
+    pub fn uses_twin(self) -> bool {
+        self != Adapt::Classical
+    }
+}
+
+/// What an adapting loop reports.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AdaptOutcome {
+    /// Tracking RMSE from the fault on.
+    pub rmse_after_fault: Option<f64>,
+    /// Largest tracking error.
+    pub max_error: f64,
+    /// Whether the loop diverged.
+    pub diverged: bool,
+    /// The tracking error magnitude, cycle after cycle (for the safety-tube count).
+    pub error: Vec<f64>,
+}
+
+/// The user's side of a study.
+pub trait Plan: Sync {
+    /// The plan's description.
+    fn spec(&self) -> &Spec;
+
+    /// Runs one monitor-free loop of `scenario` (`"nominal"` or a fault name) at `severity`
+    /// (0 for nominal) with `seed`, and records it.
+    ///
+    /// # Errors
+    /// Any failure of the loop, as text: the run is listed as failed and left out.
+    fn record(&self, scenario: &str, severity: f64, seed: u64) -> Result<Recorded, String>;
+
+    /// Runs one adapting loop of fault `scenario` at severity 1 with `seed`. `twin` is the
+    /// study's fitted twin (baseline and verified thresholds installed) for the loops that use
+    /// one ([`Adapt::uses_twin`]), `None` for [`Adapt::Classical`].
+    ///
+    /// # Errors
+    /// As [`record`](Self::record).
+    fn adapt(
+        &self,
+        scenario: &str,
+        seed: u64,
+        how: Adapt,
+        twin: Option<Twin>,
+    ) -> Result<AdaptOutcome, String>;
+}
+
+/// Progress of a study's stages, reported from worker threads. `()` reports nothing.
+pub trait Progress: Sync {
+    /// A stage of `total` items starts (`"uav: recording loops"`).
+    fn start(&self, _stage: &str, _total: usize) {}
+    /// One item of the current stage is done.
+    fn inc(&self) {}
+    /// The current stage is done.
+    fn finish(&self) {}
+}
+
+impl Progress for () {}
