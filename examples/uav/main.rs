@@ -24,8 +24,8 @@ mod scenario;
 #[allow(dead_code)]
 mod sensors;
 mod twin_setup;
-#[path = "../common/validation.rs"]
-mod validation;
+#[path = "../common/cli.rs"]
+mod cli;
 #[allow(dead_code)]
 mod wind;
 
@@ -108,34 +108,7 @@ struct Args {
 enum Command {
     /// Seeds × scenarios × severities, every detector scored on the recorded flights, the
     /// adaptation compared in closed loop; writes DIR/validation.json and DIR/validation.md.
-    Validate(ValidateArgs),
-}
-
-/// Flags of `validate`.
-#[derive(clap::Args, Debug, Clone)]
-struct ValidateArgs {
-    /// Test seeds per scenario and severity.
-    #[arg(long, value_name = "N", default_value_t = 50)]
-    seeds: u64,
-    /// First test seed.
-    #[arg(long, value_name = "K", default_value_t = 1)]
-    seed_start: u64,
-    /// Output directory.
-    #[arg(long, value_name = "DIR", default_value = "out/uav-validation")]
-    out: PathBuf,
-    /// Flight length, s.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
-    duration: f64,
-    /// Also write this plant's section of docs/VALIDATION.md.
-    #[arg(long)]
-    write_doc: bool,
-    /// No progress bars.
-    #[arg(long)]
-    quiet: bool,
-    /// The study fails only when more than this share of its closed loops fail (each failed
-    /// loop is listed with its seed and error and left out of the scores), 0..1.
-    #[arg(long, value_name = "P", default_value_t = infotwin::batch::DEFAULT_MAX_FAILED_SHARE)]
-    max_failed_share: f64,
+    Validate(cli::ValidateArgs),
 }
 
 /// What the twin does during a flight.
@@ -669,127 +642,136 @@ const DOB_GAIN: f64 = 0.02;
 /// violation (ten times the nominal RMSE of about 0.02 m).
 const TUBE_M: f64 = 0.2;
 
-/// The validation study's view of this example.
-fn plan(duration_s: f64) -> validation::Plan {
-    use validation::{Adapt, Features, Plan, Stream};
+/// The validation study's view of this example: flights of `duration_s` seconds.
+struct UavPlan {
+    duration_s: f64,
+    spec: infotwin::study::Spec,
+}
+
+/// The study's plan of this example.
+fn plan(duration_s: f64) -> UavPlan {
+    use infotwin::study::{Fault, Features, Spec};
     const NX: usize = controller::NX;
-    let to_stream = |sc: &str, sv: f64, f: Flight, fault: Option<f64>| -> Stream {
+    UavPlan {
+        duration_s,
+        spec: Spec {
+            plant: "uav".into(),
+            dt_s: controller::CONTROL_DT_S,
+            faults: vec![
+                Fault::new("wind-gust", "abrupt", "environment_change"),
+                Fault::new("turbulence", "abrupt", "environment_change"),
+                Fault::new("payload", "abrupt", "model_mismatch"),
+                Fault::new("motor-fault", "abrupt", "model_mismatch"),
+                Fault::new("battery-sag", "gradual", "model_mismatch"),
+                Fault::new("sensor-degradation", "gradual", "sensor_degradation"),
+            ],
+            features: vec![
+                Features::new("error", &[("x", 0, 0), ("y", 1, 1), ("z", 2, 2)]),
+                Features::new(
+                    "residual",
+                    &[("x", NX + 3, 0), ("y", NX + 4, 1), ("z", NX + 5, 2)],
+                ),
+            ],
+            lag: controller::TWIN_LAG,
+            window: controller::TWIN_WINDOW,
+            lags: vec![1, 5, 10, 20],
+            // the faults start at 20 s
+            per_run_learn_s: 18.0,
+            tube: TUBE_M,
+            error_unit: "m".into(),
+        },
+    }
+}
+
+impl infotwin::study::Plan for UavPlan {
+    fn spec(&self) -> &infotwin::study::Spec {
+        &self.spec
+    }
+
+    fn record(
+        &self,
+        sc: &str,
+        sv: f64,
+        seed: u64,
+    ) -> Result<infotwin::study::Recorded, String> {
+        use infotwin::fit::{Labels, Recording};
+        const NX: usize = controller::NX;
+        let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+        let mut setup = FlightSetup::bare(scenario, seed, self.duration_s);
+        setup.severity = sv;
+        setup.record = true;
+        let f = fly(setup).map_err(|e| e.to_string())?;
+        let fault = scenario.fault_time_s();
         let rows = f.log.rows();
         let stats = output::tracking_stats(rows, fault);
         let n = rows.len().max(1) as f64;
-        Stream {
+        let labels = Labels {
             scenario: sc.to_string(),
             severity: sv,
-            fault_time_s: fault,
-            ni: 2 * NX + 2,
-            na: controller::NU,
-            nw: NX,
-            inputs: f.recorded.inputs,
-            actions: f.recorded.actions,
-            error: rows.iter().map(|r| r.tracking_error).collect(),
-            whitened: f.recorded.whitened,
-            diverged: f.diverged_at_s.is_some(),
-            rmse_after_fault: stats.rmse_after_fault,
-            max_error: stats.max,
-            mpc_us: f.mpc_us.iter().sum::<f64>() / n,
-        }
-    };
-    Plan {
-        plant: "uav",
-        dt_s: controller::CONTROL_DT_S,
-        faults: vec![
-            ("wind-gust", "abrupt", "environment_change"),
-            ("turbulence", "abrupt", "environment_change"),
-            ("payload", "abrupt", "model_mismatch"),
-            ("motor-fault", "abrupt", "model_mismatch"),
-            ("battery-sag", "gradual", "model_mismatch"),
-            ("sensor-degradation", "gradual", "sensor_degradation"),
-        ],
-        features: vec![
-            Features {
-                name: "error",
-                channels: vec![("x", 0, 0), ("y", 1, 1), ("z", 2, 2)],
-            },
-            Features {
-                name: "residual",
-                channels: vec![("x", NX + 3, 0), ("y", NX + 4, 1), ("z", NX + 5, 2)],
-            },
-        ],
-        lag: controller::TWIN_LAG,
-        window: controller::TWIN_WINDOW,
-        lags: vec![1, 5, 10, 20],
-        // the faults start at 20 s
-        per_run_learn_s: 18.0,
-        tube: TUBE_M,
-        error_unit: "m",
-        record: Box::new(move |sc, sv, seed| {
-            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
-            let mut setup = FlightSetup::bare(scenario, seed, duration_s);
-            setup.severity = sv;
-            setup.record = true;
-            let f = fly(setup).map_err(|e| e.to_string())?;
-            Ok(to_stream(sc, sv, f, scenario.fault_time_s()))
-        }),
-        adapt: Box::new(move |sc, seed, how, baseline, cfg| {
-            let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
-            let mut setup = FlightSetup::bare(scenario, seed, duration_s);
-            let e = |e: Box<dyn std::error::Error + Send + Sync>| e.to_string();
-            match how {
-                Adapt::Paper | Adapt::Reident | Adapt::Gated => {
-                    let plan0 = plan(duration_s);
-                    let mut t = Twin::new(
-                        validation::channels_of(&plan0, cfg, baseline).map_err(e)?,
-                        controller::CONTROL_DT_S,
-                    );
-                    t.set_baseline(baseline.clone())
-                        .map_err(|x| x.to_string())?;
-                    setup.twin = Some(t);
-                    match how {
-                        Adapt::Paper => setup.policy = Some("paper".into()),
-                        Adapt::Reident => setup.policy = Some("reident".into()),
-                        _ => setup.dob_on_alarm = true,
-                    }
-                }
-                Adapt::Classical => setup.dob_gain = DOB_GAIN,
-            }
-            let f = fly(setup).map_err(|e| e.to_string())?;
-            let stats = output::tracking_stats(f.log.rows(), scenario.fault_time_s());
-            Ok(validation::AdaptOutcome {
+            fault_onset_s: fault,
+            cause: None,
+            seed: Some(seed),
+        };
+        let mut recording = Recording::new(
+            controller::CONTROL_DT_S,
+            2 * NX + 2,
+            controller::NU,
+            NX,
+            labels,
+        )
+        .map_err(|e| e.to_string())?;
+        recording.error = rows.iter().map(|r| r.tracking_error).collect();
+        recording.inputs = f.recorded.inputs;
+        recording.actions = f.recorded.actions;
+        recording.innovations = f.recorded.whitened;
+        recording.validate().map_err(|e| e.to_string())?;
+        Ok(infotwin::study::Recorded {
+            recording,
+            outcome: infotwin::study::Outcome {
+                diverged: f.diverged_at_s.is_some(),
                 rmse_after_fault: stats.rmse_after_fault,
                 max_error: stats.max,
-                diverged: f.diverged_at_s.is_some(),
-                error: f.log.rows().iter().map(|r| r.tracking_error).collect(),
-            })
-        }),
+                controller_us: f.mpc_us.iter().sum::<f64>() / n,
+            },
+        })
+    }
+
+    fn adapt(
+        &self,
+        sc: &str,
+        seed: u64,
+        how: infotwin::study::Adapt,
+        twin: Option<Twin>,
+    ) -> Result<infotwin::study::AdaptOutcome, String> {
+        use infotwin::study::Adapt;
+        let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
+        let mut setup = FlightSetup::bare(scenario, seed, self.duration_s);
+        setup.twin = twin;
+        match how {
+            Adapt::Paper => setup.policy = Some("paper".into()),
+            Adapt::Reident => setup.policy = Some("reident".into()),
+            Adapt::Gated => setup.dob_on_alarm = true,
+            Adapt::Classical => setup.dob_gain = DOB_GAIN,
+        }
+        let f = fly(setup).map_err(|e| e.to_string())?;
+        let stats = output::tracking_stats(f.log.rows(), scenario.fault_time_s());
+        Ok(infotwin::study::AdaptOutcome {
+            rmse_after_fault: stats.rmse_after_fault,
+            max_error: stats.max,
+            diverged: f.diverged_at_s.is_some(),
+            error: f.log.rows().iter().map(|r| r.tracking_error).collect(),
+        })
     }
 }
 
 /// `uav validate`.
-fn validate(v: &ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
-    let st = validation::Settings {
-        seeds: v.seeds,
-        seed_start: v.seed_start,
-        out: v.out.clone(),
+fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
+    let ex = cli::Example {
+        name: "uav",
+        default_duration: 60.0,
         far_per_hour: twin_setup::FALSE_ALARMS_PER_HOUR,
-        quick: false,
-        failure: infotwin::batch::FailurePolicy::new(v.max_failed_share)
-            .map_err(|e| format!("--max-failed-share: {e}"))?,
     };
-    st.check()?;
-    if !(v.duration.is_finite() && v.duration > 0.0) {
-        return Err(format!("--duration must be positive, got {}", v.duration).into());
-    }
-    let mut cmd = format!(
-        "cargo run --release --example uav -- validate --seeds {} --seed-start {}",
-        v.seeds, v.seed_start
-    );
-    if v.duration != 60.0 {
-        cmd.push_str(&format!(" --duration {}", v.duration));
-    }
-    if v.max_failed_share != infotwin::batch::DEFAULT_MAX_FAILED_SHARE {
-        cmd.push_str(&format!(" --max-failed-share {}", v.max_failed_share));
-    }
-    validation::cli(&plan(v.duration), &st, &cmd, v.write_doc, v.quiet)
+    cli::validate(v, &ex, plan)
 }
 
 fn main() {

@@ -1,0 +1,354 @@
+//! The study over a toy plan: shards + merge equal one process byte for byte (without
+//! timing), parts that do not form one study are refused, seed roles must be disjoint, and a
+//! failed run is carried into the merged list of failures.
+
+use std::path::{Path, PathBuf};
+
+use infotwin::batch::FailurePolicy;
+use infotwin::fit::{Labels, Recording};
+use infotwin::study::{
+    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, Recorded, SeedError,
+    SeedRoles, Settings, Shard, Spec, StudyError,
+};
+use infotwin::twin::Twin;
+
+/// SplitMix64 and Box–Muller: a seeded Gaussian source.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+}
+
+const DT: f64 = 0.1;
+const CYCLES: usize = 1000;
+const ONSET_S: f64 = 50.0;
+
+/// A first-order plant `x' = 0.9 x + b u + w` held at 0 by `u = −k x`: inputs `[x, x − x̂]`
+/// (error and one-step residual), action `[u]`, innovation `w / σ`. Faults: `gain` (b falls),
+/// `bias` (a constant push). `fail` names a `(scenario, severity, seed)` whose loop errors.
+struct Toy {
+    spec: Spec,
+    noise: f64,
+    fail: Option<(&'static str, f64, u64)>,
+}
+
+impl Toy {
+    fn new(noise: f64, fail: Option<(&'static str, f64, u64)>) -> Self {
+        Toy {
+            spec: Spec {
+                plant: "toy".into(),
+                dt_s: DT,
+                faults: vec![
+                    Fault::new("bias", "abrupt", "environment_change"),
+                    Fault::new("gain", "gradual", "model_mismatch"),
+                ],
+                features: vec![Features::new("error", &[("x", 0, 0)])],
+                lag: 1,
+                window: 32,
+                lags: vec![1],
+                per_run_learn_s: 30.0,
+                tube: 1.0,
+                error_unit: "m".into(),
+            },
+            noise,
+            fail,
+        }
+    }
+
+    fn fly(&self, scenario: &str, severity: f64, seed: u64, k: f64) -> Recording {
+        let onset = (scenario != "nominal").then_some(ONSET_S);
+        let labels = Labels {
+            scenario: scenario.into(),
+            severity,
+            fault_onset_s: onset,
+            cause: None,
+            seed: Some(seed),
+        };
+        let mut r = Recording::new(DT, 2, 1, 1, labels).unwrap();
+        let mut rng = Noise(seed);
+        let mut x = 0.0;
+        for c in 0..CYCLES {
+            let t = c as f64 * DT;
+            let on = onset.is_some_and(|o| t >= o);
+            let b = if scenario == "gain" && on {
+                1.0 - 0.6 * severity * ((t - ONSET_S) / 20.0).min(1.0)
+            } else {
+                1.0
+            };
+            let push = if scenario == "bias" && on {
+                0.3 * severity
+            } else {
+                0.0
+            };
+            let u = -k * x;
+            let w = self.noise * rng.gauss();
+            let predicted = 0.9 * x + u;
+            let next = 0.9 * x + b * u + push + w;
+            r.push(&[x, next - predicted], &[u], x.abs(), &[w / self.noise])
+                .unwrap();
+            x = next;
+        }
+        r
+    }
+}
+
+impl Plan for Toy {
+    fn spec(&self) -> &Spec {
+        &self.spec
+    }
+
+    fn record(&self, scenario: &str, severity: f64, seed: u64) -> Result<Recorded, String> {
+        if self.fail == Some((scenario_static(scenario), severity, seed)) {
+            return Err(format!("injected failure of {scenario} seed {seed}"));
+        }
+        let recording = self.fly(scenario, severity, seed, 0.5);
+        let after: Vec<f64> = recording.error[(ONSET_S / DT) as usize..].to_vec();
+        let rmse = (after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt();
+        let max_error = recording.error.iter().copied().fold(0.0, f64::max);
+        Ok(Recorded {
+            recording,
+            outcome: Outcome {
+                diverged: false,
+                rmse_after_fault: (scenario != "nominal").then_some(rmse),
+                max_error,
+                controller_us: 1.0,
+            },
+        })
+    }
+
+    fn adapt(
+        &self,
+        scenario: &str,
+        seed: u64,
+        how: Adapt,
+        twin: Option<Twin>,
+    ) -> Result<AdaptOutcome, String> {
+        assert_eq!(twin.is_some(), how.uses_twin());
+        // the "adapting" controllers differ in gain only: enough to be compared
+        let k = match how {
+            Adapt::Paper => 0.6,
+            Adapt::Reident => 0.7,
+            Adapt::Gated => 0.55,
+            Adapt::Classical => 0.8,
+        };
+        let r = self.fly(scenario, 1.0, seed, k);
+        let after = &r.error[(ONSET_S / DT) as usize..];
+        Ok(AdaptOutcome {
+            rmse_after_fault: Some(
+                (after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt(),
+            ),
+            max_error: r.error.iter().copied().fold(0.0, f64::max),
+            diverged: false,
+            error: r.error.clone(),
+        })
+    }
+}
+
+fn scenario_static(s: &str) -> &'static str {
+    match s {
+        "bias" => "bias",
+        "gain" => "gain",
+        _ => "nominal",
+    }
+}
+
+fn settings(far: f64) -> Settings {
+    Settings {
+        seeds: SeedRoles::standard(1, 2, true).unwrap(),
+        far_per_hour: far,
+        quick: true,
+        failure: FailurePolicy::new(0.2).unwrap(),
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("infotwin-study-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Shards `0..n` of the study into `dir`, read back from their files.
+fn shards(plan: &Toy, st: &Settings, n: u64, dir: &Path) -> Vec<study::Part> {
+    (0..n)
+        .map(|i| {
+            let part = study::run_shard(plan, st, Shard::new(i, n).unwrap(), dir, &()).unwrap();
+            let path = study::write_part(dir, &part).unwrap();
+            study::read_part(&path).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn two_shards_merged_equal_one_process_byte_for_byte() {
+    // seed 2 of the gain fault at severity ½ fails: shard 1 holds it
+    let plan = Toy::new(0.05, Some(("gain", 0.5, 2)));
+    let st = settings(1.0);
+    let one = tmp("one");
+    let v1 = study::run(&plan, &st, &one, &()).unwrap();
+    study::write_validation(&one, &v1, false).unwrap();
+
+    let parts_dir = tmp("parts");
+    let parts = shards(&plan, &st, 2, &parts_dir);
+    // a part round-trips through its file unchanged
+    assert_eq!(parts[0].shard(), Shard::new(0, 2).unwrap());
+    assert_eq!(parts[0].fingerprint(), parts[1].fingerprint());
+    // the failure is in shard 1 only
+    assert_eq!(parts[0].failed_runs().count(), 0);
+    assert_eq!(parts[1].failed_runs().count(), 1);
+    let merged = tmp("merged");
+    let dirs = vec![parts_dir.clone(), parts_dir.clone()];
+    let v2 = study::merge(&parts, &dirs, &merged).unwrap();
+    study::write_validation(&merged, &v2, false).unwrap();
+
+    let a = std::fs::read(one.join("validation.json")).unwrap();
+    let b = std::fs::read(merged.join("validation.json")).unwrap();
+    assert!(a.len() > 1000);
+    assert!(a == b, "merged validation.json differs from the one-process run");
+    // without timing, no wall-clock field is written
+    let json: serde_json::Value = serde_json::from_slice(&a).unwrap();
+    for key in ["wall_s", "twin_us_per_cycle", "mpc_us_per_cycle"] {
+        assert!(json.get(key).is_none(), "{key}");
+    }
+    // with timing they are
+    study::write_validation(&one, &v1, true).unwrap();
+    let timed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(one.join("validation.json")).unwrap()).unwrap();
+    assert!(timed["wall_s"].as_f64().is_some_and(|w| w > 0.0));
+    // the failed seed is carried into the merged list, with the label and index of the
+    // one-process run; the study still scored the other runs
+    assert_eq!(v2.failed_recorded.failed, 1);
+    assert_eq!(v2.failed_recorded.failures, v1.failed_recorded.failures);
+    let f = &v2.failed_recorded.failures[0];
+    assert_eq!(f.seed, Some(2));
+    assert_eq!(f.label, "record gain severity 0.5");
+    assert!(f.error.contains("injected failure"));
+    assert_eq!(v2.failed_recorded.items, v1.failed_recorded.items);
+    assert_eq!(v2.loops, v1.loops);
+    // the figures: two summaries and the two run figures, copied from the shard holding them
+    assert_eq!(v2.figures.len(), 4, "{:?}", v2.figures);
+    for f in &v2.figures {
+        let a = std::fs::read(one.join(f)).unwrap();
+        let b = std::fs::read(merged.join(f)).unwrap();
+        assert!(a == b, "{f} differs");
+    }
+    for d in [one, parts_dir, merged] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn parts_that_are_not_one_study_are_refused() {
+    let plan = Toy::new(0.05, None);
+    let dir = tmp("refused");
+    let parts = shards(&plan, &settings(1.0), 2, &dir);
+    let out = dir.join("out");
+    let dirs = |n: usize| vec![dir.clone(); n];
+    let merge = |p: &[study::Part]| match study::merge(p, &dirs(p.len()), &out) {
+        Err(StudyError::Merge(e)) => e,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(merge(&[]), MergeError::NoParts);
+    assert_eq!(merge(&parts[..1]), MergeError::Missing { index: 1, count: 2 });
+    assert_eq!(
+        merge(&[parts[0].clone(), parts[0].clone()]),
+        MergeError::Duplicate { index: 0 }
+    );
+    // other settings (the false-alarm target)
+    let other = study::run_shard(&plan, &settings(2.0), Shard::new(1, 2).unwrap(), &dir, &())
+        .unwrap();
+    assert_eq!(
+        merge(&[parts[0].clone(), other]),
+        MergeError::Settings { index: 1 }
+    );
+    // same settings, other training runs (a noisier plant): other frozen choices
+    let noisy = Toy::new(0.08, None);
+    let other =
+        study::run_shard(&noisy, &settings(1.0), Shard::new(1, 2).unwrap(), &dir, &()).unwrap();
+    assert!(matches!(
+        merge(&[parts[0].clone(), other]),
+        MergeError::Fingerprint { index: 1, .. }
+    ));
+    // a part of a study in three shards
+    let third = study::run_shard(&plan, &settings(1.0), Shard::new(2, 3).unwrap(), &dir, &())
+        .unwrap();
+    assert!(matches!(
+        merge(&[parts[0].clone(), third]),
+        MergeError::ShardCount { index: 2, expected: 2, got: 3 }
+    ));
+    // an edited part no longer matches its fingerprint
+    let mut json = serde_json::to_value(&parts[1]).unwrap();
+    json["frozen"]["tube"] = serde_json::json!(5.0);
+    let edited: study::Part = serde_json::from_value(json).unwrap();
+    assert_eq!(
+        merge(&[parts[0].clone(), edited]),
+        MergeError::Corrupt { index: 1 }
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn overlapping_seed_roles_are_refused() {
+    let ok = SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208);
+    assert!(ok.is_ok());
+    // verification runs that are also calibration runs
+    let e = SeedRoles::new(0, 1..3, 3..6, 5..9, 100..102, 100..110, 200..202, 200..208)
+        .unwrap_err();
+    assert_eq!(
+        e,
+        SeedError::Overlap {
+            a: "calibration",
+            a_range: 3..6,
+            b: "verification",
+            b_range: 5..9,
+            seed: 5
+        }
+    );
+    // a tuning seed that is a test seed
+    assert!(matches!(
+        SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 101..103, 200..208),
+        Err(SeedError::Overlap { a: "fault tuning", b: "fault test", seed: 101, .. })
+    ));
+    // nominal test seeds running into the training seeds
+    assert!(matches!(
+        SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 8..30),
+        Err(SeedError::Overlap { a: "verification", b: "nominal test", seed: 8, .. })
+    ));
+    // the edge run is a training seed of its own
+    assert!(matches!(
+        SeedRoles::new(2, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
+        Err(SeedError::Overlap { a: "edge", b: "learning", seed: 2, .. })
+    ));
+    assert!(matches!(
+        SeedRoles::new(0, 1..1, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
+        Err(SeedError::Empty { role: "learning" })
+    ));
+    // the standard roles: test seeds near the training seeds, none, or overflowing
+    assert!(matches!(
+        SeedRoles::standard(49_990, 5, false),
+        Err(SeedError::Overlap { .. })
+    ));
+    assert_eq!(SeedRoles::standard(1, 0, false), Err(SeedError::NoTestSeeds));
+    assert!(matches!(
+        SeedRoles::standard(u64::MAX - 3, 1, false),
+        Err(SeedError::Overflow { .. })
+    ));
+    // shards
+    assert!("0/0".parse::<Shard>().is_err());
+    assert!("a/2".parse::<Shard>().is_err());
+    assert_eq!("1/2".parse::<Shard>().unwrap().to_string(), "1/2");
+    let s = Shard::new(1, 3).unwrap();
+    let owned: Vec<u64> = (10..20).filter(|&x| s.owns(&(10..20), x)).collect();
+    assert_eq!(owned, [11, 14, 17]);
+}
