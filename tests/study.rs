@@ -215,7 +215,10 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     let a = std::fs::read(one.join("validation.json")).unwrap();
     let b = std::fs::read(merged.join("validation.json")).unwrap();
     assert!(a.len() > 1000);
-    assert!(a == b, "merged validation.json differs from the one-process run");
+    assert!(
+        a == b,
+        "merged validation.json differs from the one-process run"
+    );
     // without timing, no wall-clock field is written
     let json: serde_json::Value = serde_json::from_slice(&a).unwrap();
     for key in ["wall_s", "twin_us_per_cycle", "mpc_us_per_cycle"] {
@@ -260,14 +263,17 @@ fn parts_that_are_not_one_study_are_refused() {
         other => panic!("{other:?}"),
     };
     assert_eq!(merge(&[]), MergeError::NoParts);
-    assert_eq!(merge(&parts[..1]), MergeError::Missing { index: 1, count: 2 });
+    assert_eq!(
+        merge(&parts[..1]),
+        MergeError::Missing { index: 1, count: 2 }
+    );
     assert_eq!(
         merge(&[parts[0].clone(), parts[0].clone()]),
         MergeError::Duplicate { index: 0 }
     );
     // other settings (the false-alarm target)
-    let other = study::run_shard(&plan, &settings(2.0), Shard::new(1, 2).unwrap(), &dir, &())
-        .unwrap();
+    let other =
+        study::run_shard(&plan, &settings(2.0), Shard::new(1, 2).unwrap(), &dir, &()).unwrap();
     assert_eq!(
         merge(&[parts[0].clone(), other]),
         MergeError::Settings { index: 1 }
@@ -281,11 +287,15 @@ fn parts_that_are_not_one_study_are_refused() {
         MergeError::Fingerprint { index: 1, .. }
     ));
     // a part of a study in three shards
-    let third = study::run_shard(&plan, &settings(1.0), Shard::new(2, 3).unwrap(), &dir, &())
-        .unwrap();
+    let third =
+        study::run_shard(&plan, &settings(1.0), Shard::new(2, 3).unwrap(), &dir, &()).unwrap();
     assert!(matches!(
         merge(&[parts[0].clone(), third]),
-        MergeError::ShardCount { index: 2, expected: 2, got: 3 }
+        MergeError::ShardCount {
+            index: 2,
+            expected: 2,
+            got: 3
+        }
     ));
     // an edited part no longer matches its fingerprint
     let mut json = serde_json::to_value(&parts[1]).unwrap();
@@ -303,8 +313,8 @@ fn overlapping_seed_roles_are_refused() {
     let ok = SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208);
     assert!(ok.is_ok());
     // verification runs that are also calibration runs
-    let e = SeedRoles::new(0, 1..3, 3..6, 5..9, 100..102, 100..110, 200..202, 200..208)
-        .unwrap_err();
+    let e =
+        SeedRoles::new(0, 1..3, 3..6, 5..9, 100..102, 100..110, 200..202, 200..208).unwrap_err();
     assert_eq!(
         e,
         SeedError::Overlap {
@@ -318,17 +328,32 @@ fn overlapping_seed_roles_are_refused() {
     // a tuning seed that is a test seed
     assert!(matches!(
         SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 101..103, 200..208),
-        Err(SeedError::Overlap { a: "fault tuning", b: "fault test", seed: 101, .. })
+        Err(SeedError::Overlap {
+            a: "fault tuning",
+            b: "fault test",
+            seed: 101,
+            ..
+        })
     ));
     // nominal test seeds running into the training seeds
     assert!(matches!(
         SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 8..30),
-        Err(SeedError::Overlap { a: "verification", b: "nominal test", seed: 8, .. })
+        Err(SeedError::Overlap {
+            a: "verification",
+            b: "nominal test",
+            seed: 8,
+            ..
+        })
     ));
     // the edge run is a training seed of its own
     assert!(matches!(
         SeedRoles::new(2, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
-        Err(SeedError::Overlap { a: "edge", b: "learning", seed: 2, .. })
+        Err(SeedError::Overlap {
+            a: "edge",
+            b: "learning",
+            seed: 2,
+            ..
+        })
     ));
     assert!(matches!(
         SeedRoles::new(0, 1..1, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
@@ -339,7 +364,10 @@ fn overlapping_seed_roles_are_refused() {
         SeedRoles::standard(49_990, 5, false),
         Err(SeedError::Overlap { .. })
     ));
-    assert_eq!(SeedRoles::standard(1, 0, false), Err(SeedError::NoTestSeeds));
+    assert_eq!(
+        SeedRoles::standard(1, 0, false),
+        Err(SeedError::NoTestSeeds)
+    );
     assert!(matches!(
         SeedRoles::standard(u64::MAX - 3, 1, false),
         Err(SeedError::Overflow { .. })

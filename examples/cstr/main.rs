@@ -12,6 +12,8 @@
 //! cargo run --release --example cstr -- --list-policies
 //! ```
 
+#[path = "../common/cli.rs"]
+mod cli;
 mod controller;
 mod output;
 #[allow(dead_code)]
@@ -19,8 +21,6 @@ mod plant;
 #[allow(dead_code)]
 mod scenario;
 mod twin_setup;
-#[path = "../common/cli.rs"]
-mod cli;
 
 use std::error::Error;
 use std::path::PathBuf;
@@ -572,7 +572,10 @@ fn plan(duration_min: f64) -> CstrPlan {
                 Fault::new("feed-conc", "abrupt", "environment_change"),
             ],
             features: vec![
-                Features::new("error+residual", &[("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)]),
+                Features::new(
+                    "error+residual",
+                    &[("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)],
+                ),
                 Features::new("error", &[("T", 1, 0), ("CA", 0, 0)]),
             ],
             lag: controller::TWIN_LAG,
@@ -591,12 +594,7 @@ impl infotwin::study::Plan for CstrPlan {
         &self.spec
     }
 
-    fn record(
-        &self,
-        sc: &str,
-        sv: f64,
-        seed: u64,
-    ) -> Result<infotwin::study::Recorded, String> {
+    fn record(&self, sc: &str, sv: f64, seed: u64) -> Result<infotwin::study::Recorded, String> {
         use infotwin::fit::{Labels, Recording};
         let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;
         let mut setup = RunSetup::bare(scenario, seed, self.duration_min);
@@ -822,7 +820,10 @@ mod tests {
             assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");
         }
         assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
-        assert_eq!(v.nominal_runs[4], infotwin::study::NOMINAL_TEST_FACTOR as usize);
+        assert_eq!(
+            v.nominal_runs[4],
+            infotwin::study::NOMINAL_TEST_FACTOR as usize
+        );
         // the figures exist and are SVG
         assert_eq!(v.figures.len(), 4, "{:?}", v.figures);
         for f in &v.figures {

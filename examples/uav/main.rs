@@ -14,6 +14,8 @@
 // logging), hence `allow(dead_code)`.
 #[allow(dead_code)]
 mod attitude;
+#[path = "../common/cli.rs"]
+mod cli;
 mod controller;
 #[allow(dead_code)]
 mod output;
@@ -24,8 +26,6 @@ mod scenario;
 #[allow(dead_code)]
 mod sensors;
 mod twin_setup;
-#[path = "../common/cli.rs"]
-mod cli;
 #[allow(dead_code)]
 mod wind;
 
@@ -688,12 +688,7 @@ impl infotwin::study::Plan for UavPlan {
         &self.spec
     }
 
-    fn record(
-        &self,
-        sc: &str,
-        sv: f64,
-        seed: u64,
-    ) -> Result<infotwin::study::Recorded, String> {
+    fn record(&self, sc: &str, sv: f64, seed: u64) -> Result<infotwin::study::Recorded, String> {
         use infotwin::fit::{Labels, Recording};
         const NX: usize = controller::NX;
         let scenario = Scenario::from_name(sc).ok_or(format!("unknown scenario {sc}"))?;

@@ -3,7 +3,9 @@
 use std::path::Path;
 
 use super::results::{ByDetector, ConfigResult, Validation};
-use super::train::{identity, merge, replay, threshold_ratio, BoxError, Classical, TwinConfig, MERGE_CYCLES};
+use super::train::{
+    identity, merge, replay, threshold_ratio, BoxError, Classical, TwinConfig, MERGE_CYCLES,
+};
 use super::{Spec, SEVERITIES};
 use crate::classical::{Cusum, InnovationCusum};
 use crate::fit::Recording;

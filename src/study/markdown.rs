@@ -372,7 +372,6 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
     std::fs::write(doc, text)
 }
 
-
 /// The table of every configuration.
 fn config_table(s: &mut String, v: &Validation) {
     s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing. `per_run`: the baseline is learned on the first part of the monitored run itself (before the fault), thresholds from the fleet's calibration. Threshold factor: what the verification runs raised the Gumbel thresholds by.\n\n");
@@ -427,7 +426,6 @@ fn measure_table(s: &mut String, v: &Validation) {
     }
 }
 
-
 /// Copies the real-data section written by `cargo run --release --example real_data` (its
 /// `out/real_data/real_data.md`) into `doc`, when it exists.
 pub fn include_real_data(doc: &Path) -> std::io::Result<bool> {
@@ -462,4 +460,3 @@ tracking error are compared (eq. 5) over the same sliding window, sampled every 
 window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
 closed loops of its own (test seeds, severity 1).
 ";
-

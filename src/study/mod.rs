@@ -29,8 +29,8 @@ mod train;
 
 pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
 pub use results::{
-    seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles,
-    Rmse, ScenarioDetails, ScenarioResult, Validation,
+    seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles, Rmse,
+    ScenarioDetails, ScenarioResult, Validation,
 };
 pub use run::{
     merge, read_part, run, run_shard, write_part, write_validation, MergeError, Part, Settings,

@@ -285,4 +285,3 @@ pub fn seconds_outside(error: &[f64], tube: f64, dt_s: f64, t0_s: f64) -> f64 {
         .count() as f64
         * dt_s
 }
-

@@ -14,8 +14,8 @@ use super::results::{
 };
 use super::seeds::{SeedError, SeedRoles, Shard};
 use super::train::{
-    calibrate_classical, detection, error_alarms, fitted_twin, hours_of, innovation_alarms,
-    train, twin_alarms, Alarms, Classical, Training, TwinConfig,
+    calibrate_classical, detection, error_alarms, fitted_twin, hours_of, innovation_alarms, train,
+    twin_alarms, Alarms, Classical, Training, TwinConfig,
 };
 use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, BatchSummary, FailedItem, FailurePolicy};
@@ -511,7 +511,11 @@ pub fn run_shard(
             failed: n_failed,
             items: slots.len(),
             max_failed_share: st.failure.max_failed_share,
-            failures: failed_training.iter().chain(&failed_recorded).cloned().collect(),
+            failures: failed_training
+                .iter()
+                .chain(&failed_recorded)
+                .cloned()
+                .collect(),
         }
         .into());
     }
@@ -562,7 +566,10 @@ pub fn run_shard(
 
     // 2. configurations: trained and tuned on training and tuning runs, then run on the tests
     let configs = configurations(spec, st.quick);
-    progress.start(&format!("{}: scoring twin configs", spec.plant), configs.len());
+    progress.start(
+        &format!("{}: scoring twin configs", spec.plant),
+        configs.len(),
+    );
     type Scored = (Tuned, Baseline, Vec<Alarms>, Vec<Result<Alarms, String>>);
     let attempts: Vec<Result<Scored, String>> = configs
         .par_iter()
@@ -657,8 +664,7 @@ pub fn run_shard(
     let mut centroids: Vec<(String, Vec<f64>, usize)> = Vec::new();
     for (a, s) in best_scored.2.iter().zip(&tuning) {
         let Some(sig) = &a.signature else { continue };
-        let Some((_, _, cause)) = faults.iter().find(|f| f.0 == s.recording.labels.scenario)
-        else {
+        let Some((_, _, cause)) = faults.iter().find(|f| f.0 == s.recording.labels.scenario) else {
             continue;
         };
         match centroids.iter_mut().find(|c| &c.0 == cause) {
@@ -765,9 +771,12 @@ pub fn run_shard(
         let twin: Vec<Option<Result<Vec<f64>, String>>> = attempts
             .iter()
             .map(|a| {
-                a.as_ref()
-                    .ok()
-                    .map(|x| x.3[j].as_ref().map(|al| al.times.clone()).map_err(Clone::clone))
+                a.as_ref().ok().map(|x| {
+                    x.3[j]
+                        .as_ref()
+                        .map(|al| al.times.clone())
+                        .map_err(Clone::clone)
+                })
             })
             .collect();
         let best_run = best_scored.3[j].as_ref().ok().map(|a| BestRun {
@@ -794,12 +803,7 @@ pub fn run_shard(
             rmse_after_fault: s.outcome.rmse_after_fault,
             max_error: s.outcome.max_error,
             diverged: s.outcome.diverged,
-            tube_s: seconds_outside(
-                &r.error,
-                spec.tube,
-                dt,
-                fi.map_or(0.0, |i| onsets[i]),
-            ),
+            tube_s: seconds_outside(&r.error, spec.tube, dt, fi.map_or(0.0, |i| onsets[i])),
             controller_us: s.outcome.controller_us,
         });
     }
@@ -815,10 +819,9 @@ pub fn run_shard(
         let Some((name, _, _)) = faults.iter().find(|f| f.1 == kind) else {
             continue;
         };
-        if let Some((index, s)) = tests_mine
-            .iter()
-            .find(|(_, s)| &s.recording.labels.scenario == name && s.recording.labels.severity == 1.0)
-        {
+        if let Some((index, s)) = tests_mine.iter().find(|(_, s)| {
+            &s.recording.labels.scenario == name && s.recording.labels.severity == 1.0
+        }) {
             let fig_dir = dir.join(&sub);
             std::fs::create_dir_all(&fig_dir).map_err(|e| io(&fig_dir, e))?;
             let file = format!("{}-run-{name}.svg", spec.plant);
@@ -848,7 +851,11 @@ pub fn run_shard(
         configs: configs
             .iter()
             .cloned()
-            .zip(attempts.iter().map(|a| a.as_ref().map(|x| x.0.clone()).map_err(Clone::clone)))
+            .zip(
+                attempts
+                    .iter()
+                    .map(|a| a.as_ref().map(|x| x.0.clone()).map_err(Clone::clone)),
+            )
             .collect(),
         best,
         best_fleet,
@@ -950,10 +957,16 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     let mut adapting: Vec<&AdaptRun> = ordered.iter().flat_map(|p| &p.adapting).collect();
     adapting.sort_by_key(|r| r.index);
     let mut failures: Vec<FailedItem> = fz.failed_training.clone();
-    failures.extend(ordered.iter().flat_map(|p| p.failed_recorded.iter().cloned()));
+    failures.extend(
+        ordered
+            .iter()
+            .flat_map(|p| p.failed_recorded.iter().cloned()),
+    );
     failures.sort_by_key(|f| f.index);
-    let mut afailures: Vec<FailedItem> =
-        ordered.iter().flat_map(|p| p.failed_adapting.iter().cloned()).collect();
+    let mut afailures: Vec<FailedItem> = ordered
+        .iter()
+        .flat_map(|p| p.failed_adapting.iter().cloned())
+        .collect();
     afailures.sort_by_key(|f| f.index);
     let recorded_items = fz.training_items + fz.test_items;
     for (failed, items) in [(&failures, recorded_items), (&afailures, fz.adapt_items)] {

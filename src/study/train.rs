@@ -110,7 +110,10 @@ pub(crate) struct Alarms {
 /// The delay of the first alarm at or after `onset_s` (`None`: none, or a nominal run).
 pub(crate) fn detection(times: &[f64], onset_s: Option<f64>) -> Option<(usize, f64)> {
     let tf = onset_s?;
-    times.iter().position(|&t| t >= tf).map(|i| (i, times[i] - tf))
+    times
+        .iter()
+        .position(|&t| t >= tf)
+        .map(|i| (i, times[i] - tf))
 }
 
 fn spec_of(cfg: &TwinConfig, name: &str, s: usize, a: usize) -> ChannelSpec {
@@ -267,7 +270,11 @@ pub(crate) struct Training {
 }
 
 fn hours(streams: &[Recorded], dt: f64) -> f64 {
-    streams.iter().map(|s| s.recording.len() as f64 * dt).sum::<f64>() / 3600.0
+    streams
+        .iter()
+        .map(|s| s.recording.len() as f64 * dt)
+        .sum::<f64>()
+        / 3600.0
 }
 
 /// Hours of `streams` at period `dt`.
@@ -515,7 +522,8 @@ pub(crate) fn calibrate_classical(
         };
         runs.iter()
             .map(|&i| {
-                error_alarms(&cfg, &train.verify[i].recording, dt).map_or(u64::MAX, |t| t.len() as u64)
+                error_alarms(&cfg, &train.verify[i].recording, dt)
+                    .map_or(u64::MAX, |t| t.len() as u64)
             })
             .fold(0u64, u64::saturating_add)
     };
