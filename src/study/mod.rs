@@ -5,7 +5,7 @@
 //! What is plant-specific comes in through [`Plan`]: its [`Spec`] (plant name, control
 //! period, fault scenarios, feature sets, lag and window, safety tube) and two closures of the
 //! user's loop, [`Plan::record`] (one monitor-free closed loop, recorded as a
-//! [`Recording`](crate::fit::Recording)) and [`Plan::adapt`] (one adapting loop). Seeds come
+//! [`Recording`]) and [`Plan::adapt`] (one adapting loop). Seeds come
 //! in disjoint roles ([`SeedRoles`]); every choice the study makes (the configurations'
 //! thresholds, the best configuration, the learned diagnosis) depends on the training and
 //! tuning seeds only, so a study splits into [`Shard`]s that each score a share of the test
