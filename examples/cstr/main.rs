@@ -936,6 +936,55 @@ mod tests {
     }
 
     #[test]
+    fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
+        let parse = |argv: &[&str]| match Args::try_parse_from(argv).map(|a| a.command) {
+            Ok(Some(Command::Validate(v))) => Ok(v),
+            Ok(None) => panic!("no subcommand"),
+            Err(e) => Err(e.to_string()),
+        };
+        let v = parse(&[
+            "cstr",
+            "validate",
+            "--shard",
+            "1/4",
+            "--no-timing",
+            "--out",
+            "p",
+        ])
+        .unwrap();
+        let s = v.shard.unwrap();
+        assert_eq!((s.index(), s.count(), v.no_timing), (1, 4, true));
+        assert!(parse(&["cstr", "validate", "--shard", "4/4"]).is_err());
+        let v = parse(&[
+            "cstr",
+            "validate",
+            "merge",
+            "a",
+            "b",
+            "--out",
+            "m",
+            "--no-timing",
+        ])
+        .unwrap();
+        match v.command {
+            Some(cli::ValidateCommand::Merge(m)) => {
+                assert_eq!(m.dirs.len(), 2);
+                assert!(m.no_timing);
+            }
+            None => panic!("no merge"),
+        }
+        // merge takes no study flag, and needs its parts
+        assert!(parse(&["cstr", "validate", "--seeds", "2", "merge", "a", "--out", "m"]).is_err());
+        assert!(parse(&["cstr", "validate", "merge", "--out", "m"]).is_err());
+        // a shard cannot write the document (only the merge sees the whole study)
+        let v = parse(&["cstr", "validate", "--shard", "0/2", "--write-doc"]).unwrap();
+        assert!(validate(&v)
+            .unwrap_err()
+            .to_string()
+            .contains("--write-doc"));
+    }
+
+    #[test]
     fn validate_refuses_no_seeds_and_a_bad_failure_share() {
         let v = |argv: &[&str]| match Args::try_parse_from(argv).unwrap().command {
             Some(Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
