@@ -20,23 +20,28 @@
 //! twin with the plan's re-identification policy, the twin timing the classical remedy, and
 //! the classical remedy alone — the plan says how to run each.
 
+mod error;
 mod figures;
 mod markdown;
+mod merge;
+mod part;
 mod results;
 mod run;
 mod seeds;
+mod shard;
 mod train;
 
+pub use error::{MergeError, StudyError};
 pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
+pub use merge::merge;
+pub use part::{read_part, write_part, Part};
 pub use results::{
     seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles, Rmse,
     ScenarioDetails, ScenarioResult, Validation,
 };
-pub use run::{
-    merge, read_part, run, run_shard, write_part, write_validation, MergeError, Part, Settings,
-    StudyError,
-};
+pub use run::{run, write_validation, Settings};
 pub use seeds::{SeedError, SeedRoles, Shard, NOMINAL_TEST_FACTOR};
+pub use shard::run_shard;
 pub use train::TwinConfig;
 
 use crate::fit::Recording;
