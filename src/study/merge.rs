@@ -145,7 +145,7 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     // per scenario
     let mut scenarios = Vec::new();
     let mut policy_ratios = [0.0f64; 3];
-    for (fi, (name, kind, expected)) in fz.faults.iter().enumerate() {
+    for (name, kind, expected) in &fz.faults {
         let pick = |sv: f64| -> Vec<&TestRun> {
             runs.iter()
                 .filter(|r| &r.scenario == name && r.severity == sv)
@@ -233,7 +233,6 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
                 rhos.push(x);
             }
         }
-        let _ = fi;
         let fixed: Vec<f64> = ss.iter().filter_map(|r| r.rmse_after_fault).collect();
         let mut rmse = Vec::new();
         let mut max_error = Vec::new();
