@@ -285,3 +285,16 @@ pub fn seconds_outside(error: &[f64], tube: f64, dt_s: f64, t0_s: f64) -> f64 {
         .count() as f64
         * dt_s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_outside_counts_from_the_onset_and_treats_nan_as_outside() {
+        let e = [0.0, 5.0, 5.0, 0.1, f64::NAN, 0.1];
+        assert_eq!(seconds_outside(&e, 1.0, 0.5, 0.0), 1.5);
+        assert_eq!(seconds_outside(&e, 1.0, 0.5, 1.0), 1.0);
+        assert_eq!(seconds_outside(&e, 10.0, 0.5, 0.0), 0.5);
+    }
+}
