@@ -30,6 +30,7 @@
 //! | [`estimate`] | the pass-through estimator; the Kalman filter (feature `model`) |
 //! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
 //! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
+//! | `study` | the Monte-Carlo study over a user plan: seed roles, shards and their merge, JSON/markdown/SVG writers (feature `study`) |
 //!
 //! `discretize`, `metrics`, `traits`, `twin`, `adapt` and `estimate` build without the standard library
 //! (`--no-default-features`: `no_std` + `alloc`).
@@ -74,6 +75,7 @@
 //! * `model` — linear models and the Kalman filter (faer; no QP solver).
 //! * `mpc` (default) — the linear MPC on Clarabel (implies `model`).
 //! * `report` (default) — CSV, JSON and SVG output writers.
+//! * `study` (default) — the Monte-Carlo study (`infotwin::study`; pulls rayon).
 //! * `serde` — serialisation of baselines and detector settings.
 //! * `cli` — the `infotwin` command-line tool for CSV logs.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -104,6 +106,8 @@ pub mod runner;
 pub mod score;
 pub mod signal;
 pub mod stats;
+#[cfg(feature = "study")]
+pub mod study;
 pub mod traits;
 pub mod twin;
 
