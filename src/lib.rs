@@ -15,25 +15,33 @@
 //!
 //! # Module map
 //!
+//! The data flow, lowest module first (each imports only those above it; the whole picture,
+//! the seams a user implements and where the paper's six modules live are in
+//! `docs/ARCHITECTURE.md`):
+//!
 //! | module | what |
 //! |---|---|
-//! | [`traits`] | the plug-in points: [`Plant`](traits::Plant), [`Controller`](traits::Controller), [`StateEstimator`](traits::StateEstimator), [`Discretizer`](traits::Discretizer) (imports nothing else of the crate) |
+//! | [`traits`] | the seams: [`Plant`](traits::Plant), [`StateEstimator`](traits::StateEstimator), [`Controller`](traits::Controller), [`Discretizer`](traits::Discretizer); [`Parameter`](traits::Parameter) (with user-defined ones) |
+//! | [`signal`] | what the twin tells a policy: [`Cause`](signal::Cause), [`TwinSignal`](signal::TwinSignal) |
 //! | [`stats`] | the one quantile convention (linear between order statistics) |
-//! | [`signal`] | the twin's output vocabulary: [`Cause`](signal::Cause), [`TwinSignal`](signal::TwinSignal) |
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
-//! | [`adapt`] | the [`AdaptationPolicy`](adapt::AdaptationPolicy) seam, adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
+//! | [`twin`] | channels, baseline, detection, diagnosis (paper rules, learned open-set), the [`Twin`](twin::Twin) push API, parallel mode |
+//! | [`adapt`] | adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
 //! | [`classical`] | the classical bar: CUSUM on a standardised error, a CUSUM bank on Kalman innovations and NIS, threshold calibration |
-//! | [`twin`] | channels, baseline, detection, diagnosis, the [`Twin`](twin::Twin) push API, parallel mode |
-//! | `model` | linear models, matrix exponential, Riccati equation, the shared `ModelError` (feature `model`: faer) |
+//! | [`fit`] | recordings → a fitted, verified twin: [`fit::fit`], [`FittedTwin`](fit::FittedTwin), `load_or_fit` |
+//! | [`score`] | alarms → detection within a deadline, delay, cause, false alarms per hour |
+//! | [`estimate`] | state estimators: pass-through; the Kalman filter (feature `model`) |
+//! | `model` | linear models, discretisation, Riccati (feature `model`) |
 //! | `mpc` | linear MPC on Clarabel (feature `mpc`) |
-//! | [`estimate`] | the pass-through estimator; the Kalman filter (feature `model`) |
-//! | `runner` | the closed loop: plant, estimator, controller, twin channels, observers (feature `std`) |
-//! | `report` | output writers: CSV time series, JSON summary pieces, SVG figure of stacked panels (feature `report`) |
-//! | `study` | the Monte-Carlo study over a user plan: seed roles, shards and their merge, JSON/markdown/SVG writers (feature `study`) |
+//! | `runner` | the closed loop: plant, estimator, controller, twin, feedback; a pre-cycle hook and observers (feature `std`) |
+//! | `report` | output writers: CSV time series, JSON summary pieces, SVG figures, the run recorder (feature `report`) |
+//! | `batch` | fleets of runs that survive a failed one (feature `std`) |
+//! | `study` | the Monte-Carlo harness over a user `Plan`, with shards (feature `study`) |
 //!
-//! `discretize`, `metrics`, `traits`, `twin`, `adapt` and `estimate` build without the standard library
-//! (`--no-default-features`: `no_std` + `alloc`).
+//! `traits`, `signal`, `stats`, `discretize`, `metrics`, `twin`, `adapt`, `classical`, `fit`,
+//! `score` and `estimate` build without the standard library (`--no-default-features`:
+//! `no_std` + `alloc`).
 //!
 //! # Example
 //!
@@ -70,13 +78,12 @@
 //!
 //! # Features
 //!
-//! * `std` (default) — the standard library, the runner and the parallel twin; without it
-//!   `discretize`, `metrics`, `traits`, `twin`, `adapt` and `estimate` are `no_std` + `alloc`.
+//! * `std` (default) — the standard library, the runner, batches and the parallel twin.
 //! * `model` — linear models and the Kalman filter (faer; no QP solver).
-//! * `mpc` (default) — the linear MPC on Clarabel (implies `model`).
-//! * `report` (default) — CSV, JSON and SVG output writers.
-//! * `study` (default) — the Monte-Carlo study (`infotwin::study`; pulls rayon).
-//! * `serde` — serialisation of baselines and detector settings.
+//! * `mpc` (default) — the linear MPC on Clarabel.
+//! * `report` (default) — CSV, JSON and SVG output writers, the fitted-twin file.
+//! * `study` (default) — the Monte-Carlo harness (rayon).
+//! * `serde` — serialisation of recordings, baselines, fitted twins and settings.
 //! * `cli` — the `infotwin` command-line tool for CSV logs.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![warn(missing_docs)]
