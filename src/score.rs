@@ -29,7 +29,7 @@ use alloc::collections::BTreeMap;
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
 
-use crate::fit::{Labels, Recording, RecordingError};
+use crate::fit::{FitError, FittedDiagnosis, FittedTwin, Labels, Recording, RecordingError};
 use crate::signal::Cause;
 use crate::twin::{
     cause_from_name, ActiveDeviations, ChannelError, SignatureConfig, SignatureDiagnosis,
@@ -668,4 +668,28 @@ pub fn fit_signature_diagnosis(
     config.check()?;
     let l = labelled_signatures(twin, recordings, config.window_cycles)?;
     Ok(SignatureDiagnosis::fit(&l.samples, config)?)
+}
+
+/// The pipeline's last, optional stage: fits the learned diagnosis of `fitted` on labelled
+/// fault recordings (each with `labels.cause` set to a [`Cause::name`]), replayed through the
+/// twin `fitted` describes, and stores it in the file ([`FittedTwin::diagnosis`]), so that
+/// [`Twin::from_fitted`] installs it. Returns what it stored.
+///
+/// # Errors
+/// [`ScoreError::Replay`] when the fitted twin cannot be rebuilt or a recording replayed, and
+/// as [`fit_signature_diagnosis`].
+pub fn fit_diagnosis<'a>(
+    fitted: &'a mut FittedTwin,
+    faults: &[Recording],
+    settings: SignatureConfig,
+) -> Result<&'a FittedDiagnosis, ScoreError> {
+    settings.check()?;
+    let mut twin = Twin::from_fitted(fitted).map_err(FitError::from)?;
+    let l = labelled_signatures(&mut twin, faults, settings.window_cycles)?;
+    let model = SignatureDiagnosis::fit(&l.samples, settings)?;
+    Ok(fitted.diagnosis.insert(FittedDiagnosis {
+        runs: l.samples.len(),
+        skipped: l.skipped,
+        model,
+    }))
 }

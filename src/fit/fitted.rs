@@ -171,6 +171,27 @@ pub struct FittedTwin {
     pub calibration: CalibrationRecord,
     /// The verification.
     pub verification: VerificationRecord,
+    /// The learned diagnosis, fitted on labelled fault recordings by
+    /// [`score::fit_diagnosis`](crate::score::fit_diagnosis) (`None`: the paper's rules only).
+    /// [`Twin::from_fitted`] installs it.
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub diagnosis: Option<FittedDiagnosis>,
+}
+
+/// The learned diagnosis of a [`FittedTwin`] and what it was fitted on.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FittedDiagnosis {
+    /// Labelled fault recordings that gave a training signature.
+    pub runs: usize,
+    /// Fault recordings without one (no cause label, no alarm after the onset, or a window cut
+    /// short by the recording's end).
+    pub skipped: usize,
+    /// The fitted classes, their acceptance radii and the signature settings.
+    pub model: crate::twin::SignatureDiagnosis,
 }
 
 impl FittedTwin {
@@ -368,7 +389,8 @@ impl core::fmt::Display for RefitReason {
 impl Twin {
     /// The twin a [`FittedTwin`] describes, rebuilt from the file alone: its channels (feature
     /// selection, lag, window, estimator, edges), detector settings, calibration block,
-    /// baseline and thresholds. The twin starts monitoring.
+    /// baseline and thresholds, and the learned diagnosis if the file holds one (else the
+    /// paper's rules). The twin starts monitoring.
     ///
     /// # Errors
     /// [`TwinError::Baseline`] ([`BaselineError::Version`]) for another format version,
@@ -394,6 +416,9 @@ impl Twin {
             .with_detector_config(fitted.detector)
             .with_calibration_block(fitted.block_windows);
         twin.set_baseline(fitted.baseline())?;
+        if let Some(d) = &fitted.diagnosis {
+            twin = twin.with_diagnosis(alloc::boxed::Box::new(d.model.clone()));
+        }
         Ok(twin)
     }
 }

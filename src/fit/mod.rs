@@ -30,7 +30,7 @@ mod spec;
 #[cfg(feature = "report")]
 pub use file::{load_or_fit, FitFileError, FitOrigin, LoadOrFitError};
 pub use fitted::{
-    CalibrationRecord, DataUse, FeatureEdges, FittedChannel, FittedTwin, RefitReason,
+    CalibrationRecord, DataUse, FeatureEdges, FittedChannel, FittedDiagnosis, FittedTwin, RefitReason,
     VerificationRecord, FITTED_VERSION,
 };
 pub use pipeline::{fit, replay, threshold_ratio, verification_factor, FitData};

@@ -474,5 +474,6 @@ pub fn fit(spec: &FitSpec, data: &FitData) -> Result<FittedTwin, FitError> {
             block_cycles: need.calibration_block_cycles,
         },
         verification,
+        diagnosis: None,
     })
 }
