@@ -67,8 +67,8 @@ impl Plant for Tank {
     }
 }
 
-/// The controller: u = KP·e + KI·∫e dt on e = h_ref − h, clamped to the pump's 0..10 V (the
-/// integral holds while clamped). Its optimizer inputs, the twin's S, are e and ∫e dt.
+/// The controller: u = u_hold(h_ref) + KP·e + KI·∫e dt on e = h_ref − h, clamped to the pump's
+/// 0..10 V (the integral holds while clamped). Its optimizer inputs, the twin's S: e and ∫e dt.
 #[derive(Default)]
 struct Pi {
     e: f64,
@@ -87,7 +87,8 @@ impl Controller for Pi {
     }
     fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> Report {
         self.e = r[0] - x[0];
-        let raw = KP * self.e + KI * (self.integral + self.e * DT_S);
+        let hold = OUTLET * (19.62 * r[0]).sqrt() / K_PUMP; // feedforward: the volts that hold r
+        let raw = hold + KP * self.e + KI * (self.integral + self.e * DT_S);
         if (0.0..=10.0).contains(&raw) {
             self.integral += self.e * DT_S;
         }
@@ -112,9 +113,7 @@ fn run(seed: u64, fault: bool, fitted: Option<&FittedTwin>) -> Res<(Recording, R
         gain: 1.0,
         rng: ChaCha8Rng::seed_from_u64(seed),
     };
-    let mut pi = Pi::default();
-    pi.integral = OUTLET * (19.62 * H_REF).sqrt() / K_PUMP / KI; // the voltage that holds H_REF
-    let mut lp = ClosedLoop::new(tank, PassThrough::new(1), pi, vec![], DT_S)?;
+    let mut lp = ClosedLoop::new(tank, PassThrough::new(1), Pi::default(), vec![], DT_S)?;
     if let Some(f) = fitted {
         lp.set_twin(Twin::from_fitted(f)?);
     }
