@@ -10,10 +10,13 @@
 //!   manipulated variable). Edges and baseline from `d00_train.csv`, thresholds from
 //!   `d00_te.csv`, then each `dNN_te.csv` (fault NN from sample 160) is run and scored.
 //!
-//! Both are compared with the library's two-sided CUSUM ([`Cusum`]) on the standardised
-//! tracking errors (the "error monitor") and on the errors and the actions together ("S+A
-//! monitor"), whose threshold gives at most the twin's target false-alarm rate on the same
-//! calibration data.
+//! This file holds the datasets (files, columns, channels, segments, onsets, faults) and the
+//! report; the rest is the library: each CSV segment becomes a [`fit::Recording`], the twin is
+//! fitted by [`fit::fit`] and rebuilt by [`Twin::from_fitted`], runs are replayed by
+//! [`fit::replay`] and scored by [`infotwin::score`]. Both datasets are compared with the
+//! library's two-sided CUSUM ([`Cusum`]) on the standardised tracking errors (the "error
+//! monitor") and on the errors and the actions together ("S+A monitor"), whose threshold
+//! gives at most the twin's target false-alarm rate on the same calibration data.
 //!
 //! The data are not in the repository: they are read from `--data` (default `../shared/data`,
 //! the folder with `uav_dronekit_log171/` and `tep_braatz/`).
@@ -28,18 +31,27 @@ use std::collections::HashMap;
 use std::error::Error;
 use std::fmt::Write as _;
 use std::io::Read;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
 use infotwin::batch::{run_item, FailurePolicy, Outcomes};
 use infotwin::classical::{calibrate_threshold_to, Cusum, CusumConfig};
-use infotwin::discretize::NonUniform;
+use infotwin::fit::{self, nominal_hours_needed, FitData, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::Estimator;
-use infotwin::twin::{Baseline, Calibrator, ChannelSpec, Twin, TwinChannel};
+use infotwin::score::{
+    detection_summary, score_fault, score_recording, AlarmEvent, Alarms, FaultScore, RunScore,
+    TwinAlarms,
+};
+use infotwin::twin::{ChannelSpec, Twin};
 use serde_json::{json, Value};
 
 type Res<T> = Result<T, Box<dyn Error>>;
+
+/// Alarms closer than this (s) are one event: only alarms of the same cycle (several tests or
+/// channels firing at once) are merged.
+const MERGE_GAP_S: f64 = 0.0;
 
 /// Command-line flags.
 #[derive(Parser, Debug, Clone)]
@@ -54,7 +66,7 @@ struct Args {
 }
 
 // ------------------------------------------------------------------------------------------
-// CSV parsing
+// CSV → recordings
 // ------------------------------------------------------------------------------------------
 
 /// Columns read from a CSV file with a header row.
@@ -97,39 +109,29 @@ fn parse_csv<R: Read>(input: R, numeric: &[&str], text: &[&str]) -> Res<Columns>
     };
     let num_idx = numeric.iter().map(|n| find(n)).collect::<Res<Vec<_>>>()?;
     let text_idx = text.iter().map(|n| find(n)).collect::<Res<Vec<_>>>()?;
-    let mut num_cols: Vec<Vec<f64>> = vec![Vec::new(); numeric.len()];
-    let mut text_cols: Vec<Vec<String>> = vec![Vec::new(); text.len()];
-    let mut rows = 0;
+    let mut c = Columns::default();
     for (r, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| format!("row {}: {e}", r + 2))?;
-        for ((name, &i), col) in numeric.iter().zip(&num_idx).zip(&mut num_cols) {
+        for (name, &i) in numeric.iter().zip(&num_idx) {
             let cell = rec.get(i).unwrap_or("").trim();
-            let v = if cell.is_empty() {
-                f64::NAN
-            } else {
-                cell.parse::<f64>().map_err(|e| {
+            let v = match cell {
+                "" => f64::NAN,
+                _ => cell.parse::<f64>().map_err(|e| {
                     format!(
                         "row {} column '{name}': '{cell}' is not a number ({e})",
                         r + 2
                     )
-                })?
+                })?,
             };
-            col.push(v);
+            c.numeric.entry(name.to_string()).or_default().push(v);
         }
-        for (&i, col) in text_idx.iter().zip(&mut text_cols) {
-            col.push(rec.get(i).unwrap_or("").to_string());
+        for (name, &i) in text.iter().zip(&text_idx) {
+            let cell = rec.get(i).unwrap_or("").to_string();
+            c.text.entry(name.to_string()).or_default().push(cell);
         }
-        rows += 1;
+        c.rows += 1;
     }
-    Ok(Columns {
-        numeric: numeric
-            .iter()
-            .map(|n| n.to_string())
-            .zip(num_cols)
-            .collect(),
-        text: text.iter().map(|n| n.to_string()).zip(text_cols).collect(),
-        rows,
-    })
+    Ok(c)
 }
 
 fn read_csv(path: &Path, numeric: &[&str], text: &[&str]) -> Res<Columns> {
@@ -137,10 +139,6 @@ fn read_csv(path: &Path, numeric: &[&str], text: &[&str]) -> Res<Columns> {
     parse_csv(std::io::BufReader::new(f), numeric, text)
         .map_err(|e| format!("{}: {e}", path.display()).into())
 }
-
-// ------------------------------------------------------------------------------------------
-// Channels
-// ------------------------------------------------------------------------------------------
 
 /// The first term of a tracking error: a logged setpoint or a constant one.
 #[derive(Clone, Copy, Debug)]
@@ -181,36 +179,49 @@ impl ChannelDef {
     }
 }
 
-/// One cycle: time, and per channel its `S` and its `A` (channel `i` reads `s[i]`, `a[i]`).
-#[derive(Clone, Debug, PartialEq)]
-struct Cycle {
-    time_s: f64,
-    s: Vec<f64>,
-    a: Vec<f64>,
+/// A segment of a file: the recording (input and action `i` are channel `i`'s `S` and `A`;
+/// the recording's clock is cycle × dt) and the file's own time of each cycle, s, on which
+/// alarms are reported and scored.
+struct Run {
+    rec: Recording,
+    clock: Vec<f64>,
 }
 
-fn cycles(cols: &Columns, defs: &[ChannelDef], time_s: &[f64]) -> Res<Vec<Cycle>> {
-    let mut out = Vec::with_capacity(cols.rows);
-    let mut s_cols = Vec::new();
-    let mut a_cols = Vec::new();
+/// Rows `rows` of `cols` as a [`Run`]. The error magnitude is not recorded (NaN): the loops
+/// share no unit and nothing here uses it.
+fn segment(
+    cols: &Columns,
+    defs: &[ChannelDef],
+    set: &Settings,
+    time_s: &[f64],
+    rows: Range<usize>,
+    labels: Labels,
+) -> Res<Run> {
+    let mut s_cols = Vec::with_capacity(defs.len());
+    let mut a_cols = Vec::with_capacity(defs.len());
     for d in defs {
         let meas = cols.num(d.measured)?;
-        let s: Vec<f64> = match d.setpoint {
+        s_cols.push(match d.setpoint {
             Setpoint::Column(c) => cols.num(c)?.iter().zip(meas).map(|(x, y)| x - y).collect(),
-            Setpoint::Constant(v) => meas.iter().map(|y| v - y).collect(),
-        };
-        s_cols.push(s);
-        a_cols.push(cols.num(d.action)?.to_vec());
-    }
-    for (k, &t) in time_s.iter().enumerate() {
-        out.push(Cycle {
-            time_s: t,
-            s: s_cols.iter().map(|c| c[k]).collect(),
-            a: a_cols.iter().map(|c| c[k]).collect(),
+            Setpoint::Constant(v) => meas.iter().map(|y| v - y).collect::<Vec<f64>>(),
         });
+        a_cols.push(cols.num(d.action)?);
     }
-    Ok(out)
+    let mut rec = Recording::new(set.dt_s, defs.len(), defs.len(), 0, labels)?;
+    for k in rows.clone() {
+        let s: Vec<f64> = s_cols.iter().map(|c| c[k]).collect();
+        let a: Vec<f64> = a_cols.iter().map(|c| c[k]).collect();
+        rec.push(&s, &a, f64::NAN, &[])?;
+    }
+    Ok(Run {
+        rec,
+        clock: time_s[rows].to_vec(),
+    })
 }
+
+// ------------------------------------------------------------------------------------------
+// The twin (infotwin::fit) and the CUSUM monitors (infotwin::classical)
+// ------------------------------------------------------------------------------------------
 
 /// Twin settings of one dataset, fixed before any test data was run.
 #[derive(Clone, Copy, Debug)]
@@ -231,160 +242,133 @@ impl Settings {
                "smoothing": self.smoothing, "calibration_block": self.window,
                "monitor_cusum_k_sigma": self.cusum_k})
     }
-}
 
-/// Per channel, quantile edges of `S` and of `A` over the learning cycles.
-type Edges = Vec<(Vec<f64>, Vec<f64>)>;
-
-fn fit_edges(learn: &[Cycle], channels: usize, bins: u32) -> Res<Edges> {
-    let mut out = Vec::with_capacity(channels);
-    for i in 0..channels {
-        let s: Vec<f64> = learn.iter().map(|c| c.s[i]).collect();
-        let a: Vec<f64> = learn.iter().map(|c| c.a[i]).collect();
-        out.push((
-            NonUniform::from_quantiles(&s, bins)?.edges().to_vec(),
-            NonUniform::from_quantiles(&a, bins)?.edges().to_vec(),
-        ));
+    /// The fit: one channel per definition, calibration on blocks of one window (the nominal
+    /// segments hold only 6–9 windows; the default three-window blocks would give fewer than
+    /// the five a threshold needs) and no verification: neither dataset has nominal data left
+    /// over for it (see [`verification_note`]).
+    fn spec(&self, defs: &[ChannelDef], data_tag: &str) -> FitSpec {
+        let channels = (0..defs.len())
+            .map(|i| ChannelSpec {
+                name: defs[i].name.to_string(),
+                s_features: vec![i],
+                a_features: vec![i],
+                lag: self.lag,
+                window: self.window,
+                estimator: Estimator::MillerMadow,
+            })
+            .collect();
+        FitSpec {
+            smoothing: self.smoothing,
+            far_per_hour: self.far_per_hour,
+            block_windows: 1,
+            verify: false,
+            data_tag: data_tag.to_string(),
+            ..FitSpec::new(self.dt_s, channels, self.bins)
+        }
     }
-    Ok(out)
-}
-
-fn channels(defs: &[ChannelDef], edges: &Edges, set: &Settings) -> Res<Vec<TwinChannel>> {
-    let mut out = Vec::with_capacity(defs.len());
-    for (i, (d, (s, a))) in defs.iter().zip(edges).enumerate() {
-        let spec = ChannelSpec {
-            name: d.name.to_string(),
-            s_features: vec![i],
-            a_features: vec![i],
-            lag: set.lag,
-            window: set.window,
-            estimator: Estimator::MillerMadow,
-        };
-        out.push(TwinChannel::from_edges(
-            spec,
-            vec![s.clone()],
-            vec![a.clone()],
-        )?);
-    }
-    Ok(out)
-}
-
-/// A learned and calibrated twin.
-struct Fitted {
-    edges: Edges,
-    baseline: Baseline,
-    calibration_blocks: usize,
 }
 
 /// Edges and baseline from `learn`, thresholds for `set.far_per_hour` from `calibration`.
-///
-/// `Twin::start_calibration` takes block maxima over three windows; the nominal segments here
-/// hold only 6–9 windows, which would give fewer than the five blocks a threshold needs. The
-/// thresholds are therefore calibrated with the library's public [`Calibrator`] on blocks of
-/// one window, fed with the uncalibrated twin's detector statistics (nothing fires meanwhile).
 fn fit_twin(
     defs: &[ChannelDef],
     set: &Settings,
-    learn: &[Cycle],
-    calibration: &[Cycle],
-) -> Res<Fitted> {
-    let edges = fit_edges(learn, defs.len(), set.bins)?;
-    let mut twin = Twin::new(channels(defs, &edges, set)?, set.dt_s);
-    twin.start_learning();
-    for c in learn {
-        twin.push(c.time_s, &c.s, &c.a)?;
-    }
-    twin.end_run();
-    twin.finish_learning(set.smoothing)?;
-    // the statistics are recorded by the public Calibrator, not the twin's own calibration
-    twin.allow_uncalibrated(true);
-    let mut cal = Calibrator::new(defs.len(), set.window);
-    for c in calibration {
-        twin.push(c.time_s, &c.s, &c.a)?;
-        cal.record(twin.detectors());
-    }
-    cal.end_run();
-    let mut baseline = twin.baseline().ok_or("no baseline after learning")?.clone();
-    cal.apply(&mut baseline, set.far_per_hour, set.dt_s);
-    Ok(Fitted {
-        edges,
-        baseline,
-        calibration_blocks: cal.blocks(),
-    })
+    tag: &str,
+    learn: &Recording,
+    calibration: &Recording,
+) -> Res<FittedTwin> {
+    let data = FitData {
+        edges: vec![learn.clone()],
+        learning: vec![learn.clone()],
+        calibration: vec![calibration.clone()],
+        verification: Vec::new(),
+    };
+    Ok(fit::fit(&set.spec(defs, tag), &data)?)
 }
 
-/// An alarm the twin raised.
+/// The sentence on verification: what the library's fit would need, and what there is.
+fn verification_note(fitted: &FittedTwin, set: &Settings, held_out: &str) -> String {
+    format!(
+        "Verification skipped (`FitSpec::verify = false`, recorded in the fit): the library \
+         verifies thresholds on held-out nominal runs, and at {} false alarm(s) per hour that \
+         needs {:.1} h (the rule of three); {held_out} The thresholds are the calibration's \
+         ({} h, {} blocks), unverified, and the false alarms below are their only test.",
+        set.far_per_hour,
+        nominal_hours_needed(set.far_per_hour),
+        fmt_hours(fitted.calibration.hours),
+        fitted.calibration.blocks,
+    )
+}
+
+fn fmt_hours(h: f64) -> String {
+    format!("{h:.3}")
+}
+
+/// One test that fired: its cycle in the run and what it was.
 #[derive(Clone, Debug)]
-struct Alarm {
-    index: usize,
-    time_s: f64,
+struct Fired {
+    k: usize,
     channel: usize,
     metric: &'static str,
     test: &'static str,
     direction: &'static str,
 }
 
-/// A fresh twin with the fitted baseline over `data`: its new alarms, and per cycle whether any
-/// channel's alarm was raised.
-fn run_twin(
-    defs: &[ChannelDef],
-    set: &Settings,
-    fitted: &Fitted,
-    data: &[Cycle],
-) -> Res<(Vec<Alarm>, Vec<bool>)> {
-    let mut twin = Twin::new(channels(defs, &fitted.edges, set)?, set.dt_s);
-    twin.set_baseline(fitted.baseline.clone())?;
-    let mut alarms = Vec::new();
-    let mut active = Vec::with_capacity(data.len());
-    for (index, c) in data.iter().enumerate() {
-        let r = twin.push(c.time_s, &c.s, &c.a)?;
-        for d in &r.detections {
-            alarms.push(Alarm {
-                index,
-                time_s: c.time_s,
-                channel: d.deviation.channel,
-                metric: d.deviation.metric.name(),
-                test: d.deviation.test.name(),
-                direction: d.deviation.direction.name(),
-            });
-        }
-        active.push(r.signals.iter().any(|s| s.alarm));
-    }
-    Ok((alarms, active))
+/// A run of the fitted twin: its alarm events on the run's clock, every test that fired, and
+/// per cycle whether any channel's alarm was raised.
+struct TwinRun {
+    alarms: Alarms,
+    fired: Vec<Fired>,
+    active: Vec<bool>,
 }
 
-// ------------------------------------------------------------------------------------------
-// The simple monitor
-// ------------------------------------------------------------------------------------------
+/// A fresh twin from `fitted` over `run`.
+fn run_twin(fitted: &FittedTwin, run: &Run) -> Res<TwinRun> {
+    let mut twin = Twin::from_fitted(fitted)?;
+    let mut events = TwinAlarms::new(MERGE_GAP_S)?;
+    let (mut fired, mut active) = (Vec::new(), Vec::with_capacity(run.rec.len()));
+    fit::replay(&mut twin, &run.rec, |k, t| {
+        let r = t.report();
+        events.observe(r);
+        fired.extend(r.detections.iter().map(|d| Fired {
+            k,
+            channel: d.deviation.channel,
+            metric: d.deviation.metric.name(),
+            test: d.deviation.test.name(),
+            direction: d.deviation.direction.name(),
+        }));
+        active.push(r.signals.iter().any(|s| s.alarm));
+    })?;
+    // from the recording's clock (cycle × dt) to the file's
+    let on_clock = events.alarms().events().iter().map(|e| AlarmEvent {
+        time_s: (run.clock)
+            .get((e.time_s / run.rec.dt_s).round() as usize)
+            .map_or(f64::NAN, |&t| t),
+        ..e.clone()
+    });
+    Ok(TwinRun {
+        alarms: Alarms::merge(on_clock, MERGE_GAP_S)?,
+        fired,
+        active,
+    })
+}
 
-/// The library's two-sided CUSUM ([`Cusum`]: Page's test, Montgomery's tabular form) on each
-/// standardised signal, with reference `k = 0.5` (a drift of half a standard deviation: tuned
-/// to a one-σ shift): an alarm when `max(S⁺, S⁻) > h`, and both sums then restart from zero;
-/// a non-finite sample is skipped (the sums keep their values). `h` comes from
-/// [`calibrate_threshold`].
-///
-/// Mean and σ of each signal from [`CusumConfig::fit`] on the nominal segment, σ floored at
-/// `1e-12` (a signal constant on it still gets a monitor).
-fn fit_config(x: &[f64], k: f64) -> CusumConfig {
-    match CusumConfig::fit(x, k) {
-        Ok(c) => CusumConfig {
-            std: c.std.max(1e-12),
-            ..c
-        },
-        // constant (σ = 0) or without finite samples: the mean as `fit` computes it
-        Err(_) => {
-            let (n, sum) = x
-                .iter()
-                .filter(|v| v.is_finite())
-                .fold((0usize, 0.0), |(n, s), v| (n + 1, s + v));
-            CusumConfig {
-                mean: sum / n.max(1) as f64,
-                std: 1e-12,
-                drift: k,
-                threshold: f64::INFINITY,
-            }
+/// The smallest threshold for which one CUSUM per signal raises at most `allowed` alarms (one
+/// per signal crossing) on the calibration signals ([`calibrate_threshold_to`] run to
+/// adjacent floats).
+fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumConfig], allowed: usize) -> f64 {
+    // without restarts the statistic bounds the restarted one: above its maximum nothing fires
+    let mut top: f64 = 0.0;
+    for (sig, c) in signals.iter().zip(configs) {
+        let mut c = Cusum::new(*c).expect("validated config");
+        for &x in sig {
+            c.update(x);
+            top = top.max(c.statistic());
         }
     }
+    let hi = top * (1.0 + 1e-12) + 1e-12;
+    let alarms = |h: f64| cusum_alarms(signals, configs, h).len() as u64;
+    calibrate_threshold_to(alarms, allowed as u64, f64::MIN_POSITIVE, hi, 0.0).unwrap_or(hi)
 }
 
 /// Alarms `(sample index, signal)` of one CUSUM per signal with a common threshold `h`.
@@ -405,24 +389,9 @@ fn cusum_alarms(signals: &[Vec<f64>], configs: &[CusumConfig], h: f64) -> Vec<(u
     out
 }
 
-/// The smallest threshold for which the bank raises at most `allowed` alarms on the
-/// calibration signals ([`calibrate_threshold_to`] run to adjacent floats).
-fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumConfig], allowed: usize) -> f64 {
-    // without restarts the statistic bounds the restarted one: above its maximum nothing fires
-    let mut top: f64 = 0.0;
-    for (sig, c) in signals.iter().zip(configs) {
-        let mut c = Cusum::new(*c).expect("validated config");
-        for &x in sig {
-            c.update(x);
-            top = top.max(c.statistic());
-        }
-    }
-    let hi = top * (1.0 + 1e-12) + 1e-12;
-    let alarms = |h: f64| cusum_alarms(signals, configs, h).len() as u64;
-    calibrate_threshold_to(alarms, allowed as u64, f64::MIN_POSITIVE, hi, 0.0).unwrap_or(hi)
-}
-
-/// A calibrated bank of CUSUMs over some of the twin's variables.
+/// A calibrated bank of the library's two-sided CUSUMs ([`Cusum`]: Page's test, Montgomery's
+/// tabular form; reference `k = cusum_k` σ, restart after an alarm, non-finite samples
+/// skipped) over some of the twin's variables, with one common threshold.
 struct Monitor {
     /// Which variable of each cycle: `(channel, true for S / false for A)`.
     vars: Vec<(usize, bool)>,
@@ -431,61 +400,72 @@ struct Monitor {
     allowed: usize,
 }
 
-fn signals(data: &[Cycle], vars: &[(usize, bool)]) -> Vec<Vec<f64>> {
+fn signals(rec: &Recording, vars: &[(usize, bool)]) -> Vec<Vec<f64>> {
     vars.iter()
-        .map(|&(i, is_s)| {
-            data.iter()
-                .map(|c| if is_s { c.s[i] } else { c.a[i] })
-                .collect()
+        .map(|&(i, is_s)| match is_s {
+            true => rec.input_series(i),
+            false => rec.action_series(i),
         })
         .collect()
 }
 
 impl Monitor {
-    /// Mean/σ from `learn`; `h` for at most `far_per_hour` alarms per hour on `calibration`.
+    /// Mean/σ from `learn` ([`CusumConfig::fit`]); `h` for at most `far_per_hour` alarms per
+    /// hour on `calibration`.
     fn fit(
         vars: Vec<(usize, bool)>,
         set: &Settings,
-        learn: &[Cycle],
-        calibration: &[Cycle],
-    ) -> Self {
-        let configs: Vec<CusumConfig> = signals(learn, &vars)
+        learn: &Recording,
+        calibration: &Recording,
+    ) -> Res<Self> {
+        let configs = signals(learn, &vars)
             .iter()
-            .map(|s| fit_config(s, set.cusum_k))
-            .collect();
-        let hours = calibration.len() as f64 * set.dt_s / 3600.0;
-        let allowed = (set.far_per_hour * hours + 1e-9).floor() as usize;
+            .zip(&vars)
+            .map(|(s, v)| CusumConfig::fit(s, set.cusum_k).map_err(|e| format!("{v:?}: {e}")))
+            .collect::<Result<Vec<_>, _>>()?;
+        let allowed = (set.far_per_hour * fit::hours(std::slice::from_ref(calibration)) + 1e-9)
+            .floor() as usize;
         let h = calibrate_threshold(&signals(calibration, &vars), &configs, allowed);
-        Monitor {
+        Ok(Monitor {
             vars,
             configs,
             h,
             allowed,
-        }
+        })
     }
 
-    /// Alarm sample indices (one per signal crossing).
-    fn run(&self, data: &[Cycle]) -> Vec<usize> {
-        cusum_alarms(&signals(data, &self.vars), &self.configs, self.h)
+    /// Alarm events on the run's clock.
+    fn run(&self, run: &Run) -> Res<Alarms> {
+        let times: Vec<f64> = cusum_alarms(&signals(&run.rec, &self.vars), &self.configs, self.h)
             .into_iter()
-            .map(|(t, _)| t)
-            .collect()
+            .map(|(k, _)| run.clock[k])
+            .collect();
+        Ok(Alarms::from_times(&times, MERGE_GAP_S)?)
     }
 }
 
-// ------------------------------------------------------------------------------------------
-// Scoring and formatting helpers
-// ------------------------------------------------------------------------------------------
-
-/// Alarms in `from..onset` (false) and the first alarm at or after `onset`.
-fn score(alarms: &[usize], from: usize, onset: usize) -> (usize, Option<usize>) {
-    let false_alarms = alarms.iter().filter(|&&i| i >= from && i < onset).count();
-    let first = alarms.iter().copied().filter(|&i| i >= onset).min();
-    (false_alarms, first)
+/// The error monitor's and the S+A monitor's variables for `n` channels.
+fn monitor_vars(n: usize) -> [Vec<(usize, bool)>; 2] {
+    [
+        (0..n).map(|i| (i, true)).collect(),
+        (0..n).flat_map(|i| [(i, true), (i, false)]).collect(),
+    ]
 }
 
-fn count_in(alarms: &[usize], from: usize, to: usize) -> usize {
-    alarms.iter().filter(|&&i| i >= from && i < to).count()
+/// Events in `[from_s, to_s)`.
+fn count_in(a: &Alarms, from_s: f64, to_s: f64) -> usize {
+    a.count_before(to_s) - a.count_before(from_s)
+}
+
+// ------------------------------------------------------------------------------------------
+// Report helpers
+// ------------------------------------------------------------------------------------------
+
+struct Report {
+    json: Value,
+    md: String,
+    /// The dataset's bullet of the verdict.
+    verdict: String,
 }
 
 /// The text of the sections of a SOURCE.md whose headings are `titles`, as a block quote.
@@ -503,6 +483,36 @@ fn quote_sections(source_md: &str, titles: &[&str]) -> String {
         }
     }
     out
+}
+
+/// The dataset's heading, its quoted SOURCE.md and its channel table.
+fn source_and_channels(md: &mut String, dir: &Path, source: &str, head: &str, defs: &[ChannelDef]) {
+    let _ = writeln!(md, "**Source** (quoted from `{source}/SOURCE.md`):\n");
+    if let Ok(src) = std::fs::read_to_string(dir.join("SOURCE.md")) {
+        md.push_str(&quote_sections(&src, &["Where it came from", "License"]));
+        md.push('\n');
+    }
+    let _ = writeln!(md, "{head}\n");
+    let _ = writeln!(md, "| channel | S | A | why |\n|---|---|---|---|");
+    for d in defs {
+        let _ = writeln!(
+            md,
+            "| {} | `{}` | `{}` | {} |",
+            d.name,
+            d.s_text(),
+            d.action,
+            d.why
+        );
+    }
+    md.push('\n');
+}
+
+fn or_none(v: &[String]) -> String {
+    if v.is_empty() {
+        "none".to_string()
+    } else {
+        v.join(", ")
+    }
 }
 
 // ------------------------------------------------------------------------------------------
@@ -549,63 +559,53 @@ const UAV_LEARN_S: (f64, f64) = (90.0, 150.0);
 /// Loss of control / flip, s (SOURCE.md: "About 239.0 s: loss of control").
 const UAV_FLIP_S: f64 = 239.0;
 
-struct Report {
-    json: Value,
-    md: String,
-    /// The dataset's bullet of the verdict.
-    verdict: String,
-}
-
 fn uav(dir: &Path) -> Res<Report> {
     let set = UAV_SETTINGS;
     let defs = &UAV_CHANNELS;
-    let file = dir.join("log171_10hz.csv");
     let mut numeric = vec!["t_s"];
-    for d in defs {
-        numeric.extend(d.columns());
-    }
-    let cols = read_csv(&file, &numeric, &["mode", "event"])?;
-    let t = cols.num("t_s")?.to_vec();
-    let mode = cols.text("mode")?;
-    let event = cols.text("event")?;
-    let data = cycles(&cols, defs, &t)?;
+    numeric.extend(defs.iter().flat_map(ChannelDef::columns));
+    let cols = read_csv(&dir.join("log171_10hz.csv"), &numeric, &["mode", "event"])?;
+    let t = cols.num("t_s")?;
     let idx_at = |time: f64| t.iter().position(|&x| x >= time).unwrap_or(t.len());
-    let takeoff = event
+    let takeoff = cols
+        .text("event")?
         .iter()
         .position(|e| e.split_whitespace().any(|w| w == "EV=28"))
         .ok_or("no takeoff event (EV=28) in the log")?;
-    let acro = mode
+    let acro = cols
+        .text("mode")?
         .iter()
         .position(|m| m == "ACRO")
         .ok_or("no ACRO mode in the log")?;
-    let (l0, l1) = (idx_at(UAV_LEARN_S.0), idx_at(UAV_LEARN_S.1));
-    let flip = idx_at(UAV_FLIP_S);
-    let learn = &data[l0..l1];
-    let calibration = &data[l1..acro];
-    let fitted = fit_twin(defs, &set, learn, calibration)?;
+    let (l0, l1, flip, end) = (
+        idx_at(UAV_LEARN_S.0),
+        idx_at(UAV_LEARN_S.1),
+        idx_at(UAV_FLIP_S),
+        t.len(),
+    );
+    let seg = |rows: Range<usize>, scenario: &str| {
+        let labels = Labels {
+            scenario: scenario.into(),
+            ..Labels::default()
+        };
+        segment(&cols, defs, &set, t, rows, labels)
+    };
+    let learn = seg(l0..l1, "nominal")?.rec;
+    let calibration = seg(l1..acro, "nominal")?.rec;
+    let fitted = fit_twin(defs, &set, "log171_10hz.csv LOITER", &learn, &calibration)?;
     // The scored runs start at takeoff: on the ground (disarmed, then idling) nothing is
     // nominal flight, and a CUSUM charged there takes most of the flight to drain. The
     // whole-log run (from the first row) is reported alongside.
-    let air = &data[takeoff..];
-    let (mut twin_alarms, air_active) = run_twin(defs, &set, &fitted, air)?;
-    for a in &mut twin_alarms {
-        a.index += takeoff;
-    }
-    let mut twin_active = vec![false; takeoff];
-    twin_active.extend(air_active);
-    let twin_idx: Vec<usize> = twin_alarms.iter().map(|a| a.index).collect();
-    let (whole_alarms, whole_active) = run_twin(defs, &set, &fitted, &data)?;
-    let err_vars: Vec<(usize, bool)> = (0..defs.len()).map(|i| (i, true)).collect();
-    let sa_vars: Vec<(usize, bool)> = (0..defs.len())
-        .flat_map(|i| [(i, true), (i, false)])
-        .collect();
-    let err_mon = Monitor::fit(err_vars, &set, learn, calibration);
-    let sa_mon = Monitor::fit(sa_vars, &set, learn, calibration);
-    let shift = |v: Vec<usize>| v.into_iter().map(|i| i + takeoff).collect::<Vec<_>>();
-    let err_idx = shift(err_mon.run(air));
-    let sa_idx = shift(sa_mon.run(air));
+    let air = seg(takeoff..end, "flight from takeoff")?;
+    let twin = run_twin(&fitted, &air)?;
+    let whole = run_twin(&fitted, &seg(0..end, "whole log")?)?;
+    let [err_mon, sa_mon] =
+        monitor_vars(defs.len()).map(|v| Monitor::fit(v, &set, &learn, &calibration));
+    let (err_mon, sa_mon) = (err_mon?, sa_mon?);
+    let (err, sa) = (err_mon.run(&air)?, sa_mon.run(&air)?);
+    let twin_active = |i: usize| i >= takeoff && twin.active[i - takeoff];
+    let at = |i: usize| if i < end { t[i] } else { f64::INFINITY };
 
-    let end = data.len();
     let segments: [(&str, usize, usize); 5] = [
         ("LOITER: takeoff to learning", takeoff, l0),
         ("LOITER: learning segment (in sample)", l0, l1),
@@ -613,51 +613,40 @@ fn uav(dir: &Path) -> Res<Report> {
         ("ACRO before the flip", acro, flip),
         ("flip and after", flip, end),
     ];
-    let span = |a: usize, b: usize| {
-        let hi = if b < end { t[b] } else { t[end - 1] };
-        format!("{:.1}–{:.1}", t[a.min(end - 1)], hi)
-    };
-    let time_of = |i: Option<usize>| i.map(|i| t[i]);
     let mut runs = Vec::new();
     let mut event_rows = String::new();
-    // per event: (onset, twin, error CUSUM, S+A CUSUM first alarm) and the LOITER false alarms
-    let mut events = Vec::new();
-    let mut loiter_false = (0, 0, 0);
+    // per event: the first alarm at or after it of the twin, the error and the S+A CUSUM;
+    // false alarms: those raised airborne in LOITER (before the ACRO switch)
+    let first = |a: &Alarms, onset: usize| score_fault(a, t[onset], f64::INFINITY);
+    let loiter_false = [&twin.alarms, &err, &sa].map(|a| a.count_before(t[acro]));
+    let mut events: Vec<[FaultScore; 3]> = Vec::new();
     for (name, onset) in [("acro_switch", acro), ("flip", flip)] {
-        // false alarms: airborne in LOITER; first alarm: the first new one at or after the event
-        let (tf, ef, sf) = (
-            score(&twin_idx, takeoff, acro).0,
-            score(&err_idx, takeoff, acro).0,
-            score(&sa_idx, takeoff, acro).0,
-        );
-        let (tw, ew, sw) = (
-            score(&twin_idx, onset, onset).1,
-            score(&err_idx, onset, onset).1,
-            score(&sa_idx, onset, onset).1,
-        );
-        events.push((onset, tw, ew, sw));
-        loiter_false = (tf, ef, sf);
+        let s = [
+            first(&twin.alarms, onset)?,
+            first(&err, onset)?,
+            first(&sa, onset)?,
+        ];
         // rounded to the millisecond of the log's time stamps
-        let delay = |i: Option<usize>| i.map(|i| ((t[i] - t[onset]) * 1000.0).round() / 1000.0);
+        let delay = |k: usize| s[k].delay_s.map(|d| (d * 1000.0).round() / 1000.0);
         runs.push(json!({
             "run": format!("log171 {name}"),
             "event": name,
             "event_s": t[onset],
             "false_alarm_span_s": [t[takeoff], t[acro]],
-            "twin_first_alarm_s": time_of(tw),
-            "twin_delay_s": delay(tw),
-            "twin_false_alarms": tf,
-            "twin_alarm_raised_at_event": twin_active[onset],
-            "monitor_first_alarm_s": time_of(ew),
-            "monitor_delay_s": delay(ew),
-            "monitor_false_alarms": ef,
-            "monitor_sa_first_alarm_s": time_of(sw),
-            "monitor_sa_delay_s": delay(sw),
-            "monitor_sa_false_alarms": sf,
+            "twin_first_alarm_s": s[0].alarm_time_s,
+            "twin_delay_s": delay(0),
+            "twin_false_alarms": loiter_false[0],
+            "twin_alarm_raised_at_event": twin_active(onset),
+            "monitor_first_alarm_s": s[1].alarm_time_s,
+            "monitor_delay_s": delay(1),
+            "monitor_false_alarms": loiter_false[1],
+            "monitor_sa_first_alarm_s": s[2].alarm_time_s,
+            "monitor_sa_delay_s": delay(2),
+            "monitor_sa_false_alarms": loiter_false[2],
         }));
-        let cell = |i: Option<usize>| match i {
-            Some(i) => format!("{:.1} s (+{:.1} s)", t[i], t[i] - t[onset]),
-            None => "none".to_string(),
+        let cell = |f: &FaultScore| match (f.alarm_time_s, f.delay_s) {
+            (Some(a), Some(d)) => format!("{a:.1} s (+{d:.1} s)"),
+            _ => "none".to_string(),
         };
         let _ = writeln!(
             event_rows,
@@ -668,11 +657,12 @@ fn uav(dir: &Path) -> Res<Report> {
                 "switch to ACRO (benign)"
             },
             t[onset],
-            cell(tw),
-            if twin_active[onset] { "yes" } else { "no" },
-            cell(ew),
-            cell(sw),
+            cell(&s[0]),
+            if twin_active(onset) { "yes" } else { "no" },
+            cell(&s[1]),
+            cell(&s[2]),
         );
+        events.push(s);
     }
 
     let mut md = String::new();
@@ -680,32 +670,19 @@ fn uav(dir: &Path) -> Res<Report> {
         md,
         "### UAV: ArduCopter flight log `log171` (real flight)\n"
     );
-    let _ = writeln!(
+    let _ =
+        writeln!(
         md,
         "File `uav_dronekit_log171/log171_10hz.csv`: {} rows, {:.1}–{:.1} s. Takeoff (EV=28) at \
          {:.1} s, ACRO from {:.1} s, flip at about {:.1} s (SOURCE.md).\n",
-        cols.rows,
-        t[0],
-        t[end - 1],
-        t[takeoff],
-        t[acro],
-        UAV_FLIP_S
+        cols.rows, t[0], t[end - 1], t[takeoff], t[acro], UAV_FLIP_S
     );
-    let _ = writeln!(
-        md,
-        "**Source** (quoted from `uav_dronekit_log171/SOURCE.md`):\n"
-    );
-    if let Ok(src) = std::fs::read_to_string(dir.join("SOURCE.md")) {
-        md.push_str(&quote_sections(&src, &["Where it came from", "License"]));
-        md.push('\n');
-    }
-    let _ = writeln!(
-        md,
-        "**Channels** (one per body axis, `S′ = S(t + {} cycles)` = {:.1} s):\n",
+    let head = format!(
+        "**Channels** (one per body axis, `S′ = S(t + {} cycles)` = {:.1} s):",
         set.lag,
         set.lag as f64 * set.dt_s
     );
-    channel_table(&mut md, defs);
+    source_and_channels(&mut md, dir, "uav_dronekit_log171", &head, defs);
     let _ = writeln!(
         md,
         "The 10 Hz file is used because it is the one with the rate setpoint, the measured rate \
@@ -717,12 +694,14 @@ fn uav(dir: &Path) -> Res<Report> {
         "**Setup.** {} quantile bins per variable fitted on LOITER {:.0}–{:.0} s ({} cycles), \
          which is also where the baseline is learned; thresholds for {} false alarm(s) per hour \
          calibrated on LOITER {:.0} s – ACRO switch ({} cycles, {} one-window blocks). Window {} \
-         cycles ({:.0} s), Miller–Madow, smoothing {}. The twin and the monitors then run from \
+         cycles ({:.0} s), Miller–Madow, smoothing {}; fitted by `infotwin::fit::fit`. {} The \
+         twin and the monitors then run from \
          takeoff to the end of the log (a run from the first row is reported below). Error \
          monitor: two-sided CUSUM (k = {} σ) on each axis' \
          standardised rate error, mean/σ from the learning segment, h = {:.3} (at most {} \
          alarm(s) on the calibration segment); S+A monitor: the same on the errors and the \
-         controller outputs, h = {:.3}.\n",
+         controller outputs, h = {:.3}. Alarms of one cycle (several tests or signals at once) \
+         count as one.\n",
         set.bins,
         t[l0],
         UAV_LEARN_S.1,
@@ -730,10 +709,16 @@ fn uav(dir: &Path) -> Res<Report> {
         set.far_per_hour,
         UAV_LEARN_S.1,
         calibration.len(),
-        fitted.calibration_blocks,
+        fitted.calibration.blocks,
         set.window,
         set.window as f64 * set.dt_s,
         set.smoothing,
+        verification_note(
+            &fitted,
+            &set,
+            "this flight has no nominal segment left for it (the LOITER flight outside the \
+             learning and calibration segments is the false-alarm test below)."
+        ),
         set.cusum_k,
         err_mon.h,
         err_mon.allowed,
@@ -742,19 +727,15 @@ fn uav(dir: &Path) -> Res<Report> {
     let _ = writeln!(md, "Alarms raised per segment:\n");
     let _ = writeln!(
         md,
-        "| segment | span (s) | twin | error CUSUM | S+A CUSUM |"
+        "| segment | span (s) | twin | error CUSUM | S+A CUSUM |\n|---|---|---|---|---|"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|");
     let mut seg_json = Vec::new();
     for (name, a, b) in segments {
-        let (n_t, n_e, n_s) = (
-            count_in(&twin_idx, a, b),
-            count_in(&err_idx, a, b),
-            count_in(&sa_idx, a, b),
-        );
-        let _ = writeln!(md, "| {name} | {} | {n_t} | {n_e} | {n_s} |", span(a, b));
+        let n = [&twin.alarms, &err, &sa].map(|x| count_in(x, t[a], at(b)));
+        let span = format!("{:.1}–{:.1}", t[a.min(end - 1)], t[b.min(end - 1)]);
+        let _ = writeln!(md, "| {name} | {span} | {} | {} | {} |", n[0], n[1], n[2]);
         seg_json.push(json!({"segment": name, "from_s": t[a.min(end - 1)],
-            "twin_alarms": n_t, "monitor_alarms": n_e, "monitor_sa_alarms": n_s}));
+            "twin_alarms": n[0], "monitor_alarms": n[1], "monitor_sa_alarms": n[2]}));
     }
     let _ = writeln!(
         md,
@@ -765,64 +746,65 @@ fn uav(dir: &Path) -> Res<Report> {
     );
     let _ = writeln!(
         md,
-        "| event | at (s) | twin first alarm | twin alarm already raised | error CUSUM first alarm | S+A CUSUM first alarm |"
+        "| event | at (s) | twin first alarm | twin alarm already raised | error CUSUM first alarm | S+A CUSUM first alarm |\n|---|---|---|---|---|---|"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|");
     md.push_str(&event_rows);
-    let whole_times: Vec<String> = whole_alarms
+    let whole_times: Vec<String> = whole
+        .fired
         .iter()
         .map(|a| {
             format!(
                 "{:.1} s ({}, {} {})",
-                a.time_s, defs[a.channel].name, a.metric, a.test
+                t[a.k], defs[a.channel].name, a.metric, a.test
             )
         })
         .collect();
+    let raised = |on: bool| if on { "still raised" } else { "not raised" };
     let _ = writeln!(
         md,
-        "\nRun instead from the log's first row (on the ground), the twin raises {} alarm(s): \
-         {}. Its alarm is {} at the ACRO switch and {} at the flip.{}",
-        whole_alarms.len(),
-        if whole_times.is_empty() {
-            "none".to_string()
-        } else {
-            whole_times.join(", ")
-        },
-        if whole_active[acro] {
-            "still raised"
-        } else {
-            "not raised"
-        },
-        if whole_active[flip] {
-            "still raised"
-        } else {
-            "not raised"
-        },
-        if whole_active[acro] {
+        "\nRun instead from the log's first row (on the ground), the twin raises {} alarm(s) ({} \
+         tests fired): {}. Its alarm is {} at the ACRO switch and {} at the flip.{}",
+        whole.alarms.len(),
+        whole.fired.len(),
+        or_none(&whole_times),
+        raised(whole.active[acro]),
+        raised(whole.active[flip]),
+        if whole.active[acro] {
             format!(
                 " An alarm clears only after {} s in which no test fires, and a CUSUM charged \
                  on the ground drains by only about k = {} per cycle once z is back near 0: \
                  in this log the CUSUM tests charged on the ground keep firing through the \
                  LOITER flight, so that run says nothing about the events. That is why the \
                  scored runs above start at takeoff.",
-                infotwin::twin::DetectorConfig::default().clear_after_s,
-                set.cusum_k
+                fitted.detector.clear_after_s, set.cusum_k
             )
         } else {
             String::new()
         }
     );
-    let after: Vec<&Alarm> = twin_alarms.iter().filter(|a| a.index >= acro).collect();
+    let fired_row = |a: &Fired| {
+        (
+            t[takeoff + a.k],
+            defs[a.channel].name,
+            a.metric,
+            a.test,
+            a.direction,
+        )
+    };
+    let after: Vec<&Fired> = twin
+        .fired
+        .iter()
+        .filter(|a| takeoff + a.k >= acro)
+        .collect();
     if !after.is_empty() {
         let _ = writeln!(md, "\nThe twin's alarms from the ACRO switch on:\n");
-        let _ = writeln!(md, "| t (s) | channel | metric | test | direction |");
-        let _ = writeln!(md, "|---|---|---|---|---|");
-        for a in &after {
-            let _ = writeln!(
-                md,
-                "| {:.1} | {} | {} | {} | {} |",
-                a.time_s, defs[a.channel].name, a.metric, a.test, a.direction
-            );
+        let _ = writeln!(
+            md,
+            "| t (s) | channel | metric | test | direction |\n|---|---|---|---|---|"
+        );
+        for a in after {
+            let (ts, ch, m, te, d) = fired_row(a);
+            let _ = writeln!(md, "| {ts:.1} | {ch} | {m} | {te} | {d} |");
         }
     }
     md.push('\n');
@@ -832,7 +814,8 @@ fn uav(dir: &Path) -> Res<Report> {
         "settings": set.json(),
         "learn_s": [t[l0], t[l1]],
         "calibration_s": [t[l1], t[acro]],
-        "calibration_blocks": fitted.calibration_blocks,
+        "calibration_blocks": fitted.calibration.blocks,
+        "fit": fit_json(&fitted)?,
         "monitor_h": err_mon.h,
         "monitor_sa_h": sa_mon.h,
         "monitor_allowed_calibration_alarms": err_mon.allowed,
@@ -840,23 +823,22 @@ fn uav(dir: &Path) -> Res<Report> {
         "segments": seg_json,
         "scored_runs_start_s": t[takeoff],
         "whole_log_run": {
-            "twin_alarms_s": whole_alarms.iter().map(|a| a.time_s).collect::<Vec<_>>(),
-            "twin_alarm_raised_at_acro_switch": whole_active[acro],
-            "twin_alarm_raised_at_flip": whole_active[flip],
+            "twin_alarms_s": whole.alarms.times(),
+            "twin_tests_fired_s": whole.fired.iter().map(|a| t[a.k]).collect::<Vec<_>>(),
+            "twin_alarm_raised_at_acro_switch": whole.active[acro],
+            "twin_alarm_raised_at_flip": whole.active[flip],
         },
-        "twin_alarms": twin_alarms.iter().map(|a| json!({"t_s": a.time_s,
-            "channel": defs[a.channel].name, "metric": a.metric, "test": a.test,
-            "direction": a.direction})).collect::<Vec<_>>(),
+        "twin_alarms": twin.fired.iter().map(|a| {
+            let (ts, ch, m, te, d) = fired_row(a);
+            json!({"t_s": ts, "channel": ch, "metric": m, "test": te, "direction": d})
+        }).collect::<Vec<_>>(),
         "runs": runs,
     });
-    let after_of = |onset: usize, i: Option<usize>| {
-        i.map_or_else(
-            || "no alarm".to_string(),
-            |i| format!("{:.1} s after", t[i] - t[onset]),
-        )
+    let after_of = |f: &FaultScore| match f.delay_s {
+        Some(d) => format!("{d:.1} s after"),
+        None => "no alarm".to_string(),
     };
-    let (acro_ev, flip_ev) = (events[0], events[1]);
-    let learn_false = count_in(&twin_idx, l0, l1);
+    let (acro_ev, flip_ev) = (&events[0], &events[1]);
     let verdict = format!(
         "* **UAV (one real flight, so one trial: an illustration, not a detection rate).** After \
          the switch to ACRO the twin's first alarm came {} (error CUSUM: {}, S+A CUSUM: {}). At the flip the \
@@ -866,18 +848,18 @@ fn uav(dir: &Path) -> Res<Report> {
          the error CUSUM {} and the S+A CUSUM {}: with {} non-overlapping windows to learn the \
          baseline spreads from and {:.0} s to calibrate on, the twin's thresholds are \
          rough.\n",
-        after_of(acro_ev.0, acro_ev.1),
-        after_of(acro_ev.0, acro_ev.2),
-        after_of(acro_ev.0, acro_ev.3),
-        if twin_active[flip] {
+        after_of(&acro_ev[0]),
+        after_of(&acro_ev[1]),
+        after_of(&acro_ev[2]),
+        if twin_active(flip) {
             "was already in alarm (raised during ACRO)"
         } else {
             "was not in alarm"
         },
-        after_of(flip_ev.0, flip_ev.1),
-        after_of(flip_ev.0, flip_ev.2),
-        after_of(flip_ev.0, flip_ev.3),
-        match (flip_ev.1, flip_ev.2) {
+        after_of(&flip_ev[0]),
+        after_of(&flip_ev[1]),
+        after_of(&flip_ev[2]),
+        match (flip_ev[0].alarm_time_s, flip_ev[1].alarm_time_s) {
             (Some(tw), Some(ew)) if ew < tw => {
                 ": **for the loss of control the simple error monitor is the faster detector**"
             }
@@ -886,30 +868,25 @@ fn uav(dir: &Path) -> Res<Report> {
         },
         t[takeoff],
         t[acro],
-        loiter_false.0,
-        learn_false,
-        loiter_false.1,
-        loiter_false.2,
+        loiter_false[0],
+        count_in(&twin.alarms, t[l0], t[l1]),
+        loiter_false[1],
+        loiter_false[2],
         learn.len() / set.window,
         t[acro] - t[l1]
     );
     Ok(Report { json, md, verdict })
 }
 
-fn channel_table(md: &mut String, defs: &[ChannelDef]) {
-    let _ = writeln!(md, "| channel | S | A | why |");
-    let _ = writeln!(md, "|---|---|---|---|");
-    for d in defs {
-        let _ = writeln!(
-            md,
-            "| {} | `{}` | `{}` | {} |",
-            d.name,
-            d.s_text(),
-            d.action,
-            d.why
-        );
-    }
-    md.push('\n');
+/// What the fit used and recorded (calibration, verification).
+fn fit_json(fitted: &FittedTwin) -> Res<Value> {
+    Ok(json!({
+        "edges_from": serde_json::to_value(fitted.edges_from)?,
+        "learning": serde_json::to_value(fitted.learning)?,
+        "calibration": serde_json::to_value(fitted.calibration)?,
+        "verification": serde_json::to_value(fitted.verification)?,
+        "verification_hours_needed": nominal_hours_needed(fitted.far_per_hour),
+    }))
 }
 
 // ------------------------------------------------------------------------------------------
@@ -959,6 +936,8 @@ const TEP_CHANNELS: [ChannelDef; 4] = [
 
 /// Sample at which every `dNN_te.csv` switches its fault on (SOURCE.md).
 const TEP_ONSET: usize = 160;
+/// "Within 8 h": the deadline of the second detection count, s (160 samples, inclusive).
+const TEP_DEADLINE_S: f64 = 8.0 * 3600.0;
 
 const TEP_FAULTS: [&str; 21] = [
     "A/C feed ratio step",
@@ -984,14 +963,14 @@ const TEP_FAULTS: [&str; 21] = [
     "stream 4 valve fixed",
 ];
 
-fn tep_file(dir: &Path, name: &str, defs: &[ChannelDef], set: &Settings) -> Res<Vec<Cycle>> {
+/// A whole TEP file as a run; its clock is `sample × dt`.
+fn tep_file(dir: &Path, name: &str, labels: Labels) -> Res<Run> {
+    let (defs, set) = (&TEP_CHANNELS, &TEP_SETTINGS);
     let mut numeric = vec!["sample"];
-    for d in defs {
-        numeric.extend(d.columns());
-    }
+    numeric.extend(defs.iter().flat_map(ChannelDef::columns));
     let cols = read_csv(&dir.join(name), &numeric, &[])?;
     let t: Vec<f64> = cols.num("sample")?.iter().map(|k| k * set.dt_s).collect();
-    cycles(&cols, defs, &t)
+    segment(&cols, defs, set, &t, 0..cols.rows, labels)
 }
 
 /// Runs fault `1..=n` with `run_one`, each on its own: a fault whose run errors or panics is
@@ -1008,60 +987,65 @@ fn fault_runs<T>(n: usize, mut run_one: impl FnMut(usize) -> Res<T>) -> Outcomes
 fn tep(dir: &Path) -> Res<Report> {
     let set = TEP_SETTINGS;
     let defs = &TEP_CHANNELS;
-    let learn = tep_file(dir, "d00_train.csv", defs, &set)?;
-    let calibration = tep_file(dir, "d00_te.csv", defs, &set)?;
-    let fitted = fit_twin(defs, &set, &learn, &calibration)?;
-    let err_vars: Vec<(usize, bool)> = (0..defs.len()).map(|i| (i, true)).collect();
-    let sa_vars: Vec<(usize, bool)> = (0..defs.len())
-        .flat_map(|i| [(i, true), (i, false)])
-        .collect();
-    let err_mon = Monitor::fit(err_vars, &set, &learn, &calibration);
-    let sa_mon = Monitor::fit(sa_vars, &set, &learn, &calibration);
+    let learn = tep_file(dir, "d00_train.csv", Labels::nominal(None))?;
+    let calibration = tep_file(dir, "d00_te.csv", Labels::nominal(None))?;
+    let fitted = fit_twin(defs, &set, "tep_braatz d00", &learn.rec, &calibration.rec)?;
+    let [err_mon, sa_mon] =
+        monitor_vars(defs.len()).map(|v| Monitor::fit(v, &set, &learn.rec, &calibration.rec));
+    let (err_mon, sa_mon) = (err_mon?, sa_mon?);
     let minutes = set.dt_s / 60.0;
+    let cal_twin = run_twin(&fitted, &calibration)?.alarms.len();
+    let cal_err = err_mon.run(&calibration)?.len();
+    let cal_sa = sa_mon.run(&calibration)?.len();
 
-    let cal_twin = run_twin(defs, &set, &fitted, &calibration)?.0.len();
-    let cal_err = err_mon.run(&calibration).len();
-    let cal_sa = sa_mon.run(&calibration).len();
-
-    let mut runs = Vec::new();
-    let mut rows = String::new();
-    // (false alarms, detected, detected within 8 h, earlier than the twin) per detector
-    let mut tot = [[0usize; 3]; 3];
-    let mut twin_vs = [[0usize; 3]; 2]; // vs error, vs S+A: twin earlier, same, later
-    let mut delays: Vec<Option<[Option<usize>; 3]>> = Vec::new(); // twin, error, S+A; None: failed
-                                                                  // one fault file that cannot be read or run is listed and left out; the batch goes on
+    // per fault and detector (twin, error CUSUM, S+A CUSUM): the score without a deadline
+    // and within 8 h; a fault file that cannot be read or run is listed and left out
     let outcomes = fault_runs(TEP_FAULTS.len(), |nn| {
-        let data = tep_file(dir, &format!("d{nn:02}_te.csv"), defs, &set)?;
-        let twin_idx: Vec<usize> = run_twin(defs, &set, &fitted, &data)?
-            .0
-            .iter()
-            .map(|a| a.index)
-            .collect();
-        Ok([
-            score(&twin_idx, 0, TEP_ONSET),
-            score(&err_mon.run(&data), 0, TEP_ONSET),
-            score(&sa_mon.run(&data), 0, TEP_ONSET),
-        ])
+        let labels = Labels {
+            scenario: format!("fault {nn}"),
+            severity: 1.0,
+            fault_onset_s: Some(TEP_ONSET as f64 * set.dt_s),
+            ..Labels::default()
+        };
+        let run = tep_file(dir, &format!("d{nn:02}_te.csv"), labels)?;
+        let alarms = [
+            run_twin(&fitted, &run)?.alarms,
+            err_mon.run(&run)?,
+            sa_mon.run(&run)?,
+        ];
+        let mut out: [[RunScore; 2]; 3] = Default::default();
+        for (o, a) in out.iter_mut().zip(&alarms) {
+            *o = [
+                score_recording(a, &run.rec, f64::INFINITY)?,
+                score_recording(a, &run.rec, TEP_DEADLINE_S)?,
+            ];
+        }
+        Ok(out)
     });
     outcomes.check(&FailurePolicy::default())?;
     let n_ok = outcomes.succeeded();
+    let samples = |f: &FaultScore| f.delay_s.map(|d| (d / set.dt_s).round() as usize);
+    // (false alarms, detected, detected within 8 h) per detector
+    let tot: [[usize; 3]; 3] = std::array::from_fn(|k| {
+        let all = detection_summary(outcomes.successes().map(|s| &s[k][0]));
+        let in8 = detection_summary(outcomes.successes().map(|s| &s[k][1]));
+        [all.false_alarms_before_onset, all.detected, in8.detected]
+    });
+    let mut runs = Vec::new();
+    let mut rows = String::new();
+    let mut twin_vs = [[0usize; 3]; 2]; // vs error, vs S+A: twin earlier, same, later
+    let mut delays: Vec<Option<[Option<usize>; 3]>> = Vec::new(); // twin, error, S+A; None: failed
     for (f, what) in TEP_FAULTS.iter().enumerate() {
         let nn = f + 1;
-        let Some(&scored) = outcomes.get(f) else {
+        let Some(scored) = outcomes.get(f) else {
             delays.push(None);
             continue;
         };
-        for (k, &(fa, first)) in scored.iter().enumerate() {
-            tot[k][0] += fa;
-            if let Some(i) = first {
-                tot[k][1] += 1;
-                if i - TEP_ONSET < 160 {
-                    tot[k][2] += 1;
-                }
-            }
-        }
-        for (k, other) in [scored[1].1, scored[2].1].iter().enumerate() {
-            let slot = match (scored[0].1, other) {
+        let sc: [&FaultScore; 3] =
+            std::array::from_fn(|k| scored[k][0].fault.as_ref().expect("fault run"));
+        let d: [Option<usize>; 3] = sc.map(samples);
+        for (k, other) in [d[1], d[2]].iter().enumerate() {
+            let slot = match (d[0], other) {
                 (Some(a), Some(b)) if a < *b => 0,
                 (Some(_), None) => 0,
                 (Some(a), Some(b)) if a == *b => 1,
@@ -1070,44 +1054,36 @@ fn tep(dir: &Path) -> Res<Report> {
             };
             twin_vs[k][slot] += 1;
         }
-        let cell = |first: Option<usize>| match first {
-            Some(i) => format!(
-                "{} ({:.0} min)",
-                i - TEP_ONSET,
-                (i - TEP_ONSET) as f64 * minutes
-            ),
+        let cell = |d: Option<usize>| match d {
+            Some(i) => format!("{i} ({:.0} min)", i as f64 * minutes),
             None => "none".to_string(),
         };
         let _ = writeln!(
             rows,
             "| {nn} | {what} | {} | {} | {} | {} | {} | {} |",
-            cell(scored[0].1),
-            scored[0].0,
-            cell(scored[1].1),
-            scored[1].0,
-            cell(scored[2].1),
-            scored[2].0
+            cell(d[0]),
+            sc[0].false_alarms,
+            cell(d[1]),
+            sc[1].false_alarms,
+            cell(d[2]),
+            sc[2].false_alarms
         );
-        delays.push(Some(
-            [scored[0].1, scored[1].1, scored[2].1].map(|f| f.map(|i| i - TEP_ONSET)),
-        ));
-        let s_of = |i: Option<usize>| i.map(|i| i as f64 * set.dt_s);
-        let d_of = |i: Option<usize>| i.map(|i| i - TEP_ONSET);
+        delays.push(Some(d));
         runs.push(json!({
             "run": format!("d{nn:02}_te"),
             "fault": nn,
             "fault_description": what,
             "onset_sample": TEP_ONSET,
-            "onset_s": TEP_ONSET as f64 * set.dt_s,
-            "twin_first_alarm_s": s_of(scored[0].1),
-            "twin_delay_samples": d_of(scored[0].1),
-            "twin_false_alarms": scored[0].0,
-            "monitor_first_alarm_s": s_of(scored[1].1),
-            "monitor_delay_samples": d_of(scored[1].1),
-            "monitor_false_alarms": scored[1].0,
-            "monitor_sa_first_alarm_s": s_of(scored[2].1),
-            "monitor_sa_delay_samples": d_of(scored[2].1),
-            "monitor_sa_false_alarms": scored[2].0,
+            "onset_s": sc[0].onset_s,
+            "twin_first_alarm_s": sc[0].alarm_time_s,
+            "twin_delay_samples": d[0],
+            "twin_false_alarms": sc[0].false_alarms,
+            "monitor_first_alarm_s": sc[1].alarm_time_s,
+            "monitor_delay_samples": d[1],
+            "monitor_false_alarms": sc[1].false_alarms,
+            "monitor_sa_first_alarm_s": sc[2].alarm_time_s,
+            "monitor_sa_delay_samples": d[2],
+            "monitor_sa_false_alarms": sc[2].false_alarms,
         }));
     }
     let pre_hours = (n_ok * TEP_ONSET) as f64 * set.dt_s / 3600.0;
@@ -1117,38 +1093,40 @@ fn tep(dir: &Path) -> Res<Report> {
         md,
         "### TEP: Tennessee Eastman benchmark (Braatz), simulated closed loop\n"
     );
-    let _ = writeln!(md, "**Source** (quoted from `tep_braatz/SOURCE.md`):\n");
-    if let Ok(src) = std::fs::read_to_string(dir.join("SOURCE.md")) {
-        md.push_str(&quote_sections(&src, &["Where it came from", "License"]));
-        md.push('\n');
-    }
-    let _ = writeln!(
-        md,
-        "**Channels** (`S′ = S(t + {} sample)`, 3-minute samples):\n",
+    let head = format!(
+        "**Channels** (`S′ = S(t + {} sample)`, 3-minute samples):",
         set.lag
     );
-    channel_table(&mut md, defs);
+    source_and_channels(&mut md, dir, "tep_braatz", &head, defs);
     let _ = writeln!(
         md,
         "**Setup.** {} quantile bins per variable and the baseline from `d00_train.csv` ({} \
          samples); thresholds for {} false alarms per hour (about one per {:.0} h) calibrated \
          on `d00_te.csv` ({} samples, {} one-window blocks). Window {} samples ({:.0} h), lag \
-         {}, Miller–Madow, smoothing {}. Each `dNN_te.csv` is run from sample 0 by a fresh twin \
+         {}, Miller–Madow, smoothing {}; fitted by `infotwin::fit::fit`. {} Each `dNN_te.csv` \
+         is run from sample 0 by a fresh twin \
          with that baseline; the fault is on from sample {TEP_ONSET}. Error monitor: two-sided \
          CUSUM (k = {} σ) on each loop's standardised error, mean/σ from `d00_train`, h = {:.3} \
          (at most {} alarm(s) on `d00_te`); S+A monitor: the same on the four errors and the \
-         four manipulated variables, h = {:.3}. In sample, on `d00_te` itself: twin {} \
+         four manipulated variables, h = {:.3}. Alarms of one sample (several tests or signals \
+         at once) count as one. In sample, on `d00_te` itself: twin {} \
          alarm(s), error CUSUM {}, S+A CUSUM {}.\n",
         set.bins,
-        learn.len(),
+        learn.rec.len(),
         set.far_per_hour,
         1.0 / set.far_per_hour,
-        calibration.len(),
-        fitted.calibration_blocks,
+        calibration.rec.len(),
+        fitted.calibration.blocks,
         set.window,
         set.window as f64 * set.dt_s / 3600.0,
         set.lag,
         set.smoothing,
+        verification_note(
+            &fitted,
+            &set,
+            "the benchmark's nominal runs are `d00_train` and `d00_te`, both used (the 8 h \
+             before each fault's onset are the false-alarm test below)."
+        ),
         set.cusum_k,
         err_mon.h,
         err_mon.allowed,
@@ -1164,19 +1142,15 @@ fn tep(dir: &Path) -> Res<Report> {
     );
     let _ = writeln!(
         md,
-        "| fault | what | twin delay | twin false | error CUSUM delay | error false | S+A CUSUM delay | S+A false |"
+        "| fault | what | twin delay | twin false | error CUSUM delay | error false | S+A CUSUM delay | S+A false |\n|---|---|---|---|---|---|---|---|"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     md.push_str(&rows);
-    let names = ["twin", "error CUSUM", "S+A CUSUM"];
     let _ = writeln!(
         md,
-        "\n| detector | faults with an alarm after onset | of them within 8 h (160 samples) | false alarms before onset ({:.0} h nominal) | rate per hour |",
-        pre_hours
+        "\n| detector | faults with an alarm after onset | of them within 8 h (160 samples) | false alarms before onset ({pre_hours:.0} h nominal) | rate per hour |\n|---|---|---|---|---|"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|");
     let mut summary = Vec::new();
-    for (k, name) in names.iter().enumerate() {
+    for (k, name) in ["twin", "error CUSUM", "S+A CUSUM"].iter().enumerate() {
         let rate = tot[k][0] as f64 / pre_hours;
         let _ = writeln!(
             md,
@@ -1187,6 +1161,7 @@ fn tep(dir: &Path) -> Res<Report> {
             "detected_within_160_samples": tot[k][2], "false_alarms_before_onset": tot[k][0],
             "false_alarms_per_hour": rate}));
     }
+    let twin_rate = tot[0][0] as f64 / pre_hours;
     let _ = writeln!(
         md,
         "\nFirst alarm, twin against the error CUSUM: twin earlier on {} faults, tied on {}, \
@@ -1200,15 +1175,16 @@ fn tep(dir: &Path) -> Res<Report> {
         twin_vs[1][0],
         twin_vs[1][1],
         twin_vs[1][2],
-        tot[0][0] as f64 / pre_hours,
-        1.0 - (-(tot[0][0] as f64 / pre_hours) * 40.0).exp()
+        twin_rate,
+        1.0 - (-twin_rate * 40.0).exp()
     );
     let json = json!({
         "dataset": "tep_braatz",
         "files": {"learn": "tep_braatz/d00_train.csv", "calibration": "tep_braatz/d00_te.csv",
                   "runs": "tep_braatz/dNN_te.csv, NN = 01..21"},
         "settings": set.json(),
-        "calibration_blocks": fitted.calibration_blocks,
+        "calibration_blocks": fitted.calibration.blocks,
+        "fit": fit_json(&fitted)?,
         "monitor_h": err_mon.h,
         "monitor_sa_h": sa_mon.h,
         "monitor_allowed_calibration_alarms": err_mon.allowed,
@@ -1220,30 +1196,36 @@ fn tep(dir: &Path) -> Res<Report> {
     });
     // the verdict: where the twin leads or trails the S+A CUSUM (the same variables), and how
     // likely a lead that long is by chance at the twin's own pre-onset false-alarm rate
-    let twin_rate = tot[0][0] as f64 / pre_hours;
     let hours = |d: usize| d as f64 * set.dt_s / 3600.0;
     let (mut leads, mut trails, mut credible) = (Vec::new(), Vec::new(), Vec::new());
+    let show = |d: Option<usize>| d.map_or_else(|| "none".to_string(), |d| d.to_string());
     for (f, d) in delays.iter().enumerate() {
         let Some(d) = d else { continue };
         match (d[0], d[2]) {
             (Some(a), b) if b.is_none_or(|b| a < b) => {
                 let chance = 1.0 - (-twin_rate * hours(a)).exp();
-                let b = b.map_or_else(|| "none".to_string(), |b| b.to_string());
-                leads.push(format!("{} ({a} vs {b}, chance {chance:.2})", f + 1));
+                leads.push(format!(
+                    "{} ({a} vs {}, chance {chance:.2})",
+                    f + 1,
+                    show(b)
+                ));
                 if chance < 0.05 {
-                    credible.push(format!("{} ({}: {a} vs {b} samples)", f + 1, TEP_FAULTS[f]));
+                    credible.push(format!(
+                        "{} ({}: {a} vs {} samples)",
+                        f + 1,
+                        TEP_FAULTS[f],
+                        show(b)
+                    ));
                 }
             }
-            (a, Some(b)) if a.is_none_or(|a| a > b) => trails.push(format!(
-                "{} ({} vs {b})",
-                f + 1,
-                a.map_or_else(|| "none".to_string(), |a| a.to_string()),
-            )),
+            (a, Some(b)) if a.is_none_or(|a| a > b) => {
+                trails.push(format!("{} ({} vs {b})", f + 1, show(a)));
+            }
             _ => {}
         }
     }
     let fault4 = |k: usize| match delays.get(3) {
-        Some(Some(d)) => d[k].map_or_else(|| "none".to_string(), |d| d.to_string()),
+        Some(Some(d)) => show(d[k]),
         _ => "— (its run failed)".to_string(),
     };
     let failed_note = if outcomes.failed().is_empty() {
@@ -1272,23 +1254,11 @@ fn tep(dir: &Path) -> Res<Report> {
          fault 4 (XMV_10 moves while XMEAS_9 stays at its setpoint) as the case for the \
          twin: here the error CUSUM caught it in {} sample(s), the twin in {}.\n",
         trails.len(),
-        if trails.is_empty() {
-            "none".to_string()
-        } else {
-            trails.join(", ")
-        },
+        or_none(&trails),
         leads.len(),
-        if leads.is_empty() {
-            "none".to_string()
-        } else {
-            leads.join(", ")
-        },
+        or_none(&leads),
         twin_rate,
-        if credible.is_empty() {
-            "none".to_string()
-        } else {
-            credible.join(", ")
-        },
+        or_none(&credible),
         tot[0][0],
         pre_hours,
         twin_rate,
@@ -1314,10 +1284,8 @@ fn tep(dir: &Path) -> Res<Report> {
 // ------------------------------------------------------------------------------------------
 
 fn run(args: &Args) -> Res<()> {
-    let uav_dir = args.data.join("uav_dronekit_log171");
-    let tep_dir = args.data.join("tep_braatz");
-    let uav = uav(&uav_dir)?;
-    let tep = tep(&tep_dir)?;
+    let uav = uav(&args.data.join("uav_dronekit_log171"))?;
+    let tep = tep(&args.data.join("tep_braatz"))?;
     let command = format!(
         "cargo run --release --example real_data -- --data {} --out {}",
         args.data.display(),
@@ -1344,8 +1312,12 @@ fn run(args: &Args) -> Res<()> {
          change was made after a first run: the UAV runs were started at takeoff instead of \
          the log's first row, because the ground phase left the twin in alarm for the whole \
          flight (that run is still reported). Thresholds of twin and monitors are calibrated on one nominal segment each (UAV: \
-         about a minute of LOITER; TEP: one 48-h run), so all false-alarm rates are rough. TEP is a simulation, and the UAV \
-         result is one flight.\n"
+         about a minute of LOITER; TEP: one 48-h run) and not verified on held-out nominal data \
+         (the library's fit would need {:.0} h for the UAV's rate and {:.0} h for TEP's, which \
+         the datasets do not hold), so all false-alarm rates are rough. TEP is a simulation, and the UAV \
+         result is one flight.\n",
+        nominal_hours_needed(UAV_SETTINGS.far_per_hour),
+        nominal_hours_needed(TEP_SETTINGS.far_per_hour),
     );
     let json = json!({
         "command": command,
@@ -1414,53 +1386,78 @@ mod tests {
     }
 
     #[test]
-    fn cycles_form_setpoint_minus_measured() {
-        let csv = "sp,y,u\n1,0.25,7\n2,1,8\n";
+    fn segments_form_setpoint_minus_measured() {
+        let csv = "sp,y,u\n1,0.25,7\n2,1,8\n3,2,9\n";
         let cols = parse_csv(csv.as_bytes(), &["sp", "y", "u"], &[]).unwrap();
+        let def = |name, setpoint, action| ChannelDef {
+            name,
+            setpoint,
+            measured: "y",
+            action,
+            why: "",
+        };
         let defs = [
-            ChannelDef {
-                name: "a",
-                setpoint: Setpoint::Column("sp"),
-                measured: "y",
-                action: "u",
-                why: "",
-            },
-            ChannelDef {
-                name: "b",
-                setpoint: Setpoint::Constant(10.0),
-                measured: "y",
-                action: "sp",
-                why: "",
-            },
+            def("a", Setpoint::Column("sp"), "u"),
+            def("b", Setpoint::Constant(10.0), "sp"),
         ];
-        let c = cycles(&cols, &defs, &[0.0, 1.0]).unwrap();
-        assert_eq!(c[0].s, vec![0.75, 9.75]);
-        assert_eq!(c[1].a, vec![8.0, 2.0]);
+        let clock = [5.0, 5.1, 5.25];
+        let run = segment(
+            &cols,
+            &defs,
+            &UAV_SETTINGS,
+            &clock,
+            1..3,
+            Labels::nominal(None),
+        )
+        .unwrap();
+        assert_eq!(
+            (run.rec.len(), run.rec.n_inputs, run.rec.n_actions),
+            (2, 2, 2)
+        );
+        assert_eq!(run.rec.inputs_at(0), Some(&[1.0, 9.0][..]));
+        assert_eq!(run.rec.actions_at(1), Some(&[9.0, 3.0][..]));
+        assert_eq!(run.clock, [5.1, 5.25]);
+        assert_eq!(run.rec.dt_s, UAV_SETTINGS.dt_s);
+        // a channel naming a column that was not read is an error
+        let bad = [def("c", Setpoint::Column("nope"), "u")];
+        assert!(segment(&cols, &bad, &UAV_SETTINGS, &clock, 0..3, Labels::default()).is_err());
+    }
+
+    fn unit(drift: f64) -> CusumConfig {
+        CusumConfig {
+            mean: 0.0,
+            std: 1.0,
+            drift,
+            threshold: f64::INFINITY,
+        }
     }
 
     #[test]
-    fn cusum_detects_a_step_with_the_textbook_delay() {
-        let unit = [fit_config(&[-1.0, 1.0], 0.5)];
-        assert_eq!((unit[0].mean, unit[0].std), (0.0, 2f64.sqrt()));
-        let unit = [CusumConfig {
-            mean: 0.0,
-            std: 1.0,
-            drift: 0.5,
-            threshold: f64::INFINITY,
-        }];
+    fn cusum_bank_detects_a_step_with_the_textbook_delay() {
         let mut x = vec![0.0; 50];
         x.extend(vec![2.0; 20]); // +2σ from sample 50
-        let alarms = cusum_alarms(&[x.clone()], &unit, 5.0);
-        // S⁺ grows by 2 − 0.5 = 1.5 per sample: 1.5, 3, 4.5, 6 > 5 at the 4th sample
-        assert_eq!(alarms.first(), Some(&(53, 0)));
-        // restarted, it fires again every 4 samples
-        assert_eq!(alarms.len(), 5);
-        // two-sided: a negative step fires too
         let neg: Vec<f64> = x.iter().map(|v| -v).collect();
-        assert_eq!(cusum_alarms(&[neg], &unit, 5.0)[0], (53, 0));
-        // a constant nominal signal still gets a monitor
-        let flat = fit_config(&[3.0; 10], 0.5);
-        assert_eq!((flat.mean, flat.std), (3.0, 1e-12));
+        let alarms = cusum_alarms(&[x, neg], &[unit(0.5), unit(0.5)], 5.0);
+        // S⁺ grows by 2 − 0.5 = 1.5 per sample: 1.5, 3, 4.5, 6 > 5 at the 4th sample; the
+        // negative step fires the other signal's S⁻ in the same sample
+        assert_eq!(alarms[..2], [(53, 0), (53, 1)]);
+        // restarted, each fires again every 4 samples: 5 times in 20 samples
+        assert_eq!(alarms.len(), 10);
+        // as the monitor's events: the two signals' crossings of one sample count once
+        let mut rec = Recording::new(1.0, 1, 1, 0, Labels::default()).unwrap();
+        for k in 0..70 {
+            let v = if k < 50 { 0.0 } else { 2.0 };
+            rec.push(&[v], &[-v], 0.0, &[]).unwrap();
+        }
+        let clock: Vec<f64> = (0..70).map(|k| 100.0 + k as f64).collect();
+        let mon = Monitor {
+            vars: vec![(0, true), (0, false)],
+            configs: vec![unit(0.5), unit(0.5)],
+            h: 5.0,
+            allowed: 0,
+        };
+        let events = mon.run(&Run { rec, clock }).unwrap();
+        assert_eq!(events.times(), [153.0, 157.0, 161.0, 165.0, 169.0]);
     }
 
     #[test]
@@ -1470,7 +1467,7 @@ mod tests {
             .map(|i| ((i as f64 * 0.618_033_988_75).fract() - 0.5) * 3.0)
             .collect();
         let signals = vec![sig];
-        let configs = vec![fit_config(&signals[0], 0.5)];
+        let configs = vec![CusumConfig::fit(&signals[0], 0.5).unwrap()];
         for allowed in [0, 3] {
             let h = calibrate_threshold(&signals, &configs, allowed);
             assert!(cusum_alarms(&signals, &configs, h).len() <= allowed);
@@ -1478,9 +1475,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn twin_fits_and_flags_a_broken_loop_on_synthetic_data() {
-        // e' = 0.6 e + 0.5 u + noise, u = −0.8 e; after the break the action stops acting
+    /// `e' = 0.6 e + 0.5 u + noise`, `u = −0.8 e`; from cycle 2400 the action stops acting.
+    fn broken_loop() -> Run {
         let mut state = 12345u64;
         let mut noise = || {
             state = state
@@ -1488,18 +1484,38 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
-        let mut data = Vec::new();
+        let mut rec = Recording::new(0.1, 1, 1, 0, Labels::default()).unwrap();
         let mut e = 0.0;
         for k in 0..3000 {
             let u = -0.8 * e + 0.3 * noise();
-            data.push(Cycle {
-                time_s: k as f64 * 0.1,
-                s: vec![e],
-                a: vec![u],
-            });
+            rec.push(&[e], &[u], e.abs(), &[]).unwrap();
             let gain = if k < 2400 { 0.5 } else { 0.0 };
             e = 0.6 * e + gain * u + noise();
         }
+        // a log clock that starts late and jitters: alarms are reported on it
+        let clock = (0..3000).map(|k| 7.0 + k as f64 * 0.1 + 0.003 * (k % 3) as f64);
+        Run {
+            rec,
+            clock: clock.collect(),
+        }
+    }
+
+    fn part(run: &Run, rows: Range<usize>) -> Recording {
+        let mut r = Recording::new(run.rec.dt_s, 1, 1, 0, Labels::nominal(None)).unwrap();
+        for k in rows {
+            let (x, u) = (
+                run.rec.inputs_at(k).unwrap(),
+                run.rec.actions_at(k).unwrap(),
+            );
+            r.push(x, u, run.rec.error[k], &[]).unwrap();
+        }
+        r
+    }
+
+    #[test]
+    fn twin_fits_and_flags_a_broken_loop_on_synthetic_data() {
+        let data = broken_loop();
+        let (learn, calibration) = (part(&data, 0..1000), part(&data, 1000..1800));
         let defs = [ChannelDef {
             name: "e",
             setpoint: Setpoint::Constant(0.0),
@@ -1508,24 +1524,44 @@ mod tests {
             why: "",
         }];
         let set = Settings {
-            bins: 4,
-            window: 80,
             lag: 1,
-            dt_s: 0.1,
-            far_per_hour: 1.0,
-            smoothing: 0.5,
-            cusum_k: 0.5,
+            ..UAV_SETTINGS
         };
-        let fitted = fit_twin(&defs, &set, &data[..1000], &data[1000..1800]).unwrap();
-        assert!(fitted.calibration_blocks >= 5);
-        let (alarms, active) = run_twin(&defs, &set, &fitted, &data).unwrap();
-        assert_eq!(active.len(), data.len());
-        assert!(
-            alarms.iter().any(|a| a.index >= 2400),
-            "the twin should notice the loop break: {alarms:?}"
-        );
-        let mon = Monitor::fit(vec![(0, true)], &set, &data[..1000], &data[1000..1800]);
-        assert!(mon.run(&data[1000..1800]).len() <= mon.allowed);
+        let fitted = fit_twin(&defs, &set, "synthetic", &learn, &calibration).unwrap();
+        // calibration on one-window blocks: 800 cycles give 9 blocks of 80 (after the lag)
+        assert_eq!(fitted.calibration.blocks, 9);
+        assert!(fitted.verification.skipped);
+        assert_eq!((fitted.block_windows, fitted.far_per_hour), (1, 1.0));
+        let twin = run_twin(&fitted, &data).unwrap();
+        assert_eq!(twin.active.len(), data.rec.len());
+        let onset_s = data.clock[2400];
+        let first = score_fault(&twin.alarms, onset_s, f64::INFINITY).unwrap();
+        assert!(first.detected, "the twin should notice the loop break");
+        // every event stands on the log clock at the cycle of a test that fired
+        for e in twin.alarms.events() {
+            assert!(
+                twin.fired.iter().any(|f| data.clock[f.k] == e.time_s),
+                "{e:?}"
+            );
+        }
+        assert!(twin.alarms.len() <= twin.fired.len());
+        let mon = Monitor::fit(vec![(0, true)], &set, &learn, &calibration).unwrap();
+        let cal_run = Run {
+            rec: calibration.clone(),
+            clock: data.clock[1000..1800].to_vec(),
+        };
+        assert!(mon.run(&cal_run).unwrap().len() <= mon.allowed);
+        // a variable constant on the learning data cannot be standardised: an error naming it
+        let flat = Run {
+            rec: part(&data, 0..1000),
+            clock: vec![],
+        };
+        let mut flat_rec = flat.rec.clone();
+        flat_rec.actions.iter_mut().for_each(|a| *a = 3.0);
+        let e = Monitor::fit(vec![(0, false)], &set, &flat_rec, &calibration)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("(0, false)"), "{e}");
     }
 
     #[test]
