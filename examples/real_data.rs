@@ -53,6 +53,9 @@ type Res<T> = Result<T, Box<dyn Error>>;
 /// channels firing at once) are merged.
 const MERGE_GAP_S: f64 = 0.0;
 
+/// The JSON key prefix of the twin, the error CUSUM and the S+A CUSUM.
+const DETECTOR_KEYS: [&str; 3] = ["twin", "monitor", "monitor_sa"];
+
 /// Command-line flags.
 #[derive(Parser, Debug, Clone)]
 #[command(about = "The twin on real flight data (dronekit log171) and on the TEP benchmark")]
@@ -292,16 +295,12 @@ fn verification_note(fitted: &FittedTwin, set: &Settings, held_out: &str) -> Str
         "Verification skipped (`FitSpec::verify = false`, recorded in the fit): the library \
          verifies thresholds on held-out nominal runs, and at {} false alarm(s) per hour that \
          needs {:.1} h (the rule of three); {held_out} The thresholds are the calibration's \
-         ({} h, {} blocks), unverified, and the false alarms below are their only test.",
+         ({:.3} h, {} blocks), unverified, and the false alarms below are their only test.",
         set.far_per_hour,
         nominal_hours_needed(set.far_per_hour),
-        fmt_hours(fitted.calibration.hours),
+        fitted.calibration.hours,
         fitted.calibration.blocks,
     )
-}
-
-fn fmt_hours(h: f64) -> String {
-    format!("{h:.3}")
 }
 
 /// One test that fired: its cycle in the run and what it was.
@@ -322,7 +321,8 @@ struct TwinRun {
     active: Vec<bool>,
 }
 
-/// A fresh twin from `fitted` over `run`.
+/// A fresh twin from `fitted` over `run`. The twin runs on the recording's clock (cycle × dt,
+/// as [`fit::replay`] feeds it); its alarms are then placed on the file's clock.
 fn run_twin(fitted: &FittedTwin, run: &Run) -> Res<TwinRun> {
     let mut twin = Twin::from_fitted(fitted)?;
     let mut events = TwinAlarms::new(MERGE_GAP_S)?;
@@ -628,22 +628,19 @@ fn uav(dir: &Path) -> Res<Report> {
         ];
         // rounded to the millisecond of the log's time stamps
         let delay = |k: usize| s[k].delay_s.map(|d| (d * 1000.0).round() / 1000.0);
-        runs.push(json!({
+        let mut run = json!({
             "run": format!("log171 {name}"),
             "event": name,
             "event_s": t[onset],
             "false_alarm_span_s": [t[takeoff], t[acro]],
-            "twin_first_alarm_s": s[0].alarm_time_s,
-            "twin_delay_s": delay(0),
-            "twin_false_alarms": loiter_false[0],
             "twin_alarm_raised_at_event": twin_active(onset),
-            "monitor_first_alarm_s": s[1].alarm_time_s,
-            "monitor_delay_s": delay(1),
-            "monitor_false_alarms": loiter_false[1],
-            "monitor_sa_first_alarm_s": s[2].alarm_time_s,
-            "monitor_sa_delay_s": delay(2),
-            "monitor_sa_false_alarms": loiter_false[2],
-        }));
+        });
+        for (k, p) in DETECTOR_KEYS.iter().enumerate() {
+            run[format!("{p}_first_alarm_s")] = json!(s[k].alarm_time_s);
+            run[format!("{p}_delay_s")] = json!(delay(k));
+            run[format!("{p}_false_alarms")] = json!(loiter_false[k]);
+        }
+        runs.push(run);
         let cell = |f: &FaultScore| match (f.alarm_time_s, f.delay_s) {
             (Some(a), Some(d)) => format!("{a:.1} s (+{d:.1} s)"),
             _ => "none".to_string(),
@@ -1069,22 +1066,19 @@ fn tep(dir: &Path) -> Res<Report> {
             sc[2].false_alarms
         );
         delays.push(Some(d));
-        runs.push(json!({
+        let mut run = json!({
             "run": format!("d{nn:02}_te"),
             "fault": nn,
             "fault_description": what,
             "onset_sample": TEP_ONSET,
             "onset_s": sc[0].onset_s,
-            "twin_first_alarm_s": sc[0].alarm_time_s,
-            "twin_delay_samples": d[0],
-            "twin_false_alarms": sc[0].false_alarms,
-            "monitor_first_alarm_s": sc[1].alarm_time_s,
-            "monitor_delay_samples": d[1],
-            "monitor_false_alarms": sc[1].false_alarms,
-            "monitor_sa_first_alarm_s": sc[2].alarm_time_s,
-            "monitor_sa_delay_samples": d[2],
-            "monitor_sa_false_alarms": sc[2].false_alarms,
-        }));
+        });
+        for (k, p) in DETECTOR_KEYS.iter().enumerate() {
+            run[format!("{p}_first_alarm_s")] = json!(sc[k].alarm_time_s);
+            run[format!("{p}_delay_samples")] = json!(d[k]);
+            run[format!("{p}_false_alarms")] = json!(sc[k].false_alarms);
+        }
+        runs.push(run);
     }
     let pre_hours = (n_ok * TEP_ONSET) as f64 * set.dt_s / 3600.0;
 
