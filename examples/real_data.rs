@@ -686,40 +686,36 @@ fn uav(dir: &Path) -> Res<Report> {
          and the controller output side by side; the 50 Hz file has motor PWM and IMU but no \
          setpoints, hence no tracking error.\n"
     );
+    let Settings {
+        bins,
+        window,
+        smoothing,
+        cusum_k,
+        far_per_hour: far,
+        ..
+    } = set;
+    let (learn_s, l_end, n_learn, n_cal) = (t[l0], UAV_LEARN_S.1, learn.len(), calibration.len());
+    let (blocks, win_s) = (fitted.calibration.blocks, window as f64 * set.dt_s);
+    let (err_h, allowed, sa_h) = (err_mon.h, err_mon.allowed, sa_mon.h);
+    let note = verification_note(
+        &fitted,
+        &set,
+        "this flight has no nominal segment left for it (the LOITER flight outside the \
+         learning and calibration segments is the false-alarm test below).",
+    );
     let _ = writeln!(
         md,
-        "**Setup.** {} quantile bins per variable fitted on LOITER {:.0}–{:.0} s ({} cycles), \
-         which is also where the baseline is learned; thresholds for {} false alarm(s) per hour \
-         calibrated on LOITER {:.0} s – ACRO switch ({} cycles, {} one-window blocks). Window {} \
-         cycles ({:.0} s), Miller–Madow, smoothing {}; fitted by `infotwin::fit::fit`. {} The \
-         twin and the monitors then run from \
-         takeoff to the end of the log (a run from the first row is reported below). Error \
-         monitor: two-sided CUSUM (k = {} σ) on each axis' \
-         standardised rate error, mean/σ from the learning segment, h = {:.3} (at most {} \
-         alarm(s) on the calibration segment); S+A monitor: the same on the errors and the \
-         controller outputs, h = {:.3}. Alarms of one cycle (several tests or signals at once) \
-         count as one.\n",
-        set.bins,
-        t[l0],
-        UAV_LEARN_S.1,
-        learn.len(),
-        set.far_per_hour,
-        UAV_LEARN_S.1,
-        calibration.len(),
-        fitted.calibration.blocks,
-        set.window,
-        set.window as f64 * set.dt_s,
-        set.smoothing,
-        verification_note(
-            &fitted,
-            &set,
-            "this flight has no nominal segment left for it (the LOITER flight outside the \
-             learning and calibration segments is the false-alarm test below)."
-        ),
-        set.cusum_k,
-        err_mon.h,
-        err_mon.allowed,
-        sa_mon.h
+        "**Setup.** {bins} quantile bins per variable fitted on LOITER {learn_s:.0}–{l_end:.0} s \
+         ({n_learn} cycles), which is also where the baseline is learned; thresholds for {far} \
+         false alarm(s) per hour calibrated on LOITER {l_end:.0} s – ACRO switch ({n_cal} \
+         cycles, {blocks} one-window blocks). Window {window} cycles ({win_s:.0} s), \
+         Miller–Madow, smoothing {smoothing}; fitted by `infotwin::fit::fit`. {note} The twin \
+         and the monitors then run from takeoff to the end of the log (a run from the first row \
+         is reported below). Error monitor: two-sided CUSUM (k = {cusum_k} σ) on each axis' \
+         standardised rate error, mean/σ from the learning segment, h = {err_h:.3} (at most \
+         {allowed} alarm(s) on the calibration segment); S+A monitor: the same on the errors \
+         and the controller outputs, h = {sa_h:.3}. Alarms of one cycle (several tests or \
+         signals at once) count as one.\n"
     );
     let _ = writeln!(md, "Alarms raised per segment:\n");
     let _ = writeln!(
@@ -835,42 +831,32 @@ fn uav(dir: &Path) -> Res<Report> {
         Some(d) => format!("{d:.1} s after"),
         None => "no alarm".to_string(),
     };
-    let (acro_ev, flip_ev) = (&events[0], &events[1]);
+    let [a0, a1, a2] = events[0].each_ref().map(after_of);
+    let [f0, f1, f2] = events[1].each_ref().map(after_of);
+    let state = match twin_active(flip) {
+        true => "was already in alarm (raised during ACRO)",
+        false => "was not in alarm",
+    };
+    let lead = match (events[1][0].alarm_time_s, events[1][1].alarm_time_s) {
+        (Some(tw), Some(ew)) if ew < tw => {
+            ": **for the loss of control the simple error monitor is the faster detector**"
+        }
+        (None, Some(_)) => ": **only the simple error monitor flags the loss of control**",
+        _ => "",
+    };
+    let (t_off, t_acro, cal_s) = (t[takeoff], t[acro], t[acro] - t[l1]);
+    let [lf0, lf1, lf2] = loiter_false;
+    let (in_learn, windows) = (count_in(&twin.alarms, t[l0], t[l1]), n_learn / window);
     let verdict = format!(
         "* **UAV (one real flight, so one trial: an illustration, not a detection rate).** After \
-         the switch to ACRO the twin's first alarm came {} (error CUSUM: {}, S+A CUSUM: {}). At the flip the \
-         twin {}; its first new alarm came {}, while the error CUSUM fired {} and the S+A \
-         CUSUM {}{}. Airborne in LOITER ({:.1}–{:.1} s, almost all of it the learning and \
-         calibration data) the twin raised {} alarm(s) ({} inside its own learning segment), \
-         the error CUSUM {} and the S+A CUSUM {}: with {} non-overlapping windows to learn the \
-         baseline spreads from and {:.0} s to calibrate on, the twin's thresholds are \
-         rough.\n",
-        after_of(&acro_ev[0]),
-        after_of(&acro_ev[1]),
-        after_of(&acro_ev[2]),
-        if twin_active(flip) {
-            "was already in alarm (raised during ACRO)"
-        } else {
-            "was not in alarm"
-        },
-        after_of(&flip_ev[0]),
-        after_of(&flip_ev[1]),
-        after_of(&flip_ev[2]),
-        match (flip_ev[0].alarm_time_s, flip_ev[1].alarm_time_s) {
-            (Some(tw), Some(ew)) if ew < tw => {
-                ": **for the loss of control the simple error monitor is the faster detector**"
-            }
-            (None, Some(_)) => ": **only the simple error monitor flags the loss of control**",
-            _ => "",
-        },
-        t[takeoff],
-        t[acro],
-        loiter_false[0],
-        count_in(&twin.alarms, t[l0], t[l1]),
-        loiter_false[1],
-        loiter_false[2],
-        learn.len() / set.window,
-        t[acro] - t[l1]
+         the switch to ACRO the twin's first alarm came {a0} (error CUSUM: {a1}, S+A CUSUM: \
+         {a2}). At the flip the twin {state}; its first new alarm came {f0}, while the error \
+         CUSUM fired {f1} and the S+A CUSUM {f2}{lead}. Airborne in LOITER \
+         ({t_off:.1}–{t_acro:.1} s, almost all of it the learning and calibration data) the \
+         twin raised {lf0} alarm(s) ({in_learn} inside its own learning segment), the error \
+         CUSUM {lf1} and the S+A CUSUM {lf2}: with {windows} non-overlapping windows to learn \
+         the baseline spreads from and {cal_s:.0} s to calibrate on, the twin's thresholds are \
+         rough.\n"
     );
     Ok(Report { json, md, verdict })
 }
@@ -1092,42 +1078,42 @@ fn tep(dir: &Path) -> Res<Report> {
         set.lag
     );
     source_and_channels(&mut md, dir, "tep_braatz", &head, defs);
-    let _ = writeln!(
-        md,
-        "**Setup.** {} quantile bins per variable and the baseline from `d00_train.csv` ({} \
-         samples); thresholds for {} false alarms per hour (about one per {:.0} h) calibrated \
-         on `d00_te.csv` ({} samples, {} one-window blocks). Window {} samples ({:.0} h), lag \
-         {}, Miller–Madow, smoothing {}; fitted by `infotwin::fit::fit`. {} Each `dNN_te.csv` \
-         is run from sample 0 by a fresh twin \
-         with that baseline; the fault is on from sample {TEP_ONSET}. Error monitor: two-sided \
-         CUSUM (k = {} σ) on each loop's standardised error, mean/σ from `d00_train`, h = {:.3} \
-         (at most {} alarm(s) on `d00_te`); S+A monitor: the same on the four errors and the \
-         four manipulated variables, h = {:.3}. Alarms of one sample (several tests or signals \
-         at once) count as one. In sample, on `d00_te` itself: twin {} \
-         alarm(s), error CUSUM {}, S+A CUSUM {}.\n",
-        set.bins,
+    let Settings {
+        bins,
+        window,
+        lag,
+        smoothing,
+        cusum_k,
+        far_per_hour: far,
+        ..
+    } = set;
+    let (n_learn, n_cal, blocks) = (
         learn.rec.len(),
-        set.far_per_hour,
-        1.0 / set.far_per_hour,
         calibration.rec.len(),
         fitted.calibration.blocks,
-        set.window,
-        set.window as f64 * set.dt_s / 3600.0,
-        set.lag,
-        set.smoothing,
-        verification_note(
-            &fitted,
-            &set,
-            "the benchmark's nominal runs are `d00_train` and `d00_te`, both used (the 8 h \
-             before each fault's onset are the false-alarm test below)."
-        ),
-        set.cusum_k,
-        err_mon.h,
-        err_mon.allowed,
-        sa_mon.h,
-        cal_twin,
-        cal_err,
-        cal_sa
+    );
+    let (per_h, win_h) = (1.0 / far, window as f64 * set.dt_s / 3600.0);
+    let (err_h, allowed, sa_h) = (err_mon.h, err_mon.allowed, sa_mon.h);
+    let note = verification_note(
+        &fitted,
+        &set,
+        "the benchmark's nominal runs are `d00_train` and `d00_te`, both used (the 8 h before \
+         each fault's onset are the false-alarm test below).",
+    );
+    let _ = writeln!(
+        md,
+        "**Setup.** {bins} quantile bins per variable and the baseline from `d00_train.csv` \
+         ({n_learn} samples); thresholds for {far} false alarms per hour (about one per \
+         {per_h:.0} h) calibrated on `d00_te.csv` ({n_cal} samples, {blocks} one-window \
+         blocks). Window {window} samples ({win_h:.0} h), lag {lag}, Miller–Madow, smoothing \
+         {smoothing}; fitted by `infotwin::fit::fit`. {note} Each `dNN_te.csv` is run from \
+         sample 0 by a fresh twin with that baseline; the fault is on from sample {TEP_ONSET}. \
+         Error monitor: two-sided CUSUM (k = {cusum_k} σ) on each loop's standardised error, \
+         mean/σ from `d00_train`, h = {err_h:.3} (at most {allowed} alarm(s) on `d00_te`); S+A \
+         monitor: the same on the four errors and the four manipulated variables, h = \
+         {sa_h:.3}. Alarms of one sample (several tests or signals at once) count as one. In \
+         sample, on `d00_te` itself: twin {cal_twin} alarm(s), error CUSUM {cal_err}, S+A CUSUM \
+         {cal_sa}.\n"
     );
     let _ = writeln!(
         md,
@@ -1233,42 +1219,30 @@ fn tep(dir: &Path) -> Res<Report> {
             list.join("; ")
         )
     };
-    let verdict = format!(
-        "* **TEP ({n_ok} simulated faults, 48 h each{failed_note}).** Against the S+A CUSUM, which watches the \
-         same eight variables, the twin is later on {} faults — {} (delays in samples, twin \
-         vs CUSUM) — and earlier on {}: {} (chance: the probability that the twin raises a \
-         false alarm within that delay anyway, at its pre-onset rate of {:.3} per hour). A \
-         lead whose chance is not small carries little weight; the leads with chance below \
-         0.05: {}. The twin raised {} false alarms in the {:.0} h before onset ({:.3} per \
-         hour, {:.1}× its {} per hour target), the S+A CUSUM {} ({:.3} per hour). The twin \
-         has an alarm after onset on {} of {n_ok} faults ({} within 8 h), the S+A CUSUM on {} \
-         ({} within 8 h), but those counts reward a higher false-alarm rate. **The S+A \
-         CUSUM alarms first on {} of {n_ok} faults, with {} false alarms against the twin's \
-         {}.** SOURCE.md points to \
-         fault 4 (XMV_10 moves while XMEAS_9 stays at its setpoint) as the case for the \
-         twin: here the error CUSUM caught it in {} sample(s), the twin in {}.\n",
-        trails.len(),
-        or_none(&trails),
-        leads.len(),
-        or_none(&leads),
-        twin_rate,
+    let (n_trail, trail, n_lead, lead) =
+        (trails.len(), or_none(&trails), leads.len(), or_none(&leads));
+    let (credible, ratio, sa_rate) = (
         or_none(&credible),
-        tot[0][0],
-        pre_hours,
-        twin_rate,
-        twin_rate / set.far_per_hour,
-        set.far_per_hour,
-        tot[2][0],
+        twin_rate / far,
         tot[2][0] as f64 / pre_hours,
-        tot[0][1],
-        tot[0][2],
-        tot[2][1],
-        tot[2][2],
-        trails.len(),
-        tot[2][0],
-        tot[0][0],
-        fault4(1),
-        fault4(0),
+    );
+    let ([tw_fa, tw_det, tw_8h], [sa_fa, sa_det, sa_8h]) = (tot[0], tot[2]);
+    let (f4_err, f4_twin) = (fault4(1), fault4(0));
+    let verdict = format!(
+        "* **TEP ({n_ok} simulated faults, 48 h each{failed_note}).** Against the S+A CUSUM, \
+         which watches the same eight variables, the twin is later on {n_trail} faults — \
+         {trail} (delays in samples, twin vs CUSUM) — and earlier on {n_lead}: {lead} (chance: \
+         the probability that the twin raises a false alarm within that delay anyway, at its \
+         pre-onset rate of {twin_rate:.3} per hour). A lead whose chance is not small carries \
+         little weight; the leads with chance below 0.05: {credible}. The twin raised {tw_fa} \
+         false alarms in the {pre_hours:.0} h before onset ({twin_rate:.3} per hour, \
+         {ratio:.1}× its {far} per hour target), the S+A CUSUM {sa_fa} ({sa_rate:.3} per \
+         hour). The twin has an alarm after onset on {tw_det} of {n_ok} faults ({tw_8h} within \
+         8 h), the S+A CUSUM on {sa_det} ({sa_8h} within 8 h), but those counts reward a \
+         higher false-alarm rate. **The S+A CUSUM alarms first on {n_trail} of {n_ok} faults, \
+         with {sa_fa} false alarms against the twin's {tw_fa}.** SOURCE.md points to fault 4 \
+         (XMV_10 moves while XMEAS_9 stays at its setpoint) as the case for the twin: here the \
+         error CUSUM caught it in {f4_err} sample(s), the twin in {f4_twin}.\n"
     );
     Ok(Report { json, md, verdict })
 }
