@@ -9,7 +9,7 @@ use infotwin::estimate::PassThrough;
 use infotwin::fit::{self, FitData, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::Estimator;
 use infotwin::runner::{ClosedLoop, Cycle};
-use infotwin::score::{self, AlarmEvent, Alarms, RunScore};
+use infotwin::score::{self, RunScore, TwinAlarms};
 use infotwin::traits::{ControlReport, Controller, ControllerError, Plant, PlantError};
 use infotwin::twin::{ChannelSpec, Twin};
 use rand::SeedableRng;
@@ -122,14 +122,12 @@ fn run(seed: u64, fault: bool, fitted: Option<&FittedTwin>) -> Res<(Recording, R
         (labels.scenario, labels.severity, labels.fault_onset_s) =
             ("pump_wear".into(), 0.4, Some(ONSET_S));
     }
-    let (mut rec, mut alarms) = (Recording::new(DT_S, 2, 1, 0, labels)?, Alarms::new(GAP_S)?);
+    let (mut rec, mut alarms) = (
+        Recording::new(DT_S, 2, 1, 0, labels)?,
+        TwinAlarms::new(GAP_S)?,
+    );
     let mut observe = |c: &Cycle<'_>| {
-        for d in c.detections {
-            alarms.push(AlarmEvent {
-                cause: Some(d.cause.name().into()),
-                ..AlarmEvent::at(d.deviation.time_s)
-            });
-        }
+        alarms.observe_events(c.detections, c.diagnoses); // alarms, merged into events
         let error = (c.reference[0] - c.estimate[0]).abs(); // the tracking error, per cycle
         rec.push(c.optimizer_inputs, c.action, error, &[]).is_ok()
     };
@@ -138,7 +136,7 @@ fn run(seed: u64, fault: bool, fitted: Option<&FittedTwin>) -> Res<(Recording, R
         tank.gain = if fault && t >= ONSET_S { 0.6 } else { 1.0 }
     };
     lp.run(CYCLES, |_, r| r[0] = H_REF, hook, &mut observe)?;
-    let score = score::score_recording(&alarms, &rec, DEADLINE_S)?;
+    let score = score::score_recording(alarms.alarms(), &rec, DEADLINE_S)?;
     Ok((rec, score))
 }
 
@@ -160,15 +158,16 @@ fn main() -> Res<()> {
     println!("need: {need:?}\n  = {n_verify} verification runs of {RUN_S} s");
 
     // 2. Nominal runs by role, disjoint seeds; the fit raises the thresholds until the held-out
-    //    verification runs hold the rate.
+    //    verification runs hold the rate. (The disturbance, window and lag were chosen on seeds
+    //    1–9019; every seed below is fresh.)
     let nominal = |seeds: Range<u64>| -> Res<Vec<Recording>> {
         seeds.map(|s| Ok(run(s, false, None)?.0)).collect()
     };
     let data = FitData {
-        edges: nominal(1..3)?,
-        learning: nominal(100..110)?,
-        calibration: nominal(200..210)?,
-        verification: nominal(300..300 + n_verify)?,
+        edges: nominal(20_001..20_003)?,
+        learning: nominal(20_100..20_110)?,
+        calibration: nominal(20_200..20_210)?,
+        verification: nominal(20_300..20_300 + n_verify)?,
     };
     let fitted = fit::fit(&spec, &data)?;
     let (l, c, v) = (fitted.learning, fitted.calibration, fitted.verification);
@@ -178,13 +177,13 @@ fn main() -> Res<()> {
     let watch = |seeds: Range<u64>, fault: bool| -> Res<Vec<RunScore>> {
         seeds.map(|s| Ok(run(s, fault, Some(&fitted))?.1)).collect()
     };
-    let far = score::false_alarm_rate(&watch(1000..1000 + 2 * n_verify, false)?);
+    let far = score::false_alarm_rate(&watch(50_000..50_000 + 2 * n_verify, false)?);
     println!("held-out nominal runs: {far:?}");
-    let faults = watch(9000..9020, true)?;
+    let faults = watch(70_000..70_020, true)?;
     let det = score::detection_summary(&faults);
     println!("fault runs (deadline {DEADLINE_S} s): {det:?}");
     let f = faults[0].fault.clone().expect("a fault run");
-    println!("fault run seed 9000: {f:?}");
+    println!("fault run seed 70000: {f:?}");
 
     // 4. The summary, as JSON, on the last line.
     let summary = serde_json::json!({

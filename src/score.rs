@@ -32,8 +32,8 @@ use alloc::vec::Vec;
 use crate::fit::{FitError, FittedDiagnosis, FittedTwin, Labels, Recording, RecordingError};
 use crate::signal::Cause;
 use crate::twin::{
-    cause_from_name, ActiveDeviations, ChannelError, SignatureConfig, SignatureDiagnosis,
-    SignatureError, SignatureWindow, Twin, TwinReport,
+    cause_from_name, ActiveDeviations, ChannelError, Detection, LateDiagnosis, SignatureConfig,
+    SignatureDiagnosis, SignatureError, SignatureWindow, Twin, TwinReport,
 };
 
 /// Errors of scoring.
@@ -535,7 +535,14 @@ impl TwinAlarms {
 
     /// Takes in one cycle's report.
     pub fn observe(&mut self, report: &TwinReport) {
-        for d in &report.detections {
+        self.observe_events(&report.detections, &report.diagnoses);
+    }
+
+    /// Takes in one cycle's detections and late diagnoses — what a
+    /// [`runner::Cycle`](crate::runner::Cycle) carries (`cycle.detections`,
+    /// `cycle.diagnoses`), in both the serial and the parallel mode.
+    pub fn observe_events(&mut self, detections: &[Detection], diagnoses: &[LateDiagnosis]) {
+        for d in detections {
             self.alarms.push(AlarmEvent {
                 time_s: d.deviation.time_s,
                 cause: Some(d.cause.name().to_string()),
@@ -543,7 +550,7 @@ impl TwinAlarms {
                 ..AlarmEvent::default()
             });
         }
-        for l in &report.diagnoses {
+        for l in diagnoses {
             self.alarms
                 .attach_late(l.alarm_time_s, l.time_s, l.cause.name());
         }

@@ -5,9 +5,9 @@
 
 use std::collections::HashSet;
 
-use infotwin::fit::{Labels, Recording};
+use infotwin::fit::{self, FitData, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::Estimator;
-use infotwin::score::{alarm_signature, fit_signature_diagnosis, score_fault, twin_alarms};
+use infotwin::score::{self, alarm_signature, fit_signature_diagnosis, score_fault, twin_alarms};
 use infotwin::signal::Cause;
 use infotwin::twin::{
     signature_index, signature_len, ChannelSpec, Diagnose, Direction, Metric, Mode, PaperRules,
@@ -540,4 +540,56 @@ fn fitted_from_fault_recordings_it_names_seen_faults_and_not_an_unseen_one() {
             "{fault:?}: {right}/6 named {expected}: {named:?}"
         );
     }
+}
+
+/// The pipeline's last stage: `score::fit_diagnosis` stores the learned diagnosis in the fitted
+/// file, the file round-trips through JSON with it, and `Twin::from_fitted` installs it (late
+/// causes on fault runs); without it the rebuilt twin names none.
+#[test]
+fn the_fitted_file_carries_the_learned_diagnosis() {
+    let spec = {
+        let mut s = FitSpec::new(DT, vec![channel().spec().clone()], 6);
+        s.far_per_hour = 60.0; // verification on 3 minutes of nominal runs
+        s
+    };
+    let nominal = |seeds: std::ops::Range<u64>| -> Vec<Recording> {
+        seeds.map(|s| record(Fault::None, s)).collect()
+    };
+    let data = FitData {
+        edges: nominal(700..701),
+        learning: nominal(710..720),
+        calibration: nominal(720..730),
+        verification: nominal(730..734),
+    };
+    let mut fitted = fit::fit(&spec, &data).unwrap();
+    assert!(fitted.diagnosis.is_none());
+    let bare = fitted.clone();
+    let faults: Vec<Recording> = (740..746)
+        .flat_map(|s| [record(Fault::Actuator, s), record(Fault::Sensor, s)])
+        .collect();
+    let d = score::fit_diagnosis(&mut fitted, &faults, SignatureConfig::default()).unwrap();
+    assert_eq!(d.runs + d.skipped, faults.len());
+    assert!(
+        d.runs >= 6,
+        "{} of {} fault runs gave a signature",
+        d.runs,
+        faults.len()
+    );
+    let text = serde_json::to_string(&fitted).unwrap();
+    let back: FittedTwin = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, fitted);
+    let late = |f: &FittedTwin| -> usize {
+        let mut twin = Twin::from_fitted(f).unwrap();
+        (750..753)
+            .map(|s| {
+                let a = twin_alarms(&mut twin, &record(Fault::Sensor, s), 2.0).unwrap();
+                a.events().iter().filter(|e| e.late_cause.is_some()).count()
+            })
+            .sum()
+    };
+    assert!(
+        late(&back) > 0,
+        "the installed diagnosis named no late cause"
+    );
+    assert_eq!(late(&bare), 0, "the paper's rules name no late cause");
 }

@@ -30,8 +30,8 @@ mod spec;
 #[cfg(feature = "report")]
 pub use file::{load_or_fit, FitFileError, FitOrigin, LoadOrFitError};
 pub use fitted::{
-    CalibrationRecord, DataUse, FeatureEdges, FittedChannel, FittedDiagnosis, FittedTwin, RefitReason,
-    VerificationRecord, FITTED_VERSION,
+    CalibrationRecord, DataUse, FeatureEdges, FittedChannel, FittedDiagnosis, FittedTwin,
+    RefitReason, VerificationRecord, FITTED_VERSION,
 };
 pub use pipeline::{fit, replay, threshold_ratio, verification_factor, FitData};
 pub use recording::{hours, Labels, Recording, RecordingError};
