@@ -3,13 +3,13 @@
 use std::path::Path;
 
 use super::results::{ByDetector, ConfigResult, Validation};
-use super::train::{
-    identity, merge, replay, threshold_ratio, BoxError, Classical, TwinConfig, MERGE_CYCLES,
-};
+use super::train::{gap_s, identity, monitor, BoxError, Classical, TwinConfig};
 use super::{Spec, SEVERITIES};
 use crate::classical::{Cusum, InnovationCusum};
 use crate::fit::Recording;
-use crate::twin::{Baseline, Twin};
+use crate::fit::{threshold_ratio, FittedTwin};
+use crate::score::Alarms;
+use crate::twin::Twin;
 
 /// Keeps at most `max_points` points: the largest value of each chunk (peaks of a detector
 /// statistic or of the error survive), the first time of each chunk.
@@ -47,7 +47,7 @@ fn clip(v: &[f64]) -> Vec<f64> {
 pub(crate) fn run_figure(
     plan: &Spec,
     cfg: &TwinConfig,
-    b: &Baseline,
+    fitted: &FittedTwin,
     classical: &Classical,
     s: &Recording,
     path: &Path,
@@ -55,11 +55,11 @@ pub(crate) fn run_figure(
     use crate::report::{Figure, Marker, Panel, Series};
     let n = s.len();
     let dt = plan.dt_s;
-    let nch = b.channels.len();
+    let nch = fitted.channels.len();
     let mut psi = vec![vec![f64::NAN; n]; nch];
     let mut twin_ratio = vec![f64::NAN; n];
     let mut alarms = Vec::new();
-    replay(plan, cfg, b, s, |k, twin: &Twin| {
+    monitor(plan, cfg, fitted, s, |k, twin: &Twin| {
         for (c, m) in twin.report().metrics.iter().enumerate() {
             psi[c][k] = m.psi;
         }
@@ -138,7 +138,8 @@ pub(crate) fn run_figure(
         )
         .fault_time(s.labels.fault_onset_s)
         .markers(
-            merge(&alarms, MERGE_CYCLES as f64 * dt)
+            Alarms::from_times(&alarms, gap_s(plan))?
+                .times()
                 .into_iter()
                 .map(Marker::detection),
         );

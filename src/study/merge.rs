@@ -1,4 +1,6 @@
-//! The aggregation of a study's parts into its `Validation`.
+//! The aggregation of a study's parts into its `Validation`. Every detection, delay, false
+//! alarm and diagnosis count comes from [`crate::score`], with no deadline
+//! (`f64::INFINITY`): the first alarm event starting at or after the onset is the detection.
 
 use std::path::{Path, PathBuf};
 
@@ -9,25 +11,38 @@ use super::results::{
     mean_std, quartiles, ByDetector, ConfigResult, MeanStd, MeasureResult, Rmse, ScenarioDetails,
     ScenarioResult, Validation,
 };
-use super::train::detection;
+use super::train::MERGE_CYCLES;
 use super::{Adapt, SEVERITIES};
 use crate::batch::{BatchError, BatchSummary, FailedItem};
+use crate::fit::Labels;
 use crate::report::median;
+use crate::score::{
+    detection_summary, diagnosis_by_cause, false_alarm_rate, score_run, AlarmEvent, Alarms,
+    Diagnoser, DiagnosisSummary, RunScore,
+};
 
-/// Joins the parts of a study (`dirs[i]` is the directory `parts[i]` was read from, for its
-/// figures) into its [`Validation`], writes the summary figures and copies the run figures
-/// into `out/figures/`. The one-process [`run`](super::run()) is this over its single part, so a merged
-/// study equals the one-process run.
-///
-/// # Errors
-/// [`MergeError`](super::MergeError) for parts that are not the shards of one study; [`StudyError::TooManyFailed`]
-/// when the whole study has more failed loops than its policy allows; file errors.
-pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation, StudyError> {
-    let ordered = check_parts(parts)?;
-    let first = ordered[0];
-    let fz = &first.frozen;
-    let st = &first.settings;
-    let dt = fz.dt_s;
+/// The detection deadline of the study's scoring: none.
+const DEADLINE_S: f64 = f64::INFINITY;
+
+/// The twin policies, by report name and label.
+const POLICIES: [(&str, &str); 3] = [
+    ("paper", "paper_policy"),
+    ("reident", "reident_policy"),
+    ("gated-offset-free", "gated_offset_free"),
+];
+
+/// The parts' runs and failures, in global order.
+struct Gathered<'a> {
+    runs: Vec<&'a TestRun>,
+    adapting: Vec<&'a AdaptRun>,
+    failures: Vec<FailedItem>,
+    afailures: Vec<FailedItem>,
+}
+
+/// Collects the parts' runs and failures and checks the study's failure policy.
+fn gather<'a>(ordered: &[&'a Part]) -> Result<Gathered<'a>, StudyError> {
+    let fz = &ordered[0].frozen;
+    let st = &ordered[0].settings;
     let mut runs: Vec<&TestRun> = ordered.iter().flat_map(|p| &p.runs).collect();
     runs.sort_by_key(|r| r.index);
     let mut adapting: Vec<&AdaptRun> = ordered.iter().flat_map(|p| &p.adapting).collect();
@@ -56,22 +71,73 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
             .into());
         }
     }
-    let summary = |failed: Vec<FailedItem>, items| BatchSummary {
-        items,
-        failed: failed.len(),
-        max_failed_share: st.failure.max_failed_share,
-        failures: failed,
-    };
+    Ok(Gathered {
+        runs,
+        adapting,
+        failures,
+        afailures,
+    })
+}
 
-    let nominal: Vec<&&TestRun> = runs.iter().filter(|r| r.onset_s.is_none()).collect();
-    let nominal_hours =
-        (nominal.iter().map(|r| r.cycles as f64 * dt).sum::<f64>() / 3600.0).max(1e-12);
-    let far = |times: &dyn Fn(&TestRun) -> usize| {
-        nominal.iter().map(|r| times(r)).sum::<usize>() as f64 / nominal_hours
+/// Scores a test run's alarm events (already merged at the study's gap).
+fn score(
+    fz: &Frozen,
+    r: &TestRun,
+    events: Vec<AlarmEvent>,
+    expected: Option<&str>,
+) -> Result<RunScore, StudyError> {
+    let scored = || {
+        let alarms = Alarms::merge(events, MERGE_CYCLES as f64 * fz.dt_s)?;
+        let labels = Labels {
+            scenario: r.scenario.clone(),
+            severity: r.severity,
+            fault_onset_s: r.onset_s,
+            cause: expected.map(str::to_string),
+            seed: Some(r.seed),
+        };
+        score_run(&alarms, &labels, r.cycles as f64 * fz.dt_s, DEADLINE_S)
     };
-    let sev1: Vec<&&TestRun> = runs.iter().filter(|r| r.severity == 1.0).collect();
+    scored().map_err(|e| StudyError::Plan(format!("scoring test run {}: {e}", r.index)))
+}
 
-    // every configuration on the tests
+/// Scores bare alarm times of a test run.
+fn score_times(fz: &Frozen, r: &TestRun, times: &[f64]) -> Result<RunScore, StudyError> {
+    score(fz, r, times.iter().map(|&t| AlarmEvent::at(t)).collect(), None)
+}
+
+/// Configuration `i`'s merged alarm times on a run (none when it was not trained).
+fn config_times(r: &TestRun, i: usize) -> &[f64] {
+    match &r.twin[i] {
+        Some(Ok(t)) => t.as_slice(),
+        _ => &[],
+    }
+}
+
+/// Detection rate (0 for no run) and delays of the fault runs among `scores`.
+fn rate_and_delays(scores: &[RunScore]) -> (f64, Vec<f64>) {
+    let d = detection_summary(scores);
+    (d.rate.unwrap_or(0.0), d.delays_s)
+}
+
+/// False alarms per hour over the nominal runs among `scores` (0 without nominal hours).
+fn far(scores: &[RunScore]) -> f64 {
+    false_alarm_rate(scores).per_hour.unwrap_or(0.0)
+}
+
+/// Every configuration on the test runs: its results, the configurations that failed, and
+/// each configuration's position among the results.
+#[allow(clippy::type_complexity)]
+fn config_results(
+    fz: &Frozen,
+    runs: &[&TestRun],
+) -> Result<
+    (
+        Vec<ConfigResult>,
+        Vec<(super::TwinConfig, String)>,
+        Vec<Option<usize>>,
+    ),
+    StudyError,
+> {
     let mut configs = Vec::new();
     let mut failed_configs = Vec::new();
     let mut position = vec![None; fz.configs.len()];
@@ -97,26 +163,16 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
             failed_configs.push((cfg.clone(), e));
             continue;
         }
-        let times = |r: &TestRun| -> Vec<f64> {
-            match &r.twin[i] {
-                Some(Ok(t)) => t.clone(),
-                _ => Vec::new(),
-            }
-        };
-        let delays: Vec<f64> = sev1
+        let scores: Vec<RunScore> = runs
             .iter()
-            .filter_map(|r| detection(&times(r), r.onset_s))
-            .map(|d| d.1)
-            .collect();
-        let rate = if sev1.is_empty() {
-            0.0
-        } else {
-            delays.len() as f64 / sev1.len() as f64
-        };
+            .filter(|r| r.onset_s.is_none() || r.severity == 1.0)
+            .map(|r| score_times(fz, r, config_times(r, i)))
+            .collect::<Result<_, _>>()?;
+        let (rate, delays) = rate_and_delays(&scores);
         position[i] = Some(configs.len());
         configs.push(ConfigResult {
             config: cfg.clone(),
-            far_per_hour: far(&|r| times(r).len()),
+            far_per_hour: far(&scores),
             detection_rate: rate,
             median_delay_s: median(&delays),
             tuning_detection_rate: tuned.tuning_detection_rate,
@@ -126,267 +182,405 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
             threshold_factor: tuned.threshold_factor,
         });
     }
-    let best_result = position[fz.best]
-        .map(|p| configs[p].clone())
-        .ok_or(StudyError::NoCalibratedConfig)?;
-    let best_times = |r: &TestRun| -> Vec<f64> {
-        match &r.twin[fz.best] {
-            Some(Ok(t)) => t.clone(),
-            _ => Vec::new(),
-        }
-    };
-    let best_of = |r: &TestRun| -> Result<BestRun, StudyError> {
-        r.best.clone().ok_or_else(|| StudyError::BestFailed {
-            config: format!("{:?}", fz.configs[fz.best].0),
-            error: format!("test run {} (seed {})", r.index, r.seed),
-        })
-    };
+    Ok((configs, failed_configs, position))
+}
 
-    // per scenario
-    let mut scenarios = Vec::new();
-    let mut policy_ratios = [0.0f64; 3];
-    for (name, kind, expected) in &fz.faults {
-        let pick = |sv: f64| -> Vec<&TestRun> {
-            runs.iter()
-                .filter(|r| &r.scenario == name && r.severity == sv)
-                .map(|r| &**r)
+/// The best configuration's details on a run.
+fn best_of(fz: &Frozen, r: &TestRun) -> Result<BestRun, StudyError> {
+    r.best.clone().ok_or_else(|| StudyError::BestFailed {
+        config: format!("{:?}", fz.configs[fz.best].0),
+        error: format!("test run {} (seed {})", r.index, r.seed),
+    })
+}
+
+/// The best configuration's scored run: alarm events with the cause and measure named at each,
+/// and the learned cause attached to the detection.
+fn best_score(fz: &Frozen, r: &TestRun, expected: &str) -> Result<RunScore, StudyError> {
+    let b = best_of(fz, r)?;
+    let events = config_times(r, fz.best)
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| AlarmEvent {
+            time_s: t,
+            cause: b.causes.get(i).cloned(),
+            metric: b.metrics.get(i).cloned(),
+            ..AlarmEvent::default()
+        })
+        .collect();
+    let mut s = score(fz, r, events, Some(expected))?;
+    if let (Some(f), Some(c)) = (s.fault.as_mut(), b.learned) {
+        if f.detected {
+            f.late_cause = Some(c);
+        }
+    }
+    Ok(s)
+}
+
+/// One severity's detection by each detector: rates and delays.
+type Detected = (ByDetector<f64>, (Vec<f64>, Vec<f64>, Vec<f64>));
+
+/// Detection of fault `name` at `severity` by the twin's best configuration and the classical
+/// monitors.
+fn detection_at(
+    fz: &Frozen,
+    runs: &[&TestRun],
+    name: &str,
+    severity: f64,
+) -> Result<Detected, StudyError> {
+    let rs: Vec<&TestRun> = runs
+        .iter()
+        .filter(|r| r.scenario == name && r.severity == severity)
+        .copied()
+        .collect();
+    let by = |times: &dyn Fn(&TestRun) -> &[f64]| -> Result<(f64, Vec<f64>), StudyError> {
+        let s: Vec<RunScore> = rs
+            .iter()
+            .map(|r| score_times(fz, r, times(r)))
+            .collect::<Result<_, _>>()?;
+        Ok(rate_and_delays(&s))
+    };
+    let (rt, dt) = by(&|r| config_times(r, fz.best))?;
+    let (re, de) = by(&|r| &r.error_cusum)?;
+    let (ri, di) = by(&|r| &r.innovation_cusum)?;
+    let rates = ByDetector {
+        twin: rt,
+        error_cusum: re,
+        innovation_cusum: ri,
+    };
+    Ok((rates, (dt, de, di)))
+}
+
+fn medians(d: &(Vec<f64>, Vec<f64>, Vec<f64>)) -> ByDetector<Option<f64>> {
+    ByDetector {
+        twin: median(&d.0),
+        error_cusum: median(&d.1),
+        innovation_cusum: median(&d.2),
+    }
+}
+
+/// The diagnoses of a fault's severity-1 runs: at the alarm and learned, the first measure,
+/// the twin's lead over the error CUSUM, and the ψ–error rank correlations.
+struct Diagnosis {
+    at_alarm: Option<DiagnosisSummary>,
+    learned: Option<DiagnosisSummary>,
+    measures: Vec<(String, usize)>,
+    leads: Vec<f64>,
+    rhos: Vec<f64>,
+}
+
+fn diagnosis(fz: &Frozen, ss: &[&TestRun], expected: &str) -> Result<Diagnosis, StudyError> {
+    let mut scores = Vec::with_capacity(ss.len());
+    let mut measures: Vec<(String, usize)> = Vec::new();
+    let (mut leads, mut rhos) = (Vec::new(), Vec::new());
+    for r in ss {
+        let s = best_score(fz, r, expected)?;
+        let ec = score_times(fz, r, &r.error_cusum)?;
+        if let Some(f) = s.fault.as_ref().filter(|f| f.detected) {
+            let m = f.metric.clone().unwrap_or_default();
+            match measures.iter_mut().find(|d| d.0 == m) {
+                Some(d) => d.1 += 1,
+                None => measures.push((m, 1)),
+            }
+            let te = ec.fault.as_ref().and_then(|e| e.alarm_time_s);
+            if let (Some(te), Some(tt)) = (te, f.alarm_time_s) {
+                leads.push(te - tt);
+            }
+        }
+        if let Some(x) = best_of(fz, r)?.rho {
+            rhos.push(x);
+        }
+        scores.push(s);
+    }
+    let row = |which| diagnosis_by_cause(&scores, which).into_iter().next();
+    Ok(Diagnosis {
+        at_alarm: row(Diagnoser::AtAlarm),
+        learned: row(Diagnoser::Late),
+        measures,
+        leads,
+        rhos,
+    })
+}
+
+/// Closed-loop outcomes per controller of one fault: `(label, value)` per controller.
+#[derive(Default)]
+struct Adaptation {
+    rmse: Vec<(String, Option<MeanStd>)>,
+    max_error: Vec<(String, Option<MeanStd>)>,
+    divergences: Vec<(String, usize)>,
+    tube_s: Vec<(String, Option<MeanStd>)>,
+    outside: Vec<(String, usize)>,
+    /// Mean RMSE of each adapting controller, in [`Adapt::ALL`] order.
+    means: Vec<Option<f64>>,
+    /// Mean RMSE of the fixed controller.
+    fixed: Option<f64>,
+}
+
+fn adaptation(ss: &[&TestRun], adapting: &[&AdaptRun], name: &str) -> Adaptation {
+    // (rmse, max error, diverged, seconds outside the tube)
+    type Row = (Option<f64>, f64, bool, f64);
+    let mut a = Adaptation::default();
+    let labels = ["fixed"]
+        .into_iter()
+        .chain(Adapt::ALL.iter().map(|a| a.label()));
+    for label in labels {
+        let rs: Vec<Row> = if label == "fixed" {
+            ss.iter()
+                .map(|r| (r.rmse_after_fault, r.max_error, r.diverged, r.tube_s))
+                .collect()
+        } else {
+            adapting
+                .iter()
+                .filter(|a| a.scenario == name && a.how == label)
+                .map(|a| (a.rmse_after_fault, a.max_error, a.diverged, a.tube_s))
                 .collect()
         };
-        let delays_of = |rs: &[&TestRun], f: &dyn Fn(&TestRun) -> Vec<f64>| -> (f64, Vec<f64>) {
-            let d: Vec<f64> = rs
-                .iter()
-                .filter_map(|r| detection(&f(r), r.onset_s))
-                .map(|d| d.1)
-                .collect();
-            let rate = if rs.is_empty() {
-                0.0
-            } else {
-                d.len() as f64 / rs.len() as f64
-            };
-            (rate, d)
-        };
-        let err = |r: &TestRun| r.error_cusum.clone();
-        let inn = |r: &TestRun| r.innovation_cusum.clone();
-        let mut by_severity = Vec::new();
-        let mut sev1_stats = None;
-        for sv in SEVERITIES {
-            let rs = pick(sv);
-            let (rt, dtw) = delays_of(&rs, &best_times);
-            let (re, dte) = delays_of(&rs, &err);
-            let (ri, dti) = delays_of(&rs, &inn);
-            by_severity.push((
-                sv,
-                ByDetector {
-                    twin: rt,
-                    error_cusum: re,
-                    innovation_cusum: ri,
-                },
-                ByDetector {
-                    twin: median(&dtw),
-                    error_cusum: median(&dte),
-                    innovation_cusum: median(&dti),
-                },
-            ));
-            if sv == 1.0 {
-                sev1_stats = Some((rs, (rt, re, ri), (dtw, dte, dti)));
-            }
+        let v: Vec<f64> = rs.iter().filter_map(|r| r.0).collect();
+        let ms = mean_std(&v);
+        if label == "fixed" {
+            a.fixed = ms.map(|m| m.mean);
+        } else {
+            a.means.push(ms.map(|m| m.mean));
         }
-        let (ss, rates, delays) = sev1_stats.ok_or(StudyError::Plan("no severity 1".into()))?;
-        let mut leads = Vec::new();
-        let mut diagnosed: Vec<(String, usize)> = Vec::new();
-        let mut measures: Vec<(String, usize)> = Vec::new();
-        let (mut correct, mut detected) = (0usize, 0usize);
-        let mut learned: Vec<(String, usize)> = Vec::new();
-        let (mut learned_correct, mut learned_n) = (0usize, 0usize);
-        let mut rhos = Vec::new();
-        for r in &ss {
-            let b = best_of(r)?;
-            let t = best_times(r);
-            let tf = r.onset_s.unwrap_or(0.0);
-            if let Some(i) = t.iter().position(|&x| x >= tf) {
-                let tt = t[i];
-                detected += 1;
-                let c = &b.causes[i];
-                correct += usize::from(c == expected);
-                match diagnosed.iter_mut().find(|d| &d.0 == c) {
-                    Some(d) => d.1 += 1,
-                    None => diagnosed.push((c.clone(), 1)),
-                }
-                let m = &b.metrics[i];
-                match measures.iter_mut().find(|d| &d.0 == m) {
-                    Some(d) => d.1 += 1,
-                    None => measures.push((m.clone(), 1)),
-                }
-                if let Some(&te) = r.error_cusum.iter().find(|&&x| x >= tf) {
-                    leads.push(te - tt);
-                }
-            }
-            if let Some(c) = b.learned {
-                learned_n += 1;
-                learned_correct += usize::from(&c == expected);
-                match learned.iter_mut().find(|d| d.0 == c) {
-                    Some(d) => d.1 += 1,
-                    None => learned.push((c, 1)),
-                }
-            }
-            if let Some(x) = b.rho {
-                rhos.push(x);
-            }
-        }
-        let fixed: Vec<f64> = ss.iter().filter_map(|r| r.rmse_after_fault).collect();
-        let mut rmse = Vec::new();
-        let mut max_error = Vec::new();
-        let mut divergences = Vec::new();
-        let mut tube_s = Vec::new();
-        let mut outside = Vec::new();
-        let mut means = Vec::new();
-        // (rmse, max error, diverged, seconds outside the tube)
-        type Row = (Option<f64>, f64, bool, f64);
-        let labels = ["fixed"]
-            .into_iter()
-            .chain(Adapt::ALL.iter().map(|a| a.label()));
-        for label in labels {
-            let rs: Vec<Row> = if label == "fixed" {
-                ss.iter()
-                    .map(|r| (r.rmse_after_fault, r.max_error, r.diverged, r.tube_s))
-                    .collect()
-            } else {
-                adapting
-                    .iter()
-                    .filter(|a| &a.scenario == name && a.how == label)
-                    .map(|a| (a.rmse_after_fault, a.max_error, a.diverged, a.tube_s))
-                    .collect()
-            };
-            let v: Vec<f64> = rs.iter().filter_map(|r| r.0).collect();
-            let ms = mean_std(&v);
-            if label != "fixed" {
-                means.push(ms.map(|m| m.mean));
-            }
-            rmse.push((label.to_string(), ms));
-            max_error.push((
-                label.to_string(),
-                mean_std(&rs.iter().map(|r| r.1).collect::<Vec<_>>()),
-            ));
-            divergences.push((label.to_string(), rs.iter().filter(|r| r.2).count()));
-            let secs: Vec<f64> = rs.iter().map(|r| r.3).collect();
-            outside.push((label.to_string(), secs.iter().filter(|&&x| x > 0.0).count()));
-            tube_s.push((label.to_string(), mean_std(&secs)));
-        }
-        let fixed_mean = mean_std(&fixed).map(|m| m.mean);
-        for (acc, m) in policy_ratios.iter_mut().zip(&means) {
-            *acc += match (m, fixed_mean) {
-                (Some(m), Some(f)) if f > 0.0 => m / f,
-                _ => f64::NAN,
-            } / fz.faults.len() as f64;
-        }
-        scenarios.push(ScenarioResult {
-            name: name.clone(),
-            kind: kind.clone(),
-            detection_rate: ByDetector {
-                twin: rates.0,
-                error_cusum: rates.1,
-                innovation_cusum: rates.2,
-            },
-            median_delay_s: ByDetector {
-                twin: median(&delays.0),
-                error_cusum: median(&delays.1),
-                innovation_cusum: median(&delays.2),
-            },
-            lead_time_s: median(&leads),
-            spearman_psi_vs_error: median(&rhos),
-            diagnosis_accuracy: (detected > 0).then(|| correct as f64 / detected as f64),
-            rmse_after_fault: Rmse {
-                fixed: fixed_mean,
-                paper_policy: means[0],
-                best_policy: None,
-                baseline_adaptive: means[3],
-            },
-            details: ScenarioDetails {
-                expected_cause: expected.clone(),
-                delay_quartiles_s: ByDetector {
-                    twin: quartiles(&delays.0),
-                    error_cusum: quartiles(&delays.1),
-                    innovation_cusum: quartiles(&delays.2),
-                },
-                by_severity,
-                diagnosed,
-                first_measure: measures,
-                rmse,
-                max_error,
-                divergences,
-                tube_violation_s: tube_s,
-                runs_outside_tube: outside,
-                learned_diagnosed: learned,
-                learned_diagnosis_accuracy: (learned_n > 0)
-                    .then(|| learned_correct as f64 / learned_n as f64),
-            },
-        });
+        let l = label.to_string();
+        a.rmse.push((l.clone(), ms));
+        let maxima: Vec<f64> = rs.iter().map(|r| r.1).collect();
+        a.max_error.push((l.clone(), mean_std(&maxima)));
+        a.divergences.push((l.clone(), rs.iter().filter(|r| r.2).count()));
+        let secs: Vec<f64> = rs.iter().map(|r| r.3).collect();
+        a.outside
+            .push((l.clone(), secs.iter().filter(|&&x| x > 0.0).count()));
+        a.tube_s.push((l, mean_std(&secs)));
     }
-    const POLICIES: [(&str, &str); 3] = [
-        ("paper", "paper_policy"),
-        ("reident", "reident_policy"),
-        ("gated-offset-free", "gated_offset_free"),
-    ];
-    let best_index = (0..3)
-        .min_by(|&a, &b| {
-            let key = |i: usize| {
-                let r: f64 = policy_ratios[i];
-                if r.is_nan() {
-                    f64::INFINITY
-                } else {
-                    r
-                }
-            };
-            key(a).total_cmp(&key(b))
+    a
+}
+
+/// The named causes and accuracy of a diagnosis row.
+fn named(row: Option<DiagnosisSummary>) -> (Vec<(String, usize)>, Option<f64>) {
+    row.map_or((Vec::new(), None), |r| (r.named, r.accuracy))
+}
+
+/// One fault's result, and the adapting controllers' mean RMSE relative to the fixed one's.
+fn scenario_result(
+    fz: &Frozen,
+    g: &Gathered<'_>,
+    (name, kind, expected): &(String, String, String),
+) -> Result<(ScenarioResult, Vec<f64>), StudyError> {
+    let mut by_severity = Vec::new();
+    let mut sev1 = None;
+    for sv in SEVERITIES {
+        let (rates, delays) = detection_at(fz, &g.runs, name, sv)?;
+        by_severity.push((sv, rates, medians(&delays)));
+        if sv == 1.0 {
+            sev1 = Some((rates, delays));
+        }
+    }
+    let (rates, delays) = sev1.ok_or(StudyError::Plan("no severity 1".into()))?;
+    let ss: Vec<&TestRun> = g
+        .runs
+        .iter()
+        .filter(|r| &r.scenario == name && r.severity == 1.0)
+        .copied()
+        .collect();
+    let d = diagnosis(fz, &ss, expected)?;
+    let a = adaptation(&ss, &g.adapting, name);
+    let ratios = a
+        .means
+        .iter()
+        .map(|m| match (m, a.fixed) {
+            (Some(m), Some(f)) if f > 0.0 => m / f,
+            _ => f64::NAN,
         })
+        .collect();
+    let (diagnosed, accuracy) = named(d.at_alarm);
+    let (learned, learned_accuracy) = named(d.learned);
+    let result = ScenarioResult {
+        name: name.clone(),
+        kind: kind.clone(),
+        detection_rate: rates,
+        median_delay_s: medians(&delays),
+        lead_time_s: median(&d.leads),
+        spearman_psi_vs_error: median(&d.rhos),
+        diagnosis_accuracy: accuracy,
+        rmse_after_fault: Rmse {
+            fixed: a.fixed,
+            paper_policy: a.means[0],
+            best_policy: None,
+            baseline_adaptive: a.means[3],
+        },
+        details: ScenarioDetails {
+            expected_cause: expected.clone(),
+            delay_quartiles_s: ByDetector {
+                twin: quartiles(&delays.0),
+                error_cusum: quartiles(&delays.1),
+                innovation_cusum: quartiles(&delays.2),
+            },
+            by_severity,
+            diagnosed,
+            first_measure: d.measures,
+            rmse: a.rmse,
+            max_error: a.max_error,
+            divergences: a.divergences,
+            tube_violation_s: a.tube_s,
+            runs_outside_tube: a.outside,
+            learned_diagnosed: learned,
+            learned_diagnosis_accuracy: learned_accuracy,
+        },
+    };
+    Ok((result, ratios))
+}
+
+/// The twin policy with the lowest mean RMSE ratio to the fixed controller over the faults
+/// (NaN counts as worst); writes its RMSE into every scenario's `best_policy`.
+fn choose_policy(scenarios: &mut [ScenarioResult], ratios: &[Vec<f64>]) -> usize {
+    let mut mean = [0.0f64; 3];
+    for r in ratios {
+        for (acc, x) in mean.iter_mut().zip(r) {
+            *acc += x / ratios.len() as f64;
+        }
+    }
+    let key = |i: usize| if mean[i].is_nan() { f64::INFINITY } else { mean[i] };
+    let best = (0..3)
+        .min_by(|&a, &b| key(a).total_cmp(&key(b)))
         .unwrap_or(0);
-    for s in &mut scenarios {
-        let key = POLICIES[best_index].1;
+    for s in scenarios {
         s.rmse_after_fault.best_policy = s
             .details
             .rmse
             .iter()
-            .find(|r| r.0 == key)
+            .find(|r| r.0 == POLICIES[best].1)
             .and_then(|r| r.1)
             .map(|m: MeanStd| m.mean);
     }
-    // every measure on its own
-    let bests: Vec<BestRun> = runs.iter().map(|r| best_of(r)).collect::<Result<_, _>>()?;
+    best
+}
+
+/// Every twin measure on its own (best configuration): false alarms per hour on the nominal
+/// runs, detection rate and median delay on the severity-1 fault runs.
+fn measure_results(
+    fz: &Frozen,
+    runs: &[&TestRun],
+    bests: &[BestRun],
+) -> Result<Vec<MeasureResult>, StudyError> {
     let mut names: Vec<String> = bests
         .iter()
         .flat_map(|b| b.by_measure.iter().map(|m| m.0.clone()))
         .collect();
     names.sort();
     names.dedup();
-    let measures: Vec<MeasureResult> = names
+    names
         .into_iter()
         .map(|m| {
-            let mut fa = 0usize;
-            let mut n = 0usize;
-            let mut delays = Vec::new();
-            for (b, r) in bests.iter().zip(&runs) {
-                let t: &[f64] = b.by_measure.iter().find(|x| x.0 == m).map_or(&[], |x| &x.1);
-                match r.onset_s {
-                    None => fa += t.len(),
-                    Some(tf) if r.severity == 1.0 => {
-                        n += 1;
-                        if let Some(&x) = t.iter().find(|&&x| x >= tf) {
-                            delays.push(x - tf);
-                        }
-                    }
-                    Some(_) => {}
-                }
-            }
-            MeasureResult {
-                far_per_hour: fa as f64 / nominal_hours,
-                detection_rate: delays.len() as f64 / n.max(1) as f64,
-                median_delay_s: median(&delays),
+            let scores: Vec<RunScore> = bests
+                .iter()
+                .zip(runs)
+                .filter(|(_, r)| r.onset_s.is_none() || r.severity == 1.0)
+                .map(|(b, r)| {
+                    let t: &[f64] = b.by_measure.iter().find(|x| x.0 == m).map_or(&[], |x| &x.1);
+                    score_times(fz, r, t)
+                })
+                .collect::<Result<_, _>>()?;
+            let d = detection_summary(&scores);
+            Ok(MeasureResult {
+                far_per_hour: far(&scores),
+                detection_rate: d.detected as f64 / d.runs.max(1) as f64,
+                median_delay_s: d.median_delay_s,
                 measure: m,
-            }
+            })
         })
-        .collect();
+        .collect()
+}
+
+/// Writes the summary figures and copies the run figures (the earliest run of each kind over
+/// the parts) into `out/figures/`; returns their paths relative to `out`.
+fn write_figures(
+    v: &Validation,
+    parts: &[Part],
+    dirs: &[PathBuf],
+    out: &Path,
+) -> Result<Vec<String>, StudyError> {
+    let dir = out.join("figures");
+    std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    let mut figures = summary_figures(v, &dir).map_err(|e| StudyError::Figure(e.to_string()))?;
+    for kind in ["abrupt", "gradual"] {
+        let chosen = parts
+            .iter()
+            .zip(dirs)
+            .flat_map(|(p, d)| p.figures.iter().map(move |f| (f, d)))
+            .filter(|(f, _)| f.kind == kind)
+            .min_by_key(|(f, _)| f.run_index);
+        let Some((f, d)) = chosen else { continue };
+        let from = d.join(&f.path);
+        let name = Path::new(&f.path)
+            .file_name()
+            .ok_or_else(|| io(&from, "figure without a name"))?
+            .to_string_lossy()
+            .to_string();
+        let to = dir.join(&name);
+        let same = match (from.canonicalize(), to.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if !same {
+            std::fs::copy(&from, &to).map_err(|e| io(&from, e))?;
+        }
+        figures.push(name);
+    }
+    Ok(figures
+        .into_iter()
+        .map(|f| format!("figures/{f}"))
+        .collect())
+}
+
+/// Joins the parts of a study (`dirs[i]` is the directory `parts[i]` was read from, for its
+/// figures) into its [`Validation`], writes the summary figures and copies the run figures
+/// into `out/figures/`. The one-process [`run`](super::run()) is this over its single part, so a merged
+/// study equals the one-process run.
+///
+/// # Errors
+/// [`MergeError`](super::MergeError) for parts that are not the shards of one study; [`StudyError::TooManyFailed`]
+/// when the whole study has more failed loops than its policy allows; file errors.
+pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation, StudyError> {
+    let ordered = check_parts(parts)?;
+    let fz = &ordered[0].frozen;
+    let st = &ordered[0].settings;
+    let g = gather(&ordered)?;
+    let summary = |failed: Vec<FailedItem>, items| BatchSummary {
+        items,
+        failed: failed.len(),
+        max_failed_share: st.failure.max_failed_share,
+        failures: failed,
+    };
+    let nominal: Vec<&TestRun> = g.runs.iter().filter(|r| r.onset_s.is_none()).copied().collect();
+    let nominal_hours =
+        (nominal.iter().map(|r| r.cycles as f64 * fz.dt_s).sum::<f64>() / 3600.0).max(1e-12);
+    let nominal_far = |times: &dyn Fn(&TestRun) -> &[f64]| -> Result<f64, StudyError> {
+        let s: Vec<RunScore> = nominal
+            .iter()
+            .map(|r| score_times(fz, r, times(r)))
+            .collect::<Result<_, _>>()?;
+        Ok(far(&s))
+    };
+
+    let (configs, failed_configs, position) = config_results(fz, &g.runs)?;
+    let best_result = position[fz.best]
+        .map(|p| configs[p].clone())
+        .ok_or(StudyError::NoCalibratedConfig)?;
+    let mut scenarios = Vec::new();
+    let mut ratios = Vec::new();
+    for f in &fz.faults {
+        let (s, r) = scenario_result(fz, &g, f)?;
+        scenarios.push(s);
+        ratios.push(r);
+    }
+    let best_policy = choose_policy(&mut scenarios, &ratios);
+    let bests: Vec<BestRun> = g
+        .runs
+        .iter()
+        .map(|r| best_of(fz, r))
+        .collect::<Result<_, _>>()?;
+    let measures = measure_results(fz, &g.runs, &bests)?;
     let twin_us: Vec<f64> = bests.iter().map(|b| b.us_per_cycle).collect();
-    let mpc_us: Vec<f64> = runs.iter().map(|r| r.controller_us).collect();
+    let mpc_us: Vec<f64> = g.runs.iter().map(|r| r.controller_us).collect();
     let test = st.seeds.test();
     let [n_learn, n_cal, n_ver, n_ntune] = fz.nominal_runs;
     let mut v = Validation {
@@ -395,19 +589,21 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         seed_start: test.start,
         far_per_hour: ByDetector {
             twin: best_result.far_per_hour,
-            error_cusum: far(&|r| r.error_cusum.len()),
-            innovation_cusum: far(&|r| r.innovation_cusum.len()),
+            error_cusum: nominal_far(&|r| &r.error_cusum)?,
+            innovation_cusum: nominal_far(&|r| &r.innovation_cusum)?,
         },
         scenarios,
         best_config: fz.configs[fz.best].0.clone(),
         twin_threshold_factor: best_result.threshold_factor,
         adapt_config: fz.configs[fz.best_fleet].0.clone(),
         nominal_runs: [n_learn, n_cal, n_ver, n_ntune, nominal.len()],
+        verification_hours: fz.verification_hours[0],
+        verification_hours_needed: fz.verification_hours[1],
         nominal_test_hours: nominal_hours,
         tube: fz.tube,
         error_unit: fz.error_unit.clone(),
         figures: Vec::new(),
-        best_policy_name: POLICIES[best_index].0.to_string(),
+        best_policy_name: POLICIES[best_policy].0.to_string(),
         configs,
         measures,
         failed_configs,
@@ -419,40 +615,9 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         target_far_per_hour: st.far_per_hour,
         wall_s: Some(ordered.iter().map(|p| p.wall_s).sum()),
         loops: fz.training_items + fz.test_items + fz.adapt_items,
-        failed_recorded: summary(failures, recorded_items),
-        failed_adapting: summary(afailures, fz.adapt_items),
+        failed_recorded: summary(g.failures, fz.training_items + fz.test_items),
+        failed_adapting: summary(g.afailures, fz.adapt_items),
     };
-    let dir = out.join("figures");
-    std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
-    let mut figures = summary_figures(&v, &dir).map_err(|e| StudyError::Figure(e.to_string()))?;
-    for kind in ["abrupt", "gradual"] {
-        let chosen = parts
-            .iter()
-            .zip(dirs)
-            .flat_map(|(p, d)| p.figures.iter().map(move |f| (f, d)))
-            .filter(|(f, _)| f.kind == kind)
-            .min_by_key(|(f, _)| f.run_index);
-        if let Some((f, d)) = chosen {
-            let from = d.join(&f.path);
-            let name = Path::new(&f.path)
-                .file_name()
-                .ok_or_else(|| io(&from, "figure without a name"))?
-                .to_string_lossy()
-                .to_string();
-            let to = dir.join(&name);
-            let same = match (from.canonicalize(), to.canonicalize()) {
-                (Ok(a), Ok(b)) => a == b,
-                _ => false,
-            };
-            if !same {
-                std::fs::copy(&from, &to).map_err(|e| io(&from, e))?;
-            }
-            figures.push(name);
-        }
-    }
-    v.figures = figures
-        .into_iter()
-        .map(|f| format!("figures/{f}"))
-        .collect();
+    v.figures = write_figures(&v, parts, dirs, out)?;
     Ok(v)
 }

@@ -12,7 +12,7 @@ use super::train::{Classical, TwinConfig};
 use crate::batch::FailedItem;
 
 /// Version of the [`Part`] file format.
-pub(crate) const PART_VERSION: u32 = 1;
+pub(crate) const PART_VERSION: u32 = 2;
 
 /// Serde of an `f64` that may be non-finite: a number, or `"NaN"`, `"inf"`, `"-inf"`.
 mod any_f64 {
@@ -80,6 +80,9 @@ pub(crate) struct Frozen {
     pub(crate) classical: Classical,
     /// Nominal runs: learning, calibration, verification, tuning.
     pub(crate) nominal_runs: [usize; 4],
+    /// Hours the best configuration was verified on, and the hours
+    /// [`nominal_hours_needed`](crate::fit::nominal_hours_needed) asks for at the target rate.
+    pub(crate) verification_hours: [f64; 2],
     /// Recorded training and tuning loops, and those that failed.
     pub(crate) training_items: usize,
     pub(crate) failed_training: Vec<FailedItem>,

@@ -230,6 +230,13 @@ pub struct Validation {
     pub adapt_config: TwinConfig,
     /// Nominal runs: learning, calibration (Gumbel fit), verification (margin), tuning, test.
     pub nominal_runs: [usize; 5],
+    /// Hours of the verification runs the best configuration's thresholds were verified on.
+    /// The study accepts them explicitly (`FitSpec::min_verification_hours`) when they are
+    /// fewer than `verification_hours_needed`.
+    pub verification_hours: f64,
+    /// Hours [`nominal_hours_needed`](crate::fit::nominal_hours_needed) asks for at the target
+    /// rate (rule of three).
+    pub verification_hours_needed: f64,
     /// Hours of the held-out nominal test runs the false-alarm rates are measured on.
     pub nominal_test_hours: f64,
     /// The safety tube of the tracking error.

@@ -9,15 +9,21 @@ use super::figures::run_figure;
 use super::part::*;
 use super::results::{seconds_outside, spearman};
 use super::run::Settings;
-use super::seeds::Shard;
+use super::seeds::{SeedRoles, Shard};
 use super::train::{
-    calibrate_classical, detection, error_alarms, fitted_twin, hours_of, innovation_alarms, train,
-    twin_alarms, Alarms, Training, TwinConfig,
+    calibrate_classical, error_alarms, innovation_alarms, is_calibrated, train, twin_run,
+    Classical, Training, TwinConfig, TwinRun, MERGE_CYCLES,
 };
 use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, FailedItem};
-use crate::report::median;
-use crate::twin::Baseline;
+use crate::fit::{nominal_hours_needed, FitData, FittedTwin, Recording};
+use crate::score::{detection_summary, score_recording};
+use crate::twin::{cause_from_name, SignatureConfig, SignatureDiagnosis, Twin};
+
+/// `(name, kind, expected cause)` of each fault.
+type Faults = Vec<(String, String, String)>;
+/// One loop to record: `(scenario, severity, seed)`.
+type Job = (String, f64, u64);
 
 fn run_label(stage: &str, scenario: &str, severity: f64) -> String {
     if scenario == "nominal" {
@@ -76,74 +82,91 @@ fn configurations(spec: &Spec, quick: bool) -> Vec<TwinConfig> {
     configs
 }
 
-/// Runs one shard of a study: records the training and tuning runs, trains, calibrates,
-/// verifies and tunes every configuration on them (identically in every shard), then records
-/// and scores this shard's test seeds and runs their adapting loops. Run figures of the first
-/// abrupt and gradual test run this shard holds are written under `dir` (in `figures/` for
-/// the whole study in one shard, else in `figures/part-I-of-N/`).
-///
-/// # Errors
-/// [`StudyError`]: the plan is unusable, the edge run failed, too many loops failed, nothing
-/// calibrated, a file could not be written.
-pub fn run_shard(
-    plan: &dyn Plan,
-    st: &Settings,
-    shard: Shard,
-    dir: &Path,
-    progress: &dyn Progress,
-) -> Result<Part, StudyError> {
-    let clock = std::time::Instant::now();
-    let spec = plan.spec();
-    check_spec(spec)?;
-    let roles = &st.seeds;
-    let dt = spec.dt_s;
-    let faults: Vec<(String, String, String)> = spec
-        .faults
-        .iter()
-        .map(|f| (f.name.clone(), f.kind.clone(), f.cause.clone()))
-        .collect();
-    // 1. record: training, tuning, this shard's tests
-    let mut jobs: Vec<(String, f64, u64)> = vec![("nominal".into(), 0.0, roles.edges())];
-    for s in roles.learn().chain(roles.calibrate()).chain(roles.verify()) {
-        jobs.push(("nominal".into(), 0.0, s));
-    }
-    for (f, _, _) in &faults {
-        for s in roles.tune() {
-            jobs.push((f.clone(), 1.0, s));
+/// The loops of the whole study: training and tuning first (recorded by every shard), then
+/// the tests, each with whether this shard owns it.
+struct Jobs {
+    training: Vec<Job>,
+    tests: Vec<Job>,
+    owned: Vec<bool>,
+}
+
+impl Jobs {
+    fn new(roles: &SeedRoles, faults: &Faults, shard: Shard) -> Self {
+        let nominal = |s| ("nominal".to_string(), 0.0, s);
+        let mut training: Vec<Job> = vec![nominal(roles.edges())];
+        training.extend(
+            roles
+                .learn()
+                .chain(roles.calibrate())
+                .chain(roles.verify())
+                .map(nominal),
+        );
+        for (f, _, _) in faults {
+            training.extend(roles.tune().map(|s| (f.clone(), 1.0, s)));
         }
-    }
-    for s in roles.nominal_tune() {
-        jobs.push(("nominal".into(), 0.0, s));
-    }
-    let training_items = jobs.len();
-    let mut tests: Vec<(String, f64, u64)> = Vec::new();
-    let mut owned: Vec<bool> = Vec::new();
-    for s in roles.nominal_test() {
-        tests.push(("nominal".into(), 0.0, s));
-        owned.push(shard.owns(&roles.nominal_test(), s));
-    }
-    for s in roles.test() {
-        for (f, _, _) in &faults {
-            for sv in SEVERITIES {
-                tests.push((f.clone(), sv, s));
-                owned.push(shard.owns(&roles.test(), s));
+        training.extend(roles.nominal_tune().map(nominal));
+        let (mut tests, mut owned) = (Vec::new(), Vec::new());
+        for s in roles.nominal_test() {
+            tests.push(nominal(s));
+            owned.push(shard.owns(&roles.nominal_test(), s));
+        }
+        for s in roles.test() {
+            for (f, _, _) in faults {
+                for sv in SEVERITIES {
+                    tests.push((f.clone(), sv, s));
+                    owned.push(shard.owns(&roles.test(), s));
+                }
             }
         }
+        Jobs {
+            training,
+            tests,
+            owned,
+        }
     }
-    let test_items = tests.len();
-    // (global index, job)
-    let mine: Vec<(usize, &(String, f64, u64))> = jobs
-        .iter()
-        .enumerate()
-        .chain(
-            tests
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| owned[*j])
-                .map(|(j, t)| (training_items + j, t)),
-        )
-        .collect();
-    progress.start(&format!("{}: recording loops", spec.plant), mine.len());
+
+    /// This shard's loops, with their global index.
+    fn mine(&self) -> Vec<(usize, &Job)> {
+        let n = self.training.len();
+        self.training
+            .iter()
+            .enumerate()
+            .chain(
+                self.tests
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| self.owned[*j])
+                    .map(|(j, t)| (n + j, t)),
+            )
+            .collect()
+    }
+}
+
+/// The recorded loops of a shard, by role.
+struct Recordings {
+    training: Training,
+    tuning: Vec<Recorded>,
+    tuning_nominal: Vec<Recorded>,
+    /// This shard's tests, with their global index.
+    tests: Vec<(usize, Recorded)>,
+    failed_training: Vec<FailedItem>,
+    failed_recorded: Vec<FailedItem>,
+}
+
+/// Records this shard's loops in parallel and sorts them into roles.
+fn record_loops(
+    plan: &dyn Plan,
+    st: &Settings,
+    jobs: &Jobs,
+    n_faults: usize,
+    progress: &dyn Progress,
+) -> Result<Recordings, StudyError> {
+    let mine = jobs.mine();
+    let training_items = jobs.training.len();
+    progress.start(
+        &format!("{}: recording loops", plan.spec().plant),
+        mine.len(),
+    );
     let results: Vec<Result<Recorded, String>> = mine
         .par_iter()
         .map(|(_, (sc, sv, seed))| {
@@ -153,27 +176,28 @@ pub fn run_shard(
         })
         .collect();
     progress.finish();
-    let mut failed_training = Vec::new();
-    let mut failed_recorded = Vec::new();
+    let (mut failed_training, mut failed_recorded) = (Vec::new(), Vec::new());
     let mut slots: Vec<Option<Recorded>> = Vec::with_capacity(results.len());
     for ((index, (sc, sv, seed)), r) in mine.iter().zip(results) {
-        match r {
-            Ok(x) => slots.push(Some(x)),
-            Err(error) => {
-                let item = FailedItem {
-                    index: *index,
-                    label: run_label("record", sc, *sv),
-                    seed: Some(*seed),
-                    error,
-                };
-                if *index < training_items {
-                    failed_training.push(item);
-                } else {
-                    failed_recorded.push(item);
-                }
-                slots.push(None);
+        let error = match r {
+            Ok(x) => {
+                slots.push(Some(x));
+                continue;
             }
+            Err(error) => error,
+        };
+        let item = FailedItem {
+            index: *index,
+            label: run_label("record", sc, *sv),
+            seed: Some(*seed),
+            error,
+        };
+        if *index < training_items {
+            failed_training.push(item);
+        } else {
+            failed_recorded.push(item);
         }
+        slots.push(None);
     }
     let n_failed = failed_training.len() + failed_recorded.len();
     if !st.failure.allows(n_failed, slots.len()) {
@@ -197,33 +221,174 @@ pub fn run_shard(
                 .map_or_else(String::new, |f| f.error.clone()),
         )
     })?;
+    let roles = &st.seeds;
     let count = |r: std::ops::Range<u64>| (r.end - r.start) as usize;
-    let (n_learn, n_cal, n_ver) = (
-        count(roles.learn()),
-        count(roles.calibrate()),
-        count(roles.verify()),
-    );
-    let (n_tune, n_ntune) = (count(roles.tune()), count(roles.nominal_tune()));
     let mut take = |n: usize| -> Vec<Recorded> { it.by_ref().take(n).flatten().collect() };
-    let learn = take(n_learn);
-    let calibrate = take(n_cal);
-    let verify = take(n_ver);
-    let tuning = take(faults.len() * n_tune);
-    let tuning_nominal = take(n_ntune);
-    // this shard's tests, with their global index
-    let test_index: Vec<usize> = mine[training_items..].iter().map(|m| m.0).collect();
-    let tests_mine: Vec<(usize, Recorded)> = test_index
-        .into_iter()
+    let recordings = |v: Vec<Recorded>| -> Vec<Recording> {
+        v.into_iter().map(|r| r.recording).collect()
+    };
+    let training = FitData {
+        edges: vec![edges.recording],
+        learning: recordings(take(count(roles.learn()))),
+        calibration: recordings(take(count(roles.calibrate()))),
+        verification: recordings(take(count(roles.verify()))),
+    };
+    let tuning = take(n_faults * count(roles.tune()));
+    let tuning_nominal = take(count(roles.nominal_tune()));
+    let tests = mine[training_items..]
+        .iter()
+        .map(|m| m.0)
         .zip(it)
         .filter_map(|(i, r)| r.map(|r| (i, r)))
         .collect();
-    let training = Training {
-        edges,
-        learn,
-        calibrate,
-        verify,
+    Ok(Recordings {
+        training,
+        tuning,
+        tuning_nominal,
+        tests,
+        failed_training,
+        failed_recorded,
+    })
+}
+
+/// A configuration fitted, tuned, and run on the tuning runs and this shard's tests.
+struct Scored {
+    tuned: Tuned,
+    fitted: FittedTwin,
+    tuning: Vec<TwinRun>,
+    tests: Vec<Result<TwinRun, String>>,
+}
+
+/// Fits `cfg`, scores it on the tuning runs (detection with no deadline, false alarms on the
+/// nominal tuning runs), and runs it on the tests.
+fn score_config(
+    spec: &Spec,
+    cfg: &TwinConfig,
+    rec: &Recordings,
+    far: f64,
+) -> Result<Scored, String> {
+    let e = |e: Box<dyn std::error::Error + Send + Sync>| format!("{cfg:?}: {e}");
+    let fitted = train(spec, cfg, &rec.training, far).map_err(e)?;
+    let run = |r: &Recording| twin_run(spec, cfg, &fitted, r).map_err(e);
+    let tuning: Vec<TwinRun> = rec
+        .tuning
+        .iter()
+        .map(|s| run(&s.recording))
+        .collect::<Result<_, _>>()?;
+    let scores = tuning
+        .iter()
+        .zip(&rec.tuning)
+        .map(|(a, s)| score_recording(&a.alarms, &s.recording, f64::INFINITY))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|x| e(x.into()))?;
+    let detection = detection_summary(&scores);
+    let mut tuning_false_alarms = 0usize;
+    for s in &rec.tuning_nominal {
+        tuning_false_alarms += run(&s.recording)?.alarms.len();
+    }
+    let tests = rec.tests.iter().map(|(_, s)| run(&s.recording)).collect();
+    Ok(Scored {
+        tuned: Tuned {
+            tuning_detection_rate: detection.rate.unwrap_or(0.0),
+            tuning_median_delay_s: detection.median_delay_s,
+            tuning_false_alarms,
+            calibrated: is_calibrated(&fitted),
+            threshold_factor: fitted.verification.factor,
+        },
+        fitted,
+        tuning,
+        tests,
+    })
+}
+
+/// Fits and scores every configuration, in parallel.
+fn score_configs(
+    spec: &Spec,
+    configs: &[TwinConfig],
+    rec: &Recordings,
+    far: f64,
+    progress: &dyn Progress,
+) -> Vec<Result<Scored, String>> {
+    progress.start(
+        &format!("{}: scoring twin configs", spec.plant),
+        configs.len(),
+    );
+    let attempts = configs
+        .par_iter()
+        .map(|cfg| {
+            let r = score_config(spec, cfg, rec, far);
+            progress.inc();
+            r
+        })
+        .collect();
+    progress.finish();
+    attempts
+}
+
+/// The best configuration (only fleet ones when `fleet_only`): among calibrated
+/// configurations, those within the false-alarm budget on the nominal tuning runs, then the
+/// highest tuning detection rate, then the shortest tuning delay, then the fewest tuning
+/// false alarms.
+fn pick_best(
+    attempts: &[Result<Scored, String>],
+    configs: &[TwinConfig],
+    budget: usize,
+    fleet_only: bool,
+) -> Result<usize, StudyError> {
+    let key = |r: &Tuned| {
+        (
+            r.tuning_false_alarms <= budget,
+            r.tuning_detection_rate,
+            -r.tuning_median_delay_s.unwrap_or(f64::INFINITY),
+            std::cmp::Reverse(r.tuning_false_alarms),
+        )
     };
-    let onsets: Vec<f64> = faults
+    (0..attempts.len())
+        .filter(|&i| matches!(&attempts[i], Ok(x) if x.tuned.calibrated))
+        .filter(|&i| !fleet_only || configs[i].baseline == "fleet")
+        .max_by(|&a, &b| {
+            let (Ok(x), Ok(y)) = (&attempts[a], &attempts[b]) else {
+                return std::cmp::Ordering::Equal;
+            };
+            let (x, y) = (key(&x.tuned), key(&y.tuned));
+            x.0.cmp(&y.0)
+                .then(x.1.total_cmp(&y.1))
+                .then(x.2.total_cmp(&y.2))
+                .then(x.3.cmp(&y.3))
+        })
+        .ok_or(StudyError::NoCalibratedConfig)
+}
+
+/// The learned diagnosis ([`SignatureDiagnosis`], open set), fitted on the signatures of the
+/// best configuration's first alarm after the onset in each tuning fault run, labelled with
+/// its fault's expected cause. `None` when no signature is usable.
+fn learned_diagnosis(
+    best: &Scored,
+    tuning: &[Recorded],
+    faults: &Faults,
+) -> Option<SignatureDiagnosis> {
+    let samples: Vec<_> = best
+        .tuning
+        .iter()
+        .zip(tuning)
+        .filter_map(|(a, s)| {
+            let sig = a.signature.clone()?;
+            let fault = faults
+                .iter()
+                .find(|f| f.0 == s.recording.labels.scenario)?;
+            Some((cause_from_name(&fault.2)?, sig))
+        })
+        .collect();
+    let config = SignatureConfig {
+        window_cycles: MERGE_CYCLES,
+        ..SignatureConfig::default()
+    };
+    SignatureDiagnosis::fit(&samples, config).ok()
+}
+
+/// Fault onset per fault (from its tuning runs; 0 without one).
+fn onsets(faults: &Faults, tuning: &[Recorded]) -> Vec<f64> {
+    faults
         .iter()
         .map(|(f, _, _)| {
             tuning
@@ -232,241 +397,153 @@ pub fn run_shard(
                 .find_map(|s| s.recording.labels.fault_onset_s)
                 .unwrap_or(0.0)
         })
-        .collect();
+        .collect()
+}
 
-    // 2. configurations: trained and tuned on training and tuning runs, then run on the tests
-    let configs = configurations(spec, st.quick);
-    progress.start(
-        &format!("{}: scoring twin configs", spec.plant),
-        configs.len(),
-    );
-    type Scored = (Tuned, Baseline, Vec<Alarms>, Vec<Result<Alarms, String>>);
-    let attempts: Vec<Result<Scored, String>> = configs
-        .par_iter()
-        .map(|cfg| -> Result<Scored, String> {
-            let e = |e: Box<dyn std::error::Error + Send + Sync>| format!("{cfg:?}: {e}");
-            let r = (|| {
-                let (b, threshold_factor) =
-                    train(spec, cfg, &training, st.far_per_hour).map_err(e)?;
-                let tune: Vec<Alarms> = tuning
-                    .iter()
-                    .map(|s| twin_alarms(spec, cfg, &b, &s.recording))
-                    .collect::<Result<_, _>>()
-                    .map_err(e)?;
-                let delays: Vec<f64> = tune
-                    .iter()
-                    .zip(&tuning)
-                    .filter_map(|(a, s)| detection(&a.times, s.recording.labels.fault_onset_s))
-                    .map(|d| d.1)
-                    .collect();
-                let tr = if tuning.is_empty() {
-                    0.0
-                } else {
-                    delays.len() as f64 / tuning.len() as f64
-                };
-                let mut tuning_false_alarms = 0usize;
-                for s in &tuning_nominal {
-                    tuning_false_alarms += twin_alarms(spec, cfg, &b, &s.recording)
-                        .map_err(e)?
-                        .times
-                        .len();
-                }
-                let calibrated = b
-                    .channels
-                    .iter()
-                    .any(|c| c.thresholds.iter().flatten().any(Option::is_some));
-                let test: Vec<Result<Alarms, String>> = tests_mine
-                    .iter()
-                    .map(|(_, s)| twin_alarms(spec, cfg, &b, &s.recording).map_err(e))
-                    .collect();
-                Ok((
-                    Tuned {
-                        tuning_detection_rate: tr,
-                        tuning_median_delay_s: median(&delays),
-                        tuning_false_alarms,
-                        calibrated,
-                        threshold_factor,
-                    },
-                    b,
-                    tune,
-                    test,
-                ))
-            })();
-            progress.inc();
-            r
-        })
-        .collect();
-    progress.finish();
-    // best: among calibrated configurations, those within the false-alarm budget on the
-    // nominal tuning runs, then the highest tuning detection rate, then the shortest tuning
-    // delay, then the fewest tuning false alarms
-    let tuning_budget = (st.far_per_hour * hours_of(&tuning_nominal, dt)).floor() as usize;
-    let key = |r: &Tuned| {
-        (
-            r.tuning_false_alarms <= tuning_budget,
-            r.tuning_detection_rate,
-            -r.tuning_median_delay_s.unwrap_or(f64::INFINITY),
-            std::cmp::Reverse(r.tuning_false_alarms),
-        )
-    };
-    let pick = |fleet_only: bool| {
-        (0..attempts.len())
-            .filter(|&i| matches!(&attempts[i], Ok(x) if x.0.calibrated))
-            .filter(|&i| !fleet_only || configs[i].baseline == "fleet")
-            .max_by(|&a, &b| {
-                let (Ok(x), Ok(y)) = (&attempts[a], &attempts[b]) else {
-                    return std::cmp::Ordering::Equal;
-                };
-                let (x, y) = (key(&x.0), key(&y.0));
-                x.0.cmp(&y.0)
-                    .then(x.1.total_cmp(&y.1))
-                    .then(x.2.total_cmp(&y.2))
-                    .then(x.3.cmp(&y.3))
-            })
-            .ok_or(StudyError::NoCalibratedConfig)
-    };
-    let best = pick(false)?;
-    let best_fleet = pick(true)?;
-    let (Ok(best_scored), Ok(fleet_scored)) = (&attempts[best], &attempts[best_fleet]) else {
-        return Err(StudyError::NoCalibratedConfig);
-    };
-    // the learned diagnosis: nearest centroid of the deviation signatures of the tuning runs
-    let mut centroids: Vec<(String, Vec<f64>, usize)> = Vec::new();
-    for (a, s) in best_scored.2.iter().zip(&tuning) {
-        let Some(sig) = &a.signature else { continue };
-        let Some((_, _, cause)) = faults.iter().find(|f| f.0 == s.recording.labels.scenario) else {
-            continue;
-        };
-        match centroids.iter_mut().find(|c| &c.0 == cause) {
-            Some(c) => {
-                c.1.iter_mut().zip(sig).for_each(|(x, y)| *x += y);
-                c.2 += 1;
-            }
-            None => centroids.push((cause.clone(), sig.clone(), 1)),
-        }
-    }
-    for c in &mut centroids {
-        let n = c.2 as f64;
-        c.1.iter_mut().for_each(|x| *x /= n);
-    }
-    let classify = |sig: &[f64]| -> Option<String> {
-        centroids
-            .iter()
-            .map(|c| {
-                let d: f64 = c.1.iter().zip(sig).map(|(x, y)| (x - y) * (x - y)).sum();
-                (d, &c.0)
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|x| x.1.clone())
-    };
-    let adapt_cfg = configs[best_fleet].clone();
-    let adapt_baseline = fleet_scored.1.clone();
-
-    // 3. classical monitors
-    let classical = calibrate_classical(&training, dt, st.far_per_hour, 3 * spec.window)
-        .map_err(|e| StudyError::Classical(e.to_string()))?;
-
-    // 4. adapting loops (severity 1, test seeds), this shard's
-    let mut ajobs: Vec<(usize, &str, u64, Adapt)> = Vec::new();
-    let mut adapt_items = 0usize;
-    for (f, _, _) in &faults {
+/// Runs this shard's adapting loops (severity 1, test seeds) with the fitted fleet twin;
+/// returns them, the failures, and the number of adapting loops in the whole study.
+fn adapting_loops(
+    plan: &dyn Plan,
+    st: &Settings,
+    shard: Shard,
+    twin: &FittedTwin,
+    onsets: &[f64],
+    progress: &dyn Progress,
+) -> Result<(Vec<AdaptRun>, Vec<FailedItem>, usize), StudyError> {
+    let spec = plan.spec();
+    let roles = &st.seeds;
+    let mut jobs: Vec<(usize, usize, u64, Adapt)> = Vec::new();
+    let mut items = 0usize;
+    for fi in 0..spec.faults.len() {
         for s in roles.test() {
             for a in Adapt::ALL {
                 if shard.owns(&roles.test(), s) {
-                    ajobs.push((adapt_items, f.as_str(), s, a));
+                    jobs.push((items, fi, s, a));
                 }
-                adapt_items += 1;
+                items += 1;
             }
         }
     }
-    progress.start(&format!("{}: adapting loops", spec.plant), ajobs.len());
-    let results: Vec<Result<AdaptOutcome, String>> = ajobs
+    progress.start(&format!("{}: adapting loops", spec.plant), jobs.len());
+    let results: Vec<Result<AdaptOutcome, String>> = jobs
         .par_iter()
-        .map(|(_, f, s, a)| {
+        .map(|&(_, fi, s, a)| {
             let r = run_item(|| -> Result<AdaptOutcome, String> {
-                let twin = if a.uses_twin() {
-                    Some(
-                        fitted_twin(spec, &adapt_cfg, &adapt_baseline)
-                            .map_err(|e| e.to_string())?,
-                    )
+                let t = if a.uses_twin() {
+                    Some(Twin::from_fitted(twin).map_err(|e| e.to_string())?)
                 } else {
                     None
                 };
-                plan.adapt(f, *s, *a, twin)
+                plan.adapt(&spec.faults[fi].name, s, a, t)
             });
             progress.inc();
             r
         })
         .collect();
     progress.finish();
-    let mut adapting = Vec::new();
-    let mut failed_adapting = Vec::new();
-    for ((index, f, s, a), r) in ajobs.iter().zip(results) {
+    let (mut adapting, mut failed) = (Vec::new(), Vec::new());
+    for (&(index, fi, s, a), r) in jobs.iter().zip(results) {
+        let f = &spec.faults[fi].name;
         match r {
-            Ok(o) => {
-                let fi = faults.iter().position(|x| x.0 == *f).unwrap_or(0);
-                adapting.push(AdaptRun {
-                    index: *index,
-                    scenario: f.to_string(),
-                    how: a.label().to_string(),
-                    rmse_after_fault: o.rmse_after_fault,
-                    max_error: o.max_error,
-                    diverged: o.diverged,
-                    tube_s: seconds_outside(&o.error, spec.tube, dt, onsets[fi]),
-                })
-            }
-            Err(error) => failed_adapting.push(FailedItem {
-                index: *index,
+            Ok(o) => adapting.push(AdaptRun {
+                index,
+                scenario: f.clone(),
+                how: a.label().to_string(),
+                rmse_after_fault: o.rmse_after_fault,
+                max_error: o.max_error,
+                diverged: o.diverged,
+                tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+            }),
+            Err(error) => failed.push(FailedItem {
+                index,
                 label: format!("adapt {} {f}", a.label()),
-                seed: Some(*s),
+                seed: Some(s),
                 error,
             }),
         }
     }
-    if !st.failure.allows(failed_adapting.len(), ajobs.len()) {
+    if !st.failure.allows(failed.len(), jobs.len()) {
         return Err(BatchError::TooManyFailed {
-            failed: failed_adapting.len(),
-            items: ajobs.len(),
+            failed: failed.len(),
+            items: jobs.len(),
             max_failed_share: st.failure.max_failed_share,
-            failures: failed_adapting,
+            failures: failed,
         }
         .into());
     }
+    Ok((adapting, failed, items))
+}
 
-    // 5. this shard's test runs, scored
-    let mut runs = Vec::with_capacity(tests_mine.len());
-    for (j, (index, s)) in tests_mine.iter().enumerate() {
+/// The best configuration's details on test `j`.
+fn best_run(a: &TwinRun, learned: Option<&SignatureDiagnosis>) -> BestRun {
+    let events = a.alarms.events();
+    BestRun {
+        causes: events.iter().map(|e| e.cause.clone().unwrap_or_default()).collect(),
+        metrics: events
+            .iter()
+            .map(|e| e.metric.clone().unwrap_or_default())
+            .collect(),
+        rho: spearman(&a.psi_vs_error),
+        learned: a
+            .signature
+            .as_deref()
+            .zip(learned)
+            .map(|(s, d)| d.classify(s).name().to_string()),
+        by_measure: a.by_measure.clone(),
+        us_per_cycle: a.us_per_cycle,
+    }
+}
+
+/// What the tests are scored with besides every configuration: the best configuration, its
+/// learned diagnosis, the classical monitors.
+#[derive(Clone, Copy)]
+struct Chosen<'a> {
+    best: &'a Scored,
+    learned: Option<&'a SignatureDiagnosis>,
+    classical: &'a Classical,
+}
+
+/// Scores this shard's test runs: every configuration's alarms, the best one's details, the
+/// classical monitors and the loop's outcome.
+fn score_tests(
+    spec: &Spec,
+    jobs: &Jobs,
+    rec: &Recordings,
+    attempts: &[Result<Scored, String>],
+    chosen: Chosen<'_>,
+    onsets: &[f64],
+) -> Result<Vec<TestRun>, StudyError> {
+    let Chosen {
+        best,
+        learned,
+        classical,
+    } = chosen;
+    let dt = spec.dt_s;
+    let cl = |e: Box<dyn std::error::Error + Send + Sync>| StudyError::Classical(e.to_string());
+    let mut runs = Vec::with_capacity(rec.tests.len());
+    for (j, (index, s)) in rec.tests.iter().enumerate() {
         let r = &s.recording;
-        let fi = faults.iter().position(|x| x.0 == r.labels.scenario);
-        let twin: Vec<Option<Result<Vec<f64>, String>>> = attempts
+        let fi = spec.faults.iter().position(|x| x.name == r.labels.scenario);
+        let twin = attempts
             .iter()
             .map(|a| {
-                a.as_ref().ok().map(|x| {
-                    x.3[j]
-                        .as_ref()
-                        .map(|al| al.times.clone())
-                        .map_err(Clone::clone)
-                })
+                a.as_ref()
+                    .ok()
+                    .map(|x| x.tests[j].as_ref().map(|t| t.alarms.times()).map_err(Clone::clone))
             })
             .collect();
-        let best_run = best_scored.3[j].as_ref().ok().map(|a| BestRun {
-            causes: a.causes.clone(),
-            metrics: a.metrics.clone(),
-            rho: spearman(&a.psi_vs_error),
-            learned: a.signature.as_deref().and_then(classify),
-            by_measure: a.by_measure.clone(),
-            us_per_cycle: a.us_per_cycle,
-        });
-        let cl = |e: Box<dyn std::error::Error + Send + Sync>| StudyError::Classical(e.to_string());
         runs.push(TestRun {
             index: *index,
             scenario: r.labels.scenario.clone(),
             severity: r.labels.severity,
-            seed: r.labels.seed.unwrap_or(tests[index - training_items].2),
+            seed: r
+                .labels
+                .seed
+                .unwrap_or(jobs.tests[index - jobs.training.len()].2),
             onset_s: r.labels.fault_onset_s,
             cycles: r.len(),
             twin,
-            best: best_run,
+            best: best.tests[j].as_ref().ok().map(|a| best_run(a, learned)),
             error_cusum: error_alarms(&classical.error, r, dt).map_err(cl)?,
             innovation_cusum: innovation_alarms(classical.innovation_threshold, r, dt)
                 .map_err(cl)?,
@@ -477,8 +554,19 @@ pub fn run_shard(
             controller_us: s.outcome.controller_us,
         });
     }
+    Ok(runs)
+}
 
-    // 6. run figures of the first abrupt and gradual test run this shard holds
+/// Run figures of the first abrupt and gradual test run (severity 1) this shard holds, under
+/// `dir` (in `figures/` for the whole study in one shard, else `figures/part-I-of-N/`).
+fn run_figures(
+    spec: &Spec,
+    shard: Shard,
+    dir: &Path,
+    rec: &Recordings,
+    best: (&TwinConfig, &FittedTwin),
+    classical: &Classical,
+) -> Result<Vec<PartFigure>, StudyError> {
     let sub = if shard.count() == 1 {
         "figures".to_string()
     } else {
@@ -486,34 +574,110 @@ pub fn run_shard(
     };
     let mut figures = Vec::new();
     for kind in ["abrupt", "gradual"] {
-        let Some((name, _, _)) = faults.iter().find(|f| f.1 == kind) else {
+        let Some(fault) = spec.faults.iter().find(|f| f.kind == kind) else {
             continue;
         };
-        if let Some((index, s)) = tests_mine.iter().find(|(_, s)| {
-            &s.recording.labels.scenario == name && s.recording.labels.severity == 1.0
-        }) {
-            let fig_dir = dir.join(&sub);
-            std::fs::create_dir_all(&fig_dir).map_err(|e| io(&fig_dir, e))?;
-            let file = format!("{}-run-{name}.svg", spec.plant);
-            run_figure(
-                spec,
-                &configs[best],
-                &best_scored.1,
-                &classical,
-                &s.recording,
-                &fig_dir.join(&file),
-            )
-            .map_err(|e| StudyError::Figure(e.to_string()))?;
-            figures.push(PartFigure {
-                kind: kind.to_string(),
-                run_index: *index,
-                path: format!("{sub}/{file}"),
-            });
-        }
+        let Some((index, s)) = rec.tests.iter().find(|(_, s)| {
+            s.recording.labels.scenario == fault.name && s.recording.labels.severity == 1.0
+        }) else {
+            continue;
+        };
+        let fig_dir = dir.join(&sub);
+        std::fs::create_dir_all(&fig_dir).map_err(|e| io(&fig_dir, e))?;
+        let file = format!("{}-run-{}.svg", spec.plant, fault.name);
+        run_figure(
+            spec,
+            best.0,
+            best.1,
+            classical,
+            &s.recording,
+            &fig_dir.join(&file),
+        )
+        .map_err(|e| StudyError::Figure(e.to_string()))?;
+        figures.push(PartFigure {
+            kind: kind.to_string(),
+            run_index: *index,
+            path: format!("{sub}/{file}"),
+        });
     }
+    Ok(figures)
+}
+
+/// Runs one shard of a study: records the training and tuning runs, trains, calibrates,
+/// verifies and tunes every configuration on them (identically in every shard), then records
+/// and scores this shard's test seeds and runs their adapting loops. Run figures of the first
+/// abrupt and gradual test run this shard holds are written under `dir` (in `figures/` for
+/// the whole study in one shard, else in `figures/part-I-of-N/`).
+///
+/// # Errors
+/// [`StudyError`]: the plan is unusable, the edge run failed, too many loops failed, nothing
+/// calibrated, a file could not be written.
+pub fn run_shard(
+    plan: &dyn Plan,
+    st: &Settings,
+    shard: Shard,
+    dir: &Path,
+    progress: &dyn Progress,
+) -> Result<Part, StudyError> {
+    let clock = std::time::Instant::now();
+    let spec = plan.spec();
+    check_spec(spec)?;
+    let faults: Faults = spec
+        .faults
+        .iter()
+        .map(|f| (f.name.clone(), f.kind.clone(), f.cause.clone()))
+        .collect();
+    // 1. record: training, tuning, this shard's tests
+    let jobs = Jobs::new(&st.seeds, &faults, shard);
+    let rec = record_loops(plan, st, &jobs, faults.len(), progress)?;
+    let onsets = onsets(&faults, &rec.tuning);
+    // 2. configurations: trained and tuned on training and tuning runs, then run on the tests
+    let configs = configurations(spec, st.quick);
+    let attempts = score_configs(spec, &configs, &rec, st.far_per_hour, progress);
+    let tuning_h: f64 = rec
+        .tuning_nominal
+        .iter()
+        .map(|r| r.recording.len() as f64 * spec.dt_s)
+        .sum::<f64>()
+        / 3600.0;
+    let budget = (st.far_per_hour * tuning_h).floor() as usize;
+    let best = pick_best(&attempts, &configs, budget, false)?;
+    let best_fleet = pick_best(&attempts, &configs, budget, true)?;
+    let (Ok(best_scored), Ok(fleet_scored)) = (&attempts[best], &attempts[best_fleet]) else {
+        return Err(StudyError::NoCalibratedConfig);
+    };
+    let learned = learned_diagnosis(best_scored, &rec.tuning, &faults);
+    // 3. classical monitors
+    let classical = calibrate_classical(&rec.training, spec.dt_s, st.far_per_hour, 3 * spec.window)
+        .map_err(|e| StudyError::Classical(e.to_string()))?;
+    // 4. adapting loops (severity 1, test seeds), this shard's
+    let (adapting, failed_adapting, adapt_items) =
+        adapting_loops(plan, st, shard, &fleet_scored.fitted, &onsets, progress)?;
+    // 5. this shard's test runs, scored; 6. their figures
+    let runs = score_tests(
+        spec,
+        &jobs,
+        &rec,
+        &attempts,
+        Chosen {
+            best: best_scored,
+            learned: learned.as_ref(),
+            classical: &classical,
+        },
+        &onsets,
+    )?;
+    let figures = run_figures(
+        spec,
+        shard,
+        dir,
+        &rec,
+        (&configs[best], &best_scored.fitted),
+        &classical,
+    )?;
+    let verification = &best_scored.fitted.verification;
     let frozen = Frozen {
         plant: spec.plant.clone(),
-        dt_s: dt,
+        dt_s: spec.dt_s,
         tube: spec.tube,
         error_unit: spec.error_unit.clone(),
         faults,
@@ -524,21 +688,25 @@ pub fn run_shard(
             .zip(
                 attempts
                     .iter()
-                    .map(|a| a.as_ref().map(|x| x.0.clone()).map_err(Clone::clone)),
+                    .map(|a| a.as_ref().map(|x| x.tuned.clone()).map_err(Clone::clone)),
             )
             .collect(),
         best,
         best_fleet,
         classical,
         nominal_runs: [
-            training.learn.len(),
-            training.calibrate.len(),
-            training.verify.len(),
-            tuning_nominal.len(),
+            rec.training.learning.len(),
+            rec.training.calibration.len(),
+            rec.training.verification.len(),
+            rec.tuning_nominal.len(),
         ],
-        training_items,
-        failed_training,
-        test_items,
+        verification_hours: [
+            verification.hours,
+            nominal_hours_needed(st.far_per_hour),
+        ],
+        training_items: jobs.training.len(),
+        failed_training: rec.failed_training,
+        test_items: jobs.tests.len(),
         adapt_items,
     };
     Ok(Part {
@@ -549,7 +717,7 @@ pub fn run_shard(
         frozen,
         runs,
         adapting,
-        failed_recorded,
+        failed_recorded: rec.failed_recorded,
         failed_adapting,
         figures,
         wall_s: clock.elapsed().as_secs_f64(),
