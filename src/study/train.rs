@@ -531,3 +531,132 @@ pub(crate) fn calibrate_classical(
         innovation_margin,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::Labels;
+    use crate::score::{alarm_signature, twin_alarms};
+    use crate::study::{Fault, Features};
+
+    const DT: f64 = 0.1;
+    const ONSET_S: f64 = 50.0;
+
+    fn spec() -> Spec {
+        Spec {
+            plant: "toy".into(),
+            dt_s: DT,
+            faults: vec![Fault::new("gain", "gradual", "model_mismatch")],
+            features: vec![Features::new("error", &[("x", 0, 0)])],
+            lag: 1,
+            window: 32,
+            lags: vec![1],
+            per_run_learn_s: 30.0,
+            tube: 1.0,
+            error_unit: "m".into(),
+        }
+    }
+
+    /// SplitMix64 and Box–Muller: a seeded Gaussian source.
+    struct Noise(u64);
+
+    impl Noise {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn gaussian(&mut self) -> f64 {
+            let u = self.uniform().max(1e-300);
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
+        }
+    }
+
+    /// `x' = 0.9 x + b u + w`, `u = −0.5 x`; the gain `b` falls to 0.2 at the onset.
+    fn fly(fault: bool, seed: u64) -> Recording {
+        let labels = Labels {
+            scenario: if fault { "gain" } else { "nominal" }.into(),
+            severity: f64::from(u8::from(fault)),
+            fault_onset_s: fault.then_some(ONSET_S),
+            cause: None,
+            seed: Some(seed),
+        };
+        let mut r = Recording::new(DT, 1, 1, 1, labels).unwrap();
+        let mut rng = Noise(seed);
+        let mut x = 0.0;
+        for k in 0..1000 {
+            let b = if fault && k as f64 * DT >= ONSET_S { 0.2 } else { 1.0 };
+            let u = -0.5 * x;
+            let w = 0.1 * rng.gaussian();
+            r.push(&[x], &[u], x, &[w / 0.1]).unwrap();
+            x = 0.9 * x + b * u + w;
+        }
+        r
+    }
+
+    fn training() -> Training {
+        let runs = |from: u64, n: u64| (from..from + n).map(|s| fly(false, s)).collect();
+        FitData {
+            edges: vec![fly(false, 0)],
+            learning: runs(1, 4),
+            calibration: runs(10, 4),
+            verification: runs(20, 4),
+        }
+    }
+
+    fn cfg(baseline: &str) -> TwinConfig {
+        TwinConfig {
+            features: "error".into(),
+            bins: 4,
+            window: 32,
+            lag: 1,
+            baseline: baseline.into(),
+        }
+    }
+
+    /// The study's one-pass collection of a fleet twin's alarms and signature equals the
+    /// library's own scoring replays (`score::twin_alarms`, `score::alarm_signature`) of the
+    /// twin rebuilt from the fitted file.
+    #[test]
+    fn twin_run_agrees_with_the_library_scoring() {
+        let (spec, cfg) = (spec(), cfg("fleet"));
+        let fitted = train(&spec, &cfg, &training(), 1.0).unwrap();
+        assert_eq!(fitted.verification.min_hours, Some(hours(&training().verification)));
+        for (fault, seed) in [(true, 30), (true, 31), (false, 32)] {
+            let rec = fly(fault, seed);
+            let run = twin_run(&spec, &cfg, &fitted, &rec).unwrap();
+            let mut twin = Twin::from_fitted(&fitted).unwrap();
+            let lib = twin_alarms(&mut twin, &rec, gap_s(&spec)).unwrap();
+            assert_eq!(run.alarms, lib);
+            let onset = rec.labels.fault_onset_s.unwrap_or(f64::INFINITY);
+            let mut twin = Twin::from_fitted(&fitted).unwrap();
+            let sig = alarm_signature(&mut twin, &rec, onset, MERGE_CYCLES).unwrap();
+            assert_eq!(run.signature, sig);
+            if fault {
+                assert!(!lib.is_empty(), "the gain fault of seed {seed} is not detected");
+            }
+        }
+    }
+
+    /// A per-run configuration's thresholds hold the verification runs, monitored with their
+    /// own per-run baselines, to `floor(rate × hours)` merged alarms, as its record says.
+    #[test]
+    fn per_run_thresholds_are_verified_on_per_run_baselines() {
+        let (spec, cfg) = (spec(), cfg("per_run"));
+        let data = training();
+        let fitted = train(&spec, &cfg, &data, 1.0).unwrap();
+        assert!(is_calibrated(&fitted));
+        let v = &fitted.verification;
+        assert!(!v.skipped && v.factor >= 1.0);
+        assert_eq!(v.allowed_alarms, hours(&data.verification).floor() as u64);
+        let recount: usize = data
+            .verification
+            .iter()
+            .map(|r| twin_run(&spec, &cfg, &fitted, r).unwrap().alarms.len())
+            .sum();
+        assert_eq!(recount as u64, v.alarms);
+        assert!(v.alarms <= v.allowed_alarms);
+    }
+}
