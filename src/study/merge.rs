@@ -102,7 +102,12 @@ fn score(
 
 /// Scores bare alarm times of a test run.
 fn score_times(fz: &Frozen, r: &TestRun, times: &[f64]) -> Result<RunScore, StudyError> {
-    score(fz, r, times.iter().map(|&t| AlarmEvent::at(t)).collect(), None)
+    score(
+        fz,
+        r,
+        times.iter().map(|&t| AlarmEvent::at(t)).collect(),
+        None,
+    )
 }
 
 /// Configuration `i`'s merged alarm times on a run (none when it was not trained).
@@ -345,7 +350,8 @@ fn adaptation(ss: &[&TestRun], adapting: &[&AdaptRun], name: &str) -> Adaptation
         a.rmse.push((l.clone(), ms));
         let maxima: Vec<f64> = rs.iter().map(|r| r.1).collect();
         a.max_error.push((l.clone(), mean_std(&maxima)));
-        a.divergences.push((l.clone(), rs.iter().filter(|r| r.2).count()));
+        a.divergences
+            .push((l.clone(), rs.iter().filter(|r| r.2).count()));
         let secs: Vec<f64> = rs.iter().map(|r| r.3).collect();
         a.outside
             .push((l.clone(), secs.iter().filter(|&&x| x > 0.0).count()));
@@ -438,7 +444,13 @@ fn choose_policy(scenarios: &mut [ScenarioResult], ratios: &[Vec<f64>]) -> usize
             *acc += x / ratios.len() as f64;
         }
     }
-    let key = |i: usize| if mean[i].is_nan() { f64::INFINITY } else { mean[i] };
+    let key = |i: usize| {
+        if mean[i].is_nan() {
+            f64::INFINITY
+        } else {
+            mean[i]
+        }
+    };
     let best = (0..3)
         .min_by(|&a, &b| key(a).total_cmp(&key(b)))
         .unwrap_or(0);
@@ -550,9 +562,18 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         max_failed_share: st.failure.max_failed_share,
         failures: failed,
     };
-    let nominal: Vec<&TestRun> = g.runs.iter().filter(|r| r.onset_s.is_none()).copied().collect();
-    let nominal_hours =
-        (nominal.iter().map(|r| r.cycles as f64 * fz.dt_s).sum::<f64>() / 3600.0).max(1e-12);
+    let nominal: Vec<&TestRun> = g
+        .runs
+        .iter()
+        .filter(|r| r.onset_s.is_none())
+        .copied()
+        .collect();
+    let nominal_hours = (nominal
+        .iter()
+        .map(|r| r.cycles as f64 * fz.dt_s)
+        .sum::<f64>()
+        / 3600.0)
+        .max(1e-12);
     let nominal_far = |times: &dyn Fn(&TestRun) -> &[f64]| -> Result<f64, StudyError> {
         let s: Vec<RunScore> = nominal
             .iter()

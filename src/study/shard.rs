@@ -224,9 +224,8 @@ fn record_loops(
     let roles = &st.seeds;
     let count = |r: std::ops::Range<u64>| (r.end - r.start) as usize;
     let mut take = |n: usize| -> Vec<Recorded> { it.by_ref().take(n).flatten().collect() };
-    let recordings = |v: Vec<Recorded>| -> Vec<Recording> {
-        v.into_iter().map(|r| r.recording).collect()
-    };
+    let recordings =
+        |v: Vec<Recorded>| -> Vec<Recording> { v.into_iter().map(|r| r.recording).collect() };
     let training = FitData {
         edges: vec![edges.recording],
         learning: recordings(take(count(roles.learn()))),
@@ -373,9 +372,7 @@ fn learned_diagnosis(
         .zip(tuning)
         .filter_map(|(a, s)| {
             let sig = a.signature.clone()?;
-            let fault = faults
-                .iter()
-                .find(|f| f.0 == s.recording.labels.scenario)?;
+            let fault = faults.iter().find(|f| f.0 == s.recording.labels.scenario)?;
             Some((cause_from_name(&fault.2)?, sig))
         })
         .collect();
@@ -478,7 +475,10 @@ fn adapting_loops(
 fn best_run(a: &TwinRun, learned: Option<&SignatureDiagnosis>) -> BestRun {
     let events = a.alarms.events();
     BestRun {
-        causes: events.iter().map(|e| e.cause.clone().unwrap_or_default()).collect(),
+        causes: events
+            .iter()
+            .map(|e| e.cause.clone().unwrap_or_default())
+            .collect(),
         metrics: events
             .iter()
             .map(|e| e.metric.clone().unwrap_or_default())
@@ -527,9 +527,12 @@ fn score_tests(
         let twin = attempts
             .iter()
             .map(|a| {
-                a.as_ref()
-                    .ok()
-                    .map(|x| x.tests[j].as_ref().map(|t| t.alarms.times()).map_err(Clone::clone))
+                a.as_ref().ok().map(|x| {
+                    x.tests[j]
+                        .as_ref()
+                        .map(|t| t.alarms.times())
+                        .map_err(Clone::clone)
+                })
             })
             .collect();
         runs.push(TestRun {
@@ -700,10 +703,7 @@ pub fn run_shard(
             rec.training.verification.len(),
             rec.tuning_nominal.len(),
         ],
-        verification_hours: [
-            verification.hours,
-            nominal_hours_needed(st.far_per_hour),
-        ],
+        verification_hours: [verification.hours, nominal_hours_needed(st.far_per_hour)],
         training_items: jobs.training.len(),
         failed_training: rec.failed_training,
         test_items: jobs.tests.len(),

@@ -520,9 +520,8 @@ pub(crate) fn calibrate_classical(
         .iter()
         .map(|s| innovation_path(s, gumbel).map(path_max))
         .collect::<Result<_, _>>()?;
-    let count = |c: f64, runs: &[usize]| {
-        total(runs, |i| innovation_alarms(c * gumbel, &ver[i], dt))
-    };
+    let count =
+        |c: f64, runs: &[usize]| total(runs, |i| innovation_alarms(c * gumbel, &ver[i], dt));
     let innovation_margin = verification_factor(&maxima, allowed, count);
     Ok(Classical {
         error,
@@ -587,7 +586,11 @@ mod tests {
         let mut rng = Noise(seed);
         let mut x = 0.0;
         for k in 0..1000 {
-            let b = if fault && k as f64 * DT >= ONSET_S { 0.2 } else { 1.0 };
+            let b = if fault && k as f64 * DT >= ONSET_S {
+                0.2
+            } else {
+                1.0
+            };
             let u = -0.5 * x;
             let w = 0.1 * rng.gaussian();
             r.push(&[x], &[u], x, &[w / 0.1]).unwrap();
@@ -623,7 +626,10 @@ mod tests {
     fn twin_run_agrees_with_the_library_scoring() {
         let (spec, cfg) = (spec(), cfg("fleet"));
         let fitted = train(&spec, &cfg, &training(), 1.0).unwrap();
-        assert_eq!(fitted.verification.min_hours, Some(hours(&training().verification)));
+        assert_eq!(
+            fitted.verification.min_hours,
+            Some(hours(&training().verification))
+        );
         for (fault, seed) in [(true, 30), (true, 31), (false, 32)] {
             let rec = fly(fault, seed);
             let run = twin_run(&spec, &cfg, &fitted, &rec).unwrap();
@@ -635,7 +641,10 @@ mod tests {
             let sig = alarm_signature(&mut twin, &rec, onset, MERGE_CYCLES).unwrap();
             assert_eq!(run.signature, sig);
             if fault {
-                assert!(!lib.is_empty(), "the gain fault of seed {seed} is not detected");
+                assert!(
+                    !lib.is_empty(),
+                    "the gain fault of seed {seed} is not detected"
+                );
             }
         }
     }
