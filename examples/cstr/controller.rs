@@ -27,7 +27,18 @@ use infotwin::traits::{
     ParameterSpec, StateEstimator,
 };
 
+use std::error::Error;
+
+use infotwin::adapt::{
+    AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor,
+    ReidentSettings, ReidentificationPolicy,
+};
+use infotwin::fit::FitSpec;
+use infotwin::metrics::Estimator;
+use infotwin::twin::ChannelSpec;
+
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
+use crate::run::GATED;
 
 /// Control period, s (0.05 min).
 pub const CONTROL_DT_S: f64 = 3.0;
@@ -319,6 +330,166 @@ impl StateEstimator for CstrEstimator {
 
     fn set_noise_scale(&mut self, scale: f64) -> bool {
         self.kf.set_noise_scale(scale)
+    }
+}
+
+// ---- the twin: its channels, the fit, the feedback envelope, the policies ----
+//
+// * **Channels** — `T`: `S` = the temperature tracking error (the MPC's optimizer input),
+//   `A` = the coolant temperature; `CA`: the concentration error and the coolant;
+//   `T_resid`: the MPC's one-step prediction residual of `T` (what its model failed to
+//   predict) and the coolant. `S' = S(t + 5 cycles)` (15 s), window 200 cycles (10 min),
+//   Miller–Madow, 6 quantile bins per feature from a nominal run.
+// * **Fit** — the library's fit (`infotwin::fit`) on nominal runs: edges from seed 1000,
+//   distribution and metric statistics from seeds 1001–1010, thresholds for one false alarm
+//   per hour from seeds 1011–1020, verified on the held-out seeds 1021–1025 (five two-hour
+//   runs: 10 h, above the 3 h the rule of three asks for at 1/h). None of them is a
+//   scenario's reference seed. Saved as one fitted-twin JSON file and reused while it
+//   matches.
+
+/// Bins per feature.
+pub const BINS: u32 = 6;
+/// Target false alarms per hour, over all channels and statistics.
+pub const FALSE_ALARMS_PER_HOUR: f64 = 1.0;
+/// Add-α smoothing of the frozen distribution.
+pub const SMOOTHING: f64 = 0.5;
+/// Seed of the run the bin edges are fitted on.
+pub const EDGE_SEED: u64 = 1000;
+/// Seeds of the runs the baseline is learned on.
+pub const LEARN_SEEDS: std::ops::RangeInclusive<u64> = 1001..=1010;
+/// Seeds of the runs the thresholds are calibrated on.
+pub const CALIBRATION_SEEDS: std::ops::RangeInclusive<u64> = 1011..=1020;
+/// Seeds of the held-out runs the thresholds are verified on.
+pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1025;
+/// Length of each fleet run, min.
+pub const FLEET_RUN_MIN: f64 = 120.0;
+
+/// Channels: name and the optimizer input each watches (the action is always the coolant).
+pub const CHANNELS: [(&str, usize); 3] = [("T", 1), ("CA", 0), ("T_resid", 3)];
+
+/// The adaptation policies the example offers.
+pub const POLICIES: [(&str, &str); 3] = [
+    (
+        "paper",
+        "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
+    ),
+    (
+        "reident",
+        "event-triggered re-identification of the catalyst activity by least squares",
+    ),
+    (
+        GATED,
+        "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
+    ),
+];
+
+/// The channel `i` of [`CHANNELS`].
+pub fn spec_of(i: usize) -> ChannelSpec {
+    let (name, feature) = CHANNELS[i];
+    ChannelSpec {
+        name: name.to_string(),
+        s_features: vec![feature],
+        a_features: vec![0],
+        lag: TWIN_LAG,
+        window: TWIN_WINDOW,
+        estimator: Estimator::MillerMadow,
+    }
+}
+
+/// What the library fits: the three channels, 6 quantile bins, one false alarm per hour.
+pub fn fit_spec() -> FitSpec {
+    let mut spec = FitSpec::new(
+        CONTROL_DT_S,
+        (0..CHANNELS.len()).map(spec_of).collect(),
+        BINS,
+    );
+    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
+    spec.smoothing = SMOOTHING;
+    spec.data_tag = format!(
+        "cstr nominal {FLEET_RUN_MIN} min runs: edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{}",
+        LEARN_SEEDS.start(),
+        LEARN_SEEDS.end(),
+        CALIBRATION_SEEDS.start(),
+        CALIBRATION_SEEDS.end(),
+        VERIFICATION_SEEDS.start(),
+        VERIFICATION_SEEDS.end()
+    );
+    spec
+}
+
+/// The envelopes the feedback stage enforces: the MPC's parameters and the filter's
+/// process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the runner keeps
+/// a fixed 3 s cycle. The stage runs every cycle ([`FEEDBACK_EVERY`]).
+pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
+    let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
+    specs.push(ParameterSpec {
+        parameter: Parameter::EstimatorNoiseScale,
+        nominal: 1.0,
+        min: 0.5,
+        max: 4.0,
+        max_rate_per_s: 0.02,
+    });
+    let settings = FeedbackSettings {
+        update_every: FEEDBACK_EVERY,
+        ..FeedbackSettings::default()
+    };
+    Ok(Feedback::new(&specs, settings)?)
+}
+
+/// Cycles between full updates of the feedback stage: 1, every 3 s cycle. A 15 s clock (5)
+/// cut the stage's cost fivefold but its fewer, larger steps (same rate per second) ran the
+/// reactor away under the feed-temperature step (seed 1: RMSE 0.80 → 31.8 K) and worsened
+/// fouling (7.9 → 30.0 K): on this plant the rate limits were tuned for one step per cycle.
+pub const FEEDBACK_EVERY: u32 = 1;
+
+/// The catalyst activity seen through the concentration balance: over one cycle (trapezoid),
+/// `ΔC_A/Δt − q/V (C_Af − C̄_A) = α · (−k̄ C_A)` with `k` at the nominal `k₀`.
+#[derive(Clone, Copy, Debug)]
+pub struct ActivityRegressor {
+    /// Nominal constants.
+    pub params: CstrParams,
+}
+
+impl Regressor for ActivityRegressor {
+    fn parameter(&self) -> Parameter {
+        Parameter::DragCoefficient
+    }
+
+    fn equations(&self, x: &[f64], _u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
+        if x.len() < 2 || x_next.len() < 2 {
+            return;
+        }
+        let p = &self.params;
+        let dt_min = CONTROL_DT_S / 60.0;
+        let ca_mean = 0.5 * (x[0] + x_next[0]);
+        let r = 0.5 * (p.k(x[1]) * x[0] + p.k(x_next[1]) * x_next[0]);
+        sink(Equation {
+            phi: -r,
+            y: (x_next[0] - x[0]) / dt_min - p.q / p.v * (p.caf - ca_mean),
+        });
+    }
+}
+
+/// The policy named `name`.
+pub fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+    match name {
+        "paper" => Ok(Box::new(PaperPolicy::default())),
+        "reident" => Ok(Box::new(ReidentificationPolicy::new(
+            Box::new(ActivityRegressor {
+                params: CstrParams::default(),
+            }) as Box<dyn Regressor + Send>,
+            ReidentSettings {
+                capacity: 200,
+                ..ReidentSettings::default()
+            },
+        )?)),
+        GATED => {
+            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
+        }
+        other => {
+            let names: Vec<&str> = POLICIES.iter().map(|p| p.0).collect();
+            Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())
+        }
     }
 }
 

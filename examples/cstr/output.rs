@@ -58,3 +58,24 @@ pub fn write_metrics_svg(
     }
     fig.write_svg(path)
 }
+
+/// Logs one cycle from the state `(C_A, T)`, the set point and the concentration's
+/// feed-forward at its start; returns the tracking error `|T − T_sp|`.
+pub fn push_cycle(
+    log: &mut TimeSeries,
+    t: f64,
+    (x, t_sp, ca_ref): ([f64; 2], f64, f64),
+    cycle: &infotwin::runner::Cycle<'_>,
+    channels: usize,
+) -> Result<f64, ReportError> {
+    let err = (x[1] - t_sp).abs();
+    let mut row = vec![t, x[0], x[1], t_sp, ca_ref, cycle.action[0], err];
+    for i in 0..channels {
+        match cycle.twin.get(i) {
+            Some(m) => row.extend([m.psi, m.asymmetry, m.memory]),
+            None => row.extend([f64::NAN; 3]),
+        }
+    }
+    log.push(row)?;
+    Ok(err)
+}

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use infotwin::report::{Figure, Panel, ReportError, Series, TimeSeries, TrackingStats};
 
-pub use infotwin::report::{Marker, Percentiles};
+pub use infotwin::report::Marker;
 
 /// The three twin metrics of one channel at one time, bits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -194,9 +194,45 @@ pub fn write_metrics_svg(
     metrics_figure(ts, fault_time_s, markers).write_svg(path)
 }
 
+/// Logs one cycle from the vehicle's position, motor speeds and wind and the reference
+/// position at its start; returns the tracking error.
+pub fn push_cycle(
+    log: &mut Timeseries,
+    t_s: f64,
+    (position, motors, wind, reference): ([f64; 3], [f64; 4], [f64; 3], [f64; 3]),
+    cycle: &infotwin::runner::Cycle<'_>,
+    channels: usize,
+) -> f64 {
+    let tracking_error = crate::plant::norm(&crate::plant::sub(&position, &reference));
+    let mut a_cmd = [0.0; 3];
+    a_cmd.copy_from_slice(cycle.action);
+    // parallel mode: the metrics live on the twin's thread
+    let twin = (0..channels)
+        .map(|i| {
+            cycle.twin.get(i).map_or(TwinValues::NAN, |m| TwinValues {
+                psi: m.psi,
+                asymmetry: m.asymmetry,
+                memory: m.memory,
+            })
+        })
+        .collect();
+    log.push(TimeseriesRow {
+        t_s,
+        position,
+        reference,
+        tracking_error,
+        a_cmd,
+        motors,
+        wind,
+        twin,
+    });
+    tracking_error
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use infotwin::report::Percentiles;
 
     fn row(t: f64, e: f64) -> TimeseriesRow {
         TimeseriesRow {

@@ -1,0 +1,955 @@
+//! The run mode shared by the reference plants (included with `#[path]`, like `cli.rs`): the
+//! command line, its checks, the closed loop with the scenario's faults and the injected ones,
+//! the fleet the twin is fitted on, and the three output files with the printed summary. Each
+//! plant implements [`RunPlant`]: how to build its loop, its scenarios, its log row, its
+//! policies.
+
+use std::error::Error;
+use std::path::{Path, PathBuf};
+
+use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
+use infotwin::adapt::{AdaptationPolicy, Feedback};
+use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
+use infotwin::report::{health_warnings, Marker, Percentiles, RunRecorder, RunSummary};
+use infotwin::report::{ReportError, TrackingStats};
+use infotwin::runner::faults::NanMeasurements;
+use infotwin::runner::{ClosedLoop, Cycle, RunnerError};
+use infotwin::traits::{Controller, Parameter, Plant, PlantError, StateEstimator};
+use infotwin::twin::{Twin, TwinChannel};
+use rayon::prelude::*;
+
+/// Command line of a reference plant (names, units and defaults set by [`RunPlant::command`]).
+#[derive(Parser, Debug, Clone)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Args {
+    /// `validate`: the Monte-Carlo validation study (see `validate --help`).
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Scenario (see --list-scenarios).
+    #[arg(long, value_name = "S", default_value = "nominal")]
+    pub scenario: String,
+    /// Seed of the disturbances and the noise.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated time.
+    #[arg(long, value_name = "LENGTH", default_value_t = 60.0)]
+    pub duration: f64,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print nothing.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the scenario names, one per line, and exit (alone: no other flag).
+    #[arg(long, exclusive = true)]
+    pub list_scenarios: bool,
+    /// What the twin does.
+    #[arg(long, value_enum, default_value_t = TwinMode::Adapt)]
+    pub twin: TwinMode,
+    /// Adaptation policy (see --list-policies) [default: paper]; needs --twin adapt.
+    #[arg(long, value_name = "NAME")]
+    pub policy: Option<String>,
+    /// Print the policy names, one per line, and exit (alone: no other flag).
+    #[arg(long, exclusive = true)]
+    pub list_policies: bool,
+    /// Run the twin on its own thread behind a bounded queue; needs a twin (--twin metrics,
+    /// monitor or adapt).
+    #[arg(long)]
+    pub parallel: bool,
+    /// The fitted twin.
+    #[arg(long, value_name = "FILE")]
+    pub baseline: Option<PathBuf>,
+    /// Fit the twin again even if the file matches; needs a twin.
+    #[arg(long)]
+    pub rebuild_baseline: bool,
+    /// Make this share of the MPC's solves fail on purpose (fallback applied), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub inject_solver_failures: f64,
+    /// Replace this share of the measurements by NaN (the filter rejects them), 0..1.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub inject_nan_measurements: f64,
+    /// Take the twin out of the loop at this time.
+    #[arg(long, value_name = "SECONDS")]
+    pub stop_twin_at: Option<f64>,
+}
+
+/// Subcommands.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum Command {
+    /// The validation study.
+    Validate(crate::cli::ValidateArgs),
+}
+
+/// What the twin does during a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TwinMode {
+    /// No twin.
+    Off,
+    /// The twin's channels compute and log ψ, Λψ, μψ; no detection.
+    Metrics,
+    /// Metrics, detection and diagnosis.
+    Monitor,
+    /// Monitor, and adapt the MPC and the Kalman filter through the policy.
+    Adapt,
+}
+
+impl TwinMode {
+    /// The flag's value.
+    pub fn name(self) -> &'static str {
+        match self {
+            TwinMode::Off => "off",
+            TwinMode::Metrics => "metrics",
+            TwinMode::Monitor => "monitor",
+            TwinMode::Adapt => "adapt",
+        }
+    }
+}
+
+/// The twin-gated offset-free policy: not a parameter law, the controller's disturbance
+/// observer switched on at the twin's first alarm.
+pub const GATED: &str = "gated-offset-free";
+/// The adaptation policy without `--policy`.
+pub const DEFAULT_POLICY: &str = "paper";
+/// Seeds of the injected faults are the run's seed XOR these, so that they draw apart from
+/// the plant's own noise.
+const NAN_SEED: u64 = 0x6e61_6e00;
+/// See [`NAN_SEED`].
+const SOLVER_SEED: u64 = 0x736f_6c76;
+
+/// Per-example help texts of the command line.
+pub struct Help {
+    /// The command's name (`uav`).
+    pub name: &'static str,
+    /// One line about it.
+    pub about: &'static str,
+    /// `--seed`.
+    pub seed: &'static str,
+    /// `--duration`: help, value name, default.
+    pub duration: (&'static str, &'static str, &'static str),
+    /// `--out`.
+    pub out: &'static str,
+    /// `--twin`.
+    pub twin: &'static str,
+    /// `--baseline`.
+    pub baseline: &'static str,
+    /// `--stop-twin-at`.
+    pub stop_twin_at: &'static str,
+    /// `validate`.
+    pub validate: &'static str,
+}
+
+/// A reference plant as the run mode sees it.
+pub trait RunPlant: Sized {
+    /// The plant inside the NaN injector.
+    type Plant: Plant;
+    /// Its state estimator.
+    type Estimator: StateEstimator;
+    /// Its controller.
+    type Controller: Controller;
+    /// Its scenarios.
+    type Scenario: Copy + Send + Sync + 'static;
+    /// What the log keeps of the plant before each cycle.
+    type Snap;
+    /// The time series of a run.
+    type Log;
+
+    /// Help texts.
+    const HELP: Help;
+    /// Seconds per unit of `--duration`.
+    const UNIT_S: f64;
+    /// `--duration`'s unit as printed (`s`, `min`).
+    const UNIT: &'static str;
+    /// Control period, s.
+    const DT_S: f64;
+    /// Optimizer inputs, actions and innovations per cycle.
+    const SIZES: (usize, usize, usize);
+    /// Disturbance-observer gain of the classical adaptive baseline.
+    const DOB_GAIN: f64;
+    /// Cycles between the feedback stage's updates.
+    const FEEDBACK_EVERY: u32;
+    /// Progress every this many seconds on stderr (`None`: no progress).
+    const PROGRESS_S: Option<f64>;
+    /// The fit's target false alarms per hour.
+    const FAR_PER_HOUR: f64;
+    /// Seeds of the fit: edges, learning, calibration, verification.
+    const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4];
+    /// Length of each fleet run, in the unit of `--duration`.
+    const FLEET_LENGTH: f64;
+    /// The nominal scenario (the fleet's).
+    const NOMINAL: Self::Scenario;
+
+    /// Every scenario.
+    fn scenarios() -> &'static [Self::Scenario];
+    /// A scenario's name.
+    fn scenario_name(s: Self::Scenario) -> &'static str;
+    /// A scenario's one-line description.
+    fn scenario_description(s: Self::Scenario) -> &'static str;
+    /// When its fault starts, s.
+    fn fault_time_s(s: Self::Scenario) -> Option<f64>;
+    /// The policies offered, with one line each.
+    fn policies() -> &'static [(&'static str, &'static str)];
+    /// The parameter policy `name`.
+    fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
+    /// The feedback stage's envelopes for this controller.
+    fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>>;
+    /// The fit's spec (channels, bins, smoothing, data tag).
+    fn fit_spec() -> FitSpec;
+
+    /// The plant (seeded), the estimator, the controller (with a disturbance observer of
+    /// `dob_gain`) and the initial action, if not zero.
+    #[allow(clippy::type_complexity)]
+    fn build(
+        scenario: Self::Scenario,
+        seed: u64,
+        dob_gain: f64,
+    ) -> Result<
+        (
+            Self::Plant,
+            Self::Estimator,
+            Self::Controller,
+            Option<Vec<f64>>,
+        ),
+        Box<dyn Error>,
+    >;
+    /// The scenario's fault and disturbance at time `t_s`, scaled by `severity`.
+    fn apply(scenario: Self::Scenario, t_s: f64, severity: f64, plant: &mut Self::Plant);
+    /// Writes the reference at `t_s`; returns the snapshot the log keeps of this cycle's start.
+    fn reference(
+        scenario: Self::Scenario,
+        t_s: f64,
+        plant: &Self::Plant,
+        ctrl: &Self::Controller,
+        r: &mut Vec<f64>,
+    ) -> Self::Snap;
+    /// An empty time series for these twin channels.
+    fn new_log(channels: &[String]) -> Result<Self::Log, Box<dyn Error>>;
+    /// Logs one cycle; returns the tracking error.
+    fn log(
+        log: &mut Self::Log,
+        t_s: f64,
+        snap: Self::Snap,
+        cycle: &Cycle<'_>,
+        channels: usize,
+    ) -> Result<f64, Box<dyn Error>>;
+    /// Writes timeseries.csv and metrics.svg into `out`.
+    fn write(
+        out: &Path,
+        log: &Self::Log,
+        channels: &[String],
+        fault_time_s: Option<f64>,
+        markers: &[Marker],
+    ) -> Result<(), ReportError>;
+    /// The MPC's failed solves.
+    fn solver_failures(ctrl: &Self::Controller) -> u64;
+    /// Make this share of solves fail.
+    fn inject_solver_failures(
+        ctrl: &mut Self::Controller,
+        share: f64,
+        seed: u64,
+    ) -> Result<(), Box<dyn Error>>;
+    /// Switch the disturbance observer to `gain`.
+    fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64);
+    /// The filter's last innovation and its covariance.
+    fn innovation(est: &Self::Estimator) -> (&[f64], &[f64]);
+    /// The summary's `controller` line (twin mode, policy and parallel given).
+    fn controller_line(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String;
+    /// The summary's `tracking_units`.
+    fn tracking_units() -> String;
+    /// The printed result line: rmse, after fault, max, with units.
+    fn result_line(s: &RunSummary) -> String;
+    /// A detection's time as printed.
+    fn time_text(t_s: f64) -> String;
+}
+
+/// How to run.
+pub struct Setup<X: RunPlant> {
+    /// The scenario.
+    pub scenario: X::Scenario,
+    /// Its seed.
+    pub seed: u64,
+    /// Length, in the unit of `--duration`.
+    pub duration: f64,
+    /// Progress on stderr.
+    pub progress: bool,
+    /// The twin to run (it comes back in [`Run::twin`]).
+    pub twin: Option<Twin>,
+    /// Adapt with this policy.
+    pub policy: Option<String>,
+    /// The twin on its own thread.
+    pub parallel: bool,
+    /// Faults injected into the loop's own parts.
+    pub faults: Faults,
+    /// Scale of the scenario's fault (1 = as described).
+    pub severity: f64,
+    /// Disturbance-observer gain (0: off; the classical adaptive baseline).
+    pub dob_gain: f64,
+    /// Switch the disturbance observer on (at [`RunPlant::DOB_GAIN`]) at the twin's first
+    /// alarm: the twin-gated offset-free policy.
+    pub dob_on_alarm: bool,
+    /// Record every optimizer input, the action and the whitened innovation.
+    pub record: bool,
+}
+
+impl<X: RunPlant> Setup<X> {
+    /// A run without twin, progress, adaptation or injected faults.
+    pub fn bare(scenario: X::Scenario, seed: u64, duration: f64) -> Self {
+        Setup {
+            scenario,
+            seed,
+            duration,
+            progress: false,
+            twin: None,
+            policy: None,
+            parallel: false,
+            faults: Faults::default(),
+            severity: 1.0,
+            dob_gain: 0.0,
+            dob_on_alarm: false,
+            record: false,
+        }
+    }
+}
+
+/// Faults injected into the loop's own parts (not the plant's).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Faults {
+    /// Share of MPC solves that fail on purpose.
+    pub solver_failures: f64,
+    /// Share of measurements replaced by NaN.
+    pub nan_measurements: f64,
+    /// Time at which the twin is taken out of the loop, s.
+    pub stop_twin_at_s: Option<f64>,
+}
+
+/// What a run leaves behind.
+pub struct Run<X: RunPlant> {
+    /// The time series.
+    pub log: X::Log,
+    /// The twin's channel names.
+    pub channels: Vec<String>,
+    /// Detections, adaptations, alerts, timings.
+    pub rec: RunRecorder,
+    /// When the plant diverged, s.
+    pub diverged_at_s: Option<f64>,
+    /// The MPC's failed solves.
+    pub solver_failures: u64,
+    /// Samples the twin's queue dropped.
+    pub dropped: u64,
+    /// Why the twin stopped (`requested`, `panicked`, `stopped`).
+    pub twin_stop_reason: Option<String>,
+    /// The twin, back from the run.
+    #[allow(dead_code)] // the uav's tests read it
+    pub twin: Option<Twin>,
+    /// Degenerate-channel warnings from the final window.
+    pub warnings: Vec<String>,
+    /// `(t, tracking error)` per cycle.
+    pub errors: Vec<(f64, f64)>,
+    /// With `record`: optimizer inputs, actions, whitened innovations, cycle after cycle.
+    pub recorded: [Vec<f64>; 3],
+}
+
+impl<X: RunPlant> Run<X> {
+    /// The recording of this run (it must have been run with `record`).
+    pub fn recording(&self, labels: Labels) -> Result<Recording, String> {
+        let (ni, na, nw) = X::SIZES;
+        let mut r = Recording::new(X::DT_S, ni, na, nw, labels).map_err(|e| e.to_string())?;
+        r.inputs = self.recorded[0].clone();
+        r.actions = self.recorded[1].clone();
+        r.innovations = self.recorded[2].clone();
+        r.error = self.errors.iter().map(|e| e.1).collect();
+        r.validate().map_err(|e| e.to_string())?;
+        Ok(r)
+    }
+
+    /// Tracking statistics, the fault at `fault_time_s`.
+    pub fn stats(&self, fault_time_s: Option<f64>) -> TrackingStats {
+        TrackingStats::from_pairs(self.errors.iter().copied(), fault_time_s)
+    }
+}
+
+/// Runs a scenario in the library's closed-loop runner: each cycle, the twin stopped when
+/// asked, the scenario's fault applied, the reference set, one step, the cycle recorded.
+pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
+    let (plant, estimator, ctrl, initial) = X::build(setup.scenario, setup.seed, setup.dob_gain)?;
+    let plant = NanMeasurements::new(plant, setup.faults.nan_measurements, setup.seed ^ NAN_SEED)?;
+    let mut lp = ClosedLoop::new(plant, estimator, ctrl, Vec::new(), X::DT_S)?;
+    if let Some(a) = initial {
+        lp.set_initial_action(&a)?;
+    }
+    // the twin is moved in for the run and handed back at the end
+    let twin = setup.twin.take();
+    let channels: Vec<String> = twin
+        .as_ref()
+        .map(|t| t.channels().iter().map(|c| c.name().to_string()).collect())
+        .unwrap_or_default();
+    if let Some(t) = twin {
+        lp.set_twin(t);
+    }
+    // parameter values as the controller and estimator start, for the adaptation log
+    let mut values: Vec<(Parameter, f64)> = lp
+        .controller()
+        .parameters()
+        .iter()
+        .map(|p| (p.parameter, p.nominal))
+        .collect();
+    values.push((Parameter::EstimatorNoiseScale, 1.0));
+    if let Some(name) = &setup.policy {
+        let fb = X::feedback(lp.controller())?;
+        lp.set_feedback(fb, X::policy(name)?);
+    }
+    if setup.parallel {
+        lp.go_parallel(256)?;
+    }
+    X::inject_solver_failures(
+        lp.controller_mut(),
+        setup.faults.solver_failures,
+        setup.seed ^ SOLVER_SEED,
+    )?;
+    // one adaptation entry per continuous ramp of a parameter (the feedback stage steps once
+    // every FEEDBACK_EVERY cycles)
+    let ramp_gap_s = (f64::from(X::FEEDBACK_EVERY) + 1.5) * X::DT_S;
+    let mut rec = RunRecorder::new(channels.clone(), values, ramp_gap_s);
+    let mut log = X::new_log(&channels)?;
+    let duration_s = setup.duration * X::UNIT_S;
+    let n = (duration_s / X::DT_S).round() as usize;
+    let mut errors = Vec::with_capacity(n);
+    let mut recorded: [Vec<f64>; 3] = Default::default();
+    let nw = X::SIZES.2;
+    let mut whiten =
+        infotwin::classical::InnovationCusum::new(nw, 0.5, f64::INFINITY, 0.5, f64::INFINITY)?;
+    let mut diverged_at_s = None;
+    let mut r = Vec::new();
+    let mut next_report = 0.0;
+    let mut engage_dob = false;
+    let progress = setup.progress.then_some(X::PROGRESS_S).flatten();
+    for k in 0..n {
+        let t = k as f64 * X::DT_S;
+        // in the loop or on its thread, the twin stops as if it died; the loop runs on
+        if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.stop_twin() {
+            rec.twin_stopped(t);
+        }
+        X::apply(
+            setup.scenario,
+            t,
+            setup.severity,
+            lp.plant_mut().inner_mut(),
+        );
+        let snap = X::reference(
+            setup.scenario,
+            t,
+            lp.plant().inner(),
+            lp.controller(),
+            &mut r,
+        );
+        if engage_dob {
+            X::set_disturbance_observer(lp.controller_mut(), X::DOB_GAIN);
+        }
+        let cycle = match lp.step(&r) {
+            Ok(c) => c,
+            Err(RunnerError::Plant(PlantError::Diverged { time_s })) => {
+                diverged_at_s = Some(time_s);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        rec.record(&cycle);
+        // the twin-gated policy: the observer runs from the cycle after the first alarm
+        engage_dob = setup.dob_on_alarm && !rec.detections().is_empty();
+        let measured = cycle.estimator_error.is_none();
+        errors.push((t, X::log(&mut log, t, snap, &cycle, channels.len())?));
+        if setup.record {
+            recorded[0].extend_from_slice(cycle.optimizer_inputs);
+            recorded[1].extend_from_slice(cycle.action);
+            let (innovation, covariance) = X::innovation(lp.estimator());
+            // the bank's thresholds are infinite: it only whitens (and counts rejections)
+            let before = whiten.rejected();
+            let _ = whiten.update(innovation, covariance);
+            if measured && whiten.rejected() == before {
+                recorded[2].extend_from_slice(whiten.whitened());
+            } else {
+                recorded[2].extend(std::iter::repeat_n(f64::NAN, nw));
+            }
+        }
+        if let Some(every) = progress {
+            if t >= next_report {
+                eprint!("\r  t = {t:5.1} s / {duration_s} s");
+                next_report += every;
+            }
+        }
+    }
+    if progress.is_some() {
+        eprintln!("\r  t = {duration_s:5.1} s / {duration_s} s");
+    }
+    let twin_stop_reason = lp.twin_stop().map(|s| s.reason.name().to_string());
+    let twin = lp.take_twin();
+    let warnings = twin
+        .as_ref()
+        .map(|t| health_warnings(t, 200, setup.seed))
+        .unwrap_or_default();
+    Ok(Run {
+        log,
+        channels,
+        rec,
+        diverged_at_s,
+        solver_failures: X::solver_failures(lp.controller()),
+        dropped: lp.dropped_samples(),
+        twin_stop_reason,
+        twin,
+        warnings,
+        errors,
+        recorded,
+    })
+}
+
+/// One recorded nominal run of the fleet (no twin in the loop).
+pub fn record_nominal<X: RunPlant>(nominal: X::Scenario, seed: u64) -> Result<Recording, String> {
+    let mut setup = Setup::<X>::bare(nominal, seed, X::FLEET_LENGTH);
+    setup.record = true;
+    let r = fly(setup).map_err(|e| format!("nominal run, seed {seed}: {e}"))?;
+    r.recording(Labels::nominal(Some(seed)))
+        .map_err(|e| format!("seed {seed}: {e}"))
+}
+
+/// The fitted twin at `path` if it matches this build's spec, else fitted on the nominal
+/// fleet (recorded in parallel, each run from its own seed) and saved there; says which, and
+/// why.
+pub fn fitted<X: RunPlant>(
+    path: &Path,
+    refit: bool,
+    progress: bool,
+) -> Result<FittedTwin, Box<dyn Error>> {
+    let nominal = X::NOMINAL;
+    let [edges, learning, calibration, verification] = X::FIT_SEEDS;
+    let data = || -> Result<FitData, String> {
+        if progress {
+            println!(
+                "fitting the twin: {} nominal runs of {} {} (edges seeds {edges:?}, learning {learning:?}, calibration {calibration:?}, verification {verification:?})",
+                edges.clone().count() + learning.clone().count() + calibration.clone().count() + verification.clone().count(),
+                X::FLEET_LENGTH,
+                X::UNIT,
+            );
+        }
+        let all = |seeds: std::ops::RangeInclusive<u64>| -> Result<Vec<Recording>, String> {
+            let seeds: Vec<u64> = seeds.collect();
+            seeds
+                .into_par_iter()
+                .map(|s| record_nominal::<X>(nominal, s))
+                .collect()
+        };
+        Ok(FitData {
+            edges: all(edges.clone())?,
+            learning: all(learning.clone())?,
+            calibration: all(calibration.clone())?,
+            verification: all(verification.clone())?,
+        })
+    };
+    let (f, origin) = load_or_fit(path, &X::fit_spec(), refit, data)?;
+    if progress {
+        match &origin {
+            FitOrigin::Loaded => println!("fitted twin: {} (reused)", path.display()),
+            FitOrigin::Fitted(why) => println!("fitted twin saved to {} ({why})", path.display()),
+        }
+        let v = &f.verification;
+        println!(
+            "twin fitted on {} runs; thresholds verified on {} held-out runs ({:.2} h): factor {:.3}, {} merged false alarms ({} allowed at {} per hour; {} before the factor)",
+            f.learning.runs,
+            v.runs,
+            v.hours,
+            v.factor,
+            v.alarms,
+            v.allowed_alarms,
+            f.far_per_hour,
+            v.alarms_at_calibration
+        );
+    }
+    Ok(f)
+}
+
+/// The channels of a fitted twin, without its baseline (a metrics-only twin).
+pub fn channels_of(f: &FittedTwin) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
+    let mut out = Vec::new();
+    for c in &f.channels {
+        out.push(TwinChannel::from_edges(
+            c.spec(),
+            c.edges.s.clone(),
+            c.edges.a.clone(),
+        )?);
+    }
+    Ok(out)
+}
+
+/// The command line with this plant's names, units and defaults.
+pub fn command<X: RunPlant>() -> clap::Command {
+    let h = X::HELP;
+    Args::command()
+        .name(h.name)
+        .about(h.about)
+        .mut_arg("seed", |a| a.help(h.seed))
+        .mut_arg("duration", |a| {
+            a.help(h.duration.0)
+                .value_name(h.duration.1)
+                .default_value(h.duration.2)
+        })
+        .mut_arg("out", |a| a.help(h.out))
+        .mut_arg("twin", |a| a.help(h.twin))
+        .mut_arg("baseline", |a| a.help(h.baseline))
+        .mut_arg("stop_twin_at", |a| a.help(h.stop_twin_at))
+        .mut_subcommand("validate", |s| s.about(h.validate))
+}
+
+/// Parses `argv` with this plant's command line.
+#[cfg_attr(not(test), allow(dead_code))]
+pub fn parse_from<X: RunPlant, I, T>(argv: I) -> Result<Args, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let m = command::<X>().try_get_matches_from(argv)?;
+    Args::from_arg_matches(&m)
+}
+
+/// Refuses a flag that would do nothing, naming the flag it needs.
+pub fn check_flags<X: RunPlant>(args: &Args) -> Result<(), String> {
+    if let Some(p) = &args.policy {
+        if args.twin != TwinMode::Adapt {
+            return Err(format!(
+                "--policy {p} needs --twin adapt (the twin is {}: nothing adapts)",
+                args.twin.name()
+            ));
+        }
+    }
+    if args.twin == TwinMode::Off {
+        for (flag, given) in [
+            ("--parallel", args.parallel),
+            ("--stop-twin-at", args.stop_twin_at.is_some()),
+            ("--baseline", args.baseline.is_some()),
+            ("--rebuild-baseline", args.rebuild_baseline),
+        ] {
+            if given {
+                return Err(format!(
+                    "{flag} needs a twin: --twin metrics, monitor or adapt (it is off)"
+                ));
+            }
+        }
+    }
+    if let Some(at) = args.stop_twin_at {
+        if !(at.is_finite() && at >= 0.0) {
+            return Err(format!(
+                "--stop-twin-at must be a time of at least 0 s, got {at}"
+            ));
+        }
+        if args.duration.is_finite() && at >= args.duration * X::UNIT_S {
+            return Err(format!(
+                "--stop-twin-at {at} s is not before the end of the run (--duration {} {}): the twin would never be stopped",
+                args.duration,
+                X::UNIT
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The scenario named `name`.
+pub fn scenario<X: RunPlant>(name: &str) -> Option<X::Scenario> {
+    X::scenarios()
+        .iter()
+        .copied()
+        .find(|s| X::scenario_name(*s) == name)
+}
+
+/// Runs the command line: simulates, writes the three files, returns the summary.
+pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
+    check_flags::<X>(args)?;
+    let scenario = scenario::<X>(&args.scenario).ok_or_else(|| {
+        let names: Vec<&str> = X::scenarios()
+            .iter()
+            .map(|s| X::scenario_name(*s))
+            .collect();
+        format!(
+            "unknown scenario '{}'; one of: {}",
+            args.scenario,
+            names.join(", ")
+        )
+    })?;
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(format!(
+            "--duration must be positive ({}), got {}",
+            X::UNIT,
+            args.duration
+        )
+        .into());
+    }
+    for (flag, p) in [
+        ("--inject-solver-failures", args.inject_solver_failures),
+        ("--inject-nan-measurements", args.inject_nan_measurements),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(format!("{flag} must be in [0, 1], got {p}").into());
+        }
+    }
+    let name = X::HELP.name;
+    let sc_name = X::scenario_name(scenario);
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("out/{name}/{sc_name}-seed{}", args.seed)));
+    std::fs::create_dir_all(&out)?;
+    if !args.quiet {
+        println!(
+            "scenario {sc_name} ({}), seed {}, {} {}",
+            X::scenario_description(scenario),
+            args.seed,
+            args.duration,
+            X::UNIT
+        );
+        println!("writing to {}", out.display());
+    }
+    let policy = args.policy.as_deref().unwrap_or(DEFAULT_POLICY);
+    let gated = args.twin == TwinMode::Adapt && policy == GATED;
+    if args.twin == TwinMode::Adapt && !gated {
+        X::policy(policy)?;
+    }
+    let twin = match args.twin {
+        TwinMode::Off => None,
+        _ => {
+            let file = args
+                .baseline
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("out/{name}/fitted_twin.json")));
+            let f = fitted::<X>(&file, args.rebuild_baseline, !args.quiet)?;
+            Some(if args.twin == TwinMode::Metrics {
+                Twin::new(channels_of(&f)?, X::DT_S)
+            } else {
+                Twin::from_fitted(&f)?
+            })
+        }
+    };
+    let adapting = args.twin == TwinMode::Adapt;
+    let r = fly::<X>(Setup {
+        scenario,
+        seed: args.seed,
+        duration: args.duration,
+        progress: !args.quiet,
+        twin,
+        policy: (adapting && !gated).then(|| policy.to_string()),
+        parallel: args.parallel,
+        faults: Faults {
+            solver_failures: args.inject_solver_failures,
+            nan_measurements: args.inject_nan_measurements,
+            stop_twin_at_s: args.stop_twin_at,
+        },
+        severity: 1.0,
+        dob_gain: 0.0,
+        dob_on_alarm: gated,
+        record: false,
+    })?;
+    let fault_time_s = X::fault_time_s(scenario);
+    let stats = r.stats(fault_time_s);
+    let summary = RunSummary {
+        scenario: sc_name.to_string(),
+        seed: args.seed,
+        duration_s: args.duration * X::UNIT_S,
+        fault_time_s,
+        controller: X::controller_line(args.twin, adapting.then_some(policy), args.parallel),
+        rmse_tracking: stats.rmse,
+        rmse_tracking_after_fault: stats.rmse_after_fault,
+        max_tracking_error: stats.max,
+        tracking_units: X::tracking_units(),
+        diverged: r.diverged_at_s.is_some(),
+        diverged_at_s: r.diverged_at_s,
+        solver_failures: r.solver_failures,
+        rejected_measurements: r.rec.rejected_measurements(),
+        twin_stopped_at_s: r.rec.twin_stopped_at_s(),
+        twin_stop_reason: r.twin_stop_reason.clone(),
+        mpc_solve_us: Percentiles::from_samples(r.rec.controller_us()),
+        twin_update_us: Percentiles::from_samples(r.rec.twin_us()),
+        feedback_update_us: Percentiles::from_samples(r.rec.feedback_us()),
+        twin_overhead_ratio: r.rec.overhead_ratio(),
+        twin_cost: r.rec.cost(),
+        detections: r.rec.detections().to_vec(),
+        adaptations: r.rec.adaptations().to_vec(),
+        alerts: r.rec.alerts().to_vec(),
+        dropped_twin_samples: r.dropped,
+        warnings: r.warnings.clone(),
+    };
+    infotwin::report::write_json(out.join("summary.json"), &summary)?;
+    let markers: Vec<Marker> = summary
+        .detections
+        .iter()
+        .map(Marker::from)
+        .chain(summary.adaptations.iter().map(Marker::from))
+        .collect();
+    X::write(&out, &r.log, &r.channels, fault_time_s, &markers)?;
+    if !args.quiet {
+        print_summary::<X>(&summary, args.twin);
+    }
+    Ok(summary)
+}
+
+/// Prints the result, the twin's first detection, its adaptations and warnings.
+fn print_summary<X: RunPlant>(summary: &RunSummary, twin: TwinMode) {
+    println!(
+        "{}{}",
+        X::result_line(summary),
+        if summary.diverged { ", DIVERGED" } else { "" }
+    );
+    if twin == TwinMode::Off {
+        return;
+    }
+    match summary.detections.first() {
+        Some(d) => println!(
+            "twin: {} detection(s); first at {}: channel {}, {} {} (z = {:.1}), cause {}",
+            summary.detections.len(),
+            X::time_text(d.time_s),
+            d.channel,
+            d.metric,
+            d.direction,
+            d.z,
+            d.cause
+        ),
+        None => println!("twin: no detection"),
+    }
+    if twin == TwinMode::Adapt {
+        println!(
+            "twin: {} adaptation(s), {} alert(s)",
+            summary.adaptations.len(),
+            summary.alerts.len()
+        );
+    }
+    for w in &summary.warnings {
+        println!("twin warning: {w}");
+    }
+}
+
+/// `main` of a reference plant: `validate`, the listings, or one run.
+pub fn main<X: RunPlant>(
+    validate: impl Fn(&crate::cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>>,
+) {
+    let m = command::<X>().get_matches();
+    let args = Args::from_arg_matches(&m).unwrap_or_else(|e| e.exit());
+    if let Some(Command::Validate(v)) = &args.command {
+        if let Err(e) = validate(v) {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        return;
+    }
+    if args.list_scenarios {
+        for s in X::scenarios() {
+            println!("{}", X::scenario_name(*s));
+        }
+        return;
+    }
+    if args.list_policies {
+        for (name, _) in X::policies() {
+            println!("{name}");
+        }
+        return;
+    }
+    if let Err(e) = run::<X>(&args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// [`Plan::record`](infotwin::study::Plan::record) for a reference plant: one recorded run of
+/// `length` (in the unit of `--duration`).
+pub fn study_record<X: RunPlant>(
+    sc: &str,
+    sv: f64,
+    seed: u64,
+    length: f64,
+) -> Result<infotwin::study::Recorded, String> {
+    let scenario = scenario::<X>(sc).ok_or(format!("unknown scenario {sc}"))?;
+    let mut setup = Setup::<X>::bare(scenario, seed, length);
+    setup.severity = sv;
+    setup.record = true;
+    let r = fly(setup).map_err(|e| e.to_string())?;
+    let fault = X::fault_time_s(scenario);
+    let stats = r.stats(fault);
+    let n = r.errors.len().max(1) as f64;
+    let labels = Labels {
+        scenario: sc.to_string(),
+        severity: sv,
+        fault_onset_s: fault,
+        cause: None,
+        seed: Some(seed),
+    };
+    Ok(infotwin::study::Recorded {
+        recording: r.recording(labels)?,
+        outcome: infotwin::study::Outcome {
+            diverged: r.diverged_at_s.is_some(),
+            rmse_after_fault: stats.rmse_after_fault,
+            max_error: stats.max,
+            controller_us: r.rec.controller_us().iter().sum::<f64>() / n,
+        },
+    })
+}
+
+/// [`Plan::adapt`](infotwin::study::Plan::adapt) for a reference plant: one closed loop of
+/// `length` with the twin and the remedy `how`.
+pub fn study_adapt<X: RunPlant>(
+    sc: &str,
+    seed: u64,
+    length: f64,
+    how: infotwin::study::Adapt,
+    twin: Option<Twin>,
+) -> Result<infotwin::study::AdaptOutcome, String> {
+    use infotwin::study::Adapt;
+    let scenario = scenario::<X>(sc).ok_or(format!("unknown scenario {sc}"))?;
+    let mut setup = Setup::<X>::bare(scenario, seed, length);
+    setup.twin = twin;
+    match how {
+        Adapt::Paper => setup.policy = Some("paper".into()),
+        Adapt::Reident => setup.policy = Some("reident".into()),
+        Adapt::Gated => setup.dob_on_alarm = true,
+        Adapt::Classical => setup.dob_gain = X::DOB_GAIN,
+    }
+    let r = fly(setup).map_err(|e| e.to_string())?;
+    let stats = r.stats(X::fault_time_s(scenario));
+    Ok(infotwin::study::AdaptOutcome {
+        rmse_after_fault: stats.rmse_after_fault,
+        max_error: stats.max,
+        diverged: r.diverged_at_s.is_some(),
+        error: r.errors.iter().map(|p| p.1).collect(),
+    })
+}
+
+/// The validation study's view of a reference plant: its [`Spec`](infotwin::study::Spec) and
+/// runs of `length` (in the unit of `--duration`).
+pub struct StudyPlan<X> {
+    length: f64,
+    spec: infotwin::study::Spec,
+    plant: std::marker::PhantomData<fn() -> X>,
+}
+
+impl<X> StudyPlan<X> {
+    /// The plan of `spec`, runs of `length`.
+    pub fn new(length: f64, spec: infotwin::study::Spec) -> Self {
+        StudyPlan {
+            length,
+            spec,
+            plant: std::marker::PhantomData,
+        }
+    }
+}
+
+impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
+    fn spec(&self) -> &infotwin::study::Spec {
+        &self.spec
+    }
+
+    fn record(&self, sc: &str, sv: f64, seed: u64) -> Result<infotwin::study::Recorded, String> {
+        study_record::<X>(sc, sv, seed, self.length)
+    }
+
+    fn adapt(
+        &self,
+        sc: &str,
+        seed: u64,
+        how: infotwin::study::Adapt,
+        twin: Option<Twin>,
+    ) -> Result<infotwin::study::AdaptOutcome, String> {
+        study_adapt::<X>(sc, seed, self.length, how, twin)
+    }
+}

@@ -1,0 +1,324 @@
+//! The example's tests: short runs, injected faults, determinism, the validation study on one
+//! seed, and the command line.
+
+use super::*;
+use infotwin::twin::{Twin, TwinChannel};
+use run::Setup;
+
+/// The command line, parsed as `cstr` parses it.
+fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
+    argv: I,
+) -> Result<run::Args, clap::Error> {
+    run::parse_from::<Reactor, _, _>(argv)
+}
+
+/// The channels, from per-channel `(S edges, A edges)`.
+fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
+    edges
+        .iter()
+        .enumerate()
+        .map(|(k, (s, a))| {
+            TwinChannel::from_edges(controller::spec_of(k), vec![s.clone()], vec![a.clone()])
+                .unwrap()
+        })
+        .collect()
+}
+
+fn metrics_twin() -> Twin {
+    let s = vec![-5.0, -0.5, -0.1, 0.1, 0.5, 5.0];
+    let a = vec![250.0, 290.0, 298.0, 302.0, 310.0, 350.0];
+    Twin::new(channels(&vec![(s, a); 3]), CONTROL_DT_S)
+}
+
+#[test]
+fn short_closed_loop_holds_the_unstable_point_and_follows_a_set_point_change() {
+    // 30 min: the first set-point change (350 -> 355 K from 20 min) is under way
+    let mut setup = Setup::<Reactor>::bare(Scenario::Nominal, 1, 30.0);
+    setup.twin = Some(metrics_twin());
+    let r = run::fly(setup).unwrap();
+    assert!(r.diverged_at_s.is_none());
+    assert_eq!(r.solver_failures, 0);
+    assert_eq!(r.errors.len(), 600);
+    let max = r.errors.iter().map(|e| e.1).fold(0.0, f64::max);
+    let rms = (r.errors.iter().map(|e| e.1 * e.1).sum::<f64>() / 600.0).sqrt();
+    eprintln!("30 min CSTR: tracking rms {rms:.3} K, max {max:.3} K");
+    assert!(max < 3.0 && rms < 1.0, "rms {rms} K, max {max} K");
+    let psi = r.log.column("psi_T").unwrap();
+    assert!(psi.last().unwrap().is_finite() && *psi.last().unwrap() > 0.0);
+}
+
+#[test]
+fn faults_are_survived_counted_and_reproducible() {
+    let go = || {
+        let mut setup = Setup::<Reactor>::bare(Scenario::FeedTemp, 4, 10.0);
+        setup.twin = Some(metrics_twin());
+        setup.faults = run::Faults {
+            solver_failures: 0.05,
+            nan_measurements: 0.01,
+            stop_twin_at_s: Some(300.0),
+        };
+        run::fly(setup).unwrap()
+    };
+    let (a, b) = (go(), go());
+    assert!(a.diverged_at_s.is_none());
+    assert!(a.solver_failures > 0 && a.rec.rejected_measurements() > 0);
+    assert_eq!(a.rec.twin_stopped_at_s(), Some(300.0));
+    let mut ca = Vec::new();
+    let mut cb = Vec::new();
+    a.log.write_csv_to(&mut ca).unwrap();
+    b.log.write_csv_to(&mut cb).unwrap();
+    assert!(ca == cb, "same seed, same bytes");
+}
+
+/// About 3 s in release but over a minute in a debug build: `.ci/run` runs it with
+/// `cargo test --release --example cstr -- --ignored`.
+#[test]
+#[ignore = "slow in debug builds; CI runs it in release"]
+fn validation_study_runs_end_to_end_on_one_seed() {
+    let dir = std::env::temp_dir().join(format!("cstr-validation-{}", std::process::id()));
+    let st = infotwin::study::Settings {
+        seeds: infotwin::study::SeedRoles::standard(1, 1, true).unwrap(),
+        far_per_hour: 1.0,
+        quick: true,
+        failure: infotwin::batch::FailurePolicy::default(),
+    };
+    let v = infotwin::study::run(&plan(70.0), &st, &dir, &()).unwrap();
+    infotwin::study::write_validation(&dir, &v, true).unwrap();
+    assert_eq!(v.scenarios.len(), 4);
+    assert_eq!(v.configs.len(), 2);
+    for s in &v.scenarios {
+        for r in [
+            s.detection_rate.twin,
+            s.detection_rate.error_cusum,
+            s.detection_rate.innovation_cusum,
+        ] {
+            assert!((0.0..=1.0).contains(&r));
+        }
+        assert_eq!(s.details.by_severity.len(), 3);
+        assert!(s.rmse_after_fault.fixed.is_some(), "{s:?}");
+    }
+    let text = std::fs::read_to_string(dir.join("validation.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for key in ["plant", "seeds", "far_per_hour", "scenarios"] {
+        assert!(json.get(key).is_some(), "{key}");
+    }
+    let sc = &json["scenarios"][0];
+    for key in [
+        "name",
+        "kind",
+        "detection_rate",
+        "median_delay_s",
+        "lead_time_s",
+        "spearman_psi_vs_error",
+        "diagnosis_accuracy",
+        "rmse_after_fault",
+    ] {
+        assert!(sc.get(key).is_some(), "{key}");
+    }
+    for key in ["fixed", "paper_policy", "best_policy", "baseline_adaptive"] {
+        assert!(sc["rmse_after_fault"].get(key).is_some(), "{key}");
+    }
+    // every controller has its safety-tube count, and the thresholds were verified on
+    // held-out runs (a factor of at least 1)
+    for s in &v.scenarios {
+        assert_eq!(s.details.tube_violation_s.len(), 5, "{s:?}");
+        assert_eq!(s.details.runs_outside_tube.len(), 5, "{s:?}");
+        // fixed, paper, reident, twin-gated offset-free, offset-free: each ran
+        let names: Vec<&str> = s.details.rmse.iter().map(|r| r.0.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "fixed",
+                "paper_policy",
+                "reident_policy",
+                "gated_offset_free",
+                "baseline_adaptive"
+            ]
+        );
+        assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");
+    }
+    assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
+    assert_eq!(
+        v.nominal_runs[4],
+        infotwin::study::NOMINAL_TEST_FACTOR as usize
+    );
+    // the figures exist and are SVG
+    assert_eq!(v.figures.len(), 4, "{:?}", v.figures);
+    for f in &v.figures {
+        let svg = std::fs::read_to_string(dir.join(f)).unwrap();
+        assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{f}");
+    }
+    let md = infotwin::study::markdown(&v, "test");
+    assert!(md.contains("### Verdict") && md.contains("| catalyst-decay |"));
+    assert!(md.contains("![figures/cstr-sensitivity.svg]"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn cli_interface() {
+    let a = parse([
+        "cstr",
+        "--scenario",
+        "fouling",
+        "--duration",
+        "30",
+        "--quiet",
+    ])
+    .unwrap();
+    assert_eq!(
+        (a.scenario.as_str(), a.duration, a.quiet),
+        ("fouling", 30.0, true)
+    );
+    let d = parse(["cstr"]).unwrap();
+    assert_eq!((d.seed, d.duration, d.twin), (1, 120.0, TwinMode::Adapt));
+}
+
+#[test]
+fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
+    let refused = |argv: &[&str], needle: &str| {
+        let a = parse(argv).unwrap();
+        let e = run::check_flags::<Reactor>(&a).unwrap_err();
+        assert!(e.contains(needle), "{argv:?}: {e}");
+        // `run` refuses before it writes anything
+        assert!(run::run::<Reactor>(&a)
+            .unwrap_err()
+            .to_string()
+            .contains(needle));
+    };
+    refused(
+        &["cstr", "--twin", "monitor", "--policy", "reident"],
+        "--policy reident needs --twin adapt",
+    );
+    refused(
+        &["cstr", "--twin", "metrics", "--policy", "paper"],
+        "--policy paper needs --twin adapt",
+    );
+    refused(
+        &["cstr", "--twin", "off", "--policy", "paper"],
+        "needs --twin adapt",
+    );
+    for flag in ["--parallel", "--rebuild-baseline"] {
+        refused(
+            &["cstr", "--twin", "off", flag],
+            &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
+        );
+    }
+    refused(
+        &["cstr", "--twin", "off", "--stop-twin-at", "20"],
+        "--stop-twin-at needs a twin",
+    );
+    refused(
+        &["cstr", "--twin", "off", "--baseline", "b.json"],
+        "--baseline needs a twin",
+    );
+    // a stop at or after the end, or before the start, would never happen
+    refused(&["cstr", "--stop-twin-at", "7200"], "--duration");
+    refused(&["cstr", "--stop-twin-at=-1"], "--stop-twin-at");
+    refused(&["cstr", "--stop-twin-at", "NaN"], "--stop-twin-at");
+    // the listings take no other flag, and the study none of the single run's
+    for argv in [
+        &["cstr", "--list-scenarios", "--seed", "3"][..],
+        &["cstr", "--list-policies", "--twin", "off"],
+        &["cstr", "--list-scenarios", "--list-policies"],
+        &["cstr", "--seed", "3", "validate"],
+        &["cstr", "--twin", "off", "validate", "--seeds", "2"],
+    ] {
+        let e = parse(argv).unwrap_err().to_string();
+        assert!(e.contains("cannot be used with"), "{argv:?}: {e}");
+    }
+    // what does something is accepted
+    for argv in [
+        &["cstr"][..],
+        &[
+            "cstr",
+            "--twin",
+            "adapt",
+            "--policy",
+            "reident",
+            "--parallel",
+        ],
+        &["cstr", "--parallel", "--stop-twin-at", "20"],
+        &[
+            "cstr",
+            "--twin",
+            "monitor",
+            "--parallel",
+            "--baseline",
+            "b.json",
+        ],
+        &["cstr", "--twin", "metrics", "--rebuild-baseline"],
+        &["cstr", "--twin", "off", "--inject-solver-failures", "0.1"],
+        &["cstr", "--list-scenarios"],
+    ] {
+        let a = parse(argv).unwrap();
+        assert!(run::check_flags::<Reactor>(&a).is_ok(), "{argv:?}");
+    }
+    assert!(parse(["cstr", "validate", "--seeds", "2"]).is_ok());
+}
+
+#[test]
+fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
+    let parse_v = |argv: &[&str]| match parse(argv).map(|a| a.command) {
+        Ok(Some(run::Command::Validate(v))) => Ok(v),
+        Ok(None) => panic!("no subcommand"),
+        Err(e) => Err(e.to_string()),
+    };
+    let v = parse_v(&[
+        "cstr",
+        "validate",
+        "--shard",
+        "1/4",
+        "--no-timing",
+        "--out",
+        "p",
+    ])
+    .unwrap();
+    let s = v.shard.unwrap();
+    assert_eq!((s.index(), s.count(), v.no_timing), (1, 4, true));
+    assert!(parse_v(&["cstr", "validate", "--shard", "4/4"]).is_err());
+    let v = parse_v(&[
+        "cstr",
+        "validate",
+        "merge",
+        "a",
+        "b",
+        "--out",
+        "m",
+        "--no-timing",
+    ])
+    .unwrap();
+    match v.command {
+        Some(cli::ValidateCommand::Merge(m)) => {
+            assert_eq!(m.dirs.len(), 2);
+            assert!(m.no_timing);
+        }
+        None => panic!("no merge"),
+    }
+    // merge takes no study flag, and needs its parts
+    assert!(parse_v(&["cstr", "validate", "--seeds", "2", "merge", "a", "--out", "m"]).is_err());
+    assert!(parse_v(&["cstr", "validate", "merge", "--out", "m"]).is_err());
+    // a shard cannot write the document (only the merge sees the whole study)
+    let v = parse_v(&["cstr", "validate", "--shard", "0/2", "--write-doc"]).unwrap();
+    assert!(validate(&v)
+        .unwrap_err()
+        .to_string()
+        .contains("--write-doc"));
+}
+
+#[test]
+fn validate_refuses_no_seeds_and_a_bad_failure_share() {
+    let v = |argv: &[&str]| match parse(argv).unwrap().command {
+        Some(run::Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
+        None => panic!("no subcommand"),
+    };
+    // `--seeds 0 --seed-start 0` used to underflow a u64
+    assert!(
+        v(&["cstr", "validate", "--seeds", "0", "--seed-start", "0"])
+            .contains("--seeds must be at least 1")
+    );
+    assert!(
+        v(&["cstr", "validate", "--seed-start", "18446744073709551615"]).contains("--seed-start")
+    );
+    assert!(v(&["cstr", "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
+    assert!(v(&["cstr", "validate", "--duration", "0"]).contains("--duration"));
+}

@@ -1,0 +1,302 @@
+//! The example's tests: short flights, injected faults, determinism, and the command line.
+
+use super::*;
+use infotwin::twin::{Twin, TwinChannel};
+use run::Setup;
+
+/// The command line, parsed as `uav` parses it.
+fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
+    argv: I,
+) -> Result<run::Args, clap::Error> {
+    run::parse_from::<Uav, _, _>(argv)
+}
+
+/// The channels, from per-axis `(S edges, A edges)`.
+fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
+    edges
+        .iter()
+        .enumerate()
+        .map(|(k, (s, a))| {
+            TwinChannel::from_edges(controller::spec_of(k), vec![s.clone()], vec![a.clone()])
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn short_mpc_flight_tracks_the_reference() {
+    // a twin without baseline: metrics only
+    let mut setup = Setup::<Uav>::bare(Scenario::Nominal, 1, 5.0);
+    setup.twin = Some(metrics_twin());
+    let f = run::fly(setup).unwrap();
+    assert!(f.twin.is_some() && f.rec.detections().is_empty());
+    assert!(f.diverged_at_s.is_none());
+    assert_eq!(f.log.rows().len(), 250);
+    let max = f
+        .log
+        .rows()
+        .iter()
+        .map(|r| r.tracking_error)
+        .fold(0.0, f64::max);
+    eprintln!("5 s MPC flight: max tracking error {max:.4} m");
+    assert_eq!(f.solver_failures, 0);
+    assert_eq!(f.rec.controller_us().len(), 250);
+    // the twin's windows filled and produced finite metrics
+    let last = f.log.rows().last().unwrap();
+    assert_eq!(last.twin.len(), 3);
+    assert!(last.twin.iter().all(|m| m.psi.is_finite() && m.psi > 0.0));
+    assert!(max < 0.3, "max tracking error {max} m");
+}
+
+/// A metrics-only twin on fixed edges (no baseline to learn).
+fn metrics_twin() -> Twin {
+    let e = vec![-1.0, -0.05, -0.01, 0.01, 0.05, 1.0];
+    let a = vec![-6.0, -1.0, -0.2, 0.2, 1.0, 6.0];
+    Twin::new(channels(&vec![(e, a); 3]), controller::CONTROL_DT_S)
+}
+
+#[test]
+fn injected_faults_are_survived_and_counted() {
+    let mut setup = Setup::<Uav>::bare(Scenario::Nominal, 2, 4.0);
+    setup.twin = Some(metrics_twin());
+    setup.faults = run::Faults {
+        solver_failures: 0.2,
+        nan_measurements: 0.1,
+        stop_twin_at_s: Some(2.0),
+    };
+    let f = run::fly(setup).unwrap();
+    assert!(f.diverged_at_s.is_none());
+    // 200 cycles: about 40 failed solves and 20 lost measurements
+    assert!(
+        (20..70).contains(&f.solver_failures),
+        "{}",
+        f.solver_failures
+    );
+    assert!(
+        (5..40).contains(&f.rec.rejected_measurements()),
+        "{}",
+        f.rec.rejected_measurements()
+    );
+    assert_eq!(f.rec.twin_stopped_at_s(), Some(2.0));
+    assert!(f.twin.is_none());
+    // the twin's columns are NaN once it is gone, finite before
+    let rows = f.log.rows();
+    assert!(rows[90].twin.iter().all(|m| m.psi.is_finite()));
+    assert!(rows[150].twin.iter().all(|m| m.psi.is_nan()));
+    let max = rows.iter().map(|r| r.tracking_error).fold(0.0, f64::max);
+    assert!(max < 0.3, "max tracking error {max} m");
+}
+
+#[test]
+fn same_seed_gives_a_byte_identical_timeseries() {
+    let dir = std::env::temp_dir().join(format!("uav-determinism-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut files = Vec::new();
+    for run in 0..2 {
+        let mut setup = Setup::<Uav>::bare(Scenario::Turbulence, 5, 2.0);
+        setup.twin = Some(metrics_twin());
+        setup.faults = run::Faults {
+            solver_failures: 0.05,
+            nan_measurements: 0.01,
+            stop_twin_at_s: None,
+        };
+        let f = run::fly(setup).unwrap();
+        let path = dir.join(format!("timeseries-{run}.csv"));
+        output::write_timeseries_csv(&path, &f.log).unwrap();
+        files.push(std::fs::read(&path).unwrap());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(files[0].len() > 10_000);
+    assert!(files[0] == files[1], "timeseries.csv differs between runs");
+}
+
+#[test]
+fn same_seed_same_flight() {
+    let a = run::fly(Setup::<Uav>::bare(Scenario::Turbulence, 3, 1.0)).unwrap();
+    let b = run::fly(Setup::<Uav>::bare(Scenario::Turbulence, 3, 1.0)).unwrap();
+    assert_eq!(a.log, b.log);
+}
+
+#[test]
+fn cli_interface() {
+    let a = parse([
+        "uav",
+        "--scenario",
+        "payload",
+        "--seed",
+        "7",
+        "--duration",
+        "5",
+        "--out",
+        "x",
+        "--quiet",
+    ])
+    .unwrap();
+    assert_eq!(
+        (a.scenario.as_str(), a.seed, a.duration, a.quiet),
+        ("payload", 7, 5.0, true)
+    );
+    let d = parse(["uav"]).unwrap();
+    assert_eq!(
+        (d.scenario.as_str(), d.seed, d.duration, d.out),
+        ("nominal", 1, 60.0, None)
+    );
+    assert!(parse(["uav", "--list-scenarios"]).unwrap().list_scenarios);
+    // every listed policy but the gated one is a parameter policy; the gated one
+    // switches the controller instead
+    for (name, _) in controller::POLICIES {
+        assert_eq!(
+            controller::policy(name, 1.0).is_ok(),
+            name != run::GATED,
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
+    let refused = |argv: &[&str], needle: &str| {
+        let a = parse(argv).unwrap();
+        let e = run::check_flags::<Uav>(&a).unwrap_err();
+        assert!(e.contains(needle), "{argv:?}: {e}");
+        // `run` refuses before it writes anything
+        assert!(run::run::<Uav>(&a)
+            .unwrap_err()
+            .to_string()
+            .contains(needle));
+    };
+    refused(
+        &["uav", "--twin", "monitor", "--policy", "reident"],
+        "--policy reident needs --twin adapt",
+    );
+    refused(
+        &["uav", "--twin", "metrics", "--policy", "paper"],
+        "--policy paper needs --twin adapt",
+    );
+    refused(
+        &["uav", "--twin", "off", "--policy", "paper"],
+        "needs --twin adapt",
+    );
+    for flag in ["--parallel", "--rebuild-baseline"] {
+        refused(
+            &["uav", "--twin", "off", flag],
+            &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
+        );
+    }
+    refused(
+        &["uav", "--twin", "off", "--stop-twin-at", "20"],
+        "--stop-twin-at needs a twin",
+    );
+    refused(
+        &["uav", "--twin", "off", "--baseline", "b.json"],
+        "--baseline needs a twin",
+    );
+    // a stop at or after the end, or before the start, would never happen
+    refused(&["uav", "--stop-twin-at", "60"], "--duration");
+    refused(&["uav", "--stop-twin-at=-1"], "--stop-twin-at");
+    refused(&["uav", "--stop-twin-at", "NaN"], "--stop-twin-at");
+    // the listings take no other flag, and the study none of the single run's
+    for argv in [
+        &["uav", "--list-scenarios", "--seed", "3"][..],
+        &["uav", "--list-policies", "--twin", "off"],
+        &["uav", "--list-scenarios", "--list-policies"],
+        &["uav", "--seed", "3", "validate"],
+        &["uav", "--twin", "off", "validate", "--seeds", "2"],
+    ] {
+        let e = parse(argv).unwrap_err().to_string();
+        assert!(e.contains("cannot be used with"), "{argv:?}: {e}");
+    }
+    // what does something is accepted
+    for argv in [
+        &["uav"][..],
+        &[
+            "uav",
+            "--twin",
+            "adapt",
+            "--policy",
+            "reident",
+            "--parallel",
+        ],
+        &["uav", "--parallel", "--stop-twin-at", "20"],
+        &[
+            "uav",
+            "--twin",
+            "monitor",
+            "--parallel",
+            "--baseline",
+            "b.json",
+        ],
+        &["uav", "--twin", "metrics", "--rebuild-baseline"],
+        &["uav", "--twin", "off", "--inject-solver-failures", "0.1"],
+        &["uav", "--list-scenarios"],
+    ] {
+        let a = parse(argv).unwrap();
+        assert!(run::check_flags::<Uav>(&a).is_ok(), "{argv:?}");
+    }
+    assert!(parse(["uav", "validate", "--seeds", "2"]).is_ok());
+}
+
+#[test]
+fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
+    let parse_v = |argv: &[&str]| match parse(argv).map(|a| a.command) {
+        Ok(Some(run::Command::Validate(v))) => Ok(v),
+        Ok(None) => panic!("no subcommand"),
+        Err(e) => Err(e.to_string()),
+    };
+    let v = parse_v(&[
+        "uav",
+        "validate",
+        "--shard",
+        "1/4",
+        "--no-timing",
+        "--out",
+        "p",
+    ])
+    .unwrap();
+    let s = v.shard.unwrap();
+    assert_eq!((s.index(), s.count(), v.no_timing), (1, 4, true));
+    assert!(parse_v(&["uav", "validate", "--shard", "4/4"]).is_err());
+    let v = parse_v(&[
+        "uav",
+        "validate",
+        "merge",
+        "a",
+        "b",
+        "--out",
+        "m",
+        "--no-timing",
+    ])
+    .unwrap();
+    match v.command {
+        Some(cli::ValidateCommand::Merge(m)) => {
+            assert_eq!(m.dirs.len(), 2);
+            assert!(m.no_timing);
+        }
+        None => panic!("no merge"),
+    }
+    // merge takes no study flag, and needs its parts
+    assert!(parse_v(&["uav", "validate", "--seeds", "2", "merge", "a", "--out", "m"]).is_err());
+    assert!(parse_v(&["uav", "validate", "merge", "--out", "m"]).is_err());
+    // a shard cannot write the document (only the merge sees the whole study)
+    let v = parse_v(&["uav", "validate", "--shard", "0/2", "--write-doc"]).unwrap();
+    assert!(validate(&v)
+        .unwrap_err()
+        .to_string()
+        .contains("--write-doc"));
+}
+
+#[test]
+fn validate_refuses_no_seeds_and_a_bad_failure_share() {
+    let v = |argv: &[&str]| match parse(argv).unwrap().command {
+        Some(run::Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
+        None => panic!("no subcommand"),
+    };
+    // `--seeds 0 --seed-start 0` used to underflow a u64
+    assert!(v(&["uav", "validate", "--seeds", "0", "--seed-start", "0"])
+        .contains("--seeds must be at least 1"));
+    assert!(
+        v(&["uav", "validate", "--seed-start", "18446744073709551615"]).contains("--seed-start")
+    );
+    assert!(v(&["uav", "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
+    assert!(v(&["uav", "validate", "--duration", "0"]).contains("--duration"));
+}
