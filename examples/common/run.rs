@@ -953,3 +953,158 @@ impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
         study_adapt::<X>(sc, seed, self.length, how, twin)
     }
 }
+
+/// Checks of the shared command line, run by each plant's tests (every assertion holds for
+/// both plants).
+#[cfg(test)]
+pub mod checks {
+    use super::*;
+
+    /// A plant's `validate`.
+    pub type Validate = fn(&crate::cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>>;
+
+    /// Every flag that would do nothing is refused, naming the flag it needs; `end` is a
+    /// `--stop-twin-at` at the default run's end.
+    pub fn flags_that_would_do_nothing_are_refused<X: RunPlant>(end: &str) {
+        let name = X::HELP.name;
+        let parse = |argv: &[&str]| parse_from::<X, _, _>(argv);
+        let refused = |argv: &[&str], needle: &str| {
+            let a = parse(argv).unwrap();
+            let e = check_flags::<X>(&a).unwrap_err();
+            assert!(e.contains(needle), "{argv:?}: {e}");
+            // `run` refuses before it writes anything
+            assert!(run::<X>(&a).unwrap_err().to_string().contains(needle));
+        };
+        refused(
+            &[name, "--twin", "monitor", "--policy", "reident"],
+            "--policy reident needs --twin adapt",
+        );
+        refused(
+            &[name, "--twin", "metrics", "--policy", "paper"],
+            "--policy paper needs --twin adapt",
+        );
+        refused(
+            &[name, "--twin", "off", "--policy", "paper"],
+            "needs --twin adapt",
+        );
+        for flag in ["--parallel", "--rebuild-baseline"] {
+            refused(
+                &[name, "--twin", "off", flag],
+                &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
+            );
+        }
+        refused(
+            &[name, "--twin", "off", "--stop-twin-at", "20"],
+            "--stop-twin-at needs a twin",
+        );
+        refused(
+            &[name, "--twin", "off", "--baseline", "b.json"],
+            "--baseline needs a twin",
+        );
+        // a stop at or after the end, or before the start, would never happen
+        refused(&[name, "--stop-twin-at", end], "--duration");
+        refused(&[name, "--stop-twin-at=-1"], "--stop-twin-at");
+        refused(&[name, "--stop-twin-at", "NaN"], "--stop-twin-at");
+        // the listings take no other flag, and the study none of the single run's
+        for argv in [
+            &[name, "--list-scenarios", "--seed", "3"][..],
+            &[name, "--list-policies", "--twin", "off"],
+            &[name, "--list-scenarios", "--list-policies"],
+            &[name, "--seed", "3", "validate"],
+            &[name, "--twin", "off", "validate", "--seeds", "2"],
+        ] {
+            let e = parse(argv).unwrap_err().to_string();
+            assert!(e.contains("cannot be used with"), "{argv:?}: {e}");
+        }
+        // what does something is accepted
+        for argv in [
+            &[name][..],
+            &[name, "--twin", "adapt", "--policy", "reident", "--parallel"],
+            &[name, "--parallel", "--stop-twin-at", "20"],
+            &[
+                name,
+                "--twin",
+                "monitor",
+                "--parallel",
+                "--baseline",
+                "b.json",
+            ],
+            &[name, "--twin", "metrics", "--rebuild-baseline"],
+            &[name, "--twin", "off", "--inject-solver-failures", "0.1"],
+            &[name, "--list-scenarios"],
+        ] {
+            let a = parse(argv).unwrap();
+            assert!(check_flags::<X>(&a).is_ok(), "{argv:?}");
+        }
+        assert!(parse(&[name, "validate", "--seeds", "2"]).is_ok());
+    }
+
+    /// `validate` takes a shard, `--no-timing` and the `merge` subcommand.
+    pub fn validate_takes_a_shard_no_timing_and_merge<X: RunPlant>(validate: Validate) {
+        let name = X::HELP.name;
+        let parse = |argv: &[&str]| parse_from::<X, _, _>(argv);
+        let parse_v = |argv: &[&str]| match parse(argv).map(|a| a.command) {
+            Ok(Some(Command::Validate(v))) => Ok(v),
+            Ok(None) => panic!("no subcommand"),
+            Err(e) => Err(e.to_string()),
+        };
+        let v = parse_v(&[
+            name,
+            "validate",
+            "--shard",
+            "1/4",
+            "--no-timing",
+            "--out",
+            "p",
+        ])
+        .unwrap();
+        let s = v.shard.unwrap();
+        assert_eq!((s.index(), s.count(), v.no_timing), (1, 4, true));
+        assert!(parse_v(&[name, "validate", "--shard", "4/4"]).is_err());
+        let v = parse_v(&[
+            name,
+            "validate",
+            "merge",
+            "a",
+            "b",
+            "--out",
+            "m",
+            "--no-timing",
+        ])
+        .unwrap();
+        match v.command {
+            Some(crate::cli::ValidateCommand::Merge(m)) => {
+                assert_eq!(m.dirs.len(), 2);
+                assert!(m.no_timing);
+            }
+            None => panic!("no merge"),
+        }
+        // merge takes no study flag, and needs its parts
+        assert!(parse_v(&[name, "validate", "--seeds", "2", "merge", "a", "--out", "m"]).is_err());
+        assert!(parse_v(&[name, "validate", "merge", "--out", "m"]).is_err());
+        // a shard cannot write the document (only the merge sees the whole study)
+        let v = parse_v(&[name, "validate", "--shard", "0/2", "--write-doc"]).unwrap();
+        assert!(validate(&v)
+            .unwrap_err()
+            .to_string()
+            .contains("--write-doc"));
+    }
+
+    /// `validate` refuses no seeds and a bad failure share.
+    pub fn validate_refuses_no_seeds_and_a_bad_failure_share<X: RunPlant>(validate: Validate) {
+        let name = X::HELP.name;
+        let parse = |argv: &[&str]| parse_from::<X, _, _>(argv);
+        let v = |argv: &[&str]| match parse(argv).unwrap().command {
+            Some(Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
+            None => panic!("no subcommand"),
+        };
+        // `--seeds 0 --seed-start 0` used to underflow a u64
+        assert!(v(&[name, "validate", "--seeds", "0", "--seed-start", "0"])
+            .contains("--seeds must be at least 1"));
+        assert!(
+            v(&[name, "validate", "--seed-start", "18446744073709551615"]).contains("--seed-start")
+        );
+        assert!(v(&[name, "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
+        assert!(v(&[name, "validate", "--duration", "0"]).contains("--duration"));
+    }
+}

@@ -152,151 +152,17 @@ fn cli_interface() {
         );
     }
 }
-
 #[test]
 fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
-    let refused = |argv: &[&str], needle: &str| {
-        let a = parse(argv).unwrap();
-        let e = run::check_flags::<Uav>(&a).unwrap_err();
-        assert!(e.contains(needle), "{argv:?}: {e}");
-        // `run` refuses before it writes anything
-        assert!(run::run::<Uav>(&a)
-            .unwrap_err()
-            .to_string()
-            .contains(needle));
-    };
-    refused(
-        &["uav", "--twin", "monitor", "--policy", "reident"],
-        "--policy reident needs --twin adapt",
-    );
-    refused(
-        &["uav", "--twin", "metrics", "--policy", "paper"],
-        "--policy paper needs --twin adapt",
-    );
-    refused(
-        &["uav", "--twin", "off", "--policy", "paper"],
-        "needs --twin adapt",
-    );
-    for flag in ["--parallel", "--rebuild-baseline"] {
-        refused(
-            &["uav", "--twin", "off", flag],
-            &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
-        );
-    }
-    refused(
-        &["uav", "--twin", "off", "--stop-twin-at", "20"],
-        "--stop-twin-at needs a twin",
-    );
-    refused(
-        &["uav", "--twin", "off", "--baseline", "b.json"],
-        "--baseline needs a twin",
-    );
-    // a stop at or after the end, or before the start, would never happen
-    refused(&["uav", "--stop-twin-at", "60"], "--duration");
-    refused(&["uav", "--stop-twin-at=-1"], "--stop-twin-at");
-    refused(&["uav", "--stop-twin-at", "NaN"], "--stop-twin-at");
-    // the listings take no other flag, and the study none of the single run's
-    for argv in [
-        &["uav", "--list-scenarios", "--seed", "3"][..],
-        &["uav", "--list-policies", "--twin", "off"],
-        &["uav", "--list-scenarios", "--list-policies"],
-        &["uav", "--seed", "3", "validate"],
-        &["uav", "--twin", "off", "validate", "--seeds", "2"],
-    ] {
-        let e = parse(argv).unwrap_err().to_string();
-        assert!(e.contains("cannot be used with"), "{argv:?}: {e}");
-    }
-    // what does something is accepted
-    for argv in [
-        &["uav"][..],
-        &[
-            "uav",
-            "--twin",
-            "adapt",
-            "--policy",
-            "reident",
-            "--parallel",
-        ],
-        &["uav", "--parallel", "--stop-twin-at", "20"],
-        &[
-            "uav",
-            "--twin",
-            "monitor",
-            "--parallel",
-            "--baseline",
-            "b.json",
-        ],
-        &["uav", "--twin", "metrics", "--rebuild-baseline"],
-        &["uav", "--twin", "off", "--inject-solver-failures", "0.1"],
-        &["uav", "--list-scenarios"],
-    ] {
-        let a = parse(argv).unwrap();
-        assert!(run::check_flags::<Uav>(&a).is_ok(), "{argv:?}");
-    }
-    assert!(parse(["uav", "validate", "--seeds", "2"]).is_ok());
+    run::checks::flags_that_would_do_nothing_are_refused::<Uav>("60");
 }
 
 #[test]
 fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
-    let parse_v = |argv: &[&str]| match parse(argv).map(|a| a.command) {
-        Ok(Some(run::Command::Validate(v))) => Ok(v),
-        Ok(None) => panic!("no subcommand"),
-        Err(e) => Err(e.to_string()),
-    };
-    let v = parse_v(&[
-        "uav",
-        "validate",
-        "--shard",
-        "1/4",
-        "--no-timing",
-        "--out",
-        "p",
-    ])
-    .unwrap();
-    let s = v.shard.unwrap();
-    assert_eq!((s.index(), s.count(), v.no_timing), (1, 4, true));
-    assert!(parse_v(&["uav", "validate", "--shard", "4/4"]).is_err());
-    let v = parse_v(&[
-        "uav",
-        "validate",
-        "merge",
-        "a",
-        "b",
-        "--out",
-        "m",
-        "--no-timing",
-    ])
-    .unwrap();
-    match v.command {
-        Some(cli::ValidateCommand::Merge(m)) => {
-            assert_eq!(m.dirs.len(), 2);
-            assert!(m.no_timing);
-        }
-        None => panic!("no merge"),
-    }
-    // merge takes no study flag, and needs its parts
-    assert!(parse_v(&["uav", "validate", "--seeds", "2", "merge", "a", "--out", "m"]).is_err());
-    assert!(parse_v(&["uav", "validate", "merge", "--out", "m"]).is_err());
-    // a shard cannot write the document (only the merge sees the whole study)
-    let v = parse_v(&["uav", "validate", "--shard", "0/2", "--write-doc"]).unwrap();
-    assert!(validate(&v)
-        .unwrap_err()
-        .to_string()
-        .contains("--write-doc"));
+    run::checks::validate_takes_a_shard_no_timing_and_merge::<Uav>(validate);
 }
 
 #[test]
 fn validate_refuses_no_seeds_and_a_bad_failure_share() {
-    let v = |argv: &[&str]| match parse(argv).unwrap().command {
-        Some(run::Command::Validate(v)) => validate(&v).unwrap_err().to_string(),
-        None => panic!("no subcommand"),
-    };
-    // `--seeds 0 --seed-start 0` used to underflow a u64
-    assert!(v(&["uav", "validate", "--seeds", "0", "--seed-start", "0"])
-        .contains("--seeds must be at least 1"));
-    assert!(
-        v(&["uav", "validate", "--seed-start", "18446744073709551615"]).contains("--seed-start")
-    );
-    assert!(v(&["uav", "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
-    assert!(v(&["uav", "validate", "--duration", "0"]).contains("--duration"));
+    run::checks::validate_refuses_no_seeds_and_a_bad_failure_share::<Uav>(validate);
 }
