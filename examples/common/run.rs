@@ -8,14 +8,16 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
-use infotwin::adapt::{AdaptationPolicy, Feedback};
+use infotwin::adapt::{AdaptationPolicy, Feedback, FeedbackSettings, PaperPolicy};
+use infotwin::estimate::KalmanFilter;
 use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
+use infotwin::mpc::LinearMpc;
 use infotwin::report::{health_warnings, Marker, Percentiles, RunRecorder, RunSummary};
 use infotwin::report::{ReportError, TrackingStats};
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::{ClosedLoop, Cycle, RunnerError};
-use infotwin::traits::{Controller, Parameter, Plant, PlantError, StateEstimator};
-use infotwin::twin::{Twin, TwinChannel};
+use infotwin::traits::{Controller, Parameter, ParameterSpec, Plant, PlantError, StateEstimator};
+use infotwin::twin::{ChannelSpec, Twin, TwinChannel};
 use rayon::prelude::*;
 
 /// Command line of a reference plant (names, units and defaults set by [`RunPlant::command`]).
@@ -169,8 +171,6 @@ pub trait RunPlant: Sized {
     const FEEDBACK_EVERY: u32;
     /// Progress every this many seconds on stderr (`None`: no progress).
     const PROGRESS_S: Option<f64>;
-    /// The fit's target false alarms per hour.
-    const FAR_PER_HOUR: f64;
     /// Seeds of the fit: edges, learning, calibration, verification.
     const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4];
     /// Length of each fleet run, in the unit of `--duration`.
@@ -186,14 +186,26 @@ pub trait RunPlant: Sized {
     fn scenario_description(s: Self::Scenario) -> &'static str;
     /// When its fault starts, s.
     fn fault_time_s(s: Self::Scenario) -> Option<f64>;
-    /// The policies offered, with one line each.
-    fn policies() -> &'static [(&'static str, &'static str)];
-    /// The parameter policy `name`.
-    fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
-    /// The feedback stage's envelopes for this controller.
-    fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>>;
-    /// The fit's spec (channels, bins, smoothing, data tag).
-    fn fit_spec() -> FitSpec;
+    /// What the re-identification policy re-identifies, for `--list-policies`' neighbours.
+    const REIDENT: &'static str;
+    /// The event-triggered re-identification policy.
+    fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
+    /// Largest rate of the Kalman filter's process-noise scale, per second.
+    const NOISE_RATE_PER_S: f64;
+    /// The twin's channels.
+    fn channel_specs() -> Vec<ChannelSpec>;
+    /// What one fleet run is called in the fit's data tag (`flights`, `runs`).
+    const RUN_WORD: &'static str;
+    /// The summary's controller, before the twin (`linear MPC …, Kalman filter`).
+    fn controller() -> String;
+    /// The twin's lag and window, cycles.
+    const TWIN: (usize, usize);
+    /// The tracking error's unit (`m`) and printed decimals.
+    const ERROR_UNIT: (&'static str, usize);
+    /// The summary's `tracking_units`.
+    const TRACKING_UNITS: &'static str;
+    /// Decimals of a detection's printed time (in the unit of `--duration`).
+    const TIME_DECIMALS: usize;
 
     /// The plant (seeded), the estimator, the controller (with a disturbance observer of
     /// `dob_gain`) and the initial action, if not zero.
@@ -239,26 +251,14 @@ pub trait RunPlant: Sized {
         fault_time_s: Option<f64>,
         markers: &[Marker],
     ) -> Result<(), ReportError>;
-    /// The MPC's failed solves.
-    fn solver_failures(ctrl: &Self::Controller) -> u64;
-    /// Make this share of solves fail.
-    fn inject_solver_failures(
-        ctrl: &mut Self::Controller,
-        share: f64,
-        seed: u64,
-    ) -> Result<(), Box<dyn Error>>;
-    /// Switch the disturbance observer to `gain`.
+    /// The controller's MPC.
+    fn mpc(ctrl: &Self::Controller) -> &LinearMpc;
+    /// The controller's MPC, to inject solver failures.
+    fn mpc_mut(ctrl: &mut Self::Controller) -> &mut LinearMpc;
+    /// Switch the controller's disturbance observer to `gain`.
     fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64);
-    /// The filter's last innovation and its covariance.
-    fn innovation(est: &Self::Estimator) -> (&[f64], &[f64]);
-    /// The summary's `controller` line (twin mode, policy and parallel given).
-    fn controller_line(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String;
-    /// The summary's `tracking_units`.
-    fn tracking_units() -> String;
-    /// The printed result line: rmse, after fault, max, with units.
-    fn result_line(s: &RunSummary) -> String;
-    /// A detection's time as printed.
-    fn time_text(t_s: f64) -> String;
+    /// The estimator's Kalman filter.
+    fn kalman(est: &Self::Estimator) -> &KalmanFilter;
 }
 
 /// How to run.
@@ -394,17 +394,14 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         .collect();
     values.push((Parameter::EstimatorNoiseScale, 1.0));
     if let Some(name) = &setup.policy {
-        let fb = X::feedback(lp.controller())?;
-        lp.set_feedback(fb, X::policy(name)?);
+        let fb = feedback::<X>(lp.controller())?;
+        lp.set_feedback(fb, policy::<X>(name)?);
     }
     if setup.parallel {
         lp.go_parallel(256)?;
     }
-    X::inject_solver_failures(
-        lp.controller_mut(),
-        setup.faults.solver_failures,
-        setup.seed ^ SOLVER_SEED,
-    )?;
+    X::mpc_mut(lp.controller_mut())
+        .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
     // one adaptation entry per continuous ramp of a parameter (the feedback stage steps once
     // every FEEDBACK_EVERY cycles)
     let ramp_gap_s = (f64::from(X::FEEDBACK_EVERY) + 1.5) * X::DT_S;
@@ -460,10 +457,10 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         if setup.record {
             recorded[0].extend_from_slice(cycle.optimizer_inputs);
             recorded[1].extend_from_slice(cycle.action);
-            let (innovation, covariance) = X::innovation(lp.estimator());
+            let kf = X::kalman(lp.estimator());
             // the bank's thresholds are infinite: it only whitens (and counts rejections)
             let before = whiten.rejected();
-            let _ = whiten.update(innovation, covariance);
+            let _ = whiten.update(kf.innovation(), kf.innovation_covariance());
             if measured && whiten.rejected() == before {
                 recorded[2].extend_from_slice(whiten.whitened());
             } else {
@@ -491,7 +488,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         channels,
         rec,
         diverged_at_s,
-        solver_failures: X::solver_failures(lp.controller()),
+        solver_failures: X::mpc(lp.controller()).solver_failures(),
         dropped: lp.dropped_samples(),
         twin_stop_reason,
         twin,
@@ -523,10 +520,12 @@ pub fn fitted<X: RunPlant>(
     let data = || -> Result<FitData, String> {
         if progress {
             println!(
-                "fitting the twin: {} nominal runs of {} {} (edges seeds {edges:?}, learning {learning:?}, calibration {calibration:?}, verification {verification:?})",
-                edges.clone().count() + learning.clone().count() + calibration.clone().count() + verification.clone().count(),
-                X::FLEET_LENGTH,
-                X::UNIT,
+                "fitting the twin on {} runs ({})",
+                edges.clone().count()
+                    + learning.clone().count()
+                    + calibration.clone().count()
+                    + verification.clone().count(),
+                fit_spec::<X>().data_tag
             );
         }
         let all = |seeds: std::ops::RangeInclusive<u64>| -> Result<Vec<Recording>, String> {
@@ -543,7 +542,7 @@ pub fn fitted<X: RunPlant>(
             verification: all(verification.clone())?,
         })
     };
-    let (f, origin) = load_or_fit(path, &X::fit_spec(), refit, data)?;
+    let (f, origin) = load_or_fit(path, &fit_spec::<X>(), refit, data)?;
     if progress {
         match &origin {
             FitOrigin::Loaded => println!("fitted twin: {} (reused)", path.display()),
@@ -563,6 +562,102 @@ pub fn fitted<X: RunPlant>(
         );
     }
     Ok(f)
+}
+
+/// Bins per feature.
+pub const BINS: u32 = 6;
+/// Target false alarms per hour of operation, over all channels and statistics.
+pub const FALSE_ALARMS_PER_HOUR: f64 = 1.0;
+/// Add-α smoothing of the frozen distribution.
+pub const SMOOTHING: f64 = 0.5;
+
+/// What the library fits: the plant's channels, [`BINS`] quantile bins, one false alarm per
+/// hour, verified on the held-out seeds.
+pub fn fit_spec<X: RunPlant>() -> FitSpec {
+    let mut spec = FitSpec::new(X::DT_S, X::channel_specs(), BINS);
+    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
+    spec.smoothing = SMOOTHING;
+    let [e, l, c, v] = X::FIT_SEEDS;
+    spec.data_tag = format!(
+        "{} nominal {} {} {}: edges seed {}, learning {}-{}, calibration {}-{}, verification {}-{}",
+        X::HELP.name,
+        X::FLEET_LENGTH,
+        X::UNIT,
+        X::RUN_WORD,
+        e.start(),
+        l.start(),
+        l.end(),
+        c.start(),
+        c.end(),
+        v.start(),
+        v.end()
+    );
+    spec
+}
+
+/// The adaptation policies a plant offers.
+pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 3] {
+    [
+        (
+            "paper",
+            "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
+        ),
+        ("reident", X::REIDENT),
+        (
+            GATED,
+            "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
+        ),
+    ]
+}
+
+/// The parameter policy named `name`.
+pub fn policy<X: RunPlant>(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+    match name {
+        "paper" => Ok(Box::new(PaperPolicy::default())),
+        "reident" => X::reident(),
+        GATED => {
+            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
+        }
+        other => {
+            let names: Vec<&str> = policies::<X>().iter().map(|p| p.0).collect();
+            Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())
+        }
+    }
+}
+
+/// The envelopes the feedback stage enforces: the MPC's adjustable parameters and the Kalman
+/// filter's process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the
+/// runner keeps a fixed cycle. The stage updates every [`RunPlant::FEEDBACK_EVERY`] cycles,
+/// and at once when an alarm is raised or clears.
+pub fn feedback<X: RunPlant>(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
+    let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
+    specs.push(ParameterSpec {
+        parameter: Parameter::EstimatorNoiseScale,
+        nominal: 1.0,
+        min: 0.5,
+        max: 4.0,
+        max_rate_per_s: X::NOISE_RATE_PER_S,
+    });
+    let settings = FeedbackSettings {
+        update_every: X::FEEDBACK_EVERY,
+        ..FeedbackSettings::default()
+    };
+    Ok(Feedback::new(&specs, settings)?)
+}
+
+/// The summary's `controller` line.
+fn controller_line<X: RunPlant>(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String {
+    let names: Vec<String> = X::channel_specs().into_iter().map(|c| c.name).collect();
+    format!(
+        "{}; twin {} (channels {}, lag {} cycles, window {}{}{})",
+        X::controller(),
+        twin.name(),
+        names.join(", "),
+        X::TWIN.0,
+        X::TWIN.1,
+        policy.map_or(String::new(), |p| format!(", policy {p}")),
+        if parallel { ", parallel" } else { "" }
+    )
 }
 
 /// The channels of a fitted twin, without its baseline (a metrics-only twin).
@@ -707,7 +802,7 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
     let policy = args.policy.as_deref().unwrap_or(DEFAULT_POLICY);
     let gated = args.twin == TwinMode::Adapt && policy == GATED;
     if args.twin == TwinMode::Adapt && !gated {
-        X::policy(policy)?;
+        self::policy::<X>(policy)?;
     }
     let twin = match args.twin {
         TwinMode::Off => None,
@@ -750,11 +845,11 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         seed: args.seed,
         duration_s: args.duration * X::UNIT_S,
         fault_time_s,
-        controller: X::controller_line(args.twin, adapting.then_some(policy), args.parallel),
+        controller: controller_line::<X>(args.twin, adapting.then_some(policy), args.parallel),
         rmse_tracking: stats.rmse,
         rmse_tracking_after_fault: stats.rmse_after_fault,
         max_tracking_error: stats.max,
-        tracking_units: X::tracking_units(),
+        tracking_units: X::TRACKING_UNITS.to_string(),
         diverged: r.diverged_at_s.is_some(),
         diverged_at_s: r.diverged_at_s,
         solver_failures: r.solver_failures,
@@ -788,9 +883,14 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
 
 /// Prints the result, the twin's first detection, its adaptations and warnings.
 fn print_summary<X: RunPlant>(summary: &RunSummary, twin: TwinMode) {
+    let (unit, d) = X::ERROR_UNIT;
+    let after = summary
+        .rmse_tracking_after_fault
+        .map_or("-".to_string(), |v| format!("{v:.d$}"));
     println!(
-        "{}{}",
-        X::result_line(summary),
+        "rmse {:.d$} {unit}, after fault {after} {unit}, max {:.d$} {unit}{}",
+        summary.rmse_tracking,
+        summary.max_tracking_error,
         if summary.diverged { ", DIVERGED" } else { "" }
     );
     if twin == TwinMode::Off {
@@ -798,9 +898,11 @@ fn print_summary<X: RunPlant>(summary: &RunSummary, twin: TwinMode) {
     }
     match summary.detections.first() {
         Some(d) => println!(
-            "twin: {} detection(s); first at {}: channel {}, {} {} (z = {:.1}), cause {}",
+            "twin: {} detection(s); first at {:.*} {}: channel {}, {} {} (z = {:.1}), cause {}",
             summary.detections.len(),
-            X::time_text(d.time_s),
+            X::TIME_DECIMALS,
+            d.time_s / X::UNIT_S,
+            X::UNIT,
             d.channel,
             d.metric,
             d.direction,
@@ -841,7 +943,7 @@ pub fn main<X: RunPlant>(
         return;
     }
     if args.list_policies {
-        for (name, _) in X::policies() {
+        for (name, _) in policies::<X>() {
             println!("{name}");
         }
         return;

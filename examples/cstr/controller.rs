@@ -27,18 +27,11 @@ use infotwin::traits::{
     ParameterSpec, StateEstimator,
 };
 
-use std::error::Error;
-
-use infotwin::adapt::{
-    AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor,
-    ReidentSettings, ReidentificationPolicy,
-};
-use infotwin::fit::FitSpec;
+use infotwin::adapt::{Equation, Regressor};
 use infotwin::metrics::Estimator;
 use infotwin::twin::ChannelSpec;
 
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
-use crate::run::GATED;
 
 /// Control period, s (0.05 min).
 pub const CONTROL_DT_S: f64 = 3.0;
@@ -347,12 +340,6 @@ impl StateEstimator for CstrEstimator {
 //   scenario's reference seed. Saved as one fitted-twin JSON file and reused while it
 //   matches.
 
-/// Bins per feature.
-pub const BINS: u32 = 6;
-/// Target false alarms per hour, over all channels and statistics.
-pub const FALSE_ALARMS_PER_HOUR: f64 = 1.0;
-/// Add-α smoothing of the frozen distribution.
-pub const SMOOTHING: f64 = 0.5;
 /// Seed of the run the bin edges are fitted on.
 pub const EDGE_SEED: u64 = 1000;
 /// Seeds of the runs the baseline is learned on.
@@ -367,22 +354,6 @@ pub const FLEET_RUN_MIN: f64 = 120.0;
 /// Channels: name and the optimizer input each watches (the action is always the coolant).
 pub const CHANNELS: [(&str, usize); 3] = [("T", 1), ("CA", 0), ("T_resid", 3)];
 
-/// The adaptation policies the example offers.
-pub const POLICIES: [(&str, &str); 3] = [
-    (
-        "paper",
-        "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
-    ),
-    (
-        "reident",
-        "event-triggered re-identification of the catalyst activity by least squares",
-    ),
-    (
-        GATED,
-        "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
-    ),
-];
-
 /// The channel `i` of [`CHANNELS`].
 pub fn spec_of(i: usize) -> ChannelSpec {
     let (name, feature) = CHANNELS[i];
@@ -394,46 +365,6 @@ pub fn spec_of(i: usize) -> ChannelSpec {
         window: TWIN_WINDOW,
         estimator: Estimator::MillerMadow,
     }
-}
-
-/// What the library fits: the three channels, 6 quantile bins, one false alarm per hour.
-pub fn fit_spec() -> FitSpec {
-    let mut spec = FitSpec::new(
-        CONTROL_DT_S,
-        (0..CHANNELS.len()).map(spec_of).collect(),
-        BINS,
-    );
-    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
-    spec.smoothing = SMOOTHING;
-    spec.data_tag = format!(
-        "cstr nominal {FLEET_RUN_MIN} min runs: edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{}",
-        LEARN_SEEDS.start(),
-        LEARN_SEEDS.end(),
-        CALIBRATION_SEEDS.start(),
-        CALIBRATION_SEEDS.end(),
-        VERIFICATION_SEEDS.start(),
-        VERIFICATION_SEEDS.end()
-    );
-    spec
-}
-
-/// The envelopes the feedback stage enforces: the MPC's parameters and the filter's
-/// process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the runner keeps
-/// a fixed 3 s cycle. The stage runs every cycle ([`FEEDBACK_EVERY`]).
-pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
-    let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
-    specs.push(ParameterSpec {
-        parameter: Parameter::EstimatorNoiseScale,
-        nominal: 1.0,
-        min: 0.5,
-        max: 4.0,
-        max_rate_per_s: 0.02,
-    });
-    let settings = FeedbackSettings {
-        update_every: FEEDBACK_EVERY,
-        ..FeedbackSettings::default()
-    };
-    Ok(Feedback::new(&specs, settings)?)
 }
 
 /// Cycles between full updates of the feedback stage: 1, every 3 s cycle. A 15 s clock (5)
@@ -467,29 +398,6 @@ impl Regressor for ActivityRegressor {
             phi: -r,
             y: (x_next[0] - x[0]) / dt_min - p.q / p.v * (p.caf - ca_mean),
         });
-    }
-}
-
-/// The policy named `name`.
-pub fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-    match name {
-        "paper" => Ok(Box::new(PaperPolicy::default())),
-        "reident" => Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(ActivityRegressor {
-                params: CstrParams::default(),
-            }) as Box<dyn Regressor + Send>,
-            ReidentSettings {
-                capacity: 200,
-                ..ReidentSettings::default()
-            },
-        )?)),
-        GATED => {
-            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
-        }
-        other => {
-            let names: Vec<&str> = POLICIES.iter().map(|p| p.0).collect();
-            Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())
-        }
     }
 }
 

@@ -31,15 +31,16 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, Feedback};
-use infotwin::fit::FitSpec;
-use infotwin::report::{Marker, ReportError, RunSummary, TimeSeries};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::estimate::KalmanFilter;
+use infotwin::mpc::LinearMpc;
+use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
-use infotwin::traits::{Controller, StateEstimator};
+use infotwin::twin::ChannelSpec;
 
 use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
 use plant::{Cstr, CstrParams};
-use run::{Help, RunPlant, TwinMode};
+use run::{Help, RunPlant};
 use scenario::Scenario;
 
 /// The reactor in the shared run mode.
@@ -78,7 +79,6 @@ impl RunPlant for Reactor {
     const DOB_GAIN: f64 = 0.05;
     const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
     const PROGRESS_S: Option<f64> = None;
-    const FAR_PER_HOUR: f64 = controller::FALSE_ALARMS_PER_HOUR;
     const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4] = [
         controller::EDGE_SEED..=controller::EDGE_SEED,
         controller::LEARN_SEEDS,
@@ -100,18 +100,32 @@ impl RunPlant for Reactor {
     fn fault_time_s(s: Scenario) -> Option<f64> {
         s.fault_time_s()
     }
-    fn policies() -> &'static [(&'static str, &'static str)] {
-        &controller::POLICIES
+    const REIDENT: &'static str =
+        "event-triggered re-identification of the catalyst activity by least squares";
+    fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        let params = CstrParams::default();
+        let activity = controller::ActivityRegressor { params };
+        let settings = ReidentSettings {
+            capacity: 200,
+            ..ReidentSettings::default()
+        };
+        Ok(Box::new(ReidentificationPolicy::new(
+            Box::new(activity),
+            settings,
+        )?))
     }
-    fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-        controller::policy(name)
+    const NOISE_RATE_PER_S: f64 = 0.02;
+    fn channel_specs() -> Vec<ChannelSpec> {
+        (0..3).map(controller::spec_of).collect()
     }
-    fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
-        controller::feedback(ctrl)
+    const RUN_WORD: &'static str = "runs";
+    fn controller() -> String {
+        format!("linear MPC (Clarabel) on the linearisation at (0.5 mol/L, 350 K), 3 s cycle, horizon {} steps, re-linearised Kalman filter", controller::HORIZON)
     }
-    fn fit_spec() -> FitSpec {
-        controller::fit_spec()
-    }
+    const TWIN: (usize, usize) = (controller::TWIN_LAG, controller::TWIN_WINDOW);
+    const ERROR_UNIT: (&'static str, usize) = ("K", 3);
+    const TRACKING_UNITS: &'static str = "K (reactor temperature)";
+    const TIME_DECIMALS: usize = 1;
 
     fn build(
         _: Scenario,
@@ -174,46 +188,17 @@ impl RunPlant for Reactor {
             markers,
         )
     }
-    fn solver_failures(ctrl: &CstrMpc) -> u64 {
-        ctrl.mpc().solver_failures()
+    fn mpc(ctrl: &CstrMpc) -> &LinearMpc {
+        ctrl.mpc()
     }
-    fn inject_solver_failures(c: &mut CstrMpc, p: f64, seed: u64) -> Result<(), Box<dyn Error>> {
-        Ok(c.mpc_mut().inject_solve_failures(p, seed)?)
+    fn mpc_mut(ctrl: &mut CstrMpc) -> &mut LinearMpc {
+        ctrl.mpc_mut()
     }
     fn set_disturbance_observer(ctrl: &mut CstrMpc, gain: f64) {
         ctrl.set_disturbance_observer(gain);
     }
-    fn innovation(est: &CstrEstimator) -> (&[f64], &[f64]) {
-        (
-            est.kalman().innovation(),
-            est.kalman().innovation_covariance(),
-        )
-    }
-    fn controller_line(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String {
-        format!(
-            "linear MPC (Clarabel) on the linearisation at (0.5 mol/L, 350 K), 3 s cycle, horizon {} steps, re-linearised Kalman filter; twin {} (channels T, CA, T_resid, lag {} cycles, window {}{}{})",
-            controller::HORIZON,
-            twin.name(),
-            controller::TWIN_LAG,
-            controller::TWIN_WINDOW,
-            policy.map_or(String::new(), |p| format!(", policy {p}")),
-            if parallel { ", parallel" } else { "" }
-        )
-    }
-    fn tracking_units() -> String {
-        "K (reactor temperature)".to_string()
-    }
-    fn result_line(s: &RunSummary) -> String {
-        let after = s
-            .rmse_tracking_after_fault
-            .map_or("-".to_string(), |v| format!("{v:.3}"));
-        format!(
-            "rmse {:.3} K, after fault {after} K, max {:.3} K",
-            s.rmse_tracking, s.max_tracking_error
-        )
-    }
-    fn time_text(t_s: f64) -> String {
-        format!("{:.1} min", t_s / 60.0)
+    fn kalman(est: &CstrEstimator) -> &KalmanFilter {
+        est.kalman()
     }
 }
 
@@ -258,7 +243,7 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     let ex = cli::Example {
         name: "cstr",
         default_duration: 120.0,
-        far_per_hour: Reactor::FAR_PER_HOUR,
+        far_per_hour: run::FALSE_ALARMS_PER_HOUR,
     };
     cli::validate(v, &ex, plan)
 }

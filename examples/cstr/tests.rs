@@ -3,7 +3,7 @@
 
 use super::*;
 use infotwin::twin::{Twin, TwinChannel};
-use run::Setup;
+use run::{Setup, TwinMode};
 
 /// The command line, parsed as `cstr` parses it.
 fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(

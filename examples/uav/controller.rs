@@ -22,18 +22,11 @@ use infotwin::traits::{
     ParameterSpec, StateEstimator,
 };
 
-use std::error::Error;
-
-use infotwin::adapt::{
-    AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy, Regressor,
-    ReidentSettings, ReidentificationPolicy,
-};
-use infotwin::fit::FitSpec;
+use infotwin::adapt::{Equation, Regressor};
 use infotwin::metrics::Estimator;
 use infotwin::twin::ChannelSpec;
 
 use crate::plant::QuadParams;
-use crate::run::GATED;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
 /// Control period, s (50 Hz).
@@ -358,12 +351,6 @@ pub const TWIN_WINDOW: usize = 250;
 //   alarms. None of these seeds is used for the scenarios' reference runs (seed 1) or the
 //   validation study's. Saved as one fitted-twin JSON file and reused while it matches.
 
-/// Bins per feature.
-pub const BINS: u32 = 6;
-/// Target false alarms per hour of operation, over all channels and statistics.
-pub const FALSE_ALARMS_PER_HOUR: f64 = 1.0;
-/// Add-α smoothing of the frozen distribution.
-pub const SMOOTHING: f64 = 0.5;
 /// Seed of the flight the bin edges are fitted on.
 pub const EDGE_SEED: u64 = 1000;
 /// Seeds of the flights the baseline is learned on.
@@ -378,22 +365,6 @@ pub const FLEET_FLIGHT_S: f64 = 60.0;
 /// Axis names, in channel order.
 pub const AXES: [&str; 3] = ["x", "y", "z"];
 
-/// The adaptation policies the example offers.
-pub const POLICIES: [(&str, &str); 3] = [
-    (
-        "paper",
-        "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
-    ),
-    (
-        "reident",
-        "event-triggered re-identification: the twin says when and which, least squares how much",
-    ),
-    (
-        GATED,
-        "the twin times the classical remedy: offset-free MPC (disturbance observer) from the first alarm on",
-    ),
-];
-
 /// The channel of axis `k`.
 pub fn spec_of(k: usize) -> ChannelSpec {
     ChannelSpec {
@@ -404,43 +375,6 @@ pub fn spec_of(k: usize) -> ChannelSpec {
         window: TWIN_WINDOW,
         estimator: Estimator::MillerMadow,
     }
-}
-
-/// What the library fits: the three axis channels, 6 quantile bins, one false alarm per hour.
-pub fn fit_spec() -> FitSpec {
-    let mut spec = FitSpec::new(CONTROL_DT_S, (0..3).map(spec_of).collect(), BINS);
-    spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
-    spec.smoothing = SMOOTHING;
-    spec.data_tag = format!(
-        "uav nominal {FLEET_FLIGHT_S} s flights: edges seed {EDGE_SEED}, learning {}-{}, calibration {}-{}, verification {}-{}",
-        LEARN_SEEDS.start(),
-        LEARN_SEEDS.end(),
-        CALIBRATION_SEEDS.start(),
-        CALIBRATION_SEEDS.end(),
-        VERIFICATION_SEEDS.start(),
-        VERIFICATION_SEEDS.end()
-    );
-    spec
-}
-
-/// The envelopes the feedback stage enforces: the MPC's adjustable parameters and the Kalman
-/// filter's process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the runner
-/// keeps a fixed 50 Hz cycle. The stage runs on a 0.1 s clock ([`FEEDBACK_EVERY`] cycles) and
-/// at once when an alarm is raised or clears.
-pub fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
-    let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
-    specs.push(ParameterSpec {
-        parameter: Parameter::EstimatorNoiseScale,
-        nominal: 1.0,
-        min: 0.5,
-        max: 4.0,
-        max_rate_per_s: 1.0,
-    });
-    let settings = FeedbackSettings {
-        update_every: FEEDBACK_EVERY,
-        ..FeedbackSettings::default()
-    };
-    Ok(Feedback::new(&specs, settings)?)
 }
 
 /// Cycles between full updates of the feedback stage: 0.1 s at 50 Hz, a tenth of the hold time
@@ -472,27 +406,6 @@ impl Regressor for DragRegressor {
                 phi: -CONTROL_DT_S * axis[i] / self.mass_kg * v,
                 y: x_next[3 + i] - v - CONTROL_DT_S * u[i],
             });
-        }
-    }
-}
-
-/// The policy named `name`.
-pub fn policy(
-    name: &str,
-    mass_kg: f64,
-) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-    match name {
-        "paper" => Ok(Box::new(PaperPolicy::default())),
-        "reident" => Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(DragRegressor { mass_kg }) as Box<dyn Regressor + Send>,
-            ReidentSettings::default(),
-        )?)),
-        GATED => {
-            Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
-        }
-        other => {
-            let names: Vec<&str> = POLICIES.iter().map(|p| p.0).collect();
-            Err(format!("unknown policy '{other}'; one of: {}", names.join(", ")).into())
         }
     }
 }

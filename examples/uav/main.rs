@@ -38,16 +38,17 @@ mod wind;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, Feedback};
-use infotwin::fit::FitSpec;
-use infotwin::report::{Marker, ReportError, RunSummary};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::estimate::KalmanFilter;
+use infotwin::mpc::LinearMpc;
+use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
-use infotwin::traits::{Controller, StateEstimator};
+use infotwin::twin::ChannelSpec;
 
 use attitude::{Vehicle, VehicleConfig};
 use controller::{TrackingMpc, TranslationalEstimator, CONTROL_DT_S, NU, NX};
 use output::Timeseries;
-use run::{Help, RunPlant, TwinMode};
+use run::{Help, RunPlant};
 use scenario::Scenario;
 
 /// The quadrotor in the shared run mode.
@@ -81,7 +82,6 @@ impl RunPlant for Uav {
     const DOB_GAIN: f64 = 0.02;
     const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
     const PROGRESS_S: Option<f64> = Some(5.0);
-    const FAR_PER_HOUR: f64 = controller::FALSE_ALARMS_PER_HOUR;
     const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4] = [
         controller::EDGE_SEED..=controller::EDGE_SEED,
         controller::LEARN_SEEDS,
@@ -103,18 +103,32 @@ impl RunPlant for Uav {
     fn fault_time_s(s: Scenario) -> Option<f64> {
         s.fault_time_s()
     }
-    fn policies() -> &'static [(&'static str, &'static str)] {
-        &controller::POLICIES
+    const REIDENT: &'static str =
+        "event-triggered re-identification: the twin says when and which, least squares how much";
+    fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        let mass_kg = VehicleConfig::default().params.mass_kg;
+        let drag = controller::DragRegressor { mass_kg };
+        let settings = ReidentSettings::default();
+        Ok(Box::new(ReidentificationPolicy::new(
+            Box::new(drag),
+            settings,
+        )?))
     }
-    fn policy(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-        controller::policy(name, VehicleConfig::default().params.mass_kg)
+    const NOISE_RATE_PER_S: f64 = 1.0;
+    fn channel_specs() -> Vec<ChannelSpec> {
+        (0..3).map(controller::spec_of).collect()
     }
-    fn feedback(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
-        controller::feedback(ctrl)
+    const RUN_WORD: &'static str = "flights";
+    fn controller() -> String {
+        format!(
+            "linear MPC (Clarabel), 50 Hz, horizon {} steps, Kalman filter",
+            controller::HORIZON
+        )
     }
-    fn fit_spec() -> FitSpec {
-        controller::fit_spec()
-    }
+    const TWIN: (usize, usize) = (controller::TWIN_LAG, controller::TWIN_WINDOW);
+    const ERROR_UNIT: (&'static str, usize) = ("m", 4);
+    const TRACKING_UNITS: &'static str = "m";
+    const TIME_DECIMALS: usize = 2;
 
     fn build(
         scenario: Scenario,
@@ -176,50 +190,17 @@ impl RunPlant for Uav {
         output::write_timeseries_csv(&out.join("timeseries.csv"), log)?;
         output::write_metrics_svg(&out.join("metrics.svg"), log, fault_time_s, markers)
     }
-    fn solver_failures(ctrl: &TrackingMpc) -> u64 {
-        ctrl.mpc().solver_failures()
+    fn mpc(ctrl: &TrackingMpc) -> &LinearMpc {
+        ctrl.mpc()
     }
-    fn inject_solver_failures(
-        c: &mut TrackingMpc,
-        p: f64,
-        seed: u64,
-    ) -> Result<(), Box<dyn Error>> {
-        Ok(c.mpc_mut().inject_solve_failures(p, seed)?)
+    fn mpc_mut(ctrl: &mut TrackingMpc) -> &mut LinearMpc {
+        ctrl.mpc_mut()
     }
     fn set_disturbance_observer(ctrl: &mut TrackingMpc, gain: f64) {
         ctrl.set_disturbance_observer(gain);
     }
-    fn innovation(est: &TranslationalEstimator) -> (&[f64], &[f64]) {
-        (
-            est.kalman().innovation(),
-            est.kalman().innovation_covariance(),
-        )
-    }
-    fn controller_line(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String {
-        format!(
-            "linear MPC (Clarabel), 50 Hz, horizon {} steps, Kalman filter; twin {} (channels x, y, z, lag {} cycles, window {}{}{})",
-            controller::HORIZON,
-            twin.name(),
-            controller::TWIN_LAG,
-            controller::TWIN_WINDOW,
-            policy.map_or(String::new(), |p| format!(", policy {p}")),
-            if parallel { ", parallel" } else { "" }
-        )
-    }
-    fn tracking_units() -> String {
-        "m".to_string()
-    }
-    fn result_line(s: &RunSummary) -> String {
-        let after = s
-            .rmse_tracking_after_fault
-            .map_or("-".to_string(), |v| format!("{v:.4}"));
-        format!(
-            "rmse {:.4} m, after fault {after} m, max {:.4} m",
-            s.rmse_tracking, s.max_tracking_error
-        )
-    }
-    fn time_text(t_s: f64) -> String {
-        format!("{t_s:.2} s")
+    fn kalman(est: &TranslationalEstimator) -> &KalmanFilter {
+        est.kalman()
     }
 }
 
@@ -267,7 +248,7 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     let ex = cli::Example {
         name: "uav",
         default_duration: 60.0,
-        far_per_hour: Uav::FAR_PER_HOUR,
+        far_per_hour: run::FALSE_ALARMS_PER_HOUR,
     };
     cli::validate(v, &ex, plan)
 }

@@ -144,9 +144,9 @@ fn cli_interface() {
     assert!(parse(["uav", "--list-scenarios"]).unwrap().list_scenarios);
     // every listed policy but the gated one is a parameter policy; the gated one
     // switches the controller instead
-    for (name, _) in controller::POLICIES {
+    for (name, _) in run::policies::<Uav>() {
         assert_eq!(
-            controller::policy(name, 1.0).is_ok(),
+            run::policy::<Uav>(name).is_ok(),
             name != run::GATED,
             "{name}"
         );
