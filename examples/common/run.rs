@@ -171,8 +171,8 @@ pub trait RunPlant: Sized {
     const FEEDBACK_EVERY: u32;
     /// Progress every this many seconds on stderr (`None`: no progress).
     const PROGRESS_S: Option<f64>;
-    /// Seeds of the fit: edges, learning, calibration, verification.
-    const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4];
+    /// Seeds of the held-out runs the thresholds are verified on (after [`FIT_SEEDS`]).
+    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64>;
     /// Length of each fleet run, in the unit of `--duration`.
     const FLEET_LENGTH: f64;
     /// The nominal scenario (the fleet's).
@@ -192,8 +192,8 @@ pub trait RunPlant: Sized {
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
     /// Largest rate of the Kalman filter's process-noise scale, per second.
     const NOISE_RATE_PER_S: f64;
-    /// The twin's channels.
-    fn channel_specs() -> Vec<ChannelSpec>;
+    /// The twin's channels: name, the optimizer input `S` watches, the action `A`.
+    const CHANNELS: &'static [(&'static str, usize, usize)];
     /// What one fleet run is called in the fit's data tag (`flights`, `runs`).
     const RUN_WORD: &'static str;
     /// The summary's controller, before the twin (`linear MPC …, Kalman filter`).
@@ -260,6 +260,39 @@ pub trait RunPlant: Sized {
     /// The estimator's Kalman filter.
     fn kalman(est: &Self::Estimator) -> &KalmanFilter;
 }
+
+/// The forwarding part of a [`RunPlant`] impl, for a plant whose `Scenario` has `all`,
+/// `name`, `description` and `fault_time_s`, whose controller has `mpc`, `mpc_mut` and
+/// `set_disturbance_observer`, and whose estimator has `kalman`.
+macro_rules! forward {
+    () => {
+        fn scenarios() -> &'static [Self::Scenario] {
+            Self::Scenario::all()
+        }
+        fn scenario_name(s: Self::Scenario) -> &'static str {
+            s.name()
+        }
+        fn scenario_description(s: Self::Scenario) -> &'static str {
+            s.description()
+        }
+        fn fault_time_s(s: Self::Scenario) -> Option<f64> {
+            s.fault_time_s()
+        }
+        fn mpc(ctrl: &Self::Controller) -> &infotwin::mpc::LinearMpc {
+            ctrl.mpc()
+        }
+        fn mpc_mut(ctrl: &mut Self::Controller) -> &mut infotwin::mpc::LinearMpc {
+            ctrl.mpc_mut()
+        }
+        fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64) {
+            ctrl.set_disturbance_observer(gain);
+        }
+        fn kalman(est: &Self::Estimator) -> &infotwin::estimate::KalmanFilter {
+            est.kalman()
+        }
+    };
+}
+pub(crate) use forward;
 
 /// How to run.
 pub struct Setup<X: RunPlant> {
@@ -516,7 +549,7 @@ pub fn fitted<X: RunPlant>(
     progress: bool,
 ) -> Result<FittedTwin, Box<dyn Error>> {
     let nominal = X::NOMINAL;
-    let [edges, learning, calibration, verification] = X::FIT_SEEDS;
+    let [edges, learning, calibration, verification] = fit_seeds::<X>();
     let data = || -> Result<FitData, String> {
         if progress {
             println!(
@@ -571,13 +604,38 @@ pub const FALSE_ALARMS_PER_HOUR: f64 = 1.0;
 /// Add-α smoothing of the frozen distribution.
 pub const SMOOTHING: f64 = 0.5;
 
+/// Seeds of the fit's nominal runs: the edges', the baseline's and the calibration's (none
+/// of them a scenario's reference seed or the study's), then the plant's verification seeds.
+pub const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 3] = [1000..=1000, 1001..=1010, 1011..=1020];
+
+/// [`FIT_SEEDS`] and the plant's verification seeds.
+fn fit_seeds<X: RunPlant>() -> [std::ops::RangeInclusive<u64>; 4] {
+    let [e, l, c] = FIT_SEEDS;
+    [e, l, c, X::VERIFICATION_SEEDS]
+}
+
+/// The plant's twin channels: one S and one A feature each, its lag and window, Miller–Madow.
+pub fn channel_specs<X: RunPlant>() -> Vec<ChannelSpec> {
+    X::CHANNELS
+        .iter()
+        .map(|&(name, s, a)| ChannelSpec {
+            name: name.to_string(),
+            s_features: vec![s],
+            a_features: vec![a],
+            lag: X::TWIN.0,
+            window: X::TWIN.1,
+            estimator: infotwin::metrics::Estimator::MillerMadow,
+        })
+        .collect()
+}
+
 /// What the library fits: the plant's channels, [`BINS`] quantile bins, one false alarm per
 /// hour, verified on the held-out seeds.
 pub fn fit_spec<X: RunPlant>() -> FitSpec {
-    let mut spec = FitSpec::new(X::DT_S, X::channel_specs(), BINS);
+    let mut spec = FitSpec::new(X::DT_S, channel_specs::<X>(), BINS);
     spec.far_per_hour = FALSE_ALARMS_PER_HOUR;
     spec.smoothing = SMOOTHING;
-    let [e, l, c, v] = X::FIT_SEEDS;
+    let [e, l, c, v] = fit_seeds::<X>();
     spec.data_tag = format!(
         "{} nominal {} {} {}: edges seed {}, learning {}-{}, calibration {}-{}, verification {}-{}",
         X::HELP.name,
@@ -647,7 +705,7 @@ pub fn feedback<X: RunPlant>(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn 
 
 /// The summary's `controller` line.
 fn controller_line<X: RunPlant>(twin: TwinMode, policy: Option<&str>, parallel: bool) -> String {
-    let names: Vec<String> = X::channel_specs().into_iter().map(|c| c.name).collect();
+    let names: Vec<&str> = X::CHANNELS.iter().map(|c| c.0).collect();
     format!(
         "{}; twin {} (channels {}, lag {} cycles, window {}{}{})",
         X::controller(),
@@ -1062,6 +1120,18 @@ impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
 pub mod checks {
     use super::*;
 
+    /// The plant's channels on fixed `(S edges, A edges)` (a metrics-only twin, nothing to
+    /// learn).
+    pub fn channels<X: RunPlant>(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
+        channel_specs::<X>()
+            .into_iter()
+            .zip(edges)
+            .map(|(c, (s, a))| {
+                TwinChannel::from_edges(c, vec![s.clone()], vec![a.clone()]).unwrap()
+            })
+            .collect()
+    }
+
     /// A plant's `validate`.
     pub type Validate = fn(&crate::cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>>;
 
@@ -1077,32 +1147,36 @@ pub mod checks {
             // `run` refuses before it writes anything
             assert!(run::<X>(&a).unwrap_err().to_string().contains(needle));
         };
-        refused(
-            &[name, "--twin", "monitor", "--policy", "reident"],
-            "--policy reident needs --twin adapt",
-        );
-        refused(
-            &[name, "--twin", "metrics", "--policy", "paper"],
-            "--policy paper needs --twin adapt",
-        );
-        refused(
-            &[name, "--twin", "off", "--policy", "paper"],
-            "needs --twin adapt",
-        );
+        for (argv, needle) in [
+            (
+                &[name, "--twin", "monitor", "--policy", "reident"][..],
+                "--policy reident needs --twin adapt",
+            ),
+            (
+                &[name, "--twin", "metrics", "--policy", "paper"],
+                "--policy paper needs --twin adapt",
+            ),
+            (
+                &[name, "--twin", "off", "--policy", "paper"],
+                "needs --twin adapt",
+            ),
+            (
+                &[name, "--twin", "off", "--stop-twin-at", "20"],
+                "--stop-twin-at needs a twin",
+            ),
+            (
+                &[name, "--twin", "off", "--baseline", "b.json"],
+                "--baseline needs a twin",
+            ),
+        ] {
+            refused(argv, needle);
+        }
         for flag in ["--parallel", "--rebuild-baseline"] {
             refused(
                 &[name, "--twin", "off", flag],
                 &format!("{flag} needs a twin: --twin metrics, monitor or adapt"),
             );
         }
-        refused(
-            &[name, "--twin", "off", "--stop-twin-at", "20"],
-            "--stop-twin-at needs a twin",
-        );
-        refused(
-            &[name, "--twin", "off", "--baseline", "b.json"],
-            "--baseline needs a twin",
-        );
         // a stop at or after the end, or before the start, would never happen
         refused(&[name, "--stop-twin-at", end], "--duration");
         refused(&[name, "--stop-twin-at=-1"], "--stop-twin-at");

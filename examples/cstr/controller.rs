@@ -28,8 +28,6 @@ use infotwin::traits::{
 };
 
 use infotwin::adapt::{Equation, Regressor};
-use infotwin::metrics::Estimator;
-use infotwin::twin::ChannelSpec;
 
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
 
@@ -340,32 +338,13 @@ impl StateEstimator for CstrEstimator {
 //   scenario's reference seed. Saved as one fitted-twin JSON file and reused while it
 //   matches.
 
-/// Seed of the run the bin edges are fitted on.
-pub const EDGE_SEED: u64 = 1000;
-/// Seeds of the runs the baseline is learned on.
-pub const LEARN_SEEDS: std::ops::RangeInclusive<u64> = 1001..=1010;
-/// Seeds of the runs the thresholds are calibrated on.
-pub const CALIBRATION_SEEDS: std::ops::RangeInclusive<u64> = 1011..=1020;
 /// Seeds of the held-out runs the thresholds are verified on.
 pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1025;
 /// Length of each fleet run, min.
 pub const FLEET_RUN_MIN: f64 = 120.0;
 
-/// Channels: name and the optimizer input each watches (the action is always the coolant).
-pub const CHANNELS: [(&str, usize); 3] = [("T", 1), ("CA", 0), ("T_resid", 3)];
-
-/// The channel `i` of [`CHANNELS`].
-pub fn spec_of(i: usize) -> ChannelSpec {
-    let (name, feature) = CHANNELS[i];
-    ChannelSpec {
-        name: name.to_string(),
-        s_features: vec![feature],
-        a_features: vec![0],
-        lag: TWIN_LAG,
-        window: TWIN_WINDOW,
-        estimator: Estimator::MillerMadow,
-    }
-}
+/// The channels: name, the optimizer input `S` watches and the action `A` (always the coolant).
+pub const CHANNELS: [(&str, usize, usize); 3] = [("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)];
 
 /// Cycles between full updates of the feedback stage: 1, every 3 s cycle. A 15 s clock (5)
 /// cut the stage's cost fivefold but its fewer, larger steps (same rate per second) ran the

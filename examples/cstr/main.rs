@@ -32,11 +32,8 @@ use std::error::Error;
 use std::path::Path;
 
 use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
-use infotwin::estimate::KalmanFilter;
-use infotwin::mpc::LinearMpc;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
-use infotwin::twin::ChannelSpec;
 
 use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
 use plant::{Cstr, CstrParams};
@@ -79,27 +76,12 @@ impl RunPlant for Reactor {
     const DOB_GAIN: f64 = 0.05;
     const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
     const PROGRESS_S: Option<f64> = None;
-    const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4] = [
-        controller::EDGE_SEED..=controller::EDGE_SEED,
-        controller::LEARN_SEEDS,
-        controller::CALIBRATION_SEEDS,
-        controller::VERIFICATION_SEEDS,
-    ];
+    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = controller::VERIFICATION_SEEDS;
     const FLEET_LENGTH: f64 = controller::FLEET_RUN_MIN;
     const NOMINAL: Scenario = Scenario::Nominal;
 
-    fn scenarios() -> &'static [Scenario] {
-        Scenario::all()
-    }
-    fn scenario_name(s: Scenario) -> &'static str {
-        s.name()
-    }
-    fn scenario_description(s: Scenario) -> &'static str {
-        s.description()
-    }
-    fn fault_time_s(s: Scenario) -> Option<f64> {
-        s.fault_time_s()
-    }
+    // scenarios, MPC and Kalman filter through the plant's own accessors
+    run::forward!();
     const REIDENT: &'static str =
         "event-triggered re-identification of the catalyst activity by least squares";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
@@ -115,9 +97,7 @@ impl RunPlant for Reactor {
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
-    fn channel_specs() -> Vec<ChannelSpec> {
-        (0..3).map(controller::spec_of).collect()
-    }
+    const CHANNELS: &'static [(&'static str, usize, usize)] = &controller::CHANNELS;
     const RUN_WORD: &'static str = "runs";
     fn controller() -> String {
         format!("linear MPC (Clarabel) on the linearisation at (0.5 mol/L, 350 K), 3 s cycle, horizon {} steps, re-linearised Kalman filter", controller::HORIZON)
@@ -187,18 +167,6 @@ impl RunPlant for Reactor {
             fault_time_s,
             markers,
         )
-    }
-    fn mpc(ctrl: &CstrMpc) -> &LinearMpc {
-        ctrl.mpc()
-    }
-    fn mpc_mut(ctrl: &mut CstrMpc) -> &mut LinearMpc {
-        ctrl.mpc_mut()
-    }
-    fn set_disturbance_observer(ctrl: &mut CstrMpc, gain: f64) {
-        ctrl.set_disturbance_observer(gain);
-    }
-    fn kalman(est: &CstrEstimator) -> &KalmanFilter {
-        est.kalman()
     }
 }
 

@@ -5,23 +5,16 @@ use super::*;
 use infotwin::twin::{Twin, TwinChannel};
 use run::{Setup, TwinMode};
 
-/// The command line, parsed as `cstr` parses it.
+/// The command line, parsed as the example parses it.
 fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
     argv: I,
 ) -> Result<run::Args, clap::Error> {
     run::parse_from::<Reactor, _, _>(argv)
 }
 
-/// The channels, from per-channel `(S edges, A edges)`.
+/// The channels on fixed edges.
 fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
-    edges
-        .iter()
-        .enumerate()
-        .map(|(k, (s, a))| {
-            TwinChannel::from_edges(controller::spec_of(k), vec![s.clone()], vec![a.clone()])
-                .unwrap()
-        })
-        .collect()
+    run::checks::channels::<Reactor>(edges)
 }
 
 fn metrics_twin() -> Twin {

@@ -23,8 +23,6 @@ use infotwin::traits::{
 };
 
 use infotwin::adapt::{Equation, Regressor};
-use infotwin::metrics::Estimator;
-use infotwin::twin::ChannelSpec;
 
 use crate::plant::QuadParams;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
@@ -351,31 +349,13 @@ pub const TWIN_WINDOW: usize = 250;
 //   alarms. None of these seeds is used for the scenarios' reference runs (seed 1) or the
 //   validation study's. Saved as one fitted-twin JSON file and reused while it matches.
 
-/// Seed of the flight the bin edges are fitted on.
-pub const EDGE_SEED: u64 = 1000;
-/// Seeds of the flights the baseline is learned on.
-pub const LEARN_SEEDS: std::ops::RangeInclusive<u64> = 1001..=1010;
-/// Seeds of the flights the thresholds are calibrated on.
-pub const CALIBRATION_SEEDS: std::ops::RangeInclusive<u64> = 1011..=1020;
 /// Seeds of the held-out flights the thresholds are verified on (3 h of one-minute flights).
 pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1200;
 /// Duration of each fleet flight, s.
 pub const FLEET_FLIGHT_S: f64 = 60.0;
 
-/// Axis names, in channel order.
-pub const AXES: [&str; 3] = ["x", "y", "z"];
-
-/// The channel of axis `k`.
-pub fn spec_of(k: usize) -> ChannelSpec {
-    ChannelSpec {
-        name: AXES[k].to_string(),
-        s_features: vec![k],
-        a_features: vec![k],
-        lag: TWIN_LAG,
-        window: TWIN_WINDOW,
-        estimator: Estimator::MillerMadow,
-    }
-}
+/// The channels: name, the optimizer input `S` watches and the action `A` (one per axis).
+pub const CHANNELS: [(&str, usize, usize); 3] = [("x", 0, 0), ("y", 1, 1), ("z", 2, 2)];
 
 /// Cycles between full updates of the feedback stage: 0.1 s at 50 Hz, a tenth of the hold time
 /// and short against the seconds an adaptation takes; each step it emits makes the MPC

@@ -39,11 +39,8 @@ use std::error::Error;
 use std::path::Path;
 
 use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
-use infotwin::estimate::KalmanFilter;
-use infotwin::mpc::LinearMpc;
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
-use infotwin::twin::ChannelSpec;
 
 use attitude::{Vehicle, VehicleConfig};
 use controller::{TrackingMpc, TranslationalEstimator, CONTROL_DT_S, NU, NX};
@@ -82,27 +79,12 @@ impl RunPlant for Uav {
     const DOB_GAIN: f64 = 0.02;
     const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
     const PROGRESS_S: Option<f64> = Some(5.0);
-    const FIT_SEEDS: [std::ops::RangeInclusive<u64>; 4] = [
-        controller::EDGE_SEED..=controller::EDGE_SEED,
-        controller::LEARN_SEEDS,
-        controller::CALIBRATION_SEEDS,
-        controller::VERIFICATION_SEEDS,
-    ];
+    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = controller::VERIFICATION_SEEDS;
     const FLEET_LENGTH: f64 = controller::FLEET_FLIGHT_S;
     const NOMINAL: Scenario = Scenario::Nominal;
 
-    fn scenarios() -> &'static [Scenario] {
-        Scenario::all()
-    }
-    fn scenario_name(s: Scenario) -> &'static str {
-        s.name()
-    }
-    fn scenario_description(s: Scenario) -> &'static str {
-        s.description()
-    }
-    fn fault_time_s(s: Scenario) -> Option<f64> {
-        s.fault_time_s()
-    }
+    // scenarios, MPC and Kalman filter through the plant's own accessors
+    run::forward!();
     const REIDENT: &'static str =
         "event-triggered re-identification: the twin says when and which, least squares how much";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
@@ -115,9 +97,7 @@ impl RunPlant for Uav {
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 1.0;
-    fn channel_specs() -> Vec<ChannelSpec> {
-        (0..3).map(controller::spec_of).collect()
-    }
+    const CHANNELS: &'static [(&'static str, usize, usize)] = &controller::CHANNELS;
     const RUN_WORD: &'static str = "flights";
     fn controller() -> String {
         format!(
@@ -189,18 +169,6 @@ impl RunPlant for Uav {
     ) -> Result<(), ReportError> {
         output::write_timeseries_csv(&out.join("timeseries.csv"), log)?;
         output::write_metrics_svg(&out.join("metrics.svg"), log, fault_time_s, markers)
-    }
-    fn mpc(ctrl: &TrackingMpc) -> &LinearMpc {
-        ctrl.mpc()
-    }
-    fn mpc_mut(ctrl: &mut TrackingMpc) -> &mut LinearMpc {
-        ctrl.mpc_mut()
-    }
-    fn set_disturbance_observer(ctrl: &mut TrackingMpc, gain: f64) {
-        ctrl.set_disturbance_observer(gain);
-    }
-    fn kalman(est: &TranslationalEstimator) -> &KalmanFilter {
-        est.kalman()
     }
 }
 

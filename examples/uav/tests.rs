@@ -4,23 +4,16 @@ use super::*;
 use infotwin::twin::{Twin, TwinChannel};
 use run::Setup;
 
-/// The command line, parsed as `uav` parses it.
+/// The command line, parsed as the example parses it.
 fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
     argv: I,
 ) -> Result<run::Args, clap::Error> {
     run::parse_from::<Uav, _, _>(argv)
 }
 
-/// The channels, from per-axis `(S edges, A edges)`.
+/// The channels on fixed edges.
 fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
-    edges
-        .iter()
-        .enumerate()
-        .map(|(k, (s, a))| {
-            TwinChannel::from_edges(controller::spec_of(k), vec![s.clone()], vec![a.clone()])
-                .unwrap()
-        })
-        .collect()
+    run::checks::channels::<Uav>(edges)
 }
 
 #[test]
