@@ -324,7 +324,7 @@ impl StateEstimator for CstrEstimator {
     }
 }
 
-// ---- the twin: its channels, the fit, the feedback envelope, the policies ----
+// ---- the twin (set in main.rs's `RunPlant` impl; this file keeps the regressor) ----
 //
 // * **Channels** — `T`: `S` = the temperature tracking error (the MPC's optimizer input),
 //   `A` = the coolant temperature; `CA`: the concentration error and the coolant;
@@ -337,20 +337,6 @@ impl StateEstimator for CstrEstimator {
 //   runs: 10 h, above the 3 h the rule of three asks for at 1/h). None of them is a
 //   scenario's reference seed. Saved as one fitted-twin JSON file and reused while it
 //   matches.
-
-/// Seeds of the held-out runs the thresholds are verified on.
-pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1025;
-/// Length of each fleet run, min.
-pub const FLEET_RUN_MIN: f64 = 120.0;
-
-/// The channels: name, the optimizer input `S` watches and the action `A` (always the coolant).
-pub const CHANNELS: [(&str, usize, usize); 3] = [("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)];
-
-/// Cycles between full updates of the feedback stage: 1, every 3 s cycle. A 15 s clock (5)
-/// cut the stage's cost fivefold but its fewer, larger steps (same rate per second) ran the
-/// reactor away under the feed-temperature step (seed 1: RMSE 0.80 → 31.8 K) and worsened
-/// fouling (7.9 → 30.0 K): on this plant the rate limits were tuned for one step per cycle.
-pub const FEEDBACK_EVERY: u32 = 1;
 
 /// The catalyst activity seen through the concentration balance: over one cycle (trapezoid),
 /// `ΔC_A/Δt − q/V (C_Af − C̄_A) = α · (−k̄ C_A)` with `k` at the nominal `k₀`.

@@ -74,10 +74,13 @@ impl RunPlant for Reactor {
     const SIZES: (usize, usize, usize) = (6, 1, 2);
     /// Per cycle: a 1 min time constant at 3 s.
     const DOB_GAIN: f64 = 0.05;
-    const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
+    /// cut the stage's cost fivefold but its fewer, larger steps (same rate per second) ran the
+    /// reactor away under the feed-temperature step (seed 1: RMSE 0.80 → 31.8 K) and worsened
+    /// fouling (7.9 → 30.0 K): on this plant the rate limits were tuned for one step per cycle.
+    const FEEDBACK_EVERY: u32 = 1;
     const PROGRESS_S: Option<f64> = None;
-    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = controller::VERIFICATION_SEEDS;
-    const FLEET_LENGTH: f64 = controller::FLEET_RUN_MIN;
+    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1025;
+    const FLEET_LENGTH: f64 = 120.0;
     const NOMINAL: Scenario = Scenario::Nominal;
 
     // scenarios, MPC and Kalman filter through the plant's own accessors
@@ -97,7 +100,8 @@ impl RunPlant for Reactor {
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
-    const CHANNELS: &'static [(&'static str, usize, usize)] = &controller::CHANNELS;
+    const CHANNELS: &'static [(&'static str, usize, usize)] =
+        &[("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)];
     const RUN_WORD: &'static str = "runs";
     fn controller() -> String {
         format!("linear MPC (Clarabel) on the linearisation at (0.5 mol/L, 350 K), 3 s cycle, horizon {} steps, re-linearised Kalman filter", controller::HORIZON)

@@ -336,7 +336,7 @@ pub const TWIN_LAG: usize = 10;
 /// Twin window, cycles (5 s).
 pub const TWIN_WINDOW: usize = 250;
 
-// ---- the twin: its channels, the fit, the feedback envelope, the policies ----
+// ---- the twin (set in main.rs's `RunPlant` impl; this file keeps the regressor) ----
 //
 // * **Channels** — one per axis (x, y, z): `S` = the axis' position tracking error (the
 //   MPC's optimizer input), `A` = the axis' acceleration command, `S' = S(t + 10 cycles)`
@@ -348,19 +348,6 @@ pub const TWIN_WINDOW: usize = 250;
 //   flights: the 3 h the rule of three asks for at 1/h), which must raise at most 3 merged
 //   alarms. None of these seeds is used for the scenarios' reference runs (seed 1) or the
 //   validation study's. Saved as one fitted-twin JSON file and reused while it matches.
-
-/// Seeds of the held-out flights the thresholds are verified on (3 h of one-minute flights).
-pub const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1200;
-/// Duration of each fleet flight, s.
-pub const FLEET_FLIGHT_S: f64 = 60.0;
-
-/// The channels: name, the optimizer input `S` watches and the action `A` (one per axis).
-pub const CHANNELS: [(&str, usize, usize); 3] = [("x", 0, 0), ("y", 1, 1), ("z", 2, 2)];
-
-/// Cycles between full updates of the feedback stage: 0.1 s at 50 Hz, a tenth of the hold time
-/// and short against the seconds an adaptation takes; each step it emits makes the MPC
-/// re-derive its QP, so fewer, larger steps (same rate per second) cost the loop less.
-pub const FEEDBACK_EVERY: u32 = 5;
 
 /// Drag seen through the translational model: per axis i,
 /// `v⁺ − v − Ts·u = −Ts·(e_i/m)·v · c` (first order in `Ts`), one equation `y = c·φ` per axis.

@@ -77,10 +77,12 @@ impl RunPlant for Uav {
     const SIZES: (usize, usize, usize) = (2 * NX + 2, NU, NX);
     /// Per cycle: a 1 s time constant at 50 Hz.
     const DOB_GAIN: f64 = 0.02;
-    const FEEDBACK_EVERY: u32 = controller::FEEDBACK_EVERY;
+    /// and short against the seconds an adaptation takes; each step it emits makes the MPC
+    /// re-derive its QP, so fewer, larger steps (same rate per second) cost the loop less.
+    const FEEDBACK_EVERY: u32 = 5;
     const PROGRESS_S: Option<f64> = Some(5.0);
-    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = controller::VERIFICATION_SEEDS;
-    const FLEET_LENGTH: f64 = controller::FLEET_FLIGHT_S;
+    const VERIFICATION_SEEDS: std::ops::RangeInclusive<u64> = 1021..=1200;
+    const FLEET_LENGTH: f64 = 60.0;
     const NOMINAL: Scenario = Scenario::Nominal;
 
     // scenarios, MPC and Kalman filter through the plant's own accessors
@@ -97,7 +99,8 @@ impl RunPlant for Uav {
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 1.0;
-    const CHANNELS: &'static [(&'static str, usize, usize)] = &controller::CHANNELS;
+    const CHANNELS: &'static [(&'static str, usize, usize)] =
+        &[("x", 0, 0), ("y", 1, 1), ("z", 2, 2)];
     const RUN_WORD: &'static str = "flights";
     fn controller() -> String {
         format!(
