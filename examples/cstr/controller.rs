@@ -23,12 +23,13 @@
 use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
-    ParameterSpec, StateEstimator,
+    ControlReport, Controller, ControllerError, EstimatorError, Parameter, ParameterSpec,
+    StateEstimator,
 };
 
 use infotwin::adapt::{Equation, Regressor};
 
+use crate::offset_free::{Law, OffsetFree};
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
 
 /// Control period, s (0.05 min).
@@ -94,10 +95,14 @@ pub fn mpc(p: &CstrParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
 /// Reference: `[T_sp]` (K). With `α` the model's catalyst activity, the feed-forward is the
 /// steady state `(C_A*, T_c*)` of `T_sp`; the MPC drives `e = x̂ − (C_A*, T_sp)` to 0 with
 /// `δT_c`, and the action is `T_c = T_c* + δT_c`, limited to the jacket's range and rate.
-pub struct CstrMpc {
-    mpc: LinearMpc,
+pub type CstrMpc = OffsetFree<Reactor>;
+
+/// The reactor's [`Law`]: the error about the set point's steady state, the feed-forward
+/// `T_c*`, the jacket's range and rate. The observer integrates the MPC's one-step residual
+/// of `T`, `d̂ ← d̂ + g·r_T/Ts` (K/s), and the coolant is moved by `−d̂/b` (`b` = the jacket's
+/// gain on `dT/dt`) to cancel it.
+pub struct Reactor {
     params: CstrParams,
-    dob_gain: f64,
     /// Estimated heat disturbance on `dT/dt`, K/s.
     d_hat: f64,
     inputs: [f64; 6],
@@ -109,67 +114,41 @@ pub struct CstrMpc {
 impl CstrMpc {
     /// Wraps an MPC built by [`mpc`].
     pub fn new(mpc: LinearMpc, params: CstrParams) -> Self {
-        CstrMpc {
+        OffsetFree::wrap(
             mpc,
-            params,
-            dob_gain: 0.0,
-            d_hat: 0.0,
-            inputs: [0.0; 6],
-            error: [0.0; 2],
-            target: [0.0; 3],
-            last: None,
-        }
-    }
-
-    /// The wrapped MPC.
-    pub fn mpc(&self) -> &LinearMpc {
-        &self.mpc
-    }
-
-    /// Offset-free MPC, the classical adaptive baseline: a disturbance observer integrates the
-    /// MPC's one-step residual of `T`, `d̂ ← d̂ + g·r_T/Ts` (K/s), and the coolant is moved by
-    /// `−d̂/b` (`b` = the jacket's gain on `dT/dt`) to cancel it. `gain` per cycle in (0, 1];
-    /// 0 turns it off.
-    pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
-        self.set_disturbance_observer(gain);
-        self
-    }
-
-    /// Sets the disturbance observer's gain during a run (see
-    /// [`with_disturbance_observer`](Self::with_disturbance_observer)); its estimate starts
-    /// from where it is (zero if it was off).
-    pub fn set_disturbance_observer(&mut self, gain: f64) {
-        self.dob_gain = gain.clamp(0.0, 1.0);
-    }
-
-    /// The wrapped MPC, mutably (for fault injection).
-    pub fn mpc_mut(&mut self) -> &mut LinearMpc {
-        &mut self.mpc
+            Reactor {
+                params,
+                d_hat: 0.0,
+                inputs: [0.0; 6],
+                error: [0.0; 2],
+                target: [0.0; 3],
+                last: None,
+            },
+        )
     }
 
     /// The feed-forward `(C_A*, T_c*)` of set point `t_sp` under the model's activity.
     pub fn feed_forward(&self, t_sp: f64) -> (f64, f64) {
+        self.law().feed_forward(self.mpc(), t_sp)
+    }
+}
+
+impl Reactor {
+    /// The feed-forward `(C_A*, T_c*)` of set point `t_sp` under `mpc`'s activity.
+    fn feed_forward(&self, mpc: &LinearMpc, t_sp: f64) -> (f64, f64) {
         let mut p = self.params;
-        p.k0 *= self.mpc.drag_coefficient().unwrap_or(1.0);
+        p.k0 *= mpc.drag_coefficient().unwrap_or(1.0);
         p.steady_state_at(t_sp)
     }
 }
 
-impl Controller for CstrMpc {
-    fn state_dim(&self) -> usize {
-        2
-    }
-
-    fn reference_dim(&self) -> usize {
-        1
-    }
-
-    fn action_dim(&self) -> usize {
-        1
-    }
+impl Law for Reactor {
+    const DIMS: (usize, usize, usize) = (2, 1, 1);
 
     fn compute(
         &mut self,
+        mpc: &mut LinearMpc,
+        dob_gain: f64,
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
@@ -187,14 +166,14 @@ impl Controller for CstrMpc {
                 index: 0,
             });
         }
-        let (ca_ff, tc_ff) = self.feed_forward(reference[0]);
+        let (ca_ff, tc_ff) = self.feed_forward(mpc, reference[0]);
         self.error = [estimate[0] - ca_ff, estimate[1] - reference[0]];
-        let report = self.mpc.compute(&self.error, &self.target, action)?;
+        let report = mpc.compute(&self.error, &self.target, action)?;
         let gamma = self.params.ua / (self.params.v * self.params.rho * self.params.cp) * PER_MIN;
-        if self.dob_gain > 0.0 {
-            self.mpc.optimizer_inputs(&mut self.inputs);
+        if dob_gain > 0.0 {
+            mpc.optimizer_inputs(&mut self.inputs);
             if self.inputs[3].is_finite() {
-                self.d_hat += self.dob_gain * self.inputs[3] / CONTROL_DT_S;
+                self.d_hat += dob_gain * self.inputs[3] / CONTROL_DT_S;
             }
         }
         let mut tc = (tc_ff + action[0] - self.d_hat / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
@@ -205,26 +184,6 @@ impl Controller for CstrMpc {
         self.last = Some(tc);
         action[0] = tc;
         Ok(report)
-    }
-
-    fn optimizer_input_dim(&self) -> usize {
-        self.mpc.optimizer_input_dim()
-    }
-
-    fn optimizer_inputs(&self, out: &mut [f64]) {
-        self.mpc.optimizer_inputs(out);
-    }
-
-    fn parameters(&self) -> &[ParameterSpec] {
-        self.mpc.parameters()
-    }
-
-    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        self.mpc.parameter_value(parameter)
-    }
-
-    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
-        self.mpc.apply(adjustment)
     }
 }
 

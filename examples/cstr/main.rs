@@ -18,6 +18,8 @@
 #[path = "../common/cli.rs"]
 mod cli;
 mod controller;
+#[path = "../common/offset_free.rs"]
+mod offset_free;
 mod output;
 #[allow(dead_code)]
 mod plant;

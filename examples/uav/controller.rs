@@ -18,12 +18,13 @@
 use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
-    ParameterSpec, StateEstimator,
+    ControlReport, Controller, ControllerError, EstimatorError, Parameter, ParameterSpec,
+    StateEstimator,
 };
 
 use infotwin::adapt::{Equation, Regressor};
 
+use crate::offset_free::{Law, OffsetFree};
 use crate::plant::QuadParams;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
@@ -107,11 +108,14 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
 /// figure-eight's feed-forward (at most 1.5 m/s²) inside the vehicle's limit.
 ///
 /// Reference layout: `[p_ref (3), v_ref (3), a_ref (3)]`.
-pub struct TrackingMpc {
-    mpc: LinearMpc,
+pub type TrackingMpc = OffsetFree<Tracking>;
+
+/// The quadrotor's [`Law`]: the error `x̂ − x_ref`, the feed-forward on the drag model, and
+/// the observer's acceleration disturbance. The observer integrates the MPC's one-step
+/// velocity residual, `d̂ ← d̂ + g·r_v/Ts`, and the action subtracts `d̂` (an unmodelled
+/// constant acceleration — extra mass, lost thrust, steady wind — is then cancelled).
+pub struct Tracking {
     mass_kg: f64,
-    /// Disturbance-observer gain per cycle (0: off), see [`with_disturbance_observer`](Self::with_disturbance_observer).
-    dob_gain: f64,
     /// Estimated acceleration disturbance per axis, m/s².
     d_hat: [f64; 3],
     inputs: [f64; 2 * NX + 2],
@@ -123,59 +127,26 @@ pub struct TrackingMpc {
 impl TrackingMpc {
     /// Wraps a position MPC built by [`mpc`].
     pub fn new(mpc: LinearMpc, mass_kg: f64) -> Self {
-        TrackingMpc {
+        OffsetFree::wrap(
             mpc,
-            mass_kg,
-            dob_gain: 0.0,
-            d_hat: [0.0; 3],
-            inputs: [0.0; 2 * NX + 2],
-            error: [0.0; NX],
-            target: [0.0; NX + NU],
-        }
-    }
-
-    /// The wrapped MPC.
-    pub fn mpc(&self) -> &LinearMpc {
-        &self.mpc
-    }
-
-    /// Offset-free MPC, the classical adaptive baseline: a disturbance observer integrates the
-    /// MPC's one-step velocity residual, `d̂ ← d̂ + g·r_v/Ts`, and the action subtracts `d̂`
-    /// (an unmodelled constant acceleration — extra mass, lost thrust, steady wind — is then
-    /// cancelled). `gain` per cycle in (0, 1]; 0 turns it off.
-    pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
-        self.set_disturbance_observer(gain);
-        self
-    }
-
-    /// Sets the disturbance observer's gain during a run (see
-    /// [`with_disturbance_observer`](Self::with_disturbance_observer)); its estimate starts
-    /// from where it is (zero if it was off).
-    pub fn set_disturbance_observer(&mut self, gain: f64) {
-        self.dob_gain = gain.clamp(0.0, 1.0);
-    }
-
-    /// The wrapped MPC, mutably (for fault injection).
-    pub fn mpc_mut(&mut self) -> &mut LinearMpc {
-        &mut self.mpc
+            Tracking {
+                mass_kg,
+                d_hat: [0.0; 3],
+                inputs: [0.0; 2 * NX + 2],
+                error: [0.0; NX],
+                target: [0.0; NX + NU],
+            },
+        )
     }
 }
 
-impl Controller for TrackingMpc {
-    fn state_dim(&self) -> usize {
-        NX
-    }
-
-    fn reference_dim(&self) -> usize {
-        NX + NU
-    }
-
-    fn action_dim(&self) -> usize {
-        NU
-    }
+impl Law for Tracking {
+    const DIMS: (usize, usize, usize) = (NX, NX + NU, NU);
 
     fn compute(
         &mut self,
+        mpc: &mut LinearMpc,
+        dob_gain: f64,
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
@@ -193,18 +164,18 @@ impl Controller for TrackingMpc {
                 index,
             });
         }
-        let drag = self.mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
+        let drag = mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
         let axis_drag = [1.0, 1.0, 2.0];
         for i in 0..NX {
             self.error[i] = estimate[i] - reference[i];
         }
-        let report = self.mpc.compute(&self.error, &self.target, action)?;
-        if self.dob_gain > 0.0 {
-            self.mpc.optimizer_inputs(&mut self.inputs);
+        let report = mpc.compute(&self.error, &self.target, action)?;
+        if dob_gain > 0.0 {
+            mpc.optimizer_inputs(&mut self.inputs);
             for i in 0..NU {
                 let r = self.inputs[NX + 3 + i];
                 if r.is_finite() {
-                    self.d_hat[i] += self.dob_gain * r / CONTROL_DT_S;
+                    self.d_hat[i] += dob_gain * r / CONTROL_DT_S;
                 }
             }
         }
@@ -214,26 +185,6 @@ impl Controller for TrackingMpc {
             action[i] = (feed_forward + action[i] - self.d_hat[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
         }
         Ok(report)
-    }
-
-    fn optimizer_input_dim(&self) -> usize {
-        self.mpc.optimizer_input_dim()
-    }
-
-    fn optimizer_inputs(&self, out: &mut [f64]) {
-        self.mpc.optimizer_inputs(out);
-    }
-
-    fn parameters(&self) -> &[ParameterSpec] {
-        self.mpc.parameters()
-    }
-
-    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        self.mpc.parameter_value(parameter)
-    }
-
-    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
-        self.mpc.apply(adjustment)
     }
 }
 

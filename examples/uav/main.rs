@@ -20,6 +20,8 @@ mod attitude;
 #[path = "../common/cli.rs"]
 mod cli;
 mod controller;
+#[path = "../common/offset_free.rs"]
+mod offset_free;
 #[allow(dead_code)]
 mod output;
 #[allow(dead_code)]
