@@ -116,3 +116,22 @@ impl<L: Law> Controller for OffsetFree<L> {
         self.mpc.apply(adjustment)
     }
 }
+
+/// The part of a plant's `StateEstimator` impl that its Kalman filter `self.kf` answers: the
+/// innovation and the process-noise scale (eq. 12).
+macro_rules! kalman_parts {
+    () => {
+        fn innovation(&self) -> &[f64] {
+            self.kf.innovation()
+        }
+
+        fn noise_scale(&self) -> f64 {
+            self.kf.noise_scale()
+        }
+
+        fn set_noise_scale(&mut self, scale: f64) -> bool {
+            self.kf.set_noise_scale(scale)
+        }
+    };
+}
+pub(crate) use kalman_parts;

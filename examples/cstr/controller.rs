@@ -270,17 +270,7 @@ impl StateEstimator for CstrEstimator {
         self.kf.update(y, last_action, dt_s, estimate)
     }
 
-    fn innovation(&self) -> &[f64] {
-        self.kf.innovation()
-    }
-
-    fn noise_scale(&self) -> f64 {
-        self.kf.noise_scale()
-    }
-
-    fn set_noise_scale(&mut self, scale: f64) -> bool {
-        self.kf.set_noise_scale(scale)
-    }
+    crate::offset_free::kalman_parts!();
 }
 
 // ---- the twin (set in main.rs's `RunPlant` impl; this file keeps the regressor) ----

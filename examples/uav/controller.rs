@@ -267,17 +267,7 @@ impl StateEstimator for TranslationalEstimator {
         self.kf.update(&y[..NX], last_action, dt_s, estimate)
     }
 
-    fn innovation(&self) -> &[f64] {
-        self.kf.innovation()
-    }
-
-    fn noise_scale(&self) -> f64 {
-        self.kf.noise_scale()
-    }
-
-    fn set_noise_scale(&mut self, scale: f64) -> bool {
-        self.kf.set_noise_scale(scale)
-    }
+    crate::offset_free::kalman_parts!();
 }
 
 /// Cycles between a state and the next state the twin pairs it with (`S' = S(t + k)`):
