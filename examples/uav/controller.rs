@@ -18,10 +18,13 @@
 use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter,
-    ParameterSpec, StateEstimator,
+    ControlReport, Controller, ControllerError, EstimatorError, Parameter, ParameterSpec,
+    StateEstimator,
 };
 
+use infotwin::adapt::{Equation, Regressor};
+
+use crate::offset_free::{Law, OffsetFree};
 use crate::plant::QuadParams;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
@@ -105,11 +108,14 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
 /// figure-eight's feed-forward (at most 1.5 m/s²) inside the vehicle's limit.
 ///
 /// Reference layout: `[p_ref (3), v_ref (3), a_ref (3)]`.
-pub struct TrackingMpc {
-    mpc: LinearMpc,
+pub type TrackingMpc = OffsetFree<Tracking>;
+
+/// The quadrotor's [`Law`]: the error `x̂ − x_ref`, the feed-forward on the drag model, and
+/// the observer's acceleration disturbance. The observer integrates the MPC's one-step
+/// velocity residual, `d̂ ← d̂ + g·r_v/Ts`, and the action subtracts `d̂` (an unmodelled
+/// constant acceleration — extra mass, lost thrust, steady wind — is then cancelled).
+pub struct Tracking {
     mass_kg: f64,
-    /// Disturbance-observer gain per cycle (0: off), see [`with_disturbance_observer`](Self::with_disturbance_observer).
-    dob_gain: f64,
     /// Estimated acceleration disturbance per axis, m/s².
     d_hat: [f64; 3],
     inputs: [f64; 2 * NX + 2],
@@ -121,59 +127,26 @@ pub struct TrackingMpc {
 impl TrackingMpc {
     /// Wraps a position MPC built by [`mpc`].
     pub fn new(mpc: LinearMpc, mass_kg: f64) -> Self {
-        TrackingMpc {
+        OffsetFree::wrap(
             mpc,
-            mass_kg,
-            dob_gain: 0.0,
-            d_hat: [0.0; 3],
-            inputs: [0.0; 2 * NX + 2],
-            error: [0.0; NX],
-            target: [0.0; NX + NU],
-        }
-    }
-
-    /// The wrapped MPC.
-    pub fn mpc(&self) -> &LinearMpc {
-        &self.mpc
-    }
-
-    /// Offset-free MPC, the classical adaptive baseline: a disturbance observer integrates the
-    /// MPC's one-step velocity residual, `d̂ ← d̂ + g·r_v/Ts`, and the action subtracts `d̂`
-    /// (an unmodelled constant acceleration — extra mass, lost thrust, steady wind — is then
-    /// cancelled). `gain` per cycle in (0, 1]; 0 turns it off.
-    pub fn with_disturbance_observer(mut self, gain: f64) -> Self {
-        self.set_disturbance_observer(gain);
-        self
-    }
-
-    /// Sets the disturbance observer's gain during a run (see
-    /// [`with_disturbance_observer`](Self::with_disturbance_observer)); its estimate starts
-    /// from where it is (zero if it was off).
-    pub fn set_disturbance_observer(&mut self, gain: f64) {
-        self.dob_gain = gain.clamp(0.0, 1.0);
-    }
-
-    /// The wrapped MPC, mutably (for fault injection).
-    pub fn mpc_mut(&mut self) -> &mut LinearMpc {
-        &mut self.mpc
+            Tracking {
+                mass_kg,
+                d_hat: [0.0; 3],
+                inputs: [0.0; 2 * NX + 2],
+                error: [0.0; NX],
+                target: [0.0; NX + NU],
+            },
+        )
     }
 }
 
-impl Controller for TrackingMpc {
-    fn state_dim(&self) -> usize {
-        NX
-    }
-
-    fn reference_dim(&self) -> usize {
-        NX + NU
-    }
-
-    fn action_dim(&self) -> usize {
-        NU
-    }
+impl Law for Tracking {
+    const DIMS: (usize, usize, usize) = (NX, NX + NU, NU);
 
     fn compute(
         &mut self,
+        mpc: &mut LinearMpc,
+        dob_gain: f64,
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
@@ -191,18 +164,18 @@ impl Controller for TrackingMpc {
                 index,
             });
         }
-        let drag = self.mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
+        let drag = mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
         let axis_drag = [1.0, 1.0, 2.0];
         for i in 0..NX {
             self.error[i] = estimate[i] - reference[i];
         }
-        let report = self.mpc.compute(&self.error, &self.target, action)?;
-        if self.dob_gain > 0.0 {
-            self.mpc.optimizer_inputs(&mut self.inputs);
+        let report = mpc.compute(&self.error, &self.target, action)?;
+        if dob_gain > 0.0 {
+            mpc.optimizer_inputs(&mut self.inputs);
             for i in 0..NU {
                 let r = self.inputs[NX + 3 + i];
                 if r.is_finite() {
-                    self.d_hat[i] += self.dob_gain * r / CONTROL_DT_S;
+                    self.d_hat[i] += dob_gain * r / CONTROL_DT_S;
                 }
             }
         }
@@ -212,26 +185,6 @@ impl Controller for TrackingMpc {
             action[i] = (feed_forward + action[i] - self.d_hat[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
         }
         Ok(report)
-    }
-
-    fn optimizer_input_dim(&self) -> usize {
-        self.mpc.optimizer_input_dim()
-    }
-
-    fn optimizer_inputs(&self, out: &mut [f64]) {
-        self.mpc.optimizer_inputs(out);
-    }
-
-    fn parameters(&self) -> &[ParameterSpec] {
-        self.mpc.parameters()
-    }
-
-    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        self.mpc.parameter_value(parameter)
-    }
-
-    fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
-        self.mpc.apply(adjustment)
     }
 }
 
@@ -314,17 +267,7 @@ impl StateEstimator for TranslationalEstimator {
         self.kf.update(&y[..NX], last_action, dt_s, estimate)
     }
 
-    fn innovation(&self) -> &[f64] {
-        self.kf.innovation()
-    }
-
-    fn noise_scale(&self) -> f64 {
-        self.kf.noise_scale()
-    }
-
-    fn set_noise_scale(&mut self, scale: f64) -> bool {
-        self.kf.set_noise_scale(scale)
-    }
+    crate::offset_free::kalman_parts!();
 }
 
 /// Cycles between a state and the next state the twin pairs it with (`S' = S(t + k)`):
@@ -333,3 +276,44 @@ impl StateEstimator for TranslationalEstimator {
 pub const TWIN_LAG: usize = 10;
 /// Twin window, cycles (5 s).
 pub const TWIN_WINDOW: usize = 250;
+
+// ---- the twin (set in main.rs's `RunPlant` impl; this file keeps the regressor) ----
+//
+// * **Channels** — one per axis (x, y, z): `S` = the axis' position tracking error (the
+//   MPC's optimizer input), `A` = the axis' acceleration command, `S' = S(t + 10 cycles)`
+//   (0.2 s), window 250 cycles (5 s), Miller–Madow. Bin edges are quantiles (6 bins) of a
+//   nominal flight, so that each bin holds about a sixth of nominal operation.
+// * **Fit** — the library's fit (`infotwin::fit`) on nominal flights: edges from seed 1000,
+//   the fleet baseline from seeds 1001–1010, thresholds calibrated to one false alarm per
+//   hour on seeds 1011–1020, then verified on the held-out seeds 1021–1200 (180 one-minute
+//   flights: the 3 h the rule of three asks for at 1/h), which must raise at most 3 merged
+//   alarms. None of these seeds is used for the scenarios' reference runs (seed 1) or the
+//   validation study's. Saved as one fitted-twin JSON file and reused while it matches.
+
+/// Drag seen through the translational model: per axis i,
+/// `v⁺ − v − Ts·u = −Ts·(e_i/m)·v · c` (first order in `Ts`), one equation `y = c·φ` per axis.
+#[derive(Clone, Copy, Debug)]
+pub struct DragRegressor {
+    /// Nominal mass, kg.
+    pub mass_kg: f64,
+}
+
+impl Regressor for DragRegressor {
+    fn parameter(&self) -> Parameter {
+        Parameter::DragCoefficient
+    }
+
+    fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
+        if x.len() < 6 || x_next.len() < 6 || u.len() < 3 {
+            return;
+        }
+        let axis = [1.0, 1.0, 2.0];
+        for i in 0..3 {
+            let v = x[3 + i];
+            sink(Equation {
+                phi: -CONTROL_DT_S * axis[i] / self.mass_kg * v,
+                y: x_next[3 + i] - v - CONTROL_DT_S * u[i],
+            });
+        }
+    }
+}
