@@ -10,25 +10,12 @@ use infotwin::metrics::Estimator;
 use infotwin::score::{self, alarm_signature, fit_signature_diagnosis, score_fault, twin_alarms};
 use infotwin::signal::Cause;
 use infotwin::twin::{
-    signature_index, signature_len, ChannelSpec, Diagnose, Direction, Metric, Mode, PaperRules,
-    SignatureConfig, SignatureDiagnosis, SignatureError, Twin, TwinChannel,
+    signature_index, signature_len, Diagnose, Direction, Metric, Mode, PaperRules, SignatureConfig,
+    SignatureDiagnosis, SignatureError, Twin, TwinChannel,
 };
 
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
+mod common;
+use common::Rng;
 
 // ------------------------------------------------------------------ synthetic signatures
 
@@ -267,20 +254,7 @@ const STEPS: usize = 3000; // 60 s
 const ONSET_S: f64 = 30.0;
 
 fn channel() -> TwinChannel {
-    let edges = vec![-3.0, -1.0, -0.4, -0.1, 0.1, 0.4, 1.0, 3.0];
-    TwinChannel::from_edges(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 1,
-            window: 200,
-            estimator: Estimator::MillerMadow,
-        },
-        vec![edges.clone()],
-        vec![edges],
-    )
-    .unwrap()
+    common::scalar_channel(&common::FINE_EDGES, 200, Estimator::MillerMadow)
 }
 
 /// The faults of the toy loop x⁺ = a x + b u + w, u = −0.8 y + v (y the measured x), from

@@ -21,21 +21,8 @@ const CYCLES: usize = 3000; // 60 s
 /// A high target rate keeps the verification short: 3 / 60 h = 3 min, three runs.
 const FAR: f64 = 60.0;
 
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
+mod common;
+use common::Rng;
 
 /// x⁺ = 0.9 x + b u + w, u = −0.8 x + v, and an independent AR(1) y; inputs `[x, y]`, action
 /// `[u]`. The actuator gain b drops from 0.5 to 0.05 at `fault_s` (none when infinite).
@@ -482,20 +469,7 @@ fn the_fit_refuses_too_little_or_wrong_data_naming_the_need() {
 }
 
 fn channel(window: usize) -> TwinChannel {
-    let e = vec![-1.0, -0.3, 0.0, 0.3, 1.0];
-    TwinChannel::from_edges(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 1,
-            window,
-            estimator: Estimator::PlugIn,
-        },
-        vec![e.clone()],
-        vec![e],
-    )
-    .unwrap()
+    common::scalar_channel(&common::COARSE_EDGES, window, Estimator::PlugIn)
 }
 
 fn feed(twin: &mut Twin, rec: &Recording) {

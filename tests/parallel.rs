@@ -3,32 +3,18 @@
 
 mod common;
 use common::{Integrator, PassThrough, Proportional, RaiseGain};
-use infotwin::discretize::Uniform;
 use infotwin::metrics::Estimator;
 use infotwin::report::RunRecorder;
-use infotwin::runner::{no_hook, ClosedLoop, TwinStop, TwinStopReason};
+use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
 use infotwin::signal::Cause;
-use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
+use infotwin::traits::{Adjustment, Parameter, Plant};
 use infotwin::twin::{
-    ChannelSpec, CycleEvidence, Deviation, Diagnose, LateDiagnosis, ParallelTwin, PushOutcome,
-    Twin, TwinChannel, TwinMessage,
+    CycleEvidence, Deviation, Diagnose, LateDiagnosis, ParallelTwin, PushOutcome, Twin,
+    TwinChannel, TwinMessage,
 };
 
 fn channel() -> TwinChannel {
-    let e = vec![-1.0, -0.3, 0.0, 0.3, 1.0];
-    TwinChannel::from_edges(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 1,
-            window: 20,
-            estimator: Estimator::PlugIn,
-        },
-        vec![e.clone()],
-        vec![e],
-    )
-    .unwrap()
+    common::scalar_channel(&common::COARSE_EDGES, 20, Estimator::PlugIn)
 }
 
 fn signal(k: usize) -> (f64, f64) {
@@ -186,64 +172,13 @@ fn a_stopped_twin_is_reported_once() {
     assert!(pt.stop().is_none());
 }
 
-fn loop_channel() -> TwinChannel {
-    TwinChannel::new(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 1,
-            window: 50,
-            estimator: Estimator::MillerMadow,
-        },
-        Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
-        Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
-    )
-    .unwrap()
-}
-
-fn controller() -> Proportional {
-    Proportional {
-        gain: 2.0,
-        error: 0.0,
-        spec: [ParameterSpec {
-            parameter: Parameter::StateWeightScale,
-            nominal: 2.0,
-            min: 1.0,
-            max: 4.0,
-            max_rate_per_s: 1.0,
-        }],
-    }
-}
+use common::proportional as controller;
 
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms).
 fn alarmed_loop(
     policy: Box<dyn infotwin::adapt::AdaptationPolicy + Send>,
 ) -> ClosedLoop<Integrator, PassThrough, Proportional> {
-    let plant = Integrator {
-        x: 0.5,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
-    let mut lp = ClosedLoop::new(
-        plant,
-        PassThrough::new(1),
-        controller(),
-        vec![loop_channel()],
-        0.02,
-    )
-    .unwrap();
-    lp.twin_mut().unwrap().start_learning();
-    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
-        .unwrap();
-    let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
-    for row in b.channels[0].thresholds.iter_mut() {
-        row.fill(Some(0.0));
-    }
-    lp.twin_mut().unwrap().set_baseline(b).unwrap();
-    let feedback = infotwin::adapt::Feedback::new(&controller().spec, Default::default()).unwrap();
-    lp.set_feedback(feedback, policy);
-    lp
+    common::alarmed_loop(controller(), policy)
 }
 
 // ------------------------------------------------------------------------------------------
@@ -270,7 +205,8 @@ impl infotwin::adapt::AdaptationPolicy for PanicsAt {
         if signal.time_s >= self.at_s {
             panic!("policy bug at {} s (on purpose)", signal.time_s);
         }
-        RaiseGain.propose(signal, params, out);
+        let mut inner = RaiseGain;
+        inner.propose(signal, params, out);
     }
 }
 

@@ -1,44 +1,15 @@
 //! The closed-loop runner and the twin channels, on a toy loop.
 #![cfg(feature = "std")]
 
-use infotwin::adapt::AdaptationPolicy;
-use infotwin::discretize::Uniform;
-use infotwin::metrics::Estimator;
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason};
-use infotwin::traits::{Adjustment, ControllerError, CustomParameter, Parameter, ParameterSpec};
-use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
+use infotwin::traits::{Adjustment, ControllerError, CustomParameter, Parameter};
+use infotwin::twin::ChannelError;
 
 mod common;
-use common::{Integrator, PassThrough, Proportional, RaiseGain};
+use common::{integrator, Integrator, PassThrough, Proportional, RaiseGain, RaiseOnAlarm};
 
-fn channel(lag: usize, window: usize, s_feature: usize) -> Result<TwinChannel, ChannelError> {
-    TwinChannel::new(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![s_feature],
-            a_features: vec![0],
-            lag,
-            window,
-            estimator: Estimator::MillerMadow,
-        },
-        Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
-        Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
-    )
-}
-
-fn controller() -> Proportional {
-    Proportional {
-        gain: 2.0,
-        error: 0.0,
-        spec: [ParameterSpec {
-            parameter: Parameter::StateWeightScale,
-            nominal: 2.0,
-            min: 1.0,
-            max: 4.0,
-            max_rate_per_s: 1.0,
-        }],
-    }
-}
+use common::loop_channel as channel;
+use common::proportional as controller;
 
 fn lcg(st: &mut u64) -> f64 {
     *st = st
@@ -49,11 +20,7 @@ fn lcg(st: &mut u64) -> f64 {
 
 #[test]
 fn closed_loop_runs_observes_and_times_the_twin() {
-    let plant = Integrator {
-        x: 1.0,
-        t: 0.0,
-        fault_s: 5.0,
-    };
+    let plant = integrator(1.0, 5.0);
     let mut lp = ClosedLoop::new(
         plant,
         PassThrough::new(1),
@@ -96,11 +63,7 @@ fn closed_loop_runs_observes_and_times_the_twin() {
 
 #[test]
 fn adjustments_apply_at_the_next_cycle_and_refusals_are_counted() {
-    let plant = Integrator {
-        x: 0.0,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
+    let plant = integrator(0.0, f64::INFINITY);
     let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
     lp.queue_adjustment(Adjustment {
         parameter: Parameter::StateWeightScale,
@@ -122,11 +85,7 @@ fn adjustments_apply_at_the_next_cycle_and_refusals_are_counted() {
 
 #[test]
 fn observer_can_stop_and_errors_are_typed() {
-    let plant = Integrator {
-        x: 0.0,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
+    let plant = integrator(0.0, f64::INFINITY);
     let mut lp = ClosedLoop::new(
         plant,
         PassThrough::new(1),
@@ -167,11 +126,7 @@ fn observer_can_stop_and_errors_are_typed() {
     ));
     // a channel reading a feature the controller does not provide
     let mut lp = ClosedLoop::new(
-        Integrator {
-            x: 0.0,
-            t: 0.0,
-            fault_s: 0.0,
-        },
+        integrator(0.0, 0.0),
         PassThrough::new(1),
         controller(),
         vec![channel(1, 10, 5).unwrap()],
@@ -237,37 +192,7 @@ fn alarmed_loop() -> ClosedLoop<Integrator, PassThrough, Proportional> {
     alarmed_loop_with(controller(), Box::new(RaiseGain))
 }
 
-/// [`alarmed_loop`] with its controller and feedback policy given.
-fn alarmed_loop_with(
-    controller: Proportional,
-    policy: Box<dyn AdaptationPolicy + Send>,
-) -> ClosedLoop<Integrator, PassThrough, Proportional> {
-    let plant = Integrator {
-        x: 0.5,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
-    let spec = controller.spec;
-    let mut lp = ClosedLoop::new(
-        plant,
-        PassThrough::new(1),
-        controller,
-        vec![channel(1, 50, 0).unwrap()],
-        0.02,
-    )
-    .unwrap();
-    lp.twin_mut().unwrap().start_learning();
-    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
-        .unwrap();
-    let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
-    for row in b.channels[0].thresholds.iter_mut() {
-        row.fill(Some(0.0));
-    }
-    lp.twin_mut().unwrap().set_baseline(b).unwrap();
-    let feedback = infotwin::adapt::Feedback::new(&spec, Default::default()).unwrap();
-    lp.set_feedback(feedback, policy);
-    lp
-}
+use common::alarmed_loop as alarmed_loop_with;
 
 #[test]
 fn feedback_adjusts_the_controller_within_its_rate_limit() {
@@ -425,26 +350,11 @@ const KP: Parameter = Parameter::Custom(CustomParameter {
 });
 
 /// Proposes `kp = 3` whenever a channel is alarmed.
-struct RaiseKp;
-
-impl AdaptationPolicy for RaiseKp {
-    fn name(&self) -> &str {
-        "raise-kp"
-    }
-    fn propose(
-        &mut self,
-        signal: &infotwin::signal::TwinSignal,
-        _: &[infotwin::traits::ParameterState],
-        out: &mut Vec<Adjustment>,
-    ) {
-        if signal.alarm {
-            out.push(Adjustment {
-                parameter: KP,
-                value: 3.0,
-            });
-        }
-    }
-}
+const RAISE_KP: RaiseOnAlarm = RaiseOnAlarm {
+    name: "raise-kp",
+    parameter: KP,
+    value: 3.0,
+};
 
 #[cfg(feature = "report")]
 #[test]
@@ -452,7 +362,7 @@ fn a_custom_gain_adapted_by_the_feedback_stage_is_recorded_under_its_own_name() 
     use infotwin::report::RunRecorder;
     let mut ctrl = controller();
     ctrl.spec[0].parameter = KP;
-    let mut lp = alarmed_loop_with(ctrl, Box::new(RaiseKp));
+    let mut lp = alarmed_loop_with(ctrl, Box::new(RAISE_KP));
     let mut recorder = RunRecorder::new(vec!["x".into()], vec![(KP, 2.0)], 0.05);
     let mut applied = 0usize;
     let mut count = |c: &Cycle<'_>| {
@@ -480,11 +390,7 @@ fn a_custom_gain_adapted_by_the_feedback_stage_is_recorded_under_its_own_name() 
 
 #[test]
 fn the_hook_changes_the_loop_before_each_cycle() {
-    let plant = Integrator {
-        x: 0.0,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
+    let plant = integrator(0.0, f64::INFINITY);
     let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
     let mut hook_times = Vec::new();
     let mut cycle_times = Vec::new();
@@ -519,11 +425,7 @@ fn the_hook_changes_the_loop_before_each_cycle() {
 
 #[test]
 fn several_observers_see_every_cycle_and_any_stops_the_run() {
-    let plant = Integrator {
-        x: 1.0,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
+    let plant = integrator(1.0, f64::INFINITY);
     let mut lp = ClosedLoop::new(plant, PassThrough::new(1), controller(), vec![], 0.02).unwrap();
     let (mut a, mut b) = (0u64, 0u64);
     let mut first = |_: &Cycle<'_>| {
@@ -571,11 +473,7 @@ fn the_pass_through_estimator_in_the_loop() {
     use infotwin::runner::faults::NanMeasurements;
     use infotwin::traits::EstimatorError;
     // its dimension is checked against the plant and the controller at construction
-    let plant = || Integrator {
-        x: 1.0,
-        t: 0.0,
-        fault_s: f64::INFINITY,
-    };
+    let plant = || integrator(1.0, f64::INFINITY);
     assert!(matches!(
         ClosedLoop::new(plant(), PassThrough::new(2), controller(), vec![], 0.02),
         Err(RunnerError::Mismatch {

@@ -5,44 +5,18 @@
 use infotwin::metrics::Estimator;
 use infotwin::signal::Cause;
 use infotwin::twin::{
-    Baseline, BaselineError, ChannelSpec, Deviation, Diagnose, Direction, Metric, Mode, PaperRules,
-    Test, Twin, TwinChannel, TwinError,
+    Baseline, BaselineError, Deviation, Diagnose, Direction, Metric, Mode, PaperRules, Test, Twin,
+    TwinChannel, TwinError,
 };
 
 const DT: f64 = 0.02;
 const STEPS: usize = 3000; // 60 s
 
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
+mod common;
+use common::Rng;
 
 fn channel() -> TwinChannel {
-    let edges = vec![-3.0, -1.0, -0.4, -0.1, 0.1, 0.4, 1.0, 3.0];
-    TwinChannel::from_edges(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 1,
-            window: 200,
-            estimator: Estimator::MillerMadow,
-        },
-        vec![edges.clone()],
-        vec![edges],
-    )
-    .unwrap()
+    common::scalar_channel(&common::FINE_EDGES, 200, Estimator::MillerMadow)
 }
 
 /// x⁺ = 0.9 x + b u + w, u = −0.8 x + v; the actuator gain b drops from 0.5 to `b_fault` at
@@ -148,19 +122,7 @@ fn baseline_round_trips_and_mismatches_are_refused() {
         Err(TwinError::Baseline(BaselineError::Version { found: 0, .. }))
     ));
 
-    let other = TwinChannel::from_edges(
-        ChannelSpec {
-            name: "x".into(),
-            s_features: vec![0],
-            a_features: vec![0],
-            lag: 2,
-            window: 200,
-            estimator: Estimator::MillerMadow,
-        },
-        vec![vec![-1.0, 0.0, 1.0]],
-        vec![vec![-1.0, 0.0, 1.0]],
-    )
-    .unwrap();
+    let other = common::scalar_channel_lag(&[-1.0, 0.0, 1.0], 2, 200, Estimator::MillerMadow);
     let mut wrong = Twin::new(vec![other], DT);
     assert!(matches!(
         wrong.set_baseline(back),

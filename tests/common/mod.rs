@@ -1,11 +1,136 @@
-//! The toy loop shared by the closed-loop tests (`tests/runner.rs`, `tests/parallel.rs`): an
-//! integrator plant, the library's pass-through estimator and a proportional controller with one adaptable
-//! gain.
+//! Fixtures shared by the integration tests: the toy loop of the closed-loop tests
+//! (`tests/runner.rs`, `tests/parallel.rs`) — an integrator plant, the library's pass-through
+//! estimator and a proportional controller with one adaptable gain — plus a seeded random
+//! source and the one-feature twin channels of `tests/twin.rs`, `tests/parallel.rs`,
+//! `tests/diagnosis.rs` and `tests/fit.rs`.
 #![allow(dead_code)]
 
+use infotwin::discretize::Uniform;
+use infotwin::metrics::Estimator;
+use infotwin::runner::{no_hook, ClosedLoop};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, ParameterSpec, Plant, PlantError,
+    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, Plant,
+    PlantError,
 };
+use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
+
+/// A seeded LCG with Box–Muller normals.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    pub fn normal(&mut self) -> f64 {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// Fine edges for a unit-scale signal.
+pub const FINE_EDGES: [f64; 8] = [-3.0, -1.0, -0.4, -0.1, 0.1, 0.4, 1.0, 3.0];
+/// Coarse edges for a signal within ±1.
+pub const COARSE_EDGES: [f64; 5] = [-1.0, -0.3, 0.0, 0.3, 1.0];
+
+/// Channel "x" with S = A = feature 0, lag `lag`, and the same `edges` for S and A.
+pub fn scalar_channel_lag(
+    edges: &[f64],
+    lag: usize,
+    window: usize,
+    estimator: Estimator,
+) -> TwinChannel {
+    TwinChannel::from_edges(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![0],
+            a_features: vec![0],
+            lag,
+            window,
+            estimator,
+        },
+        vec![edges.to_vec()],
+        vec![edges.to_vec()],
+    )
+    .unwrap()
+}
+
+/// [`scalar_channel_lag`] at lag 1.
+pub fn scalar_channel(edges: &[f64], window: usize, estimator: Estimator) -> TwinChannel {
+    scalar_channel_lag(edges, 1, window, estimator)
+}
+
+/// The toy loop's channel: S = feature `s_feature` in 6 bins over ±0.3, A = the action in 6
+/// bins over ±2, Miller–Madow.
+pub fn loop_channel(
+    lag: usize,
+    window: usize,
+    s_feature: usize,
+) -> Result<TwinChannel, ChannelError> {
+    TwinChannel::new(
+        ChannelSpec {
+            name: "x".into(),
+            s_features: vec![s_feature],
+            a_features: vec![0],
+            lag,
+            window,
+            estimator: Estimator::MillerMadow,
+        },
+        Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
+        Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
+    )
+}
+
+/// An [`Integrator`] at `x`, time 0, whose disturbance switches on at `fault_s`.
+pub fn integrator(x: f64, fault_s: f64) -> Integrator {
+    Integrator { x, t: 0.0, fault_s }
+}
+
+/// The toy loop's controller: gain 2, adaptable as the state-weight scale within [1, 4].
+pub fn proportional() -> Proportional {
+    Proportional {
+        gain: 2.0,
+        error: 0.0,
+        spec: [ParameterSpec {
+            parameter: Parameter::StateWeightScale,
+            nominal: 2.0,
+            min: 1.0,
+            max: 4.0,
+            max_rate_per_s: 1.0,
+        }],
+    }
+}
+
+/// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms),
+/// with `controller` and the feedback `policy`.
+pub fn alarmed_loop(
+    controller: Proportional,
+    policy: Box<dyn infotwin::adapt::AdaptationPolicy + Send>,
+) -> ClosedLoop<Integrator, PassThrough, Proportional> {
+    let spec = controller.spec;
+    let mut lp = ClosedLoop::new(
+        integrator(0.5, f64::INFINITY),
+        PassThrough::new(1),
+        controller,
+        vec![loop_channel(1, 50, 0).unwrap()],
+        0.02,
+    )
+    .unwrap();
+    lp.twin_mut().unwrap().start_learning();
+    lp.run(300, |t, r| r[0] = 0.2 * (t * 0.7).sin(), no_hook, &mut ())
+        .unwrap();
+    let mut b = lp.twin_mut().unwrap().finish_learning(0.5).unwrap().clone();
+    for row in b.channels[0].thresholds.iter_mut() {
+        row.fill(Some(0.0));
+    }
+    lp.twin_mut().unwrap().set_baseline(b).unwrap();
+    let feedback = infotwin::adapt::Feedback::new(&spec, Default::default()).unwrap();
+    lp.set_feedback(feedback, policy);
+    lp
+}
 
 /// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.
 pub struct Integrator {
@@ -103,12 +228,24 @@ impl Controller for Proportional {
     }
 }
 
-/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
-pub struct RaiseGain;
+/// Proposes `parameter = value` whenever any channel is alarmed, under the name `name`.
+pub struct RaiseOnAlarm {
+    pub name: &'static str,
+    pub parameter: Parameter,
+    pub value: f64,
+}
 
-impl infotwin::adapt::AdaptationPolicy for RaiseGain {
+/// Proposes a state-weight scale of 3 whenever any channel is alarmed.
+#[allow(non_upper_case_globals)]
+pub const RaiseGain: RaiseOnAlarm = RaiseOnAlarm {
+    name: "raise-gain",
+    parameter: Parameter::StateWeightScale,
+    value: 3.0,
+};
+
+impl infotwin::adapt::AdaptationPolicy for RaiseOnAlarm {
     fn name(&self) -> &str {
-        "raise-gain"
+        self.name
     }
     fn propose(
         &mut self,
@@ -118,8 +255,8 @@ impl infotwin::adapt::AdaptationPolicy for RaiseGain {
     ) {
         if signal.alarm {
             out.push(Adjustment {
-                parameter: infotwin::traits::Parameter::StateWeightScale,
-                value: 3.0,
+                parameter: self.parameter,
+                value: self.value,
             });
         }
     }
