@@ -40,11 +40,19 @@ impl Cause {
     }
 }
 
-impl core::fmt::Display for Cause {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.name())
-    }
+/// `impl Display` writing the type's `name()`, for the enums named in reports.
+macro_rules! display_by_name {
+    ($($t:ty),+ $(,)?) => {$(
+        impl core::fmt::Display for $t {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    )+};
 }
+pub(crate) use display_by_name;
+
+display_by_name!(Cause);
 
 /// What the twin tells a policy about one channel at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -361,15 +361,19 @@ fn analytic_qp_with_active_state_bound() {
 
 // ---------------------------------------------------------------- failures and fallback
 
-#[test]
-fn infeasible_state_bounds_fall_back_safely() {
-    let model = double_integrator(TS);
-    let mut mpc = LinearMpc::builder(model)
+/// The double integrator over 10 steps, `|u| ≤ 1`, `x₁ ≤ 10`, `|x₂| ≤ 5`.
+fn bounded_double_integrator() -> LinearMpc {
+    LinearMpc::builder(double_integrator(TS))
         .horizon(10)
         .input_bounds(&[-1.0], &[1.0])
         .state_bounds(&[f64::NEG_INFINITY, -5.0], &[10.0, 5.0])
         .build()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn infeasible_state_bounds_fall_back_safely() {
+    let mut mpc = bounded_double_integrator();
     let mut u = [0.0];
 
     // no plan yet: fallback is u_ref clamped into the bounds
@@ -545,13 +549,7 @@ fn optimizer_inputs_layout() {
 /// solved cycle is Clarabel's is not separated here.
 #[test]
 fn compute_allocates_at_most_once_per_solve() {
-    let model = double_integrator(TS);
-    let mut mpc = LinearMpc::builder(model)
-        .horizon(10)
-        .input_bounds(&[-1.0], &[1.0])
-        .state_bounds(&[f64::NEG_INFINITY, -5.0], &[10.0, 5.0])
-        .build()
-        .unwrap();
+    let mut mpc = bounded_double_integrator();
     let mut u = [0.0];
     mpc.compute(&[1.0, 0.0], &[0.0; 3], &mut u).unwrap();
     let mut per_call = Vec::with_capacity(50);

@@ -6,7 +6,9 @@ use infotwin::traits::{Adjustment, ControllerError, CustomParameter, Parameter};
 use infotwin::twin::ChannelError;
 
 mod common;
-use common::{integrator, Integrator, PassThrough, Proportional, RaiseGain, RaiseOnAlarm};
+use common::{
+    integrator, toy_loop, Integrator, PassThrough, Proportional, RaiseGain, RaiseOnAlarm,
+};
 
 use common::loop_channel as channel;
 use common::proportional as controller;
@@ -20,15 +22,7 @@ fn lcg(st: &mut u64) -> f64 {
 
 #[test]
 fn closed_loop_runs_observes_and_times_the_twin() {
-    let plant = integrator(1.0, 5.0);
-    let mut lp = ClosedLoop::new(
-        plant,
-        PassThrough::new(1),
-        controller(),
-        vec![channel(3, 100, 0).unwrap()],
-        0.02,
-    )
-    .unwrap();
+    let mut lp = toy_loop(1.0, 5.0, vec![channel(3, 100, 0).unwrap()]);
     let mut seen = 0u64;
     let mut twin_ns = 0u64;
     let mut last_n = 0;
@@ -85,15 +79,7 @@ fn adjustments_apply_at_the_next_cycle_and_refusals_are_counted() {
 
 #[test]
 fn observer_can_stop_and_errors_are_typed() {
-    let plant = integrator(0.0, f64::INFINITY);
-    let mut lp = ClosedLoop::new(
-        plant,
-        PassThrough::new(1),
-        controller(),
-        vec![channel(1, 10, 0).unwrap()],
-        0.02,
-    )
-    .unwrap();
+    let mut lp = toy_loop(0.0, f64::INFINITY, vec![channel(1, 10, 0).unwrap()]);
     let mut n = 0;
     let stop = lp
         .run(100, |_, r| r[0] = 0.0, no_hook, &mut |_: &Cycle<'_>| {
@@ -125,14 +111,7 @@ fn observer_can_stop_and_errors_are_typed() {
         Err(RunnerError::InvalidPeriod(_))
     ));
     // a channel reading a feature the controller does not provide
-    let mut lp = ClosedLoop::new(
-        integrator(0.0, 0.0),
-        PassThrough::new(1),
-        controller(),
-        vec![channel(1, 10, 5).unwrap()],
-        0.02,
-    )
-    .unwrap();
+    let mut lp = toy_loop(0.0, 0.0, vec![channel(1, 10, 5).unwrap()]);
     assert!(matches!(
         lp.step(&[0.0]),
         Err(RunnerError::Channel(ChannelError::FeatureIndex {

@@ -24,11 +24,7 @@ impl Severity {
     }
 }
 
-impl core::fmt::Display for Severity {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::signal::display_by_name!(Severity);
 
 /// Which end of a parameter's envelope.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -45,6 +45,17 @@ pub struct KalmanFilterBuilder {
     noise_scale: f64,
 }
 
+/// Builder methods `fn name(mut self, field: &[f64]) -> Self` storing a copy in `field`.
+macro_rules! slice_setters {
+    ($($(#[$doc:meta])* $name:ident => $field:ident;)+) => {$(
+        $(#[$doc])*
+        pub fn $name(mut self, $field: &[f64]) -> Self {
+            self.$field = Some($field.to_vec());
+            self
+        }
+    )+};
+}
+
 impl KalmanFilterBuilder {
     /// A filter on the discrete model `x⁺ = A x + B u + d`, measuring `y = C x + v` with
     /// `c` row-major `ny × nx`. The model's own sampling time is used; the `dt_s` passed to
@@ -80,31 +91,21 @@ impl KalmanFilterBuilder {
         }
     }
 
-    /// Nominal process-noise covariance `Q` per step (symmetric positive semidefinite, in
-    /// squared state units; `nx` diagonal values or `nx·nx`). Default identity.
-    pub fn process_noise(mut self, q: &[f64]) -> Self {
-        self.q = Some(q.to_vec());
-        self
-    }
+    slice_setters! {
+        /// Nominal process-noise covariance `Q` per step (symmetric positive semidefinite, in
+        /// squared state units; `nx` diagonal values or `nx·nx`). Default identity.
+        process_noise => q;
 
-    /// Measurement-noise covariance `R` (symmetric positive definite, in squared
-    /// measurement units; `ny` diagonal values or `ny·ny`). Default identity.
-    pub fn measurement_noise(mut self, r: &[f64]) -> Self {
-        self.r = Some(r.to_vec());
-        self
-    }
+        /// Measurement-noise covariance `R` (symmetric positive definite, in squared
+        /// measurement units; `ny` diagonal values or `ny·ny`). Default identity.
+        measurement_noise => r;
 
-    /// Initial estimate `x̂₀` (`nx` values). Default zeros.
-    pub fn initial_state(mut self, x0: &[f64]) -> Self {
-        self.x0 = Some(x0.to_vec());
-        self
-    }
+        /// Initial estimate `x̂₀` (`nx` values). Default zeros.
+        initial_state => x0;
 
-    /// Initial covariance `P₀` (symmetric positive semidefinite; `nx` diagonal values or
-    /// `nx·nx`). Default identity.
-    pub fn initial_covariance(mut self, p0: &[f64]) -> Self {
-        self.p0 = Some(p0.to_vec());
-        self
+        /// Initial covariance `P₀` (symmetric positive semidefinite; `nx` diagonal values or
+        /// `nx·nx`). Default identity.
+        initial_covariance => p0;
     }
 
     /// Initial scale `s` on `Q` (the filter uses `s·Q`), positive and finite. Default 1.

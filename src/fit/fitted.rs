@@ -274,47 +274,25 @@ impl FittedTwin {
                 mine.bins, spec.bins
             )));
         }
+        // (field, as in the file, as in the spec), each written with the given format
+        macro_rules! setting {
+            ($field:ident, $fmt:literal) => {
+                (
+                    stringify!($field),
+                    format!($fmt, mine.$field),
+                    format!($fmt, spec.$field),
+                )
+            };
+        }
         let settings: [(&str, String, String); 8] = [
-            (
-                "far_per_hour",
-                format!("{}", mine.far_per_hour),
-                format!("{}", spec.far_per_hour),
-            ),
-            (
-                "smoothing",
-                format!("{}", mine.smoothing),
-                format!("{}", spec.smoothing),
-            ),
-            (
-                "block_windows",
-                format!("{}", mine.block_windows),
-                format!("{}", spec.block_windows),
-            ),
-            (
-                "merge_gap_cycles",
-                format!("{}", mine.merge_gap_cycles),
-                format!("{}", spec.merge_gap_cycles),
-            ),
-            (
-                "detector",
-                format!("{:?}", mine.detector),
-                format!("{:?}", spec.detector),
-            ),
-            (
-                "verify",
-                format!("{}", mine.verify),
-                format!("{}", spec.verify),
-            ),
-            (
-                "min_verification_hours",
-                format!("{:?}", mine.min_verification_hours),
-                format!("{:?}", spec.min_verification_hours),
-            ),
-            (
-                "data_tag",
-                format!("{:?}", mine.data_tag),
-                format!("{:?}", spec.data_tag),
-            ),
+            setting!(far_per_hour, "{}"),
+            setting!(smoothing, "{}"),
+            setting!(block_windows, "{}"),
+            setting!(merge_gap_cycles, "{}"),
+            setting!(detector, "{:?}"),
+            setting!(verify, "{}"),
+            setting!(min_verification_hours, "{:?}"),
+            setting!(data_tag, "{:?}"),
         ];
         for (field, file, wanted) in settings {
             if file != wanted {

@@ -68,11 +68,16 @@ pub(crate) fn check_symmetric(what: &'static str, m: &[f64], n: usize) -> Result
     Ok(())
 }
 
-/// Symmetric, finite, square `n × n`, positive semidefinite.
-pub(crate) fn check_psd(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
+/// Symmetric, finite and square `n × n`, as a `faer` matrix.
+fn checked_sym_mat(what: &'static str, m: &[f64], n: usize) -> Result<Mat<f64>, ModelError> {
     check_vec(what, m, n * n)?;
     check_symmetric(what, m, n)?;
-    let mat = sym_mat(m, n);
+    Ok(sym_mat(m, n))
+}
+
+/// Symmetric, finite, square `n × n`, positive semidefinite.
+pub(crate) fn check_psd(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
+    let mat = checked_sym_mat(what, m, n)?;
     let eig = mat
         .self_adjoint_eigenvalues(Side::Lower)
         .map_err(|_| ModelError::NotPositiveSemidefinite { what })?;
@@ -85,9 +90,7 @@ pub(crate) fn check_psd(what: &'static str, m: &[f64], n: usize) -> Result<(), M
 
 /// Symmetric, finite, square `n × n`, positive definite.
 pub(crate) fn check_pd(what: &'static str, m: &[f64], n: usize) -> Result<(), ModelError> {
-    check_vec(what, m, n * n)?;
-    check_symmetric(what, m, n)?;
-    let mat = sym_mat(m, n);
+    let mat = checked_sym_mat(what, m, n)?;
     mat.llt(Side::Lower)
         .map(|_| ())
         .map_err(|_| ModelError::NotPositiveDefinite { what })

@@ -150,21 +150,19 @@ fn pade(a: &Mat<f64>, m: usize, s: i32) -> Result<Mat<f64>, ModelError> {
         let b = &B13;
         let a4 = &a2 * &a2;
         let a6 = &a4 * &a2;
-        let u_inner = lin_comb(n, 0.0, &[(b[13], &a6), (b[11], &a4), (b[9], &a2)]);
-        let u_tail = &a6 * &u_inner;
-        let u_sum = lin_comb(
-            n,
-            b[1],
-            &[(1.0, &u_tail), (b[7], &a6), (b[5], &a4), (b[3], &a2)],
-        );
-        let u = &a * &u_sum;
-        let v_inner = lin_comb(n, 0.0, &[(b[12], &a6), (b[10], &a4), (b[8], &a2)]);
-        let v_tail = &a6 * &v_inner;
-        let v = lin_comb(
-            n,
-            b[0],
-            &[(1.0, &v_tail), (b[6], &a6), (b[4], &a4), (b[2], &a2)],
-        );
+        // c₀I + c₂A² + c₄A⁴ + c₆A⁶ + A⁶(c₈A² + c₁₀A⁴ + c₁₂A⁶), from the coefficients
+        // c₀, c₂, …, c₁₂ (the odd ones for U, which is then multiplied by A)
+        let half = |c: [f64; 7]| {
+            let inner = lin_comb(n, 0.0, &[(c[6], &a6), (c[5], &a4), (c[4], &a2)]);
+            let tail = &a6 * &inner;
+            lin_comb(
+                n,
+                c[0],
+                &[(1.0, &tail), (c[3], &a6), (c[2], &a4), (c[1], &a2)],
+            )
+        };
+        let u = &a * &half([b[1], b[3], b[5], b[7], b[9], b[11], b[13]]);
+        let v = half([b[0], b[2], b[4], b[6], b[8], b[10], b[12]]);
         (u, v)
     } else {
         let b: &[f64] = match m {

@@ -96,21 +96,13 @@ impl SparseQp {
 
         let mut state_rows = Vec::new();
         for i in 0..nx {
-            if let Some(hi) = spec.x_hi {
-                if hi[i].is_finite() {
+            // the upper bound of a component first, then its lower bound
+            for (bounds, upper) in [(spec.x_hi, true), (spec.x_lo, false)] {
+                if let Some(value) = bounds.map(|b| b[i]).filter(|v| v.is_finite()) {
                     state_rows.push(StateRow {
                         component: i,
-                        upper: true,
-                        value: hi[i],
-                    });
-                }
-            }
-            if let Some(lo) = spec.x_lo {
-                if lo[i].is_finite() {
-                    state_rows.push(StateRow {
-                        component: i,
-                        upper: false,
-                        value: lo[i],
+                        upper,
+                        value,
                     });
                 }
             }

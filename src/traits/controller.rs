@@ -144,11 +144,7 @@ impl Parameter {
     }
 }
 
-impl core::fmt::Display for Parameter {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::signal::display_by_name!(Parameter);
 
 /// The safe envelope of a tunable parameter.
 #[derive(Clone, Copy, Debug, PartialEq)]

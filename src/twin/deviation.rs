@@ -1,5 +1,3 @@
-use core::fmt;
-
 /// A quantity the twin monitors on each channel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -68,11 +66,7 @@ impl Metric {
     }
 }
 
-impl fmt::Display for Metric {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::signal::display_by_name!(Metric);
 
 /// Which way a metric moved.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -104,6 +104,23 @@ pub fn proportional() -> Proportional {
     }
 }
 
+/// The toy loop: an [`integrator`] at `x` faulted at `fault_s`, the pass-through estimator,
+/// [`proportional`] and `channels`, at 0.02 s.
+pub fn toy_loop(
+    x: f64,
+    fault_s: f64,
+    channels: Vec<TwinChannel>,
+) -> ClosedLoop<Integrator, PassThrough, Proportional> {
+    ClosedLoop::new(
+        integrator(x, fault_s),
+        PassThrough::new(1),
+        proportional(),
+        channels,
+        0.02,
+    )
+    .unwrap()
+}
+
 /// A loop whose twin has learned a baseline with every threshold at 0 (every cycle alarms),
 /// with `controller` and the feedback `policy`.
 pub fn alarmed_loop(
