@@ -61,26 +61,27 @@ impl KalmanFilterBuilder {
     /// `c` row-major `ny × nx`. The model's own sampling time is used; the `dt_s` passed to
     /// [`update`](StateEstimator::update) is ignored.
     pub fn new(model: LinearModel, c: &[f64], ny: usize) -> Self {
-        Self {
-            model: Ok(model),
-            source: Source::Discrete,
-            c: c.to_vec(),
-            ny,
-            q: None,
-            r: None,
-            x0: None,
-            p0: None,
-            noise_scale: 1.0,
-        }
+        Self::with_model(Ok(model), Source::Discrete, c, ny)
     }
 
     /// A filter on a continuous model discretised by zero-order hold with `ts_s` seconds;
     /// when [`update`](StateEstimator::update) is called with a different positive `dt_s`
     /// the model is re-discretised (this allocates; it happens only when `dt_s` changes).
     pub fn from_continuous(model: ContinuousModel, ts_s: f64, c: &[f64], ny: usize) -> Self {
+        let discrete = model.discretize(ts_s);
+        Self::with_model(discrete, Source::Continuous(model), c, ny)
+    }
+
+    /// The builder of either constructor, every option at its default.
+    fn with_model(
+        model: Result<LinearModel, ModelError>,
+        source: Source,
+        c: &[f64],
+        ny: usize,
+    ) -> Self {
         Self {
-            model: model.discretize(ts_s),
-            source: Source::Continuous(model),
+            model,
+            source,
             c: c.to_vec(),
             ny,
             q: None,

@@ -178,19 +178,17 @@ fn pade(a: &Mat<f64>, m: usize, s: i32) -> Result<Mat<f64>, ModelError> {
             let next = powers[powers.len() - 1].as_ref() * powers[0].as_ref();
             powers.push(next);
         }
-        let u_terms: Vec<(f64, &Mat<f64>)> = powers
-            .iter()
-            .enumerate()
-            .map(|(k, p)| (b[2 * k + 3], p))
-            .collect();
-        let u_sum = lin_comb(n, b[1], &u_terms);
+        // b[first] A² + b[first + 2] A⁴ + …
+        let terms = |first: usize| -> Vec<(f64, &Mat<f64>)> {
+            powers
+                .iter()
+                .enumerate()
+                .map(|(k, p)| (b[2 * k + first], p))
+                .collect()
+        };
+        let u_sum = lin_comb(n, b[1], &terms(3));
         let u = &a * &u_sum;
-        let v_terms: Vec<(f64, &Mat<f64>)> = powers
-            .iter()
-            .enumerate()
-            .map(|(k, p)| (b[2 * k + 2], p))
-            .collect();
-        let v = lin_comb(n, b[0], &v_terms);
+        let v = lin_comb(n, b[0], &terms(2));
         (u, v)
     };
     // (V − U) R = (V + U)

@@ -53,6 +53,17 @@ pub struct LinearMpcBuilder {
     parameters: Vec<ParameterSpec>,
 }
 
+/// Builder methods `fn name(mut self, arg: T) -> Self` storing `arg` in `field`.
+macro_rules! value_setters {
+    ($($(#[$doc:meta])* $name:ident($arg:ident: $t:ty) => $field:ident;)+) => {$(
+        $(#[$doc])*
+        pub fn $name(mut self, $arg: $t) -> Self {
+            self.$field = $arg;
+            self
+        }
+    )+};
+}
+
 impl LinearMpcBuilder {
     fn with_source(source: ModelSource, ts_s: f64) -> Self {
         Self {
@@ -128,46 +139,30 @@ impl LinearMpcBuilder {
         self
     }
 
-    /// Clarabel iteration cap per solve. Default `100` (these QPs typically need 8–20).
-    pub fn max_iterations(mut self, max_iter: u32) -> Self {
-        self.max_iter = max_iter;
-        self
-    }
+    value_setters! {
+        /// Clarabel iteration cap per solve. Default `100` (these QPs typically need 8–20).
+        max_iterations(max_iter: u32) => max_iter;
 
-    /// Wall-clock limit per solve, in seconds (`None` for none). Default `None`.
-    pub fn time_limit(mut self, seconds: Option<f64>) -> Self {
-        self.time_limit_s = seconds;
-        self
-    }
+        /// Wall-clock limit per solve, in seconds (`None` for none). Default `None`.
+        time_limit(seconds: Option<f64>) => time_limit_s;
 
-    /// Clarabel's absolute and relative duality-gap and feasibility tolerances,
-    /// dimensionless, in `(0, 1)`. Default `1e-8`.
-    pub fn solver_tolerance(mut self, tolerance: f64) -> Self {
-        self.tolerance = tolerance;
-        self
-    }
+        /// Clarabel's absolute and relative duality-gap and feasibility tolerances,
+        /// dimensionless, in `(0, 1)`. Default `1e-8`.
+        solver_tolerance(tolerance: f64) => tolerance;
 
-    /// Whether Clarabel refines each KKT solve iteratively. Refinement removes the effect of
-    /// the KKT regularisation and makes the late interior-point iterations more robust; it
-    /// costs roughly a third of the solve time on these problems (measured for `nx = 6`,
-    /// `nu = 3`, `Np = 20`). Default `true` (Clarabel's default).
-    pub fn iterative_refinement(mut self, enable: bool) -> Self {
-        self.iterative_refinement = enable;
-        self
-    }
+        /// Whether Clarabel refines each KKT solve iteratively. Refinement removes the effect of
+        /// the KKT regularisation and makes the late interior-point iterations more robust; it
+        /// costs roughly a third of the solve time on these problems (measured for `nx = 6`,
+        /// `nu = 3`, `Np = 20`). Default `true` (Clarabel's default).
+        iterative_refinement(enable: bool) => iterative_refinement;
 
-    /// An inequality counts as active when its slack is at most `tol·(1 + |bound|)` or its
-    /// dual is at least `tol`. Dimensionless, positive. Default `1e-6`.
-    pub fn active_tolerance(mut self, tol: f64) -> Self {
-        self.active_tolerance = tol;
-        self
-    }
+        /// An inequality counts as active when its slack is at most `tol·(1 + |bound|)` or its
+        /// dual is at least `tol`. Dimensionless, positive. Default `1e-6`.
+        active_tolerance(tol: f64) => active_tolerance;
 
-    /// Settings of the Riccati solver for the terminal weight. Default
-    /// [`RiccatiOptions::default`].
-    pub fn riccati_options(mut self, options: RiccatiOptions) -> Self {
-        self.riccati = options;
-        self
+        /// Settings of the Riccati solver for the terminal weight. Default
+        /// [`RiccatiOptions::default`].
+        riccati_options(options: RiccatiOptions) => riccati;
     }
 
     /// Declares an adjustable parameter and its envelope (see
