@@ -221,12 +221,7 @@ fn unconstrained_mpc_equals_lqr() {
 
 #[test]
 fn tracking_a_reference_is_lqr_about_it() {
-    let model = double_integrator(TS);
-    let mut mpc = LinearMpc::builder(model)
-        .horizon(5)
-        .input_bounds(&[-1e4], &[1e4])
-        .build()
-        .unwrap();
+    let mut mpc = di_builder(5, 1e4).build().unwrap();
     let k = mpc.lqr_gain().unwrap().to_vec();
     let mut u = [0.0];
     // x_ref = (3, 0) is an equilibrium with u_ref = 0
@@ -361,11 +356,16 @@ fn analytic_qp_with_active_state_bound() {
 
 // ---------------------------------------------------------------- failures and fallback
 
+/// The double integrator over `horizon` steps with `|u| ≤ u_max`.
+fn di_builder(horizon: usize, u_max: f64) -> LinearMpcBuilder {
+    LinearMpc::builder(double_integrator(TS))
+        .horizon(horizon)
+        .input_bounds(&[-u_max], &[u_max])
+}
+
 /// The double integrator over 10 steps, `|u| ≤ 1`, `x₁ ≤ 10`, `|x₂| ≤ 5`.
 fn bounded_double_integrator() -> LinearMpc {
-    LinearMpc::builder(double_integrator(TS))
-        .horizon(10)
-        .input_bounds(&[-1.0], &[1.0])
+    di_builder(10, 1.0)
         .state_bounds(&[f64::NEG_INFINITY, -5.0], &[10.0, 5.0])
         .build()
         .unwrap()
@@ -409,13 +409,7 @@ fn infeasible_state_bounds_fall_back_safely() {
 
 #[test]
 fn iteration_limit_is_reported() {
-    let model = double_integrator(TS);
-    let mut mpc = LinearMpc::builder(model)
-        .horizon(10)
-        .input_bounds(&[-1.0], &[1.0])
-        .max_iterations(1)
-        .build()
-        .unwrap();
+    let mut mpc = di_builder(10, 1.0).max_iterations(1).build().unwrap();
     let mut u = [0.0];
     let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, 0.5], &mut u).unwrap();
     assert_eq!(rep.status, Some(SolveStatus::IterationLimit));
@@ -424,12 +418,7 @@ fn iteration_limit_is_reported() {
 
 #[test]
 fn time_limit_is_reported() {
-    let mut mpc = LinearMpc::builder(double_integrator(TS))
-        .horizon(10)
-        .input_bounds(&[-1.0], &[1.0])
-        .time_limit(Some(1e-12))
-        .build()
-        .unwrap();
+    let mut mpc = di_builder(10, 1.0).time_limit(Some(1e-12)).build().unwrap();
     let mut u = [0.0];
     let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, -4.0], &mut u).unwrap();
     assert_eq!(rep.status, Some(SolveStatus::TimeLimit));
@@ -439,9 +428,7 @@ fn time_limit_is_reported() {
 
 #[test]
 fn extreme_finite_inputs_do_not_panic() {
-    let mut mpc = LinearMpc::builder(double_integrator(TS))
-        .horizon(5)
-        .input_bounds(&[-1.0], &[1.0])
+    let mut mpc = di_builder(5, 1.0)
         .state_bounds(&[-10.0, -10.0], &[10.0, 10.0])
         .build()
         .unwrap();
