@@ -8,7 +8,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use infotwin::discretize::NonUniform;
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::twin::{ChannelSpec, TwinChannel};
 
 const ERROR_EDGES: [f64; 8] = [-5.0, -0.08, -0.03, -0.01, 0.01, 0.03, 0.08, 5.0];
@@ -22,7 +22,7 @@ fn channel(k: usize) -> TwinChannel {
             a_features: vec![k],
             lag: 10,
             window: 250,
-            estimator: Estimator::MillerMadow,
+            estimator: EntropyEstimator::MillerMadow,
         },
         Box::new(NonUniform::new(&ERROR_EDGES).unwrap()),
         Box::new(NonUniform::new(&ACCEL_EDGES).unwrap()),

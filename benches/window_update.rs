@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use infotwin::metrics::{Estimator, WindowedEntropies};
+use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 use rand::{Rng as _, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -40,7 +40,7 @@ fn window_update(c: &mut Criterion) {
                 let (s, a, sn) = data[i & (data.len() - 1)];
                 i += 1;
                 est.push(s, a, sn).unwrap();
-                let m = est.metrics(Estimator::PlugIn);
+                let m = est.metrics(EntropyEstimator::PlugIn);
                 black_box((m.psi, m.asymmetry, m.memory))
             });
         });
@@ -56,7 +56,7 @@ fn window_update(c: &mut Criterion) {
                 for &(s, a, sn) in &window {
                     est.push(s, a, sn).unwrap();
                 }
-                let m = est.metrics(Estimator::PlugIn);
+                let m = est.metrics(EntropyEstimator::PlugIn);
                 black_box((m.psi, m.asymmetry, m.memory))
             });
         });

@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use infotwin::metrics::{
-    triple_metrics, EntanglementMetrics, Estimator, MetricsError, WindowedEntropies,
+    triple_metrics, EntanglementMetrics, EntropyEstimator, MetricsError, WindowedEntropies,
 };
 
 /// Command-line flags.
@@ -99,7 +99,7 @@ fn check(est: &WindowedEntropies) -> f64 {
         a.push(y);
         sn.push(z);
     }
-    [Estimator::PlugIn, Estimator::MillerMadow]
+    [EntropyEstimator::PlugIn, EntropyEstimator::MillerMadow]
         .iter()
         .map(|&e| match triple_metrics(&s, &a, &sn, e) {
             Ok(batch) => diff(&est.metrics(e), &batch),
@@ -127,7 +127,7 @@ fn run(args: &Args) -> Result<Outcome, MetricsError> {
             (s + a / 2 + 1) % k
         };
         est.push(s, a, s_next)?;
-        psi_sum += est.metrics(Estimator::PlugIn).psi;
+        psi_sum += est.metrics(EntropyEstimator::PlugIn).psi;
         s = s_next;
         if (t + 1) % every == 0 || t + 1 == args.updates {
             let d = check(&est);

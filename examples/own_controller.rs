@@ -7,7 +7,7 @@ use std::ops::Range;
 
 use infotwin::estimate::PassThrough;
 use infotwin::fit::{self, FitData, FitSpec, FittedTwin, Labels, Recording};
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::runner::{ClosedLoop, Cycle};
 use infotwin::score::{self, RunScore, TwinAlarms};
 use infotwin::traits::{ControlReport, Controller, ControllerError, Plant, PlantError};
@@ -148,7 +148,7 @@ fn main() -> Res<()> {
         a_features: vec![0],
         lag: 10,
         window: 100,
-        estimator: Estimator::MillerMadow,
+        estimator: EntropyEstimator::MillerMadow,
     };
     let mut spec = FitSpec::new(DT_S, vec![channel("error", 0), channel("integral", 1)], 6);
     spec.far_per_hour = 1.0; // the target rate: verification needs 3 / rate hours

@@ -37,9 +37,9 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use infotwin::batch::{run_item, FailurePolicy, Outcomes};
-use infotwin::classical::{calibrate_threshold_to, Cusum, CusumConfig};
+use infotwin::classical::{calibrate_threshold_to, Cusum, CusumSettings};
 use infotwin::fit::{self, nominal_hours_needed, FitData, FitSpec, FittedTwin, Labels, Recording};
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::score::{
     detection_summary, score_fault, score_recording, AlarmEvent, Alarms, FaultScore, RunScore,
     TwinAlarms,
@@ -258,7 +258,7 @@ impl Settings {
                 a_features: vec![i],
                 lag: self.lag,
                 window: self.window,
-                estimator: Estimator::MillerMadow,
+                estimator: EntropyEstimator::MillerMadow,
             })
             .collect();
         FitSpec {
@@ -356,7 +356,7 @@ fn run_twin(fitted: &FittedTwin, run: &Run) -> Res<TwinRun> {
 /// The smallest threshold for which one CUSUM per signal raises at most `allowed` alarms (one
 /// per signal crossing) on the calibration signals ([`calibrate_threshold_to`] run to
 /// adjacent floats).
-fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumConfig], allowed: usize) -> f64 {
+fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumSettings], allowed: usize) -> f64 {
     // without restarts the statistic bounds the restarted one: above its maximum nothing fires
     let mut top: f64 = 0.0;
     for (sig, c) in signals.iter().zip(configs) {
@@ -372,10 +372,10 @@ fn calibrate_threshold(signals: &[Vec<f64>], configs: &[CusumConfig], allowed: u
 }
 
 /// Alarms `(sample index, signal)` of one CUSUM per signal with a common threshold `h`.
-fn cusum_alarms(signals: &[Vec<f64>], configs: &[CusumConfig], h: f64) -> Vec<(usize, usize)> {
+fn cusum_alarms(signals: &[Vec<f64>], configs: &[CusumSettings], h: f64) -> Vec<(usize, usize)> {
     let mut bank: Vec<Cusum> = configs
         .iter()
-        .map(|c| Cusum::new(CusumConfig { threshold: h, ..*c }).expect("validated config"))
+        .map(|c| Cusum::new(CusumSettings { threshold: h, ..*c }).expect("validated config"))
         .collect();
     let n = signals.iter().map(Vec::len).max().unwrap_or(0);
     let mut out = Vec::new();
@@ -395,7 +395,7 @@ fn cusum_alarms(signals: &[Vec<f64>], configs: &[CusumConfig], h: f64) -> Vec<(u
 struct Monitor {
     /// Which variable of each cycle: `(channel, true for S / false for A)`.
     vars: Vec<(usize, bool)>,
-    configs: Vec<CusumConfig>,
+    configs: Vec<CusumSettings>,
     h: f64,
     allowed: usize,
 }
@@ -410,7 +410,7 @@ fn signals(rec: &Recording, vars: &[(usize, bool)]) -> Vec<Vec<f64>> {
 }
 
 impl Monitor {
-    /// Mean/σ from `learn` ([`CusumConfig::fit`]); `h` for at most `far_per_hour` alarms per
+    /// Mean/σ from `learn` ([`CusumSettings::fit`]); `h` for at most `far_per_hour` alarms per
     /// hour on `calibration`.
     fn fit(
         vars: Vec<(usize, bool)>,
@@ -421,7 +421,7 @@ impl Monitor {
         let configs = signals(learn, &vars)
             .iter()
             .zip(&vars)
-            .map(|(s, v)| CusumConfig::fit(s, set.cusum_k).map_err(|e| format!("{v:?}: {e}")))
+            .map(|(s, v)| CusumSettings::fit(s, set.cusum_k).map_err(|e| format!("{v:?}: {e}")))
             .collect::<Result<Vec<_>, _>>()?;
         let allowed = (set.far_per_hour * fit::hours(std::slice::from_ref(calibration)) + 1e-9)
             .floor() as usize;
@@ -1391,8 +1391,8 @@ mod tests {
         assert!(segment(&cols, &bad, &UAV_SETTINGS, &clock, 0..3, Labels::default()).is_err());
     }
 
-    fn unit(drift: f64) -> CusumConfig {
-        CusumConfig {
+    fn unit(drift: f64) -> CusumSettings {
+        CusumSettings {
             mean: 0.0,
             std: 1.0,
             drift,
@@ -1435,7 +1435,7 @@ mod tests {
             .map(|i| ((i as f64 * 0.618_033_988_75).fract() - 0.5) * 3.0)
             .collect();
         let signals = vec![sig];
-        let configs = vec![CusumConfig::fit(&signals[0], 0.5).unwrap()];
+        let configs = vec![CusumSettings::fit(&signals[0], 0.5).unwrap()];
         for allowed in [0, 3] {
             let h = calibrate_threshold(&signals, &configs, allowed);
             assert!(cusum_alarms(&signals, &configs, h).len() <= allowed);

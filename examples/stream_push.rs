@@ -19,7 +19,7 @@ use std::hint::black_box;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use infotwin::metrics::{Estimator, WindowedEntropies};
+use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 
 struct Args {
     bins: u32,
@@ -133,13 +133,13 @@ fn main() -> ExitCode {
             if est.push(s, a, sn).is_err() {
                 continue; // counted in `rejected`
             }
-            let m = est.metrics(Estimator::PlugIn);
+            let m = est.metrics(EntropyEstimator::PlugIn);
             psi_sum += black_box(m.psi + m.asymmetry + m.memory);
         }
     }
     let secs = start.elapsed().as_secs_f64();
     let updates = (data.len() * args.passes) as f64;
-    let m = est.metrics(Estimator::PlugIn);
+    let m = est.metrics(EntropyEstimator::PlugIn);
     println!(
         "{{\"bins\":{},\"window\":{},\"updates\":{},\"rejected\":{},\"ns_per_update\":{:.2},\
          \"final_psi\":{:.12},\"final_asymmetry\":{:.12},\"final_memory\":{:.12},\

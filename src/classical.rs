@@ -21,9 +21,9 @@
 //! Non-finite inputs are counted rejections: the sums are left as they were.
 //!
 //! ```
-//! use infotwin::classical::{Cusum, CusumConfig};
+//! use infotwin::classical::{Cusum, CusumSettings};
 //!
-//! let mut c = Cusum::new(CusumConfig { mean: 0.0, std: 1.0, drift: 0.5, threshold: 5.0 })?;
+//! let mut c = Cusum::new(CusumSettings { mean: 0.0, std: 1.0, drift: 0.5, threshold: 5.0 })?;
 //! assert!((0..100).all(|_| !c.update(0.0)));          // in control
 //! let n = (0..100).position(|_| c.update(2.0)).unwrap(); // a 2σ shift
 //! assert_eq!(n, 3);                                       // 1.5 per sample crosses 5 at the 4th
@@ -76,7 +76,7 @@ fn check(
 /// Settings of a [`Cusum`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct CusumConfig {
+pub struct CusumSettings {
     /// In-control mean `μ` of the monitored value.
     pub mean: f64,
     /// In-control standard deviation `σ` (> 0).
@@ -87,7 +87,7 @@ pub struct CusumConfig {
     pub threshold: f64,
 }
 
-impl CusumConfig {
+impl CusumSettings {
     /// Mean and standard deviation fitted on a nominal sample (non-finite values skipped),
     /// with drift `drift` and an infinite threshold (calibrate it next).
     ///
@@ -111,7 +111,7 @@ impl CusumConfig {
             .map(|v| (v - mean) * (v - mean))
             .sum::<f64>()
             / (n.max(2) - 1) as f64;
-        let c = CusumConfig {
+        let c = CusumSettings {
             mean,
             std: crate::math::sqrt(var),
             drift,
@@ -151,7 +151,7 @@ impl CusumConfig {
 /// Two-sided CUSUM on a standardised scalar.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Cusum {
-    config: CusumConfig,
+    config: CusumSettings,
     hi: f64,
     lo: f64,
     alarms: u64,
@@ -162,8 +162,8 @@ impl Cusum {
     /// A detector with these settings.
     ///
     /// # Errors
-    /// [`ClassicalError::Invalid`] (see [`CusumConfig::validate`]).
-    pub fn new(config: CusumConfig) -> Result<Self, ClassicalError> {
+    /// [`ClassicalError::Invalid`] (see [`CusumSettings::validate`]).
+    pub fn new(config: CusumSettings) -> Result<Self, ClassicalError> {
         config.validate()?;
         Ok(Cusum {
             config,
@@ -233,7 +233,7 @@ impl Cusum {
     }
 
     /// The settings.
-    pub fn config(&self) -> &CusumConfig {
+    pub fn config(&self) -> &CusumSettings {
         &self.config
     }
 
@@ -286,7 +286,7 @@ impl InnovationCusum {
             "in 1..=256 (MAX_INNOVATION_DIM)",
         )?;
         let unit = |drift, threshold| {
-            Cusum::new(CusumConfig {
+            Cusum::new(CusumSettings {
                 mean: 0.0,
                 std: 1.0,
                 drift,
@@ -298,7 +298,7 @@ impl InnovationCusum {
             components: (0..dim)
                 .map(|_| unit(drift, threshold))
                 .collect::<Result<_, _>>()?,
-            nis: Cusum::new(CusumConfig {
+            nis: Cusum::new(CusumSettings {
                 mean: m,
                 std: crate::math::sqrt(2.0 * m),
                 drift: nis_drift,
@@ -564,7 +564,7 @@ mod tests {
 
     /// A CUSUM on unit-variance, zero-mean values with drift 0.5 and threshold `h`.
     fn standard(h: f64) -> Cusum {
-        Cusum::new(CusumConfig {
+        Cusum::new(CusumSettings {
             mean: 0.0,
             std: 1.0,
             drift: 0.5,
@@ -593,11 +593,11 @@ mod tests {
 
     #[test]
     fn fit_and_validation() {
-        let c = CusumConfig::fit(&[1.0, 3.0, f64::NAN], 0.5).unwrap();
+        let c = CusumSettings::fit(&[1.0, 3.0, f64::NAN], 0.5).unwrap();
         assert_eq!((c.mean, c.std), (2.0, 2f64.sqrt()));
-        assert!(CusumConfig::fit(&[f64::NAN], 0.5).is_err());
-        assert!(CusumConfig::fit(&[1.0, 1.0], 0.5).is_err());
-        let e = Cusum::new(CusumConfig {
+        assert!(CusumSettings::fit(&[f64::NAN], 0.5).is_err());
+        assert!(CusumSettings::fit(&[1.0, 1.0], 0.5).is_err());
+        let e = Cusum::new(CusumSettings {
             mean: 0.0,
             std: -1.0,
             drift: 0.5,

@@ -50,7 +50,7 @@
 //!
 //! ```
 //! use infotwin::discretize::Uniform;
-//! use infotwin::metrics::{Estimator, WindowedEntropies};
+//! use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 //! use infotwin::traits::Discretizer;
 //!
 //! let mut err_bins = Uniform::new(-1.0, 1.0, 8)?;
@@ -70,7 +70,7 @@
 //!     prev = Some((s, a));
 //!     e = 0.9 * e - 0.1 * u + 0.3 * ((t as f64) * 0.7).sin();
 //! }
-//! let m = twin.metrics(Estimator::MillerMadow);
+//! let m = twin.metrics(EntropyEstimator::MillerMadow);
 //! println!("psi = {:.3} bits, asymmetry = {:.3}, memory = {:.3}", m.psi, m.asymmetry, m.memory);
 //! assert!(m.psi >= m.memory - 1e-9); // I(S,A;S') ≥ I(S;S')
 //! # Ok::<(), Box<dyn std::error::Error>>(())

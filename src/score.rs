@@ -32,8 +32,8 @@ use alloc::vec::Vec;
 use crate::fit::{FitError, FittedDiagnosis, FittedTwin, Labels, Recording, RecordingError};
 use crate::signal::Cause;
 use crate::twin::{
-    cause_from_name, ActiveDeviations, ChannelError, Detection, LateDiagnosis, SignatureConfig,
-    SignatureDiagnosis, SignatureError, SignatureWindow, Twin, TwinReport,
+    cause_from_name, ActiveDeviations, ChannelError, Detection, LateDiagnosis, SignatureDiagnosis,
+    SignatureError, SignatureSettings, SignatureWindow, Twin, TwinReport,
 };
 
 /// Errors of scoring.
@@ -670,7 +670,7 @@ pub fn labelled_signatures(
 pub fn fit_signature_diagnosis(
     twin: &mut Twin,
     recordings: &[Recording],
-    config: SignatureConfig,
+    config: SignatureSettings,
 ) -> Result<SignatureDiagnosis, ScoreError> {
     config.check()?;
     let l = labelled_signatures(twin, recordings, config.window_cycles)?;
@@ -688,7 +688,7 @@ pub fn fit_signature_diagnosis(
 pub fn fit_diagnosis<'a>(
     fitted: &'a mut FittedTwin,
     faults: &[Recording],
-    settings: SignatureConfig,
+    settings: SignatureSettings,
 ) -> Result<&'a FittedDiagnosis, ScoreError> {
     settings.check()?;
     let mut twin = Twin::from_fitted(fitted).map_err(FitError::from)?;

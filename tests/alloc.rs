@@ -13,7 +13,7 @@ use std::cell::Cell;
 use std::hint::black_box;
 
 use infotwin::discretize::Uniform;
-use infotwin::metrics::{Estimator, MetricsError, WindowedEntropies};
+use infotwin::metrics::{EntropyEstimator, MetricsError, WindowedEntropies};
 use infotwin::twin::{ChannelSpec, Mode, Twin, TwinChannel};
 use rand::{Rng as _, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -149,8 +149,8 @@ fn windowed_push_and_reads_allocate_nothing() {
                     let e = est.push(n_s, a, sn);
                     assert!(matches!(e, Err(MetricsError::SymbolOutOfRange { .. })));
                 }
-                let m = est.metrics(Estimator::PlugIn);
-                let mm = est.metrics(Estimator::MillerMadow);
+                let m = est.metrics(EntropyEstimator::PlugIn);
+                let mm = est.metrics(EntropyEstimator::MillerMadow);
                 let sat = est.saturation();
                 acc += m.psi + m.asymmetry + mm.memory + sat.singleton_fraction();
             }
@@ -176,7 +176,7 @@ fn spec(name: &str, s: Vec<usize>, a: Vec<usize>, lag: usize, window: usize) -> 
         a_features: a,
         lag,
         window,
-        estimator: Estimator::MillerMadow,
+        estimator: EntropyEstimator::MillerMadow,
     }
 }
 

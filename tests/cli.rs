@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
-use infotwin::metrics::{triple_metrics, Estimator};
+use infotwin::metrics::{triple_metrics, EntropyEstimator};
 
 const KEYS: [&str; 13] = [
     "index",
@@ -82,7 +82,7 @@ fn whole_input_and_windows_match_the_library() {
     let mut got = keys.clone();
     got.sort_unstable();
     assert_eq!(got, expected);
-    let m = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
+    let m = triple_metrics(&s, &a, &sn, EntropyEstimator::PlugIn).unwrap();
     assert_eq!(out[0]["index"], 299);
     assert!((out[0]["psi"].as_f64().unwrap() - m.psi).abs() < 1e-12);
 
@@ -105,8 +105,13 @@ fn whole_input_and_windows_match_the_library() {
     for obj in &out {
         let end = obj["index"].as_u64().unwrap() as usize;
         let r = end + 1 - 64..end + 1;
-        let m =
-            triple_metrics(&s[r.clone()], &a[r.clone()], &sn[r], Estimator::MillerMadow).unwrap();
+        let m = triple_metrics(
+            &s[r.clone()],
+            &a[r.clone()],
+            &sn[r],
+            EntropyEstimator::MillerMadow,
+        )
+        .unwrap();
         for (k, v) in [
             ("psi", m.psi),
             ("asymmetry", m.asymmetry),
@@ -138,7 +143,7 @@ fn continuous_mode_bins_and_pairs_consecutive_rows() {
     let s = [0, 0, 1, 1, 2, 2, 3];
     let a = [0, 1, 0, 1, 0, 1, 0];
     let sn = [0, 1, 1, 2, 2, 3, 3];
-    let m = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
+    let m = triple_metrics(&s, &a, &sn, EntropyEstimator::PlugIn).unwrap();
     assert_eq!(out[0]["n"], 7);
     assert!((out[0]["psi"].as_f64().unwrap() - m.psi).abs() < 1e-12);
 

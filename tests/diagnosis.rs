@@ -6,12 +6,12 @@
 use std::collections::HashSet;
 
 use infotwin::fit::{self, FitData, FitSpec, FittedTwin, Labels, Recording};
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::score::{self, alarm_signature, fit_signature_diagnosis, score_fault, twin_alarms};
 use infotwin::signal::Cause;
 use infotwin::twin::{
-    signature_index, signature_len, Diagnose, Direction, Metric, Mode, PaperRules, SignatureConfig,
-    SignatureDiagnosis, SignatureError, Twin, TwinChannel,
+    signature_index, signature_len, Diagnose, Direction, Metric, Mode, PaperRules,
+    SignatureDiagnosis, SignatureError, SignatureSettings, Twin, TwinChannel,
 };
 
 mod common;
@@ -79,7 +79,7 @@ fn samples(classes: &[(Cause, Vec<f64>)], n: usize, seed: u64) -> Vec<(Cause, Ve
 #[test]
 fn names_fitted_classes_on_held_out_signatures() {
     let all = classes();
-    let d = SignatureDiagnosis::fit(&samples(&all, 20, 1), SignatureConfig::default()).unwrap();
+    let d = SignatureDiagnosis::fit(&samples(&all, 20, 1), SignatureSettings::default()).unwrap();
     assert_eq!(d.classes().len(), 3);
     assert_eq!(d.dims(), signature_len(CHANNELS));
     let test = samples(&all, 50, 2);
@@ -101,7 +101,7 @@ fn answers_unknown_on_a_class_it_was_not_fitted_on() {
     let all = classes();
     // fitted on model mismatch and sensor degradation only
     let d =
-        SignatureDiagnosis::fit(&samples(&all[..2], 20, 3), SignatureConfig::default()).unwrap();
+        SignatureDiagnosis::fit(&samples(&all[..2], 20, 3), SignatureSettings::default()).unwrap();
     assert_eq!(d.classes().len(), 2);
     let unseen = samples(&all[2..], 50, 4);
     let unknown = unseen
@@ -128,7 +128,7 @@ fn answers_unknown_on_a_class_it_was_not_fitted_on() {
 #[test]
 fn the_fit_does_not_depend_on_the_order_of_the_training_data() {
     let train = samples(&classes(), 15, 6);
-    let a = SignatureDiagnosis::fit(&train, SignatureConfig::default()).unwrap();
+    let a = SignatureDiagnosis::fit(&train, SignatureSettings::default()).unwrap();
     let mut shuffled = train.clone();
     let mut rng = Rng(7);
     for i in (1..shuffled.len()).rev() {
@@ -139,14 +139,14 @@ fn the_fit_does_not_depend_on_the_order_of_the_training_data() {
     let mut reversed = train.clone();
     reversed.reverse();
     for other in [shuffled, reversed] {
-        let b = SignatureDiagnosis::fit(&other, SignatureConfig::default()).unwrap();
+        let b = SignatureDiagnosis::fit(&other, SignatureSettings::default()).unwrap();
         assert_eq!(a, b, "bit-identical classes whatever the order");
     }
 }
 
 #[test]
 fn nan_signatures_empty_training_and_bad_settings_never_panic() {
-    let cfg = SignatureConfig::default();
+    let cfg = SignatureSettings::default();
     assert!(matches!(
         SignatureDiagnosis::fit(&[], cfg),
         Err(SignatureError::NoTraining { rejected: 0 })
@@ -184,29 +184,29 @@ fn nan_signatures_empty_training_and_bad_settings_never_panic() {
     assert_eq!(d.classify(&[0.1; 5]), Cause::Unknown);
     // hostile settings
     for bad in [
-        SignatureConfig {
+        SignatureSettings {
             window_cycles: 0,
             ..cfg
         },
-        SignatureConfig {
+        SignatureSettings {
             quantile: f64::NAN,
             ..cfg
         },
-        SignatureConfig {
+        SignatureSettings {
             quantile: 1.5,
             ..cfg
         },
-        SignatureConfig { margin: 0.0, ..cfg },
-        SignatureConfig {
+        SignatureSettings { margin: 0.0, ..cfg },
+        SignatureSettings {
             margin: f64::INFINITY,
             ..cfg
         },
-        SignatureConfig { floor: -0.1, ..cfg },
-        SignatureConfig {
+        SignatureSettings { floor: -0.1, ..cfg },
+        SignatureSettings {
             spread_floor: 0.0,
             ..cfg
         },
-        SignatureConfig {
+        SignatureSettings {
             spread_floor: f64::NAN,
             ..cfg
         },
@@ -231,7 +231,7 @@ fn nan_signatures_empty_training_and_bad_settings_never_panic() {
 #[test]
 fn a_fitted_diagnosis_round_trips_through_json() {
     let d =
-        SignatureDiagnosis::fit(&samples(&classes(), 10, 9), SignatureConfig::default()).unwrap();
+        SignatureDiagnosis::fit(&samples(&classes(), 10, 9), SignatureSettings::default()).unwrap();
     let json = serde_json::to_string(&d).unwrap();
     assert!(
         json.contains("\"model_mismatch\""),
@@ -254,7 +254,7 @@ const STEPS: usize = 3000; // 60 s
 const ONSET_S: f64 = 30.0;
 
 fn channel() -> TwinChannel {
-    common::scalar_channel(&common::FINE_EDGES, 200, Estimator::MillerMadow)
+    common::scalar_channel(&common::FINE_EDGES, 200, EntropyEstimator::MillerMadow)
 }
 
 /// The faults of the toy loop x⁺ = a x + b u + w, u = −0.8 y + v (y the measured x), from
@@ -350,9 +350,9 @@ fn feed(twin: &mut Twin, rec: &Recording) {
 #[test]
 fn online_the_cause_is_named_at_the_last_cycle_of_the_window_after_the_alarm() {
     const N: usize = 50;
-    let cfg = SignatureConfig {
+    let cfg = SignatureSettings {
         window_cycles: N,
-        ..SignatureConfig::default()
+        ..SignatureSettings::default()
     };
     // fitted on synthetic one-channel classes; what it answers is checked against an
     // independent classification of an independently accumulated signature
@@ -476,7 +476,7 @@ fn online_the_cause_is_named_at_the_last_cycle_of_the_window_after_the_alarm() {
 #[test]
 fn fitted_from_fault_recordings_it_names_seen_faults_and_not_an_unseen_one() {
     let mut twin = calibrated_twin(Box::new(PaperRules));
-    let cfg = SignatureConfig::default();
+    let cfg = SignatureSettings::default();
     let mut train = Vec::new();
     for seed in 500..506 {
         train.push(record(Fault::Actuator, seed));
@@ -541,7 +541,7 @@ fn the_fitted_file_carries_the_learned_diagnosis() {
     let faults: Vec<Recording> = (740..746)
         .flat_map(|s| [record(Fault::Actuator, s), record(Fault::Sensor, s)])
         .collect();
-    let d = score::fit_diagnosis(&mut fitted, &faults, SignatureConfig::default()).unwrap();
+    let d = score::fit_diagnosis(&mut fitted, &faults, SignatureSettings::default()).unwrap();
     assert_eq!(d.runs + d.skipped, faults.len());
     assert!(
         d.runs >= 6,

@@ -11,9 +11,9 @@ use infotwin::fit::{
     fit, load_or_fit, nominal_hours_needed, replay, verification_factor, FitData, FitError,
     FitOrigin, FitSpec, FittedTwin, Labels, Recording, RefitReason, FITTED_VERSION,
 };
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::twin::{
-    ChannelSpec, DetectorConfig, Mode, Twin, TwinChannel, TwinError, MIN_CALIBRATION_BLOCKS,
+    ChannelSpec, DetectorSettings, Mode, Twin, TwinChannel, TwinError, MIN_CALIBRATION_BLOCKS,
 };
 
 const DT: f64 = 0.02;
@@ -66,7 +66,7 @@ fn spec() -> FitSpec {
         a_features: vec![0],
         lag: 1,
         window: 100,
-        estimator: Estimator::MillerMadow,
+        estimator: EntropyEstimator::MillerMadow,
     };
     let mut s = FitSpec::new(DT, vec![ch("x", vec![0]), ch("xy", vec![0, 1])], 4);
     s.far_per_hour = FAR;
@@ -469,7 +469,7 @@ fn the_fit_refuses_too_little_or_wrong_data_naming_the_need() {
 }
 
 fn channel(window: usize) -> TwinChannel {
-    common::scalar_channel(&common::COARSE_EDGES, window, Estimator::PlugIn)
+    common::scalar_channel(&common::COARSE_EDGES, window, EntropyEstimator::PlugIn)
 }
 
 fn feed(twin: &mut Twin, rec: &Recording) {
@@ -634,9 +634,9 @@ fn the_twin_baseline_follows_the_evolving_detectors() {
     let f = fitted();
     let mut twin = Twin::from_fitted(f)
         .unwrap()
-        .with_detector_config(DetectorConfig {
+        .with_detector_settings(DetectorSettings {
             evolve_rate: 0.05,
-            ..DetectorConfig::default()
+            ..DetectorSettings::default()
         });
     // the config takes effect at the next baseline
     twin.set_baseline(f.baseline()).unwrap();

@@ -18,21 +18,21 @@ use infotwin::adapt::{
 };
 use infotwin::batch::{run_item, BatchError, FailurePolicy, Outcomes};
 use infotwin::classical::{
-    calibrate_gumbel, calibrate_threshold, gumbel_level, ClassicalError, Cusum, CusumConfig,
+    calibrate_gumbel, calibrate_threshold, gumbel_level, ClassicalError, Cusum, CusumSettings,
     InnovationCusum, MAX_INNOVATION_DIM,
 };
 use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform, MAX_QUANTILE_BINS};
 use infotwin::estimate::KalmanFilter;
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
-    triple_entropies, triple_metrics, EntanglementMetrics, Estimator, MetricsError,
+    triple_entropies, triple_metrics, EntanglementMetrics, EntropyEstimator, MetricsError,
     WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
 };
-use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiOptions};
+use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiSettings};
 use infotwin::report::{
-    health_warnings, percentile, to_json_pretty, Adaptation, Detection as ReportDetection, Figure,
-    Marker, Panel, Percentiles, ReportError, RunRecorder, RunSummary, Series, TimeSeries,
-    TrackingStats,
+    health_warnings, percentile, to_json_pretty, AdaptationRecord,
+    DetectionRecord as ReportDetection, Figure, Marker, Panel, Percentiles, ReportError,
+    RunRecorder, RunSummary, Series, TimeSeries, TrackingStats,
 };
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
@@ -44,7 +44,7 @@ use infotwin::traits::{
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
-    DetectorConfig, Deviation, Direction, FeedbackFn, HealthError, Metric, Mode, Observation,
+    DetectorSettings, Deviation, Direction, FeedbackFn, HealthError, Metric, Mode, Observation,
     ParallelTwin, PushOutcome, Test, Twin, TwinChannel, TwinError, TwinMessage, MAX_ACTION,
     MAX_INPUTS, MAX_QUEUE_CAPACITY, MAX_SHUFFLES,
 };
@@ -386,7 +386,7 @@ proptest! {
         z in prop::collection::vec(hostile_u32(), 0..12),
         mm in any::<bool>(),
     ) {
-        let est = if mm { Estimator::MillerMadow } else { Estimator::PlugIn };
+        let est = if mm { EntropyEstimator::MillerMadow } else { EntropyEstimator::PlugIn };
         let bound = |n: usize| (n.max(1) as f64).log2() + 1e-9;
         match entropy(&x) {
             Ok(h) => prop_assert!(h >= 0.0 && h <= bound(x.len())),
@@ -475,7 +475,7 @@ proptest! {
         let mut accepted: Vec<(u32, u32, u32)> = Vec::new();
         let mut rejected = 0;
         for &(s, a, sn) in &stream {
-            let before = est.metrics(Estimator::MillerMadow);
+            let before = est.metrics(EntropyEstimator::MillerMadow);
             let before_samples: Vec<_> = est.samples().collect();
             match est.push(s, a, sn) {
                 Ok(()) => {
@@ -485,7 +485,7 @@ proptest! {
                 Err(MetricsError::SymbolOutOfRange { symbol, alphabet, .. }) => {
                     prop_assert!(symbol >= alphabet);
                     rejected += 1;
-                    prop_assert!(metrics_identical(&before, &est.metrics(Estimator::MillerMadow)));
+                    prop_assert!(metrics_identical(&before, &est.metrics(EntropyEstimator::MillerMadow)));
                     prop_assert_eq!(before_samples, est.samples().collect::<Vec<_>>());
                 }
                 Err(e) => prop_assert!(false, "unexpected {e}"),
@@ -500,12 +500,12 @@ proptest! {
             let s: Vec<u32> = tail.iter().map(|t| t.0).collect();
             let a: Vec<u32> = tail.iter().map(|t| t.1).collect();
             let sn: Vec<u32> = tail.iter().map(|t| t.2).collect();
-            let b = triple_metrics(&s, &a, &sn, Estimator::PlugIn).unwrap();
-            prop_assert!(metrics_eq(&b, &est.metrics(Estimator::PlugIn)));
+            let b = triple_metrics(&s, &a, &sn, EntropyEstimator::PlugIn).unwrap();
+            prop_assert!(metrics_eq(&b, &est.metrics(EntropyEstimator::PlugIn)));
         }
         est.clear();
         prop_assert!(est.is_empty());
-        prop_assert_eq!(est.metrics(Estimator::PlugIn).psi, 0.0);
+        prop_assert_eq!(est.metrics(EntropyEstimator::PlugIn).psi, 0.0);
     }
 }
 
@@ -520,13 +520,13 @@ proptest! {
     ) {
         let mut est = WindowedEntropies::new(k, k, k, w).unwrap();
         for (s, a, sn) in stream {
-            let before = est.metrics(Estimator::PlugIn);
+            let before = est.metrics(EntropyEstimator::PlugIn);
             let len = est.len();
             match est.push(s, a, sn) {
                 Ok(()) => prop_assert_eq!(est.len(), (len + 1).min(w)),
                 Err(_) => {
                     prop_assert!(s >= k || a >= k || sn >= k);
-                    prop_assert!(metrics_identical(&before, &est.metrics(Estimator::PlugIn)));
+                    prop_assert!(metrics_identical(&before, &est.metrics(EntropyEstimator::PlugIn)));
                     prop_assert_eq!(est.len(), len);
                 }
             }
@@ -571,7 +571,7 @@ fn spec(lag: usize, window: usize, s: Vec<usize>, a: Vec<usize>) -> ChannelSpec 
         a_features: a,
         lag,
         window,
-        estimator: Estimator::MillerMadow,
+        estimator: EntropyEstimator::MillerMadow,
     }
 }
 
@@ -733,7 +733,7 @@ proptest! {
         b.window = window;
         for s in &mut b.stats { s.mean = stat.0; s.std = stat.1; }
         for row in &mut b.thresholds { for t in row.iter_mut() { *t = threshold; } }
-        let config = DetectorConfig { cusum_drift: cfg.0, clear_after_s: cfg.1, evolve_rate: cfg.2 };
+        let config = DetectorSettings { cusum_drift: cfg.0, clear_after_s: cfg.1, evolve_rate: cfg.2 };
         let mut d = Detector::new(0, b, 0.01, config);
         for (t, m, triple) in obs {
             let dev = d.observe(&Observation { time_s: t, metrics: m, triple });
@@ -931,7 +931,7 @@ proptest! {
         }
         let _ = expm(&a, nx);
         let q = vec![1.0; nx.min(4)];
-        let _ = dare(&a, &b, &a, &q, nx, nu, &RiccatiOptions::default());
+        let _ = dare(&a, &b, &a, &q, nx, nu, &RiccatiSettings::default());
     }
 
     /// Kalman filter construction and updates with any matrices, measurements, actions and
@@ -1014,7 +1014,7 @@ fn overflowing_dimensions_are_typed_errors() {
         assert!(e.to_string().contains("too large"), "{e}");
         assert!(ContinuousModel::new(nx, nu, &[], &[]).is_err());
         assert!(expm(&[], nx).is_err());
-        assert!(dare(&[], &[], &[], &[], nx, nu, &RiccatiOptions::default()).is_err());
+        assert!(dare(&[], &[], &[], &[], nx, nu, &RiccatiSettings::default()).is_err());
     }
     let model = LinearModel::new(2, 1, &[1.0, 0.0, 0.0, 1.0], &[1.0, 0.0], 0.1).unwrap();
     let e = KalmanFilter::builder(model, &[], usize::MAX)
@@ -1039,7 +1039,7 @@ fn extreme_lags_and_zero_windows_are_typed_errors() {
     // still answers
     let mut b = learned_baseline().channels[0].clone();
     b.window = 0;
-    let mut d = Detector::new(0, b, 0.01, DetectorConfig::default());
+    let mut d = Detector::new(0, b, 0.01, DetectorSettings::default());
     for k in 0..10u32 {
         d.observe(&Observation {
             time_s: k as f64,
@@ -1051,7 +1051,7 @@ fn extreme_lags_and_zero_windows_are_typed_errors() {
     // and one corrupted to more than any channel can have: rings are clamped, not allocated
     let mut b = learned_baseline().channels[0].clone();
     b.window = usize::MAX;
-    let mut d = Detector::new(0, b, 0.01, DetectorConfig::default());
+    let mut d = Detector::new(0, b, 0.01, DetectorSettings::default());
     let obs = Observation {
         time_s: 0.0,
         metrics: EntanglementMetrics::default(),
@@ -1263,9 +1263,9 @@ fn innovation_cusum_with_a_huge_dim_is_an_error() {
 
 // ---------------------------------------------------------------- classical detectors
 
-fn any_cusum_config() -> impl Strategy<Value = CusumConfig> {
+fn any_cusum_config() -> impl Strategy<Value = CusumSettings> {
     (hostile_f64(), hostile_f64(), hostile_f64(), hostile_f64()).prop_map(
-        |(mean, std, drift, threshold)| CusumConfig {
+        |(mean, std, drift, threshold)| CusumSettings {
             mean,
             std,
             drift,
@@ -1275,7 +1275,7 @@ fn any_cusum_config() -> impl Strategy<Value = CusumConfig> {
 }
 
 /// The ranges of a CUSUM's settings, written out here rather than taken from `validate`.
-fn cusum_config_ok(c: &CusumConfig) -> bool {
+fn cusum_config_ok(c: &CusumSettings) -> bool {
     c.mean.is_finite()
         && c.std.is_finite()
         && c.std > 0.0
@@ -1326,7 +1326,7 @@ proptest! {
             Err(e) => prop_assert!(false, "unexpected {e}"),
         }
         let finite: Vec<f64> = fit.iter().copied().filter(|v| v.is_finite()).collect();
-        match CusumConfig::fit(&fit, drift) {
+        match CusumSettings::fit(&fit, drift) {
             Ok(c) => {
                 prop_assert!(cusum_config_ok(&c) && c.threshold == f64::INFINITY);
                 let (lo, hi) = finite.iter().fold((f64::MAX, f64::MIN), |(l, h), &v| (l.min(v), h.max(v)));
@@ -1531,7 +1531,7 @@ proptest! {
         dt in hostile_f64(), cycles in prop::collection::vec((hostile_f64(), prop::option::of((0..4u32, 0..4u32, 0..4u32))), 0..40),
     ) {
         let baseline = learned_baseline();
-        let mut detectors = Detector::for_baseline(baseline, DetectorConfig::default());
+        let mut detectors = Detector::for_baseline(baseline, DetectorSettings::default());
         let mut cal = Calibrator::new(channels, block);
         for (k, (t, triple)) in cycles.iter().enumerate() {
             let obs = Observation { time_s: *t, metrics: EntanglementMetrics::default(), triple: *triple };
@@ -1674,7 +1674,7 @@ fn baseline_file_with_huge_alphabets_answers_every_query() {
         "{ce_s} {le_s}, expected {ce} {le}"
     );
 
-    let config = DetectorConfig::default();
+    let config = DetectorSettings::default();
     let mut det = Detector::new(0, b.channels[0].clone(), 0.01, config);
     let z = |m: Metric, v: f64| {
         let st = b.channels[0].stats(m);
@@ -1752,7 +1752,7 @@ proptest! {
         }
         let mut fig = Figure::new(time.clone())
             .panel(panel)
-            .fault_time(fault)
+            .fault_time_s(fault)
             .markers(markers.iter().map(|&t| Marker::detection(t)));
         if let Some((w, h)) = size {
             fig = fig.size(w, h);
@@ -2595,7 +2595,7 @@ proptest! {
                 time_s: f[5], channel: texts[0].clone(), metric: "psi".into(),
                 direction: "up".into(), z: f[6], cause: texts[1].clone(),
             }],
-            adaptations: vec![Adaptation { time_s: f[7], parameter: texts[2].clone(), from: f[8], to: f[9] }],
+            adaptations: vec![AdaptationRecord { time_s: f[7], parameter: texts[2].clone(), from: f[8], to: f[9] }],
             alerts: texts.clone(),
             dropped_twin_samples: counts.3,
             warnings: vec![],

@@ -7,7 +7,7 @@ use std::cell::Cell;
 
 use infotwin::estimate::KalmanFilter;
 use infotwin::model::ModelError;
-use infotwin::model::{dare, ContinuousModel, LinearModel, RiccatiOptions};
+use infotwin::model::{dare, ContinuousModel, LinearModel, RiccatiSettings};
 use infotwin::traits::{EstimatorError, StateEstimator};
 
 // ------------------------------------------------ allocation counter (this thread only)
@@ -101,7 +101,7 @@ fn cv_filter() -> KalmanFilter {
 /// Steady-state gain from the filter Riccati equation `P = A P Aᵀ − … + Q` (the dual DARE).
 fn steady_state_gain(q: &[f64]) -> [f64; 2] {
     let at = [A[0], A[2], A[1], A[3]];
-    let s = dare(&at, &C, q, &[R], 2, 1, &RiccatiOptions::default()).unwrap();
+    let s = dare(&at, &C, q, &[R], 2, 1, &RiccatiSettings::default()).unwrap();
     let p = &s.p;
     let pct = [p[0], p[2]]; // P Cᵀ with C = [1, 0]
     let sy = p[0] + R;
@@ -317,15 +317,15 @@ fn continuous_model_rediscretises_with_dt() {
     assert_eq!(kf.model().a(), &[1.0, TS, 0.0, 1.0]);
     let mut est = [0.0; 2];
     kf.update(&[0.0], &[0.0], 0.05, &mut est).unwrap();
-    assert_eq!(kf.model().sampling_time(), 0.05);
+    assert_eq!(kf.model().sampling_time_s(), 0.05);
     assert_eq!(kf.model().a(), &[1.0, 0.05, 0.0, 1.0]);
     // a discrete-model filter ignores dt and can be given a new model
     let mut kf = cv_filter();
     kf.update(&[0.0], &[0.0], 0.05, &mut est).unwrap();
-    assert_eq!(kf.model().sampling_time(), TS);
+    assert_eq!(kf.model().sampling_time_s(), TS);
     let m = LinearModel::new(2, 1, &[1.0, 0.2, 0.0, 1.0], &[0.02, 0.2], 0.2).unwrap();
     kf.set_model(m).unwrap();
-    assert_eq!(kf.model().sampling_time(), 0.2);
+    assert_eq!(kf.model().sampling_time_s(), 0.2);
     let wrong = LinearModel::new(1, 1, &[1.0], &[1.0], 0.1).unwrap();
     assert!(matches!(
         kf.set_model(wrong),

@@ -1,7 +1,7 @@
 //! Known values of the entanglement metrics, batch and streaming.
 
 use infotwin::metrics::{
-    triple_metrics, EntanglementMetrics, Estimator, MetricsError, WindowedEntropies,
+    triple_metrics, EntanglementMetrics, EntropyEstimator, MetricsError, WindowedEntropies,
 };
 
 /// All four combinations of two fair bits, `reps` times.
@@ -22,13 +22,13 @@ fn streamed(s: &[u32], a: &[u32], sn: &[u32]) -> EntanglementMetrics {
     for i in 0..s.len() {
         w.push(s[i], a[i], sn[i]).unwrap();
     }
-    w.metrics(Estimator::PlugIn)
+    w.metrics(EntropyEstimator::PlugIn)
 }
 
 /// The plug-in metrics of the triples, computed in batch and streamed through a window.
 fn batch_and_streamed(s: &[u32], a: &[u32], sn: &[u32]) -> [EntanglementMetrics; 2] {
     [
-        triple_metrics(s, a, sn, Estimator::PlugIn).unwrap(),
+        triple_metrics(s, a, sn, EntropyEstimator::PlugIn).unwrap(),
         streamed(s, a, sn),
     ]
 }
@@ -96,7 +96,7 @@ fn a_biased_coin_has_its_textbook_entropy() {
 fn miller_madow_adds_the_cell_correction() {
     let x = [0, 1, 2, 3]; // 4 cells, N = 4: +3 / (2·4·ln 2)
     let plug = infotwin::metrics::entropy(&x).unwrap();
-    let mm = infotwin::metrics::entropy_with(&x, Estimator::MillerMadow).unwrap();
+    let mm = infotwin::metrics::entropy_with(&x, EntropyEstimator::MillerMadow).unwrap();
     assert_close(plug, 2.0, "plug-in");
     assert_close(
         mm - plug,
@@ -150,7 +150,7 @@ fn bad_input_is_a_typed_error() {
     assert_eq!((w.len(), w.rejected(), w.pushed()), (1, 1, 1));
     let empty = WindowedEntropies::new(2, 2, 2, 4)
         .unwrap()
-        .metrics(Estimator::MillerMadow);
+        .metrics(EntropyEstimator::MillerMadow);
     assert_eq!(empty.psi, 0.0);
 }
 
@@ -164,5 +164,5 @@ fn clear_forgets_and_reuses() {
     assert!(w.is_empty());
     w.push(1, 2, 0).unwrap();
     assert_eq!(w.samples().collect::<Vec<_>>(), vec![(1, 2, 0)]);
-    assert_eq!(w.metrics(Estimator::PlugIn).h_sa_s_next, 0.0);
+    assert_eq!(w.metrics(EntropyEstimator::PlugIn).h_sa_s_next, 0.0);
 }

@@ -2,8 +2,8 @@
 #![cfg(feature = "mpc")]
 
 use infotwin::mpc::{
-    dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, MpcError,
-    RiccatiOptions, TerminalCost,
+    dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, ModelError,
+    RiccatiSettings, TerminalCost,
 };
 use infotwin::traits::{
     Adjustment, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
@@ -78,7 +78,7 @@ fn zoh_of_double_integrator_matches_closed_form() {
         assert_close(m.a(), &[1.0, t, 0.0, 1.0], 1e-14);
         assert_close(m.b(), &[0.5 * t * t, t], 1e-14);
         assert_close(m.d(), &[0.5 * g * t * t, g * t], 1e-13);
-        assert_eq!(m.sampling_time(), t);
+        assert_eq!(m.sampling_time_s(), t);
     }
 }
 
@@ -113,22 +113,22 @@ fn expm_of_nilpotent_and_diagonal() {
 fn model_validation() {
     assert!(matches!(
         LinearModel::new(2, 1, &[1.0, 0.0, 0.0], &[0.0, 1.0], 0.1),
-        Err(MpcError::DimensionMismatch { what: "A", .. })
+        Err(ModelError::DimensionMismatch { what: "A", .. })
     ));
     assert!(matches!(
         LinearModel::new(1, 1, &[f64::NAN], &[1.0], 0.1),
-        Err(MpcError::NonFinite {
+        Err(ModelError::NonFinite {
             what: "A",
             index: 0
         })
     ));
     assert_eq!(
         LinearModel::new(1, 1, &[1.0], &[1.0], 0.0),
-        Err(MpcError::InvalidSamplingTime(0.0))
+        Err(ModelError::InvalidSamplingTime(0.0))
     );
     assert!(matches!(
         LinearModel::new(0, 1, &[], &[], 0.1),
-        Err(MpcError::EmptyDimension { .. })
+        Err(ModelError::EmptyDimension { .. })
     ));
     let cm = ContinuousModel::new(1, 1, &[0.0], &[1.0]).unwrap();
     assert!(cm.discretize(-1.0).is_err());
@@ -136,7 +136,7 @@ fn model_validation() {
         ContinuousModel::new(1, 1, &[1e6], &[1.0])
             .unwrap()
             .discretize(1.0),
-        Err(MpcError::DiscretizationFailed)
+        Err(ModelError::DiscretizationFailed)
     ));
 }
 
@@ -146,7 +146,7 @@ fn model_validation() {
 fn dare_scalar_closed_form() {
     // x⁺ = a x + b u: b²P² + (r(1 − a²) − q b²) P − q r = 0
     let (a, b, q, r) = (1.2, 0.5, 1.0, 0.1);
-    let s = dare(&[a], &[b], &[q], &[r], 1, 1, &RiccatiOptions::default()).unwrap();
+    let s = dare(&[a], &[b], &[q], &[r], 1, 1, &RiccatiSettings::default()).unwrap();
     let bb = r * (1.0 - a * a) - q * b * b;
     let p = (-bb + (bb * bb + 4.0 * b * b * q * r).sqrt()) / (2.0 * b * b);
     assert!((s.p[0] - p).abs() < 1e-10 * p);
@@ -164,10 +164,10 @@ fn dare_rejects_unstabilizable() {
         &[1.0],
         2,
         1,
-        &RiccatiOptions::default(),
+        &RiccatiSettings::default(),
     );
     assert!(
-        matches!(r, Err(MpcError::RiccatiNotConverged { .. })),
+        matches!(r, Err(ModelError::RiccatiNotConverged { .. })),
         "{r:?}"
     );
 }
@@ -184,7 +184,7 @@ fn unconstrained_mpc_equals_lqr() {
         &r,
         2,
         1,
-        &RiccatiOptions::default(),
+        &RiccatiSettings::default(),
     )
     .unwrap();
     for &np in &[1usize, 10] {
@@ -418,7 +418,10 @@ fn iteration_limit_is_reported() {
 
 #[test]
 fn time_limit_is_reported() {
-    let mut mpc = di_builder(10, 1.0).time_limit(Some(1e-12)).build().unwrap();
+    let mut mpc = di_builder(10, 1.0)
+        .time_limit_s(Some(1e-12))
+        .build()
+        .unwrap();
     let mut u = [0.0];
     let rep = mpc.compute(&[3.0, 1.0], &[0.0, 0.0, -4.0], &mut u).unwrap();
     assert_eq!(rep.status, Some(SolveStatus::TimeLimit));
@@ -620,7 +623,7 @@ fn out_of_bounds_adjustment_is_refused_and_changes_nothing() {
         ))
     );
     assert_eq!(mpc.horizon(), 20);
-    assert_eq!(mpc.sampling_time(), TS);
+    assert_eq!(mpc.sampling_time_s(), TS);
     assert_eq!(mpc.drag_coefficient(), Some(0.2));
     assert_eq!(mpc.model().a(), &a_before[..]);
     assert_eq!(
@@ -657,8 +660,8 @@ fn sampling_time_and_drag_changes_rediscretise() {
     let (c, t) = (0.2_f64, 0.05_f64);
     let e = (-c * t).exp();
     assert_close(mpc.model().a(), &[1.0, (1.0 - e) / c, 0.0, e], 1e-13);
-    assert_eq!(mpc.model().sampling_time(), 0.05);
-    assert_eq!(mpc.sampling_time(), 0.05);
+    assert_eq!(mpc.model().sampling_time_s(), 0.05);
+    assert_eq!(mpc.sampling_time_s(), 0.05);
     assert_ne!(mpc.terminal_weight(), &p_before[..]);
 
     mpc.apply(&adj(Parameter::DragCoefficient, 0.9)).unwrap();
@@ -690,7 +693,7 @@ fn failed_rebuild_leaves_the_controller_unchanged() {
             value: 2.0
         })
     );
-    assert_eq!(mpc.sampling_time(), 0.01);
+    assert_eq!(mpc.sampling_time_s(), 0.01);
     assert_eq!(mpc.model().a(), &a[..]);
     let mut u = [0.0];
     assert!(mpc
@@ -741,14 +744,14 @@ fn parameter_specs_are_validated_at_build() {
             .parameter(spec(Parameter::SamplingTime, TS, 0.05, 0.2))
             .build()
             .unwrap_err(),
-        MpcError::UnsupportedParameter(Parameter::SamplingTime)
+        ModelError::UnsupportedParameter(Parameter::SamplingTime)
     );
     assert_eq!(
         base()
             .parameter(spec(Parameter::DragCoefficient, 0.0, 0.0, 1.0))
             .build()
             .unwrap_err(),
-        MpcError::UnsupportedParameter(Parameter::DragCoefficient)
+        ModelError::UnsupportedParameter(Parameter::DragCoefficient)
     );
     for bad in [
         spec(Parameter::PredictionHorizon, 20.0, 15.0, 30.0), // configured 10 outside
@@ -760,7 +763,7 @@ fn parameter_specs_are_validated_at_build() {
         assert!(
             matches!(
                 base().parameter(bad).build(),
-                Err(MpcError::InvalidParameterSpec { .. })
+                Err(ModelError::InvalidParameterSpec { .. })
             ),
             "{bad:?}"
         );
@@ -769,7 +772,10 @@ fn parameter_specs_are_validated_at_build() {
         .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 2.0))
         .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 2.0))
         .build();
-    assert!(matches!(twice, Err(MpcError::InvalidParameterSpec { .. })));
+    assert!(matches!(
+        twice,
+        Err(ModelError::InvalidParameterSpec { .. })
+    ));
 }
 
 #[test]
@@ -777,40 +783,40 @@ fn builder_validation() {
     let m = || double_integrator(TS);
     assert!(matches!(
         LinearMpc::builder(m()).build(),
-        Err(MpcError::InvalidSetting { .. })
+        Err(ModelError::InvalidSetting { .. })
     ));
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[1.0], &[-1.0])
             .build(),
-        Err(MpcError::InvertedBounds { .. })
+        Err(ModelError::InvertedBounds { .. })
     ));
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[-1.0], &[f64::INFINITY])
             .build(),
-        Err(MpcError::NonFinite { .. })
+        Err(ModelError::NonFinite { .. })
     ));
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[-1.0], &[1.0])
             .state_weight(&[1.0, 2.0, 3.0, 1.0])
             .build(),
-        Err(MpcError::NotSymmetric { what: "Q" })
+        Err(ModelError::NotSymmetric { what: "Q" })
     ));
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[-1.0], &[1.0])
             .state_weight(&[1.0, -1.0])
             .build(),
-        Err(MpcError::NotPositiveSemidefinite { what: "Q" })
+        Err(ModelError::NotPositiveSemidefinite { what: "Q" })
     ));
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[-1.0], &[1.0])
             .input_weight(&[0.0])
             .build(),
-        Err(MpcError::NotPositiveDefinite { what: "R" })
+        Err(ModelError::NotPositiveDefinite { what: "R" })
     ));
     assert_eq!(
         LinearMpc::builder(m())
@@ -818,14 +824,14 @@ fn builder_validation() {
             .horizon(0)
             .build()
             .unwrap_err(),
-        MpcError::InvalidHorizon(0)
+        ModelError::InvalidHorizon(0)
     );
     assert!(matches!(
         LinearMpc::builder(m())
             .input_bounds(&[-1.0], &[1.0])
             .state_bounds(&[1.0, 0.0], &[0.0, 1.0])
             .build(),
-        Err(MpcError::InvertedBounds { .. })
+        Err(ModelError::InvertedBounds { .. })
     ));
     // full weights and a fixed terminal matrix are accepted
     let mpc = LinearMpc::builder(m())
@@ -982,7 +988,7 @@ fn actuator_gain_rescales_b_and_restores_tracking_after_an_actuator_fault() {
         &[0.1],
         1,
         1,
-        &RiccatiOptions::default(),
+        &RiccatiSettings::default(),
     )
     .unwrap();
     assert_close(fitted.terminal_weight(), &p.p, 1e-9);

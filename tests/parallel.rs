@@ -3,7 +3,7 @@
 
 mod common;
 use common::{Integrator, PassThrough, Proportional, RaiseGain};
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::report::RunRecorder;
 use infotwin::runner::{ClosedLoop, TwinStop, TwinStopReason};
 use infotwin::signal::Cause;
@@ -14,7 +14,7 @@ use infotwin::twin::{
 };
 
 fn channel() -> TwinChannel {
-    common::scalar_channel(&common::COARSE_EDGES, 20, Estimator::PlugIn)
+    common::scalar_channel(&common::COARSE_EDGES, 20, EntropyEstimator::PlugIn)
 }
 
 fn signal(k: usize) -> (f64, f64) {

@@ -11,7 +11,7 @@
 //!   `I(X;Y) = Σ p(x,y) log2 [p(x,y) / (p(x) p(y))]` and
 //!   `I(X;Y|Z) = Σ p(x,y,z) log2 [p(z) p(x,y,z) / (p(x,z) p(y,z))]`, not differences of
 //!   entropies (the crate computes every information as a difference of entropies);
-//! * Miller–Madow, with the crate's convention (`Estimator::correct` in src/metrics/mod.rs,
+//! * Miller–Madow, with the crate's convention (`EntropyEstimator::correct` in src/metrics/mod.rs,
 //!   and the streaming `entropy` in src/metrics/window.rs): every entropy, marginal or joint,
 //!   gets `+ (m − 1) / (2 n ln 2)` bits, `m` the occupied cells of that distribution and `n`
 //!   the sample count (so nothing is added when `m = 1`); ψ, Λψ, μψ and P under Miller–Madow
@@ -25,7 +25,8 @@ use std::collections::VecDeque;
 use infotwin::discretize::{Composite, NonUniform, Uniform};
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
-    triple_entropies, triple_metrics, EntanglementMetrics, Entropies, Estimator, WindowedEntropies,
+    triple_entropies, triple_metrics, EntanglementMetrics, Entropies, EntropyEstimator,
+    WindowedEntropies,
 };
 use infotwin::traits::Discretizer;
 use proptest::prelude::*;
@@ -42,7 +43,7 @@ mod reference {
     use std::collections::BTreeMap;
     use std::f64::consts::LN_2;
 
-    use infotwin::metrics::Estimator;
+    use infotwin::metrics::EntropyEstimator;
 
     /// Occurrences of each distinct key.
     pub fn counts<K: Ord + Clone>(keys: &[K]) -> BTreeMap<K, u64> {
@@ -83,10 +84,10 @@ mod reference {
     }
 
     /// Entropy with the given estimator.
-    pub fn entropy<K: Ord + Clone>(keys: &[K], estimator: Estimator) -> f64 {
+    pub fn entropy<K: Ord + Clone>(keys: &[K], estimator: EntropyEstimator) -> f64 {
         match estimator {
-            Estimator::PlugIn => plug_in(keys),
-            Estimator::MillerMadow => miller_madow(keys),
+            EntropyEstimator::PlugIn => plug_in(keys),
+            EntropyEstimator::MillerMadow => miller_madow(keys),
             other => panic!("no reference for {other:?}"),
         }
     }
@@ -188,7 +189,7 @@ mod reference {
     /// The reference for `t` (non-empty). Under plug-in, ψ, Λψ and μψ are KL sums; under
     /// Miller–Madow they are the crate's combinations of the corrected reference entropies
     /// (src/metrics/mod.rs, `EntanglementMetrics::from_entropies`).
-    pub fn of(t: &[(u32, u32, u32)], estimator: Estimator) -> Reference {
+    pub fn of(t: &[(u32, u32, u32)], estimator: EntropyEstimator) -> Reference {
         assert!(!t.is_empty());
         let c = Columns::new(t);
         let h = [
@@ -212,7 +213,7 @@ mod reference {
             i_a_sn_given_s: f64::NAN,
             i_s_sn_given_a: f64::NAN,
         };
-        if estimator == Estimator::PlugIn {
+        if estimator == EntropyEstimator::PlugIn {
             r.i_a_sn = mi(&c.a, &c.sn);
             r.i_s_a = mi(&c.s, &c.a);
             r.psi = mi(&c.sa, &c.sn);
@@ -230,7 +231,10 @@ mod reference {
 use reference::Reference;
 
 /// The reference's and the crate's metrics of the triples `t` under `e`.
-fn reference_and_crate(t: &[(u32, u32, u32)], e: Estimator) -> (Reference, EntanglementMetrics) {
+fn reference_and_crate(
+    t: &[(u32, u32, u32)],
+    e: EntropyEstimator,
+) -> (Reference, EntanglementMetrics) {
     let (s, a, sn) = columns(t);
     (reference::of(t, e), triple_metrics(&s, &a, &sn, e).unwrap())
 }
@@ -364,8 +368,8 @@ proptest! {
         let mm = reference::miller_madow(&x);
         let m = reference::cells(&x) as f64;
         check(entropy(&x).unwrap(), plug, "entropy")?;
-        check(entropy_with(&x, Estimator::PlugIn).unwrap(), plug, "entropy_with(PlugIn)")?;
-        check(entropy_with(&x, Estimator::MillerMadow).unwrap(), mm, "entropy_with(MillerMadow)")?;
+        check(entropy_with(&x, EntropyEstimator::PlugIn).unwrap(), plug, "entropy_with(PlugIn)")?;
+        check(entropy_with(&x, EntropyEstimator::MillerMadow).unwrap(), mm, "entropy_with(MillerMadow)")?;
         within(plug, 0.0, m.log2(), REF_TOL, "reference H")?;
     }
 
@@ -429,13 +433,13 @@ proptest! {
     #[test]
     fn triple_entropies_and_metrics_match_reference(t in triples(9, 250)) {
         let (s, a, sn) = columns(&t);
-        for est in [Estimator::PlugIn, Estimator::MillerMadow] {
+        for est in [EntropyEstimator::PlugIn, EntropyEstimator::MillerMadow] {
             let want = reference::of(&t, est);
             let ctx = format!("{est:?}");
             check_entropies(&triple_entropies(&s, &a, &sn, est).unwrap(), &want, &ctx)?;
             let m = triple_metrics(&s, &a, &sn, est).unwrap();
             check_metrics(&m, &want, &ctx)?;
-            if est == Estimator::PlugIn {
+            if est == EntropyEstimator::PlugIn {
                 check(m.i_a_s_next(), want.i_a_sn, "I(A;S')")?;
                 check(m.i_s_a(), want.i_s_a, "I(S;A)")?;
                 check(m.i_a_s_next_given_s(), want.i_a_sn_given_s, "I(A;S'|S)")?;
@@ -453,7 +457,7 @@ proptest! {
     //   `bipredictability_half_is_attained`), so ½ is the true bound, not 1.
     #[test]
     fn plug_in_metrics_respect_their_bounds(t in triples(8, 250)) {
-        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
+        let (r, m) = reference_and_crate(&t, EntropyEstimator::PlugIn);
         let [hs, ha, hsn, hsa, ..] = r.h;
         for (tol, who, psi, i_a_sn, i_s_a, asym, mem, p) in [
             (REF_TOL, "reference", r.psi, r.i_a_sn, r.i_s_a, r.asymmetry, r.memory, r.bipredictability),
@@ -475,7 +479,7 @@ proptest! {
     // P_MM ≤ 1. Checked on the reference and on the crate.
     #[test]
     fn miller_madow_metrics_respect_their_bounds(t in triples(8, 250)) {
-        let (r, m) = reference_and_crate(&t, Estimator::MillerMadow);
+        let (r, m) = reference_and_crate(&t, EntropyEstimator::MillerMadow);
         let [hs, _, hsn, hsa, ..] = r.h;
         for (tol, who, psi, mem, p) in [
             (REF_TOL, "reference", r.psi, r.memory, r.bipredictability),
@@ -498,7 +502,7 @@ proptest! {
         g in prop::collection::vec(0u32..8, 8),
     ) {
         let (s, a, sn) = columns(&t);
-        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
+        let (r, m) = reference_and_crate(&t, EntropyEstimator::PlugIn);
         let ia = mutual_information(&a, &sn).unwrap();
         for (tol, who, psi, mem, i_a_sn) in [
             (REF_TOL, "reference", r.psi, r.memory, r.i_a_sn),
@@ -510,8 +514,8 @@ proptest! {
         let fsn: Vec<u32> = sn.iter().map(|&x| f[x as usize]).collect();
         let gs: Vec<u32> = s.iter().map(|&x| g[x as usize]).collect();
         let tf: Vec<(u32, u32, u32)> = t.iter().map(|&(x, y, z)| (x, y, f[z as usize])).collect();
-        let rf = reference::of(&tf, Estimator::PlugIn);
-        let mf = triple_metrics(&s, &a, &fsn, Estimator::PlugIn).unwrap();
+        let rf = reference::of(&tf, EntropyEstimator::PlugIn);
+        let mf = triple_metrics(&s, &a, &fsn, EntropyEstimator::PlugIn).unwrap();
         let r_gs = reference::mi(&gs, &sn);
         let m_gs = mutual_information(&gs, &sn).unwrap();
         check(mf.psi, rf.psi, "I(S,A;f(S'))")?;
@@ -530,7 +534,7 @@ proptest! {
     // I(A;S') + I(S;S'|A) with the right-hand terms from the reference KL sums.
     #[test]
     fn chain_rule_for_psi(t in triples(6, 250)) {
-        let (r, m) = reference_and_crate(&t, Estimator::PlugIn);
+        let (r, m) = reference_and_crate(&t, EntropyEstimator::PlugIn);
         check(m.psi, r.memory + r.i_a_sn_given_s, "psi = I(S;S') + I(A;S'|S)")?;
         check(m.psi, r.i_a_sn + r.i_s_sn_given_a, "psi = I(A;S') + I(S;S'|A)")?;
     }
@@ -543,7 +547,7 @@ proptest! {
         t in triples(6, 200),
         perm in Just((0u32..6).collect::<Vec<u32>>()).prop_shuffle(),
         offset in 0u32..(u32::MAX / 8),
-        est in prop_oneof![Just(Estimator::PlugIn), Just(Estimator::MillerMadow)],
+        est in prop_oneof![Just(EntropyEstimator::PlugIn), Just(EntropyEstimator::MillerMadow)],
     ) {
         let relabel = |v: &[u32]| {
             v.iter().map(|&x| perm[x as usize] * (u32::MAX / 8) + offset).collect::<Vec<_>>()
@@ -699,16 +703,16 @@ proptest! {
 fn check_window(est: &WindowedEntropies, t: &[(u32, u32, u32)]) -> Result<(), TestCaseError> {
     if t.is_empty() {
         prop_assert_eq!(
-            est.metrics(Estimator::PlugIn),
+            est.metrics(EntropyEstimator::PlugIn),
             EntanglementMetrics::default()
         );
         prop_assert_eq!(
-            est.metrics(Estimator::MillerMadow),
+            est.metrics(EntropyEstimator::MillerMadow),
             EntanglementMetrics::default()
         );
         return Ok(());
     }
-    for e in [Estimator::PlugIn, Estimator::MillerMadow] {
+    for e in [EntropyEstimator::PlugIn, EntropyEstimator::MillerMadow] {
         let want = reference::of(t, e);
         check_entropies(&est.entropies(e), &want, &format!("stream {e:?}"))?;
         check_metrics(&est.metrics(e), &want, &format!("stream {e:?}"))?;
@@ -729,7 +733,7 @@ fn check_window(est: &WindowedEntropies, t: &[(u32, u32, u32)]) -> Result<(), Te
     Ok(())
 }
 
-fn metrics_of(t: &[(u32, u32, u32)], est: Estimator) -> EntanglementMetrics {
+fn metrics_of(t: &[(u32, u32, u32)], est: EntropyEstimator) -> EntanglementMetrics {
     let (s, a, sn) = columns(t);
     triple_metrics(&s, &a, &sn, est).unwrap()
 }
@@ -744,8 +748,8 @@ fn bipredictability_half_is_attained() {
         .map(|i| (i % 4, (i / 4) % 4, 4 * (i % 4) + (i / 4) % 4))
         .collect();
     for (name, t) in [("S' = S", copy), ("S' = (S, A)", pair)] {
-        let m = metrics_of(&t, Estimator::PlugIn);
-        let r = reference::of(&t, Estimator::PlugIn);
+        let m = metrics_of(&t, EntropyEstimator::PlugIn);
+        let r = reference::of(&t, EntropyEstimator::PlugIn);
         assert!(
             (r.bipredictability - 0.5).abs() < 1e-12,
             "{name}: reference {}",
@@ -768,12 +772,12 @@ fn bipredictability_half_is_attained() {
 fn miller_madow_bipredictability_leaves_zero_half() {
     let c = std::f64::consts::LOG2_E / 8.0;
     let pair = [(0, 0, 0), (0, 1, 1), (1, 0, 2), (1, 1, 3)];
-    let m = metrics_of(&pair, Estimator::MillerMadow);
+    let m = metrics_of(&pair, EntropyEstimator::MillerMadow);
     let want = (2.0 + 3.0 * c) / (4.0 + 5.0 * c);
     assert!((m.bipredictability - want).abs() < TOL, "{m:?}");
     assert!(m.bipredictability > 0.5);
     let indep = [(0, 0, 0), (0, 0, 1), (1, 0, 0), (1, 0, 1)];
-    let m = metrics_of(&indep, Estimator::MillerMadow);
+    let m = metrics_of(&indep, EntropyEstimator::MillerMadow);
     assert!((m.psi + c).abs() < TOL, "{m:?}");
     assert!(m.bipredictability < 0.0);
 }

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use infotwin::report::{
-    median, percentile, to_json_pretty, write_json, Adaptation, Detection, Figure, Marker, Panel,
-    Percentiles, ReportError, Series, TimeSeries, TrackingStats,
+    median, percentile, to_json_pretty, write_json, AdaptationRecord, DetectionRecord, Figure,
+    Marker, Panel, Percentiles, ReportError, Series, TimeSeries, TrackingStats,
 };
 
 /// A fresh directory for one test.
@@ -183,14 +183,14 @@ fn json_is_pretty_with_a_final_newline() {
         scenario: &'static str,
         fault_time_s: Option<f64>,
         solve_us: Percentiles,
-        detections: Vec<Detection>,
-        adaptations: Vec<Adaptation>,
+        detections: Vec<DetectionRecord>,
+        adaptations: Vec<AdaptationRecord>,
     }
     let s = Summary {
         scenario: "gust",
         fault_time_s: None,
         solve_us: Percentiles::from_samples(&[1.0, 2.0]),
-        detections: vec![Detection {
+        detections: vec![DetectionRecord {
             time_s: 21.0,
             channel: "x".into(),
             metric: "psi".into(),
@@ -198,7 +198,7 @@ fn json_is_pretty_with_a_final_newline() {
             z: -4.0,
             cause: "disturbance".into(),
         }],
-        adaptations: vec![Adaptation {
+        adaptations: vec![AdaptationRecord {
             time_s: 22.0,
             parameter: "q".into(),
             from: 1.0,
@@ -216,7 +216,7 @@ fn json_is_pretty_with_a_final_newline() {
     assert_eq!(v["solve_us"]["median"], 1.5);
     assert_eq!(v["detections"][0]["direction"], "down");
     assert_eq!(v["adaptations"][0]["to"], 2.0);
-    let back: Detection = serde_json::from_value(v["detections"][0].clone()).unwrap();
+    let back: DetectionRecord = serde_json::from_value(v["detections"][0].clone()).unwrap();
     assert_eq!(back, s.detections[0]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -258,7 +258,7 @@ fn svg_for_normal_and_degenerate_input() {
                 .series(Series::new("psi", psi))
                 .series(Series::new("memory", vec![0.5; 300]).colour([10, 200, 10])),
         )
-        .fault_time(Some(15.0))
+        .fault_time_s(Some(15.0))
         .marker(Marker::detection(16.0))
         .markers([Marker::adaptation(17.0), Marker::detection(f64::NAN)]);
     let s = svg_ok(&fig, &dir, "normal.svg");
@@ -279,7 +279,7 @@ fn svg_for_normal_and_degenerate_input() {
     // empty rows: no times, empty series
     let empty = Figure::new(Vec::new())
         .panel(Panel::new("Empty", "y").series(Series::new("nothing", Vec::new())))
-        .fault_time(Some(3.0))
+        .fault_time_s(Some(3.0))
         .marker(Marker::detection(1.0));
     svg_ok(&empty, &dir, "empty.svg");
 
@@ -291,7 +291,7 @@ fn svg_for_normal_and_degenerate_input() {
                 .y_min(0.0),
         )
         .panel(Panel::new("No series", "y"))
-        .fault_time(Some(f64::NAN));
+        .fault_time_s(Some(f64::NAN));
     svg_ok(&nan, &dir, "nan.svg");
 
     // no panels at all: a blank figure
@@ -309,7 +309,7 @@ fn svg_for_normal_and_degenerate_input() {
     svg_ok(&huge, &dir, "huge.svg");
     let far = Figure::new(vec![-f64::MAX, f64::MAX])
         .panel(Panel::new("Far", "y").series(Series::new("f", vec![1.0, 2.0])))
-        .fault_time(Some(0.0));
+        .fault_time_s(Some(0.0));
     svg_ok(&far, &dir, "far.svg");
     let flat_far = Figure::new(vec![-1e20; 3])
         .panel(Panel::new("Flat far", "y").series(Series::new("f", vec![1e20; 3])));

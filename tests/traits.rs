@@ -3,7 +3,7 @@
 use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::BoundedParameter;
 use infotwin::discretize::Uniform;
-use infotwin::metrics::{Estimator, WindowedEntropies};
+use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Discretizer, Parameter, ParameterSpec,
@@ -177,7 +177,7 @@ fn toy_loop_through_trait_objects() {
     let mut gain = BoundedParameter::new(spec).unwrap();
     let mut bins: Box<dyn Discretizer> = Box::new(Uniform::new(-1.0, 1.0, 5).unwrap());
     let mut twin = WindowedEntropies::new(5, 5, 5, 50).unwrap();
-    let baseline = twin.metrics(Estimator::PlugIn);
+    let baseline = twin.metrics(EntropyEstimator::PlugIn);
 
     let dt = 0.05;
     let (mut y, mut u, mut feat) = ([0.0], [0.0], [0.0]);
@@ -207,7 +207,7 @@ fn toy_loop_through_trait_objects() {
         let signal = TwinSignal {
             time_s: plant.time_s(),
             channel: 0,
-            current: twin.metrics(Estimator::PlugIn),
+            current: twin.metrics(EntropyEstimator::PlugIn),
             baseline,
             alarm: k >= 200,
             cause: (k >= 200).then_some(Cause::Unknown),

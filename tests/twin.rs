@@ -2,7 +2,7 @@
 //! nominal runs, thresholds calibrated on other nominal runs, detection delay and false alarms
 //! measured, diagnosis rules, and baseline persistence.
 
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::signal::Cause;
 use infotwin::twin::{
     Baseline, BaselineError, Deviation, Diagnose, Direction, Metric, Mode, PaperRules, Test, Twin,
@@ -16,7 +16,7 @@ mod common;
 use common::Rng;
 
 fn channel() -> TwinChannel {
-    common::scalar_channel(&common::FINE_EDGES, 200, Estimator::MillerMadow)
+    common::scalar_channel(&common::FINE_EDGES, 200, EntropyEstimator::MillerMadow)
 }
 
 /// x⁺ = 0.9 x + b u + w, u = −0.8 x + v; the actuator gain b drops from 0.5 to `b_fault` at
@@ -122,7 +122,8 @@ fn baseline_round_trips_and_mismatches_are_refused() {
         Err(TwinError::Baseline(BaselineError::Version { found: 0, .. }))
     ));
 
-    let other = common::scalar_channel_lag(&[-1.0, 0.0, 1.0], 2, 200, Estimator::MillerMadow);
+    let other =
+        common::scalar_channel_lag(&[-1.0, 0.0, 1.0], 2, 200, EntropyEstimator::MillerMadow);
     let mut wrong = Twin::new(vec![other], DT);
     assert!(matches!(
         wrong.set_baseline(back),

@@ -624,7 +624,7 @@ pub fn channel_specs<X: RunPlant>() -> Vec<ChannelSpec> {
             a_features: vec![a],
             lag: X::TWIN.0,
             window: X::TWIN.1,
-            estimator: infotwin::metrics::Estimator::MillerMadow,
+            estimator: infotwin::metrics::EntropyEstimator::MillerMadow,
         })
         .collect()
 }

@@ -49,7 +49,7 @@ pub const TWIN_WINDOW: usize = 200;
 const PER_MIN: f64 = 1.0 / 60.0;
 
 /// The MPC's continuous model (per second) with the catalyst-activity sensitivity.
-pub fn mpc_model(p: &CstrParams) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+pub fn mpc_model(p: &CstrParams) -> Result<ContinuousModel, infotwin::model::ModelError> {
     let (ca, t, _) = OPERATING_POINT;
     let k = p.k(t);
     let dk = k * p.e_over_r / (t * t);
@@ -221,7 +221,7 @@ pub fn linearised(
     p: &CstrParams,
     x: [f64; 2],
     tc: f64,
-) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+) -> Result<ContinuousModel, infotwin::model::ModelError> {
     let (j, b) = p.jacobian(x[0], x[1]);
     let f = p.rhs(x[0], x[1], tc);
     let c = [

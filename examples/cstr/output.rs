@@ -32,7 +32,7 @@ pub fn write_metrics_svg(
     let minutes = |v: Vec<f64>| v.into_iter().map(|t| t / 60.0).collect::<Vec<_>>();
     let mut fig = Figure::new(minutes(col("t_s")))
         .time_label("time [min]")
-        .fault_time(fault_time_s.map(|t| t / 60.0))
+        .fault_time_s(fault_time_s.map(|t| t / 60.0))
         .markers(markers.iter().map(|m| Marker {
             time_s: m.time_s / 60.0,
             ..*m

@@ -45,7 +45,7 @@ pub const ACCEL_LIMIT: f64 = 6.0;
 pub const FEEDBACK_LIMIT: f64 = 4.5;
 
 /// The continuous translational model with its drag sensitivity.
-pub fn translational_model(mass_kg: f64) -> Result<ContinuousModel, infotwin::mpc::MpcError> {
+pub fn translational_model(mass_kg: f64) -> Result<ContinuousModel, infotwin::model::ModelError> {
     let mut ac = vec![0.0; NX * NX];
     let mut bc = vec![0.0; NX * NU];
     let mut e = vec![0.0; NX * NX];

@@ -169,7 +169,7 @@ pub fn metrics_figure(ts: &Timeseries, fault_time_s: Option<f64>, markers: &[Mar
                 ))
                 .y_min(0.0),
         )
-        .fault_time(fault_time_s)
+        .fault_time_s(fault_time_s)
         .markers(markers.iter().copied());
     for (c, name) in ts.channels().iter().enumerate() {
         let pick = |f: fn(&TwinValues) -> f64| rows.iter().map(|r| f(&r.twin[c])).collect();

@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform};
-use infotwin::metrics::{triple_metrics, EntanglementMetrics, Estimator, WindowedEntropies};
+use infotwin::metrics::{triple_metrics, EntanglementMetrics, EntropyEstimator, WindowedEntropies};
 use infotwin::traits::Discretizer;
 
 #[derive(Parser)]
@@ -617,8 +617,8 @@ fn run_metrics(args: &MetricsArgs) -> Result<(), Failure> {
         symbol_samples(args)?
     };
     let estimator = match args.estimator {
-        EstimatorArg::Plugin => Estimator::PlugIn,
-        EstimatorArg::MillerMadow => Estimator::MillerMadow,
+        EstimatorArg::Plugin => EntropyEstimator::PlugIn,
+        EstimatorArg::MillerMadow => EntropyEstimator::MillerMadow,
     };
     let n = samples.s.len();
     if n == 0 {

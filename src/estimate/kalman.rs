@@ -388,7 +388,7 @@ impl KalmanFilter {
 
     fn maybe_rediscretize(&mut self, dt_s: f64) {
         if let Source::Continuous(cm) = &self.source {
-            let ts = self.model.sampling_time();
+            let ts = self.model.sampling_time_s();
             if dt_s.is_finite() && dt_s > 0.0 && (dt_s - ts).abs() > 1e-12 * ts {
                 if let Ok(m) = cm.discretize(dt_s) {
                     self.model = m;

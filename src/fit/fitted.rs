@@ -7,9 +7,9 @@ use alloc::vec::Vec;
 
 use super::spec::FitSpec;
 use super::{hours, Recording};
-use crate::metrics::Estimator;
+use crate::metrics::EntropyEstimator;
 use crate::twin::{
-    same_period, Baseline, BaselineError, ChannelBaseline, ChannelSpec, DetectorConfig,
+    same_period, Baseline, BaselineError, ChannelBaseline, ChannelSpec, DetectorSettings,
     FrozenDistribution, MetricStats, Twin, TwinChannel, TwinError, BASELINE_VERSION, N_METRICS,
     N_TESTS,
 };
@@ -43,7 +43,7 @@ pub struct FittedChannel {
     /// Window, triples.
     pub window: usize,
     /// Entropy estimator of the reported metrics.
-    pub estimator: Estimator,
+    pub estimator: EntropyEstimator,
     /// Quantile bin edges.
     pub edges: FeatureEdges,
     /// Thresholds per metric and test (by name; `null`: disabled).
@@ -158,7 +158,7 @@ pub struct FittedTwin {
     /// Verification alarm merging gap, cycles.
     pub merge_gap_cycles: usize,
     /// The detectors' settings.
-    pub detector: DetectorConfig,
+    pub detector: DetectorSettings,
     /// What the fit data were (the spec's `data_tag`).
     pub data_tag: String,
     /// Per channel.
@@ -391,7 +391,7 @@ impl Twin {
             )?);
         }
         let mut twin = Twin::new(channels, fitted.dt_s)
-            .with_detector_config(fitted.detector)
+            .with_detector_settings(fitted.detector)
             .with_calibration_block(fitted.block_windows);
         twin.set_baseline(fitted.baseline())?;
         if let Some(d) = &fitted.diagnosis {

@@ -231,7 +231,7 @@ fn make_twin(spec: &FitSpec, edges: &[FeatureEdges]) -> Result<Twin, FitError> {
         )?);
     }
     Ok(Twin::new(channels, spec.dt_s)
-        .with_detector_config(spec.detector)
+        .with_detector_settings(spec.detector)
         .with_calibration_block(spec.block_windows))
 }
 

@@ -8,7 +8,7 @@ use alloc::vec::Vec;
 use super::RecordingError;
 use crate::discretize::DiscretizeError;
 use crate::twin::{
-    BaselineError, ChannelError, ChannelSpec, DetectorConfig, TwinChannel, TwinError,
+    BaselineError, ChannelError, ChannelSpec, DetectorSettings, TwinChannel, TwinError,
 };
 
 /// Blocks of nominal data a threshold's Gumbel law needs
@@ -77,7 +77,7 @@ pub struct FitSpec {
     /// Alarms closer than this many cycles count as one (in the verification).
     pub merge_gap_cycles: usize,
     /// The detectors' settings (the thresholds are calibrated for them).
-    pub detector: DetectorConfig,
+    pub detector: DetectorSettings,
     /// Verify the thresholds on held-out runs (the default). Skipping it is recorded in the
     /// fitted file.
     pub verify: bool,
@@ -100,7 +100,7 @@ impl FitSpec {
             far_per_hour: 1.0,
             block_windows: 3,
             merge_gap_cycles: 100,
-            detector: DetectorConfig::default(),
+            detector: DetectorSettings::default(),
             verify: true,
             min_verification_hours: None,
             data_tag: String::new(),

@@ -9,7 +9,7 @@
 
 use alloc::vec::Vec;
 
-use super::{EntanglementMetrics, Entropies, Estimator, MetricsError};
+use super::{EntanglementMetrics, Entropies, EntropyEstimator, MetricsError};
 use crate::math::log2;
 
 /// Plug-in entropy and occupied-cell count of a multiset of packed keys (sorted in place).
@@ -65,7 +65,7 @@ fn pack3(x: &[u32], y: &[u32], z: &[u32]) -> Vec<u128> {
         .collect()
 }
 
-fn estimate(keys: &mut [u128], estimator: Estimator) -> f64 {
+fn estimate(keys: &mut [u128], estimator: EntropyEstimator) -> f64 {
     let n = keys.len() as u64;
     let (h, k) = sorted_entropy(keys);
     estimator.correct(h, n, k)
@@ -83,14 +83,14 @@ fn estimate(keys: &mut [u128], estimator: Estimator) -> f64 {
 /// # Ok::<(), infotwin::metrics::MetricsError>(())
 /// ```
 pub fn entropy(x: &[u32]) -> Result<f64, MetricsError> {
-    entropy_with(x, Estimator::PlugIn)
+    entropy_with(x, EntropyEstimator::PlugIn)
 }
 
 /// Entropy `H(X)` in bits with the chosen estimator.
 ///
 /// # Errors
 /// [`MetricsError::Empty`] when `x` is empty.
-pub fn entropy_with(x: &[u32], estimator: Estimator) -> Result<f64, MetricsError> {
+pub fn entropy_with(x: &[u32], estimator: EntropyEstimator) -> Result<f64, MetricsError> {
     if x.is_empty() {
         return Err(MetricsError::Empty);
     }
@@ -103,7 +103,7 @@ pub fn entropy_with(x: &[u32], estimator: Estimator) -> Result<f64, MetricsError
 /// [`MetricsError::Empty`] or [`MetricsError::LengthMismatch`].
 pub fn joint_entropy(x: &[u32], y: &[u32]) -> Result<f64, MetricsError> {
     check_len(x.len(), y.len())?;
-    Ok(estimate(&mut pack2(x, y), Estimator::PlugIn))
+    Ok(estimate(&mut pack2(x, y), EntropyEstimator::PlugIn))
 }
 
 /// Plug-in mutual information `I(X;Y) = H(X) + H(Y) − H(X,Y)` in bits.
@@ -120,9 +120,9 @@ pub fn joint_entropy(x: &[u32], y: &[u32]) -> Result<f64, MetricsError> {
 /// ```
 pub fn mutual_information(x: &[u32], y: &[u32]) -> Result<f64, MetricsError> {
     check_len(x.len(), y.len())?;
-    let hx = estimate(&mut pack1(x), Estimator::PlugIn);
-    let hy = estimate(&mut pack1(y), Estimator::PlugIn);
-    let hxy = estimate(&mut pack2(x, y), Estimator::PlugIn);
+    let hx = estimate(&mut pack1(x), EntropyEstimator::PlugIn);
+    let hy = estimate(&mut pack1(y), EntropyEstimator::PlugIn);
+    let hxy = estimate(&mut pack2(x, y), EntropyEstimator::PlugIn);
     Ok(hx + hy - hxy)
 }
 
@@ -138,10 +138,10 @@ pub fn conditional_mutual_information(
 ) -> Result<f64, MetricsError> {
     check_len(x.len(), y.len())?;
     check_len(x.len(), z.len())?;
-    let hxz = estimate(&mut pack2(x, z), Estimator::PlugIn);
-    let hyz = estimate(&mut pack2(y, z), Estimator::PlugIn);
-    let hxyz = estimate(&mut pack3(x, y, z), Estimator::PlugIn);
-    let hz = estimate(&mut pack1(z), Estimator::PlugIn);
+    let hxz = estimate(&mut pack2(x, z), EntropyEstimator::PlugIn);
+    let hyz = estimate(&mut pack2(y, z), EntropyEstimator::PlugIn);
+    let hxyz = estimate(&mut pack3(x, y, z), EntropyEstimator::PlugIn);
+    let hz = estimate(&mut pack1(z), EntropyEstimator::PlugIn);
     Ok(hxz + hyz - hxyz - hz)
 }
 
@@ -153,7 +153,7 @@ pub fn triple_entropies(
     s: &[u32],
     a: &[u32],
     s_next: &[u32],
-    estimator: Estimator,
+    estimator: EntropyEstimator,
 ) -> Result<Entropies, MetricsError> {
     check_len(s.len(), a.len())?;
     check_len(s.len(), s_next.len())?;
@@ -176,12 +176,12 @@ pub fn triple_entropies(
 ///
 /// # Example
 /// ```
-/// use infotwin::metrics::{triple_metrics, Estimator};
+/// use infotwin::metrics::{triple_metrics, EntropyEstimator};
 /// // S and A independent fair bits, S' = S xor A: psi = 1 bit, memory = 0.
 /// let s = [0, 0, 1, 1];
 /// let a = [0, 1, 0, 1];
 /// let s_next = [0, 1, 1, 0];
-/// let m = triple_metrics(&s, &a, &s_next, Estimator::PlugIn)?;
+/// let m = triple_metrics(&s, &a, &s_next, EntropyEstimator::PlugIn)?;
 /// assert!((m.psi - 1.0).abs() < 1e-12 && m.memory.abs() < 1e-12);
 /// # Ok::<(), infotwin::metrics::MetricsError>(())
 /// ```
@@ -189,7 +189,7 @@ pub fn triple_metrics(
     s: &[u32],
     a: &[u32],
     s_next: &[u32],
-    estimator: Estimator,
+    estimator: EntropyEstimator,
 ) -> Result<EntanglementMetrics, MetricsError> {
     let e = triple_entropies(s, a, s_next, estimator)?;
     Ok(EntanglementMetrics::from_entropies(s.len() as u64, &e))

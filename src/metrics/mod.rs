@@ -23,7 +23,7 @@
 //! # Bias
 //!
 //! Plug-in mutual information is biased upward by roughly `(K_x − 1)(K_y − 1) / (2 N ln 2)` bits
-//! for `K_x`, `K_y` occupied cells. [`Estimator::MillerMadow`] adds `(K − 1) / (2 N ln 2)` to
+//! for `K_x`, `K_y` occupied cells. [`EntropyEstimator::MillerMadow`] adds `(K − 1) / (2 N ln 2)` to
 //! every entropy (`K` the occupied cells of that distribution), and [`Saturation`] tells how
 //! many occupied joint cells hold a single sample: when most do, the window is too short for
 //! the alphabet and the metrics mostly count cells.
@@ -38,7 +38,7 @@ pub use batch::{
     triple_entropies, triple_metrics,
 };
 pub use window::{
-    WindowMode, WindowedEntropies, WindowedEntropiesConfig, MAX_ALPHABET, MAX_CUMULATIVE,
+    WindowMode, WindowedEntropies, WindowedEntropiesSettings, MAX_ALPHABET, MAX_CUMULATIVE,
     MAX_WINDOW,
 };
 
@@ -52,7 +52,7 @@ use crate::math::LOG2_E;
     serde(rename_all = "snake_case")
 )]
 #[non_exhaustive]
-pub enum Estimator {
+pub enum EntropyEstimator {
     /// Maximum-likelihood ("plug-in") estimate `−Σ p̂ log2 p̂`.
     #[default]
     PlugIn,
@@ -61,14 +61,14 @@ pub enum Estimator {
     MillerMadow,
 }
 
-impl Estimator {
+impl EntropyEstimator {
     /// Entropy in bits from the sample count `n`, the occupied cell count `k` and the plug-in
     /// entropy `h_plugin`.
     #[inline]
     pub(crate) fn correct(self, h_plugin: f64, n: u64, k: u64) -> f64 {
         match self {
-            Estimator::PlugIn => h_plugin,
-            Estimator::MillerMadow => {
+            EntropyEstimator::PlugIn => h_plugin,
+            EntropyEstimator::MillerMadow => {
                 if n == 0 || k <= 1 {
                     h_plugin
                 } else {

@@ -5,7 +5,7 @@ use alloc::vec::Vec;
 
 use super::clogc::{CLogC, FixedSum};
 use super::count_table::{CountTable, Word};
-use super::{EntanglementMetrics, Entropies, Estimator, MetricsError, Saturation, Variable};
+use super::{EntanglementMetrics, Entropies, EntropyEstimator, MetricsError, Saturation, Variable};
 use crate::math::{log2, LOG2_E};
 
 /// Longest sliding window supported (`2^22` samples, about 70 minutes at 1 kHz).
@@ -35,7 +35,7 @@ pub enum WindowMode {
 
 /// Configuration of a [`WindowedEntropies`] estimator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct WindowedEntropiesConfig {
+pub struct WindowedEntropiesSettings {
     /// Alphabet size of `S` (symbols `0 .. n_s`).
     pub n_s: u32,
     /// Alphabet size of `A`.
@@ -429,14 +429,14 @@ impl<W: Word, S: FixedSum, C: Counter> Core<W, S, C> {
     }
 
     #[inline]
-    fn entropies(&self, e: Estimator) -> Entropies {
+    fn entropies(&self, e: EntropyEstimator) -> Entropies {
         if self.len == 0 {
             return Entropies::default();
         }
-        // the same correction as `Estimator::correct`, with the division hoisted out
+        // the same correction as `EntropyEstimator::correct`, with the division hoisted out
         let mm = match e {
-            Estimator::PlugIn => 0.0,
-            Estimator::MillerMadow => 0.5 * LOG2_E * self.inv_len,
+            EntropyEstimator::PlugIn => 0.0,
+            EntropyEstimator::MillerMadow => 0.5 * LOG2_E * self.inv_len,
         };
         Entropies {
             h_s: self.entropy(D_S, mm),
@@ -541,21 +541,21 @@ macro_rules! dispatch {
 ///
 /// # Example
 /// ```
-/// use infotwin::metrics::{Estimator, WindowedEntropies};
+/// use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 ///
 /// let mut w = WindowedEntropies::new(2, 2, 2, 64)?;
 /// for t in 0..200u32 {
 ///     let (s, a) = (t % 2, (t / 2) % 2);
 ///     w.push(s, a, s ^ a)?; // S' = S xor A
 /// }
-/// let m = w.metrics(Estimator::PlugIn);
+/// let m = w.metrics(EntropyEstimator::PlugIn);
 /// assert_eq!(m.n, 64);
 /// assert!((m.psi - 1.0).abs() < 1e-9); // A and S together determine S'
 /// # Ok::<(), infotwin::metrics::MetricsError>(())
 /// ```
 #[derive(Clone, Debug)]
 pub struct WindowedEntropies {
-    config: WindowedEntropiesConfig,
+    config: WindowedEntropiesSettings,
     storage: Storage,
     pushed: u64,
     rejected: u64,
@@ -574,7 +574,7 @@ impl WindowedEntropies {
     /// above [`MAX_ALPHABET`], or [`MetricsError::AlphabetOverflow`] when
     /// `n_s · n_a · n_s_next` cannot be packed.
     pub fn new(n_s: u32, n_a: u32, n_s_next: u32, window: usize) -> Result<Self, MetricsError> {
-        Self::with_config(WindowedEntropiesConfig {
+        Self::with_config(WindowedEntropiesSettings {
             n_s,
             n_a,
             n_s_next,
@@ -588,7 +588,7 @@ impl WindowedEntropies {
     /// # Errors
     /// As [`new`](Self::new), without the window errors.
     pub fn cumulative(n_s: u32, n_a: u32, n_s_next: u32) -> Result<Self, MetricsError> {
-        Self::with_config(WindowedEntropiesConfig {
+        Self::with_config(WindowedEntropiesSettings {
             n_s,
             n_a,
             n_s_next,
@@ -600,7 +600,7 @@ impl WindowedEntropies {
     ///
     /// # Errors
     /// See [`new`](Self::new).
-    pub fn with_config(config: WindowedEntropiesConfig) -> Result<Self, MetricsError> {
+    pub fn with_config(config: WindowedEntropiesSettings) -> Result<Self, MetricsError> {
         for (n, variable) in [
             (config.n_s, Variable::S),
             (config.n_a, Variable::A),
@@ -685,7 +685,7 @@ impl WindowedEntropies {
     }
 
     /// The configuration this estimator was built with.
-    pub fn config(&self) -> &WindowedEntropiesConfig {
+    pub fn config(&self) -> &WindowedEntropiesSettings {
         &self.config
     }
 
@@ -761,13 +761,13 @@ impl WindowedEntropies {
     }
 
     /// The seven entropies of the current window, in bits (all 0 when empty).
-    pub fn entropies(&self, estimator: Estimator) -> Entropies {
+    pub fn entropies(&self, estimator: EntropyEstimator) -> Entropies {
         dispatch!(&self.storage, core => core.entropies(estimator))
     }
 
     /// Entropies and ψ, Λψ, μψ, P of the current window, in bits.
     #[inline]
-    pub fn metrics(&self, estimator: Estimator) -> EntanglementMetrics {
+    pub fn metrics(&self, estimator: EntropyEstimator) -> EntanglementMetrics {
         dispatch!(&self.storage, core => {
             EntanglementMetrics::from_entropies(core.len, &core.entropies(estimator))
         })
@@ -828,7 +828,7 @@ mod tests {
                 est.push(s, a, sn).unwrap();
                 if t % 997 == 0 || t == 4_999 {
                     assert_entropies_close(
-                        &est.entropies(Estimator::PlugIn),
+                        &est.entropies(EntropyEstimator::PlugIn),
                         &batch_of(&est),
                         &format!("bins {bins} w {w} t {t}"),
                     );
@@ -899,7 +899,7 @@ mod tests {
         let (vs, rest): (Vec<u32>, Vec<(u32, u32)>) =
             est.samples().map(|(s, a, sn)| (s, (a, sn))).unzip();
         let (va, vsn): (Vec<u32>, Vec<u32>) = rest.into_iter().unzip();
-        triple_entropies(&vs, &va, &vsn, Estimator::PlugIn).unwrap()
+        triple_entropies(&vs, &va, &vsn, EntropyEstimator::PlugIn).unwrap()
     }
 
     fn assert_entropies_close(e: &Entropies, b: &Entropies, what: &str) {
@@ -930,7 +930,7 @@ mod tests {
             for _ in 0..w {
                 est.push(1, 0, 1).unwrap();
             }
-            let e = est.entropies(Estimator::PlugIn);
+            let e = est.entropies(EntropyEstimator::PlugIn);
             assert_eq!(e, Entropies::default(), "bins {bins} W {w}: one cell");
             assert_eq!(est.saturation().occupied_sa_s_next, 1);
             let mut st = 5u64;
@@ -942,7 +942,7 @@ mod tests {
                 if checks.contains(&t) {
                     let what = format!("bins {bins} W {w} after {t} evictions");
                     assert_entropies_close(
-                        &est.entropies(Estimator::PlugIn),
+                        &est.entropies(EntropyEstimator::PlugIn),
                         &batch_of(&est),
                         &what,
                     );

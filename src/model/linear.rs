@@ -114,7 +114,7 @@ impl LinearModel {
     }
 
     /// Sampling time `Ts`, in seconds.
-    pub fn sampling_time(&self) -> f64 {
+    pub fn sampling_time_s(&self) -> f64 {
         self.ts
     }
 

@@ -20,7 +20,7 @@ mod riccati;
 pub use error::ModelError;
 pub use expm::expm;
 pub use linear::{ContinuousModel, LinearModel};
-pub use riccati::{dare, RiccatiOptions, RiccatiSolution};
+pub use riccati::{dare, RiccatiSettings, RiccatiSolution};
 
 /// Largest prediction horizon a [`LinearMpc`](crate::mpc::LinearMpc) accepts, in steps.
 pub const MAX_HORIZON: usize = 1000;

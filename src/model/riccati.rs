@@ -8,7 +8,7 @@ use super::ModelError;
 
 /// Settings of the discrete algebraic Riccati solver [`dare`].
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RiccatiOptions {
+pub struct RiccatiSettings {
     /// Convergence tolerance on the relative change of the iterate (Frobenius norm),
     /// dimensionless. Default `1e-12`.
     pub tolerance: f64,
@@ -20,7 +20,7 @@ pub struct RiccatiOptions {
     pub residual_tolerance: f64,
 }
 
-impl Default for RiccatiOptions {
+impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
             tolerance: 1e-12,
@@ -54,8 +54,8 @@ pub struct RiccatiSolution {
 /// `A₊ = A (I + G H)⁻¹ A`, `G₊ = G + A (I + G H)⁻¹ G Aᵀ`, `H₊ = H + Aᵀ H (I + G H)⁻¹ A`;
 /// `H` converges quadratically to `P`. Each iterate is checked for finiteness, the loop
 /// stops when the relative change of `H` falls below
-/// [`RiccatiOptions::tolerance`], and the result is accepted only if its residual is below
-/// [`RiccatiOptions::residual_tolerance`] and the closed loop is stable. Requires `(A, B)`
+/// [`RiccatiSettings::tolerance`], and the result is accepted only if its residual is below
+/// [`RiccatiSettings::residual_tolerance`] and the closed loop is stable. Requires `(A, B)`
 /// stabilisable and `(Q^½, A)` detectable.
 ///
 /// Matrices are row-major: `a` is `nx × nx`, `b` is `nx × nu`, `q` (`nx × nx`, symmetric
@@ -69,9 +69,9 @@ pub struct RiccatiSolution {
 ///
 /// # Example
 /// ```
-/// use infotwin::model::{dare, RiccatiOptions};
+/// use infotwin::model::{dare, RiccatiSettings};
 /// // scalar x⁺ = x + u, Q = R = 1: P = (1 + √5)/2
-/// let s = dare(&[1.0], &[1.0], &[1.0], &[1.0], 1, 1, &RiccatiOptions::default())?;
+/// let s = dare(&[1.0], &[1.0], &[1.0], &[1.0], 1, 1, &RiccatiSettings::default())?;
 /// assert!((s.p[0] - (1.0 + 5f64.sqrt()) / 2.0).abs() < 1e-12);
 /// # Ok::<(), infotwin::model::ModelError>(())
 /// ```
@@ -82,7 +82,7 @@ pub fn dare(
     r: &[f64],
     nx: usize,
     nu: usize,
-    options: &RiccatiOptions,
+    options: &RiccatiSettings,
 ) -> Result<RiccatiSolution, ModelError> {
     check_dims_nonzero(nx, nu)?;
     check_vec("A", a, super::dense::area("A", nx, nx)?)?;

@@ -4,7 +4,7 @@ use crate::traits::{
 
 use super::qp::{QpSpec, SparseQp};
 use crate::model::dense::{check_pd, check_psd, check_vec, quad_form_diff};
-use crate::model::{dare, RiccatiOptions};
+use crate::model::{dare, RiccatiSettings};
 use crate::model::{ContinuousModel, LinearModel, ModelError, MAX_HORIZON};
 
 /// Terminal weight `P` of the MPC cost.
@@ -49,7 +49,7 @@ pub struct LinearMpcBuilder {
     tolerance: f64,
     iterative_refinement: bool,
     active_tolerance: f64,
-    riccati: RiccatiOptions,
+    riccati: RiccatiSettings,
     parameters: Vec<ParameterSpec>,
 }
 
@@ -80,14 +80,14 @@ impl LinearMpcBuilder {
             tolerance: 1e-8,
             iterative_refinement: true,
             active_tolerance: 1e-6,
-            riccati: RiccatiOptions::default(),
+            riccati: RiccatiSettings::default(),
             parameters: Vec::new(),
         }
     }
 
     /// A controller on a fixed discrete-time model (its sampling time cannot be adjusted).
     pub fn new(model: LinearModel) -> Self {
-        let ts = model.sampling_time();
+        let ts = model.sampling_time_s();
         Self::with_source(ModelSource::Discrete(model), ts)
     }
 
@@ -144,7 +144,7 @@ impl LinearMpcBuilder {
         max_iterations(max_iter: u32) => max_iter;
 
         /// Wall-clock limit per solve, in seconds (`None` for none). Default `None`.
-        time_limit(seconds: Option<f64>) => time_limit_s;
+        time_limit_s(seconds: Option<f64>) => time_limit_s;
 
         /// Clarabel's absolute and relative duality-gap and feasibility tolerances,
         /// dimensionless, in `(0, 1)`. Default `1e-8`.
@@ -161,8 +161,8 @@ impl LinearMpcBuilder {
         active_tolerance(tol: f64) => active_tolerance;
 
         /// Settings of the Riccati solver for the terminal weight. Default
-        /// [`RiccatiOptions::default`].
-        riccati_options(options: RiccatiOptions) => riccati;
+        /// [`RiccatiSettings::default`].
+        riccati_options(options: RiccatiSettings) => riccati;
     }
 
     /// Declares an adjustable parameter and its envelope (see
@@ -455,7 +455,7 @@ struct Design {
     tolerance: f64,
     iterative_refinement: bool,
     active_tol: f64,
-    riccati: RiccatiOptions,
+    riccati: RiccatiSettings,
     specs: Vec<ParameterSpec>,
 }
 
@@ -749,7 +749,7 @@ impl LinearMpc {
     }
 
     /// Sampling time, in seconds.
-    pub fn sampling_time(&self) -> f64 {
+    pub fn sampling_time_s(&self) -> f64 {
         self.tuning.ts
     }
 
@@ -825,7 +825,7 @@ impl LinearMpc {
     }
 
     /// Clarabel's solve time of the last cycle, in seconds (NaN before the first).
-    pub fn last_solve_time(&self) -> f64 {
+    pub fn last_solve_time_s(&self) -> f64 {
         self.last_solve_time_s
     }
 

@@ -6,7 +6,7 @@
 //! | [`LinearModel`], [`ContinuousModel`], [`expm`], [`dare`] | re-exported from [`model`](crate::model), where they live (feature `model`, no QP solver) |
 //!
 //! Matrices are passed as row-major `f64` slices throughout; errors are
-//! [`ModelError`](crate::model::ModelError) (also named [`MpcError`] here).
+//! [`ModelError`] (from `model`, re-exported here).
 //!
 //! # Example
 //!
@@ -37,9 +37,7 @@ mod controller;
 mod qp;
 
 pub use crate::model::{
-    dare, expm, ContinuousModel, LinearModel, RiccatiOptions, RiccatiSolution, MAX_HORIZON,
+    dare, expm, ContinuousModel, LinearModel, ModelError, RiccatiSettings, RiccatiSolution,
+    MAX_HORIZON,
 };
 pub use controller::{LinearMpc, LinearMpcBuilder, TerminalCost};
-
-/// The MPC's errors: the linear stack's shared [`ModelError`](crate::model::ModelError).
-pub type MpcError = crate::model::ModelError;

@@ -7,9 +7,9 @@ use serde::{Deserialize, Serialize};
 /// # Example
 ///
 /// ```
-/// use infotwin::report::Adaptation;
+/// use infotwin::report::AdaptationRecord;
 ///
-/// let a = Adaptation {
+/// let a = AdaptationRecord {
 ///     time_s: 22.0,
 ///     parameter: "estimator_noise_scale".into(),
 ///     from: 1.0,
@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 /// # Ok::<(), serde_json::Error>(())
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Adaptation {
+pub struct AdaptationRecord {
     /// Time, s.
     #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub time_s: f64,

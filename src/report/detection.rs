@@ -7,9 +7,9 @@ use serde::{Deserialize, Serialize};
 /// # Example
 ///
 /// ```
-/// use infotwin::report::Detection;
+/// use infotwin::report::DetectionRecord;
 ///
-/// let d = Detection {
+/// let d = DetectionRecord {
 ///     time_s: 21.4,
 ///     channel: "x".into(),
 ///     metric: "psi".into(),
@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// # Ok::<(), serde_json::Error>(())
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Detection {
+pub struct DetectionRecord {
     /// Time, s.
     #[serde(deserialize_with = "super::json::f64_or_nan")]
     pub time_s: f64,

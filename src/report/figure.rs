@@ -43,7 +43,7 @@ const ADAPTATION_COLOUR: RGBColor = RGBColor(0, 150, 60);
 /// let fig = Figure::new(t)
 ///     .panel(Panel::new("Tracking error", "|e| [m]").series(Series::new("error", e)).y_min(0.0))
 ///     .panel(Panel::new("Twin", "bits").series(Series::new("psi", psi)))
-///     .fault_time(Some(5.0))
+///     .fault_time_s(Some(5.0))
 ///     .marker(Marker::detection(5.6));
 ///
 /// let path = std::env::temp_dir().join(format!("infotwin-doc-fig-{}.svg", std::process::id()));
@@ -104,7 +104,7 @@ impl Figure {
     }
 
     /// Sets (or, with `None`, clears) the fault time, s.
-    pub fn fault_time(mut self, fault_time_s: Option<f64>) -> Self {
+    pub fn fault_time_s(mut self, fault_time_s: Option<f64>) -> Self {
         self.fault_time_s = fault_time_s;
         self
     }

@@ -1,4 +1,4 @@
-use super::{Adaptation, Detection};
+use super::{AdaptationRecord, DetectionRecord};
 
 /// Kind of a vertical [`Marker`] in a [`Figure`](super::Figure) (sets its colour and legend
 /// entry).
@@ -14,9 +14,9 @@ pub enum MarkerKind {
 /// A vertical marker line in every panel of a [`Figure`](super::Figure).
 ///
 /// ```
-/// use infotwin::report::{Adaptation, Marker, MarkerKind};
+/// use infotwin::report::{AdaptationRecord, Marker, MarkerKind};
 ///
-/// let a = Adaptation { time_s: 22.0, parameter: "q_scale".into(), from: 1.0, to: 2.0 };
+/// let a = AdaptationRecord { time_s: 22.0, parameter: "q_scale".into(), from: 1.0, to: 2.0 };
 /// assert_eq!(Marker::from(&a), Marker { time_s: 22.0, kind: MarkerKind::Adaptation });
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,14 +45,14 @@ impl Marker {
     }
 }
 
-impl From<&Detection> for Marker {
-    fn from(d: &Detection) -> Self {
+impl From<&DetectionRecord> for Marker {
+    fn from(d: &DetectionRecord) -> Self {
         Self::detection(d.time_s)
     }
 }
 
-impl From<&Adaptation> for Marker {
-    fn from(a: &Adaptation) -> Self {
+impl From<&AdaptationRecord> for Marker {
+    fn from(a: &AdaptationRecord) -> Self {
         Self::adaptation(a.time_s)
     }
 }

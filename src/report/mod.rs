@@ -9,7 +9,7 @@
 //! | [`TimeSeries`] | named columns, rows of `f64` (length-checked), written as CSV with a fixed number format |
 //! | [`Percentiles`], [`median`], [`percentile`] | median / p99 of a sample (linear interpolation) |
 //! | [`TrackingStats`] | RMS, RMS after the fault, maximum of a tracking error |
-//! | [`Detection`], [`Adaptation`] | twin detections and parameter adaptations, as reported |
+//! | [`DetectionRecord`], [`AdaptationRecord`] | twin detections and parameter adaptations, as reported |
 //! | [`RunSummary`] | the `summary.json` schema every example writes |
 //! | [`RunRecorder`], [`health_warnings`] | collect a run's timings, detections, adaptations, alerts and injected faults from the runner's cycles (an [`Observer`](crate::runner::Observer)) |
 //! | [`write_json`], [`to_json_pretty`] | pretty JSON with a final newline, for any `Serialize` value |
@@ -38,7 +38,7 @@
 //!
 //! Figure::new(t)
 //!     .panel(Panel::new("Tracking error", "|e| [m]").series(Series::new("error", e)).y_min(0.0))
-//!     .fault_time(Some(2.0))
+//!     .fault_time_s(Some(2.0))
 //!     .write_svg(dir.join("metrics.svg"))?;
 //! std::fs::remove_dir_all(&dir)?;
 //! # Ok::<(), infotwin::report::ReportError>(())
@@ -58,8 +58,8 @@ mod summary;
 mod timeseries;
 mod tracking;
 
-pub use adaptation::Adaptation;
-pub use detection::Detection;
+pub use adaptation::AdaptationRecord;
+pub use detection::DetectionRecord;
 pub use error::ReportError;
 pub use figure::Figure;
 pub use json::{to_json_pretty, write_json};

@@ -2,7 +2,7 @@ use crate::runner::Cycle;
 use crate::traits::{EstimatorError, Parameter};
 use crate::twin::{ChannelHealth, Twin};
 
-use super::{median, Adaptation, Detection, TwinCost};
+use super::{median, AdaptationRecord, DetectionRecord, TwinCost};
 
 /// Collects what a closed-loop run reports, cycle by cycle, into the pieces of a
 /// [`RunSummary`](super::RunSummary): timings, detections (with channel names), parameter
@@ -10,7 +10,7 @@ use super::{median, Adaptation, Detection, TwinCost};
 ///
 /// The feedback stage moves a parameter by rate-limited steps, one per cycle; the recorder
 /// merges steps of one parameter that follow each other within `ramp_gap_s` into one
-/// [`Adaptation`] (from the value before the first step to the value after the last).
+/// [`AdaptationRecord`] (from the value before the first step to the value after the last).
 ///
 /// ```
 /// use infotwin::report::RunRecorder;
@@ -24,8 +24,8 @@ pub struct RunRecorder {
     channels: Vec<String>,
     values: Vec<(Parameter, f64)>,
     ramp_gap_s: f64,
-    detections: Vec<Detection>,
-    adaptations: Vec<Adaptation>,
+    detections: Vec<DetectionRecord>,
+    adaptations: Vec<AdaptationRecord>,
     ramp_end: Vec<f64>,
     alerts: Vec<String>,
     controller_us: Vec<f64>,
@@ -91,7 +91,7 @@ impl RunRecorder {
         }
         for d in cycle.detections {
             let dev = d.deviation;
-            self.detections.push(Detection {
+            self.detections.push(DetectionRecord {
                 time_s: dev.time_s,
                 channel: self.channels.get(dev.channel).cloned().unwrap_or_default(),
                 metric: dev.metric.name().to_string(),
@@ -116,7 +116,7 @@ impl RunRecorder {
                     self.ramp_end[i] = t;
                 }
                 _ => {
-                    self.adaptations.push(Adaptation {
+                    self.adaptations.push(AdaptationRecord {
                         time_s: t,
                         parameter: a.parameter.name().to_string(),
                         from,
@@ -137,12 +137,12 @@ impl RunRecorder {
     }
 
     /// Detections so far.
-    pub fn detections(&self) -> &[Detection] {
+    pub fn detections(&self) -> &[DetectionRecord] {
         &self.detections
     }
 
     /// Adaptations so far (one per ramp).
-    pub fn adaptations(&self) -> &[Adaptation] {
+    pub fn adaptations(&self) -> &[AdaptationRecord] {
         &self.adaptations
     }
 

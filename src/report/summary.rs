@@ -1,6 +1,6 @@
 use serde::{Deserialize, Serialize};
 
-use super::{Adaptation, Detection, Percentiles};
+use super::{AdaptationRecord, DetectionRecord, Percentiles};
 
 /// The `summary.json` of a closed-loop run: one schema for every plant, so that scripts and
 /// studies read the UAV, the CSTR and a user's own plant alike.
@@ -62,9 +62,9 @@ pub struct RunSummary {
     #[serde(default)]
     pub twin_cost: Option<TwinCost>,
     /// Twin detections.
-    pub detections: Vec<Detection>,
+    pub detections: Vec<DetectionRecord>,
     /// Parameter adaptations (one entry per continuous ramp of a parameter).
-    pub adaptations: Vec<Adaptation>,
+    pub adaptations: Vec<AdaptationRecord>,
     /// Alerts of the feedback stage, one line each.
     pub alerts: Vec<String>,
     /// Cycles the twin's queue dropped (parallel mode).

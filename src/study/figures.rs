@@ -136,7 +136,7 @@ pub(crate) fn run_figure(
             .series(Series::new("threshold", vec![1.0; t.len()]).colour(GREY))
             .y_min(0.0),
         )
-        .fault_time(s.labels.fault_onset_s)
+        .fault_time_s(s.labels.fault_onset_s)
         .markers(
             Alarms::from_times(&alarms, gap_s(plan))?
                 .times()

@@ -4,7 +4,7 @@ use serde::Serialize;
 
 use super::train::TwinConfig;
 use crate::batch::BatchSummary;
-use crate::classical::CusumConfig;
+use crate::classical::CusumSettings;
 
 /// Statistics of a sample: median and quartiles.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -255,7 +255,7 @@ pub struct Validation {
     /// Configurations that could not be trained, with the reason.
     pub failed_configs: Vec<(TwinConfig, String)>,
     /// Classical monitor settings.
-    pub error_cusum: CusumConfig,
+    pub error_cusum: CusumSettings,
     /// Innovation CUSUM threshold (components and NIS), σ.
     pub innovation_threshold: f64,
     /// Factors the verification runs raised the classical Gumbel thresholds by: error CUSUM,

@@ -18,7 +18,7 @@ use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, FailedItem};
 use crate::fit::{nominal_hours_needed, FitData, FittedTwin, Recording};
 use crate::score::{detection_summary, score_recording};
-use crate::twin::{cause_from_name, SignatureConfig, SignatureDiagnosis, Twin};
+use crate::twin::{cause_from_name, SignatureDiagnosis, SignatureSettings, Twin};
 
 /// `(name, kind, expected cause)` of each fault.
 type Faults = Vec<(String, String, String)>;
@@ -376,9 +376,9 @@ fn learned_diagnosis(
             Some((cause_from_name(&fault.2)?, sig))
         })
         .collect();
-    let config = SignatureConfig {
+    let config = SignatureSettings {
         window_cycles: MERGE_CYCLES,
-        ..SignatureConfig::default()
+        ..SignatureSettings::default()
     };
     SignatureDiagnosis::fit(&samples, config).ok()
 }

@@ -17,12 +17,12 @@ use std::error::Error;
 use serde::{Deserialize, Serialize};
 
 use super::Spec;
-use crate::classical::{calibrate_gumbel, Cusum, CusumConfig, InnovationCusum};
+use crate::classical::{calibrate_gumbel, Cusum, CusumSettings, InnovationCusum};
 use crate::fit::{
     self, hours, threshold_ratio, verification_factor, FitData, FitSpec, FittedTwin, Recording,
     VerificationRecord,
 };
-use crate::metrics::Estimator;
+use crate::metrics::EntropyEstimator;
 use crate::score::{Alarms, ScoreError, TwinAlarms};
 use crate::twin::{
     ActiveDeviations, Baseline, Calibrator, ChannelSpec, SignatureWindow, Twin, TwinChannel,
@@ -91,7 +91,7 @@ pub(crate) fn fit_spec(
             a_features: vec![*a],
             lag: cfg.lag,
             window: cfg.window,
-            estimator: Estimator::MillerMadow,
+            estimator: EntropyEstimator::MillerMadow,
         })
         .collect();
     let mut fs = FitSpec::new(spec.dt_s, channels, cfg.bins);
@@ -137,7 +137,7 @@ fn bare_twin(fitted: &FittedTwin) -> Result<Twin, BoxError> {
         )?);
     }
     Ok(Twin::new(channels, fitted.dt_s)
-        .with_detector_config(fitted.detector)
+        .with_detector_settings(fitted.detector)
         .with_calibration_block(fitted.block_windows))
 }
 
@@ -397,7 +397,7 @@ pub(crate) fn twin_run(
 /// The classical monitors, calibrated on the training recordings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Classical {
-    pub error: CusumConfig,
+    pub error: CusumSettings,
     /// Factor the verification stage raised the Gumbel threshold by.
     pub error_margin: f64,
     pub innovation_threshold: f64,
@@ -410,7 +410,11 @@ fn merged(times: &[f64], dt: f64) -> Result<Vec<f64>, ScoreError> {
 }
 
 /// Merged alarm times of the error CUSUM on `s`.
-pub(crate) fn error_alarms(c: &CusumConfig, s: &Recording, dt: f64) -> Result<Vec<f64>, BoxError> {
+pub(crate) fn error_alarms(
+    c: &CusumSettings,
+    s: &Recording,
+    dt: f64,
+) -> Result<Vec<f64>, BoxError> {
     let mut m = Cusum::new(*c)?;
     let t: Vec<f64> = s
         .error
@@ -453,7 +457,7 @@ fn innovation_path(s: &Recording, scale: f64) -> Result<Vec<f64>, BoxError> {
 }
 
 /// The error CUSUM's statistic over `s`, divided by `scale`, cycle after cycle.
-fn error_path(c: CusumConfig, s: &Recording, scale: f64) -> Result<Vec<f64>, BoxError> {
+fn error_path(c: CusumSettings, s: &Recording, scale: f64) -> Result<Vec<f64>, BoxError> {
     let mut m = Cusum::new(c)?;
     Ok(s.error
         .iter()
@@ -490,7 +494,7 @@ pub(crate) fn calibrate_classical(
         .collect();
     let ver = &train.verification;
     let allowed = (far * hours(ver)).floor() as u64;
-    let mut error = CusumConfig::fit(&nominal, 0.5)?;
+    let mut error = CusumSettings::fit(&nominal, 0.5)?;
     let paths: Vec<Vec<f64>> = train
         .calibration
         .iter()
@@ -502,7 +506,7 @@ pub(crate) fn calibrate_classical(
         .map(|s| error_path(error, s, gumbel).map(path_max))
         .collect::<Result<_, _>>()?;
     let count = |c: f64, runs: &[usize]| {
-        let cfg = CusumConfig {
+        let cfg = CusumSettings {
             threshold: c * gumbel,
             ..error
         };

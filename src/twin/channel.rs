@@ -5,7 +5,9 @@ use alloc::vec::Vec;
 
 use super::baseline::ChannelLayout;
 use crate::discretize::{Composite, DiscretizeError, NonUniform};
-use crate::metrics::{EntanglementMetrics, Estimator, MetricsError, Saturation, WindowedEntropies};
+use crate::metrics::{
+    EntanglementMetrics, EntropyEstimator, MetricsError, Saturation, WindowedEntropies,
+};
 use crate::traits::Discretizer;
 
 /// Most features one side (`S` or `A`) of a channel may gather.
@@ -30,7 +32,7 @@ pub struct ChannelSpec {
     /// Sliding window, in triples.
     pub window: usize,
     /// Entropy estimator used for the reported metrics.
-    pub estimator: Estimator,
+    pub estimator: EntropyEstimator,
 }
 
 /// Errors of channel construction and use.
@@ -112,7 +114,7 @@ pub enum ChannelError {
 ///
 /// ```
 /// use infotwin::discretize::Uniform;
-/// use infotwin::metrics::Estimator;
+/// use infotwin::metrics::EntropyEstimator;
 /// use infotwin::twin::{ChannelSpec, TwinChannel};
 ///
 /// let spec = ChannelSpec {
@@ -121,7 +123,7 @@ pub enum ChannelError {
 ///     a_features: vec![0],
 ///     lag: 1,
 ///     window: 128,
-///     estimator: Estimator::PlugIn,
+///     estimator: EntropyEstimator::PlugIn,
 /// };
 /// let mut ch = TwinChannel::new(
 ///     spec,

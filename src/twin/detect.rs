@@ -20,7 +20,7 @@ const GRADIENT_POINTS: usize = 8;
 /// Settings of a [`Detector`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct DetectorConfig {
+pub struct DetectorSettings {
     /// CUSUM reference value `k`, in baseline standard deviations (default 0.5: tuned to a
     /// shift of one standard deviation, the textbook choice).
     pub cusum_drift: f64,
@@ -32,9 +32,9 @@ pub struct DetectorConfig {
     pub evolve_rate: f64,
 }
 
-impl Default for DetectorConfig {
+impl Default for DetectorSettings {
     fn default() -> Self {
-        DetectorConfig {
+        DetectorSettings {
             cusum_drift: 0.5,
             clear_after_s: 2.0,
             evolve_rate: 0.0,
@@ -123,13 +123,13 @@ impl GradRing {
 /// A test fires when its statistic reaches its threshold from the baseline (`None`: disabled).
 /// The first firing raises the channel's alarm and is reported as a [`Deviation`]; further
 /// firings while the alarm is up are folded into it. The alarm clears when no test has fired for
-/// [`DetectorConfig::clear_after_s`]; the CUSUMs then restart from zero.
+/// [`DetectorSettings::clear_after_s`]; the CUSUMs then restart from zero.
 #[derive(Clone, Debug)]
 pub struct Detector {
     channel: usize,
     dt_s: f64,
     base: ChannelBaseline,
-    config: DetectorConfig,
+    config: DetectorSettings,
     tracks: [Track; N_METRICS],
     /// The baseline's thresholds, NaN where disabled (they never change after construction).
     thresholds: [[f64; N_TESTS]; N_METRICS],
@@ -167,7 +167,7 @@ impl Detector {
         channel: usize,
         baseline: ChannelBaseline,
         dt_s: f64,
-        config: DetectorConfig,
+        config: DetectorSettings,
     ) -> Self {
         // a hostile (deserialised) window is clamped to what a channel can have
         let w = baseline.window.clamp(1, crate::metrics::MAX_WINDOW);
@@ -214,7 +214,7 @@ impl Detector {
     }
 
     /// Detectors for every channel of a baseline.
-    pub fn for_baseline(baseline: &Baseline, config: DetectorConfig) -> Vec<Detector> {
+    pub fn for_baseline(baseline: &Baseline, config: DetectorSettings) -> Vec<Detector> {
         baseline
             .channels
             .iter()
@@ -223,7 +223,7 @@ impl Detector {
             .collect()
     }
 
-    /// The baseline in use (its statistics evolve if [`DetectorConfig::evolve_rate`] > 0).
+    /// The baseline in use (its statistics evolve if [`DetectorSettings::evolve_rate`] > 0).
     pub fn baseline(&self) -> &ChannelBaseline {
         &self.base
     }

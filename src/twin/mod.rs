@@ -35,7 +35,7 @@ pub use baseline::{
     MetricStats, BASELINE_VERSION, N_METRICS, N_TESTS,
 };
 pub use channel::{ChannelError, ChannelSpec, TwinChannel, MAX_FEATURES, MAX_LAG};
-pub use detect::{Calibrator, Detector, DetectorConfig, Observation, MIN_CALIBRATION_BLOCKS};
+pub use detect::{Calibrator, Detector, DetectorSettings, Observation, MIN_CALIBRATION_BLOCKS};
 pub use deviation::{Deviation, Direction, Metric, Test};
 pub use diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 pub use error::TwinError;
@@ -50,6 +50,6 @@ pub use parallel::{
 };
 pub(crate) use signature::quantile_linear;
 pub use signature::{
-    cause_from_name, signature_index, signature_len, SignatureClass, SignatureConfig,
-    SignatureDiagnosis, SignatureError, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,
+    cause_from_name, signature_index, signature_len, SignatureClass, SignatureDiagnosis,
+    SignatureError, SignatureSettings, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,
 };

@@ -7,7 +7,7 @@ use alloc::vec::Vec;
 
 use super::baseline::{Baseline, BaselineLearner};
 use super::channel::TwinChannel;
-use super::detect::{Calibrator, Detector, DetectorConfig, Observation, MIN_CALIBRATION_BLOCKS};
+use super::detect::{Calibrator, Detector, DetectorSettings, Observation, MIN_CALIBRATION_BLOCKS};
 use super::deviation::Deviation;
 use super::diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 use super::error::TwinError;
@@ -76,12 +76,12 @@ pub enum Mode {
 /// it is meant.
 ///
 /// ```
-/// use infotwin::metrics::Estimator;
+/// use infotwin::metrics::EntropyEstimator;
 /// use infotwin::twin::{ChannelSpec, Twin, TwinChannel, TwinError};
 ///
 /// let edges = vec![-1.0, -0.1, 0.1, 1.0];
 /// let spec = ChannelSpec { name: "x".into(), s_features: vec![0], a_features: vec![0],
-///                          lag: 1, window: 100, estimator: Estimator::PlugIn };
+///                          lag: 1, window: 100, estimator: EntropyEstimator::PlugIn };
 /// let mut twin = Twin::new(vec![TwinChannel::from_edges(spec, vec![edges.clone()], vec![edges])?], 0.02);
 /// twin.start_learning();
 /// for run in 0..3 {
@@ -110,7 +110,7 @@ pub struct Twin {
     calibrator: Option<Calibrator>,
     baseline: Option<Baseline>,
     detectors: Vec<Detector>,
-    config: DetectorConfig,
+    config: DetectorSettings,
     diagnose: Box<dyn Diagnose + Send>,
     report: TwinReport,
     /// True when the baseline in use has at least one threshold.
@@ -143,7 +143,7 @@ impl Twin {
             calibrator: None,
             baseline: None,
             detectors: Vec::new(),
-            config: DetectorConfig::default(),
+            config: DetectorSettings::default(),
             diagnose: Box::new(PaperRules),
             report: TwinReport {
                 metrics: alloc::vec![EntanglementMetrics::default(); n],
@@ -209,7 +209,7 @@ impl Twin {
     }
 
     /// Replaces the detector settings (takes effect at the next [`set_baseline`](Self::set_baseline)).
-    pub fn with_detector_config(mut self, config: DetectorConfig) -> Self {
+    pub fn with_detector_settings(mut self, config: DetectorSettings) -> Self {
         self.config = config;
         self
     }
@@ -224,7 +224,7 @@ impl Twin {
         self.mode
     }
 
-    /// The baseline in use, if any. With [`DetectorConfig::evolve_rate`] > 0 its statistics
+    /// The baseline in use, if any. With [`DetectorSettings::evolve_rate`] > 0 its statistics
     /// are the evolved ones (the detectors and the twin share one baseline).
     pub fn baseline(&self) -> Option<&Baseline> {
         self.baseline.as_ref()

@@ -234,7 +234,7 @@ impl SignatureWindow {
 /// Settings of the learned diagnosis.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct SignatureConfig {
+pub struct SignatureSettings {
     /// Cycles from the alarm on over which the signature is taken; the cause is named at the
     /// last of them (`window_cycles − 1` cycles after the alarm's cycle). Default 100.
     pub window_cycles: usize,
@@ -251,9 +251,9 @@ pub struct SignatureConfig {
     pub spread_floor: f64,
 }
 
-impl Default for SignatureConfig {
+impl Default for SignatureSettings {
     fn default() -> Self {
-        SignatureConfig {
+        SignatureSettings {
             window_cycles: DEFAULT_WINDOW_CYCLES,
             quantile: 0.9,
             margin: 1.5,
@@ -263,7 +263,7 @@ impl Default for SignatureConfig {
     }
 }
 
-impl SignatureConfig {
+impl SignatureSettings {
     /// Checks every setting.
     ///
     /// # Errors
@@ -297,7 +297,7 @@ pub struct SignatureClass {
     /// Mean of its training signatures.
     pub centroid: Vec<f64>,
     /// Per-entry spread: the sample standard deviation of its training signatures, at least
-    /// [`SignatureConfig::spread_floor`].
+    /// [`SignatureSettings::spread_floor`].
     pub spread: Vec<f64>,
     /// Acceptance radius, in spreads (standardised distance to the centroid).
     pub radius: f64,
@@ -307,7 +307,7 @@ pub struct SignatureClass {
 
 /// The learned diagnosis, an online [`Diagnose`]: at an alarm it answers with the paper's
 /// rules ([`PaperRules`], into [`Detection::cause`](super::Detection::cause)); it then
-/// accumulates the alarm's signature over [`SignatureConfig::window_cycles`] cycles and names
+/// accumulates the alarm's signature over [`SignatureSettings::window_cycles`] cycles and names
 /// the learned cause — a fitted class, or [`Cause::Unknown`] when the signature lies outside
 /// every class's radius — in [`TwinReport::diagnoses`](super::TwinReport::diagnoses). An alarm
 /// raised while a window is open belongs to that window's alarm.
@@ -316,14 +316,14 @@ pub struct SignatureClass {
 ///
 /// ```
 /// use infotwin::signal::Cause;
-/// use infotwin::twin::{SignatureConfig, SignatureDiagnosis};
+/// use infotwin::twin::{SignatureSettings, SignatureDiagnosis};
 /// let train = vec![
 ///     (Cause::ModelMismatch, vec![0.9, 0.1, 0.0]),
 ///     (Cause::ModelMismatch, vec![0.8, 0.2, 0.0]),
 ///     (Cause::SensorDegradation, vec![0.0, 0.1, 0.9]),
 ///     (Cause::SensorDegradation, vec![0.1, 0.0, 0.8]),
 /// ];
-/// let d = SignatureDiagnosis::fit(&train, SignatureConfig::default())?;
+/// let d = SignatureDiagnosis::fit(&train, SignatureSettings::default())?;
 /// assert_eq!(d.classify(&[0.85, 0.15, 0.0]), Cause::ModelMismatch);
 /// assert_eq!(d.classify(&[0.0, 1.0, 0.0]), Cause::Unknown);     // like neither class
 /// assert_eq!(d.classify(&[f64::NAN, 0.0, 0.0]), Cause::Unknown);
@@ -332,7 +332,7 @@ pub struct SignatureClass {
 #[derive(Clone, Debug, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct SignatureDiagnosis {
-    config: SignatureConfig,
+    config: SignatureSettings,
     classes: Vec<SignatureClass>,
     rejected: usize,
     #[cfg_attr(feature = "serde", serde(skip))]
@@ -384,7 +384,7 @@ impl SignatureDiagnosis {
     /// signature is usable.
     pub fn fit(
         samples: &[(Cause, Vec<f64>)],
-        config: SignatureConfig,
+        config: SignatureSettings,
     ) -> Result<Self, SignatureError> {
         config.check()?;
         let usable = |s: &[f64]| !s.is_empty() && s.iter().all(|x| x.is_finite());
@@ -484,7 +484,7 @@ impl SignatureDiagnosis {
     }
 
     /// The settings.
-    pub fn config(&self) -> &SignatureConfig {
+    pub fn config(&self) -> &SignatureSettings {
         &self.config
     }
 

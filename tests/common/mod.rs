@@ -6,7 +6,7 @@
 #![allow(dead_code)]
 
 use infotwin::discretize::Uniform;
-use infotwin::metrics::Estimator;
+use infotwin::metrics::EntropyEstimator;
 use infotwin::runner::{no_hook, ClosedLoop};
 use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, Plant,
@@ -41,7 +41,7 @@ pub fn scalar_channel_lag(
     edges: &[f64],
     lag: usize,
     window: usize,
-    estimator: Estimator,
+    estimator: EntropyEstimator,
 ) -> TwinChannel {
     TwinChannel::from_edges(
         ChannelSpec {
@@ -59,7 +59,7 @@ pub fn scalar_channel_lag(
 }
 
 /// [`scalar_channel_lag`] at lag 1.
-pub fn scalar_channel(edges: &[f64], window: usize, estimator: Estimator) -> TwinChannel {
+pub fn scalar_channel(edges: &[f64], window: usize, estimator: EntropyEstimator) -> TwinChannel {
     scalar_channel_lag(edges, 1, window, estimator)
 }
 
@@ -77,7 +77,7 @@ pub fn loop_channel(
             a_features: vec![0],
             lag,
             window,
-            estimator: Estimator::MillerMadow,
+            estimator: EntropyEstimator::MillerMadow,
         },
         Box::new(Uniform::new(-0.3, 0.3, 6).unwrap()),
         Box::new(Uniform::new(-2.0, 2.0, 6).unwrap()),
