@@ -436,7 +436,7 @@ pub fn detection_summary<'a>(runs: impl IntoIterator<Item = &'a RunScore>) -> De
     s.rate = (s.runs > 0).then(|| s.detected as f64 / s.runs as f64);
     let mut sorted: Vec<f64> = s.delays_s.iter().copied().filter(|d| !d.is_nan()).collect();
     sorted.sort_unstable_by(f64::total_cmp);
-    s.median_delay_s = crate::twin::quantile_linear(&sorted, 0.5);
+    s.median_delay_s = crate::stats::quantile_sorted(&sorted, 0.5);
     s
 }
 

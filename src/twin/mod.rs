@@ -48,7 +48,6 @@ pub(crate) use parallel::check_capacity;
 pub use parallel::{
     FeedbackFn, ParallelTwin, PushOutcome, TwinMessage, MAX_ACTION, MAX_INPUTS, MAX_QUEUE_CAPACITY,
 };
-pub(crate) use signature::quantile_linear;
 pub use signature::{
     cause_from_name, signature_index, signature_len, SignatureClass, SignatureDiagnosis,
     SignatureError, SignatureSettings, SignatureWindow, DEFAULT_WINDOW_CYCLES, MAX_WINDOW_CYCLES,

@@ -350,19 +350,6 @@ impl PartialEq for SignatureDiagnosis {
     }
 }
 
-/// Linear-interpolation quantile (NumPy's default) of a sorted, non-empty, NaN-free sample.
-pub(crate) fn quantile_linear(sorted: &[f64], q: f64) -> Option<f64> {
-    let n = sorted.len();
-    if n == 0 || !(0.0..=1.0).contains(&q) {
-        return None;
-    }
-    let pos = q * (n - 1) as f64;
-    let lo = crate::math::floor(pos) as usize;
-    let hi = (lo + 1).min(n - 1);
-    let f = pos - lo as f64;
-    Some(sorted[lo] + f * (sorted[hi] - sorted[lo]))
-}
-
 /// `sqrt(Σ ((a − b) / spread)²)`.
 fn distance(a: &[f64], b: &[f64], spread: &[f64]) -> f64 {
     crate::math::sqrt(
@@ -462,7 +449,7 @@ impl SignatureDiagnosis {
                     })
                     .collect();
                 loo.sort_unstable_by(f64::total_cmp);
-                let q = quantile_linear(&loo, config.quantile).unwrap_or(0.0);
+                let q = crate::stats::quantile_sorted(&loo, config.quantile).unwrap_or(0.0);
                 (q * config.margin).max(config.floor)
             } else {
                 config.floor
@@ -627,11 +614,11 @@ mod tests {
     #[test]
     fn quantile_interpolates_linearly() {
         let v = [0.0, 1.0, 2.0, 3.0];
-        assert_eq!(quantile_linear(&v, 0.5), Some(1.5));
-        assert_eq!(quantile_linear(&v, 1.0), Some(3.0));
-        assert_eq!(quantile_linear(&v, 0.0), Some(0.0));
-        assert_eq!(quantile_linear(&[], 0.5), None);
-        assert_eq!(quantile_linear(&v, f64::NAN), None);
+        assert_eq!(crate::stats::quantile_sorted(&v, 0.5), Some(1.5));
+        assert_eq!(crate::stats::quantile_sorted(&v, 1.0), Some(3.0));
+        assert_eq!(crate::stats::quantile_sorted(&v, 0.0), Some(0.0));
+        assert_eq!(crate::stats::quantile_sorted(&[], 0.5), None);
+        assert_eq!(crate::stats::quantile_sorted(&v, f64::NAN), None);
     }
 
     #[test]
