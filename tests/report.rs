@@ -339,7 +339,6 @@ fn svg_for_normal_and_degenerate_input() {
 
 /// `RunRecorder::cost` against sums worked out by hand: every timed interval loses the median
 /// empty interval once; an untimed one (0) loses nothing; the median ratio uses the raw times.
-#[cfg(feature = "mpc")]
 #[test]
 fn recorder_cost_removes_the_clock_once_per_timed_interval() {
     use infotwin::report::RunRecorder;
