@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::results::{MeanStd, Validation};
+use super::results::{MeanStd, ScenarioResult, Validation};
 use super::NOMINAL_TEST_FACTOR;
 
 /// The paragraph on failed loops: how many of each stage, which (label, seed, error), and the
@@ -28,7 +28,7 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
         a.items,
         100.0 * r.max_failed_share
     ));
-    s.push_str("| loop | seed | error |\n|---|---:|---|\n");
+    table_head(s, "| loop | seed | error |", "|---|---:|---|");
     for f in r.failures.iter().chain(&a.failures) {
         s.push_str(&format!(
             "| {} | {} | {} |\n",
@@ -39,8 +39,33 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
     }
 }
 
+/// A table's header row and its alignment row, each a line.
+fn table_head(s: &mut String, header: &str, align: &str) {
+    s.push_str(header);
+    s.push('\n');
+    s.push_str(align);
+    s.push('\n');
+}
+
 fn fmt_opt(v: Option<f64>, d: usize) -> String {
     v.map_or("—".to_string(), |x| format!("{x:.d$}"))
+}
+
+/// `"cause count, cause count, …"`: one table cell of (label, count) pairs.
+fn counts(l: &[(String, usize)]) -> String {
+    l.iter()
+        .map(|(c, n)| format!("{c} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `"name value, name value, …"` over the scenarios.
+fn per_scenario(v: &Validation, value: impl Fn(&ScenarioResult) -> String) -> String {
+    v.scenarios
+        .iter()
+        .map(|r| format!("{} {}", r.name, value(r)))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn pct(v: f64) -> String {
@@ -64,11 +89,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     failed_runs_section(&mut s, v);
     w(&mut s, "\n### Detection (severity 1)\n".into());
     w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
-    w(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |".into());
-    w(
-        &mut s,
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|".into(),
-    );
+    table_head(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in &v.scenarios {
         let q = r
             .details
@@ -99,11 +120,11 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         &mut s,
         "\n### Weaker faults: detection rate / median delay (s) by severity\n".into(),
     );
-    w(
+    table_head(
         &mut s,
-        "| scenario | severity | twin | error CUSUM | innovation CUSUM |".into(),
+        "| scenario | severity | twin | error CUSUM | innovation CUSUM |",
+        "|---|---:|---|---|---|",
     );
-    w(&mut s, "|---|---:|---|---|---|".into());
     for r in &v.scenarios {
         for (sv, rate, d) in &r.details.by_severity {
             w(
@@ -126,52 +147,25 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         &mut s,
         "\n### Diagnosis (cause named for the twin's first alarm after the fault)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next 100 cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause 100 cycles after the alarm.\n".into(),
     );
-    w(
-        &mut s,
-        "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |".into(),
-    );
-    w(&mut s, "|---|---|---|---:|---|---:|---|".into());
+    table_head(&mut s, "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |", "|---|---|---|---:|---|---:|---|");
     for r in &v.scenarios {
-        let d: Vec<String> = r
-            .details
-            .diagnosed
-            .iter()
-            .map(|(c, n)| format!("{c} {n}"))
-            .collect();
-        let m: Vec<String> = r
-            .details
-            .first_measure
-            .iter()
-            .map(|(c, n)| format!("{c} {n}"))
-            .collect();
-        let l: Vec<String> = r
-            .details
-            .learned_diagnosed
-            .iter()
-            .map(|(c, n)| format!("{c} {n}"))
-            .collect();
         w(
             &mut s,
             format!(
                 "| {} | {} | {} | {} | {} | {} | {} |",
                 r.name,
                 r.details.expected_cause,
-                d.join(", "),
+                counts(&r.details.diagnosed),
                 r.diagnosis_accuracy.map_or("—".into(), pct),
-                l.join(", "),
+                counts(&r.details.learned_diagnosed),
                 r.details.learned_diagnosis_accuracy.map_or("—".into(), pct),
-                m.join(", ")
+                counts(&r.details.first_measure)
             ),
         );
     }
     let a = &v.adapt_config;
     w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Best twin policy (lowest post-fault RMSE relative to the fixed MPC's, averaged over the faults): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
-    w(
-        &mut s,
-        "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |"
-            .into(),
-    );
-    w(&mut s, "|---|---|---|---|---|---|".into());
+    table_head(&mut s, "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |", "|---|---|---|---|---|---|");
     for r in &v.scenarios {
         let cell = |k: &str| {
             let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
@@ -282,17 +276,7 @@ pub fn verdict(v: &Validation) -> String {
         "* **Earlier than both classical monitors on gradual faults:** {}.\n",
         list(&gradual)
     ));
-    let diag: Vec<String> = v
-        .scenarios
-        .iter()
-        .map(|r| {
-            format!(
-                "{} {}",
-                r.name,
-                r.diagnosis_accuracy.map_or("—".into(), pct)
-            )
-        })
-        .collect();
+    let diag = per_scenario(v, |r| r.diagnosis_accuracy.map_or("—".into(), pct));
     let diag_ok = v
         .scenarios
         .iter()
@@ -300,19 +284,11 @@ pub fn verdict(v: &Validation) -> String {
     s.push_str(&format!(
         "* **Diagnosis names the fault class ≥ 80 % of the time — the paper's rules: {}** ({}).\n",
         if diag_ok { "met" } else { "not met" },
-        diag.join(", ")
+        diag
     ));
-    let learned: Vec<String> = v
-        .scenarios
-        .iter()
-        .map(|r| {
-            format!(
-                "{} {}",
-                r.name,
-                r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
-            )
-        })
-        .collect();
+    let learned = per_scenario(v, |r| {
+        r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
+    });
     let learned_ok = v.scenarios.iter().all(|r| {
         r.details
             .learned_diagnosis_accuracy
@@ -321,33 +297,20 @@ pub fn verdict(v: &Validation) -> String {
     s.push_str(&format!(
         "* **— the learned signature diagnosis (100 cycles after the alarm): {}** ({}).\n",
         if learned_ok { "met" } else { "not met" },
-        learned.join(", ")
+        learned
     ));
-    let cuts: Vec<String> = v
-        .scenarios
-        .iter()
-        .map(|r| {
-            let cut = match (r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy) {
-                (Some(f), Some(b)) if f > 0.0 => format!("{:+.0} %", 100.0 * (b - f) / f),
-                _ => "—".into(),
-            };
-            format!("{} {cut}", r.name)
-        })
-        .collect();
+    let cuts = per_scenario(v, |r| {
+        match (r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy) {
+            (Some(f), Some(b)) if f > 0.0 => format!("{:+.0} %", 100.0 * (b - f) / f),
+            _ => "—".into(),
+        }
+    });
     let cut_ok = v.scenarios.iter().all(|r| matches!((r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy), (Some(f), Some(b)) if b <= 0.7 * f));
-    s.push_str(&format!("* **Adaptation cuts post-fault RMSE ≥ 30 % vs the fixed MPC: {}** (best policy `{}`: {}).\n", if cut_ok { "met" } else { "not met" }, v.best_policy_name, cuts.join(", ")));
-    let leads: Vec<String> = v
-        .scenarios
-        .iter()
-        .map(|r| format!("{} {}", r.name, fmt_opt(r.lead_time_s, 1)))
-        .collect();
-    s.push_str(&format!("* **Eq. 6 (entanglement falls before tracking degrades):** median lead of the twin's alarm over the error CUSUM's, s (positive = twin first): {}.\n", leads.join(", ")));
-    let rho: Vec<String> = v
-        .scenarios
-        .iter()
-        .map(|r| format!("{} {}", r.name, fmt_opt(r.spearman_psi_vs_error, 2)))
-        .collect();
-    s.push_str(&format!("* **Eq. 5 (performance follows the metrics):** median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {}.\n", rho.join(", ")));
+    s.push_str(&format!("* **Adaptation cuts post-fault RMSE ≥ 30 % vs the fixed MPC: {}** (best policy `{}`: {}).\n", if cut_ok { "met" } else { "not met" }, v.best_policy_name, cuts));
+    let leads = per_scenario(v, |r| fmt_opt(r.lead_time_s, 1));
+    s.push_str(&format!("* **Eq. 6 (entanglement falls before tracking degrades):** median lead of the twin's alarm over the error CUSUM's, s (positive = twin first): {leads}.\n"));
+    let rho = per_scenario(v, |r| fmt_opt(r.spearman_psi_vs_error, 2));
+    s.push_str(&format!("* **Eq. 5 (performance follows the metrics):** median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {rho}.\n"));
     s
 }
 
@@ -375,8 +338,7 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
 /// The table of every configuration.
 fn config_table(s: &mut String, v: &Validation) {
     s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing. `per_run`: the baseline is learned on the first part of the monitored run itself (before the fault), thresholds from the fleet's calibration. Threshold factor: what the verification runs raised the Gumbel thresholds by.\n\n");
-    s.push_str("| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms | threshold factor |\n");
-    s.push_str("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    table_head(s, "| features | bins | window | lag | baseline | false alarms / h | detection rate | median delay (s) | tuning detection | tuning delay (s) | tuning false alarms | threshold factor |", "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
     for r in &v.configs {
         let c = &r.config;
         let head = format!(
@@ -414,7 +376,11 @@ fn config_table(s: &mut String, v: &Validation) {
 /// The table of every measure.
 fn measure_table(s: &mut String, v: &Validation) {
     s.push_str("\n### Every twin measure on its own (best configuration, severity 1, all faults pooled)\n\nEach measure's own firing (any channel, any of its tests), whatever the other measures do; the twin's alarm is the first of them. False alarms are counted on the held-out nominal runs.\n\n");
-    s.push_str("| measure | firing events / h (nominal) | detection rate | median delay (s) |\n|---|---:|---:|---:|\n");
+    table_head(
+        s,
+        "| measure | firing events / h (nominal) | detection rate | median delay (s) |",
+        "|---|---:|---:|---:|",
+    );
     for m in &v.measures {
         s.push_str(&format!(
             "| {} | {:.2} | {} | {} |\n",
