@@ -12,23 +12,8 @@ use infotwin::study::{
 };
 use infotwin::twin::Twin;
 
-/// SplitMix64 and Box–Muller: a seeded Gaussian source.
-struct Noise(u64);
-
-impl Noise {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let u = self.uniform().max(1e-300);
-        let v = self.uniform();
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    }
-}
+mod common;
+use common::Rng;
 
 const DT: f64 = 0.1;
 const CYCLES: usize = 1000;
@@ -76,7 +61,7 @@ impl Toy {
             seed: Some(seed),
         };
         let mut r = Recording::new(DT, 2, 1, 1, labels).unwrap();
-        let mut rng = Noise(seed);
+        let mut rng = Rng(seed);
         let mut x = 0.0;
         for c in 0..CYCLES {
             let t = c as f64 * DT;
@@ -92,7 +77,7 @@ impl Toy {
                 0.0
             };
             let u = -k * x;
-            let w = self.noise * rng.gauss();
+            let w = self.noise * rng.normal();
             let predicted = 0.9 * x + u;
             let next = 0.9 * x + b * u + push + w;
             r.push(&[x, next - predicted], &[u], x.abs(), &[w / self.noise])
@@ -308,6 +293,12 @@ fn parts_that_are_not_one_study_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// [`SeedRoles::new`] with its seven ranges in order (learning … nominal test).
+fn roles(edges: u64, r: [std::ops::Range<u64>; 7]) -> Result<SeedRoles, SeedError> {
+    let [l, c, v, t, nt, te, nte] = r;
+    SeedRoles::new(edges, l, c, v, t, nt, te, nte)
+}
+
 #[test]
 fn overlapping_seed_roles_are_refused() {
     let ok = SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208);
@@ -325,36 +316,25 @@ fn overlapping_seed_roles_are_refused() {
             seed: 5
         }
     );
-    // a tuning seed that is a test seed
-    assert!(matches!(
-        SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 101..103, 200..208),
-        Err(SeedError::Overlap {
-            a: "fault tuning",
-            b: "fault test",
-            seed: 101,
-            ..
-        })
-    ));
-    // nominal test seeds running into the training seeds
-    assert!(matches!(
-        SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 8..30),
-        Err(SeedError::Overlap {
-            a: "verification",
-            b: "nominal test",
-            seed: 8,
-            ..
-        })
-    ));
-    // the edge run is a training seed of its own
-    assert!(matches!(
-        SeedRoles::new(2, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
-        Err(SeedError::Overlap {
-            a: "edge",
-            b: "learning",
-            seed: 2,
-            ..
-        })
-    ));
+    // one role of the valid roles above changed (`None`: the edge seed), and the overlap it
+    // makes: a tuning seed that is a test seed, nominal test seeds running into the training
+    // seeds, the edge run a training seed of its own
+    let valid = [1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208];
+    for (edges, change, overlap) in [
+        (0, Some((5, 101..103)), ("fault tuning", "fault test", 101)),
+        (0, Some((6, 8..30)), ("verification", "nominal test", 8)),
+        (2, None, ("edge", "learning", 2)),
+    ] {
+        let mut r = valid.clone();
+        if let Some((i, range)) = change {
+            r[i] = range;
+        }
+        let got = roles(edges, r);
+        assert!(
+            matches!(got, Err(SeedError::Overlap { a, b, seed, .. }) if (a, b, seed) == overlap),
+            "{got:?}"
+        );
+    }
     assert!(matches!(
         SeedRoles::new(0, 1..1, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
         Err(SeedError::Empty { role: "learning" })

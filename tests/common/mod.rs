@@ -1,8 +1,8 @@
 //! Fixtures shared by the integration tests: the toy loop of the closed-loop tests
 //! (`tests/runner.rs`, `tests/parallel.rs`) — an integrator plant, the library's pass-through
 //! estimator and a proportional controller with one adaptable gain — plus a seeded random
-//! source and the one-feature twin channels of `tests/twin.rs`, `tests/parallel.rs`,
-//! `tests/diagnosis.rs` and `tests/fit.rs`.
+//! source (also the noise of `tests/study.rs`) and the one-feature twin channels of
+//! `tests/twin.rs`, `tests/parallel.rs`, `tests/diagnosis.rs` and `tests/fit.rs`.
 #![allow(dead_code)]
 
 use infotwin::discretize::Uniform;
