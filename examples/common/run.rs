@@ -17,7 +17,7 @@ use infotwin::report::{ReportError, TrackingStats};
 use infotwin::runner::faults::NanMeasurements;
 use infotwin::runner::{ClosedLoop, Cycle, RunnerError};
 use infotwin::traits::{Controller, Parameter, ParameterSpec, Plant, PlantError, StateEstimator};
-use infotwin::twin::{ChannelSpec, Twin, TwinChannel};
+use infotwin::twin::{ChannelSpec, Twin};
 use rayon::prelude::*;
 
 /// Command line of a reference plant (names, units and defaults set by [`RunPlant::command`]).
@@ -718,19 +718,6 @@ fn controller_line<X: RunPlant>(twin: TwinMode, policy: Option<&str>, parallel: 
     )
 }
 
-/// The channels of a fitted twin, without its baseline (a metrics-only twin).
-pub fn channels_of(f: &FittedTwin) -> Result<Vec<TwinChannel>, Box<dyn Error>> {
-    let mut out = Vec::new();
-    for c in &f.channels {
-        out.push(TwinChannel::from_edges(
-            c.spec(),
-            c.edges.s.clone(),
-            c.edges.a.clone(),
-        )?);
-    }
-    Ok(out)
-}
-
 /// The command line with this plant's names, units and defaults.
 pub fn command<X: RunPlant>() -> clap::Command {
     let h = X::HELP;
@@ -871,7 +858,7 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
                 .unwrap_or_else(|| PathBuf::from(format!("out/{name}/fitted_twin.json")));
             let f = fitted::<X>(&file, args.rebuild_baseline, !args.quiet)?;
             Some(if args.twin == TwinMode::Metrics {
-                Twin::new(channels_of(&f)?, X::DT_S)
+                f.bare_twin()?
             } else {
                 Twin::from_fitted(&f)?
             })
@@ -1119,6 +1106,7 @@ impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
 #[cfg(test)]
 pub mod checks {
     use super::*;
+    use infotwin::twin::TwinChannel;
 
     /// The plant's channels on fixed `(S edges, A edges)` (a metrics-only twin, nothing to
     /// learn).

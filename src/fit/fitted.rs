@@ -195,6 +195,27 @@ pub struct FittedDiagnosis {
 }
 
 impl FittedTwin {
+    /// A twin over the fitted channels (feature selection, lag, window, estimator, edges)
+    /// with the fitted detector settings and calibration block, but no baseline: for metrics
+    /// only, or to learn another baseline on the same edges. [`Twin::from_fitted`] adds the
+    /// baseline, thresholds and learned diagnosis.
+    ///
+    /// # Errors
+    /// [`TwinError::Channel`] for a channel that cannot be built.
+    pub fn bare_twin(&self) -> Result<Twin, TwinError> {
+        let mut channels = Vec::with_capacity(self.channels.len());
+        for c in &self.channels {
+            channels.push(TwinChannel::from_edges(
+                c.spec(),
+                c.edges.s.clone(),
+                c.edges.a.clone(),
+            )?);
+        }
+        Ok(Twin::new(channels, self.dt_s)
+            .with_detector_settings(self.detector)
+            .with_calibration_block(self.block_windows))
+    }
+
     /// The spec this twin was fitted with (compared by [`load_or_fit`](super::load_or_fit)).
     pub fn spec(&self) -> FitSpec {
         FitSpec {
@@ -382,17 +403,7 @@ impl Twin {
             }
             .into());
         }
-        let mut channels = Vec::with_capacity(fitted.channels.len());
-        for c in &fitted.channels {
-            channels.push(TwinChannel::from_edges(
-                c.spec(),
-                c.edges.s.clone(),
-                c.edges.a.clone(),
-            )?);
-        }
-        let mut twin = Twin::new(channels, fitted.dt_s)
-            .with_detector_settings(fitted.detector)
-            .with_calibration_block(fitted.block_windows);
+        let mut twin = fitted.bare_twin()?;
         twin.set_baseline(fitted.baseline())?;
         if let Some(d) = &fitted.diagnosis {
             twin = twin.with_diagnosis(alloc::boxed::Box::new(d.model.clone()));

@@ -24,9 +24,7 @@ use crate::fit::{
 };
 use crate::metrics::EntropyEstimator;
 use crate::score::{Alarms, ScoreError, TwinAlarms};
-use crate::twin::{
-    ActiveDeviations, Baseline, Calibrator, ChannelSpec, SignatureWindow, Twin, TwinChannel,
-};
+use crate::twin::{ActiveDeviations, Baseline, Calibrator, ChannelSpec, SignatureWindow, Twin};
 
 pub(crate) type BoxError = Box<dyn Error + Send + Sync>;
 
@@ -126,21 +124,6 @@ pub(crate) fn train(
     Ok(fitted)
 }
 
-/// A twin over the fitted channels, without a baseline.
-fn bare_twin(fitted: &FittedTwin) -> Result<Twin, BoxError> {
-    let mut channels = Vec::with_capacity(fitted.channels.len());
-    for c in &fitted.channels {
-        channels.push(TwinChannel::from_edges(
-            c.spec(),
-            c.edges.s.clone(),
-            c.edges.a.clone(),
-        )?);
-    }
-    Ok(Twin::new(channels, fitted.dt_s)
-        .with_detector_settings(fitted.detector)
-        .with_calibration_block(fitted.block_windows))
-}
-
 /// Replays `rec` through a twin learned on its own first [`Spec::per_run_learn_s`] seconds
 /// with the thresholds of `thresholds` (none: monitored uncalibrated), calling `each(k, twin)`
 /// after every monitored cycle `k`.
@@ -152,7 +135,7 @@ fn replay_per_run(
     mut each: impl FnMut(usize, &Twin),
 ) -> Result<(), BoxError> {
     rec.validate()?;
-    let mut twin = bare_twin(fitted)?;
+    let mut twin = fitted.bare_twin()?;
     twin.allow_uncalibrated(true);
     twin.start_learning();
     let learn_until = ((spec.per_run_learn_s / spec.dt_s).round() as usize).max(1);
