@@ -54,6 +54,66 @@ pub(crate) use display_by_name;
 
 display_by_name!(Cause);
 
+/// One of the three core metrics whose threshold crossings a [`TwinSignal`] carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum CoreMetric {
+    /// Entanglement `ψ = I(S,A;S')`.
+    Psi,
+    /// Asymmetry `Λψ`.
+    Asymmetry,
+    /// Memory `μψ = I(S;S')`.
+    Memory,
+}
+
+/// Which core metrics cross their detection thresholds at this cycle, and which way: the
+/// detector's tests (magnitude, persistence, gradient) on `ψ`, `Λψ` and `μψ` that fire on the
+/// signal's channel. A compact set (one byte), `Copy`.
+///
+/// ```
+/// use infotwin::signal::{CoreMetric, Crossings};
+/// let c = Crossings::NONE.with(CoreMetric::Psi, false);
+/// assert!(c.down(CoreMetric::Psi) && !c.up(CoreMetric::Psi));
+/// assert!(!c.down(CoreMetric::Memory));
+/// assert!(!c.is_empty());
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Crossings(u8);
+
+impl Crossings {
+    /// No metric crosses.
+    pub const NONE: Crossings = Crossings(0);
+
+    fn bit(metric: CoreMetric, up: bool) -> u8 {
+        let m = match metric {
+            CoreMetric::Psi => 0,
+            CoreMetric::Asymmetry => 2,
+            CoreMetric::Memory => 4,
+        };
+        1 << (m + u8::from(up))
+    }
+
+    /// This set with `metric` crossing upward (`up`) or downward.
+    #[must_use]
+    pub fn with(self, metric: CoreMetric, up: bool) -> Self {
+        Crossings(self.0 | Self::bit(metric, up))
+    }
+
+    /// True when `metric` crosses its threshold upward.
+    pub fn up(self, metric: CoreMetric) -> bool {
+        self.0 & Self::bit(metric, true) != 0
+    }
+
+    /// True when `metric` crosses its threshold downward.
+    pub fn down(self, metric: CoreMetric) -> bool {
+        self.0 & Self::bit(metric, false) != 0
+    }
+
+    /// True when no core metric crosses.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+}
+
 /// What the twin tells a policy about one channel at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TwinSignal {
@@ -69,4 +129,7 @@ pub struct TwinSignal {
     pub alarm: bool,
     /// The diagnosed cause while an alarm is raised.
     pub cause: Option<Cause>,
+    /// The core metrics crossing their thresholds at this cycle (empty without an alarm, and
+    /// without a baseline).
+    pub crossings: Crossings,
 }

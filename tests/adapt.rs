@@ -8,7 +8,7 @@ use infotwin::adapt::{
     ReidentificationPolicy, SettingsError, Severity, SpecError,
 };
 use infotwin::metrics::EntanglementMetrics;
-use infotwin::signal::{Cause, TwinSignal};
+use infotwin::signal::{Cause, CoreMetric, Crossings, TwinSignal};
 use infotwin::traits::{Adjustment, Parameter, ParameterSpec, ParameterState};
 use proptest::prelude::*;
 use rand::SeedableRng;
@@ -56,6 +56,7 @@ fn signal(
         baseline,
         alarm,
         cause,
+        crossings: Crossings::NONE,
     }
 }
 
@@ -130,6 +131,14 @@ fn assert_proposed(out: &[Adjustment], parameter: Parameter, value: f64) {
     );
 }
 
+/// The paper's laws on any alarm (the signals of these tests carry no crossings).
+fn any_alarm() -> PaperSettings {
+    PaperSettings {
+        when: AdaptWhen::AnyAlarm,
+        ..PaperSettings::default()
+    }
+}
+
 fn paper(settings: PaperSettings) -> PaperPolicy {
     PaperPolicy::new(settings).unwrap()
 }
@@ -142,7 +151,7 @@ fn tuned() -> PaperSettings {
         delta: 0.5,
         epsilon: 2.0,
         eta: 1.0,
-        ..PaperSettings::default()
+        ..any_alarm()
     }
 }
 
@@ -191,6 +200,73 @@ fn paper_laws_on_known_numbers_negative_asymmetry() {
     assert!(close(get(Parameter::InputWeightScale), 1.175));
 }
 
+/// Each law acts on its own metric's crossing, in the paper's direction, and on no other
+/// (section V.B: eq. 8 and the rebalancing on ψ down, eq. 9 on Λψ up, eq. 10 on Λψ down,
+/// eq. 11 and 12 on μψ down).
+#[test]
+fn paper_each_law_fires_on_its_own_trigger_only() {
+    use Parameter as P;
+    let own = PaperSettings {
+        when: AdaptWhen::OwnTrigger,
+        ..tuned()
+    };
+    let baseline = metrics(2.0, 0.1, 1.0);
+    // every law away from nominal here (eq. 10 needs Λψ < 0, so it gets its own current)
+    let current = metrics(1.5, 0.4, 0.8);
+    let negative = metrics(1.5, -0.6, 0.8);
+    let cases: [(CoreMetric, bool, &[(P, f64)], EntanglementMetrics); 6] = [
+        (
+            CoreMetric::Psi,
+            false,
+            &[
+                (P::PredictionHorizon, 17.5),
+                (P::StateWeightScale, 1.025),
+                (P::InputWeightScale, 1.0 / 1.025),
+            ],
+            current,
+        ),
+        (CoreMetric::Asymmetry, true, &[(P::InputBoundScale, 1.2)], current),
+        (CoreMetric::Asymmetry, false, &[(P::DragCoefficient, 0.345)], negative),
+        (
+            CoreMetric::Memory,
+            false,
+            &[(P::SamplingTime, 0.018), (P::EstimatorNoiseScale, 1.4)],
+            current,
+        ),
+        // the directions the paper gives no law for
+        (CoreMetric::Psi, true, &[], current),
+        (CoreMetric::Memory, true, &[], current),
+    ];
+    for (metric, up, expected, current) in cases {
+        let mut s = signal(1.0, 0, current, baseline, true, None);
+        s.crossings = Crossings::NONE.with(metric, up);
+        let out = propose_all(&mut paper(own), &s);
+        let got: Vec<P> = out.iter().map(|a| a.parameter).collect();
+        let want: Vec<P> = expected.iter().map(|e| e.0).collect();
+        assert_eq!(got, want, "{metric:?} up = {up}");
+        for &(p, v) in expected {
+            assert_proposed(&out, p, v);
+        }
+        // the same crossing without an alarm: nothing
+        s.alarm = false;
+        assert!(propose_all(&mut paper(own), &s).is_empty());
+        // AnyAlarm ignores the crossings: every law acts
+        s.alarm = true;
+        s.crossings = Crossings::NONE;
+        assert_eq!(propose_all(&mut paper(tuned()), &s).len(), 7);
+    }
+    // an alarm with no core metric crossing (e.g. raised by the cross-entropy): nothing
+    let s = signal(1.0, 0, current, baseline, true, None);
+    assert!(propose_all(&mut paper(own), &s).is_empty());
+    // the trigger table, as documented
+    assert_eq!(
+        PaperPolicy::trigger(P::SamplingTime),
+        Some((CoreMetric::Memory, false))
+    );
+    assert_eq!(PaperPolicy::trigger(P::ActuatorGain), None);
+    assert_eq!(paper(own).name(), "paper");
+}
+
 #[test]
 fn paper_asymmetry_relative_to_baseline() {
     let settings = PaperSettings {
@@ -233,9 +309,9 @@ fn paper_minimums_and_rises_as_written() {
 
 #[test]
 fn paper_guards() {
-    let mut policy = PaperPolicy::default();
+    let mut policy = paper(any_alarm());
     let good = metrics(1.5, 0.2, 0.8);
-    // no alarm: nothing under the default AlarmOnly
+    // no alarm: nothing under AnyAlarm
     assert!(propose_all(
         &mut policy,
         &signal(1.0, 0, good, metrics(2.0, 0.0, 1.0), false, None)
@@ -244,7 +320,7 @@ fn paper_guards() {
     // Always: the laws act without an alarm
     let mut always = paper(PaperSettings {
         when: AdaptWhen::Always,
-        ..PaperSettings::default()
+        ..any_alarm()
     });
     assert_eq!(
         propose_all(
@@ -312,7 +388,7 @@ fn paper_guards() {
     );
     assert_eq!(out.len(), 1);
     assert!(close(out[0].value, 0.016)); // from the nominal 0.02, not the value 0.03
-    assert_eq!(policy.name(), "paper");
+    assert_eq!(policy.name(), "paper-any-alarm");
 }
 
 #[test]
@@ -756,7 +832,7 @@ fn feedback_largest_move_wins_across_channels() {
 #[test]
 fn feedback_hysteresis_holds_before_returning() {
     let mut fb = horizon_feedback(1.0);
-    let mut policy = PaperPolicy::default();
+    let mut policy = paper(any_alarm());
     let baseline = metrics(2.0, 0.0, 1.0);
     let low = metrics(1.0, 0.0, 1.0);
     let dt = 0.05;
@@ -953,7 +1029,7 @@ fn feedback_construction_errors() {
         1.0,
         0.1,
         &[alarmed(1.0, 0, true)],
-        &mut PaperPolicy::default(),
+        &mut paper(any_alarm()),
         &mut out,
     );
     assert!(out.is_empty() && fb.states().is_empty());
@@ -1087,11 +1163,11 @@ fn make(which: Which) -> Box<dyn AdaptationPolicy> {
         ..ReidentSettings::default()
     };
     match which {
-        Which::Paper => Box::new(PaperPolicy::default()),
+        Which::Paper => Box::new(paper(any_alarm())),
         Which::PaperAlwaysRelative => Box::new(paper(PaperSettings {
             when: AdaptWhen::Always,
             asymmetry: AsymmetryReference::DeviationFromBaseline,
-            ..PaperSettings::default()
+            ..any_alarm()
         })),
         Which::Reident => Box::new(reident(ReidentSettings {
             keep_identified: false,
@@ -1232,7 +1308,7 @@ fn paper_saturating_at_its_minimum_alerts() {
     let mut fb = horizon_feedback(10.0);
     let mut policy = paper(PaperSettings {
         beta: 2.0,
-        ..PaperSettings::default()
+        ..any_alarm()
     });
     let baseline = metrics(2.0, 0.0, 1.0);
     let collapsed = signal(

@@ -885,7 +885,7 @@ proptest! {
         let mut policy = PaperPolicy::new(PaperSettings::default()).unwrap();
         let mut out = Vec::new();
         for (t, dt, alarm, current, baseline) in signals {
-            let sig = TwinSignal { time_s: t, channel: 0, current, baseline, alarm, cause: alarm.then_some(Cause::Unknown) };
+            let sig = TwinSignal { time_s: t, channel: 0, current, baseline, alarm, cause: alarm.then_some(Cause::Unknown), crossings: infotwin::signal::Crossings::NONE };
             fb.update(t, dt, &[sig], &mut policy, &mut out);
             for st in fb.states() {
                 prop_assert!(st.value >= st.spec.min && st.value <= st.spec.max);
@@ -1598,7 +1598,7 @@ proptest! {
         let causes = [Cause::Unknown, Cause::PredictionModelError, Cause::ModelMismatch,
             Cause::EnvironmentChange, Cause::ConstraintsTooTight, Cause::Unknown, Cause::Unknown];
         for (current, baseline, alarm, cause) in signals {
-            let sig = TwinSignal { time_s: 0.0, channel: 0, current, baseline, alarm, cause: alarm.then_some(causes[cause as usize]) };
+            let sig = TwinSignal { time_s: 0.0, channel: 0, current, baseline, alarm, cause: alarm.then_some(causes[cause as usize]), crossings: infotwin::signal::Crossings::NONE };
             for p in &mut policies {
                 let mut out = Vec::new();
                 p.propose(&sig, &states, &mut out);

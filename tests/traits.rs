@@ -211,6 +211,7 @@ fn toy_loop_through_trait_objects() {
             baseline,
             alarm: k >= 200,
             cause: (k >= 200).then_some(Cause::Unknown),
+            crossings: infotwin::signal::Crossings::NONE,
         };
         proposals.clear();
         let state = [ParameterState {

@@ -145,7 +145,7 @@ struct Slot {
 /// ```
 /// use infotwin::adapt::{Feedback, FeedbackSettings, PaperPolicy};
 /// use infotwin::metrics::EntanglementMetrics;
-/// use infotwin::signal::TwinSignal;
+/// use infotwin::signal::{CoreMetric, Crossings, TwinSignal};
 /// use infotwin::traits::{Parameter, ParameterSpec};
 ///
 /// let horizon = ParameterSpec {
@@ -156,8 +156,11 @@ struct Slot {
 /// let mut policy = PaperPolicy::default();
 /// let baseline = EntanglementMetrics { psi: 2.0, memory: 1.0, ..Default::default() };
 /// let low = EntanglementMetrics { psi: 1.0, ..baseline }; // eq. 8 asks for Np = 10
-/// let signal = |t: f64, current, alarm| TwinSignal {
+/// // eq. 8's trigger: ψ crosses its threshold downward while the alarm is up
+/// let psi_down = Crossings::NONE.with(CoreMetric::Psi, false);
+/// let signal = |t: f64, current, alarm: bool| TwinSignal {
 ///     time_s: t, channel: 0, current, baseline, alarm, cause: None,
+///     crossings: if alarm { psi_down } else { Crossings::NONE },
 /// };
 ///
 /// let mut out = Vec::new();

@@ -3,17 +3,31 @@ use alloc::vec::Vec;
 use super::error::{non_negative, positive, SettingsError};
 use super::AdaptationPolicy;
 use crate::metrics::EntanglementMetrics;
-use crate::signal::TwinSignal;
+use crate::signal::{CoreMetric, TwinSignal};
 use crate::traits::{Adjustment, Parameter, ParameterState};
 
 /// When a policy acts on a signal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum AdaptWhen {
-    /// Only while the signal's channel raises an alarm (default). Outside an alarm the
-    /// feedback stage ([`Feedback`](super::Feedback)) returns parameters to nominal after its
-    /// hold time, so proposing there would fight that return.
+    /// The paper's triggers (default): each law acts only while its own metric crosses its own
+    /// detection threshold in the direction the paper states ([`TwinSignal::crossings`]; see
+    /// [`PaperPolicy::trigger`]). Section V.B: eq. 8 "when base entanglement decreases below
+    /// established thresholds" (ψ down; the cost-weight rebalancing beside it likewise);
+    /// eq. 9 "when asymmetry exceeds certain thresholds … positive asymmetry might trigger
+    /// constraint relaxation" (Λψ up); eq. 10 "negative asymmetry could prompt updates to the
+    /// dynamic model parameters" (Λψ down); eq. 11 and 12 "when entanglement memory values
+    /// decline below established thresholds" (μψ down). A law whose metric does not cross
+    /// proposes nothing, so the feedback stage holds its parameter during the alarm and
+    /// returns it to nominal after the alarm's hold time.
     #[default]
-    AlarmOnly,
+    OwnTrigger,
+    /// Every law on every alarm of the signal's channel, whatever metric raised it (the
+    /// behaviour before the paper's triggers were honoured, kept for comparison: the laws are
+    /// then applied in both directions, e.g. eq. 8 lengthens the horizon when ψ happens to
+    /// be above baseline while another metric alarms). Outside an alarm the feedback stage
+    /// ([`Feedback`](super::Feedback)) returns parameters to nominal after its hold time, so
+    /// proposing there would fight that return.
+    AnyAlarm,
     /// On every signal, as the paper's laws read (continuous adaptation). The laws then keep
     /// parameters off nominal whenever the metrics are off baseline, and the feedback stage's
     /// return to nominal applies only to parameters no law proposes for.
@@ -61,7 +75,7 @@ pub struct PaperSettings {
     /// Default `1.0` (unit elasticity: a 10 % loss of `ψ` with one part of it fully kept and
     /// the other fully lost changes the favoured weight by 10 %).
     pub eta: f64,
-    /// When to act. Default [`AdaptWhen::AlarmOnly`].
+    /// When to act. Default [`AdaptWhen::OwnTrigger`] (the paper's triggers).
     pub when: AdaptWhen,
     /// Which asymmetry eq. 9 and 10 use. Default [`AsymmetryReference::Absolute`] (as
     /// written).
@@ -81,7 +95,7 @@ impl Default for PaperSettings {
             delta: 1.0,
             epsilon: 1.0,
             eta: 1.0,
-            when: AdaptWhen::AlarmOnly,
+            when: AdaptWhen::OwnTrigger,
             asymmetry: AsymmetryReference::Absolute,
             min_baseline_bits: 1e-6,
         }
@@ -106,7 +120,7 @@ impl PaperSettings {
 }
 
 /// The paper's adaptation laws, eq. 8–12, and the cost-weight rebalancing beside eq. 8
-/// (name `"paper"`).
+/// (name `"paper"`, or `"paper-any-alarm"` under [`AdaptWhen::AnyAlarm`]).
 ///
 /// For each parameter present in the `parameters` slice, with `x_nom = spec.nominal` and
 /// `x_min = spec.min`:
@@ -148,16 +162,30 @@ impl PaperSettings {
 /// baseline (`ψ_b − μψ_b ≤ min_baseline_bits`, as for a deterministic controller whose whole
 /// input is `S`) there is nothing to compare and neither weight is proposed.
 ///
+/// **Triggers.** Under [`AdaptWhen::OwnTrigger`] (the default) each law acts only while its
+/// own metric crosses its threshold in the paper's direction ([`PaperPolicy::trigger`]):
+///
+/// | law | trigger ([`TwinSignal::crossings`]) |
+/// |---|---|
+/// | eq. 8, rebalancing | `ψ` down |
+/// | eq. 9 | `Λψ` up |
+/// | eq. 10 | `Λψ` down |
+/// | eq. 11, eq. 12 | `μψ` down |
+///
+/// [`AdaptWhen::AnyAlarm`] applies every law on any alarm, [`AdaptWhen::Always`] on every
+/// signal.
+///
 /// **Guards.** A law makes no proposal when a metric it reads is NaN or infinite, when a
 /// baseline it divides by is at or below [`min_baseline_bits`](PaperSettings::min_baseline_bits),
 /// when the parameter's nominal or min is not finite, or when its result is not finite. Under
-/// [`AdaptWhen::AlarmOnly`] (the default) a signal without an alarm gets no proposal at all.
+/// [`AdaptWhen::OwnTrigger`] and [`AdaptWhen::AnyAlarm`] a signal without an alarm gets no
+/// proposal at all.
 ///
 /// ```
 /// use infotwin::adapt::PaperPolicy;
 /// use infotwin::metrics::EntanglementMetrics;
 /// use infotwin::adapt::AdaptationPolicy;
-/// use infotwin::signal::TwinSignal;
+/// use infotwin::signal::{CoreMetric, Crossings, TwinSignal};
 /// use infotwin::traits::{Parameter, ParameterSpec, ParameterState};
 ///
 /// let horizon = ParameterSpec {
@@ -167,12 +195,19 @@ impl PaperSettings {
 /// let params = [ParameterState { spec: horizon, value: 20.0 }];
 /// let baseline = EntanglementMetrics { psi: 2.0, memory: 1.0, ..Default::default() };
 /// let current = EntanglementMetrics { psi: 1.5, memory: 1.0, ..Default::default() };
-/// let signal = TwinSignal {
+/// // an alarm raised by μψ alone: not eq. 8's trigger
+/// let mut signal = TwinSignal {
 ///     time_s: 3.0, channel: 0, current, baseline, alarm: true, cause: None,
+///     crossings: Crossings::NONE.with(CoreMetric::Memory, false),
 /// };
 ///
-/// let mut policy = PaperPolicy::default(); // β = 1
+/// let mut policy = PaperPolicy::default(); // β = 1, the paper's triggers
 /// let mut out = Vec::new();
+/// policy.propose(&signal, &params, &mut out);
+/// assert!(out.is_empty());
+///
+/// // ψ crosses its threshold downward: eq. 8 acts
+/// signal.crossings = Crossings::NONE.with(CoreMetric::Psi, false);
 /// policy.propose(&signal, &params, &mut out);
 /// // eq. 8: 20·(1 − 1·(2.0 − 1.5)/2.0) = 15
 /// assert_eq!(out.len(), 1);
@@ -243,6 +278,23 @@ impl PaperPolicy {
         finite(value)
     }
 
+    /// The paper's trigger of the law for `parameter`: the core metric and whether it must
+    /// cross upward (`true`) or downward, or `None` for a parameter without a law (see the
+    /// type's docs and [`AdaptWhen::OwnTrigger`]).
+    pub fn trigger(parameter: Parameter) -> Option<(CoreMetric, bool)> {
+        match parameter {
+            Parameter::PredictionHorizon
+            | Parameter::StateWeightScale
+            | Parameter::InputWeightScale => Some((CoreMetric::Psi, false)),
+            Parameter::InputBoundScale => Some((CoreMetric::Asymmetry, true)),
+            Parameter::DragCoefficient => Some((CoreMetric::Asymmetry, false)),
+            Parameter::SamplingTime | Parameter::EstimatorNoiseScale => {
+                Some((CoreMetric::Memory, false))
+            }
+            _ => None,
+        }
+    }
+
     /// `Λψ` as eq. 9 and 10 read it.
     fn asymmetry(
         &self,
@@ -298,7 +350,10 @@ fn relative_kept(baseline: f64, current: f64, min_baseline: f64) -> Option<f64> 
 
 impl AdaptationPolicy for PaperPolicy {
     fn name(&self) -> &str {
-        "paper"
+        match self.settings.when {
+            AdaptWhen::AnyAlarm => "paper-any-alarm",
+            AdaptWhen::OwnTrigger | AdaptWhen::Always => "paper",
+        }
     }
 
     fn propose(
@@ -307,10 +362,23 @@ impl AdaptationPolicy for PaperPolicy {
         parameters: &[ParameterState],
         out: &mut Vec<Adjustment>,
     ) {
-        if self.settings.when == AdaptWhen::AlarmOnly && !signal.alarm {
+        let when = self.settings.when;
+        if when != AdaptWhen::Always && !signal.alarm {
             return;
         }
         for state in parameters {
+            if when == AdaptWhen::OwnTrigger {
+                let fires = Self::trigger(state.spec.parameter).is_some_and(|(m, up)| {
+                    if up {
+                        signal.crossings.up(m)
+                    } else {
+                        signal.crossings.down(m)
+                    }
+                });
+                if !fires {
+                    continue;
+                }
+            }
             if let Some(value) = self.law(state, &signal.current, &signal.baseline) {
                 out.push(Adjustment {
                     parameter: state.spec.parameter,

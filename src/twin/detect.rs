@@ -28,7 +28,11 @@ pub struct DetectorSettings {
     pub clear_after_s: f64,
     /// Rate at which the windowed metrics' baseline mean and spread follow the data while no
     /// alarm is raised, per window-end sample (default 0: frozen). The frozen distribution never
-    /// evolves.
+    /// evolves. Evolution stops while this channel's alarm is up, while any of its tests fires,
+    /// and, inside a [`Twin`](super::Twin), while any channel's alarm is up (see
+    /// [`Detector::freeze_evolution`]): a fault never becomes the new normal. Keep it slow
+    /// against the fastest fault the twin must see: with rate `λ` per cycle the baseline mean
+    /// follows a change with time constant `dt_s/λ` (e.g. `λ = 1e-4` at 50 Hz: 200 s).
     pub evolve_rate: f64,
 }
 
@@ -148,6 +152,8 @@ pub struct Detector {
     active: Vec<Deviation>,
     /// The statistic of every (metric, test) in this cycle (NaN when not computed).
     stats: [[f64; N_TESTS]; N_METRICS],
+    /// Evolution held from outside (another channel's alarm).
+    frozen: bool,
     /// Both per-sample scores of every `(s, a, s')` cell, tabulated once from the frozen
     /// distribution (empty when it has more than [`SCORE_TABLE_CELLS`] cells): a cycle then
     /// reads one entry instead of two binary searches and two logarithms.
@@ -209,6 +215,7 @@ impl Detector {
             last_fire_s: f64::NEG_INFINITY,
             active: Vec::with_capacity(N_METRICS * N_TESTS),
             stats: [[f64::NAN; N_TESTS]; N_METRICS],
+            frozen: false,
             base: baseline,
         }
     }
@@ -226,6 +233,13 @@ impl Detector {
     /// The baseline in use (its statistics evolve if [`DetectorSettings::evolve_rate`] > 0).
     pub fn baseline(&self) -> &ChannelBaseline {
         &self.base
+    }
+
+    /// Holds (`true`) or releases the slow evolution of the baseline statistics
+    /// ([`DetectorSettings::evolve_rate`]) from outside, e.g. while another channel is alarmed.
+    /// [`Twin::push`](super::Twin::push) sets it every cycle to "some channel is alarmed".
+    pub fn freeze_evolution(&mut self, frozen: bool) {
+        self.frozen = frozen;
     }
 
     /// True while the alarm is raised.
@@ -376,7 +390,12 @@ impl Detector {
             }
         }
         // slow evolution of the windowed statistics while quiet
-        if !self.alarm && self.active.is_empty() && self.config.evolve_rate > 0.0 && full {
+        if !self.alarm
+            && !self.frozen
+            && self.active.is_empty()
+            && self.config.evolve_rate > 0.0
+            && full
+        {
             let l = self.config.evolve_rate.min(1.0);
             for m in Metric::ALL {
                 if let (Some(v), false) = (values[m.index()], m.is_per_sample()) {

@@ -8,12 +8,12 @@ use alloc::vec::Vec;
 use super::baseline::{Baseline, BaselineLearner};
 use super::channel::TwinChannel;
 use super::detect::{Calibrator, Detector, DetectorSettings, Observation, MIN_CALIBRATION_BLOCKS};
-use super::deviation::Deviation;
+use super::deviation::{Deviation, Direction, Metric};
 use super::diagnose::{ActiveDeviations, CycleEvidence, Diagnose, LateDiagnosis, PaperRules};
 use super::error::TwinError;
 use super::health::{channel_health, ChannelHealth, HealthError};
 use crate::metrics::EntanglementMetrics;
-use crate::signal::{Cause, TwinSignal};
+use crate::signal::{Cause, CoreMetric, Crossings, TwinSignal};
 
 /// A new alarm: the deviation that raised it and the diagnosed cause.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -449,6 +449,11 @@ impl Twin {
         r.signals.clear();
         r.detections.clear();
         r.diagnoses.clear();
+        // the baseline evolves only while no channel is alarmed (as of the last cycle)
+        let any_alarm = self.detectors.iter().any(Detector::alarm);
+        for d in &mut self.detectors {
+            d.freeze_evolution(any_alarm);
+        }
         for (i, ch) in self.channels.iter_mut().enumerate() {
             ch.observe(optimizer_inputs, action)?;
             let m = ch.metrics();
@@ -485,6 +490,10 @@ impl Twin {
                 }
                 baseline_means = d.baseline().mean_metrics();
             }
+            let crossings = match self.detectors.get(i) {
+                Some(d) if alarm => crossings_of(d.active()),
+                _ => Crossings::NONE,
+            };
             r.signals.push(TwinSignal {
                 time_s,
                 channel: i,
@@ -492,6 +501,7 @@ impl Twin {
                 baseline: baseline_means,
                 alarm,
                 cause,
+                crossings,
             });
         }
         if let Some(c) = &mut self.calibrator {
@@ -539,6 +549,19 @@ impl Twin {
     pub fn report(&self) -> &TwinReport {
         &self.report
     }
+}
+
+/// The core metrics among `active` deviations, with their directions.
+fn crossings_of(active: &[Deviation]) -> Crossings {
+    active.iter().fold(Crossings::NONE, |c, d| {
+        let metric = match d.metric {
+            Metric::Psi => CoreMetric::Psi,
+            Metric::Asymmetry => CoreMetric::Asymmetry,
+            Metric::Memory => CoreMetric::Memory,
+            _ => return c,
+        };
+        c.with(metric, d.direction == Direction::Up)
+    })
 }
 
 /// Default calibration block, in windows.
