@@ -303,3 +303,73 @@ fn thresholds_scale_and_copy_onto_a_per_run_baseline() {
         Err(BaselineError::Layout(_))
     ));
 }
+
+/// A twin of two channels on the same signal, its baseline learned from `run` with evolution
+/// at `evolve_rate`; channel 1's thresholds are all `threshold_1` (0: alarmed every cycle,
+/// huge: never), channel 0 has none (it never alarms by itself).
+fn evolving_twin(evolve_rate: f64, threshold_1: f64) -> Twin {
+    let settings = infotwin::twin::DetectorSettings {
+        evolve_rate,
+        ..Default::default()
+    };
+    let mut twin = Twin::new(vec![channel(), channel()], DT).with_detector_settings(settings);
+    twin.start_learning();
+    for seed in 300..305 {
+        run(&mut twin, seed, f64::INFINITY, 0.5);
+    }
+    let mut b = twin.finish_learning(0.5).unwrap().clone();
+    for row in b.channels[1].thresholds.iter_mut() {
+        row.fill(Some(threshold_1));
+    }
+    twin.set_baseline(b).unwrap();
+    twin
+}
+
+/// The loop of [`run`] with the actuator gain drifting slowly from 0.5 to 0.1 over the run;
+/// returns channel 0's windowed ψ over the last 10 s.
+fn drift(twin: &mut Twin, seed: u64) -> f64 {
+    let mut rng = Rng(seed);
+    let (mut x, mut late) = (0.0, Vec::new());
+    for k in 0..STEPS {
+        let t = k as f64 * DT;
+        let u = -0.8 * x + 0.3 * rng.normal();
+        let r = twin.push(t, &[x], &[u]).unwrap();
+        if k >= STEPS - 500 {
+            late.push(r.metrics[0].psi);
+        }
+        let b = 0.5 - 0.4 * k as f64 / STEPS as f64;
+        x = 0.9 * x + b * u + 0.2 * rng.normal();
+    }
+    late.iter().sum::<f64>() / late.len() as f64
+}
+
+#[test]
+fn the_baseline_follows_a_slow_drift_and_freezes_while_any_channel_is_alarmed() {
+    let psi = |t: &Twin| t.baseline().unwrap().channels[0].stats[Metric::Psi.index()].mean;
+    // no alarm anywhere: channel 0's baseline ψ follows the drift toward the late data
+    // (rate 0.002 per cycle: a time constant of 500 cycles, the last 10 s)
+    let mut quiet = evolving_twin(0.002, 1e300);
+    let start = psi(&quiet);
+    let late = drift(&mut quiet, 7);
+    assert!(quiet.detectors().iter().all(|d| !d.alarm()));
+    let end = psi(&quiet);
+    assert!(
+        (late - end).abs() < 0.4 * (late - start).abs(),
+        "ψ baseline {start} → {end}, data at the end {late}"
+    );
+    // the twin's baseline is the detectors' (one owner)
+    for (c, d) in quiet.baseline().unwrap().channels.iter().zip(quiet.detectors()) {
+        assert_eq!(c.stats, d.baseline().stats);
+    }
+    // channel 1 alarmed every cycle: channel 0, never alarmed itself, is frozen too
+    let mut alarmed = evolving_twin(0.01, 0.0);
+    let before = alarmed.baseline().unwrap().channels[0].stats;
+    drift(&mut alarmed, 7);
+    assert!(alarmed.detectors()[1].alarm() && !alarmed.detectors()[0].alarm());
+    assert_eq!(alarmed.baseline().unwrap().channels[0].stats, before);
+    // rate 0: frozen as well, alarm or not
+    let mut off = evolving_twin(0.0, 1e300);
+    let before = off.baseline().unwrap().channels[0].stats;
+    drift(&mut off, 7);
+    assert_eq!(off.baseline().unwrap().channels[0].stats, before);
+}

@@ -273,7 +273,7 @@ impl PaperPolicy {
             Parameter::StateWeightScale => nominal * self.rebalance(current, baseline)?,
             Parameter::InputWeightScale => nominal / self.rebalance(current, baseline)?,
             // no law in the paper: left to other policies (re-identification, the user's)
-            Parameter::ActuatorGain | Parameter::Custom(_) => return None,
+            _ => return None,
         };
         finite(value)
     }

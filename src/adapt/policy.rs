@@ -1,6 +1,6 @@
 use alloc::vec::Vec;
 
-use crate::signal::TwinSignal;
+use crate::signal::{Cause, TwinSignal};
 use crate::traits::{Adjustment, ParameterState};
 
 /// Turns twin signals into parameter adjustments.
@@ -26,6 +26,14 @@ pub trait AdaptationPolicy {
     /// policies that learn from data (re-identification). No-op by default.
     fn observe_transition(&mut self, estimate: &[f64], action: &[f64], next_estimate: &[f64]) {
         let _ = (estimate, action, next_estimate);
+    }
+
+    /// Sees a cause an online diagnosis named at `time_s` for the alarm under way (the twin's
+    /// [`TwinReport::diagnoses`](crate::twin::TwinReport::diagnoses), e.g. the learned
+    /// [`SignatureDiagnosis`](crate::twin::SignatureDiagnosis)), for policies that route on
+    /// the cause; the runner calls it before the cycle's proposals. No-op by default.
+    fn observe_cause(&mut self, time_s: f64, cause: Cause) {
+        let _ = (time_s, cause);
     }
 
     /// Forgets any internal state (called when a run restarts). No-op by default.

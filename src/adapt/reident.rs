@@ -239,7 +239,7 @@ impl<R: Regressor> ReidentificationPolicy<R> {
     }
 
     /// The fit when it passes the proposal thresholds (cached while the ring is unchanged).
-    fn usable_estimate(&mut self) -> Option<LeastSquaresEstimate> {
+    pub(crate) fn usable_estimate(&mut self) -> Option<LeastSquaresEstimate> {
         let fit = match self.cached {
             Some((at, fit)) if at == self.accepted => fit,
             _ => {

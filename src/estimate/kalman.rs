@@ -160,7 +160,9 @@ impl KalmanFilterBuilder {
             c: self.c,
             q_nom: q,
             q_eff,
+            r_nom: r.clone(),
             r,
+            r_scale: 1.0,
             noise_scale: s,
             x,
             p,
@@ -247,6 +249,9 @@ pub struct KalmanFilter {
     q_nom: Vec<f64>,
     q_eff: Vec<f64>,
     r: Vec<f64>,
+    /// `R` as built; `r` is `r_scale · r_nom`.
+    r_nom: Vec<f64>,
+    r_scale: f64,
     noise_scale: f64,
     x: Vec<f64>,
     p: Vec<f64>,
@@ -355,7 +360,9 @@ impl KalmanFilter {
         &self.q_eff
     }
 
-    /// Measurement-noise covariance `R` (row-major `ny × ny`).
+    /// Measurement-noise covariance in force, `r·R` with the scale `r` of
+    /// [`set_measurement_noise_scale`](StateEstimator::set_measurement_noise_scale) (1 unless
+    /// set; row-major `ny × ny`).
     pub fn measurement_noise(&self) -> &[f64] {
         &self.r
     }
@@ -557,6 +564,21 @@ impl StateEstimator for KalmanFilter {
         self.noise_scale = scale;
         for (e, q) in self.q_eff.iter_mut().zip(&self.q_nom) {
             *e = q * scale;
+        }
+        true
+    }
+
+    fn measurement_noise_scale(&self) -> f64 {
+        self.r_scale
+    }
+
+    fn set_measurement_noise_scale(&mut self, scale: f64) -> bool {
+        if !(scale.is_finite() && scale > 0.0) {
+            return false;
+        }
+        self.r_scale = scale;
+        for (e, r) in self.r.iter_mut().zip(&self.r_nom) {
+            *e = r * scale;
         }
         true
     }

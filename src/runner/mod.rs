@@ -9,8 +9,9 @@
 //!
 //! One cycle, in order:
 //! 1. apply the adjustments that came back from the twin since the last cycle (and any queued
-//!    with [`ClosedLoop::queue_adjustment`]): [`Parameter::EstimatorNoiseScale`] goes to the
-//!    estimator, everything else to the controller, which may refuse;
+//!    with [`ClosedLoop::queue_adjustment`]): [`Parameter::EstimatorNoiseScale`] and
+//!    [`Parameter::MeasurementNoiseScale`] go to the estimator, everything else to the
+//!    controller; either may refuse;
 //! 2. measure the plant; update the estimate with the measurement and the last action;
 //! 3. compute the action (timed: `controller_ns`);
 //! 4. hand the twin the controller's optimizer inputs and the action — in the loop
@@ -67,6 +68,14 @@ pub enum RunnerError {
     /// The twin refused the cycle (e.g. monitoring without thresholds).
     #[error("twin: {0}")]
     Twin(#[from] crate::twin::TwinError),
+    /// The controller registers a parameter the runner cannot honour: today
+    /// [`Parameter::SamplingTime`], since plant, estimator, controller and twin run on the one
+    /// fixed period given to [`ClosedLoop::new`] (an MPC re-discretised to another period
+    /// would predict with the wrong one).
+    #[error(
+        "the controller registers {0} as adjustable, but the runner runs on a fixed control period"
+    )]
+    UnsupportedParameter(Parameter),
 }
 
 /// A snapshot of one control cycle, borrowed from the runner's buffers.
@@ -269,7 +278,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// # Errors
     /// [`RunnerError::Mismatch`] when dimensions disagree (plant output vs estimator
     /// measurement, estimate vs controller state, controller action vs plant input),
-    /// [`RunnerError::InvalidPeriod`].
+    /// [`RunnerError::InvalidPeriod`], [`RunnerError::UnsupportedParameter`] when the
+    /// controller registers [`Parameter::SamplingTime`] (the period is fixed).
     pub fn new(
         plant: P,
         estimator: E,
@@ -313,6 +323,13 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                     right_dim,
                 });
             }
+        }
+        if let Some(p) = controller
+            .parameters()
+            .iter()
+            .find(|p| p.parameter == Parameter::SamplingTime)
+        {
+            return Err(RunnerError::UnsupportedParameter(p.parameter));
         }
         let n_channels = channels.len();
         let twin_misfit = misfit(
@@ -494,6 +511,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 if let Some((x0, u0)) = &prev {
                     policy.observe_transition(x0, u0, estimate);
                 }
+                for d in &report.diagnoses {
+                    policy.observe_cause(d.time_s, d.cause);
+                }
                 match &mut prev {
                     Some((x0, u0)) if x0.len() == estimate.len() && u0.len() == action.len() => {
                         x0.copy_from_slice(estimate);
@@ -530,10 +550,14 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         let mut refused = 0;
         self.applied.clear();
         for adj in self.pending.drain(..) {
-            let ok = if adj.parameter == Parameter::EstimatorNoiseScale {
-                self.estimator.set_noise_scale(adj.value)
-            } else {
-                self.controller.apply(&adj).is_ok()
+            let ok = match adj.parameter {
+                Parameter::EstimatorNoiseScale => self.estimator.set_noise_scale(adj.value),
+                Parameter::MeasurementNoiseScale => {
+                    self.estimator.set_measurement_noise_scale(adj.value)
+                }
+                // the period is fixed: a controller changing its own would be wrong
+                Parameter::SamplingTime => false,
+                _ => self.controller.apply(&adj).is_ok(),
             };
             if ok {
                 self.applied.push(adj);
@@ -637,6 +661,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                     t_fb = Some(Instant::now());
                     if self.step > 0 {
                         policy.observe_transition(&self.x_prev, &self.u_prev, &self.x_hat);
+                    }
+                    for d in &report.diagnoses {
+                        policy.observe_cause(d.time_s, d.cause);
                     }
                     fb.update(
                         time_s,

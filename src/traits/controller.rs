@@ -107,6 +107,15 @@ pub enum Parameter {
     /// Scale on the prediction model's input matrix `B` (input effectiveness: 1 nominal, 0.5
     /// an actuator delivering half its command), dimensionless.
     ActuatorGain,
+    /// Gain of a disturbance observer (offset-free control), dimensionless: 0 off, larger
+    /// faster. The cause-routed policy's remedy for a model mismatch when no model parameter
+    /// can be re-identified.
+    DisturbanceObserverGain,
+    /// Scale on the estimator's nominal measurement-noise covariance `R`, dimensionless (1
+    /// nominal, larger: trust the measurements less). Goes to the estimator
+    /// ([`StateEstimator::set_measurement_noise_scale`](super::StateEstimator::set_measurement_noise_scale)),
+    /// not the controller. The cause-routed policy's remedy for sensor degradation.
+    MeasurementNoiseScale,
     /// A parameter defined by the user's controller, under its own name and unit.
     Custom(CustomParameter),
 }
@@ -123,6 +132,8 @@ impl Parameter {
             Parameter::StateWeightScale => "state_weight_scale",
             Parameter::InputWeightScale => "input_weight_scale",
             Parameter::ActuatorGain => "actuator_gain",
+            Parameter::DisturbanceObserverGain => "disturbance_observer_gain",
+            Parameter::MeasurementNoiseScale => "measurement_noise_scale",
             Parameter::Custom(c) => c.name,
         }
     }
@@ -138,7 +149,9 @@ impl Parameter {
             | Parameter::EstimatorNoiseScale
             | Parameter::StateWeightScale
             | Parameter::InputWeightScale
-            | Parameter::ActuatorGain => "",
+            | Parameter::ActuatorGain
+            | Parameter::DisturbanceObserverGain
+            | Parameter::MeasurementNoiseScale => "",
             Parameter::Custom(c) => c.unit,
         }
     }

@@ -71,4 +71,18 @@ pub trait StateEstimator {
         let _ = scale;
         false
     }
+
+    /// Current scale on the nominal measurement-noise covariance (1 by default).
+    fn measurement_noise_scale(&self) -> f64 {
+        1.0
+    }
+
+    /// Sets the scale on the nominal measurement-noise covariance
+    /// ([`Parameter::MeasurementNoiseScale`](super::Parameter::MeasurementNoiseScale)); returns
+    /// false when the estimator does not support it or the value is not positive and finite
+    /// (nothing changes).
+    fn set_measurement_noise_scale(&mut self, scale: f64) -> bool {
+        let _ = scale;
+        false
+    }
 }
