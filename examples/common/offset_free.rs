@@ -30,16 +30,36 @@ pub struct OffsetFree<L> {
     law: L,
     /// Disturbance-observer gain per cycle (0: off).
     dob_gain: f64,
+    /// The MPC's adjustable parameters and, once [`observer_envelope`](Self::observer_envelope)
+    /// set it, the observer's gain.
+    specs: Vec<ParameterSpec>,
 }
 
 impl<L> OffsetFree<L> {
     /// Wraps `mpc` with `law`, the observer off.
     pub fn wrap(mpc: LinearMpc, law: L) -> Self {
         OffsetFree {
+            specs: mpc.parameters().to_vec(),
             mpc,
             law,
             dob_gain: 0.0,
         }
+    }
+
+    /// Makes the observer's gain adjustable by the twin
+    /// ([`Parameter::DisturbanceObserverGain`]): nominal 0 (off), up to `max_gain`, reached
+    /// from 0 in one second at most.
+    pub fn observer_envelope(mut self, max_gain: f64) -> Self {
+        self.specs
+            .retain(|s| s.parameter != Parameter::DisturbanceObserverGain);
+        self.specs.push(ParameterSpec {
+            parameter: Parameter::DisturbanceObserverGain,
+            nominal: 0.0,
+            min: 0.0,
+            max: max_gain,
+            max_rate_per_s: max_gain,
+        });
+        self
     }
 
     /// The wrapped MPC.
@@ -105,20 +125,44 @@ impl<L: Law> Controller for OffsetFree<L> {
     }
 
     fn parameters(&self) -> &[ParameterSpec] {
-        self.mpc.parameters()
+        &self.specs
     }
 
     fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        self.mpc.parameter_value(parameter)
+        match parameter {
+            Parameter::DisturbanceObserverGain => self
+                .specs
+                .iter()
+                .any(|s| s.parameter == parameter)
+                .then_some(self.dob_gain),
+            _ => self.mpc.parameter_value(parameter),
+        }
     }
 
     fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
-        self.mpc.apply(adjustment)
+        let p = adjustment.parameter;
+        if p != Parameter::DisturbanceObserverGain {
+            return self.mpc.apply(adjustment);
+        }
+        let Some(s) = self.specs.iter().find(|s| s.parameter == p) else {
+            return Err(ControllerError::UnsupportedParameter(p));
+        };
+        let v = adjustment.value;
+        if !(v >= s.min && v <= s.max) {
+            return Err(ControllerError::OutOfBounds {
+                parameter: p,
+                value: v,
+                min: s.min,
+                max: s.max,
+            });
+        }
+        self.dob_gain = v;
+        Ok(())
     }
 }
 
 /// The part of a plant's `StateEstimator` impl that its Kalman filter `self.kf` answers: the
-/// innovation and the process-noise scale (eq. 12).
+/// innovation, the process-noise scale (eq. 12) and the measurement-noise scale.
 macro_rules! kalman_parts {
     () => {
         fn innovation(&self) -> &[f64] {
@@ -131,6 +175,14 @@ macro_rules! kalman_parts {
 
         fn set_noise_scale(&mut self, scale: f64) -> bool {
             self.kf.set_noise_scale(scale)
+        }
+
+        fn measurement_noise_scale(&self) -> f64 {
+            self.kf.measurement_noise_scale()
+        }
+
+        fn set_measurement_noise_scale(&mut self, scale: f64) -> bool {
+            self.kf.set_measurement_noise_scale(scale)
         }
     };
 }

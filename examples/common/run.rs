@@ -8,7 +8,9 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
-use infotwin::adapt::{AdaptationPolicy, Feedback, FeedbackSettings, PaperPolicy};
+use infotwin::adapt::{
+    AdaptWhen, AdaptationPolicy, Feedback, FeedbackSettings, PaperPolicy, PaperSettings,
+};
 use infotwin::estimate::KalmanFilter;
 use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::mpc::LinearMpc;
@@ -110,6 +112,10 @@ impl TwinMode {
 /// The twin-gated offset-free policy: not a parameter law, the controller's disturbance
 /// observer switched on at the twin's first alarm.
 pub const GATED: &str = "gated-offset-free";
+/// The paper's laws on any alarm.
+pub const PAPER_ANY_ALARM: &str = "paper-any-alarm";
+/// The cause-routed policy.
+pub const CAUSE_ROUTED: &str = "cause-routed";
 /// The adaptation policy without `--policy`.
 pub const DEFAULT_POLICY: &str = "paper";
 /// Seeds of the injected faults are the run's seed XOR these, so that they draw apart from
@@ -190,6 +196,9 @@ pub trait RunPlant: Sized {
     const REIDENT: &'static str;
     /// The event-triggered re-identification policy.
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
+    /// The cause-routed policy (with the plant's regressor, if it re-identifies on a model
+    /// mismatch).
+    fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>>;
     /// Largest rate of the Kalman filter's process-noise scale, per second.
     const NOISE_RATE_PER_S: f64;
     /// The twin's channels: name, the optimizer input `S` watches, the action `A`.
@@ -426,6 +435,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         .map(|p| (p.parameter, p.nominal))
         .collect();
     values.push((Parameter::EstimatorNoiseScale, 1.0));
+    values.push((Parameter::MeasurementNoiseScale, 1.0));
     if let Some(name) = &setup.policy {
         let fb = feedback::<X>(lp.controller())?;
         lp.set_feedback(fb, policy::<X>(name)?);
@@ -654,11 +664,19 @@ pub fn fit_spec<X: RunPlant>() -> FitSpec {
 }
 
 /// The adaptation policies a plant offers.
-pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 3] {
+pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 5] {
     [
         (
             "paper",
-            "the paper's laws, eq. 8-12, with the cost-weight rebalancing",
+            "the paper's laws (eq. 8-10, 12; eq. 11 is not run: the control period is fixed) and the cost-weight rebalancing, each on its own metric's threshold crossing",
+        ),
+        (
+            PAPER_ANY_ALARM,
+            "the same laws, every one on any alarm whatever the metric (for comparison)",
+        ),
+        (
+            CAUSE_ROUTED,
+            "the diagnosed cause picks the remedy: disturbance observer (and re-identification where the plant has a regressor), measurement noise, robustness, input bounds, or an alert",
         ),
         ("reident", X::REIDENT),
         (
@@ -672,6 +690,11 @@ pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 3] {
 pub fn policy<X: RunPlant>(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
     match name {
         "paper" => Ok(Box::new(PaperPolicy::default())),
+        PAPER_ANY_ALARM => Ok(Box::new(PaperPolicy::new(PaperSettings {
+            when: AdaptWhen::AnyAlarm,
+            ..PaperSettings::default()
+        })?)),
+        CAUSE_ROUTED => X::cause_routed(),
         "reident" => X::reident(),
         GATED => {
             Err(format!("'{GATED}' switches the controller, it is not a parameter policy").into())
@@ -683,8 +706,9 @@ pub fn policy<X: RunPlant>(name: &str) -> Result<Box<dyn AdaptationPolicy + Send
     }
 }
 
-/// The envelopes the feedback stage enforces: the MPC's adjustable parameters and the Kalman
-/// filter's process-noise scale (eq. 12). The sampling time (eq. 11) is not adapted: the
+/// The envelopes the feedback stage enforces: the controller's adjustable parameters (the
+/// MPC's and the disturbance observer's gain) and the Kalman filter's process-noise scale
+/// (eq. 12) and measurement-noise scale. The sampling time (eq. 11) is not adapted: the
 /// runner keeps a fixed cycle. The stage updates every [`RunPlant::FEEDBACK_EVERY`] cycles,
 /// and at once when an alarm is raised or clears.
 pub fn feedback<X: RunPlant>(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
@@ -695,6 +719,13 @@ pub fn feedback<X: RunPlant>(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn 
         min: 0.5,
         max: 4.0,
         max_rate_per_s: X::NOISE_RATE_PER_S,
+    });
+    specs.push(ParameterSpec {
+        parameter: Parameter::MeasurementNoiseScale,
+        nominal: 1.0,
+        min: 1.0,
+        max: 16.0,
+        max_rate_per_s: 4.0 * X::NOISE_RATE_PER_S,
     });
     let settings = FeedbackSettings {
         update_every: X::FEEDBACK_EVERY,

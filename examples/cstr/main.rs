@@ -33,7 +33,10 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{
+    AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, Regressor, ReidentSettings,
+    ReidentificationPolicy,
+};
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
 
@@ -90,15 +93,16 @@ impl RunPlant for Reactor {
     const REIDENT: &'static str =
         "event-triggered re-identification of the catalyst activity by least squares";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-        let params = CstrParams::default();
-        let activity = controller::ActivityRegressor { params };
-        let settings = ReidentSettings {
-            capacity: 200,
-            ..ReidentSettings::default()
-        };
-        Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(activity),
-            settings,
+        let (activity, settings) = activity_fit();
+        Ok(Box::new(ReidentificationPolicy::new(activity, settings)?))
+    }
+    /// The catalyst activity's regressor beside the disturbance observer.
+    fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        let (activity, fit) = activity_fit();
+        Ok(Box::new(CauseRoutedPolicy::with_regressor(
+            activity,
+            fit,
+            CauseRoutedSettings::default(),
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
@@ -122,7 +126,9 @@ impl RunPlant for Reactor {
         let (ca0, t0, tc0) = OPERATING_POINT;
         let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
         let mpc =
-            CstrMpc::new(controller::mpc(&params)?, params).with_disturbance_observer(dob_gain);
+            CstrMpc::new(controller::mpc(&params)?, params)
+                .with_disturbance_observer(dob_gain)
+                .observer_envelope(Self::DOB_GAIN);
         // the jacket starts at the operating point's coolant temperature
         Ok((
             Cstr::new(params, ca0, t0, tc0, seed),
@@ -224,4 +230,16 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
 
 fn main() {
     run::main::<Reactor>(validate);
+}
+
+/// The catalyst activity's regressor and its fit settings (200 equations: 10 min at 3 s).
+fn activity_fit() -> (Box<dyn Regressor + Send>, ReidentSettings) {
+    let activity = controller::ActivityRegressor {
+        params: CstrParams::default(),
+    };
+    let settings = ReidentSettings {
+        capacity: 200,
+        ..ReidentSettings::default()
+    };
+    (Box::new(activity), settings)
 }

@@ -40,7 +40,10 @@ mod wind;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{
+    AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, ReidentSettings,
+    ReidentificationPolicy,
+};
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
 
@@ -100,6 +103,13 @@ impl RunPlant for Uav {
             settings,
         )?))
     }
+    /// No regressor: the drag the re-identification fits is not what a payload or a motor
+    /// fault changes; the disturbance observer answers a model mismatch.
+    fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        Ok(Box::new(CauseRoutedPolicy::new(
+            CauseRoutedSettings::default(),
+        )?))
+    }
     const NOISE_RATE_PER_S: f64 = 1.0;
     const CHANNELS: &'static [(&'static str, usize, usize)] =
         &[("x", 0, 0), ("y", 1, 1), ("z", 2, 2)];
@@ -133,7 +143,8 @@ impl RunPlant for Uav {
         let mass_kg = config.params.mass_kg;
         let estimator = TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
         let mpc = TrackingMpc::new(controller::mpc(&config.params)?, mass_kg)
-            .with_disturbance_observer(dob_gain);
+            .with_disturbance_observer(dob_gain)
+            .observer_envelope(Self::DOB_GAIN);
         Ok((Vehicle::new(config, p0, seed), estimator, mpc, None))
     }
     fn apply(scenario: Scenario, t_s: f64, severity: f64, plant: &mut Vehicle) {
