@@ -225,8 +225,18 @@ fn paper_each_law_fires_on_its_own_trigger_only() {
             ],
             current,
         ),
-        (CoreMetric::Asymmetry, true, &[(P::InputBoundScale, 1.2)], current),
-        (CoreMetric::Asymmetry, false, &[(P::DragCoefficient, 0.345)], negative),
+        (
+            CoreMetric::Asymmetry,
+            true,
+            &[(P::InputBoundScale, 1.2)],
+            current,
+        ),
+        (
+            CoreMetric::Asymmetry,
+            false,
+            &[(P::DragCoefficient, 0.345)],
+            negative,
+        ),
         (
             CoreMetric::Memory,
             false,

@@ -77,7 +77,11 @@ fn quiet(channel: usize) -> TwinSignal {
     }
 }
 
-fn propose(policy: &mut dyn AdaptationPolicy, s: &TwinSignal, p: &[ParameterState]) -> Vec<Adjustment> {
+fn propose(
+    policy: &mut dyn AdaptationPolicy,
+    s: &TwinSignal,
+    p: &[ParameterState],
+) -> Vec<Adjustment> {
     let mut out = Vec::new();
     policy.propose(s, p, &mut out);
     out
@@ -126,10 +130,19 @@ fn each_cause_routes_to_its_own_remedy() {
     assert_eq!(policy.name(), "cause-routed");
     let cases: [(Cause, Vec<(Parameter, f64)>); 6] = [
         // no regressor: the observer, at its envelope's max
-        (Cause::ModelMismatch, vec![(P::DisturbanceObserverGain, 0.05)]),
-        (Cause::PredictionModelError, vec![(P::DisturbanceObserverGain, 0.05)]),
+        (
+            Cause::ModelMismatch,
+            vec![(P::DisturbanceObserverGain, 0.05)],
+        ),
+        (
+            Cause::PredictionModelError,
+            vec![(P::DisturbanceObserverGain, 0.05)],
+        ),
         // R·2^(2·0.5) = 2
-        (Cause::SensorDegradation, vec![(P::MeasurementNoiseScale, 2.0)]),
+        (
+            Cause::SensorDegradation,
+            vec![(P::MeasurementNoiseScale, 2.0)],
+        ),
         // Np = 30·(1 − 0.25); Q = 1 + 0.2
         (
             Cause::EnvironmentChange,
@@ -152,7 +165,10 @@ fn each_cause_routes_to_its_own_remedy() {
 #[test]
 fn missing_parameters_are_skipped_and_counted() {
     // a user's controller with a single parameter of its own
-    let kp = Parameter::Custom(CustomParameter { name: "kp", unit: "" });
+    let kp = Parameter::Custom(CustomParameter {
+        name: "kp",
+        unit: "",
+    });
     let only = [ParameterState {
         spec: spec(kp, 2.0, 1.0, 4.0),
         value: 2.0,
@@ -206,7 +222,11 @@ fn the_learned_cause_routes_until_the_episode_ends() {
     })
     .unwrap();
     rules_first.observe_cause(1.5, Cause::SensorDegradation);
-    let out = propose(&mut rules_first, &alarm(0, Some(Cause::ConstraintsTooTight)), &p);
+    let out = propose(
+        &mut rules_first,
+        &alarm(0, Some(Cause::ConstraintsTooTight)),
+        &p,
+    );
     assert_pairs(&out, &[(Parameter::InputBoundScale, 1.2)]);
 }
 
@@ -267,7 +287,10 @@ fn toy_run(
         ..spec(parameter, 2.0, min, 4.0)
     };
     let mut lp = common::alarmed_loop(ctrl, policy);
-    let twin = lp.take_twin().unwrap().with_diagnosis(Box::new(NamesAtOnce(names)));
+    let twin = lp
+        .take_twin()
+        .unwrap()
+        .with_diagnosis(Box::new(NamesAtOnce(names)));
     lp.set_twin(twin);
     let mut alerts = Vec::new();
     let mut transitions: Vec<(f64, f64)> = Vec::new();
@@ -390,9 +413,18 @@ fn alerts_rank_by_impact_times_urgency() {
     assert_eq!((oo.time_to_tube_s, oo.urgency), (0.0, 1.0));
     // settings are checked
     for bad in [
-        RankSettings { tube: 0.0, ..settings },
-        RankSettings { horizon_s: f64::NAN, ..settings },
-        RankSettings { window: 1, ..settings },
+        RankSettings {
+            tube: 0.0,
+            ..settings
+        },
+        RankSettings {
+            horizon_s: f64::NAN,
+            ..settings
+        },
+        RankSettings {
+            window: 1,
+            ..settings
+        },
     ] {
         assert!(AlertRanker::new(1, bad).is_err());
     }

@@ -358,7 +358,13 @@ fn the_baseline_follows_a_slow_drift_and_freezes_while_any_channel_is_alarmed() 
         "ψ baseline {start} → {end}, data at the end {late}"
     );
     // the twin's baseline is the detectors' (one owner)
-    for (c, d) in quiet.baseline().unwrap().channels.iter().zip(quiet.detectors()) {
+    for (c, d) in quiet
+        .baseline()
+        .unwrap()
+        .channels
+        .iter()
+        .zip(quiet.detectors())
+    {
         assert_eq!(c.stats, d.baseline().stats);
     }
     // channel 1 alarmed every cycle: channel 0, never alarmed itself, is frozen too

@@ -75,6 +75,10 @@ pub struct Args {
     /// Take the twin out of the loop at this time.
     #[arg(long, value_name = "SECONDS")]
     pub stop_twin_at: Option<f64>,
+    /// Offset-free MPC: the disturbance observer on from the start (the classical adaptive
+    /// remedy, no twin policy); not with --twin adapt.
+    #[arg(long)]
+    pub offset_free: bool,
 }
 
 /// Subcommands.
@@ -789,6 +793,12 @@ pub fn check_flags<X: RunPlant>(args: &Args) -> Result<(), String> {
             ));
         }
     }
+    if args.offset_free && args.twin == TwinMode::Adapt {
+        return Err(
+            "--offset-free is the classical remedy alone: use it with --twin off, metrics or monitor"
+                .to_string(),
+        );
+    }
     if args.twin == TwinMode::Off {
         for (flag, given) in [
             ("--parallel", args.parallel),
@@ -910,7 +920,7 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
             stop_twin_at_s: args.stop_twin_at,
         },
         severity: 1.0,
-        dob_gain: 0.0,
+        dob_gain: if args.offset_free { X::DOB_GAIN } else { 0.0 },
         dob_on_alarm: gated,
         record: false,
     })?;
@@ -921,7 +931,12 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         seed: args.seed,
         duration_s: args.duration * X::UNIT_S,
         fault_time_s,
-        controller: controller_line::<X>(args.twin, adapting.then_some(policy), args.parallel),
+        controller: controller_line::<X>(args.twin, adapting.then_some(policy), args.parallel)
+            + if args.offset_free {
+                "; offset-free (disturbance observer on)"
+            } else {
+                ""
+            },
         rmse_tracking: stats.rmse,
         rmse_tracking_after_fault: stats.rmse_after_fault,
         max_tracking_error: stats.max,

@@ -125,10 +125,9 @@ impl RunPlant for Reactor {
         let params = CstrParams::default();
         let (ca0, t0, tc0) = OPERATING_POINT;
         let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
-        let mpc =
-            CstrMpc::new(controller::mpc(&params)?, params)
-                .with_disturbance_observer(dob_gain)
-                .observer_envelope(Self::DOB_GAIN);
+        let mpc = CstrMpc::new(controller::mpc(&params)?, params)
+            .with_disturbance_observer(dob_gain)
+            .observer_envelope(Self::DOB_GAIN);
         // the jacket starts at the operating point's coolant temperature
         Ok((
             Cstr::new(params, ca0, t0, tc0, seed),

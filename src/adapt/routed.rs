@@ -291,9 +291,8 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
             Cause::EnvironmentChange => {
                 if let Some(p) = self.find(parameters, Parameter::PredictionHorizon) {
                     let loss = relative_loss(base.psi, cur.psi, eps).map(|d| d.max(0.0));
-                    let value = loss.map(|d| {
-                        (p.spec.nominal * (1.0 - s.horizon_gain * d)).max(p.spec.min)
-                    });
+                    let value =
+                        loss.map(|d| (p.spec.nominal * (1.0 - s.horizon_gain * d)).max(p.spec.min));
                     Self::push(out, Parameter::PredictionHorizon, value);
                 }
                 if let Some(p) = self.find(parameters, Parameter::EstimatorNoiseScale) {
