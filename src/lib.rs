@@ -27,7 +27,7 @@
 //! | [`discretize`] | uniform, non-uniform, quantile-fitted and composite (mixed-radix) binning |
 //! | [`metrics`] | batch entropies / mutual informations and the streaming [`WindowedEntropies`](metrics::WindowedEntropies) |
 //! | [`twin`] | channels, baseline, detection, diagnosis (paper rules, learned open-set), the [`Twin`](twin::Twin) push API, parallel mode |
-//! | [`adapt`] | adaptation policies (the paper's eq. 8–12, event-triggered re-identification) and the bounded, rate-limited feedback stage with alerts |
+//! | [`adapt`] | adaptation policies (the paper's eq. 8–12, each on its own trigger; the cause-routed policy; event-triggered re-identification), the bounded, rate-limited feedback stage with alerts, and their ranking by impact × urgency |
 //! | [`classical`] | the classical bar: CUSUM on a standardised error, a CUSUM bank on Kalman innovations and NIS, threshold calibration |
 //! | [`fit`] | recordings → a fitted, verified twin: [`fit::fit`], [`FittedTwin`](fit::FittedTwin), `load_or_fit` |
 //! | [`score`] | alarms → detection within a deadline, delay, cause, false alarms per hour |

@@ -129,14 +129,14 @@ fn each_cause_routes_to_its_own_remedy() {
     let mut policy = CauseRoutedPolicy::new(CauseRoutedSettings::default()).unwrap();
     assert_eq!(policy.name(), "cause-routed");
     let cases: [(Cause, Vec<(Parameter, f64)>); 6] = [
-        // no regressor: the observer, at its envelope's max
+        // no regressor: the observer, half way into its envelope
         (
             Cause::ModelMismatch,
-            vec![(P::DisturbanceObserverGain, 0.05)],
+            vec![(P::DisturbanceObserverGain, 0.025)],
         ),
         (
             Cause::PredictionModelError,
-            vec![(P::DisturbanceObserverGain, 0.05)],
+            vec![(P::DisturbanceObserverGain, 0.025)],
         ),
         // R·2^(2·0.5) = 2
         (
@@ -244,7 +244,7 @@ fn the_model_remedy_is_kept_after_the_alarm_only_when_asked() {
         propose(&mut policy, &alarm(0, Some(Cause::EnvironmentChange)), &p);
         let out = propose(&mut policy, &quiet(0), &p);
         let want: &[(Parameter, f64)] = if keep {
-            &[(Parameter::DisturbanceObserverGain, 0.05)]
+            &[(Parameter::DisturbanceObserverGain, 0.025)]
         } else {
             &[]
         };

@@ -488,3 +488,43 @@ fn the_pass_through_estimator_in_the_loop() {
     assert!(refused > 50 && passed > 150, "{refused} {passed}");
     assert!(lp.estimator().last()[0].is_finite());
 }
+
+/// The runner keeps one control period: a controller registering the sampling time as
+/// adjustable is refused at construction (an MPC re-discretised to another period would
+/// predict with the wrong one), and a queued sampling-time adjustment is refused, not applied.
+#[test]
+fn a_sampling_time_the_runner_cannot_honour_is_an_error() {
+    let mut ctrl = controller();
+    ctrl.spec[0].parameter = Parameter::SamplingTime;
+    ctrl.spec[0].nominal = 0.02;
+    ctrl.spec[0].min = 0.01;
+    let err = ClosedLoop::new(
+        integrator(0.0, f64::INFINITY),
+        PassThrough::new(1),
+        ctrl,
+        vec![],
+        0.02,
+    )
+    .err()
+    .expect("refused");
+    assert!(
+        matches!(
+            err,
+            RunnerError::UnsupportedParameter(Parameter::SamplingTime)
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("sampling_time_s"), "{err}");
+    // a controller that starts registering it after construction would accept it: the
+    // runner refuses the adjustment itself, and counts it
+    let mut lp = toy_loop(0.0, f64::INFINITY, vec![]);
+    lp.controller_mut().spec[0].parameter = Parameter::SamplingTime;
+    lp.controller_mut().spec[0].min = 0.01;
+    lp.queue_adjustment(Adjustment {
+        parameter: Parameter::SamplingTime,
+        value: 0.01,
+    });
+    let c = lp.step(&[0.0]).unwrap();
+    assert_eq!((c.refused_adjustments, c.applied.len()), (1, 0));
+    assert_eq!((lp.dt_s(), lp.controller().gain), (0.02, 2.0));
+}

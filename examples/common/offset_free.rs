@@ -47,17 +47,18 @@ impl<L> OffsetFree<L> {
     }
 
     /// Makes the observer's gain adjustable by the twin
-    /// ([`Parameter::DisturbanceObserverGain`]): nominal 0 (off), up to `max_gain`, reached
-    /// from 0 in one second at most.
-    pub fn observer_envelope(mut self, max_gain: f64) -> Self {
+    /// ([`Parameter::DisturbanceObserverGain`]): nominal 0 (off), envelope `[0, 2·gain]` so
+    /// that the cause-routed policy engages it at `gain` (half way), changing by at most
+    /// `gain` per second.
+    pub fn observer_envelope(mut self, gain: f64) -> Self {
         self.specs
             .retain(|s| s.parameter != Parameter::DisturbanceObserverGain);
         self.specs.push(ParameterSpec {
             parameter: Parameter::DisturbanceObserverGain,
             nominal: 0.0,
             min: 0.0,
-            max: max_gain,
-            max_rate_per_s: max_gain,
+            max: 2.0 * gain,
+            max_rate_per_s: gain,
         });
         self
     }

@@ -19,11 +19,18 @@ pub struct CauseRoutedSettings {
     /// `false`, the signal's [`cause`](TwinSignal::cause) routes.
     pub prefer_learned: bool,
     /// On a model mismatch, engage the disturbance observer
-    /// ([`Parameter::DisturbanceObserverGain`], proposed at its envelope's `max`) beside
+    /// ([`Parameter::DisturbanceObserverGain`], see
+    /// [`observer_level`](Self::observer_level)) beside
     /// re-identifying the model parameter (default `true`). With `false` the observer is
     /// engaged only when no model parameter can be re-identified (no regressor, its parameter
     /// not registered, or too little data for a fit).
     pub observer_with_reident: bool,
+    /// Where in its envelope an engaged observer's gain is proposed:
+    /// `min + level·(max − min)` of [`Parameter::DisturbanceObserverGain`], in `[0, 1]`.
+    /// Default `0.5`: half way, so that an engaged observer (a remedy in force, not a
+    /// saturation) is not reported as pinned at its bound; give the envelope a `max` of twice
+    /// the gain meant.
+    pub observer_level: f64,
     /// Keep the model remedy (the re-identified value, the engaged observer) once the alarm
     /// clears (default `true`): a corrected model is a correction, not a detour, and returning
     /// to a nominal that no longer matches the plant would bring the alarm back.
@@ -53,6 +60,7 @@ impl Default for CauseRoutedSettings {
         CauseRoutedSettings {
             prefer_learned: true,
             observer_with_reident: true,
+            observer_level: 0.5,
             keep_model_remedy: true,
             measurement_gain: 2.0,
             horizon_gain: 1.0,
@@ -67,13 +75,19 @@ impl CauseRoutedSettings {
     /// Checks every setting.
     ///
     /// # Errors
-    /// [`SettingsError::Invalid`] when a gain is negative or not finite, or
-    /// `min_baseline_bits` is not finite and positive.
+    /// [`SettingsError::Invalid`] when a gain is negative or not finite, `observer_level` is
+    /// outside `[0, 1]`, or `min_baseline_bits` is not finite and positive.
     pub fn validate(&self) -> Result<(), SettingsError> {
         non_negative("measurement_gain", self.measurement_gain)?;
         non_negative("horizon_gain", self.horizon_gain)?;
         non_negative("process_noise_gain", self.process_noise_gain)?;
         non_negative("bound_gain", self.bound_gain)?;
+        super::error::require(
+            (0.0..=1.0).contains(&self.observer_level),
+            "observer_level",
+            self.observer_level,
+            "in [0, 1]",
+        )?;
         super::error::positive("min_baseline_bits", self.min_baseline_bits)
     }
 }
@@ -88,7 +102,7 @@ const SKIP_SLOTS: usize = 8;
 ///
 /// | cause | remedy | parameter(s) and proposal |
 /// |---|---|---|
-/// | [`ModelMismatch`](Cause::ModelMismatch), [`PredictionModelError`](Cause::PredictionModelError) | re-identify the mismatched parameter; engage the disturbance observer | the regressor's [`parameter`](Regressor::parameter) at the least-squares `θ̂` (as [`ReidentificationPolicy`]); [`DisturbanceObserverGain`](Parameter::DisturbanceObserverGain) at its `max` |
+/// | [`ModelMismatch`](Cause::ModelMismatch), [`PredictionModelError`](Cause::PredictionModelError) | re-identify the mismatched parameter; engage the disturbance observer | the regressor's [`parameter`](Regressor::parameter) at the least-squares `θ̂` (as [`ReidentificationPolicy`]); [`DisturbanceObserverGain`](Parameter::DisturbanceObserverGain) engaged ([`observer_level`](CauseRoutedSettings::observer_level) of its envelope) |
 /// | [`SensorDegradation`](Cause::SensorDegradation) | trust the measurements less | [`MeasurementNoiseScale`](Parameter::MeasurementNoiseScale) `= nom·2^(gain·max(0, H(S) − H_b(S)))` |
 /// | [`EnvironmentChange`](Cause::EnvironmentChange) | robustness | [`PredictionHorizon`](Parameter::PredictionHorizon) `= nom·(1 − β·max(0, (ψ_b − ψ)/ψ_b))`; [`EstimatorNoiseScale`](Parameter::EstimatorNoiseScale) `= nom·(1 + ε·max(0, (μψ_b − μψ)/μψ_b))` |
 /// | [`ConstraintsTooTight`](Cause::ConstraintsTooTight) | relax the input bounds inside the envelope | [`InputBoundScale`](Parameter::InputBoundScale) `= nom·(1 + gain·max(0, Λψ − Λψ_b))` |
@@ -233,6 +247,16 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
         }
     }
 
+    /// The engaged observer's gain (see
+    /// [`observer_level`](CauseRoutedSettings::observer_level)).
+    fn observer(&self, p: &ParameterState) -> Adjustment {
+        let (min, max) = (p.spec.min, p.spec.max);
+        Adjustment {
+            parameter: Parameter::DisturbanceObserverGain,
+            value: min + self.settings.observer_level * (max - min),
+        }
+    }
+
     /// The model remedy: re-identification and/or the observer.
     fn model_remedy(&mut self, parameters: &[ParameterState], out: &mut Vec<Adjustment>) {
         let mut identified = false;
@@ -259,10 +283,7 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
         }
         if let Some(p) = self.find(parameters, Parameter::DisturbanceObserverGain) {
             self.observer_engaged = true;
-            out.push(Adjustment {
-                parameter: Parameter::DisturbanceObserverGain,
-                value: p.spec.max,
-            });
+            out.push(self.observer(&p));
         }
     }
 
@@ -330,10 +351,7 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
         }
         if self.observer_engaged {
             if let Some(p) = has(Parameter::DisturbanceObserverGain) {
-                out.push(Adjustment {
-                    parameter: Parameter::DisturbanceObserverGain,
-                    value: p.spec.max,
-                });
+                out.push(self.observer(p));
             }
         }
     }

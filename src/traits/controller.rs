@@ -85,8 +85,8 @@ pub struct CustomParameter {
     pub unit: &'static str,
 }
 
-/// A tunable controller parameter the twin may adjust (the paper's eq. 8–12 and the cost
-/// weights beside eq. 8).
+/// A tunable controller (or estimator) parameter the twin may adjust: the paper's eq. 8–12,
+/// the cost weights beside eq. 8, and the remedies of the cause-routed policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[non_exhaustive]
 pub enum Parameter {
