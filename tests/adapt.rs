@@ -1,6 +1,7 @@
 //! Adaptation: the paper's laws on known numbers, re-identification on synthetic data, and the
 //! feedback stage's envelope, rate limit, hysteresis and alerts for every input.
 
+mod common;
 use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     AdaptWhen, AlertKind, AsymmetryReference, Bound, Equation, Feedback, FeedbackError,
@@ -60,15 +61,7 @@ fn signal(
     }
 }
 
-fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64, rate: f64) -> ParameterSpec {
-    ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s: rate,
-    }
-}
+use common::envelope as spec;
 
 /// One envelope for each of the seven parameters.
 fn all_specs() -> Vec<ParameterSpec> {
@@ -214,7 +207,9 @@ fn paper_each_law_fires_on_its_own_trigger_only() {
     // every law away from nominal here (eq. 10 needs Λψ < 0, so it gets its own current)
     let current = metrics(1.5, 0.4, 0.8);
     let negative = metrics(1.5, -0.6, 0.8);
-    let cases: [(CoreMetric, bool, &[(P, f64)], EntanglementMetrics); 6] = [
+    /// The crossing, the proposals it must give, the current metrics.
+    type Case = (CoreMetric, bool, &'static [(P, f64)], EntanglementMetrics);
+    let cases: [Case; 6] = [
         (
             CoreMetric::Psi,
             false,

@@ -14,14 +14,9 @@ use infotwin::twin::{CycleEvidence, Deviation, Diagnose, LateDiagnosis};
 
 mod common;
 
+/// An envelope changing by at most 1 per second.
 fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64) -> ParameterSpec {
-    ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s: 1.0,
-    }
+    common::envelope(parameter, nominal, min, max, 1.0)
 }
 
 /// Every parameter a remedy may ask for, at nominal.

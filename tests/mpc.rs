@@ -1,6 +1,7 @@
 //! Linear MPC: discretisation, Riccati terminal cost, QP solutions, fallback and adjustments.
 #![cfg(feature = "mpc")]
 
+mod common;
 use infotwin::mpc::{
     dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, ModelError,
     RiccatiSettings, TerminalCost,
@@ -44,14 +45,9 @@ fn double_integrator(ts: f64) -> LinearModel {
     LinearModel::new(2, 1, &[1.0, ts, 0.0, 1.0], &[0.5 * ts * ts, ts], ts).unwrap()
 }
 
+/// An envelope without a rate limit.
 fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64) -> ParameterSpec {
-    ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s: f64::INFINITY,
-    }
+    common::envelope(parameter, nominal, min, max, f64::INFINITY)
 }
 
 fn assert_close(a: &[f64], b: &[f64], tol: f64) {

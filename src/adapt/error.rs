@@ -36,6 +36,13 @@ pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<(), Setting
     require(ok, name, value, "finite and >= 0")
 }
 
+/// `Ok` when every `(name, value)` is finite and `>= 0` (the first that is not is the error).
+pub(crate) fn all_non_negative(settings: &[(&'static str, f64)]) -> Result<(), SettingsError> {
+    settings
+        .iter()
+        .try_for_each(|&(name, value)| non_negative(name, value))
+}
+
 /// `Ok` when `value` is finite and `> 0`.
 pub(crate) fn positive(name: &'static str, value: f64) -> Result<(), SettingsError> {
     let ok = value.is_finite() && value > 0.0;

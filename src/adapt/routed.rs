@@ -1,7 +1,7 @@
 use alloc::boxed::Box;
 use alloc::vec::Vec;
 
-use super::error::{non_negative, reserve_exact, SettingsError};
+use super::error::{all_non_negative, positive, require, reserve_exact, SettingsError};
 use super::paper::{finite, relative_loss};
 use super::regressor::Regressor;
 use super::reident::{ReidentSettings, ReidentificationPolicy};
@@ -55,6 +55,29 @@ pub struct CauseRoutedSettings {
     pub min_baseline_bits: f64,
 }
 
+impl CauseRoutedSettings {
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`SettingsError::Invalid`] when a gain is negative or not finite, `observer_level` is
+    /// outside `[0, 1]`, or `min_baseline_bits` is not finite and positive.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        all_non_negative(&[
+            ("measurement_gain", self.measurement_gain),
+            ("horizon_gain", self.horizon_gain),
+            ("process_noise_gain", self.process_noise_gain),
+            ("bound_gain", self.bound_gain),
+        ])?;
+        require(
+            (0.0..=1.0).contains(&self.observer_level),
+            "observer_level",
+            self.observer_level,
+            "in [0, 1]",
+        )?;
+        positive("min_baseline_bits", self.min_baseline_bits)
+    }
+}
+
 impl Default for CauseRoutedSettings {
     fn default() -> Self {
         CauseRoutedSettings {
@@ -68,27 +91,6 @@ impl Default for CauseRoutedSettings {
             bound_gain: 0.5,
             min_baseline_bits: 1e-6,
         }
-    }
-}
-
-impl CauseRoutedSettings {
-    /// Checks every setting.
-    ///
-    /// # Errors
-    /// [`SettingsError::Invalid`] when a gain is negative or not finite, `observer_level` is
-    /// outside `[0, 1]`, or `min_baseline_bits` is not finite and positive.
-    pub fn validate(&self) -> Result<(), SettingsError> {
-        non_negative("measurement_gain", self.measurement_gain)?;
-        non_negative("horizon_gain", self.horizon_gain)?;
-        non_negative("process_noise_gain", self.process_noise_gain)?;
-        non_negative("bound_gain", self.bound_gain)?;
-        super::error::require(
-            (0.0..=1.0).contains(&self.observer_level),
-            "observer_level",
-            self.observer_level,
-            "in [0, 1]",
-        )?;
-        super::error::positive("min_baseline_bits", self.min_baseline_bits)
     }
 }
 

@@ -558,14 +558,7 @@ impl StateEstimator for KalmanFilter {
     }
 
     fn set_noise_scale(&mut self, scale: f64) -> bool {
-        if !(scale.is_finite() && scale > 0.0) {
-            return false;
-        }
-        self.noise_scale = scale;
-        for (e, q) in self.q_eff.iter_mut().zip(&self.q_nom) {
-            *e = q * scale;
-        }
-        true
+        rescale(&mut self.q_eff, &self.q_nom, scale, &mut self.noise_scale)
     }
 
     fn measurement_noise_scale(&self) -> f64 {
@@ -573,13 +566,19 @@ impl StateEstimator for KalmanFilter {
     }
 
     fn set_measurement_noise_scale(&mut self, scale: f64) -> bool {
-        if !(scale.is_finite() && scale > 0.0) {
-            return false;
-        }
-        self.r_scale = scale;
-        for (e, r) in self.r.iter_mut().zip(&self.r_nom) {
-            *e = r * scale;
-        }
-        true
+        rescale(&mut self.r, &self.r_nom, scale, &mut self.r_scale)
     }
+}
+
+/// `effective = scale · nominal` and `current = scale` when `scale` is positive and finite
+/// (true); otherwise nothing changes (false).
+fn rescale(effective: &mut [f64], nominal: &[f64], scale: f64, current: &mut f64) -> bool {
+    if !(scale.is_finite() && scale > 0.0) {
+        return false;
+    }
+    *current = scale;
+    for (e, n) in effective.iter_mut().zip(nominal) {
+        *e = n * scale;
+    }
+    true
 }

@@ -89,18 +89,29 @@ pub fn integrator(x: f64, fault_s: f64) -> Integrator {
     Integrator { x, t: 0.0, fault_s }
 }
 
+/// The envelope of `parameter`: `nominal` in `[min, max]`, at most `rate` per second.
+pub fn envelope(
+    parameter: Parameter,
+    nominal: f64,
+    min: f64,
+    max: f64,
+    rate: f64,
+) -> ParameterSpec {
+    ParameterSpec {
+        parameter,
+        nominal,
+        min,
+        max,
+        max_rate_per_s: rate,
+    }
+}
+
 /// The toy loop's controller: gain 2, adaptable as the state-weight scale within [1, 4].
 pub fn proportional() -> Proportional {
     Proportional {
         gain: 2.0,
         error: 0.0,
-        spec: [ParameterSpec {
-            parameter: Parameter::StateWeightScale,
-            nominal: 2.0,
-            min: 1.0,
-            max: 4.0,
-            max_rate_per_s: 1.0,
-        }],
+        spec: [envelope(Parameter::StateWeightScale, 2.0, 1.0, 4.0, 1.0)],
     }
 }
 
