@@ -18,6 +18,11 @@
 //!    ([`Twin::push`], timed: `twin_ns`, then the feedback stage, timed: `feedback_ns`), or
 //!    queued for the twin's thread in parallel mode (timed: `twin_ns`);
 //! 5. advance the plant by `dt_s` under the action.
+//!
+//! A loop built with [`ClosedLoop::with_base_step`] lets the control period change at run
+//! time ([`Parameter::SamplingTime`], eq. 11 of the paper): the plant steps on a finer base
+//! step, the controller acts every `k` of them, and the twin stays on the nominal period's
+//! grid. [`ClosedLoop::new`] refuses a controller that registers the sampling time.
 
 use std::time::Instant;
 
@@ -68,12 +73,13 @@ pub enum RunnerError {
     /// The twin refused the cycle (e.g. monitoring without thresholds).
     #[error("twin: {0}")]
     Twin(#[from] crate::twin::TwinError),
-    /// The controller registers a parameter the runner cannot honour: today
-    /// [`Parameter::SamplingTime`], since plant, estimator, controller and twin run on the one
-    /// fixed period given to [`ClosedLoop::new`] (an MPC re-discretised to another period
-    /// would predict with the wrong one).
+    /// The controller registers a parameter the runner cannot honour:
+    /// [`Parameter::SamplingTime`] on a loop built with [`ClosedLoop::new`], whose plant,
+    /// estimator, controller and twin run on one fixed period (an MPC re-discretised to another
+    /// period would predict with the wrong one); build it with
+    /// [`ClosedLoop::with_base_step`] instead.
     #[error(
-        "the controller registers {0} as adjustable, but the runner runs on a fixed control period"
+        "the controller registers {0} as adjustable, but this loop runs on a fixed control period (build it with_base_step)"
     )]
     UnsupportedParameter(Parameter),
 }
@@ -115,6 +121,13 @@ pub struct Cycle<'a> {
     pub unmonitored: bool,
     /// True when this cycle's sample was dropped because the twin's queue was full.
     pub dropped: bool,
+    /// The control period of this cycle (the time the plant was advanced by after it), s:
+    /// the nominal period, or the one a [`Parameter::SamplingTime`] adjustment set on a loop
+    /// built [`with_base_step`](ClosedLoop::with_base_step).
+    pub period_s: f64,
+    /// True when the twin was fed this cycle (every cycle at the nominal period; on the
+    /// nominal grid otherwise, see [`ClosedLoop::with_base_step`]).
+    pub twin_tick: bool,
     /// The estimator's complaint about this cycle's measurement, if any (the estimate was then
     /// propagated without it).
     pub estimator_error: Option<EstimatorError>,
@@ -246,9 +259,15 @@ pub struct ClosedLoop<P, E, C> {
     twin_stop: Option<TwinStop>,
     feedback: Option<(Feedback, Box<dyn AdaptationPolicy + Send>)>,
     dt_s: f64,
+    /// The multirate clock (see [`ClosedLoop::with_base_step`]); one base step of `dt_s`,
+    /// one per cycle, otherwise.
+    clock: Multirate,
     y: Vec<f64>,
     x_hat: Vec<f64>,
+    /// The estimate at the last twin tick (the transition the policy sees starts there).
     x_prev: Vec<f64>,
+    /// The action at the last twin tick.
+    u_tick: Vec<f64>,
     u: Vec<f64>,
     u_prev: Vec<f64>,
     reference: Vec<f64>,
@@ -261,6 +280,42 @@ pub struct ClosedLoop<P, E, C> {
     alerts: Vec<Alert>,
     messages: Vec<TwinMessage>,
     step: u64,
+}
+
+/// The runner's clocks: the plant's base step, the control period in base steps, and the
+/// twin's tick (the nominal period).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Multirate {
+    /// The plant's and the estimator's step, s.
+    base_s: f64,
+    /// The nominal period in base steps (the twin's tick); 1 for a single-rate loop.
+    nominal: u32,
+    /// The control period in force, in base steps (`1..=nominal`).
+    every: u32,
+    /// Base steps since the nominal grid's last tick point (`nominal` or more: this cycle
+    /// ticks; the remainder is kept, so ticks average one per nominal period).
+    since_tick: u32,
+    /// Plant time of the last twin tick, s.
+    last_tick_s: Option<f64>,
+    /// The time the estimator has to propagate over at the next cycle, s.
+    since_measurement_s: f64,
+}
+
+impl Multirate {
+    fn single(dt_s: f64) -> Self {
+        Multirate {
+            base_s: dt_s,
+            nominal: 1,
+            every: 1,
+            since_tick: 1,
+            last_tick_s: None,
+            since_measurement_s: dt_s,
+        }
+    }
+
+    fn period_s(&self) -> f64 {
+        f64::from(self.every) * self.base_s
+    }
 }
 
 /// Where the twin runs.
@@ -287,6 +342,97 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         channels: Vec<TwinChannel>,
         dt_s: f64,
     ) -> Result<Self, RunnerError> {
+        if let Some(p) = controller
+            .parameters()
+            .iter()
+            .find(|p| p.parameter == Parameter::SamplingTime)
+        {
+            return Err(RunnerError::UnsupportedParameter(p.parameter));
+        }
+        Self::build(
+            plant,
+            estimator,
+            controller,
+            channels,
+            Multirate::single(dt_s),
+        )
+    }
+
+    /// A loop whose control period may change at run time (eq. 11 of the paper): the plant
+    /// and the estimator step on a fine base step of `base_s` seconds, and the controller acts
+    /// every `k` base steps, `k` chosen by [`Parameter::SamplingTime`] adjustments (from the
+    /// feedback stage or [`queue_adjustment`](Self::queue_adjustment)): a requested period
+    /// `Ts` becomes `k = round(Ts / base_s)` within `1..=dt_s / base_s`, and the controller is
+    /// told the quantised `k·base_s` (an MPC re-discretises its model), which is what
+    /// [`Cycle::applied`] reports. The controller starts at the nominal period `dt_s`, which
+    /// must be a whole number of base steps; a controller registering
+    /// [`Parameter::SamplingTime`] must have `dt_s` as its nominal.
+    ///
+    /// Per cycle: adjustments, measurement, the estimator's update over the time since the
+    /// last measurement, the controller, then `k` plant steps of `base_s`. The twin keeps its
+    /// clock: it is fed on the nominal grid — at the first cycle at or after each nominal
+    /// period (`dt_s`) since its last tick, at most one control period late — so its lag and
+    /// window keep their length in time and its metrics stay comparable with a baseline
+    /// learned at the nominal period. The feedback stage and the policy's transitions
+    /// ([`AdaptationPolicy::observe_transition`]: from one tick's estimate and action to the
+    /// next tick's estimate) run on those ticks. Cycles between ticks carry the last metrics
+    /// and no detections ([`Cycle::twin_tick`] says which is which). With the period at its
+    /// nominal every cycle is a tick and the loop is the single-rate one of
+    /// [`new`](Self::new).
+    ///
+    /// # Errors
+    /// As [`new`](Self::new) (without its refusal of the sampling time), and
+    /// [`RunnerError::InvalidPeriod`] when `base_s` is not positive and finite, `dt_s` is
+    /// not a whole number (at least 1) of base steps, or the controller's sampling-time
+    /// nominal is not `dt_s`.
+    pub fn with_base_step(
+        plant: P,
+        estimator: E,
+        controller: C,
+        channels: Vec<TwinChannel>,
+        dt_s: f64,
+        base_s: f64,
+    ) -> Result<Self, RunnerError> {
+        if !(base_s.is_finite() && base_s > 0.0) {
+            return Err(RunnerError::InvalidPeriod(base_s));
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(RunnerError::InvalidPeriod(dt_s));
+        }
+        let ratio = (dt_s / base_s).round();
+        let whole = ratio >= 1.0 && ratio <= f64::from(u32::MAX);
+        if !whole || !crate::twin::same_period(ratio * base_s, dt_s) {
+            return Err(RunnerError::InvalidPeriod(dt_s));
+        }
+        if let Some(p) = controller
+            .parameters()
+            .iter()
+            .find(|p| p.parameter == Parameter::SamplingTime)
+        {
+            if !crate::twin::same_period(p.nominal, dt_s) {
+                return Err(RunnerError::InvalidPeriod(p.nominal));
+            }
+        }
+        let nominal = ratio as u32;
+        let clock = Multirate {
+            base_s,
+            nominal,
+            every: nominal,
+            since_tick: nominal,
+            last_tick_s: None,
+            since_measurement_s: dt_s,
+        };
+        Self::build(plant, estimator, controller, channels, clock)
+    }
+
+    fn build(
+        plant: P,
+        estimator: E,
+        controller: C,
+        channels: Vec<TwinChannel>,
+        clock: Multirate,
+    ) -> Result<Self, RunnerError> {
+        let dt_s = f64::from(clock.nominal) * clock.base_s;
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(RunnerError::InvalidPeriod(dt_s));
         }
@@ -324,13 +470,6 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 });
             }
         }
-        if let Some(p) = controller
-            .parameters()
-            .iter()
-            .find(|p| p.parameter == Parameter::SamplingTime)
-        {
-            return Err(RunnerError::UnsupportedParameter(p.parameter));
-        }
         let n_channels = channels.len();
         let twin_misfit = misfit(
             &channels,
@@ -341,6 +480,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             y: vec![0.0; plant.output_dim()],
             x_hat: vec![0.0; estimator.state_dim()],
             x_prev: vec![0.0; estimator.state_dim()],
+            u_tick: vec![0.0; controller.action_dim()],
             u: vec![0.0; controller.action_dim()],
             u_prev: vec![0.0; controller.action_dim()],
             reference: vec![0.0; controller.reference_dim()],
@@ -360,6 +500,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             estimator,
             controller,
             dt_s,
+            clock,
             step: 0,
         })
     }
@@ -555,8 +696,25 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 Parameter::MeasurementNoiseScale => {
                     self.estimator.set_measurement_noise_scale(adj.value)
                 }
-                // the period is fixed: a controller changing its own would be wrong
-                Parameter::SamplingTime => false,
+                Parameter::SamplingTime => match quantised(&self.clock, adj.value) {
+                    // the controller is told the period the loop will run
+                    Some((every, ts)) => {
+                        let q = Adjustment {
+                            parameter: adj.parameter,
+                            value: ts,
+                        };
+                        let ok = self.controller.apply(&q).is_ok();
+                        if ok {
+                            self.clock.every = every;
+                            self.applied.push(q);
+                        } else {
+                            refused += 1;
+                        }
+                        continue;
+                    }
+                    // a single-rate loop cannot change its period
+                    None => false,
+                },
                 _ => self.controller.apply(&adj).is_ok(),
             };
             if ok {
@@ -639,7 +797,12 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         self.plant.measure(&mut self.y)?;
         let estimator_error = self
             .estimator
-            .update(&self.y, &self.u_prev, self.dt_s, &mut self.x_hat)
+            .update(
+                &self.y,
+                &self.u_prev,
+                self.clock.since_measurement_s,
+                &mut self.x_hat,
+            )
             .err();
 
         let t0 = Instant::now();
@@ -651,23 +814,30 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         let t2 = Instant::now();
         let mut dropped = false;
         let mut t_fb = None;
-        match &mut self.twin {
-            TwinSlot::Serial(twin) => {
+        let tick = self.clock.since_tick >= self.clock.nominal;
+        // the feedback stage's step: the time since the last tick (the nominal period, or up
+        // to one control period more)
+        let tick_dt_s = match self.clock.last_tick_s {
+            Some(t) if self.clock.nominal > 1 => (time_s - t).max(0.0),
+            _ => self.dt_s,
+        };
+        match (tick, &mut self.twin) {
+            (true, TwinSlot::Serial(twin)) => {
                 let report = twin.push(time_s, &self.inputs, &self.u)?;
                 self.metrics.copy_from_slice(&report.metrics);
                 self.detections.extend_from_slice(&report.detections);
                 self.diagnoses.extend_from_slice(&report.diagnoses);
                 if let Some((fb, policy)) = &mut self.feedback {
                     t_fb = Some(Instant::now());
-                    if self.step > 0 {
-                        policy.observe_transition(&self.x_prev, &self.u_prev, &self.x_hat);
+                    if self.clock.last_tick_s.is_some() {
+                        policy.observe_transition(&self.x_prev, &self.u_tick, &self.x_hat);
                     }
                     for d in &report.diagnoses {
                         policy.observe_cause(d.time_s, d.cause);
                     }
                     fb.update(
                         time_s,
-                        self.dt_s,
+                        tick_dt_s,
                         &report.signals,
                         &mut **policy,
                         &mut self.pending,
@@ -675,11 +845,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                     self.alerts.extend(fb.drain_alerts());
                 }
             }
-            TwinSlot::Parallel(p) => {
+            (true, TwinSlot::Parallel(p)) => {
                 dropped = p.push_with_estimate(time_s, &self.inputs, &self.u, &self.x_hat)
                     == PushOutcome::Dropped;
             }
-            TwinSlot::Detached => {}
+            _ => {}
         }
         let t3 = Instant::now();
         // an empty interval: the clock's own cost, included once in each interval above
@@ -689,9 +859,20 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             None => (nanos(t3 - t2), 0),
         };
 
-        self.plant.step(&self.u, self.dt_s)?;
+        if tick {
+            // keep the remainder: on average one tick per nominal period
+            self.clock.since_tick -= self.clock.nominal;
+            self.clock.last_tick_s = Some(time_s);
+            self.x_prev.copy_from_slice(&self.x_hat);
+            self.u_tick.copy_from_slice(&self.u);
+        }
+        let (base, every) = (self.clock.base_s, self.clock.every);
+        for _ in 0..every {
+            self.plant.step(&self.u, base)?;
+        }
+        self.clock.since_tick = self.clock.since_tick.saturating_add(every);
+        self.clock.since_measurement_s = self.clock.period_s();
         self.u_prev.copy_from_slice(&self.u);
-        self.x_prev.copy_from_slice(&self.x_hat);
         let step = self.step;
         self.step += 1;
         let parallel = matches!(self.twin, TwinSlot::Parallel(_));
@@ -716,6 +897,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             alerts: &self.alerts,
             unmonitored,
             dropped,
+            period_s: self.clock.period_s(),
+            twin_tick: tick,
             estimator_error,
             refused_adjustments: refused,
             controller_ns: nanos(t1 - t0),
@@ -760,9 +943,21 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         Ok(StopReason::Completed)
     }
 
-    /// Control period, seconds.
+    /// Nominal control period (the twin's tick), seconds.
     pub fn dt_s(&self) -> f64 {
         self.dt_s
+    }
+
+    /// The control period in force, seconds: [`dt_s`](Self::dt_s) unless a
+    /// [`Parameter::SamplingTime`] adjustment changed it (see
+    /// [`with_base_step`](Self::with_base_step)).
+    pub fn control_period_s(&self) -> f64 {
+        self.clock.period_s()
+    }
+
+    /// The plant's base step, seconds ([`dt_s`](Self::dt_s) for a single-rate loop).
+    pub fn base_step_s(&self) -> f64 {
+        self.clock.base_s
     }
 
     /// Cycles run so far.
@@ -804,6 +999,16 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     pub fn channels(&self) -> &[TwinChannel] {
         self.twin().map_or(&[], Twin::channels)
     }
+}
+
+/// A requested control period as whole base steps of `c` within `1..=nominal`, and that
+/// period in seconds; `None` for a single-rate loop or a period that is not finite.
+fn quantised(c: &Multirate, ts: f64) -> Option<(u32, f64)> {
+    if c.nominal == 1 || !ts.is_finite() {
+        return None;
+    }
+    let every = (ts / c.base_s).round().clamp(1.0, f64::from(c.nominal)) as u32;
+    Some((every, f64::from(every) * c.base_s))
 }
 
 /// A duration in whole nanoseconds (saturating: a run would need 584 years to overflow).
