@@ -142,7 +142,8 @@ fn a_shorter_period_mid_run_doubles_the_solves_and_keeps_the_twin_on_its_grid() 
     // its triple count is the pushes minus the lag of 1: only the ticks were pushed
     assert_eq!(after.last().unwrap().3, 200 - 1);
     // stable: the integrator regulated from 0.3 to the band its disturbance forces (0.01·sin(37 t)
-    // per base step of 5 ms, about 2·sin(37 t) per second: an amplitude near 2/37 ≈ 0.054)
+    // per plant step, one per cycle: about 1·sin(37 t) per second at 0.01 s, an amplitude near
+    // 1/37 ≈ 0.027)
     assert!(lp.plant().x.abs() < 0.08, "x = {}", lp.plant().x);
 }
 

@@ -20,9 +20,9 @@
 //! 5. advance the plant by `dt_s` under the action.
 //!
 //! A loop built with [`ClosedLoop::with_base_step`] lets the control period change at run
-//! time ([`Parameter::SamplingTime`], eq. 11 of the paper): the plant steps on a finer base
-//! step, the controller acts every `k` of them, and the twin stays on the nominal period's
-//! grid. [`ClosedLoop::new`] refuses a controller that registers the sampling time.
+//! time ([`Parameter::SamplingTime`], eq. 11 of the paper): the controller acts every `k`
+//! base steps of a finer grid, the plant is advanced over each period, and the twin stays on
+//! the nominal period's grid. [`ClosedLoop::new`] refuses a controller that registers the sampling time.
 
 use std::time::Instant;
 
@@ -286,7 +286,7 @@ pub struct ClosedLoop<P, E, C> {
 /// twin's tick (the nominal period).
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Multirate {
-    /// The plant's and the estimator's step, s.
+    /// The grid of control instants, s (periods are whole base steps).
     base_s: f64,
     /// The nominal period in base steps (the twin's tick); 1 for a single-rate loop.
     nominal: u32,
@@ -358,8 +358,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         )
     }
 
-    /// A loop whose control period may change at run time (eq. 11 of the paper): the plant
-    /// and the estimator step on a fine base step of `base_s` seconds, and the controller acts
+    /// A loop whose control period may change at run time (eq. 11 of the paper): control
+    /// instants lie on a fine grid of base steps of `base_s` seconds, and the controller acts
     /// every `k` base steps, `k` chosen by [`Parameter::SamplingTime`] adjustments (from the
     /// feedback stage or [`queue_adjustment`](Self::queue_adjustment)): a requested period
     /// `Ts` becomes `k = round(Ts / base_s)` within `1..=dt_s / base_s`, and the controller is
@@ -369,7 +369,9 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// [`Parameter::SamplingTime`] must have `dt_s` as its nominal.
     ///
     /// Per cycle: adjustments, measurement, the estimator's update over the time since the
-    /// last measurement, the controller, then `k` plant steps of `base_s`. The twin keeps its
+    /// last measurement, the controller, then the plant advanced by the period `k·base_s` in
+    /// one [`Plant::step`] (the plant integrates it on its own internal step, so a base step
+    /// is the resolution of the period, e.g. a multiple of an inner loop's step). The twin keeps its
     /// clock: it is fed on the nominal grid — at the first cycle at or after each nominal
     /// period (`dt_s`) since its last tick, at most one control period late — so its lag and
     /// window keep their length in time and its metrics stay comparable with a baseline
@@ -866,11 +868,10 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             self.x_prev.copy_from_slice(&self.x_hat);
             self.u_tick.copy_from_slice(&self.u);
         }
-        let (base, every) = (self.clock.base_s, self.clock.every);
-        for _ in 0..every {
-            self.plant.step(&self.u, base)?;
-        }
-        self.clock.since_tick = self.clock.since_tick.saturating_add(every);
+        // one call over the whole period: the plant sub-steps with its own integrator, and a
+        // loop at its nominal period steps exactly as a single-rate one
+        self.plant.step(&self.u, self.clock.period_s())?;
+        self.clock.since_tick = self.clock.since_tick.saturating_add(self.clock.every);
         self.clock.since_measurement_s = self.clock.period_s();
         self.u_prev.copy_from_slice(&self.u);
         let step = self.step;
@@ -955,7 +956,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         self.clock.period_s()
     }
 
-    /// The plant's base step, seconds ([`dt_s`](Self::dt_s) for a single-rate loop).
+    /// The base step of the control grid, seconds ([`dt_s`](Self::dt_s) for a single-rate
+    /// loop).
     pub fn base_step_s(&self) -> f64 {
         self.clock.base_s
     }
