@@ -171,8 +171,11 @@ pub trait RunPlant: Sized {
     const UNIT_S: f64;
     /// `--duration`'s unit as printed (`s`, `min`).
     const UNIT: &'static str;
-    /// Control period, s.
+    /// Nominal control period, s.
     const DT_S: f64;
+    /// The grid a shorter control period lies on (eq. 11), s: `DT_S` is a whole number of
+    /// these.
+    const BASE_S: f64;
     /// Optimizer inputs, actions and innovations per cycle.
     const SIZES: (usize, usize, usize);
     /// Disturbance-observer gain of the classical adaptive baseline.
@@ -418,7 +421,8 @@ impl<X: RunPlant> Run<X> {
 pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
     let (plant, estimator, ctrl, initial) = X::build(setup.scenario, setup.seed, setup.dob_gain)?;
     let plant = NanMeasurements::new(plant, setup.faults.nan_measurements, setup.seed ^ NAN_SEED)?;
-    let mut lp = ClosedLoop::new(plant, estimator, ctrl, Vec::new(), X::DT_S)?;
+    let mut lp =
+        ClosedLoop::with_base_step(plant, estimator, ctrl, Vec::new(), X::DT_S, X::BASE_S)?;
     if let Some(a) = initial {
         lp.set_initial_action(&a)?;
     }
@@ -456,6 +460,11 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
     let mut log = X::new_log(&channels)?;
     let duration_s = setup.duration * X::UNIT_S;
     let n = (duration_s / X::DT_S).round() as usize;
+    // time on the control grid: whole nominal periods plus base steps (at the nominal period
+    // exactly `k·DT_S`, as for a fixed period)
+    let per_period = (X::DT_S / X::BASE_S).round() as u64;
+    let grid_end = n as u64 * per_period;
+    let mut grid = 0u64;
     let mut errors = Vec::with_capacity(n);
     let mut recorded: [Vec<f64>; 3] = Default::default();
     let nw = X::SIZES.2;
@@ -466,8 +475,8 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
     let mut next_report = 0.0;
     let mut engage_dob = false;
     let progress = setup.progress.then_some(X::PROGRESS_S).flatten();
-    for k in 0..n {
-        let t = k as f64 * X::DT_S;
+    while grid < grid_end {
+        let t = (grid / per_period) as f64 * X::DT_S + (grid % per_period) as f64 * X::BASE_S;
         // in the loop or on its thread, the twin stops as if it died; the loop runs on
         if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.stop_twin() {
             rec.twin_stopped(t);
@@ -497,6 +506,8 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
             Err(e) => return Err(e.into()),
         };
         rec.record(&cycle);
+        // the next cycle starts one control period later (eq. 11 may have shortened it)
+        grid += ((cycle.period_s / X::BASE_S).round() as u64).max(1);
         // the twin-gated policy: the observer runs from the cycle after the first alarm
         engage_dob = setup.dob_on_alarm && !rec.detections().is_empty();
         let measured = cycle.estimator_error.is_none();
@@ -672,7 +683,7 @@ pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 5] {
     [
         (
             "paper",
-            "the paper's laws (eq. 8-10, 12; eq. 11 is not run: the control period is fixed) and the cost-weight rebalancing, each on its own metric's threshold crossing",
+            "the paper's laws, eq. 8-12 (eq. 11 shortens the control period), and the cost-weight rebalancing, each on its own metric's threshold crossing",
         ),
         (
             PAPER_ANY_ALARM,
@@ -711,10 +722,10 @@ pub fn policy<X: RunPlant>(name: &str) -> Result<Box<dyn AdaptationPolicy + Send
 }
 
 /// The envelopes the feedback stage enforces: the controller's adjustable parameters (the
-/// MPC's and the disturbance observer's gain) and the Kalman filter's process-noise scale
-/// (eq. 12) and measurement-noise scale. The sampling time (eq. 11) is not adapted: the
-/// runner keeps a fixed cycle. The stage updates every [`RunPlant::FEEDBACK_EVERY`] cycles,
-/// and at once when an alarm is raised or clears.
+/// MPC's, its sampling time (eq. 11) among them, and the disturbance observer's gain) and the
+/// Kalman filter's process-noise scale (eq. 12) and measurement-noise scale. The stage updates
+/// every [`RunPlant::FEEDBACK_EVERY`] twin ticks (nominal periods), and at once when an alarm
+/// is raised or clears.
 pub fn feedback<X: RunPlant>(ctrl: &dyn Controller) -> Result<Feedback, Box<dyn Error>> {
     let mut specs: Vec<ParameterSpec> = ctrl.parameters().to_vec();
     specs.push(ParameterSpec {

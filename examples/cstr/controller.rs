@@ -34,6 +34,10 @@ use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN}
 
 /// Control period, s (0.05 min).
 pub const CONTROL_DT_S: f64 = 3.0;
+/// Shortest control period eq. 11 may set, s.
+pub const MIN_CONTROL_DT_S: f64 = 1.5;
+/// The grid of control periods, s.
+pub const CONTROL_GRID_S: f64 = 0.5;
 /// Operating point `(C_A` mol/L, `T` K, `T_c` K`)`: the classic unstable steady state.
 pub const OPERATING_POINT: (f64, f64, f64) = (0.5, 350.0, 300.0);
 /// Prediction horizon, steps (1.5 min).
@@ -87,6 +91,14 @@ pub fn mpc(p: &CstrParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
         .parameter(spec(Parameter::DragCoefficient, 1.0, 0.5, 1.5, 0.005))
         .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 0.02))
         .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 0.02))
+        // eq. 11: down to 1.5 s, on a 0.5 s grid
+        .parameter(spec(
+            Parameter::SamplingTime,
+            CONTROL_DT_S,
+            MIN_CONTROL_DT_S,
+            CONTROL_DT_S,
+            0.01,
+        ))
         .build()?)
 }
 
@@ -173,12 +185,12 @@ impl Law for Reactor {
         if dob_gain > 0.0 {
             mpc.optimizer_inputs(&mut self.inputs);
             if self.inputs[3].is_finite() {
-                self.d_hat += dob_gain * self.inputs[3] / CONTROL_DT_S;
+                self.d_hat += dob_gain * self.inputs[3] / mpc.sampling_time_s();
             }
         }
         let mut tc = (tc_ff + action[0] - self.d_hat / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
         if let Some(last) = self.last {
-            let max_move = TC_RATE_K_PER_MIN * CONTROL_DT_S / 60.0;
+            let max_move = TC_RATE_K_PER_MIN * mpc.sampling_time_s() / 60.0;
             tc = tc.clamp(last - max_move, last + max_move);
         }
         self.last = Some(tc);

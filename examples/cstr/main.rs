@@ -76,6 +76,7 @@ impl RunPlant for Reactor {
     const UNIT_S: f64 = 60.0;
     const UNIT: &'static str = "min";
     const DT_S: f64 = CONTROL_DT_S;
+    const BASE_S: f64 = controller::CONTROL_GRID_S;
     const SIZES: (usize, usize, usize) = (6, 1, 2);
     /// Per cycle: a 1 min time constant at 3 s.
     const DOB_GAIN: f64 = 0.05;

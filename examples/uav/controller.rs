@@ -30,6 +30,10 @@ use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
 /// Control period, s (50 Hz).
 pub const CONTROL_DT_S: f64 = 0.02;
+/// Shortest control period eq. 11 may set, s (100 Hz).
+pub const MIN_CONTROL_DT_S: f64 = 0.01;
+/// The grid of control periods, s: the inner attitude loop's step (500 Hz).
+pub const CONTROL_GRID_S: f64 = 0.002;
 /// States of the MPC model: position (3), velocity (3).
 pub const NX: usize = 6;
 /// Inputs: world-frame acceleration command (3), m/s².
@@ -92,6 +96,14 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
             ))
             .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 1.0))
             .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 1.0))
+            // eq. 11: down to 100 Hz, on the inner loop's 2 ms grid
+            .parameter(spec(
+                Parameter::SamplingTime,
+                CONTROL_DT_S,
+                MIN_CONTROL_DT_S,
+                CONTROL_DT_S,
+                0.01,
+            ))
             .build()?,
     )
 }
@@ -175,7 +187,7 @@ impl Law for Tracking {
             for i in 0..NU {
                 let r = self.inputs[NX + 3 + i];
                 if r.is_finite() {
-                    self.d_hat[i] += dob_gain * r / CONTROL_DT_S;
+                    self.d_hat[i] += dob_gain * r / mpc.sampling_time_s();
                 }
             }
         }

@@ -79,6 +79,7 @@ impl RunPlant for Uav {
     const UNIT_S: f64 = 1.0;
     const UNIT: &'static str = "s";
     const DT_S: f64 = CONTROL_DT_S;
+    const BASE_S: f64 = controller::CONTROL_GRID_S;
     const SIZES: (usize, usize, usize) = (2 * NX + 2, NU, NX);
     /// Per cycle: a 1 s time constant at 50 Hz.
     const DOB_GAIN: f64 = 0.02;

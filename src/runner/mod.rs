@@ -297,6 +297,8 @@ struct Multirate {
     since_tick: u32,
     /// Plant time of the last twin tick, s.
     last_tick_s: Option<f64>,
+    /// Base steps since the last twin tick.
+    since_last_tick: u32,
     /// The time the estimator has to propagate over at the next cycle, s.
     since_measurement_s: f64,
 }
@@ -309,6 +311,7 @@ impl Multirate {
             every: 1,
             since_tick: 1,
             last_tick_s: None,
+            since_last_tick: 1,
             since_measurement_s: dt_s,
         }
     }
@@ -422,6 +425,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             every: nominal,
             since_tick: nominal,
             last_tick_s: None,
+            since_last_tick: nominal,
             since_measurement_s: dt_s,
         };
         Self::build(plant, estimator, controller, channels, clock)
@@ -819,8 +823,11 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         let tick = self.clock.since_tick >= self.clock.nominal;
         // the feedback stage's step: the time since the last tick (the nominal period, or up
         // to one control period more)
-        let tick_dt_s = match self.clock.last_tick_s {
-            Some(t) if self.clock.nominal > 1 => (time_s - t).max(0.0),
+        let c = &self.clock;
+        let tick_dt_s = match c.last_tick_s {
+            Some(_) if c.since_last_tick != c.nominal => {
+                f64::from(c.since_last_tick) * c.base_s
+            }
             _ => self.dt_s,
         };
         match (tick, &mut self.twin) {
@@ -865,6 +872,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
             // keep the remainder: on average one tick per nominal period
             self.clock.since_tick -= self.clock.nominal;
             self.clock.last_tick_s = Some(time_s);
+            self.clock.since_last_tick = 0;
             self.x_prev.copy_from_slice(&self.x_hat);
             self.u_tick.copy_from_slice(&self.u);
         }
@@ -872,6 +880,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         // loop at its nominal period steps exactly as a single-rate one
         self.plant.step(&self.u, self.clock.period_s())?;
         self.clock.since_tick = self.clock.since_tick.saturating_add(self.clock.every);
+        self.clock.since_last_tick = self.clock.since_last_tick.saturating_add(self.clock.every);
         self.clock.since_measurement_s = self.clock.period_s();
         self.u_prev.copy_from_slice(&self.u);
         let step = self.step;
