@@ -1,10 +1,11 @@
 //! Eq. 11 in closed loop: a control period that changes at run time
 //! (`ClosedLoop::with_base_step`) — the solve cadence, the plant's clock, the twin kept on the
 //! nominal grid, and the linear MPC re-discretised by the loop's own adjustment.
-#![cfg(feature = "mpc")]
+#![cfg(all(feature = "mpc", feature = "report"))]
 
 use infotwin::estimate::PassThrough;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
+use infotwin::report::RunRecorder;
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError};
 use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, Plant,
@@ -141,6 +142,24 @@ fn a_shorter_period_mid_run_doubles_the_solves_and_keeps_the_twin_on_its_grid() 
     assert!(ticks.windows(2).all(|w| (w[1] - w[0] - 0.02).abs() < 1e-9));
     // its triple count is the pushes minus the lag of 1: only the ticks were pushed
     assert_eq!(after.last().unwrap().3, 200 - 1);
+    // the run's record (summary.json's `adaptations`): one change of sampling_time_s
+    let mut fresh = multirate_loop();
+    let mut rec = RunRecorder::new(
+        vec!["x".into()],
+        vec![(Parameter::SamplingTime, 0.02)],
+        0.05,
+    );
+    fresh.queue_adjustment(Adjustment {
+        parameter: Parameter::SamplingTime,
+        value: 0.01,
+    });
+    fresh.run(50, |_, r| r[0] = 0.0, no_hook, &mut rec).unwrap();
+    let a = rec.adaptations();
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(
+        (a[0].parameter.as_str(), a[0].from, a[0].to, a[0].time_s),
+        ("sampling_time_s", 0.02, 0.01, 0.0)
+    );
     // stable: the integrator regulated from 0.3 to the band its disturbance forces (0.01·sin(37 t)
     // per plant step, one per cycle: about 1·sin(37 t) per second at 0.01 s, an amplitude near
     // 1/37 ≈ 0.027)

@@ -825,9 +825,7 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
         // to one control period more)
         let c = &self.clock;
         let tick_dt_s = match c.last_tick_s {
-            Some(_) if c.since_last_tick != c.nominal => {
-                f64::from(c.since_last_tick) * c.base_s
-            }
+            Some(_) if c.since_last_tick != c.nominal => f64::from(c.since_last_tick) * c.base_s,
             _ => self.dt_s,
         };
         match (tick, &mut self.twin) {
