@@ -7,7 +7,6 @@ use alloc::vec::Vec;
 
 use super::spec::FitSpec;
 use super::{hours, Recording};
-use crate::metrics::EntropyEstimator;
 use crate::twin::{
     same_period, Baseline, BaselineError, ChannelBaseline, ChannelSpec, DetectorSettings,
     FrozenDistribution, MetricStats, Twin, TwinChannel, TwinError, BASELINE_VERSION, N_METRICS,
@@ -28,22 +27,15 @@ pub struct FeatureEdges {
     pub a: Vec<Vec<f64>>,
 }
 
-/// One channel of a fitted twin: what it watches, its binning, its baseline and thresholds.
+/// One channel of a fitted twin: what it watches (its [`ChannelSpec`], whose fields stand at
+/// the top level of the channel's JSON object and which the channel reads as through
+/// [`Deref`](core::ops::Deref)), its binning, its baseline and thresholds.
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct FittedChannel {
-    /// Channel name.
-    pub name: String,
-    /// Indices into the optimizer inputs forming `S`.
-    pub s_features: Vec<usize>,
-    /// Indices into the action forming `A`.
-    pub a_features: Vec<usize>,
-    /// `S' = S(t + lag)`, cycles.
-    pub lag: usize,
-    /// Window, triples.
-    pub window: usize,
-    /// Entropy estimator of the reported metrics.
-    pub estimator: EntropyEstimator,
+    /// Name, feature selection, lag, window and estimator.
+    #[cfg_attr(feature = "serde", serde(flatten))]
+    pub spec: ChannelSpec,
     /// Quantile bin edges.
     pub edges: FeatureEdges,
     /// Thresholds per metric and test (by name; `null`: disabled).
@@ -57,16 +49,17 @@ pub struct FittedChannel {
 }
 
 impl FittedChannel {
-    /// The channel's spec.
+    /// The channel's spec (a copy).
     pub fn spec(&self) -> ChannelSpec {
-        ChannelSpec {
-            name: self.name.clone(),
-            s_features: self.s_features.clone(),
-            a_features: self.a_features.clone(),
-            lag: self.lag,
-            window: self.window,
-            estimator: self.estimator,
-        }
+        self.spec.clone()
+    }
+}
+
+impl core::ops::Deref for FittedChannel {
+    type Target = ChannelSpec;
+
+    fn deref(&self) -> &ChannelSpec {
+        &self.spec
     }
 }
 

@@ -441,12 +441,7 @@ pub fn fit(spec: &FitSpec, data: &FitData) -> Result<FittedTwin, FitError> {
         .zip(edges)
         .zip(calibrated.channels)
         .map(|((c, e), b)| FittedChannel {
-            name: c.name.clone(),
-            s_features: c.s_features.clone(),
-            a_features: c.a_features.clone(),
-            lag: c.lag,
-            window: c.window,
-            estimator: c.estimator,
+            spec: c.clone(),
             edges: e,
             thresholds: b.thresholds,
             stats: b.stats,
