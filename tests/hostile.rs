@@ -25,8 +25,8 @@ use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform, MAX_
 use infotwin::estimate::KalmanFilter;
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
-    triple_entropies, triple_metrics, EntanglementMetrics, EntropyEstimator, MetricsError,
-    WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
+    triple_entropies, triple_metrics, EntanglementMetrics, Entropies, EntropyEstimator,
+    MetricsError, WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiSettings};
 use infotwin::report::{
@@ -679,7 +679,10 @@ fn any_metrics() -> impl Strategy<Value = EntanglementMetrics> {
     )
         .prop_map(|(n, psi, asym, mem, h)| EntanglementMetrics {
             n: n as u64 % 40,
-            h_s: h,
+            entropies: Entropies {
+                h_s: h,
+                ..Entropies::default()
+            },
             psi,
             asymmetry: asym,
             memory: mem,

@@ -100,25 +100,14 @@ pub struct Entropies {
 
 /// Entropies and entanglement metrics of one window, in bits.
 ///
-/// Field names match the JSON keys of the `infotwin metrics` command.
+/// The entropies' names (read through [`Deref`](core::ops::Deref): `m.h_s`) and the other
+/// field names match the JSON keys of the `infotwin metrics` command.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct EntanglementMetrics {
     /// Number of triples the metrics were computed from.
     pub n: u64,
-    /// `H(S)`.
-    pub h_s: f64,
-    /// `H(A)`.
-    pub h_a: f64,
-    /// `H(S')`.
-    pub h_s_next: f64,
-    /// `H(S,A)`.
-    pub h_sa: f64,
-    /// `H(A,S')`.
-    pub h_a_s_next: f64,
-    /// `H(S,S')`.
-    pub h_s_s_next: f64,
-    /// `H(S,A,S')`.
-    pub h_sa_s_next: f64,
+    /// The seven entropies the metrics derive from.
+    pub entropies: Entropies,
     /// Entanglement `ψ = I(S,A;S')` (eq. 2).
     pub psi: f64,
     /// Asymmetry `Λψ = I(A;S') − I(S;A)` (eq. 3).
@@ -144,13 +133,7 @@ impl EntanglementMetrics {
         let bipredictability = if denom > 0.0 { psi / denom } else { 0.0 };
         EntanglementMetrics {
             n,
-            h_s: e.h_s,
-            h_a: e.h_a,
-            h_s_next: e.h_s_next,
-            h_sa: e.h_sa,
-            h_a_s_next: e.h_a_s_next,
-            h_s_s_next: e.h_s_s_next,
-            h_sa_s_next: e.h_sa_s_next,
+            entropies: *e,
             psi,
             asymmetry: i_a_snext - i_s_a,
             memory,
@@ -175,15 +158,15 @@ impl EntanglementMetrics {
 
     /// The seven entropies.
     pub fn entropies(&self) -> Entropies {
-        Entropies {
-            h_s: self.h_s,
-            h_a: self.h_a,
-            h_s_next: self.h_s_next,
-            h_sa: self.h_sa,
-            h_a_s_next: self.h_a_s_next,
-            h_s_s_next: self.h_s_s_next,
-            h_sa_s_next: self.h_sa_s_next,
-        }
+        self.entropies
+    }
+}
+
+impl core::ops::Deref for EntanglementMetrics {
+    type Target = Entropies;
+
+    fn deref(&self) -> &Entropies {
+        &self.entropies
     }
 }
 

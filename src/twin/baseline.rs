@@ -313,7 +313,10 @@ impl ChannelBaseline {
     pub fn mean_metrics(&self) -> EntanglementMetrics {
         EntanglementMetrics {
             n: self.window as u64,
-            h_s: self.stats(Metric::EntropyS).mean,
+            entropies: crate::metrics::Entropies {
+                h_s: self.stats(Metric::EntropyS).mean,
+                ..Default::default()
+            },
             psi: self.stats(Metric::Psi).mean,
             asymmetry: self.stats(Metric::Asymmetry).mean,
             memory: self.stats(Metric::Memory).mean,
