@@ -1795,20 +1795,8 @@ impl Plant for Cart {
         self.t
     }
     fn step(&mut self, u: &[f64], dt_s: f64) -> Result<(), PlantError> {
-        let &[u] = u else {
-            return Err(PlantError::DimensionMismatch {
-                what: "action",
-                expected: 1,
-                got: u.len(),
-            });
-        };
-        if !u.is_finite() {
-            return Err(PlantError::NonFiniteAction { index: 0 });
-        }
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(PlantError::InvalidTimeStep { dt_s });
-        }
-        self.x = [self.x[0] + dt_s * self.x[1], self.x[1] + dt_s * u];
+        PlantError::check_step(u, 1, dt_s)?;
+        self.x = [self.x[0] + dt_s * self.x[1], self.x[1] + dt_s * u[0]];
         self.t += dt_s;
         if !(self.x[0].abs() < 1e12 && self.x[1].abs() < 1e12) {
             return Err(PlantError::Diverged { time_s: self.t });

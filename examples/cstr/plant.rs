@@ -228,19 +228,7 @@ impl Plant for Cstr {
     }
 
     fn step(&mut self, action: &[f64], dt_s: f64) -> Result<(), PlantError> {
-        if action.len() != 1 {
-            return Err(PlantError::DimensionMismatch {
-                what: "action",
-                expected: 1,
-                got: action.len(),
-            });
-        }
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(PlantError::InvalidTimeStep { dt_s });
-        }
-        if !action[0].is_finite() {
-            return Err(PlantError::NonFiniteAction { index: 0 });
-        }
+        PlantError::check_step(action, 1, dt_s)?;
         if self.diverged {
             return Err(PlantError::Diverged {
                 time_s: self.time_s(),

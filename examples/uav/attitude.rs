@@ -488,19 +488,7 @@ impl Plant for Vehicle {
     /// Integrates inner steps of `inner_dt_s` until `dt_s` is covered (the last one shorter
     /// if `dt_s` is not a multiple).
     fn step(&mut self, action: &[f64], dt_s: f64) -> Result<(), PlantError> {
-        if action.len() != ACTION_DIM {
-            return Err(PlantError::DimensionMismatch {
-                what: "action",
-                expected: ACTION_DIM,
-                got: action.len(),
-            });
-        }
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(PlantError::InvalidTimeStep { dt_s });
-        }
-        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
-            return Err(PlantError::NonFiniteAction { index });
-        }
+        PlantError::check_step(action, ACTION_DIM, dt_s)?;
         if let Some(time_s) = self.diverged_at {
             return Err(PlantError::Diverged { time_s });
         }

@@ -32,6 +32,44 @@ pub enum PlantError {
     },
 }
 
+impl PlantError {
+    /// What [`Plant::step`] refuses before it moves, in this order: an `action` of other than
+    /// `dim` values ([`DimensionMismatch`](Self::DimensionMismatch)), a `dt_s` that is not
+    /// positive and finite ([`InvalidTimeStep`](Self::InvalidTimeStep)), a NaN or ±∞ in
+    /// `action` ([`NonFiniteAction`](Self::NonFiniteAction) naming the first).
+    ///
+    /// ```
+    /// use infotwin::traits::PlantError;
+    ///
+    /// assert_eq!(PlantError::check_step(&[1.0, 2.0], 2, 0.1), Ok(()));
+    /// assert_eq!(
+    ///     PlantError::check_step(&[1.0, f64::NAN], 2, 0.1),
+    ///     Err(PlantError::NonFiniteAction { index: 1 })
+    /// );
+    /// assert!(PlantError::check_step(&[1.0], 2, 0.1).is_err());
+    /// assert!(PlantError::check_step(&[1.0, 2.0], 2, 0.0).is_err());
+    /// ```
+    ///
+    /// # Errors
+    /// The first refusal above.
+    pub fn check_step(action: &[f64], dim: usize, dt_s: f64) -> Result<(), PlantError> {
+        if action.len() != dim {
+            return Err(PlantError::DimensionMismatch {
+                what: "action",
+                expected: dim,
+                got: action.len(),
+            });
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(PlantError::InvalidTimeStep { dt_s });
+        }
+        match action.iter().position(|a| !a.is_finite()) {
+            Some(index) => Err(PlantError::NonFiniteAction { index }),
+            None => Ok(()),
+        }
+    }
+}
+
 /// A system under control: it advances under an action and reports measurements.
 ///
 /// The true state is the plant's own; a controller sees only [`measure`](Plant::measure).
