@@ -575,14 +575,8 @@ mod tests {
 
     fn gauss(n: usize, seed: u64) -> Vec<f64> {
         // Box–Muller on a splitmix stream: enough for in-control tests
-        let mut s = seed;
-        let mut next = || {
-            s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = s;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut stream = crate::rng::SplitMix64::new(seed);
+        let mut next = || stream.uniform();
         (0..n)
             .map(|_| {
                 let (u, v) = (next().max(1e-300), next());

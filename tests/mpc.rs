@@ -1,6 +1,8 @@
 //! Linear MPC: discretisation, Riccati terminal cost, QP solutions, fallback and adjustments.
 #![cfg(feature = "mpc")]
 
+mod common;
+
 use infotwin::mpc::{
     dare, expm, ContinuousModel, LinearModel, LinearMpc, LinearMpcBuilder, ModelError,
     RiccatiSettings, TerminalCost,
@@ -917,16 +919,9 @@ fn injected_solve_failures_take_the_fallback_and_are_reproducible() {
 /// steady state of the controller's own model, `u_ref = (1 − a)/b_model`.
 fn tracking_rms(mpc: &mut LinearMpc, b_true: f64, seed: u64) -> f64 {
     let (a, x_ref) = (0.9, 1.0);
-    let mut state = seed;
-    let mut noise = || {
-        // splitmix64 → uniform in [−0.01, 0.01)
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        ((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
-    };
+    // uniform in (−0.01, 0.01)
+    let mut rng = common::Rng(seed);
+    let mut noise = || (rng.uniform() - 0.5) * 0.02;
     let u_ref = (1.0 - a) / mpc.model().b()[0] * x_ref;
     let (mut x, mut u, mut sq, mut n) = (0.0, [0.0], 0.0, 0);
     for k in 0..300 {
