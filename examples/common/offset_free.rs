@@ -8,40 +8,55 @@ use infotwin::traits::{
     Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec,
 };
 
-/// What a plant adds around the MPC.
+/// What a plant adds around the MPC; [`OffsetFree`] does the rest (the slices' checks, the
+/// solve, the observer's update).
 pub trait Law {
     /// Estimate, reference and action sizes.
     const DIMS: (usize, usize, usize);
-    /// One cycle: the MPC's error input from `estimate` and `reference`, its solve, the
-    /// observer's update at `dob_gain` (0: off), and the action.
-    fn compute(
-        &mut self,
-        mpc: &mut LinearMpc,
-        dob_gain: f64,
-        estimate: &[f64],
-        reference: &[f64],
-        action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError>;
+    /// Indices into the MPC's optimizer inputs of the one-step residuals the observer
+    /// integrates, one per disturbance it estimates: `d̂ ← d̂ + g·r/DT_S`.
+    const RESIDUALS: &'static [usize];
+    /// Control period, s.
+    const DT_S: f64;
+    /// The MPC's error input (its target is 0) from a checked `estimate` and finite
+    /// `reference`.
+    fn error(&mut self, mpc: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]);
+    /// The action from the MPC's correction in `action`, the feed-forward of `reference` and
+    /// the observer's disturbance estimate `d_hat` (zeros while it is off).
+    fn action(&mut self, mpc: &LinearMpc, reference: &[f64], d_hat: &[f64], action: &mut [f64]);
 }
 
-/// The MPC, the plant's [`Law`] and the disturbance observer's gain.
+/// The MPC, the plant's [`Law`] and the disturbance observer.
 pub struct OffsetFree<L> {
     mpc: LinearMpc,
     law: L,
     /// Disturbance-observer gain per cycle (0: off).
     dob_gain: f64,
+    /// The observer's estimates, one per [`Law::RESIDUALS`].
+    d_hat: Vec<f64>,
+    /// The MPC's error input and its (zero) target.
+    error: Vec<f64>,
+    target: Vec<f64>,
+    /// The MPC's optimizer inputs, read for the residuals.
+    inputs: Vec<f64>,
 }
 
-impl<L> OffsetFree<L> {
+impl<L: Law> OffsetFree<L> {
     /// Wraps `mpc` with `law`, the observer off.
     pub fn wrap(mpc: LinearMpc, law: L) -> Self {
         OffsetFree {
+            d_hat: vec![0.0; L::RESIDUALS.len()],
+            error: vec![0.0; mpc.state_dim()],
+            target: vec![0.0; mpc.reference_dim()],
+            inputs: vec![0.0; mpc.optimizer_input_dim()],
             mpc,
             law,
             dob_gain: 0.0,
         }
     }
+}
 
+impl<L> OffsetFree<L> {
     /// The wrapped MPC.
     pub fn mpc(&self) -> &LinearMpc {
         &self.mpc
@@ -92,8 +107,25 @@ impl<L: Law> Controller for OffsetFree<L> {
         reference: &[f64],
         action: &mut [f64],
     ) -> Result<ControlReport, ControllerError> {
+        let (nx, nr, nu) = L::DIMS;
+        ControllerError::check_len("estimate", estimate, nx)?;
+        ControllerError::check_len("reference", reference, nr)?;
+        ControllerError::check_len("action", action, nu)?;
+        ControllerError::check_finite("reference", reference)?;
         self.law
-            .compute(&mut self.mpc, self.dob_gain, estimate, reference, action)
+            .error(&self.mpc, estimate, reference, &mut self.error);
+        let report = self.mpc.compute(&self.error, &self.target, action)?;
+        if self.dob_gain > 0.0 {
+            self.mpc.optimizer_inputs(&mut self.inputs);
+            for (d, &i) in self.d_hat.iter_mut().zip(L::RESIDUALS) {
+                let r = self.inputs[i];
+                if r.is_finite() {
+                    *d += self.dob_gain * r / L::DT_S;
+                }
+            }
+        }
+        self.law.action(&self.mpc, reference, &self.d_hat, action);
+        Ok(report)
     }
 
     fn optimizer_input_dim(&self) -> usize {
@@ -116,22 +148,3 @@ impl<L: Law> Controller for OffsetFree<L> {
         self.mpc.apply(adjustment)
     }
 }
-
-/// The part of a plant's `StateEstimator` impl that its Kalman filter `self.kf` answers: the
-/// innovation and the process-noise scale (eq. 12).
-macro_rules! kalman_parts {
-    () => {
-        fn innovation(&self) -> &[f64] {
-            self.kf.innovation()
-        }
-
-        fn noise_scale(&self) -> f64 {
-            self.kf.noise_scale()
-        }
-
-        fn set_noise_scale(&mut self, scale: f64) -> bool {
-            self.kf.set_noise_scale(scale)
-        }
-    };
-}
-pub(crate) use kalman_parts;

@@ -144,8 +144,6 @@ pub struct Help {
 pub trait RunPlant: Sized {
     /// The plant inside the NaN injector.
     type Plant: Plant;
-    /// Its state estimator.
-    type Estimator: StateEstimator;
     /// Its controller.
     type Controller: Controller;
     /// Its scenarios.
@@ -207,7 +205,7 @@ pub trait RunPlant: Sized {
     /// Decimals of a detection's printed time (in the unit of `--duration`).
     const TIME_DECIMALS: usize;
 
-    /// The plant (seeded), the estimator, the controller (with a disturbance observer of
+    /// The plant (seeded), the Kalman filter, the controller (with a disturbance observer of
     /// `dob_gain`) and the initial action, if not zero.
     #[allow(clippy::type_complexity)]
     fn build(
@@ -217,7 +215,7 @@ pub trait RunPlant: Sized {
     ) -> Result<
         (
             Self::Plant,
-            Self::Estimator,
+            KalmanFilter,
             Self::Controller,
             Option<Vec<f64>>,
         ),
@@ -257,13 +255,11 @@ pub trait RunPlant: Sized {
     fn mpc_mut(ctrl: &mut Self::Controller) -> &mut LinearMpc;
     /// Switch the controller's disturbance observer to `gain`.
     fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64);
-    /// The estimator's Kalman filter.
-    fn kalman(est: &Self::Estimator) -> &KalmanFilter;
 }
 
 /// The forwarding part of a [`RunPlant`] impl, for a plant whose `Scenario` has `all`,
 /// `name`, `description` and `fault_time_s`, whose controller has `mpc`, `mpc_mut` and
-/// `set_disturbance_observer`, and whose estimator has `kalman`.
+/// `set_disturbance_observer`.
 macro_rules! forward {
     () => {
         fn scenarios() -> &'static [Self::Scenario] {
@@ -286,9 +282,6 @@ macro_rules! forward {
         }
         fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64) {
             ctrl.set_disturbance_observer(gain);
-        }
-        fn kalman(est: &Self::Estimator) -> &infotwin::estimate::KalmanFilter {
-            est.kalman()
         }
     };
 }
@@ -490,7 +483,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         if setup.record {
             recorded[0].extend_from_slice(cycle.optimizer_inputs);
             recorded[1].extend_from_slice(cycle.action);
-            let kf = X::kalman(lp.estimator());
+            let kf = lp.estimator();
             // the bank's thresholds are infinite: it only whitens (and counts rejections)
             let before = whiten.rejected();
             let _ = whiten.update(kf.innovation(), kf.innovation_covariance());

@@ -22,10 +22,7 @@
 
 use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
-use infotwin::traits::{
-    ControlReport, Controller, ControllerError, EstimatorError, Parameter, ParameterSpec,
-    StateEstimator,
-};
+use infotwin::traits::{Parameter, ParameterSpec};
 
 use infotwin::adapt::{Equation, Regressor};
 
@@ -103,11 +100,8 @@ pub type CstrMpc = OffsetFree<Reactor>;
 /// gain on `dT/dt`) to cancel it.
 pub struct Reactor {
     params: CstrParams,
-    /// Estimated heat disturbance on `dT/dt`, K/s.
-    d_hat: f64,
-    inputs: [f64; 6],
-    error: [f64; 2],
-    target: [f64; 3],
+    /// This cycle's feed-forward coolant temperature `T_c*`, K.
+    tc_ff: f64,
     last: Option<f64>,
 }
 
@@ -118,10 +112,7 @@ impl CstrMpc {
             mpc,
             Reactor {
                 params,
-                d_hat: 0.0,
-                inputs: [0.0; 6],
-                error: [0.0; 2],
-                target: [0.0; 3],
+                tc_ff: 0.0,
                 last: None,
             },
         )
@@ -144,46 +135,25 @@ impl Reactor {
 
 impl Law for Reactor {
     const DIMS: (usize, usize, usize) = (2, 1, 1);
+    /// The residual of `T`.
+    const RESIDUALS: &'static [usize] = &[3];
+    const DT_S: f64 = CONTROL_DT_S;
 
-    fn compute(
-        &mut self,
-        mpc: &mut LinearMpc,
-        dob_gain: f64,
-        estimate: &[f64],
-        reference: &[f64],
-        action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
-        if estimate.len() != 2 || reference.len() != 1 || action.len() != 1 {
-            return Err(ControllerError::DimensionMismatch {
-                what: "estimate, reference or action",
-                expected: 2,
-                got: estimate.len(),
-            });
-        }
-        if !reference[0].is_finite() {
-            return Err(ControllerError::NonFinite {
-                what: "reference",
-                index: 0,
-            });
-        }
+    fn error(&mut self, mpc: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]) {
         let (ca_ff, tc_ff) = self.feed_forward(mpc, reference[0]);
-        self.error = [estimate[0] - ca_ff, estimate[1] - reference[0]];
-        let report = mpc.compute(&self.error, &self.target, action)?;
+        self.tc_ff = tc_ff;
+        error.copy_from_slice(&[estimate[0] - ca_ff, estimate[1] - reference[0]]);
+    }
+
+    fn action(&mut self, _: &LinearMpc, _: &[f64], d_hat: &[f64], action: &mut [f64]) {
         let gamma = self.params.ua / (self.params.v * self.params.rho * self.params.cp) * PER_MIN;
-        if dob_gain > 0.0 {
-            mpc.optimizer_inputs(&mut self.inputs);
-            if self.inputs[3].is_finite() {
-                self.d_hat += dob_gain * self.inputs[3] / CONTROL_DT_S;
-            }
-        }
-        let mut tc = (tc_ff + action[0] - self.d_hat / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
+        let mut tc = (self.tc_ff + action[0] - d_hat[0] / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
         if let Some(last) = self.last {
             let max_move = TC_RATE_K_PER_MIN * CONTROL_DT_S / 60.0;
             tc = tc.clamp(last - max_move, last + max_move);
         }
         self.last = Some(tc);
         action[0] = tc;
-        Ok(report)
     }
 }
 
@@ -191,28 +161,30 @@ impl Law for Reactor {
 /// wandering over one 3 s cycle, with margin.
 pub const PROCESS_NOISE: [f64; 2] = [1e-3, 0.1];
 
-/// A Kalman filter on `(C_A, T)`, re-linearised at its estimate every cycle.
-pub struct CstrEstimator {
-    kf: KalmanFilter,
+/// A Kalman filter on `(C_A, T)` started at `x0` with the jacket at `tc0`, re-linearised at
+/// its estimate every cycle (the model in force kept when that fails).
+pub fn estimator(
     params: CstrParams,
-}
-
-impl CstrEstimator {
-    /// A filter started at `x0` with the jacket at `tc0`.
-    pub fn new(
-        params: CstrParams,
-        x0: [f64; 2],
-        tc0: f64,
-    ) -> Result<Self, Box<dyn std::error::Error>> {
-        let model = linearised(&params, x0, tc0)?.discretize(CONTROL_DT_S)?;
-        let kf = KalmanFilter::builder(model, &[1.0, 0.0, 0.0, 1.0], 2)
-            .process_noise(&PROCESS_NOISE.map(|s| s * s))
-            .measurement_noise(&MEASUREMENT_NOISE.map(|s| s * s))
-            .initial_state(&x0)
-            .initial_covariance(&MEASUREMENT_NOISE.map(|s| s * s))
-            .build()?;
-        Ok(CstrEstimator { kf, params })
-    }
+    x0: [f64; 2],
+    tc0: f64,
+) -> Result<KalmanFilter, Box<dyn std::error::Error>> {
+    let model = linearised(&params, x0, tc0)?.discretize(CONTROL_DT_S)?;
+    Ok(KalmanFilter::builder(model, &[1.0, 0.0, 0.0, 1.0], 2)
+        .process_noise(&PROCESS_NOISE.map(|s| s * s))
+        .measurement_noise(&MEASUREMENT_NOISE.map(|s| s * s))
+        .initial_state(&x0)
+        .initial_covariance(&MEASUREMENT_NOISE.map(|s| s * s))
+        .relinearized(move |x, last_action, dt_s| {
+            // where the filter believes the reactor is, under the last coolant temperature
+            let (x, tc) = ([x[0], x[1]], last_action.first().copied()?);
+            if !(x.iter().all(|v| v.is_finite()) && tc.is_finite()) {
+                return None;
+            }
+            linearised(&params, x, tc)
+                .and_then(|m| m.discretize(dt_s))
+                .ok()
+        })
+        .build()?)
 }
 
 /// The continuous model (per second) linearised at `(x, tc)`, with the affine term that makes
@@ -230,47 +202,6 @@ pub fn linearised(
     ];
     ContinuousModel::new(2, 1, &j.map(|v| v * PER_MIN), &b.map(|v| v * PER_MIN))?
         .with_affine(&c.map(|v| v * PER_MIN))
-}
-
-impl CstrEstimator {
-    /// The wrapped filter (its innovation covariance, NIS).
-    pub fn kalman(&self) -> &KalmanFilter {
-        &self.kf
-    }
-}
-
-impl StateEstimator for CstrEstimator {
-    fn measurement_dim(&self) -> usize {
-        2
-    }
-
-    fn state_dim(&self) -> usize {
-        2
-    }
-
-    fn update(
-        &mut self,
-        y: &[f64],
-        last_action: &[f64],
-        dt_s: f64,
-        estimate: &mut [f64],
-    ) -> Result<(), EstimatorError> {
-        // re-linearise where the filter believes the reactor is (kept if that fails: the
-        // previous model stays in force)
-        let x = self.kf.state();
-        let (x, tc) = (
-            [x[0], x[1]],
-            last_action.first().copied().unwrap_or(f64::NAN),
-        );
-        if x.iter().all(|v| v.is_finite()) && tc.is_finite() {
-            if let Ok(m) = linearised(&self.params, x, tc).and_then(|m| m.discretize(dt_s)) {
-                let _ = self.kf.set_model(m);
-            }
-        }
-        self.kf.update(y, last_action, dt_s, estimate)
-    }
-
-    crate::offset_free::kalman_parts!();
 }
 
 // ---- the twin (set in main.rs's `RunPlant` impl; this file keeps the regressor) ----

@@ -34,10 +34,11 @@ use std::error::Error;
 use std::path::Path;
 
 use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
 
-use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
+use controller::{CstrMpc, CONTROL_DT_S, OPERATING_POINT};
 use plant::{Cstr, CstrParams};
 use run::{Help, RunPlant};
 use scenario::Scenario;
@@ -47,7 +48,6 @@ pub struct Reactor;
 
 impl RunPlant for Reactor {
     type Plant = Cstr;
-    type Estimator = CstrEstimator;
     type Controller = CstrMpc;
     type Scenario = Scenario;
     /// The state `(C_A, T)`, the set point and the concentration's feed-forward at the start
@@ -117,10 +117,10 @@ impl RunPlant for Reactor {
         _: Scenario,
         seed: u64,
         dob_gain: f64,
-    ) -> Result<(Cstr, CstrEstimator, CstrMpc, Option<Vec<f64>>), Box<dyn Error>> {
+    ) -> Result<(Cstr, KalmanFilter, CstrMpc, Option<Vec<f64>>), Box<dyn Error>> {
         let params = CstrParams::default();
         let (ca0, t0, tc0) = OPERATING_POINT;
-        let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
+        let estimator = controller::estimator(params, [ca0, t0], tc0)?;
         let mpc =
             CstrMpc::new(controller::mpc(&params)?, params).with_disturbance_observer(dob_gain);
         // the jacket starts at the operating point's coolant temperature

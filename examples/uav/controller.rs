@@ -17,10 +17,7 @@
 
 use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
-use infotwin::traits::{
-    ControlReport, Controller, ControllerError, EstimatorError, Parameter, ParameterSpec,
-    StateEstimator,
-};
+use infotwin::traits::{Parameter, ParameterSpec};
 
 use infotwin::adapt::{Equation, Regressor};
 
@@ -116,158 +113,78 @@ pub type TrackingMpc = OffsetFree<Tracking>;
 /// constant acceleration — extra mass, lost thrust, steady wind — is then cancelled).
 pub struct Tracking {
     mass_kg: f64,
-    /// Estimated acceleration disturbance per axis, m/s².
-    d_hat: [f64; 3],
-    inputs: [f64; 2 * NX + 2],
-    error: [f64; NX],
-    /// Always 0: the MPC drives the error to zero with zero feedback.
-    target: [f64; NX + NU],
 }
 
 impl TrackingMpc {
     /// Wraps a position MPC built by [`mpc`].
     pub fn new(mpc: LinearMpc, mass_kg: f64) -> Self {
-        OffsetFree::wrap(
-            mpc,
-            Tracking {
-                mass_kg,
-                d_hat: [0.0; 3],
-                inputs: [0.0; 2 * NX + 2],
-                error: [0.0; NX],
-                target: [0.0; NX + NU],
-            },
-        )
+        OffsetFree::wrap(mpc, Tracking { mass_kg })
     }
 }
 
 impl Law for Tracking {
     const DIMS: (usize, usize, usize) = (NX, NX + NU, NU);
+    /// The velocity residuals.
+    const RESIDUALS: &'static [usize] = &[NX + 3, NX + 4, NX + 5];
+    const DT_S: f64 = CONTROL_DT_S;
 
-    fn compute(
-        &mut self,
-        mpc: &mut LinearMpc,
-        dob_gain: f64,
-        estimate: &[f64],
-        reference: &[f64],
-        action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
-        if estimate.len() != NX || reference.len() != NX + NU {
-            return Err(ControllerError::DimensionMismatch {
-                what: "estimate or reference",
-                expected: NX + NU,
-                got: reference.len(),
-            });
+    fn error(&mut self, _: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]) {
+        for i in 0..NX {
+            error[i] = estimate[i] - reference[i];
         }
-        if let Some(index) = reference.iter().position(|v| !v.is_finite()) {
-            return Err(ControllerError::NonFinite {
-                what: "reference",
-                index,
-            });
-        }
+    }
+
+    fn action(&mut self, mpc: &LinearMpc, reference: &[f64], d_hat: &[f64], action: &mut [f64]) {
         let drag = mpc.drag_coefficient().unwrap_or(DRAG_NOMINAL);
         let axis_drag = [1.0, 1.0, 2.0];
-        for i in 0..NX {
-            self.error[i] = estimate[i] - reference[i];
-        }
-        let report = mpc.compute(&self.error, &self.target, action)?;
-        if dob_gain > 0.0 {
-            mpc.optimizer_inputs(&mut self.inputs);
-            for i in 0..NU {
-                let r = self.inputs[NX + 3 + i];
-                if r.is_finite() {
-                    self.d_hat[i] += dob_gain * r / CONTROL_DT_S;
-                }
-            }
-        }
         for i in 0..NU {
             let feed_forward =
                 reference[NX + i] + drag * axis_drag[i] / self.mass_kg * reference[3 + i];
-            action[i] = (feed_forward + action[i] - self.d_hat[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
+            action[i] = (feed_forward + action[i] - d_hat[i]).clamp(-ACCEL_LIMIT, ACCEL_LIMIT);
         }
-        Ok(report)
     }
-}
-
-/// A Kalman filter on position and velocity, fed the measured position and velocity and the
-/// commanded acceleration. Its process noise (scaled by eq. 12) models unmodelled acceleration
-/// of `ACCEL_NOISE` m/s² (wind, tilt lag).
-pub struct TranslationalEstimator {
-    kf: KalmanFilter,
 }
 
 /// Standard deviation of the unmodelled acceleration in the filter's process noise, m/s².
 pub const ACCEL_NOISE: f64 = 1.0;
 
-impl TranslationalEstimator {
-    /// A filter for the vehicle's nominal sensors, started at rest at `p0`.
-    pub fn new(
-        params: &QuadParams,
-        sensors: &SensorNoise,
-        p0: [f64; 3],
-    ) -> Result<Self, Box<dyn std::error::Error>> {
-        let dt = CONTROL_DT_S;
-        // discrete white-noise acceleration per axis: G = [dt²/2, dt], Q = G Gᵀ σ²
-        let mut q = vec![0.0; NX * NX];
-        let s2 = ACCEL_NOISE * ACCEL_NOISE;
-        for i in 0..3 {
-            let (gp, gv) = (0.5 * dt * dt, dt);
-            q[i * NX + i] = gp * gp * s2;
-            q[i * NX + 3 + i] = gp * gv * s2;
-            q[(3 + i) * NX + i] = gp * gv * s2;
-            q[(3 + i) * NX + 3 + i] = gv * gv * s2;
-        }
-        let mut c = vec![0.0; NX * NX];
-        for i in 0..NX {
-            c[i * NX + i] = 1.0;
-        }
-        let (sp, sv) = (sensors.position_m, sensors.velocity_m_s);
-        let r = [sp * sp, sp * sp, sp * sp, sv * sv, sv * sv, sv * sv];
-        let mut x0 = [0.0; NX];
-        x0[..3].copy_from_slice(&p0);
-        let kf = KalmanFilter::builder_continuous(translational_model(params.mass_kg)?, dt, &c, NX)
+/// A Kalman filter on position and velocity for the vehicle's nominal sensors, started at rest
+/// at `p0`: fed the measured position and velocity (the first `NX` of the sensors'
+/// `MEASUREMENT_DIM` values; the attitude is the inner loop's business) and the commanded
+/// acceleration. Its process noise (scaled by eq. 12) models unmodelled acceleration of
+/// `ACCEL_NOISE` m/s² (wind, tilt lag).
+pub fn estimator(
+    params: &QuadParams,
+    sensors: &SensorNoise,
+    p0: [f64; 3],
+) -> Result<KalmanFilter, Box<dyn std::error::Error>> {
+    let dt = CONTROL_DT_S;
+    // discrete white-noise acceleration per axis: G = [dt²/2, dt], Q = G Gᵀ σ²
+    let mut q = vec![0.0; NX * NX];
+    let s2 = ACCEL_NOISE * ACCEL_NOISE;
+    for i in 0..3 {
+        let (gp, gv) = (0.5 * dt * dt, dt);
+        q[i * NX + i] = gp * gp * s2;
+        q[i * NX + 3 + i] = gp * gv * s2;
+        q[(3 + i) * NX + i] = gp * gv * s2;
+        q[(3 + i) * NX + 3 + i] = gv * gv * s2;
+    }
+    let mut c = vec![0.0; NX * NX];
+    for i in 0..NX {
+        c[i * NX + i] = 1.0;
+    }
+    let (sp, sv) = (sensors.position_m, sensors.velocity_m_s);
+    let r = [sp * sp, sp * sp, sp * sp, sv * sv, sv * sv, sv * sv];
+    let mut x0 = [0.0; NX];
+    x0[..3].copy_from_slice(&p0);
+    Ok(
+        KalmanFilter::builder_continuous(translational_model(params.mass_kg)?, dt, &c, NX)
             .process_noise(&q)
             .measurement_noise(&r)
             .initial_state(&x0)
-            .build()?;
-        Ok(TranslationalEstimator { kf })
-    }
-}
-
-impl TranslationalEstimator {
-    /// The wrapped filter (its innovation covariance, NIS).
-    pub fn kalman(&self) -> &KalmanFilter {
-        &self.kf
-    }
-}
-
-impl StateEstimator for TranslationalEstimator {
-    fn measurement_dim(&self) -> usize {
-        MEASUREMENT_DIM
-    }
-
-    fn state_dim(&self) -> usize {
-        NX
-    }
-
-    fn update(
-        &mut self,
-        y: &[f64],
-        last_action: &[f64],
-        dt_s: f64,
-        estimate: &mut [f64],
-    ) -> Result<(), EstimatorError> {
-        if y.len() != MEASUREMENT_DIM {
-            return Err(EstimatorError::DimensionMismatch {
-                what: "measurement",
-                expected: MEASUREMENT_DIM,
-                got: y.len(),
-            });
-        }
-        // position and velocity; the attitude is the inner loop's business
-        self.kf.update(&y[..NX], last_action, dt_s, estimate)
-    }
-
-    crate::offset_free::kalman_parts!();
+            .measurement_len(MEASUREMENT_DIM)
+            .build()?,
+    )
 }
 
 /// Cycles between a state and the next state the twin pairs it with (`S' = S(t + k)`):

@@ -41,11 +41,12 @@ use std::error::Error;
 use std::path::Path;
 
 use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
 
 use attitude::{Vehicle, VehicleConfig};
-use controller::{TrackingMpc, TranslationalEstimator, CONTROL_DT_S, NU, NX};
+use controller::{TrackingMpc, CONTROL_DT_S, NU, NX};
 use output::Timeseries;
 use run::{Help, RunPlant};
 use scenario::Scenario;
@@ -55,7 +56,6 @@ pub struct Uav;
 
 impl RunPlant for Uav {
     type Plant = Vehicle;
-    type Estimator = TranslationalEstimator;
     type Controller = TrackingMpc;
     type Scenario = Scenario;
     /// Position, motor speeds, wind, reference position.
@@ -119,19 +119,11 @@ impl RunPlant for Uav {
         scenario: Scenario,
         seed: u64,
         dob_gain: f64,
-    ) -> Result<
-        (
-            Vehicle,
-            TranslationalEstimator,
-            TrackingMpc,
-            Option<Vec<f64>>,
-        ),
-        Box<dyn Error>,
-    > {
+    ) -> Result<(Vehicle, KalmanFilter, TrackingMpc, Option<Vec<f64>>), Box<dyn Error>> {
         let p0 = scenario.reference().sample(0.0).p;
         let config = VehicleConfig::default();
         let mass_kg = config.params.mass_kg;
-        let estimator = TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
+        let estimator = controller::estimator(&config.params, &config.sensor_noise, p0)?;
         let mpc = TrackingMpc::new(controller::mpc(&config.params)?, mass_kg)
             .with_disturbance_observer(dob_gain);
         Ok((Vehicle::new(config, p0, seed), estimator, mpc, None))

@@ -4,11 +4,28 @@ use crate::model::dense::{
 };
 use crate::model::{ContinuousModel, LinearModel, ModelError};
 use crate::traits::{EstimatorError, StateEstimator};
+use alloc::sync::Arc;
 
-#[derive(Clone, Debug)]
+/// The plant's model about a state and an action, over a period: what a
+/// [relinearised](KalmanFilterBuilder::relinearized) filter predicts with next.
+type Linearization = dyn Fn(&[f64], &[f64], f64) -> Option<LinearModel> + Send + Sync;
+
+/// Where the discrete model in force comes from.
+#[derive(Clone)]
 enum Source {
     Discrete,
     Continuous(ContinuousModel),
+    Relinearized(Arc<Linearization>),
+}
+
+impl core::fmt::Debug for Source {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Source::Discrete => f.write_str("Discrete"),
+            Source::Continuous(m) => f.debug_tuple("Continuous").field(m).finish(),
+            Source::Relinearized(_) => f.write_str("Relinearized(..)"),
+        }
+    }
 }
 
 /// A matrix given as a diagonal (`n` values) or in full (`n·n` row-major), expanded.
@@ -38,6 +55,7 @@ pub struct KalmanFilterBuilder {
     source: Source,
     c: Vec<f64>,
     ny: usize,
+    measured: Option<usize>,
     q: Option<Vec<f64>>,
     r: Option<Vec<f64>>,
     x0: Option<Vec<f64>>,
@@ -84,6 +102,7 @@ impl KalmanFilterBuilder {
             source,
             c: c.to_vec(),
             ny,
+            measured: None,
             q: None,
             r: None,
             x0: None,
@@ -109,6 +128,29 @@ impl KalmanFilterBuilder {
         initial_covariance => p0;
     }
 
+    /// Successive linearisation of a nonlinear plant: before each
+    /// [`update`](StateEstimator::update), `linearize(x̂, u, dt_s)` — at the current estimate
+    /// `x̂`, the last action `u` and the update's `dt_s` — gives the discrete model the filter
+    /// predicts with (affine terms included, e.g. the linearisation's offset). `None`, or a
+    /// model of other dimensions, keeps the model in force. This replaces a continuous-model
+    /// filter's re-discretisation; the model given to the constructor is the first cycle's
+    /// fallback and fixes the dimensions. `update` then allocates what `linearize` allocates.
+    pub fn relinearized(
+        mut self,
+        linearize: impl Fn(&[f64], &[f64], f64) -> Option<LinearModel> + Send + Sync + 'static,
+    ) -> Self {
+        self.source = Source::Relinearized(Arc::new(linearize));
+        self
+    }
+
+    /// The length of the plant's measurement when the filter reads only its first `ny` values
+    /// (the rest — what an inner loop uses, say — is ignored, finite or not); at least `ny`.
+    /// Default `ny`.
+    pub fn measurement_len(mut self, len: usize) -> Self {
+        self.measured = Some(len);
+        self
+    }
+
     /// Initial scale `s` on `Q` (the filter uses `s·Q`), positive and finite. Default 1.
     pub fn noise_scale(mut self, scale: f64) -> Self {
         self.noise_scale = scale;
@@ -124,6 +166,14 @@ impl KalmanFilterBuilder {
         let (nx, nu, ny) = (model.nx(), model.nu(), self.ny);
         if ny == 0 {
             return Err(ModelError::EmptyDimension { what: "ny" });
+        }
+        let measured = self.measured.unwrap_or(ny);
+        if measured < ny {
+            return Err(ModelError::DimensionMismatch {
+                what: "measurement length (at least ny)",
+                expected: ny,
+                got: measured,
+            });
         }
         check_dims_nonzero(nx, nu)?;
         check_vec("C", &self.c, crate::model::dense::area("C", ny, nx)?)?;
@@ -155,6 +205,7 @@ impl KalmanFilterBuilder {
             nx,
             nu,
             ny,
+            measured,
             source: self.source,
             model,
             c: self.c,
@@ -241,6 +292,8 @@ pub struct KalmanFilter {
     nx: usize,
     nu: usize,
     ny: usize,
+    /// Length of the measurement `update` takes (its first `ny` values are read).
+    measured: usize,
     source: Source,
     model: LinearModel,
     c: Vec<f64>,
@@ -386,12 +439,22 @@ impl KalmanFilter {
         Ok(())
     }
 
-    fn maybe_rediscretize(&mut self, dt_s: f64) {
-        if let Source::Continuous(cm) = &self.source {
-            let ts = self.model.sampling_time_s();
-            if dt_s.is_finite() && dt_s > 0.0 && (dt_s - ts).abs() > 1e-12 * ts {
-                if let Ok(m) = cm.discretize(dt_s) {
-                    self.model = m;
+    /// The model for the coming prediction: re-discretised when `dt_s` changed (continuous
+    /// source), or relinearised at the estimate under `last_action`.
+    fn refresh_model(&mut self, last_action: &[f64], dt_s: f64) {
+        match &self.source {
+            Source::Discrete => {}
+            Source::Continuous(cm) => {
+                let ts = self.model.sampling_time_s();
+                if dt_s.is_finite() && dt_s > 0.0 && (dt_s - ts).abs() > 1e-12 * ts {
+                    if let Ok(m) = cm.discretize(dt_s) {
+                        self.model = m;
+                    }
+                }
+            }
+            Source::Relinearized(linearize) => {
+                if let Some(m) = linearize(&self.x, last_action, dt_s) {
+                    let _ = self.set_model(m);
                 }
             }
         }
@@ -484,7 +547,7 @@ impl KalmanFilter {
 
 impl StateEstimator for KalmanFilter {
     fn measurement_dim(&self) -> usize {
-        self.ny
+        self.measured
     }
 
     fn state_dim(&self) -> usize {
@@ -509,11 +572,12 @@ impl StateEstimator for KalmanFilter {
                 })
             }
         };
-        dim("measurement", self.ny, measurement.len())?;
+        dim("measurement", self.measured, measurement.len())?;
         dim("last_action", self.nu, last_action.len())?;
         dim("estimate", self.nx, estimate.len())?;
+        let measurement = &measurement[..self.ny];
 
-        self.maybe_rediscretize(dt_s);
+        self.refresh_model(last_action, dt_s);
         let bad_action = last_action.iter().position(|v| !v.is_finite());
         if bad_action.is_none() {
             self.last_action.copy_from_slice(last_action);

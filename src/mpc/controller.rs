@@ -905,24 +905,6 @@ impl LinearMpc {
     }
 }
 
-fn check_slice(what: &'static str, v: &[f64], expected: usize) -> Result<(), ControllerError> {
-    if v.len() != expected {
-        return Err(ControllerError::DimensionMismatch {
-            what,
-            expected,
-            got: v.len(),
-        });
-    }
-    Ok(())
-}
-
-fn check_finite_slice(what: &'static str, v: &[f64]) -> Result<(), ControllerError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(ControllerError::NonFinite { what, index }),
-    }
-}
-
 impl Controller for LinearMpc {
     fn state_dim(&self) -> usize {
         self.design.nx
@@ -943,11 +925,11 @@ impl Controller for LinearMpc {
         action: &mut [f64],
     ) -> Result<ControlReport, ControllerError> {
         let (nx, nu, np) = (self.design.nx, self.design.nu, self.tuning.horizon);
-        check_slice("estimate", estimate, nx)?;
-        check_slice("reference", reference, nx + nu)?;
-        check_slice("action", action, nu)?;
-        check_finite_slice("estimate", estimate)?;
-        check_finite_slice("reference", reference)?;
+        ControllerError::check_len("estimate", estimate, nx)?;
+        ControllerError::check_len("reference", reference, nx + nu)?;
+        ControllerError::check_len("action", action, nu)?;
+        ControllerError::check_finite("estimate", estimate)?;
+        ControllerError::check_finite("reference", reference)?;
         let (x_ref, u_ref) = reference.split_at(nx);
 
         for i in 0..nx {

@@ -227,6 +227,47 @@ pub enum ControllerError {
     },
 }
 
+impl ControllerError {
+    /// [`DimensionMismatch`](Self::DimensionMismatch) naming `what` unless `v` has `expected`
+    /// values.
+    ///
+    /// # Errors
+    /// That mismatch.
+    pub fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), Self> {
+        if v.len() == expected {
+            Ok(())
+        } else {
+            Err(ControllerError::DimensionMismatch {
+                what,
+                expected,
+                got: v.len(),
+            })
+        }
+    }
+
+    /// [`NonFinite`](Self::NonFinite) naming `what` and the first NaN or ±∞ of `v`, if any.
+    ///
+    /// ```
+    /// use infotwin::traits::ControllerError;
+    ///
+    /// assert_eq!(ControllerError::check_finite("reference", &[1.0, 2.0]), Ok(()));
+    /// assert_eq!(
+    ///     ControllerError::check_finite("reference", &[1.0, f64::NAN]),
+    ///     Err(ControllerError::NonFinite { what: "reference", index: 1 })
+    /// );
+    /// assert!(ControllerError::check_len("action", &[1.0], 2).is_err());
+    /// ```
+    ///
+    /// # Errors
+    /// That value.
+    pub fn check_finite(what: &'static str, v: &[f64]) -> Result<(), Self> {
+        match v.iter().position(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(index) => Err(ControllerError::NonFinite { what, index }),
+        }
+    }
+}
+
 /// A feedback controller the twin can watch and tune.
 ///
 /// Each cycle the runner calls [`compute`](Controller::compute) with the state estimate and
