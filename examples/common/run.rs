@@ -1264,4 +1264,39 @@ pub mod checks {
         assert!(v(&[name, "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
         assert!(v(&[name, "validate", "--duration", "0"]).contains("--duration"));
     }
+
+    /// In a plant's test module (`use super::*`): its `parse` and `channels` helpers and the
+    /// three tests of the shared command line, for the plant `$x` whose default run ends at
+    /// `--stop-twin-at $end` and whose `validate` is in scope.
+    macro_rules! shared_tests {
+        ($x:ty, $end:literal) => {
+            /// The command line, parsed as the example parses it.
+            fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
+                argv: I,
+            ) -> Result<run::Args, clap::Error> {
+                run::parse_from::<$x, _, _>(argv)
+            }
+
+            /// The channels on fixed edges.
+            fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<infotwin::twin::TwinChannel> {
+                run::checks::channels::<$x>(edges)
+            }
+
+            #[test]
+            fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
+                run::checks::flags_that_would_do_nothing_are_refused::<$x>($end);
+            }
+
+            #[test]
+            fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
+                run::checks::validate_takes_a_shard_no_timing_and_merge::<$x>(validate);
+            }
+
+            #[test]
+            fn validate_refuses_no_seeds_and_a_bad_failure_share() {
+                run::checks::validate_refuses_no_seeds_and_a_bad_failure_share::<$x>(validate);
+            }
+        };
+    }
+    pub(crate) use shared_tests;
 }

@@ -2,20 +2,10 @@
 //! seed, and the command line.
 
 use super::*;
-use infotwin::twin::{Twin, TwinChannel};
+use infotwin::twin::Twin;
 use run::{Setup, TwinMode};
 
-/// The command line, parsed as the example parses it.
-fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
-    argv: I,
-) -> Result<run::Args, clap::Error> {
-    run::parse_from::<Reactor, _, _>(argv)
-}
-
-/// The channels on fixed edges.
-fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
-    run::checks::channels::<Reactor>(edges)
-}
+run::checks::shared_tests!(Reactor, "7200");
 
 fn metrics_twin() -> Twin {
     let s = vec![-5.0, -0.5, -0.1, 0.1, 0.5, 5.0];
@@ -164,18 +154,4 @@ fn cli_interface() {
     );
     let d = parse(["cstr"]).unwrap();
     assert_eq!((d.seed, d.duration, d.twin), (1, 120.0, TwinMode::Adapt));
-}
-#[test]
-fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
-    run::checks::flags_that_would_do_nothing_are_refused::<Reactor>("7200");
-}
-
-#[test]
-fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
-    run::checks::validate_takes_a_shard_no_timing_and_merge::<Reactor>(validate);
-}
-
-#[test]
-fn validate_refuses_no_seeds_and_a_bad_failure_share() {
-    run::checks::validate_refuses_no_seeds_and_a_bad_failure_share::<Reactor>(validate);
 }

@@ -1,20 +1,10 @@
 //! The example's tests: short flights, injected faults, determinism, and the command line.
 
 use super::*;
-use infotwin::twin::{Twin, TwinChannel};
+use infotwin::twin::Twin;
 use run::Setup;
 
-/// The command line, parsed as the example parses it.
-fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
-    argv: I,
-) -> Result<run::Args, clap::Error> {
-    run::parse_from::<Uav, _, _>(argv)
-}
-
-/// The channels on fixed edges.
-fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<TwinChannel> {
-    run::checks::channels::<Uav>(edges)
-}
+run::checks::shared_tests!(Uav, "60");
 
 #[test]
 fn short_mpc_flight_tracks_the_reference() {
@@ -144,18 +134,4 @@ fn cli_interface() {
             "{name}"
         );
     }
-}
-#[test]
-fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
-    run::checks::flags_that_would_do_nothing_are_refused::<Uav>("60");
-}
-
-#[test]
-fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
-    run::checks::validate_takes_a_shard_no_timing_and_merge::<Uav>(validate);
-}
-
-#[test]
-fn validate_refuses_no_seeds_and_a_bad_failure_share() {
-    run::checks::validate_refuses_no_seeds_and_a_bad_failure_share::<Uav>(validate);
 }
