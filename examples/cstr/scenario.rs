@@ -176,47 +176,42 @@ mod tests {
             let (at, after) = (faults_at(s, onset), faults_at(s, onset + 1e-3));
             match s {
                 Scenario::Nominal => assert!(at == none && after == none),
-                Scenario::FeedTemp => {
-                    assert_eq!(
-                        at,
-                        Faults {
+                // abrupt: the offset from the onset on
+                Scenario::FeedTemp | Scenario::FeedConc => {
+                    let step = match s {
+                        Scenario::FeedTemp => Faults {
                             tf_offset: 5.0,
                             ..none
-                        }
-                    );
-                    assert_eq!(after, at);
-                }
-                Scenario::FeedConc => {
-                    assert_eq!(
-                        at,
-                        Faults {
+                        },
+                        _ => Faults {
                             caf_offset: -0.1,
                             ..none
-                        }
-                    );
+                        },
+                    };
+                    assert_eq!(at, step);
                     assert_eq!(after, at);
                 }
-                Scenario::CatalystDecay => {
+                // gradual: nothing at the onset, then only the decaying factor, below 1
+                Scenario::CatalystDecay | Scenario::Fouling => {
+                    let (factor, only) = match s {
+                        Scenario::CatalystDecay => (
+                            after.activity,
+                            Faults {
+                                activity: after.activity,
+                                ..none
+                            },
+                        ),
+                        _ => (
+                            after.ua_scale,
+                            Faults {
+                                ua_scale: after.ua_scale,
+                                ..none
+                            },
+                        ),
+                    };
                     assert_eq!(at, none);
-                    assert!(after.activity < 1.0, "{after:?}");
-                    assert_eq!(
-                        after,
-                        Faults {
-                            activity: after.activity,
-                            ..none
-                        }
-                    );
-                }
-                Scenario::Fouling => {
-                    assert_eq!(at, none);
-                    assert!(after.ua_scale < 1.0, "{after:?}");
-                    assert_eq!(
-                        after,
-                        Faults {
-                            ua_scale: after.ua_scale,
-                            ..none
-                        }
-                    );
+                    assert!(factor < 1.0, "{after:?}");
+                    assert_eq!(after, only);
                 }
             }
         }
