@@ -1,4 +1,5 @@
-//! The trait shapes, shown by toy implementations driven through `dyn` objects.
+//! The trait shapes, shown by the shared toy implementations (`tests/common`) and a toy policy
+//! driven through `dyn` objects.
 
 use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::BoundedParameter;
@@ -6,129 +7,12 @@ use infotwin::discretize::Uniform;
 use infotwin::metrics::{EntropyEstimator, WindowedEntropies};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Discretizer, Parameter, ParameterSpec,
-    ParameterState, Plant, PlantError,
+    Adjustment, Controller, ControllerError, Discretizer, Parameter, ParameterSpec, ParameterState,
+    Plant,
 };
 
-/// x' = x + dt·(u + d): a first-order plant with a constant disturbance.
-struct Integrator {
-    x: f64,
-    t: f64,
-    disturbance: f64,
-}
-
-impl Plant for Integrator {
-    fn input_dim(&self) -> usize {
-        1
-    }
-    fn output_dim(&self) -> usize {
-        1
-    }
-    fn time_s(&self) -> f64 {
-        self.t
-    }
-    fn step(&mut self, action: &[f64], dt_s: f64) -> Result<(), PlantError> {
-        if action.len() != 1 {
-            return Err(PlantError::DimensionMismatch {
-                what: "action",
-                expected: 1,
-                got: action.len(),
-            });
-        }
-        if !(dt_s > 0.0 && dt_s.is_finite()) {
-            return Err(PlantError::InvalidTimeStep { dt_s });
-        }
-        if !action[0].is_finite() {
-            return Err(PlantError::NonFiniteAction { index: 0 });
-        }
-        self.x += dt_s * (action[0] + self.disturbance);
-        self.t += dt_s;
-        Ok(())
-    }
-    fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
-        match y {
-            [v] => {
-                *v = self.x;
-                Ok(())
-            }
-            _ => Err(PlantError::DimensionMismatch {
-                what: "measurement",
-                expected: 1,
-                got: y.len(),
-            }),
-        }
-    }
-}
-
-/// u = −k (x − r), clamped to ±1; the gain is adjustable within [0.5, 4].
-struct Proportional {
-    spec: [ParameterSpec; 1],
-    gain: f64,
-    last_error: f64,
-}
-
-impl Controller for Proportional {
-    fn state_dim(&self) -> usize {
-        1
-    }
-    fn reference_dim(&self) -> usize {
-        1
-    }
-    fn action_dim(&self) -> usize {
-        1
-    }
-    fn compute(
-        &mut self,
-        x: &[f64],
-        r: &[f64],
-        u: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
-        if x.len() != 1 || r.len() != 1 || u.len() != 1 {
-            return Err(ControllerError::DimensionMismatch {
-                what: "slices",
-                expected: 1,
-                got: x.len(),
-            });
-        }
-        self.last_error = x[0] - r[0];
-        let raw = -self.gain * self.last_error;
-        u[0] = raw.clamp(-1.0, 1.0);
-        // no solver (no status), but a cost and a saturation to report
-        Ok(ControlReport {
-            status: None,
-            cost: Some(self.last_error * self.last_error),
-            active_constraints: Some(u32::from(raw.abs() > 1.0)),
-        })
-    }
-    fn optimizer_input_dim(&self) -> usize {
-        1
-    }
-    fn optimizer_inputs(&self, out: &mut [f64]) {
-        out[0] = self.last_error;
-    }
-    fn parameters(&self) -> &[ParameterSpec] {
-        &self.spec
-    }
-    fn parameter_value(&self, p: Parameter) -> Option<f64> {
-        (p == Parameter::StateWeightScale).then_some(self.gain)
-    }
-    fn apply(&mut self, adj: &Adjustment) -> Result<(), ControllerError> {
-        let s = &self.spec[0];
-        if adj.parameter != s.parameter {
-            return Err(ControllerError::UnsupportedParameter(adj.parameter));
-        }
-        if !(adj.value >= s.min && adj.value <= s.max) {
-            return Err(ControllerError::OutOfBounds {
-                parameter: s.parameter,
-                value: adj.value,
-                min: s.min,
-                max: s.max,
-            });
-        }
-        self.gain = adj.value;
-        Ok(())
-    }
-}
+mod common;
+use common::{integrator, Proportional};
 
 /// Raises the gain while entanglement is below baseline, by a fixed factor.
 struct RaiseGainWhenLoose;
@@ -156,11 +40,9 @@ impl AdaptationPolicy for RaiseGainWhenLoose {
 
 #[test]
 fn toy_loop_through_trait_objects() {
-    let mut plant: Box<dyn Plant> = Box::new(Integrator {
-        x: 1.0,
-        t: 0.0,
-        disturbance: 0.0,
-    });
+    let dt = 0.05;
+    // the toy plant: a disturbance appears halfway (cycle 200)
+    let mut plant: Box<dyn Plant> = Box::new(integrator(1.0, 200.0 * dt));
     let spec = ParameterSpec {
         parameter: Parameter::StateWeightScale,
         nominal: 1.0,
@@ -171,7 +53,8 @@ fn toy_loop_through_trait_objects() {
     let mut ctrl: Box<dyn Controller> = Box::new(Proportional {
         spec: [spec],
         gain: 1.0,
-        last_error: 0.0,
+        limit: 1.0,
+        error: 0.0,
     });
     let mut policy: Box<dyn AdaptationPolicy> = Box::new(RaiseGainWhenLoose);
     let mut gain = BoundedParameter::new(spec).unwrap();
@@ -179,21 +62,12 @@ fn toy_loop_through_trait_objects() {
     let mut twin = WindowedEntropies::new(5, 5, 5, 50).unwrap();
     let baseline = twin.metrics(EntropyEstimator::PlugIn);
 
-    let dt = 0.05;
-    let (mut y, mut u, mut feat) = ([0.0], [0.0], [0.0]);
+    let (mut y, mut u, mut feat) = ([0.0], [0.0], [0.0; 2]);
     let mut prev: Option<(u32, u32)> = None;
     let mut proposals = Vec::new();
     // the controller's gain after each cycle
     let mut gains = Vec::with_capacity(400);
     for k in 0..400 {
-        if k == 200 {
-            // a disturbance appears halfway
-            plant = Box::new(Integrator {
-                x: y[0],
-                t: plant.time_s(),
-                disturbance: 0.3,
-            });
-        }
         plant.measure(&mut y).unwrap();
         ctrl.compute(&y, &[0.0], &mut u).unwrap();
         assert!(u[0].abs() <= 1.0);

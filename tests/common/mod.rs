@@ -89,10 +89,11 @@ pub fn integrator(x: f64, fault_s: f64) -> Integrator {
     Integrator { x, t: 0.0, fault_s }
 }
 
-/// The toy loop's controller: gain 2, adaptable as the state-weight scale within [1, 4].
+/// The toy loop's controller: gain 2, action within ±2, gain adaptable as the state-weight scale within [1, 4].
 pub fn proportional() -> Proportional {
     Proportional {
         gain: 2.0,
+        limit: 2.0,
         error: 0.0,
         spec: [ParameterSpec {
             parameter: Parameter::StateWeightScale,
@@ -149,7 +150,9 @@ pub fn alarmed_loop(
     lp
 }
 
-/// x' = x + dt·(u + d), measured exactly; d switches on at `fault_s`.
+/// x' = x + dt·(u + d) plus a small deterministic wobble, measured exactly; d = 0.5 from
+/// `fault_s` on. It refuses what a plant may refuse (a wrong length, a non-finite action or
+/// step) and reports a blow-up past 10⁶ as a divergence.
 pub struct Integrator {
     pub x: f64,
     pub t: f64,
@@ -167,6 +170,7 @@ impl Plant for Integrator {
         self.t
     }
     fn step(&mut self, u: &[f64], dt: f64) -> Result<(), PlantError> {
+        PlantError::check_step(u, 1, dt)?;
         let d = if self.t >= self.fault_s { 0.5 } else { 0.0 };
         self.x += dt * (u[0] + d) + 0.01 * (self.t * 37.0).sin();
         self.t += dt;
@@ -176,16 +180,29 @@ impl Plant for Integrator {
         Ok(())
     }
     fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
-        y[0] = self.x;
-        Ok(())
+        match y {
+            [v] => {
+                *v = self.x;
+                Ok(())
+            }
+            _ => Err(PlantError::DimensionMismatch {
+                what: "measurement",
+                expected: 1,
+                got: y.len(),
+            }),
+        }
     }
 }
 
 /// The library's pass-through estimator (the measurement is the state).
 pub use infotwin::estimate::PassThrough;
 
+/// u = −k (x − r), clamped to ±`limit`; the gain `k` is the one adjustable parameter, within
+/// its spec's envelope. No solver (no status), but a cost `e²` and the saturation to report;
+/// its optimizer inputs are `e` and `e²`.
 pub struct Proportional {
     pub gain: f64,
+    pub limit: f64,
     pub error: f64,
     pub spec: [ParameterSpec; 1],
 }
@@ -206,6 +223,13 @@ impl Controller for Proportional {
         r: &[f64],
         u: &mut [f64],
     ) -> Result<ControlReport, ControllerError> {
+        if x.len() != 1 || r.len() != 1 || u.len() != 1 {
+            return Err(ControllerError::DimensionMismatch {
+                what: "slices",
+                expected: 1,
+                got: x.len(),
+            });
+        }
         if !r[0].is_finite() {
             return Err(ControllerError::NonFinite {
                 what: "reference",
@@ -213,9 +237,13 @@ impl Controller for Proportional {
             });
         }
         self.error = x[0] - r[0];
-        u[0] = (-self.gain * self.error).clamp(-2.0, 2.0);
-        // no optimizer: no status, cost or constraints to report
-        Ok(ControlReport::plain())
+        let raw = -self.gain * self.error;
+        u[0] = raw.clamp(-self.limit, self.limit);
+        Ok(ControlReport {
+            status: None,
+            cost: Some(self.error * self.error),
+            active_constraints: Some(u32::from(raw.abs() > self.limit)),
+        })
     }
     fn optimizer_input_dim(&self) -> usize {
         2
@@ -227,12 +255,15 @@ impl Controller for Proportional {
     fn parameters(&self) -> &[ParameterSpec] {
         &self.spec
     }
+    fn parameter_value(&self, p: Parameter) -> Option<f64> {
+        (p == self.spec[0].parameter).then_some(self.gain)
+    }
     fn apply(&mut self, adj: &Adjustment) -> Result<(), ControllerError> {
         let s = self.spec[0];
         if adj.parameter != s.parameter {
             return Err(ControllerError::UnsupportedParameter(adj.parameter));
         }
-        if adj.value < s.min || adj.value > s.max {
+        if !(adj.value >= s.min && adj.value <= s.max) {
             return Err(ControllerError::OutOfBounds {
                 parameter: s.parameter,
                 value: adj.value,
