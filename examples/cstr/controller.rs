@@ -58,32 +58,27 @@ pub fn mpc_model(p: &CstrParams) -> Result<ContinuousModel, infotwin::model::Mod
     ContinuousModel::new(2, 1, &a_flow, &[0.0, gamma * PER_MIN])?.with_drag_sensitivity(&a_rxn, 1.0)
 }
 
+/// What the twin may adjust, and within which envelope.
+const ENVELOPES: [ParameterSpec; 5] = {
+    use Parameter::*;
+    [
+        ParameterSpec::new(PredictionHorizon, HORIZON as f64, 10.0, 60.0, 0.5),
+        ParameterSpec::new(InputBoundScale, 1.0, 0.5, 1.2, 0.02),
+        ParameterSpec::new(DragCoefficient, 1.0, 0.5, 1.5, 0.005),
+        ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 0.02),
+        ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 0.02),
+    ]
+};
+
 /// The MPC with the envelopes of what the twin may adjust.
 pub fn mpc(p: &CstrParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
-    let spec = |parameter, nominal, min, max, max_rate_per_s| ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s,
-    };
     Ok(LinearMpc::builder_continuous(mpc_model(p)?, CONTROL_DT_S)
         .horizon(HORIZON)
         .state_weight(&[400.0, 1.0])
         .input_weight(&[0.1])
         .input_bounds(&[-FEEDBACK_LIMIT], &[FEEDBACK_LIMIT])
         .iterative_refinement(false)
-        .parameter(spec(
-            Parameter::PredictionHorizon,
-            HORIZON as f64,
-            10.0,
-            60.0,
-            0.5,
-        ))
-        .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 1.2, 0.02))
-        .parameter(spec(Parameter::DragCoefficient, 1.0, 0.5, 1.5, 0.005))
-        .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 0.02))
-        .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 0.02))
+        .parameters(&ENVELOPES)
         .build()?)
 }
 

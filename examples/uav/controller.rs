@@ -55,16 +55,21 @@ pub fn translational_model(mass_kg: f64) -> Result<ContinuousModel, infotwin::mo
     ContinuousModel::new(NX, NU, &ac, &bc)?.with_drag_sensitivity(&e, DRAG_NOMINAL)
 }
 
+/// What the twin may adjust, and within which envelope.
+const ENVELOPES: [ParameterSpec; 5] = {
+    use Parameter::*;
+    [
+        ParameterSpec::new(PredictionHorizon, HORIZON as f64, 10.0, 60.0, 10.0),
+        ParameterSpec::new(InputBoundScale, 1.0, 0.5, 1.15, 0.5),
+        ParameterSpec::new(DragCoefficient, DRAG_NOMINAL, 0.0, 0.2, 0.05),
+        ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 1.0),
+        ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 1.0),
+    ]
+};
+
 /// The position MPC (on the error and the feedback part of the command, see [`TrackingMpc`]),
 /// with the envelopes of the parameters the twin may adjust.
 pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>> {
-    let spec = |parameter, nominal, min, max, max_rate_per_s| ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s,
-    };
     Ok(
         LinearMpc::builder_continuous(translational_model(params.mass_kg)?, CONTROL_DT_S)
             .horizon(HORIZON)
@@ -72,23 +77,7 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
             .input_weight(&[1.0, 1.0, 1.0])
             .input_bounds(&[-FEEDBACK_LIMIT; NU], &[FEEDBACK_LIMIT; NU])
             .iterative_refinement(false)
-            .parameter(spec(
-                Parameter::PredictionHorizon,
-                HORIZON as f64,
-                10.0,
-                60.0,
-                10.0,
-            ))
-            .parameter(spec(Parameter::InputBoundScale, 1.0, 0.5, 1.15, 0.5))
-            .parameter(spec(
-                Parameter::DragCoefficient,
-                DRAG_NOMINAL,
-                0.0,
-                0.2,
-                0.05,
-            ))
-            .parameter(spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0, 1.0))
-            .parameter(spec(Parameter::InputWeightScale, 1.0, 0.25, 4.0, 1.0))
+            .parameters(&ENVELOPES)
             .build()?,
     )
 }

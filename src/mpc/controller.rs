@@ -177,6 +177,12 @@ impl LinearMpcBuilder {
         self
     }
 
+    /// Declares several adjustable parameters, as [`parameter`](Self::parameter) each in turn.
+    pub fn parameters(mut self, specs: &[ParameterSpec]) -> Self {
+        self.parameters.extend_from_slice(specs);
+        self
+    }
+
     /// Validates the configuration, computes the terminal weight and sets up the QP.
     ///
     /// # Errors

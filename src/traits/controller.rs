@@ -161,6 +161,26 @@ pub struct ParameterSpec {
     pub max_rate_per_s: f64,
 }
 
+impl ParameterSpec {
+    /// The envelope of `parameter`: nominal value, bounds and largest change per second
+    /// (checked where it is used, e.g. by [`BoundedParameter::new`](crate::adapt::BoundedParameter::new)).
+    pub const fn new(
+        parameter: Parameter,
+        nominal: f64,
+        min: f64,
+        max: f64,
+        max_rate_per_s: f64,
+    ) -> Self {
+        ParameterSpec {
+            parameter,
+            nominal,
+            min,
+            max,
+            max_rate_per_s,
+        }
+    }
+}
+
 /// A parameter's envelope and its current value.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ParameterState {
@@ -234,15 +254,14 @@ impl ControllerError {
     /// # Errors
     /// That mismatch.
     pub fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), Self> {
-        if v.len() == expected {
-            Ok(())
-        } else {
-            Err(ControllerError::DimensionMismatch {
+        if v.len() != expected {
+            return Err(ControllerError::DimensionMismatch {
                 what,
                 expected,
                 got: v.len(),
-            })
+            });
         }
+        Ok(())
     }
 
     /// [`NonFinite`](Self::NonFinite) naming `what` and the first NaN or ±∞ of `v`, if any.
