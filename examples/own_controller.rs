@@ -10,14 +10,13 @@ use infotwin::fit::{self, FitData, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::metrics::EntropyEstimator;
 use infotwin::runner::{ClosedLoop, Cycle};
 use infotwin::score::{self, RunScore, TwinAlarms};
-use infotwin::traits::{ControlReport, Controller, ControllerError, Plant, PlantError};
+use infotwin::traits::{ControlReport, ControlResult, Controller, Plant, PlantError};
 use infotwin::twin::{ChannelSpec, Twin};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 type Res<T> = Result<T, Box<dyn Error>>;
-type Report = Result<ControlReport, ControllerError>;
 
 const DT_S: f64 = 0.1; // control period
 const RUN_S: f64 = 600.0; // every run lasts 10 min
@@ -85,7 +84,7 @@ impl Controller for Pi {
     fn action_dim(&self) -> usize {
         1
     }
-    fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> Report {
+    fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> ControlResult {
         self.e = r[0] - x[0];
         let hold = OUTLET * (19.62 * r[0]).sqrt() / K_PUMP; // feedforward: the volts that hold r
         let raw = hold + KP * self.e + KI * (self.integral + self.e * DT_S);

@@ -5,7 +5,7 @@
 
 use infotwin::mpc::LinearMpc;
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec,
+    Adjustment, ControlResult, Controller, ControllerError, Parameter, ParameterSpec,
 };
 
 /// What a plant adds around the MPC; [`OffsetFree`] does the rest (the slices' checks, the
@@ -106,7 +106,7 @@ impl<L: Law> Controller for OffsetFree<L> {
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
+    ) -> ControlResult {
         let (nx, nr, nu) = L::DIMS;
         ControllerError::check_len("estimate", estimate, nx)?;
         ControllerError::check_len("reference", reference, nr)?;

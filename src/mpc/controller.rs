@@ -1,5 +1,6 @@
 use crate::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, Parameter,
+    ParameterSpec, SolveStatus,
 };
 
 use super::qp::{QpSpec, SparseQp};
@@ -534,12 +535,8 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
     check_vec("u_lo (scaled)", &u_lo, nu)?;
     check_vec("u_hi (scaled)", &u_hi, nu)?;
     let qp = SparseQp::new(&QpSpec {
-        nx,
-        nu,
+        model: &model,
         horizon: t.horizon,
-        a: model.a(),
-        b: model.b(),
-        d: model.d(),
         q: &q,
         r: &r,
         p: &p,
@@ -929,7 +926,7 @@ impl Controller for LinearMpc {
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
+    ) -> ControlResult {
         let (nx, nu, np) = (self.design.nx, self.design.nu, self.tuning.horizon);
         ControllerError::check_len("estimate", estimate, nx)?;
         ControllerError::check_len("reference", reference, nx + nu)?;

@@ -20,17 +20,14 @@ use clarabel::solver::{
 };
 
 use crate::model::dense::mat_vec;
-use crate::model::ModelError;
+use crate::model::{LinearModel, ModelError};
 use crate::traits::SolveStatus;
 
 /// Everything needed to assemble the QP.
 pub(crate) struct QpSpec<'a> {
-    pub nx: usize,
-    pub nu: usize,
+    /// The prediction model: `A`, `B`, the offset `d` and the sizes.
+    pub model: &'a LinearModel,
     pub horizon: usize,
-    pub a: &'a [f64],
-    pub b: &'a [f64],
-    pub d: &'a [f64],
     pub q: &'a [f64],
     pub r: &'a [f64],
     pub p: &'a [f64],
@@ -88,7 +85,7 @@ fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, ModelError> {
 
 impl SparseQp {
     pub(crate) fn new(spec: &QpSpec<'_>) -> Result<Self, ModelError> {
-        let (nx, nu, np) = (spec.nx, spec.nu, spec.horizon);
+        let (nx, nu, np) = (spec.model.nx(), spec.model.nu(), spec.horizon);
         let w = nx + nu;
         let n = np * w;
         let m_eq = np * nx;
@@ -131,7 +128,7 @@ impl SparseQp {
                 p_colptr.push(p_rowval.len());
                 for i in 0..nx {
                     a_rowval.push(k * nx + i);
-                    a_nzval.push(-spec.b[i * nu + j]);
+                    a_nzval.push(-spec.model.b()[i * nu + j]);
                 }
                 let row = m_eq + 2 * (k * nu + j);
                 a_rowval.push(row);
@@ -153,7 +150,7 @@ impl SparseQp {
                 if k + 1 < np {
                     for i in 0..nx {
                         a_rowval.push((k + 1) * nx + i);
-                        a_nzval.push(-spec.a[i * nx + j]);
+                        a_nzval.push(-spec.model.a()[i * nx + j]);
                     }
                 }
                 for (r, sr) in state_rows.iter().enumerate() {
@@ -170,7 +167,7 @@ impl SparseQp {
 
         let mut b = vec![0.0; m];
         for k in 0..np {
-            b[k * nx..(k + 1) * nx].copy_from_slice(spec.d);
+            b[k * nx..(k + 1) * nx].copy_from_slice(spec.model.d());
         }
         for k in 0..np {
             for r in 0..ns {
@@ -201,8 +198,8 @@ impl SparseQp {
             q,
             b: qp_b,
             m_eq,
-            a: spec.a.to_vec(),
-            d: spec.d.to_vec(),
+            a: spec.model.a().to_vec(),
+            d: spec.model.d().to_vec(),
             q_w: spec.q.to_vec(),
             r_w: spec.r.to_vec(),
             p_w: spec.p.to_vec(),

@@ -287,6 +287,9 @@ impl ControllerError {
     }
 }
 
+/// What [`Controller::compute`] returns: the cycle's report, or why the inputs were refused.
+pub type ControlResult = Result<ControlReport, ControllerError>;
+
 /// A feedback controller the twin can watch and tune.
 ///
 /// Each cycle the runner calls [`compute`](Controller::compute) with the state estimate and
@@ -319,12 +322,8 @@ pub trait Controller {
     /// # Errors
     /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is
     /// then left unchanged.
-    fn compute(
-        &mut self,
-        estimate: &[f64],
-        reference: &[f64],
-        action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError>;
+    fn compute(&mut self, estimate: &[f64], reference: &[f64], action: &mut [f64])
+        -> ControlResult;
 
     /// Number of optimizer-input features [`optimizer_inputs`](Controller::optimizer_inputs)
     /// writes (0 by default).

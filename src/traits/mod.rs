@@ -20,8 +20,8 @@ mod estimator;
 mod plant;
 
 pub use controller::{
-    Adjustment, ControlReport, Controller, ControllerError, CustomParameter, Parameter,
-    ParameterSpec, ParameterState, SolveStatus,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, CustomParameter,
+    Parameter, ParameterSpec, ParameterState, SolveStatus,
 };
 pub use discretizer::{BinCounters, DiscretizeError, Discretizer, Placement};
 pub use estimator::{EstimatorError, StateEstimator};

@@ -9,8 +9,8 @@ use infotwin::discretize::Uniform;
 use infotwin::metrics::EntropyEstimator;
 use infotwin::runner::{no_hook, ClosedLoop};
 use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, Plant,
-    PlantError,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, Parameter,
+    ParameterSpec, Plant, PlantError,
 };
 use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
 
@@ -217,12 +217,7 @@ impl Controller for Proportional {
     fn action_dim(&self) -> usize {
         1
     }
-    fn compute(
-        &mut self,
-        x: &[f64],
-        r: &[f64],
-        u: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
+    fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> ControlResult {
         if x.len() != 1 || r.len() != 1 || u.len() != 1 {
             return Err(ControllerError::DimensionMismatch {
                 what: "slices",
