@@ -687,7 +687,6 @@ fn any_metrics() -> impl Strategy<Value = EntanglementMetrics> {
             asymmetry: asym,
             memory: mem,
             bipredictability: psi / 3.0,
-            ..EntanglementMetrics::default()
         })
 }
 

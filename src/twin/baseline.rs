@@ -321,7 +321,6 @@ impl ChannelBaseline {
             asymmetry: self.stats(Metric::Asymmetry).mean,
             memory: self.stats(Metric::Memory).mean,
             bipredictability: self.stats(Metric::Bipredictability).mean,
-            ..EntanglementMetrics::default()
         }
     }
 }
