@@ -383,3 +383,97 @@ fn builder_validation() {
     assert!(kf.reset(&[1.0], &[1.0, 1.0]).is_err());
     assert_eq!(kf.state(), &[1.0, 2.0]);
 }
+
+// ------------------------------------------------ relinearised model, longer measurement
+
+/// The model a relinearised test filter uses at estimate `x`: the constant-velocity model with
+/// a drag term `−0.1·|v|` and an offset that depends on the estimate.
+fn model_at(x: &[f64]) -> LinearModel {
+    let drag = 0.1 * x[1].abs().min(5.0);
+    LinearModel::new(2, 1, &[1.0, 0.1, 0.0, 1.0 - 0.1 * drag], &[0.005, 0.1], 0.1)
+        .unwrap()
+        .with_affine(&[0.0, 0.01 * x[0].sin()])
+        .unwrap()
+}
+
+#[test]
+fn relinearized_filter_predicts_with_the_model_of_its_own_estimate() {
+    let build = || {
+        KalmanFilter::builder(cv_model(), &C, 1)
+            .process_noise(&[1e-4, 1e-3])
+            .measurement_noise(&[0.01])
+    };
+    // the closure is asked at the estimate before each update (None: the model in force
+    // stays — here on every third call)
+    let calls = std::sync::Mutex::new(0_u32);
+    let mut relin = build()
+        .relinearized(move |x, u, dt_s| {
+            assert_eq!((x.len(), u.len(), dt_s), (2, 1, 0.1));
+            let mut n = calls.lock().unwrap();
+            *n += 1;
+            (*n % 3 != 0).then(|| model_at(x))
+        })
+        .build()
+        .unwrap();
+    // the same filter with the models set by hand from the outside
+    let mut manual = build().build().unwrap();
+    let mut noise = Noise::new(3);
+    let (mut xr, mut xm) = ([0.0; 2], [0.0; 2]);
+    for k in 1..=200_u32 {
+        let y = [0.02 * f64::from(k) + 0.1 * noise.normal()];
+        let u = [(f64::from(k) * 0.1).cos()];
+        if k % 3 != 0 {
+            manual.set_model(model_at(manual.state())).unwrap();
+        }
+        relin.update(&y, &u, 0.1, &mut xr).unwrap();
+        manual.update(&y, &u, 0.1, &mut xm).unwrap();
+        assert_eq!(xr, xm, "cycle {k}");
+        assert_eq!(relin.model(), manual.model(), "cycle {k}");
+    }
+    // a model of other dimensions is refused and the one in force kept
+    let mut odd = build()
+        .relinearized(|_, _, _| Some(LinearModel::new(1, 1, &[1.0], &[1.0], 0.1).unwrap()))
+        .build()
+        .unwrap();
+    odd.update(&[0.1], &[0.0], 0.1, &mut xr).unwrap();
+    assert_eq!(odd.model(), &cv_model());
+}
+
+#[test]
+fn a_longer_measurement_is_read_up_to_ny() {
+    let mut long = KalmanFilter::builder(cv_model(), &C, 1)
+        .measurement_len(3)
+        .build()
+        .unwrap();
+    let mut plain = KalmanFilter::builder(cv_model(), &C, 1).build().unwrap();
+    assert_eq!(long.measurement_dim(), 3);
+    let (mut xl, mut xp) = ([0.0; 2], [0.0; 2]);
+    // what lies past ny is ignored, even when it is not finite
+    for (k, tail) in [[0.0, 0.0], [f64::NAN, 1e300], [f64::INFINITY, -7.0]]
+        .iter()
+        .enumerate()
+    {
+        let y0 = 0.1 * k as f64;
+        long.update(&[y0, tail[0], tail[1]], &[0.0], 0.1, &mut xl)
+            .unwrap();
+        plain.update(&[y0], &[0.0], 0.1, &mut xp).unwrap();
+        assert_eq!(xl, xp);
+        assert_eq!(long.innovation(), plain.innovation());
+    }
+    // the measurement must have the declared length, and the length cover ny
+    assert_eq!(
+        long.update(&[0.0], &[0.0], 0.1, &mut xl),
+        Err(EstimatorError::DimensionMismatch {
+            what: "measurement",
+            expected: 3,
+            got: 1
+        })
+    );
+    assert_eq!(xl, xp);
+    assert!(matches!(
+        KalmanFilter::builder(cv_model(), &[1.0, 0.0, 0.0, 1.0], 2)
+            .measurement_len(1)
+            .build(),
+        Err(ModelError::DimensionMismatch { .. })
+    ));
+}
