@@ -575,7 +575,7 @@ mod tests {
 
     fn gauss(n: usize, seed: u64) -> Vec<f64> {
         // Box–Muller on a splitmix stream: enough for in-control tests
-        let mut stream = crate::rng::SplitMix64::new(seed);
+        let mut stream = crate::rng::Draws::new(0.0, seed);
         let mut next = || stream.uniform();
         (0..n)
             .map(|_| {
