@@ -1,7 +1,6 @@
 //! Adaptation: the paper's laws on known numbers, re-identification on synthetic data, and the
 //! feedback stage's envelope, rate limit, hysteresis and alerts for every input.
 
-mod common;
 use infotwin::adapt::AdaptationPolicy;
 use infotwin::adapt::{
     AdaptWhen, AlertKind, AsymmetryReference, Bound, Equation, Feedback, FeedbackError,
@@ -61,7 +60,9 @@ fn signal(
     }
 }
 
-use common::envelope as spec;
+fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64, rate: f64) -> ParameterSpec {
+    ParameterSpec::new(parameter, nominal, min, max, rate)
+}
 
 /// One envelope for each of the seven parameters.
 fn all_specs() -> Vec<ParameterSpec> {

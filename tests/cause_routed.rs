@@ -6,7 +6,7 @@ use infotwin::adapt::{
     AdaptationPolicy, Alert, AlertKind, AlertRanker, CauseRoutedPolicy, CauseRoutedSettings,
     Equation, RankSettings, Regressor, ReidentSettings,
 };
-use infotwin::metrics::EntanglementMetrics;
+use infotwin::metrics::{EntanglementMetrics, Entropies};
 use infotwin::runner::{no_hook, Cycle};
 use infotwin::signal::{Cause, Crossings, TwinSignal};
 use infotwin::traits::{Adjustment, CustomParameter, Parameter, ParameterSpec, ParameterState};
@@ -16,7 +16,7 @@ mod common;
 
 /// An envelope changing by at most 1 per second.
 fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64) -> ParameterSpec {
-    common::envelope(parameter, nominal, min, max, 1.0)
+    ParameterSpec::new(parameter, nominal, min, max, 1.0)
 }
 
 /// Every parameter a remedy may ask for, at nominal.
@@ -41,7 +41,10 @@ fn all() -> Vec<ParameterState> {
 fn metrics(h_s: f64, psi: f64, asymmetry: f64, memory: f64) -> EntanglementMetrics {
     EntanglementMetrics {
         n: 250,
-        h_s,
+        entropies: Entropies {
+            h_s,
+            ..Default::default()
+        },
         psi,
         asymmetry,
         memory,

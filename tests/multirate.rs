@@ -25,7 +25,7 @@ struct Clocked {
 fn clocked() -> Clocked {
     Clocked {
         law: common::proportional(),
-        spec: [common::envelope(
+        spec: [ParameterSpec::new(
             Parameter::SamplingTime,
             0.02,
             0.005,
@@ -253,7 +253,7 @@ fn the_mpc_re_discretises_when_the_loop_shortens_its_period() {
     let mpc = LinearMpc::builder_continuous(model, 0.1)
         .horizon(20)
         .input_bounds(&[-1.0], &[1.0])
-        .parameter(common::envelope(
+        .parameter(ParameterSpec::new(
             Parameter::SamplingTime,
             0.1,
             0.025,

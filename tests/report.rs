@@ -371,6 +371,8 @@ fn recorder_cost_removes_the_clock_once_per_timed_interval() {
             alerts: &[],
             unmonitored: false,
             dropped: false,
+            period_s: 0.02,
+            twin_tick: true,
             estimator_error: None,
             refused_adjustments: 0,
             controller_ns: c,

@@ -37,10 +37,11 @@ use infotwin::adapt::{
     AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, Regressor, ReidentSettings,
     ReidentificationPolicy,
 };
+use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
 
-use controller::{CstrEstimator, CstrMpc, CONTROL_DT_S, OPERATING_POINT};
+use controller::{CstrMpc, CONTROL_DT_S, OPERATING_POINT};
 use plant::{Cstr, CstrParams};
 use run::{Help, RunPlant};
 use scenario::Scenario;
@@ -50,7 +51,6 @@ pub struct Reactor;
 
 impl RunPlant for Reactor {
     type Plant = Cstr;
-    type Estimator = CstrEstimator;
     type Controller = CstrMpc;
     type Scenario = Scenario;
     /// The state `(C_A, T)`, the set point and the concentration's feed-forward at the start
@@ -122,10 +122,10 @@ impl RunPlant for Reactor {
         _: Scenario,
         seed: u64,
         dob_gain: f64,
-    ) -> Result<(Cstr, CstrEstimator, CstrMpc, Option<Vec<f64>>), Box<dyn Error>> {
+    ) -> Result<(Cstr, KalmanFilter, CstrMpc, Option<Vec<f64>>), Box<dyn Error>> {
         let params = CstrParams::default();
         let (ca0, t0, tc0) = OPERATING_POINT;
-        let estimator = CstrEstimator::new(params, [ca0, t0], tc0)?;
+        let estimator = controller::estimator(params, [ca0, t0], tc0)?;
         let mpc = CstrMpc::new(controller::mpc(&params)?, params)
             .with_disturbance_observer(dob_gain)
             .observer_envelope(Self::DOB_GAIN);

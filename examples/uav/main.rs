@@ -44,11 +44,12 @@ use infotwin::adapt::{
     AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, ReidentSettings,
     ReidentificationPolicy,
 };
+use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
 
 use attitude::{Vehicle, VehicleConfig};
-use controller::{TrackingMpc, TranslationalEstimator, CONTROL_DT_S, NU, NX};
+use controller::{TrackingMpc, CONTROL_DT_S, NU, NX};
 use output::Timeseries;
 use run::{Help, RunPlant};
 use scenario::Scenario;
@@ -58,7 +59,6 @@ pub struct Uav;
 
 impl RunPlant for Uav {
     type Plant = Vehicle;
-    type Estimator = TranslationalEstimator;
     type Controller = TrackingMpc;
     type Scenario = Scenario;
     /// Position, motor speeds, wind, reference position.
@@ -130,19 +130,11 @@ impl RunPlant for Uav {
         scenario: Scenario,
         seed: u64,
         dob_gain: f64,
-    ) -> Result<
-        (
-            Vehicle,
-            TranslationalEstimator,
-            TrackingMpc,
-            Option<Vec<f64>>,
-        ),
-        Box<dyn Error>,
-    > {
+    ) -> Result<(Vehicle, KalmanFilter, TrackingMpc, Option<Vec<f64>>), Box<dyn Error>> {
         let p0 = scenario.reference().sample(0.0).p;
         let config = VehicleConfig::default();
         let mass_kg = config.params.mass_kg;
-        let estimator = TranslationalEstimator::new(&config.params, &config.sensor_noise, p0)?;
+        let estimator = controller::estimator(&config.params, &config.sensor_noise, p0)?;
         let mpc = TrackingMpc::new(controller::mpc(&config.params)?, mass_kg)
             .with_disturbance_observer(dob_gain)
             .observer_envelope(Self::DOB_GAIN);
