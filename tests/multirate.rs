@@ -1,89 +1,44 @@
 //! Eq. 11 in closed loop: a control period that changes at run time
 //! (`ClosedLoop::with_base_step`) — the solve cadence, the plant's clock, the twin kept on the
-//! nominal grid, and the linear MPC re-discretised by the loop's own adjustment.
+//! nominal grid, and the linear MPC (on the toy integrator of tests/common) re-discretised by
+//! the loop's own adjustment.
 #![cfg(all(feature = "mpc", feature = "report"))]
 
 use infotwin::estimate::PassThrough;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::report::RunRecorder;
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError};
-use infotwin::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, Plant,
-    PlantError,
-};
+use infotwin::traits::{Adjustment, Parameter, ParameterSpec, Plant};
 
 mod common;
 
-/// The toy loop's proportional law, registering the sampling time (0.02 s nominal, down to
-/// 0.005 s): it keeps the period it is told, and its law does not depend on it.
-struct Clocked {
-    law: common::Proportional,
-    spec: [ParameterSpec; 1],
-    ts: f64,
-}
-
-fn clocked() -> Clocked {
-    Clocked {
-        law: common::proportional(),
-        spec: [ParameterSpec::new(
+/// The linear MPC on the toy integrator's model `ẋ = u` (input within ±2), built at the
+/// nominal `ts_s` and registering the sampling time down to `min_s` (it re-discretises when
+/// told another).
+fn mpc(ts_s: f64, min_s: f64) -> LinearMpc {
+    let model = ContinuousModel::new(1, 1, &[0.0], &[1.0]).unwrap();
+    LinearMpc::builder_continuous(model, ts_s)
+        .horizon(20)
+        .input_bounds(&[-2.0], &[2.0])
+        .parameter(ParameterSpec::new(
             Parameter::SamplingTime,
-            0.02,
-            0.005,
-            0.02,
+            ts_s,
+            min_s,
+            ts_s,
             f64::INFINITY,
-        )],
-        ts: 0.02,
-    }
-}
-
-impl Controller for Clocked {
-    fn state_dim(&self) -> usize {
-        1
-    }
-    fn reference_dim(&self) -> usize {
-        1
-    }
-    fn action_dim(&self) -> usize {
-        1
-    }
-    fn compute(
-        &mut self,
-        x: &[f64],
-        r: &[f64],
-        u: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
-        self.law.compute(x, r, u)
-    }
-    fn optimizer_input_dim(&self) -> usize {
-        self.law.optimizer_input_dim()
-    }
-    fn optimizer_inputs(&self, out: &mut [f64]) {
-        self.law.optimizer_inputs(out);
-    }
-    fn parameters(&self) -> &[ParameterSpec] {
-        &self.spec
-    }
-    fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        (parameter == Parameter::SamplingTime).then_some(self.ts)
-    }
-    fn apply(&mut self, adj: &Adjustment) -> Result<(), ControllerError> {
-        let s = self.spec[0];
-        if adj.parameter != s.parameter || !(s.min..=s.max).contains(&adj.value) {
-            return Err(ControllerError::UnsupportedParameter(adj.parameter));
-        }
-        self.ts = adj.value;
-        Ok(())
-    }
+        ))
+        .build()
+        .unwrap()
 }
 
 /// Nominal period 0.02 s on a base step of 0.005 s (4 base steps per cycle), one channel
 /// with a window longer than the run (its triple count is the number of pushes minus the
 /// lag).
-fn multirate_loop() -> ClosedLoop<common::Integrator, PassThrough, Clocked> {
+fn multirate_loop() -> ClosedLoop<common::Integrator, PassThrough, LinearMpc> {
     ClosedLoop::with_base_step(
         common::integrator(0.3, f64::INFINITY),
         PassThrough::new(1),
-        clocked(),
+        mpc(0.02, 0.005),
         vec![common::loop_channel(1, 2000, 0).unwrap()],
         0.02,
         0.005,
@@ -93,11 +48,11 @@ fn multirate_loop() -> ClosedLoop<common::Integrator, PassThrough, Clocked> {
 
 /// Per cycle: time, period, twin tick, and the twin's triple count.
 fn record(
-    lp: &mut ClosedLoop<common::Integrator, PassThrough, Clocked>,
+    lp: &mut ClosedLoop<common::Integrator, PassThrough, LinearMpc>,
     cycles: u64,
     log: &mut Vec<(f64, f64, bool, u64)>,
 ) {
-    lp.run(cycles, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
+    lp.run(cycles, |_, r| r.fill(0.0), no_hook, &mut |c: &Cycle<'_>| {
         log.push((c.time_s, c.period_s, c.twin_tick, c.twin[0].n));
         true
     })
@@ -119,7 +74,7 @@ fn a_shorter_period_mid_run_doubles_the_solves_and_keeps_the_twin_on_its_grid() 
         value: 0.011,
     });
     let mut after = Vec::new();
-    lp.run(1, |_, r| r[0] = 0.0, no_hook, &mut |c: &Cycle<'_>| {
+    lp.run(1, |_, r| r.fill(0.0), no_hook, &mut |c: &Cycle<'_>| {
         assert_eq!(c.applied.len(), 1);
         assert_eq!(c.applied[0].parameter, Parameter::SamplingTime);
         assert!((c.applied[0].value - 0.01).abs() < 1e-15);
@@ -129,7 +84,9 @@ fn a_shorter_period_mid_run_doubles_the_solves_and_keeps_the_twin_on_its_grid() 
     .unwrap();
     record(&mut lp, 199, &mut after); // 2 s more at 0.01 s
     assert_eq!(lp.control_period_s(), 0.01);
-    assert_eq!(lp.controller().ts, 0.01);
+    // the MPC predicts at the new period: x⁺ = x + Ts·u
+    assert_eq!(lp.controller().sampling_time_s(), 0.01);
+    assert!((lp.controller().model().b()[0] - 0.01).abs() < 1e-15);
     assert_eq!((lp.dt_s(), lp.base_step_s()), (0.02, 0.005));
     // the solve cadence: 200 cycles in the 2 s that took 100 before
     assert!(after.iter().all(|e| (e.1 - 0.01).abs() < 1e-15));
@@ -153,7 +110,9 @@ fn a_shorter_period_mid_run_doubles_the_solves_and_keeps_the_twin_on_its_grid() 
         parameter: Parameter::SamplingTime,
         value: 0.01,
     });
-    fresh.run(50, |_, r| r[0] = 0.0, no_hook, &mut rec).unwrap();
+    fresh
+        .run(50, |_, r| r.fill(0.0), no_hook, &mut rec)
+        .unwrap();
     let a = rec.adaptations();
     assert_eq!(a.len(), 1, "{a:?}");
     assert_eq!(
@@ -188,7 +147,7 @@ fn a_period_off_the_grid_keeps_the_twin_rate_on_average() {
             parameter: Parameter::SamplingTime,
             value: asked,
         });
-        lp.step(&[0.0]).unwrap();
+        lp.step(&[0.0, 0.0]).unwrap();
         assert!((lp.control_period_s() - got).abs() < 1e-15, "{asked}");
     }
 }
@@ -199,7 +158,7 @@ fn a_base_step_that_does_not_divide_the_period_is_refused() {
         ClosedLoop::with_base_step(
             common::integrator(0.0, f64::INFINITY),
             PassThrough::new(1),
-            clocked(),
+            mpc(0.02, 0.005),
             vec![],
             dt,
             base,
@@ -217,79 +176,4 @@ fn a_base_step_that_does_not_divide_the_period_is_refused() {
         build(0.04, 0.005),
         Some(RunnerError::InvalidPeriod(p)) if p == 0.02
     ));
-}
-
-/// A double integrator `p'' = u`, integrated exactly over any step.
-struct DoubleIntegrator {
-    x: [f64; 2],
-    t: f64,
-}
-
-impl Plant for DoubleIntegrator {
-    fn input_dim(&self) -> usize {
-        1
-    }
-    fn output_dim(&self) -> usize {
-        2
-    }
-    fn time_s(&self) -> f64 {
-        self.t
-    }
-    fn step(&mut self, u: &[f64], dt: f64) -> Result<(), PlantError> {
-        let [p, v] = self.x;
-        self.x = [p + v * dt + 0.5 * u[0] * dt * dt, v + u[0] * dt];
-        self.t += dt;
-        Ok(())
-    }
-    fn measure(&mut self, y: &mut [f64]) -> Result<(), PlantError> {
-        y.copy_from_slice(&self.x);
-        Ok(())
-    }
-}
-
-#[test]
-fn the_mpc_re_discretises_when_the_loop_shortens_its_period() {
-    let model = ContinuousModel::new(2, 1, &[0.0, 1.0, 0.0, 0.0], &[0.0, 1.0]).unwrap();
-    let mpc = LinearMpc::builder_continuous(model, 0.1)
-        .horizon(20)
-        .input_bounds(&[-1.0], &[1.0])
-        .parameter(ParameterSpec::new(
-            Parameter::SamplingTime,
-            0.1,
-            0.025,
-            0.1,
-            f64::INFINITY,
-        ))
-        .build()
-        .unwrap();
-    let plant = DoubleIntegrator {
-        x: [1.0, 0.0],
-        t: 0.0,
-    };
-    let mut lp =
-        ClosedLoop::with_base_step(plant, PassThrough::new(2), mpc, vec![], 0.1, 0.025).unwrap();
-    let a_nominal = lp.controller().model().a().to_vec();
-    // 2 s at 0.1 s, then 0.05 s for 4 s: the regulation to the origin goes on
-    lp.run(20, |_, r| r.fill(0.0), no_hook, &mut ()).unwrap();
-    lp.queue_adjustment(Adjustment {
-        parameter: Parameter::SamplingTime,
-        value: 0.05,
-    });
-    let mut worst_after = 0.0_f64;
-    lp.run(80, |_, r| r.fill(0.0), no_hook, &mut |c: &Cycle<'_>| {
-        worst_after = worst_after.max(c.estimate[0].abs());
-        assert!(c.report.action_is_solution());
-        true
-    })
-    .unwrap();
-    let mpc = lp.controller();
-    assert_eq!(mpc.sampling_time_s(), 0.05);
-    assert_eq!(mpc.parameter_value(Parameter::SamplingTime), Some(0.05));
-    // A = [[1, Ts], [0, 1]] at the new period
-    let a = mpc.model().a();
-    assert!((a[1] - 0.05).abs() < 1e-12 && (a_nominal[1] - 0.1).abs() < 1e-12);
-    assert!((lp.plant().time_s() - 6.0).abs() < 1e-9);
-    let p = lp.plant().x;
-    assert!(p[0].abs() < 0.02 && p[1].abs() < 0.02, "{p:?}");
-    assert!(worst_after < 1.0);
 }

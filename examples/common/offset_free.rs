@@ -8,6 +8,12 @@ use infotwin::traits::{
     Adjustment, ControlResult, Controller, ControllerError, Parameter, ParameterSpec,
 };
 
+/// The envelope of the MPC's sampling time (eq. 11): nominal `nominal_s`, shortened down to
+/// `min_s`, never lengthened, by at most 0.01 s per second.
+pub const fn sampling_time_envelope(nominal_s: f64, min_s: f64) -> ParameterSpec {
+    ParameterSpec::new(Parameter::SamplingTime, nominal_s, min_s, nominal_s, 0.01)
+}
+
 /// What a plant adds around the MPC; [`OffsetFree`] does the rest (the slices' checks, the
 /// solve, the observer's update).
 pub trait Law {

@@ -72,13 +72,7 @@ const ENVELOPES: [ParameterSpec; 6] = {
         ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 0.02),
         ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 0.02),
         // eq. 11: down to 1.5 s, on a 0.5 s grid
-        ParameterSpec::new(
-            SamplingTime,
-            CONTROL_DT_S,
-            MIN_CONTROL_DT_S,
-            CONTROL_DT_S,
-            0.01,
-        ),
+        crate::offset_free::sampling_time_envelope(CONTROL_DT_S, MIN_CONTROL_DT_S),
     ]
 };
 

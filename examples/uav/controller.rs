@@ -69,13 +69,7 @@ const ENVELOPES: [ParameterSpec; 6] = {
         ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 1.0),
         ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 1.0),
         // eq. 11: down to 100 Hz, on the inner loop's 2 ms grid
-        ParameterSpec::new(
-            SamplingTime,
-            CONTROL_DT_S,
-            MIN_CONTROL_DT_S,
-            CONTROL_DT_S,
-            0.01,
-        ),
+        crate::offset_free::sampling_time_envelope(CONTROL_DT_S, MIN_CONTROL_DT_S),
     ]
 };
 
