@@ -150,6 +150,14 @@ fn a_period_off_the_grid_keeps_the_twin_rate_on_average() {
         lp.step(&[0.0, 0.0]).unwrap();
         assert!((lp.control_period_s() - got).abs() < 1e-15, "{asked}");
     }
+    // a request that rounds to the period in force is absorbed: neither applied nor refused
+    lp.queue_adjustment(Adjustment {
+        parameter: Parameter::SamplingTime,
+        value: 0.0055,
+    });
+    let c = lp.step(&[0.0, 0.0]).unwrap();
+    assert_eq!((c.applied.len(), c.refused_adjustments), (0, 0));
+    assert_eq!(c.period_s, 0.005);
 }
 
 #[test]

@@ -367,7 +367,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// feedback stage or [`queue_adjustment`](Self::queue_adjustment)): a requested period
     /// `Ts` becomes `k = round(Ts / base_s)` within `1..=dt_s / base_s`, and the controller is
     /// told the quantised `k·base_s` (an MPC re-discretises its model), which is what
-    /// [`Cycle::applied`] reports. The controller starts at the nominal period `dt_s`, which
+    /// [`Cycle::applied`] reports (a request that rounds to the period in force is absorbed:
+    /// neither applied nor refused). The controller starts at the nominal period `dt_s`, which
     /// must be a whole number of base steps; a controller registering
     /// [`Parameter::SamplingTime`] must have `dt_s` as its nominal.
     ///
@@ -704,6 +705,8 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
                 }
                 Parameter::SamplingTime => match quantised(&self.clock, adj.value) {
                     // the controller is told the period the loop will run
+                    // a request that rounds to the period in force changes nothing
+                    Some((every, _)) if every == self.clock.every => continue,
                     Some((every, ts)) => {
                         let q = Adjustment {
                             parameter: adj.parameter,
