@@ -106,7 +106,6 @@ pub mod model;
 pub mod mpc;
 #[cfg(feature = "report")]
 pub mod report;
-#[cfg(feature = "std")]
 mod rng;
 #[cfg(feature = "std")]
 pub mod runner;
