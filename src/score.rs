@@ -512,6 +512,221 @@ pub fn diagnosis_by_cause<'a>(
         .collect()
 }
 
+// ------------------------------------------------------------ operating characteristics
+
+/// A detector's first-alarm delays on fault runs at one operating point, in run order, each
+/// `None` when the run was not detected within the deadline (a miss). Two detectors scored on
+/// the same runs give delays in the same order: paired.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Delays {
+    /// The deadline the runs were scored with, s: a miss counts as this in the censored
+    /// statistics.
+    pub deadline_s: f64,
+    /// Per fault run: the delay of its detection, s, or `None` for a miss.
+    pub delays_s: Vec<Option<f64>>,
+}
+
+impl Delays {
+    /// The delays of the fault runs among `runs` (scored with `deadline_s`; nominal runs are
+    /// ignored).
+    pub fn from_scores<'a>(runs: impl IntoIterator<Item = &'a RunScore>, deadline_s: f64) -> Self {
+        Delays {
+            deadline_s,
+            delays_s: runs
+                .into_iter()
+                .filter_map(|r| r.fault.as_ref())
+                .map(|f| f.delay_s.filter(|_| f.detected))
+                .collect(),
+        }
+    }
+
+    /// The runs at `idx` (a bootstrap resample), in that order.
+    pub fn resample(&self, idx: &[usize]) -> Delays {
+        Delays {
+            deadline_s: self.deadline_s,
+            delays_s: idx
+                .iter()
+                .filter_map(|&i| self.delays_s.get(i).copied())
+                .collect(),
+        }
+    }
+
+    /// Runs.
+    pub fn runs(&self) -> usize {
+        self.delays_s.len()
+    }
+
+    /// Runs detected within the deadline.
+    pub fn detected(&self) -> usize {
+        self.delays_s.iter().flatten().count()
+    }
+
+    /// `detected / runs` (`None` for no run).
+    pub fn detection_rate(&self) -> Option<f64> {
+        (self.runs() > 0).then(|| self.detected() as f64 / self.runs() as f64)
+    }
+
+    /// Median delay over the detected runs (`None` when none was detected): it says how fast
+    /// the detections came, not how many there were.
+    pub fn median_detected(&self) -> Option<f64> {
+        let mut v: Vec<f64> = self.delays_s.iter().flatten().copied().collect();
+        v.sort_unstable_by(f64::total_cmp);
+        crate::stats::quantile_sorted(&v, 0.5)
+    }
+
+    /// Each run's delay with a miss counted as the deadline.
+    pub fn censored(&self) -> Vec<f64> {
+        self.delays_s
+            .iter()
+            .map(|d| d.unwrap_or(self.deadline_s))
+            .collect()
+    }
+
+    /// Mean delay with misses counted as the deadline (`None` for no run): a detector that
+    /// misses pays the whole deadline for it.
+    pub fn censored_mean(&self) -> Option<f64> {
+        let c = self.censored();
+        (!c.is_empty()).then(|| c.iter().sum::<f64>() / c.len() as f64)
+    }
+
+    /// Median delay with misses counted as the deadline (`None` for no run; the deadline
+    /// when half the runs or more were missed).
+    pub fn censored_median(&self) -> Option<f64> {
+        let mut c = self.censored();
+        c.sort_unstable_by(f64::total_cmp);
+        crate::stats::quantile_sorted(&c, 0.5)
+    }
+}
+
+/// Where an operating curve meets a false-alarm rate: between the points `lower` and `upper`
+/// (indices into the curve, ordered by threshold scale), at `weight` from `lower` towards
+/// `upper`. Values at the matched rate are interpolated linearly in the realised rate,
+/// [`Matched::lerp`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Matched {
+    /// The point at or above the rate (the lower threshold).
+    pub lower: usize,
+    /// The point at or below it.
+    pub upper: usize,
+    /// `0` at `lower`, `1` at `upper`.
+    pub weight: f64,
+    /// The realised rate at the match: the rate asked for, or below it when even the lowest
+    /// threshold of the curve alarms less often.
+    pub far_per_hour: f64,
+}
+
+impl Matched {
+    /// `(1 − weight)·at_lower + weight·at_upper`.
+    pub fn lerp(&self, at_lower: f64, at_upper: f64) -> f64 {
+        if self.weight == 0.0 {
+            at_lower
+        } else {
+            at_lower + self.weight * (at_upper - at_lower)
+        }
+    }
+
+    /// `value` at the two points, interpolated (`None` when either is `None`).
+    pub fn value(&self, value: impl Fn(usize) -> Option<f64>) -> Option<f64> {
+        Some(self.lerp(value(self.lower)?, value(self.upper)?))
+    }
+}
+
+/// Matches a false-alarm rate on an operating curve: `far_per_hour[i]` is the realised rate
+/// at the curve's `i`-th threshold scale, scales increasing (so rates, on the whole, falling).
+/// The match is the first pair `i, i + 1` with `far[i] > rate ≥ far[i + 1]`, interpolated;
+/// when the lowest threshold is already at or below the rate, that point (at its own, lower
+/// rate). `None` when every point alarms more often than `rate` (the detector cannot be run
+/// at that rate on this curve), for an empty curve, a NaN in it, or a negative or non-finite
+/// rate.
+///
+/// ```
+/// use infotwin::score::match_rate;
+/// let far = [4.0, 2.0, 0.5, 0.0];
+/// let m = match_rate(&far, 1.0).unwrap();
+/// assert_eq!((m.lower, m.upper), (1, 2));
+/// assert!((m.weight - 2.0 / 3.0).abs() < 1e-12);
+/// assert!((m.lerp(10.0, 40.0) - 30.0).abs() < 1e-12);
+/// assert!(match_rate(&far, 0.0).is_some());
+/// assert!(match_rate(&[3.0, 2.0], 1.0).is_none());
+/// ```
+pub fn match_rate(far_per_hour: &[f64], rate: f64) -> Option<Matched> {
+    if !(rate.is_finite() && rate >= 0.0) || far_per_hour.iter().any(|f| f.is_nan()) {
+        return None;
+    }
+    let first = *far_per_hour.first()?;
+    if first <= rate {
+        return Some(Matched {
+            lower: 0,
+            upper: 0,
+            weight: 0.0,
+            far_per_hour: first,
+        });
+    }
+    far_per_hour.windows(2).enumerate().find_map(|(i, w)| {
+        (w[0] > rate && w[1] <= rate).then(|| Matched {
+            lower: i,
+            upper: i + 1,
+            weight: (w[0] - rate) / (w[0] - w[1]),
+            far_per_hour: rate,
+        })
+    })
+}
+
+/// A detector on one fault at a matched false-alarm rate: detection within the deadline with
+/// its Wilson interval, the median delay of the detected runs with its bootstrap interval,
+/// and the censored mean delay (misses at the deadline) — each interpolated between the two
+/// operating points of the match, intervals end by end.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct AtMatchedRate {
+    /// Detection rate within the deadline.
+    pub detection_rate: Option<f64>,
+    /// Its Wilson interval.
+    pub detection_ci: Option<crate::stats::Interval>,
+    /// Median delay over the detected runs, s.
+    pub median_delay_s: Option<f64>,
+    /// Its bootstrap interval.
+    pub delay_ci: Option<crate::stats::Interval>,
+    /// Mean delay with misses counted as the deadline, s.
+    pub censored_mean_delay_s: Option<f64>,
+    /// The realised false-alarm rate of the match, per hour.
+    pub far_per_hour: f64,
+    /// The threshold scale of the match (interpolated).
+    pub scale: f64,
+}
+
+/// [`AtMatchedRate`] from a match on a curve, the curve's threshold scales and the delays at
+/// each of its points (one fault), with `bootstrap` for the delay interval and its level for
+/// the Wilson interval.
+pub fn at_matched_rate(
+    m: &Matched,
+    scales: &[f64],
+    delays: &[Delays],
+    bootstrap: &crate::stats::Bootstrap,
+) -> AtMatchedRate {
+    let level = bootstrap.level;
+    let wilson = |d: &Delays| crate::stats::wilson(d.detected() as f64, d.runs() as f64, level);
+    let delay_ci = |d: &Delays| bootstrap.interval(d.runs(), |idx| d.resample(idx).median_detected());
+    let (a, b) = (delays.get(m.lower), delays.get(m.upper));
+    let both = |f: &dyn Fn(&Delays) -> Option<f64>| m.lerp(f(a?)?, f(b?)?).into();
+    let both_ci = |f: &dyn Fn(&Delays) -> Option<crate::stats::Interval>| {
+        Some(f(a?)?.lerp(f(b?)?, m.weight))
+    };
+    AtMatchedRate {
+        detection_rate: both(&Delays::detection_rate),
+        detection_ci: both_ci(&wilson),
+        median_delay_s: both(&Delays::median_detected),
+        delay_ci: both_ci(&delay_ci),
+        censored_mean_delay_s: both(&Delays::censored_mean),
+        far_per_hour: m.far_per_hour,
+        scale: m
+            .value(|i| scales.get(i).copied())
+            .unwrap_or(f64::NAN),
+    }
+}
+
 // ------------------------------------------------------------------------ the twin's side
 
 /// Collects a twin's alarm events while it runs: feed it every [`TwinReport`] (after each

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use infotwin::batch::FailurePolicy;
 use infotwin::fit::{Labels, Recording};
 use infotwin::study::{
-    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, Recorded, SeedError,
-    SeedRoles, Settings, Shard, Spec, StudyError,
+    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, PlantProtocol, Plan,
+    Protocol, Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
 };
 use infotwin::twin::Twin;
 
@@ -138,6 +138,10 @@ impl Plan for Toy {
             error: r.error.clone(),
         })
     }
+
+    fn run_length_s(&self) -> Option<f64> {
+        Some(CYCLES as f64 * DT)
+    }
 }
 
 fn scenario_static(s: &str) -> &'static str {
@@ -148,13 +152,26 @@ fn scenario_static(s: &str) -> &'static str {
     }
 }
 
+/// The committed protocol with an entry for the toy plant (a 10 s deadline; 2 nominal runs
+/// of 100 s per test seed).
+fn protocol() -> Protocol {
+    let mut p = Protocol::load(Path::new("docs/validation-protocol.json")).unwrap();
+    p.plants.insert(
+        "toy".into(),
+        PlantProtocol {
+            deadline_s: 10.0,
+            nominal_test_runs_per_seed: 2,
+            min_nominal_test_hours_per_seed: 0.05,
+        },
+    );
+    p
+}
+
 fn settings(far: f64) -> Settings {
-    Settings {
-        seeds: SeedRoles::standard(1, 2, true).unwrap(),
-        far_per_hour: far,
-        quick: true,
-        failure: FailurePolicy::new(0.2).unwrap(),
-    }
+    let mut st = Settings::new(protocol(), "toy", 1, 2, true).unwrap();
+    st.far_per_hour = far;
+    st.failure = FailurePolicy::new(0.2).unwrap();
+    st
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -206,6 +223,48 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     );
     // without timing, no wall-clock field is written
     let json: serde_json::Value = serde_json::from_slice(&a).unwrap();
+    // the keys other tools read (issue 13)
+    for role in ["train", "tune", "test", "nominal_test"] {
+        assert_eq!(json["seed_roles"][role].as_array().map(Vec::len), Some(2), "{role}");
+    }
+    assert_eq!(json["seed_roles"]["test"], serde_json::json!([1, 2]));
+    assert_eq!(json["deadline_s"], serde_json::json!(10.0));
+    assert!(json["nominal_test_hours"].as_f64().is_some_and(|h| h > 0.0));
+    assert_eq!(json["adaptation"]["policy_chosen_on"], "tune");
+    let verdicts = json["verdicts"].as_array().unwrap();
+    assert_eq!(verdicts.len(), 7);
+    for v in verdicts {
+        assert!(v["goal"].is_string());
+        let r = v["result"].as_str().unwrap();
+        assert!(["met", "not met", "not distinguishable"].contains(&r), "{r}");
+    }
+    for sc in json["scenarios"].as_array().unwrap() {
+        for rate in ["1", "0.1"] {
+            let at = &sc["at_matched_far"][rate];
+            for d in [
+                "twin",
+                "twin_info_only",
+                "error_cusum",
+                "innovation_cusum",
+                "classical_union",
+            ] {
+                let x = &at[d];
+                assert!(x.is_object() || x.is_null(), "{rate} {d}");
+                if d != "twin_info_only" {
+                    // the toy's one feature set is information-only: the twin is that too
+                    for key in [
+                        "detection_rate",
+                        "detection_ci",
+                        "median_delay_s",
+                        "delay_ci",
+                        "censored_mean_delay_s",
+                    ] {
+                        assert!(x.is_null() || x.get(key).is_some(), "{rate} {d} {key}");
+                    }
+                }
+            }
+        }
+    }
     for key in ["wall_s", "twin_us_per_cycle", "mpc_us_per_cycle"] {
         assert!(json.get(key).is_none(), "{key}");
     }
@@ -225,7 +284,8 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     assert_eq!(v2.failed_recorded.items, v1.failed_recorded.items);
     assert_eq!(v2.loops, v1.loops);
     // the figures: two summaries and the two run figures, copied from the shard holding them
-    assert_eq!(v2.figures.len(), 4, "{:?}", v2.figures);
+    // (and a delay-vs-false-alarms figure per fault)
+    assert_eq!(v2.figures.len(), 6, "{:?}", v2.figures);
     for f in &v2.figures {
         let a = std::fs::read(one.join(f)).unwrap();
         let b = std::fs::read(merged.join(f)).unwrap();
@@ -293,21 +353,31 @@ fn parts_that_are_not_one_study_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// [`SeedRoles::new`] with its seven ranges in order (learning … nominal test).
+/// Roles from ranges in order (learning … nominal test), checked.
 fn roles(edges: u64, r: [std::ops::Range<u64>; 7]) -> Result<SeedRoles, SeedError> {
-    let [l, c, v, t, nt, te, nte] = r;
-    SeedRoles::new(edges, l, c, v, t, nt, te, nte)
+    let [learn, calibrate, verify, tune, nominal_tune, test, nominal_test] = r;
+    let roles = SeedRoles {
+        edges,
+        learn,
+        calibrate,
+        verify,
+        tune,
+        nominal_tune,
+        test,
+        nominal_test,
+    };
+    roles.check().map(|()| roles)
 }
 
 #[test]
 fn overlapping_seed_roles_are_refused() {
-    let ok = SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208);
-    assert!(ok.is_ok());
+    let valid = [1..3, 3..5, 5..9, 100..102, 102..110, 200..202, 300..308];
+    assert!(roles(0, valid.clone()).is_ok());
     // verification runs that are also calibration runs
-    let e =
-        SeedRoles::new(0, 1..3, 3..6, 5..9, 100..102, 100..110, 200..202, 200..208).unwrap_err();
+    let mut r = valid.clone();
+    r[1] = 3..6;
     assert_eq!(
-        e,
+        roles(0, r).unwrap_err(),
         SeedError::Overlap {
             a: "calibration",
             a_range: 3..6,
@@ -318,12 +388,14 @@ fn overlapping_seed_roles_are_refused() {
     );
     // one role of the valid roles above changed (`None`: the edge seed), and the overlap it
     // makes: a tuning seed that is a test seed, nominal test seeds running into the training
-    // seeds, the edge run a training seed of its own
-    let valid = [1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208];
+    // seeds, the edge run a training seed of its own, fault and nominal tuning sharing seeds,
+    // and nominal test runs sharing seeds (noise) with the fault test runs
     for (edges, change, overlap) in [
         (0, Some((5, 101..103)), ("fault tuning", "fault test", 101)),
         (0, Some((6, 8..30)), ("verification", "nominal test", 8)),
         (2, None, ("edge", "learning", 2)),
+        (0, Some((4, 100..110)), ("fault tuning", "nominal tuning", 100)),
+        (0, Some((6, 200..208)), ("fault test", "nominal test", 200)),
     ] {
         let mut r = valid.clone();
         if let Some((i, range)) = change {
@@ -335,23 +407,35 @@ fn overlapping_seed_roles_are_refused() {
             "{got:?}"
         );
     }
+    let mut r = valid.clone();
+    r[0] = 1..1;
     assert!(matches!(
-        SeedRoles::new(0, 1..1, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
+        roles(0, r),
         Err(SeedError::Empty { role: "learning" })
     ));
-    // the standard roles: test seeds near the training seeds, none, or overflowing
-    assert!(matches!(
-        SeedRoles::standard(49_990, 5, false),
-        Err(SeedError::Overlap { .. })
-    ));
+    // the protocol's roles: test seeds running into the training seeds are refused with an
+    // error naming both ranges; none, or overflowing
+    let p = protocol();
+    let seeds = &p.seeds;
+    let e = SeedRoles::from_protocol(seeds, 4, 49_990, 50, false).unwrap_err();
+    assert!(matches!(e, SeedError::Overlap { .. }), "{e:?}");
+    let text = e.to_string();
+    assert!(text.contains("49990..50040") && text.contains("50000..50001"), "{text}");
     assert_eq!(
-        SeedRoles::standard(1, 0, false),
+        SeedRoles::from_protocol(seeds, 4, 1, 0, false),
         Err(SeedError::NoTestSeeds)
     );
     assert!(matches!(
-        SeedRoles::standard(u64::MAX - 3, 1, false),
+        SeedRoles::from_protocol(seeds, 4, u64::MAX - 3, 1, false),
         Err(SeedError::Overflow { .. })
     ));
+    // the study's nominal test seeds are disjoint from its fault seeds and from the
+    // replication's (seed-start 1001)
+    let a = SeedRoles::from_protocol(seeds, 60, 1, 50, false).unwrap();
+    let b = SeedRoles::from_protocol(seeds, 60, 1001, 50, false).unwrap();
+    assert_eq!(a.spans().nominal_test, [1_000_060, 1_003_059]);
+    assert!(a.nominal_test.end <= b.nominal_test.start);
+    assert!(!a.nominal_test.contains(&b.test.start));
     // shards
     assert!("0/0".parse::<Shard>().is_err());
     assert!("a/2".parse::<Shard>().is_err());
@@ -359,4 +443,31 @@ fn overlapping_seed_roles_are_refused() {
     let s = Shard::new(1, 3).unwrap();
     let owned: Vec<u64> = (10..20).filter(|&x| s.owns(&(10..20), x)).collect();
     assert_eq!(owned, [11, 14, 17]);
+}
+
+/// The study does not run for a plant the protocol has no entry for, nor with nominal test
+/// runs shorter than the protocol's hours per test seed.
+#[test]
+fn the_protocol_is_required() {
+    let plan = Toy::new(0.05, None);
+    let dir = tmp("protocol");
+    let mut st = settings(1.0);
+    st.protocol.plants.remove("toy");
+    let e = study::run_shard(&plan, &st, Shard::ALL, &dir, &()).unwrap_err();
+    assert!(matches!(e, StudyError::Protocol(_)), "{e}");
+    assert!(e.to_string().contains("toy"), "{e}");
+    // 2 runs of 100 s per test seed, 1 h asked for: refused before anything runs
+    let mut st = settings(1.0);
+    st.quick = false;
+    if let Some(t) = st.protocol.plants.get_mut("toy") {
+        t.min_nominal_test_hours_per_seed = 1.0;
+    }
+    let e = study::run_shard(&plan, &st, Shard::ALL, &dir, &()).unwrap_err();
+    assert!(matches!(e, StudyError::NominalHours { runs: 2, .. }), "{e}");
+    // the settings refuse a plant without an entry
+    assert!(matches!(
+        Settings::new(protocol(), "boat", 1, 2, true),
+        Err(StudyError::Protocol(_))
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use infotwin::study::{self, Plan, Progress, SeedRoles, Settings, Shard};
+use infotwin::study::{self, Plan, Progress, Settings, Shard};
 
 /// Flags of `validate`.
 #[derive(clap::Args, Debug, Clone)]
@@ -49,6 +49,28 @@ pub struct ValidateArgs {
     /// configurations.
     #[arg(long)]
     pub quick: bool,
+    /// The pre-registered protocol (deadlines, matched rates, seed roles, goals); the study
+    /// does not run without it.
+    #[arg(long, value_name = "FILE", default_value = PROTOCOL)]
+    pub protocol: PathBuf,
+}
+
+/// The committed protocol file.
+pub const PROTOCOL: &str = "docs/validation-protocol.json";
+
+/// The study's settings for `plant` under the protocol at `path`.
+///
+/// # Errors
+/// The protocol's or the seed roles' error.
+pub fn settings(
+    path: &Path,
+    plant: &str,
+    seed_start: u64,
+    seeds: u64,
+    quick: bool,
+) -> Result<Settings, Box<dyn Error + Send + Sync>> {
+    let protocol = study::Protocol::load(path)?;
+    Ok(Settings::new(protocol, plant, seed_start, seeds, quick)?)
 }
 
 /// Subcommands of `validate`.
@@ -84,8 +106,6 @@ pub struct Example {
     pub name: &'static str,
     /// Default run length, in the example's unit.
     pub default_duration: f64,
-    /// Target false alarms per hour.
-    pub far_per_hour: f64,
 }
 
 /// Indicatif bars for the study's stages.
@@ -139,12 +159,8 @@ pub fn validate<P: Plan>(
     }
     let failure = infotwin::batch::FailurePolicy::new(v.max_failed_share)
         .map_err(|e| format!("--max-failed-share: {e}"))?;
-    let st = Settings {
-        seeds: SeedRoles::standard(v.seed_start, v.seeds, v.quick)?,
-        far_per_hour: ex.far_per_hour,
-        quick: v.quick,
-        failure,
-    };
+    let mut st = settings(&v.protocol, ex.name, v.seed_start, v.seeds, v.quick)?;
+    st.failure = failure;
     let duration = v.duration.unwrap_or(ex.default_duration);
     if !(duration.is_finite() && duration > 0.0) {
         return Err(format!("--duration must be positive, got {duration}").into());
@@ -165,6 +181,9 @@ pub fn validate<P: Plan>(
     }
     if v.quick {
         cmd.push_str(" --quick");
+    }
+    if v.protocol != Path::new(PROTOCOL) {
+        cmd.push_str(&format!(" --protocol {}", v.protocol.display()));
     }
     let bars = Bars {
         quiet: v.quiet,

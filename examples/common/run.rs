@@ -1099,6 +1099,10 @@ impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
     ) -> Result<infotwin::study::AdaptOutcome, String> {
         study_adapt::<X>(sc, seed, self.length, how, twin)
     }
+
+    fn run_length_s(&self) -> Option<f64> {
+        Some(self.length * X::UNIT_S)
+    }
 }
 
 /// Checks of the shared command line, run by each plant's tests (every assertion holds for

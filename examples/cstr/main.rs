@@ -194,7 +194,8 @@ fn plan(duration_min: f64) -> run::StudyPlan<Reactor> {
                 Features::new(
                     "error+residual",
                     &[("T", 1, 0), ("CA", 0, 0), ("T_resid", 3, 0)],
-                ),
+                )
+                .with_innovations(),
                 Features::new("error", &[("T", 1, 0), ("CA", 0, 0)]),
             ],
             lag: controller::TWIN_LAG,
@@ -217,7 +218,6 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     let ex = cli::Example {
         name: "cstr",
         default_duration: 120.0,
-        far_per_hour: run::FALSE_ALARMS_PER_HOUR,
     };
     cli::validate(v, &ex, plan)
 }

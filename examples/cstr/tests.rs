@@ -69,16 +69,12 @@ fn faults_are_survived_counted_and_reproducible() {
 #[ignore = "slow in debug builds; CI runs it in release"]
 fn validation_study_runs_end_to_end_on_one_seed() {
     let dir = std::env::temp_dir().join(format!("cstr-validation-{}", std::process::id()));
-    let st = infotwin::study::Settings {
-        seeds: infotwin::study::SeedRoles::standard(1, 1, true).unwrap(),
-        far_per_hour: 1.0,
-        quick: true,
-        failure: infotwin::batch::FailurePolicy::default(),
-    };
+    let st = cli::settings(std::path::Path::new(cli::PROTOCOL), "cstr", 1, 1, true).unwrap();
     let v = infotwin::study::run(&plan(70.0), &st, &dir, &()).unwrap();
     infotwin::study::write_validation(&dir, &v, true).unwrap();
     assert_eq!(v.scenarios.len(), 4);
-    assert_eq!(v.configs.len(), 2);
+    // the quick sweep, and the information-only twin's configuration
+    assert_eq!(v.configs.len(), 3);
     for s in &v.scenarios {
         for r in [
             s.detection_rate.twin,
@@ -131,12 +127,10 @@ fn validation_study_runs_end_to_end_on_one_seed() {
         assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");
     }
     assert!(v.twin_threshold_factor >= 1.0 && v.classical_threshold_factors[0] >= 1.0);
-    assert_eq!(
-        v.nominal_runs[4],
-        infotwin::study::NOMINAL_TEST_FACTOR as usize
-    );
+    assert_eq!(v.nominal_runs[4], 4);
     // the figures exist and are SVG
-    assert_eq!(v.figures.len(), 4, "{:?}", v.figures);
+    // sensitivity, severity, a delay-vs-false-alarms figure per fault, two runs
+    assert_eq!(v.figures.len(), 8, "{:?}", v.figures);
     for f in &v.figures {
         let svg = std::fs::read_to_string(dir.join(f)).unwrap();
         assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{f}");

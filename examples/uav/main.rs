@@ -203,7 +203,8 @@ fn plan(duration_s: f64) -> run::StudyPlan<Uav> {
                 Features::new(
                     "residual",
                     &[("x", NX + 3, 0), ("y", NX + 4, 1), ("z", NX + 5, 2)],
-                ),
+                )
+                .with_innovations(),
             ],
             lag: controller::TWIN_LAG,
             window: controller::TWIN_WINDOW,
@@ -221,7 +222,6 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
     let ex = cli::Example {
         name: "uav",
         default_duration: 60.0,
-        far_per_hour: run::FALSE_ALARMS_PER_HOUR,
     };
     cli::validate(v, &ex, plan)
 }

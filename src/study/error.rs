@@ -14,6 +14,21 @@ pub enum StudyError {
     /// Bad seeds or shard.
     #[error(transparent)]
     Seeds(#[from] SeedError),
+    /// No protocol, a malformed one, or none for this plant.
+    #[error(transparent)]
+    Protocol(#[from] super::protocol::ProtocolError),
+    /// The nominal test runs would hold fewer hours per test seed than the protocol asks.
+    #[error("{runs} nominal test runs of {run_s} s per test seed hold {hours:.3} h, the protocol asks for at least {needed} h per test seed (longer runs, or more runs per seed in the protocol)")]
+    NominalHours {
+        /// Runs per test seed.
+        runs: u64,
+        /// Length of a run, s.
+        run_s: f64,
+        /// Hours they hold.
+        hours: f64,
+        /// Hours asked for.
+        needed: f64,
+    },
     /// More loops failed than the failure policy allows.
     #[error(transparent)]
     TooManyFailed(#[from] BatchError),

@@ -8,7 +8,7 @@ use super::{Spec, SEVERITIES};
 use crate::classical::{Cusum, InnovationCusum};
 use crate::fit::Recording;
 use crate::fit::{threshold_ratio, FittedTwin};
-use crate::score::Alarms;
+use crate::score::{match_rate, Alarms};
 use crate::twin::Twin;
 
 /// Keeps at most `max_points` points: the largest value of each chunk (peaks of a detector
@@ -227,6 +227,63 @@ pub(crate) fn summary_figures(v: &Validation, dir: &Path) -> Result<Vec<String>,
     let name = format!("{}-severity.svg", v.plant);
     fig.write_svg(dir.join(&name))?;
     out.push(name);
+    out.extend(delay_vs_far(v, dir)?);
+    Ok(out)
+}
+
+/// Per fault, each detector's censored mean delay (misses at the deadline) against its
+/// realised false alarms per hour, on a log grid of rates from 0.01 to 10 per hour: the value
+/// at each rate is the matched one ([`match_rate`], as in the tables), missing where the
+/// detector cannot run at that rate or already alarms less often at its lowest threshold.
+fn delay_vs_far(v: &Validation, dir: &Path) -> Result<Vec<String>, BoxError> {
+    use crate::report::{Figure, Panel, Series};
+    const NAMES: [&str; 5] = [
+        "twin",
+        "information-only twin",
+        "error CUSUM",
+        "innovation CUSUM",
+        "classical union",
+    ];
+    let grid: Vec<f64> = (0..=60).map(|k| -2.0 + f64::from(k) * 0.05).collect();
+    let mut out = Vec::new();
+    for r in &v.scenarios {
+        let mut delay = Panel::new(
+            format!(
+                "{}: {} ({}), censored mean delay (misses at {} s) against false alarms",
+                v.plant, r.name, r.kind, v.deadline_s
+            ),
+            "s",
+        )
+        .y_min(0.0);
+        let mut rate = Panel::new("Detection rate within the deadline", "rate").y_min(0.0);
+        for (name, (far, oc)) in NAMES.iter().zip(
+            v.far_by_scale
+                .as_array()
+                .into_iter()
+                .zip(r.operating_characteristics.as_array()),
+        ) {
+            let at = |f: &dyn Fn(&super::results::OcPoint) -> Option<f64>| -> Vec<f64> {
+                grid.iter()
+                    .map(|&lg| {
+                        let target = 10f64.powf(lg);
+                        match_rate(far, target)
+                            .filter(|m| m.far_per_hour == target)
+                            .and_then(|m| m.value(|i| oc.get(i).and_then(f)))
+                            .unwrap_or(f64::NAN)
+                    })
+                    .collect()
+            };
+            delay = delay.series(Series::new(*name, at(&|p| p.censored_mean_delay_s)));
+            rate = rate.series(Series::new(*name, at(&|p| p.detection_rate)));
+        }
+        let fig = Figure::new(grid.clone())
+            .time_label("log10(false alarms per hour), held-out nominal runs")
+            .panel(delay)
+            .panel(rate);
+        let name = format!("{}-delay-vs-far-{}.svg", v.plant, r.name);
+        fig.write_svg(dir.join(&name))?;
+        out.push(name);
+    }
     Ok(out)
 }
 

@@ -4,7 +4,8 @@
 use std::path::Path;
 
 use super::results::{MeanStd, ScenarioResult, Validation};
-use super::NOMINAL_TEST_FACTOR;
+use crate::score::AtMatchedRate;
+use crate::stats::Interval;
 
 /// The paragraph on failed loops: how many of each stage, which (label, seed, error), and the
 /// policy.
@@ -82,13 +83,16 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     };
     w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
     let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
-    w(&mut s, format!("Command: `{command}` — {} closed loops{}. Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), v.seed_start, v.seed_start.saturating_add(v.seeds).saturating_sub(1), v.seed_start, v.seed_start.saturating_add(NOMINAL_TEST_FACTOR.saturating_mul(v.seeds)).saturating_sub(1), v.nominal_test_hours));
+    let r = &v.seed_roles;
+    w(&mut s, format!("Command: `{command}` — {} closed loops{}. Seed roles (each `[first, last]`, checked pairwise disjoint before the study ran): training {}–{}, tuning {}–{}, fault test {}–{} per scenario and severity, {n_test} held-out nominal test runs on seeds {}–{} ({:.1} h, {:.2} h per test seed). Detection deadline {} s after the onset: a later alarm is a miss.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), r.train[0], r.train[1], r.tune[0], r.tune[1], r.test[0], r.test[1], r.nominal_test[0], r.nominal_test[1], v.nominal_test_hours, v.nominal_test_hours / v.seeds.max(1) as f64, v.deadline_s));
     let c = &v.best_config;
-    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
+    let info = v.info_config.as_ref().map_or("none (every feature set uses innovations)".to_string(), |c| format!("features `{}`, {} bins, window {}, lag {}, {} baseline", c.features, c.bins, c.window, c.lag, c.baseline));
+    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline; information-only twin (no innovation features), picked likewise among its configurations: {info}. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
     w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
     failed_runs_section(&mut s, v);
-    w(&mut s, "\n### Detection (severity 1)\n".into());
-    w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
+    matched_section(&mut s, v);
+    w(&mut s, "\n### Detection at the calibrated thresholds (severity 1, within the deadline)\n".into());
+    w(&mut s, format!("Each detector at its own calibrated thresholds (scale 1), so at its own realised rate: the comparison at matched rates is above. Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
     table_head(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in &v.scenarios {
         let q = r
@@ -164,7 +168,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         );
     }
     let a = &v.adapt_config;
-    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Best twin policy (lowest post-fault RMSE relative to the fixed MPC's, averaged over the faults): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
     table_head(&mut s, "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |", "|---|---|---|---|---|---|");
     for r in &v.scenarios {
         let cell = |k: &str| {
@@ -217,101 +221,71 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     s
 }
 
-/// Plain-language verdicts, computed from the numbers.
+/// The verdicts, each read from its intervals (`validation.json`'s `verdicts`), and the two
+/// equations' measures, which have no goal.
 pub fn verdict(v: &Validation) -> String {
     let mut s = String::from("### Verdict\n\n");
-    let worst = v
-        .scenarios
-        .iter()
-        .min_by(|a, b| a.detection_rate.twin.total_cmp(&b.detection_rate.twin));
-    let far_ok = v.far_per_hour.twin <= v.target_far_per_hour;
-    if let Some(w) = worst {
-        let met = w.detection_rate.twin >= 0.95 && far_ok;
-        s.push_str(&format!("* **Detection ≥ 95 % at ≤ 1 false alarm per hour on every fault: {}.** Worst fault: {} at {}; realised false alarms {:.2}/h.\n", if met { "met" } else { "not met" }, w.name, pct(w.detection_rate.twin), v.far_per_hour.twin));
+    s.push_str(&format!(
+        "Each goal of the protocol, read from {:.0} % intervals: **met** when the whole interval satisfies it, **not met** when none of it does, **not distinguishable** otherwise; a goal over several faults is met only when it is met on each.\n\n",
+        100.0 * v.protocol.confidence
+    ));
+    for r in &v.verdicts {
+        s.push_str(&format!("* **{}: {}** ({}).\n", r.goal, r.result, r.detail));
     }
-    let mut abrupt = Vec::new();
-    let mut gradual = Vec::new();
-    for r in &v.scenarios {
-        let best_classical = [
-            r.median_delay_s.error_cusum,
-            r.median_delay_s.innovation_cusum,
-        ]
-        .into_iter()
-        .flatten()
-        .fold(f64::INFINITY, f64::min);
-        let t = r.median_delay_s.twin.unwrap_or(f64::INFINITY);
-        if r.kind == "abrupt" {
-            abrupt.push((r.name.clone(), t <= 1.5 * best_classical, t, best_classical));
-        } else {
-            let both = [
-                r.median_delay_s.error_cusum,
-                r.median_delay_s.innovation_cusum,
-            ];
-            gradual.push((
-                r.name.clone(),
-                both.iter().all(|d| d.is_none_or(|d| t < d)),
-                t,
-                best_classical,
-            ));
-        }
-    }
-    let list = |v: &[(String, bool, f64, f64)]| {
-        v.iter()
-            .map(|(n, ok, t, c)| {
-                format!(
-                    "{n} {} (twin {}, best classical {})",
-                    if *ok { "yes" } else { "no" },
-                    fmt_opt(t.is_finite().then_some(*t), 1),
-                    fmt_opt(c.is_finite().then_some(*c), 1)
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("; ")
-    };
-    s.push_str(&format!(
-        "* **Median delay within 1.5× of the best classical monitor on abrupt faults:** {}.\n",
-        list(&abrupt)
-    ));
-    s.push_str(&format!(
-        "* **Earlier than both classical monitors on gradual faults:** {}.\n",
-        list(&gradual)
-    ));
-    let diag = per_scenario(v, |r| r.diagnosis_accuracy.map_or("—".into(), pct));
-    let diag_ok = v
-        .scenarios
-        .iter()
-        .all(|r| r.diagnosis_accuracy.is_some_and(|a| a >= 0.8));
-    s.push_str(&format!(
-        "* **Diagnosis names the fault class ≥ 80 % of the time — the paper's rules: {}** ({}).\n",
-        if diag_ok { "met" } else { "not met" },
-        diag
-    ));
-    let learned = per_scenario(v, |r| {
-        r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
-    });
-    let learned_ok = v.scenarios.iter().all(|r| {
-        r.details
-            .learned_diagnosis_accuracy
-            .is_some_and(|a| a >= 0.8)
-    });
-    s.push_str(&format!(
-        "* **— the learned signature diagnosis (100 cycles after the alarm): {}** ({}).\n",
-        if learned_ok { "met" } else { "not met" },
-        learned
-    ));
-    let cuts = per_scenario(v, |r| {
-        match (r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy) {
-            (Some(f), Some(b)) if f > 0.0 => format!("{:+.0} %", 100.0 * (b - f) / f),
-            _ => "—".into(),
-        }
-    });
-    let cut_ok = v.scenarios.iter().all(|r| matches!((r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy), (Some(f), Some(b)) if b <= 0.7 * f));
-    s.push_str(&format!("* **Adaptation cuts post-fault RMSE ≥ 30 % vs the fixed MPC: {}** (best policy `{}`: {}).\n", if cut_ok { "met" } else { "not met" }, v.best_policy_name, cuts));
     let leads = per_scenario(v, |r| fmt_opt(r.lead_time_s, 1));
-    s.push_str(&format!("* **Eq. 6 (entanglement falls before tracking degrades):** median lead of the twin's alarm over the error CUSUM's, s (positive = twin first): {leads}.\n"));
+    s.push_str(&format!("* Eq. 6 (entanglement falls before tracking degrades), no goal: median lead of the twin's alarm over the error CUSUM's at their calibrated thresholds, s (positive = twin first): {leads}.\n"));
     let rho = per_scenario(v, |r| fmt_opt(r.spearman_psi_vs_error, 2));
-    s.push_str(&format!("* **Eq. 5 (performance follows the metrics):** median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {rho}.\n"));
+    s.push_str(&format!("* Eq. 5 (performance follows the metrics), no goal: median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {rho}.\n"));
     s
+}
+
+fn ci(i: Option<Interval>, d: usize, scale: f64) -> String {
+    i.map_or(String::new(), |i| {
+        format!(" [{:.d$}–{:.d$}]", scale * i.lo, scale * i.hi)
+    })
+}
+
+/// The comparison at matched false-alarm rates: one table per rate.
+fn matched_section(s: &mut String, v: &Validation) {
+    s.push_str(&format!("\n### Detectors at matched false-alarm rates (severity 1, deadline {} s)\n\nEvery detector's thresholds are scaled together (scales {}–{} of its calibrated ones); at each scale its realised false alarms per hour are measured on the {:.1} h of held-out nominal runs, and on each fault its detection rate within the deadline and its delays. At each matched rate every value is interpolated linearly in the realised rate between the two neighbouring scales (intervals end by end); a detector whose lowest threshold already alarms less often is shown at that lower rate. Detection: Wilson {:.0} % interval; median delay over the detected runs with its bootstrap interval ({} resamples); censored mean: misses count as the deadline. The classical union alarms when either classical monitor does, both scaled together, so it is matched on its total rate.\n", v.deadline_s, fmt_opt(v.threshold_scales.first().copied(), 3), fmt_opt(v.threshold_scales.last().copied(), 3), v.nominal_test_hours, 100.0 * v.protocol.confidence, v.protocol.bootstrap_resamples));
+    let names = [
+        "twin",
+        "information-only twin",
+        "error CUSUM",
+        "innovation CUSUM",
+        "classical union",
+    ];
+    for &rate in &v.protocol.matched_rates_per_hour {
+        let key = super::protocol::rate_key(rate);
+        s.push_str(&format!("\n**At {key} false alarm(s) per hour**\n\n"));
+        table_head(
+            s,
+            "| scenario | kind | detector | realised rate (/h) | detection [CI] | median delay (s) [CI] | censored mean delay (s) |",
+            "|---|---|---|---:|---:|---:|---:|",
+        );
+        for r in &v.scenarios {
+            let Some(at) = r.at_matched_far.get(&key) else {
+                continue;
+            };
+            for (name, m) in names.iter().zip(at.as_array()) {
+                let cells = m.as_ref().map_or(
+                    "cannot run at this rate | | | |".to_string(),
+                    |m: &AtMatchedRate| {
+                        format!(
+                            "{:.3} | {}{} | {}{} | {} |",
+                            m.far_per_hour,
+                            m.detection_rate.map_or("—".into(), pct),
+                            ci(m.detection_ci, 0, 100.0).replace(']', " %]"),
+                            fmt_opt(m.median_delay_s, 2),
+                            ci(m.delay_ci, 2, 1.0),
+                            fmt_opt(m.censored_mean_delay_s, 2)
+                        )
+                    },
+                );
+                s.push_str(&format!("| {} | {} | {name} | {cells}\n", r.name, r.kind));
+            }
+        }
+    }
 }
 
 /// Writes (or replaces) this plant's section of `doc` between markers.

@@ -1,6 +1,7 @@
 //! The aggregation of a study's parts into its `Validation`. Every detection, delay, false
-//! alarm and diagnosis count comes from [`crate::score`], with no deadline
-//! (`f64::INFINITY`): the first alarm event starting at or after the onset is the detection.
+//! alarm and diagnosis count comes from [`crate::score`], within the protocol's deadline:
+//! the first alarm event starting at or after the onset is the detection when it starts no
+//! later than the deadline after it.
 
 use std::path::{Path, PathBuf};
 
@@ -11,7 +12,12 @@ use super::results::{
     mean_std, quartiles, ByDetector, ConfigResult, MeanStd, MeasureResult, Rmse, ScenarioDetails,
     ScenarioResult, Validation,
 };
+use super::matched::{curves, Curves};
+use super::protocol::Protocol;
+use super::results::{AdaptationRatios, AdaptationResult, Detectors, VerdictRecord};
 use super::train::MERGE_CYCLES;
+use super::verdicts::{delay_at_most, earlier_than};
+use crate::stats::{wilson, Verdict};
 use super::{Adapt, SEVERITIES};
 use crate::batch::{BatchError, BatchSummary, FailedItem};
 use crate::fit::Labels;
@@ -20,9 +26,6 @@ use crate::score::{
     detection_summary, diagnosis_by_cause, false_alarm_rate, score_run, AlarmEvent, Alarms,
     Diagnoser, DiagnosisSummary, RunScore,
 };
-
-/// The detection deadline of the study's scoring: none.
-const DEADLINE_S: f64 = f64::INFINITY;
 
 /// The twin policies, by report name and label.
 const POLICIES: [(&str, &str); 3] = [
@@ -86,6 +89,7 @@ fn score(
     events: Vec<AlarmEvent>,
     expected: Option<&str>,
 ) -> Result<RunScore, StudyError> {
+    let deadline_s = fz.deadline_s;
     let scored = || {
         let alarms = Alarms::merge(events, MERGE_CYCLES as f64 * fz.dt_s)?;
         let labels = Labels {
@@ -95,7 +99,7 @@ fn score(
             cause: expected.map(str::to_string),
             seed: Some(r.seed),
         };
-        score_run(&alarms, &labels, r.cycles as f64 * fz.dt_s, DEADLINE_S)
+        score_run(&alarms, &labels, r.cycles as f64 * fz.dt_s, deadline_s)
     };
     scored().map_err(|e| StudyError::Plan(format!("scoring test run {}: {e}", r.index)))
 }
@@ -265,6 +269,7 @@ fn medians(d: &(Vec<f64>, Vec<f64>, Vec<f64>)) -> ByDetector<Option<f64>> {
 
 /// The diagnoses of a fault's severity-1 runs: at the alarm and learned, the first measure,
 /// the twin's lead over the error CUSUM, and the ψ–error rank correlations.
+#[derive(Clone)]
 struct Diagnosis {
     at_alarm: Option<DiagnosisSummary>,
     learned: Option<DiagnosisSummary>,
@@ -370,7 +375,15 @@ fn scenario_result(
     fz: &Frozen,
     g: &Gathered<'_>,
     (name, kind, expected): &(String, String, String),
-) -> Result<(ScenarioResult, Vec<f64>), StudyError> {
+    matched: (&Curves, usize, &Protocol),
+) -> Result<(ScenarioResult, Diagnosis), StudyError> {
+    let (curves, fi, protocol) = matched;
+    let (at_matched_far, operating_characteristics) = curves.fault(
+        fi,
+        &protocol.threshold_scales,
+        &protocol.matched_rates_per_hour,
+        &protocol.bootstrap(),
+    );
     let mut by_severity = Vec::new();
     let mut sev1 = None;
     for sv in SEVERITIES {
@@ -389,16 +402,8 @@ fn scenario_result(
         .collect();
     let d = diagnosis(fz, &ss, expected)?;
     let a = adaptation(&ss, &g.adapting, name);
-    let ratios = a
-        .means
-        .iter()
-        .map(|m| match (m, a.fixed) {
-            (Some(m), Some(f)) if f > 0.0 => m / f,
-            _ => f64::NAN,
-        })
-        .collect();
-    let (diagnosed, accuracy) = named(d.at_alarm);
-    let (learned, learned_accuracy) = named(d.learned);
+    let (diagnosed, accuracy) = named(d.at_alarm.clone());
+    let (learned, learned_accuracy) = named(d.learned.clone());
     let result = ScenarioResult {
         name: name.clone(),
         kind: kind.clone(),
@@ -410,9 +415,11 @@ fn scenario_result(
         rmse_after_fault: Rmse {
             fixed: a.fixed,
             paper_policy: a.means[0],
-            best_policy: None,
+            best_policy: a.means.get(fz.policy).copied().flatten(),
             baseline_adaptive: a.means[3],
         },
+        at_matched_far,
+        operating_characteristics,
         details: ScenarioDetails {
             expected_cause: expected.clone(),
             delay_quartiles_s: ByDetector {
@@ -422,7 +429,7 @@ fn scenario_result(
             },
             by_severity,
             diagnosed,
-            first_measure: d.measures,
+            first_measure: d.measures.clone(),
             rmse: a.rmse,
             max_error: a.max_error,
             divergences: a.divergences,
@@ -432,38 +439,7 @@ fn scenario_result(
             learned_diagnosis_accuracy: learned_accuracy,
         },
     };
-    Ok((result, ratios))
-}
-
-/// The twin policy with the lowest mean RMSE ratio to the fixed controller over the faults
-/// (NaN counts as worst); writes its RMSE into every scenario's `best_policy`.
-fn choose_policy(scenarios: &mut [ScenarioResult], ratios: &[Vec<f64>]) -> usize {
-    let mut mean = [0.0f64; 3];
-    for r in ratios {
-        for (acc, x) in mean.iter_mut().zip(r) {
-            *acc += x / ratios.len() as f64;
-        }
-    }
-    let key = |i: usize| {
-        if mean[i].is_nan() {
-            f64::INFINITY
-        } else {
-            mean[i]
-        }
-    };
-    let best = (0..3)
-        .min_by(|&a, &b| key(a).total_cmp(&key(b)))
-        .unwrap_or(0);
-    for s in scenarios {
-        s.rmse_after_fault.best_policy = s
-            .details
-            .rmse
-            .iter()
-            .find(|r| r.0 == POLICIES[best].1)
-            .and_then(|r| r.1)
-            .map(|m: MeanStd| m.mean);
-    }
-    best
+    Ok((result, d))
 }
 
 /// Every twin measure on its own (best configuration): false alarms per hour on the nominal
@@ -586,14 +562,24 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     let best_result = position[fz.best]
         .map(|p| configs[p].clone())
         .ok_or(StudyError::NoCalibratedConfig)?;
+    let protocol = &st.protocol;
+    let scales = protocol.threshold_scales.len();
+    let curves = curves(fz, &g.runs, scales, &|r, t| score_times(fz, r, t))?;
     let mut scenarios = Vec::new();
-    let mut ratios = Vec::new();
-    for f in &fz.faults {
-        let (s, r) = scenario_result(fz, &g, f)?;
+    let mut diagnoses = Vec::new();
+    for (fi, f) in fz.faults.iter().enumerate() {
+        let (s, d) = scenario_result(fz, &g, f, (&curves, fi, protocol))?;
         scenarios.push(s);
-        ratios.push(r);
+        diagnoses.push(d);
     }
-    let best_policy = choose_policy(&mut scenarios, &ratios);
+    let adaptation = adaptation_result(fz, &g, protocol);
+    let verdicts = verdicts(
+        fz,
+        protocol,
+        &curves,
+        (&scenarios, &diagnoses),
+        &adaptation,
+    );
     let bests: Vec<BestRun> = g
         .runs
         .iter()
@@ -602,12 +588,20 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     let measures = measure_results(fz, &g.runs, &bests)?;
     let twin_us: Vec<f64> = bests.iter().map(|b| b.us_per_cycle).collect();
     let mpc_us: Vec<f64> = g.runs.iter().map(|r| r.controller_us).collect();
-    let test = st.seeds.test();
+    let test = st.seeds.test.clone();
     let [n_learn, n_cal, n_ver, n_ntune] = fz.nominal_runs;
     let mut v = Validation {
         plant: fz.plant.clone(),
         seeds: test.end - test.start,
         seed_start: test.start,
+        seed_roles: st.seeds.spans(),
+        deadline_s: fz.deadline_s,
+        protocol: protocol.clone(),
+        threshold_scales: protocol.threshold_scales.clone(),
+        far_by_scale: Detectors::from_fn(|d| curves.far[d].clone()),
+        info_config: fz.best_info.map(|i| fz.configs[i].0.clone()),
+        adaptation,
+        verdicts,
         far_per_hour: ByDetector {
             twin: best_result.far_per_hour,
             error_cusum: nominal_far(&|r| &r.error_cusum)?,
@@ -624,7 +618,7 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         tube: fz.tube,
         error_unit: fz.error_unit.clone(),
         figures: Vec::new(),
-        best_policy_name: POLICIES[best_policy].0.to_string(),
+        best_policy_name: POLICIES[fz.policy].0.to_string(),
         configs,
         measures,
         failed_configs,
@@ -635,10 +629,255 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         mpc_us_per_cycle: Some(median(&mpc_us).unwrap_or(f64::NAN)),
         target_far_per_hour: st.far_per_hour,
         wall_s: Some(ordered.iter().map(|p| p.wall_s).sum()),
-        loops: fz.training_items + fz.test_items + fz.adapt_items,
+        loops: fz.training_items + fz.test_items + fz.adapt_items + fz.tune_adapt_items,
         failed_recorded: summary(g.failures, fz.training_items + fz.test_items),
         failed_adapting: summary(g.afailures, fz.adapt_items),
     };
     v.figures = write_figures(&v, parts, dirs, out)?;
     Ok(v)
 }
+
+/// The chosen policy's RMSE ratios on each fault's test seeds (paired by seed) with their
+/// bootstrap intervals, beside the tuning ratios the policy was chosen on.
+fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> AdaptationResult {
+    let boot = protocol.bootstrap();
+    let label = POLICIES[fz.policy].1;
+    let faults = fz
+        .faults
+        .iter()
+        .map(|(name, _, _)| {
+            // (fixed, policy, classical) RMSE per seed where all three ran
+            let rmse = |how: &str, seed: u64| {
+                g.adapting
+                    .iter()
+                    .find(|a| &a.scenario == name && a.how == how && a.seed == seed)
+                    .and_then(|a| a.rmse_after_fault)
+            };
+            let rows: Vec<[f64; 3]> = g
+                .runs
+                .iter()
+                .filter(|r| &r.scenario == name && r.severity == 1.0)
+                .filter_map(|r| {
+                    Some([
+                        r.rmse_after_fault?,
+                        rmse(label, r.seed)?,
+                        rmse(Adapt::Classical.label(), r.seed)?,
+                    ])
+                })
+                .collect();
+            let ratio = |idx: &[usize], k: usize| {
+                let (num, den) = idx
+                    .iter()
+                    .fold((0.0, 0.0), |(n, d), &i| (n + rows[i][1], d + rows[i][k]));
+                (den > 0.0).then(|| num / den)
+            };
+            let all: Vec<usize> = (0..rows.len()).collect();
+            AdaptationRatios {
+                name: name.clone(),
+                seeds: rows.len(),
+                vs_fixed: ratio(&all, 0),
+                vs_fixed_ci: boot.interval(rows.len(), |idx| ratio(idx, 0)),
+                vs_classical: ratio(&all, 2),
+                vs_classical_ci: boot.interval(rows.len(), |idx| ratio(idx, 2)),
+            }
+        })
+        .collect();
+    AdaptationResult {
+        policy_chosen_on: "tune".into(),
+        policy: POLICIES[fz.policy].0.into(),
+        tune_ratios: POLICIES
+            .iter()
+            .zip(&fz.tune_ratios)
+            .map(|(p, r)| (p.0.to_string(), *r))
+            .collect(),
+        faults,
+    }
+}
+
+fn pct(x: f64) -> String {
+    format!("{:.0} %", 100.0 * x)
+}
+
+fn fmt_ci(ci: Option<crate::stats::Interval>, f: &dyn Fn(f64) -> String) -> String {
+    ci.map_or("—".into(), |i| format!("[{}, {}]", f(i.lo), f(i.hi)))
+}
+
+/// The goals' verdicts, from intervals: detection and delays at the protocol's goal rate,
+/// within the deadline; diagnosis at the twin's calibrated thresholds; adaptation on the test
+/// seeds with the policy chosen on the tuning seeds.
+fn verdicts(
+    fz: &Frozen,
+    protocol: &Protocol,
+    curves: &Curves,
+    (scenarios, diagnoses): (&[ScenarioResult], &[Diagnosis]),
+    adaptation: &AdaptationResult,
+) -> Vec<VerdictRecord> {
+    let g = &protocol.goals;
+    let rate = g.at_far_per_hour;
+    let boot = protocol.bootstrap();
+    let key = super::protocol::rate_key(rate);
+    let mut out = Vec::new();
+    let mut push = |goal: String, parts: Vec<(String, Verdict)>| {
+        let result = Verdict::all(parts.iter().map(|p| p.1));
+        let detail = parts
+            .iter()
+            .map(|(d, v)| format!("{d}: {}", v.name()))
+            .collect::<Vec<_>>()
+            .join("; ");
+        out.push(VerdictRecord {
+            goal,
+            result: result.name().into(),
+            detail,
+        });
+    };
+    // detection
+    let parts = scenarios
+        .iter()
+        .map(|s| {
+            let t = s.at_matched_far.get(&key).and_then(|d| d.twin.as_ref());
+            let v = match t {
+                None => Verdict::NotMet,
+                Some(t) => Verdict::at_least(t.detection_ci, g.detection_rate),
+            };
+            let d = t.map_or("cannot run at this rate".into(), |t| {
+                format!(
+                    "{} {}",
+                    t.detection_rate.map_or("—".into(), pct),
+                    fmt_ci(t.detection_ci, &pct)
+                )
+            });
+            (format!("{} {d}", s.name), v)
+        })
+        .collect();
+    push(
+        format!(
+            "twin detection ≥ {} within the deadline ({} s) at {rate} false alarm(s)/h, on every fault",
+            pct(g.detection_rate),
+            fz.deadline_s
+        ),
+        parts,
+    );
+    // delays
+    let classical = [2usize, 3, 4];
+    let mut abrupt = Vec::new();
+    let mut gradual = Vec::new();
+    for (fi, s) in scenarios.iter().enumerate() {
+        let twin = curves.side(fi, 0, rate);
+        if s.kind == "abrupt" {
+            let best = classical
+                .iter()
+                .filter_map(|&d| {
+                    let side = curves.side(fi, d, rate)?;
+                    Some((d, side.censored_median(None)?, side))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let (v, ci) = delay_at_most(twin, best.map(|b| b.2), g.abrupt_delay_ratio, &boot);
+            let name = best.map_or("none", |b| OC_NAMES[b.0]);
+            abrupt.push((
+                format!(
+                    "{} vs {name}: twin − {}× best {}",
+                    s.name,
+                    g.abrupt_delay_ratio,
+                    fmt_ci(ci, &|x| format!("{x:.1} s"))
+                ),
+                v,
+            ));
+        } else {
+            let others = [curves.side(fi, 2, rate), curves.side(fi, 3, rate)];
+            gradual.push((s.name.clone(), earlier_than(twin, &others, &boot)));
+        }
+    }
+    push(
+        format!(
+            "twin median delay (censored at the deadline) ≤ {}× the best classical monitor's on abrupt faults, at {rate}/h",
+            g.abrupt_delay_ratio
+        ),
+        abrupt,
+    );
+    push(
+        format!("twin earlier than both classical monitors on gradual faults, at {rate}/h (censored medians)"),
+        gradual,
+    );
+    // diagnosis
+    for (label, pick) in [
+        ("the paper's rules", 0usize),
+        ("the learned signature diagnosis", 1),
+    ] {
+        let parts = scenarios
+            .iter()
+            .zip(diagnoses)
+            .map(|(s, d)| {
+                let row = if pick == 0 { &d.at_alarm } else { &d.learned };
+                let v = match row {
+                    Some(r) if r.detected > 0 => Verdict::at_least(
+                        wilson(r.correct as f64, r.detected as f64, protocol.confidence),
+                        g.diagnosis_accuracy,
+                    ),
+                    _ => Verdict::NotMet,
+                };
+                let acc = row
+                    .as_ref()
+                    .map_or("no detection".into(), |r| format!("{}/{}", r.correct, r.detected));
+                (format!("{} {acc}", s.name), v)
+            })
+            .collect();
+        push(
+            format!(
+                "diagnosis names the fault class ≥ {} of detected runs — {label}",
+                pct(g.diagnosis_accuracy)
+            ),
+            parts,
+        );
+    }
+    // adaptation
+    let cut = 1.0 - g.rmse_cut;
+    let parts = adaptation
+        .faults
+        .iter()
+        .map(|a| {
+            (
+                format!("{} ratio {}", a.name, fmt_ci(a.vs_fixed_ci, &|x| format!("{x:.2}"))),
+                Verdict::at_most(a.vs_fixed_ci, cut),
+            )
+        })
+        .collect();
+    push(
+        format!(
+            "adaptation (policy `{}`, chosen on the tuning seeds) cuts post-fault RMSE ≥ {} vs the fixed MPC",
+            adaptation.policy,
+            pct(g.rmse_cut)
+        ),
+        parts,
+    );
+    let parts = adaptation
+        .faults
+        .iter()
+        .map(|a| {
+            (
+                format!(
+                    "{} ratio {}",
+                    a.name,
+                    fmt_ci(a.vs_classical_ci, &|x| format!("{x:.2}"))
+                ),
+                Verdict::at_most(a.vs_classical_ci, 1.0),
+            )
+        })
+        .collect();
+    push(
+        format!(
+            "adaptation (policy `{}`) no worse than the classical adaptive baseline",
+            adaptation.policy
+        ),
+        parts,
+    );
+    out
+}
+
+/// Names of the detectors, as in the report.
+const OC_NAMES: [&str; 5] = [
+    "twin",
+    "information-only twin",
+    "error CUSUM",
+    "innovation CUSUM",
+    "classical union",
+];

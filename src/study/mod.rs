@@ -23,24 +23,33 @@
 mod error;
 mod figures;
 mod markdown;
+mod matched;
 mod merge;
 mod part;
+mod protocol;
 mod results;
 mod run;
 mod seeds;
 mod shard;
 mod train;
+mod verdicts;
 
 pub use error::{MergeError, StudyError};
 pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
 pub use results::{
-    seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles, Rmse,
-    ScenarioDetails, ScenarioResult, Validation,
+    seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
+    Detectors, MeanStd, MeasureResult, OcPoint, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
+    Validation, VerdictRecord,
 };
+pub use verdicts::{delay_at_most, earlier_than, Side};
 pub use run::{run, write_validation, Settings};
-pub use seeds::{SeedError, SeedRoles, Shard, NOMINAL_TEST_FACTOR};
+pub use protocol::{
+    rate_key, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds, SeedSpan,
+    PROTOCOL_VERSION,
+};
+pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard};
 pub use shard::run_shard;
 pub use train::TwinConfig;
 
@@ -80,10 +89,14 @@ pub struct Features {
     pub name: String,
     /// Channels.
     pub channels: Vec<(String, usize, usize)>,
+    /// Whether a feature is an innovation (a model's prediction residual) rather than an
+    /// optimizer input or action: the information-only twin (the paper's hypothesis) uses
+    /// only feature sets without.
+    pub innovations: bool,
 }
 
 impl Features {
-    /// A feature set.
+    /// A feature set of optimizer inputs and actions.
     pub fn new(name: &str, channels: &[(&str, usize, usize)]) -> Self {
         Features {
             name: name.into(),
@@ -91,7 +104,14 @@ impl Features {
                 .iter()
                 .map(|&(n, s, a)| (n.to_string(), s, a))
                 .collect(),
+            innovations: false,
         }
+    }
+
+    /// The same set, marked as using innovation features.
+    pub fn with_innovations(mut self) -> Self {
+        self.innovations = true;
+        self
     }
 }
 
@@ -215,6 +235,12 @@ pub trait Plan: Sync {
         how: Adapt,
         twin: Option<Twin>,
     ) -> Result<AdaptOutcome, String>;
+
+    /// The length of each recorded run, s, when known: the study then checks before it
+    /// starts that its nominal test runs hold the protocol's hours per test seed.
+    fn run_length_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Progress of a study's stages, reported from worker threads. `()` reports nothing.

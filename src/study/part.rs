@@ -12,7 +12,17 @@ use super::train::{Classical, TwinConfig};
 use crate::batch::FailedItem;
 
 /// Version of the [`Part`] file format.
-pub(crate) const PART_VERSION: u32 = 2;
+pub(crate) const PART_VERSION: u32 = 3;
+
+/// The detectors compared at matched false-alarm rates, in `validation.json`'s order. A test
+/// run's [`TestRun::oc`] holds the first four; the union is drawn from the two classical ones.
+pub(crate) const OC_DETECTORS: [&str; 5] = [
+    "twin",
+    "twin_info_only",
+    "error_cusum",
+    "innovation_cusum",
+    "classical_union",
+];
 
 /// Serde of an `f64` that may be non-finite: a number, or `"NaN"`, `"inf"`, `"-inf"`.
 mod any_f64 {
@@ -66,6 +76,8 @@ pub(crate) struct Tuned {
 pub(crate) struct Frozen {
     pub(crate) plant: String,
     pub(crate) dt_s: f64,
+    /// The protocol's detection deadline for this plant, s.
+    pub(crate) deadline_s: f64,
     pub(crate) tube: f64,
     pub(crate) error_unit: String,
     /// `(name, kind, expected cause)`.
@@ -77,7 +89,13 @@ pub(crate) struct Frozen {
     /// Index into `configs` of the best configuration and of the best fleet one.
     pub(crate) best: usize,
     pub(crate) best_fleet: usize,
+    /// The best configuration whose features are optimizer inputs and actions only.
+    pub(crate) best_info: Option<usize>,
     pub(crate) classical: Classical,
+    /// The twin policy chosen on the tuning seeds (index into the twin policies), and each
+    /// policy's mean RMSE ratio to the fixed controller there.
+    pub(crate) policy: usize,
+    pub(crate) tune_ratios: Vec<Option<f64>>,
     /// Nominal runs: learning, calibration, verification, tuning.
     pub(crate) nominal_runs: [usize; 4],
     /// Hours the best configuration was verified on, and the hours
@@ -89,6 +107,8 @@ pub(crate) struct Frozen {
     /// Recorded test loops and adapting loops of the whole study.
     pub(crate) test_items: usize,
     pub(crate) adapt_items: usize,
+    /// Adapting loops on the tuning seeds (the policy's choice), run by every shard.
+    pub(crate) tune_adapt_items: usize,
 }
 
 /// The best configuration's details on one test run.
@@ -116,6 +136,10 @@ pub(crate) struct TestRun {
     /// configuration not trained).
     pub(crate) twin: Vec<Option<Result<Vec<f64>, String>>>,
     pub(crate) best: Option<BestRun>,
+    /// Merged alarm times per detector ([`OC_DETECTORS`] but the union) per threshold scale
+    /// of the protocol; empty for a fault run at a severity other than 1, and the
+    /// information-only twin's empty without one.
+    pub(crate) oc: Vec<Vec<Vec<f64>>>,
     pub(crate) error_cusum: Vec<f64>,
     pub(crate) innovation_cusum: Vec<f64>,
     pub(crate) rmse_after_fault: Option<f64>,
@@ -133,6 +157,7 @@ pub(crate) struct AdaptRun {
     pub(crate) index: usize,
     pub(crate) scenario: String,
     pub(crate) how: String,
+    pub(crate) seed: u64,
     pub(crate) rmse_after_fault: Option<f64>,
     #[serde(with = "any_f64")]
     pub(crate) max_error: f64,

@@ -2,9 +2,115 @@
 
 use serde::Serialize;
 
+use std::collections::BTreeMap;
+
+use super::protocol::Protocol;
+use super::seeds::SeedSpans;
 use super::train::TwinConfig;
 use crate::batch::BatchSummary;
 use crate::classical::CusumSettings;
+use crate::score::AtMatchedRate;
+use crate::stats::Interval;
+
+/// One value per detector compared at matched false-alarm rates.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Detectors<T> {
+    /// The twin, the configuration chosen on the tuning seeds.
+    pub twin: T,
+    /// The information-only twin: the best configuration on the tuning seeds among those whose
+    /// features are optimizer inputs and actions only (no innovation features).
+    pub twin_info_only: T,
+    /// CUSUM on the standardised tracking error.
+    pub error_cusum: T,
+    /// CUSUM bank on the whitened innovations and NIS.
+    pub innovation_cusum: T,
+    /// The union of the two classical monitors (an alarm of either), both thresholds scaled
+    /// together, so that the union is matched to the same total rate.
+    pub classical_union: T,
+}
+
+impl<T> Detectors<T> {
+    /// From a value per detector, in field order.
+    pub fn from_fn(mut f: impl FnMut(usize) -> T) -> Self {
+        Detectors {
+            twin: f(0),
+            twin_info_only: f(1),
+            error_cusum: f(2),
+            innovation_cusum: f(3),
+            classical_union: f(4),
+        }
+    }
+
+    /// The values in field order.
+    pub fn as_array(&self) -> [&T; 5] {
+        [
+            &self.twin,
+            &self.twin_info_only,
+            &self.error_cusum,
+            &self.innovation_cusum,
+            &self.classical_union,
+        ]
+    }
+}
+
+/// One point of an operating characteristic on one fault.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct OcPoint {
+    /// Threshold scale (1: the calibrated thresholds).
+    pub scale: f64,
+    /// Realised false alarms per hour on the held-out nominal runs.
+    pub far_per_hour: f64,
+    /// Detection rate within the deadline.
+    pub detection_rate: Option<f64>,
+    /// Mean delay with misses counted as the deadline, s.
+    pub censored_mean_delay_s: Option<f64>,
+    /// Median delay over the detected runs, s.
+    pub median_delay_s: Option<f64>,
+}
+
+/// The adaptation policy's choice and its test ratios.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AdaptationResult {
+    /// Where the policy was chosen: `"tune"`.
+    pub policy_chosen_on: String,
+    /// The policy chosen.
+    pub policy: String,
+    /// Each twin policy's mean post-fault RMSE ratio to the fixed MPC on the tuning seeds
+    /// (mean over seeds, then over faults).
+    pub tune_ratios: Vec<(String, Option<f64>)>,
+    /// Per fault, on the test seeds.
+    pub faults: Vec<AdaptationRatios>,
+}
+
+/// The chosen policy's post-fault RMSE on one fault's test seeds, relative to the fixed MPC's
+/// and to the classical adaptive baseline's (ratios of means over the seeds where all three
+/// ran, with paired bootstrap intervals).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AdaptationRatios {
+    /// Fault.
+    pub name: String,
+    /// Seeds paired.
+    pub seeds: usize,
+    /// Mean RMSE of the policy over the fixed MPC's.
+    pub vs_fixed: Option<f64>,
+    /// Its interval.
+    pub vs_fixed_ci: Option<Interval>,
+    /// Mean RMSE of the policy over the classical adaptive baseline's.
+    pub vs_classical: Option<f64>,
+    /// Its interval.
+    pub vs_classical_ci: Option<Interval>,
+}
+
+/// One goal's verdict.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VerdictRecord {
+    /// The goal, in words.
+    pub goal: String,
+    /// `"met"`, `"not met"` or `"not distinguishable"`.
+    pub result: String,
+    /// The figures it was read from.
+    pub detail: String,
+}
 
 /// Statistics of a sample: median and quartiles.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -110,7 +216,7 @@ pub struct Rmse {
     pub fixed: Option<f64>,
     /// Twin + the paper's laws.
     pub paper_policy: Option<f64>,
-    /// Twin + the best of its policies (named in `best_policy_name`).
+    /// Twin + the policy chosen on the tuning seeds (named in `best_policy_name`).
     pub best_policy: Option<f64>,
     /// Offset-free MPC (disturbance observer), no twin.
     pub baseline_adaptive: Option<f64>,
@@ -136,6 +242,12 @@ pub struct ScenarioResult {
     pub diagnosis_accuracy: Option<f64>,
     /// Mean post-fault RMSE.
     pub rmse_after_fault: Rmse,
+    /// Per matched false-alarm rate (keyed as written: `"1"`, `"0.1"`), per detector: detection
+    /// within the deadline and delays, interpolated on each detector's operating curve
+    /// (`null` for a detector whose every operating point alarms more often).
+    pub at_matched_far: BTreeMap<String, Detectors<Option<AtMatchedRate>>>,
+    /// Per detector, its operating characteristic on this fault.
+    pub operating_characteristics: Detectors<Vec<OcPoint>>,
     /// Details.
     pub details: ScenarioDetails,
 }
@@ -217,6 +329,24 @@ pub struct Validation {
     pub seeds: u64,
     /// First test seed.
     pub seed_start: u64,
+    /// `[first, last]` seed of each role: disjoint, checked before the study ran.
+    pub seed_roles: SeedSpans,
+    /// Detection deadline after the fault's onset, s (from the protocol).
+    pub deadline_s: f64,
+    /// The protocol the study ran under.
+    pub protocol: Protocol,
+    /// Threshold scales of the operating characteristics.
+    pub threshold_scales: Vec<f64>,
+    /// Per detector, its realised false alarms per hour on the held-out nominal runs at each
+    /// threshold scale (empty for a detector the study does not have).
+    pub far_by_scale: Detectors<Vec<f64>>,
+    /// The information-only twin's configuration (`None` without a feature set free of
+    /// innovations).
+    pub info_config: Option<TwinConfig>,
+    /// The adaptation policy (chosen on the tuning seeds) and its ratios.
+    pub adaptation: AdaptationResult,
+    /// The goals' verdicts, read from intervals at matched rates within the deadline.
+    pub verdicts: Vec<VerdictRecord>,
     /// Realised false alarms per hour on held-out nominal runs.
     pub far_per_hour: ByDetector<f64>,
     /// Per scenario.
@@ -245,8 +375,8 @@ pub struct Validation {
     pub error_unit: String,
     /// Figures written next to `validation.json`, relative to it.
     pub figures: Vec<String>,
-    /// The twin policy with the lowest post-fault RMSE relative to the fixed MPC's, averaged
-    /// over the faults.
+    /// The twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the
+    /// fixed MPC's there, averaged over the faults).
     pub best_policy_name: String,
     /// Every configuration tried.
     pub configs: Vec<ConfigResult>,

@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use super::error::{io, StudyError};
 use super::merge::merge;
 use super::results::Validation;
-use super::seeds::{SeedError, SeedRoles, Shard};
+use super::protocol::Protocol;
+use super::seeds::{SeedRoles, Shard};
 use super::shard::run_shard;
 use super::{Plan, Progress};
 use crate::batch::FailurePolicy;
@@ -15,12 +16,15 @@ use crate::batch::FailurePolicy;
 /// Settings of a study.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Settings {
+    /// The pre-registered protocol (deadlines, matched rates, threshold scales, intervals,
+    /// goals); the plan's plant must have an entry.
+    pub protocol: Protocol,
     /// Which seeds each stage uses.
     pub seeds: SeedRoles,
     /// Target false alarms per hour (default 1).
     pub far_per_hour: f64,
     /// A smoke run of the machinery: 2 twin configurations instead of the sweep (use with
-    /// [`SeedRoles::standard`]`(.., true)` for few training runs).
+    /// [`Settings::new`] with `quick`, for few training runs).
     pub quick: bool,
     /// When the study fails as a whole: a closed loop that fails (an error, a panic) is listed
     /// and left out of every figure; the study stops only when more than this share of the
@@ -30,17 +34,26 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// The standard seeds from `seed_start` with `seeds` test seeds, 1 false alarm per hour,
-    /// the full sweep and the default failure policy.
+    /// The settings of `protocol` for `plant`: its seed roles with `seeds` test seeds from
+    /// `seed_start` ([`SeedRoles::from_protocol`]), thresholds calibrated to the goals' rate,
+    /// the full sweep (or with `quick` the smoke run) and the default failure policy.
     ///
     /// # Errors
-    /// As [`SeedRoles::standard`].
-    pub fn standard(seed_start: u64, seeds: u64) -> Result<Self, SeedError> {
+    /// [`StudyError::Protocol`] without an entry for `plant`; [`StudyError::Seeds`].
+    pub fn new(
+        protocol: Protocol,
+        plant: &str,
+        seed_start: u64,
+        seeds: u64,
+        quick: bool,
+    ) -> Result<Self, StudyError> {
+        let runs = protocol.plant(plant)?.nominal_test_runs_per_seed;
         Ok(Settings {
-            seeds: SeedRoles::standard(seed_start, seeds, false)?,
-            far_per_hour: 1.0,
-            quick: false,
+            seeds: SeedRoles::from_protocol(&protocol.seeds, runs, seed_start, seeds, quick)?,
+            far_per_hour: protocol.goals.at_far_per_hour,
+            quick,
             failure: FailurePolicy::default(),
+            protocol,
         })
     }
 }

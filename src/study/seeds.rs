@@ -4,6 +4,8 @@ use core::ops::Range;
 
 use serde::{Deserialize, Serialize};
 
+use super::protocol::ProtocolSeeds;
+
 /// Why a set of seed roles, or a shard, was refused.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
@@ -30,7 +32,7 @@ pub enum SeedError {
         seed: u64,
     },
     /// The test seeds overflow a 64-bit seed.
-    #[error("--seed-start {seed_start} with --seeds {seeds}: the nominal test seeds (seed-start + {factor} × seeds) overflow a 64-bit seed")]
+    #[error("--seed-start {seed_start} with --seeds {seeds}: the test seeds or the nominal test seeds ({factor} per test seed) overflow a 64-bit seed")]
     Overflow {
         /// First test seed.
         seed_start: u64,
@@ -49,176 +51,188 @@ pub enum SeedError {
 
 /// Which seeds each stage of the study uses. Every simulated run is a `(scenario, severity,
 /// seed)`: the training runs (bin edges, learning, calibration, verification) are nominal;
-/// tuning runs (one set per fault at severity 1, one nominal set) choose the configuration;
-/// test runs (every fault × severity, and nominal) are scored. The constructor refuses:
-///
-/// * overlapping training sub-roles (a verification run must be held out of calibration, …);
-/// * a training seed that is also a tuning or test seed, a tuning seed that is also a test
-///   seed — within one role, fault and nominal runs may share a seed (the same noise, a
-///   different scenario).
+/// tuning runs (one set per fault at severity 1, one nominal set) choose the configuration,
+/// the adaptation policy and the learned diagnosis; test runs (every fault × severity, and
+/// nominal) are scored once, after every choice is frozen. All eight ranges are pairwise
+/// disjoint ([`check`](Self::check), which [`run_shard`](super::run_shard) calls first): no run
+/// is used both to choose and to score, and no nominal test run shares its seed — its noise —
+/// with a fault run.
 ///
 /// ```
-/// use infotwin::study::{SeedError, SeedRoles};
-/// let r = SeedRoles::standard(1, 50, false)?;
-/// assert_eq!(r.test(), 1..51);
-/// assert_eq!(r.nominal_test(), 1..201);
-/// // test seeds that run into the training seeds are refused
-/// assert!(matches!(SeedRoles::standard(49_990, 5, false), Err(SeedError::Overlap { .. })));
+/// use infotwin::study::{ProtocolSeeds, SeedError, SeedRoles};
+/// let p = ProtocolSeeds {
+///     edges: 50_000, learn: [50_001, 50_010], calibrate: [50_011, 50_030],
+///     verify: [50_031, 50_150], tune: [60_000, 60_004], nominal_tune: [60_005, 60_024],
+///     nominal_test_offset: 1_000_000,
+/// };
+/// let r = SeedRoles::from_protocol(&p, 4, 1, 50, false)?;
+/// assert_eq!(r.test, 1..51);
+/// assert_eq!(r.nominal_test, 1_000_004..1_000_204);
+/// // test seeds that run into the training seeds are refused, naming both ranges
+/// let e = SeedRoles::from_protocol(&p, 4, 49_990, 50, false).unwrap_err();
+/// assert!(e.to_string().contains("50000..50001") && e.to_string().contains("49990..50040"));
 /// # Ok::<(), SeedError>(())
 /// ```
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SeedRoles {
-    edges: u64,
-    learn: Range<u64>,
-    calibrate: Range<u64>,
-    verify: Range<u64>,
-    tune: Range<u64>,
-    nominal_tune: Range<u64>,
-    test: Range<u64>,
-    nominal_test: Range<u64>,
+    /// The nominal run the bin edges are fitted on.
+    pub edges: u64,
+    /// Nominal runs the fleet baseline is learned on.
+    pub learn: Range<u64>,
+    /// Nominal runs the Gumbel laws are fitted on.
+    pub calibrate: Range<u64>,
+    /// Nominal runs held out of the Gumbel fit, for the verification factor.
+    pub verify: Range<u64>,
+    /// Fault runs (severity 1, every fault) the choices are made on.
+    pub tune: Range<u64>,
+    /// Nominal runs whose false alarms the configuration choice counts.
+    pub nominal_tune: Range<u64>,
+    /// Fault test seeds (every fault × severity).
+    pub test: Range<u64>,
+    /// Nominal test seeds (the realised false-alarm rates).
+    pub nominal_test: Range<u64>,
 }
-
-/// Held-out nominal test runs per fault test seed (more nominal hours to measure a rate of one
-/// alarm per hour).
-pub const NOMINAL_TEST_FACTOR: u64 = 4;
 
 fn first_overlap(a: &Range<u64>, b: &Range<u64>) -> Option<u64> {
     let lo = a.start.max(b.start);
     (lo < a.end.min(b.end)).then_some(lo)
 }
 
+/// `[first, last]` as a range.
+fn span(s: [u64; 2]) -> Range<u64> {
+    s[0]..s[1].saturating_add(1)
+}
+
+/// `[first, last]` of a non-empty range.
+pub(crate) fn first_last(r: &Range<u64>) -> [u64; 2] {
+    [r.start, r.end.saturating_sub(1)]
+}
+
 impl SeedRoles {
-    /// Seed roles from explicit ranges (`edges` is one seed).
+    /// The roles, by name.
+    fn named(&self) -> [(&'static str, Range<u64>); 8] {
+        [
+            ("edge", self.edges..self.edges.saturating_add(1)),
+            ("learning", self.learn.clone()),
+            ("calibration", self.calibrate.clone()),
+            ("verification", self.verify.clone()),
+            ("fault tuning", self.tune.clone()),
+            ("nominal tuning", self.nominal_tune.clone()),
+            ("fault test", self.test.clone()),
+            ("nominal test", self.nominal_test.clone()),
+        ]
+    }
+
+    /// Checks that no role is empty and that the roles are pairwise disjoint.
     ///
     /// # Errors
-    /// [`SeedError::Empty`] for an empty range, [`SeedError::Overlap`] as described on the type.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        edges: u64,
-        learn: Range<u64>,
-        calibrate: Range<u64>,
-        verify: Range<u64>,
-        tune: Range<u64>,
-        nominal_tune: Range<u64>,
-        test: Range<u64>,
-        nominal_test: Range<u64>,
-    ) -> Result<Self, SeedError> {
-        let roles = SeedRoles {
-            edges,
-            learn,
-            calibrate,
-            verify,
-            tune,
-            nominal_tune,
-            test,
-            nominal_test,
-        };
-        let edges_r = edges..edges.saturating_add(1);
-        let named: [(&'static str, &Range<u64>, u8); 8] = [
-            ("edge", &edges_r, 0),
-            ("learning", &roles.learn, 1),
-            ("calibration", &roles.calibrate, 2),
-            ("verification", &roles.verify, 3),
-            ("fault tuning", &roles.tune, 10),
-            ("nominal tuning", &roles.nominal_tune, 10),
-            ("fault test", &roles.test, 20),
-            ("nominal test", &roles.nominal_test, 20),
-        ];
-        for (role, r, _) in &named {
+    /// [`SeedError::Empty`]; [`SeedError::Overlap`] naming both roles and their ranges.
+    pub fn check(&self) -> Result<(), SeedError> {
+        let named = self.named();
+        for (role, r) in &named {
             if r.is_empty() {
                 return Err(SeedError::Empty { role });
             }
         }
-        for (i, (a, ra, ga)) in named.iter().enumerate() {
-            for (b, rb, gb) in &named[i + 1..] {
-                // the same group (tuning, test) may share seeds across fault and nominal runs
-                if ga == gb && *ga >= 10 {
-                    continue;
-                }
+        for (i, (a, ra)) in named.iter().enumerate() {
+            for (b, rb) in &named[i + 1..] {
                 if let Some(seed) = first_overlap(ra, rb) {
                     return Err(SeedError::Overlap {
                         a,
-                        a_range: (*ra).clone(),
+                        a_range: ra.clone(),
                         b,
-                        b_range: (*rb).clone(),
+                        b_range: rb.clone(),
                         seed,
                     });
                 }
             }
         }
-        Ok(roles)
+        Ok(())
     }
 
-    /// The study's standard roles: edges from seed 50 000, learning 50 001–50 010, calibration
-    /// 50 011–50 030, verification 50 031–50 150, fault tuning 60 000–60 004, nominal tuning
-    /// 60 000–60 019 (with `quick`: the first 3, 3, 3, 1 and 1 of them); fault test seeds
-    /// `seed_start..seed_start + seeds`, nominal test seeds `seed_start..seed_start +`
-    /// [`NOMINAL_TEST_FACTOR`]` × seeds`.
+    /// The roles of a protocol: its training and tuning seeds (with `quick`: the first 3, 3,
+    /// 3, 1 and 1 of them), fault test seeds `seed_start..seed_start + seeds`, and
+    /// `nominal_runs_per_seed` nominal test seeds per test seed from the protocol's offset
+    /// ([`ProtocolSeeds::nominal_test_offset`]). Checked ([`check`](Self::check)).
     ///
     /// # Errors
-    /// [`SeedError::NoTestSeeds`], [`SeedError::Overflow`], [`SeedError::Overlap`].
-    pub fn standard(seed_start: u64, seeds: u64, quick: bool) -> Result<Self, SeedError> {
+    /// [`SeedError::NoTestSeeds`], [`SeedError::Overflow`], and as [`check`](Self::check).
+    pub fn from_protocol(
+        p: &ProtocolSeeds,
+        nominal_runs_per_seed: u64,
+        seed_start: u64,
+        seeds: u64,
+        quick: bool,
+    ) -> Result<Self, SeedError> {
         if seeds == 0 {
             return Err(SeedError::NoTestSeeds);
         }
-        let end = seeds
-            .checked_mul(NOMINAL_TEST_FACTOR)
-            .and_then(|n| seed_start.checked_add(n))
-            .ok_or(SeedError::Overflow {
-                seed_start,
-                seeds,
-                factor: NOMINAL_TEST_FACTOR,
-            })?;
+        let overflow = SeedError::Overflow {
+            seed_start,
+            seeds,
+            factor: nominal_runs_per_seed,
+        };
+        let test_end = seed_start.checked_add(seeds).ok_or(overflow.clone())?;
+        let at = |s: u64| {
+            s.checked_mul(nominal_runs_per_seed)
+                .and_then(|x| x.checked_add(p.nominal_test_offset))
+        };
+        let (Some(nominal_start), Some(nominal_end)) = (at(seed_start), at(test_end)) else {
+            return Err(overflow);
+        };
         let first = |r: Range<u64>, n: u64| r.start..r.start + n.min(r.end - r.start);
         let (l, c, v, t, nt) = if quick {
             (3, 3, 3, 1, 1)
         } else {
-            (10, 20, 120, 5, 20)
+            (u64::MAX, u64::MAX, u64::MAX, u64::MAX, u64::MAX)
         };
-        Self::new(
-            50_000,
-            first(50_001..50_011, l),
-            first(50_011..50_031, c),
-            first(50_031..50_151, v),
-            first(60_000..60_005, t),
-            first(60_000..60_020, nt),
-            seed_start..seed_start + seeds,
-            seed_start..end,
-        )
+        let roles = SeedRoles {
+            edges: p.edges,
+            learn: first(span(p.learn), l),
+            calibrate: first(span(p.calibrate), c),
+            verify: first(span(p.verify), v),
+            tune: first(span(p.tune), t),
+            nominal_tune: first(span(p.nominal_tune), nt),
+            test: seed_start..test_end,
+            nominal_test: nominal_start..nominal_end,
+        };
+        roles.check()?;
+        Ok(roles)
     }
 
-    /// The nominal run the bin edges are fitted on.
-    pub fn edges(&self) -> u64 {
-        self.edges
+    /// `[first, last]` of the roles `validation.json` reports: `train` (edges, learning,
+    /// calibration, verification), `tune` (fault and nominal tuning), `test`, `nominal_test`.
+    pub fn spans(&self) -> SeedSpans {
+        let lo_hi = |rs: &[Range<u64>]| {
+            let lo = rs.iter().map(|r| r.start).min().unwrap_or(0);
+            let hi = rs.iter().map(|r| r.end).max().unwrap_or(1);
+            [lo, hi.saturating_sub(1)]
+        };
+        SeedSpans {
+            train: lo_hi(&[
+                self.edges..self.edges.saturating_add(1),
+                self.learn.clone(),
+                self.calibrate.clone(),
+                self.verify.clone(),
+            ]),
+            tune: lo_hi(&[self.tune.clone(), self.nominal_tune.clone()]),
+            test: first_last(&self.test),
+            nominal_test: first_last(&self.nominal_test),
+        }
     }
-    /// Nominal runs the fleet baseline is learned on.
-    pub fn learn(&self) -> Range<u64> {
-        self.learn.clone()
-    }
-    /// Nominal runs the Gumbel laws are fitted on.
-    pub fn calibrate(&self) -> Range<u64> {
-        self.calibrate.clone()
-    }
-    /// Nominal runs held out of the Gumbel fit, for the verification factor.
-    pub fn verify(&self) -> Range<u64> {
-        self.verify.clone()
-    }
-    /// Fault runs (severity 1, every fault) the configuration is chosen on.
-    pub fn tune(&self) -> Range<u64> {
-        self.tune.clone()
-    }
-    /// Nominal runs whose false alarms the configuration choice counts.
-    pub fn nominal_tune(&self) -> Range<u64> {
-        self.nominal_tune.clone()
-    }
-    /// Fault test seeds (every fault × severity).
-    pub fn test(&self) -> Range<u64> {
-        self.test.clone()
-    }
-    /// Nominal test seeds (the realised false-alarm rate).
-    pub fn nominal_test(&self) -> Range<u64> {
-        self.nominal_test.clone()
-    }
+}
+
+/// The seed roles as `validation.json` reports them: `[first, last]` per role.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SeedSpans {
+    /// Training runs (edges, learning, calibration, verification).
+    pub train: [u64; 2],
+    /// Tuning runs (fault and nominal).
+    pub tune: [u64; 2],
+    /// Fault test seeds.
+    pub test: [u64; 2],
+    /// Nominal test seeds.
+    pub nominal_test: [u64; 2],
 }
 
 /// One share of a study: shard `index` of `count` records and scores the test seeds `s` with

@@ -11,11 +11,12 @@ use super::results::{seconds_outside, spearman};
 use super::run::Settings;
 use super::seeds::{SeedRoles, Shard};
 use super::train::{
-    calibrate_classical, error_alarms, innovation_alarms, is_calibrated, train, twin_run,
-    Classical, Training, TwinConfig, TwinRun, MERGE_CYCLES,
+    calibrate_classical, error_alarms, innovation_alarms, is_calibrated, scaled, train,
+    twin_run, twin_times, BoxError, Classical, Training, TwinConfig, TwinRun, MERGE_CYCLES,
 };
 use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, FailedItem};
+use crate::classical::CusumSettings;
 use crate::fit::{nominal_hours_needed, FitData, FittedTwin, Recording};
 use crate::score::{detection_summary, score_recording};
 use crate::twin::{cause_from_name, SignatureDiagnosis, SignatureSettings, Twin};
@@ -56,11 +57,19 @@ fn configurations(spec: &Spec, quick: bool) -> Vec<TwinConfig> {
         baseline: baseline.into(),
     };
     let f0 = spec.features[0].name.as_str();
+    // the information-only twin's feature set, when the default one uses innovations
+    let info = spec
+        .features
+        .iter()
+        .find(|f| !f.innovations)
+        .filter(|_| spec.features[0].innovations);
     if quick {
-        return vec![
+        let mut configs = vec![
             base(f0, 6, spec.window, spec.lag, "fleet"),
             base(f0, 3, spec.window, spec.lag, "per_run"),
         ];
+        configs.extend(info.map(|f| base(&f.name, 6, spec.window, spec.lag, "fleet")));
+        return configs;
     }
     let mut configs = Vec::new();
     for bins in [3, 5, 6, 8, 16, 50] {
@@ -79,6 +88,11 @@ fn configurations(spec: &Spec, quick: bool) -> Vec<TwinConfig> {
     for f in &spec.features[1..] {
         configs.push(base(&f.name, 6, spec.window, spec.lag, "fleet"));
     }
+    for bins in [16, 50] {
+        for window in [256, 512] {
+            configs.extend(info.map(|f| base(&f.name, bins, window, spec.lag, "fleet")));
+        }
+    }
     configs
 }
 
@@ -93,28 +107,29 @@ struct Jobs {
 impl Jobs {
     fn new(roles: &SeedRoles, faults: &Faults, shard: Shard) -> Self {
         let nominal = |s| ("nominal".to_string(), 0.0, s);
-        let mut training: Vec<Job> = vec![nominal(roles.edges())];
+        let mut training: Vec<Job> = vec![nominal(roles.edges)];
         training.extend(
             roles
-                .learn()
-                .chain(roles.calibrate())
-                .chain(roles.verify())
+                .learn
+                .clone()
+                .chain(roles.calibrate.clone())
+                .chain(roles.verify.clone())
                 .map(nominal),
         );
         for (f, _, _) in faults {
-            training.extend(roles.tune().map(|s| (f.clone(), 1.0, s)));
+            training.extend(roles.tune.clone().map(|s| (f.clone(), 1.0, s)));
         }
-        training.extend(roles.nominal_tune().map(nominal));
+        training.extend(roles.nominal_tune.clone().map(nominal));
         let (mut tests, mut owned) = (Vec::new(), Vec::new());
-        for s in roles.nominal_test() {
+        for s in roles.nominal_test.clone() {
             tests.push(nominal(s));
-            owned.push(shard.owns(&roles.nominal_test(), s));
+            owned.push(shard.owns(&roles.nominal_test.clone(), s));
         }
-        for s in roles.test() {
+        for s in roles.test.clone() {
             for (f, _, _) in faults {
                 for sv in SEVERITIES {
                     tests.push((f.clone(), sv, s));
-                    owned.push(shard.owns(&roles.test(), s));
+                    owned.push(shard.owns(&roles.test.clone(), s));
                 }
             }
         }
@@ -228,12 +243,12 @@ fn record_loops(
         |v: Vec<Recorded>| -> Vec<Recording> { v.into_iter().map(|r| r.recording).collect() };
     let training = FitData {
         edges: vec![edges.recording],
-        learning: recordings(take(count(roles.learn()))),
-        calibration: recordings(take(count(roles.calibrate()))),
-        verification: recordings(take(count(roles.verify()))),
+        learning: recordings(take(count(roles.learn.clone()))),
+        calibration: recordings(take(count(roles.calibrate.clone()))),
+        verification: recordings(take(count(roles.verify.clone()))),
     };
-    let tuning = take(n_faults * count(roles.tune()));
-    let tuning_nominal = take(count(roles.nominal_tune()));
+    let tuning = take(n_faults * count(roles.tune.clone()));
+    let tuning_nominal = take(count(roles.nominal_tune.clone()));
     let tests = mine[training_items..]
         .iter()
         .map(|m| m.0)
@@ -258,13 +273,14 @@ struct Scored {
     tests: Vec<Result<TwinRun, String>>,
 }
 
-/// Fits `cfg`, scores it on the tuning runs (detection with no deadline, false alarms on the
-/// nominal tuning runs), and runs it on the tests.
+/// Fits `cfg`, scores it on the tuning runs (detection within the deadline, false alarms on
+/// the nominal tuning runs), and runs it on the tests.
 fn score_config(
     spec: &Spec,
     cfg: &TwinConfig,
     rec: &Recordings,
     far: f64,
+    deadline_s: f64,
 ) -> Result<Scored, String> {
     let e = |e: Box<dyn std::error::Error + Send + Sync>| format!("{cfg:?}: {e}");
     let fitted = train(spec, cfg, &rec.training, far).map_err(e)?;
@@ -277,7 +293,7 @@ fn score_config(
     let scores = tuning
         .iter()
         .zip(&rec.tuning)
-        .map(|(a, s)| score_recording(&a.alarms, &s.recording, f64::INFINITY))
+        .map(|(a, s)| score_recording(&a.alarms, &s.recording, deadline_s))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|x| e(x.into()))?;
     let detection = detection_summary(&scores);
@@ -305,7 +321,7 @@ fn score_configs(
     spec: &Spec,
     configs: &[TwinConfig],
     rec: &Recordings,
-    far: f64,
+    (far, deadline_s): (f64, f64),
     progress: &dyn Progress,
 ) -> Vec<Result<Scored, String>> {
     progress.start(
@@ -315,7 +331,7 @@ fn score_configs(
     let attempts = configs
         .par_iter()
         .map(|cfg| {
-            let r = score_config(spec, cfg, rec, far);
+            let r = score_config(spec, cfg, rec, far, deadline_s);
             progress.inc();
             r
         })
@@ -324,15 +340,14 @@ fn score_configs(
     attempts
 }
 
-/// The best configuration (only fleet ones when `fleet_only`): among calibrated
-/// configurations, those within the false-alarm budget on the nominal tuning runs, then the
-/// highest tuning detection rate, then the shortest tuning delay, then the fewest tuning
-/// false alarms.
+/// The best configuration among those `allowed`: among calibrated configurations, those
+/// within the false-alarm budget on the nominal tuning runs, then the highest tuning
+/// detection rate, then the shortest tuning delay, then the fewest tuning false alarms.
 fn pick_best(
     attempts: &[Result<Scored, String>],
     configs: &[TwinConfig],
     budget: usize,
-    fleet_only: bool,
+    allowed: &dyn Fn(&TwinConfig) -> bool,
 ) -> Result<usize, StudyError> {
     let key = |r: &Tuned| {
         (
@@ -344,7 +359,7 @@ fn pick_best(
     };
     (0..attempts.len())
         .filter(|&i| matches!(&attempts[i], Ok(x) if x.tuned.calibrated))
-        .filter(|&i| !fleet_only || configs[i].baseline == "fleet")
+        .filter(|&i| allowed(&configs[i]))
         .max_by(|&a, &b| {
             let (Ok(x), Ok(y)) = (&attempts[a], &attempts[b]) else {
                 return std::cmp::Ordering::Equal;
@@ -397,31 +412,20 @@ fn onsets(faults: &Faults, tuning: &[Recorded]) -> Vec<f64> {
         .collect()
 }
 
-/// Runs this shard's adapting loops (severity 1, test seeds) with the fitted fleet twin;
-/// returns them, the failures, and the number of adapting loops in the whole study.
+/// One adapting loop to run: `(global index, fault index, seed, controller)`.
+type AdaptJob = (usize, usize, u64, Adapt);
+
+/// Runs adapting loops (severity 1) with the fitted fleet twin; returns them and the loops
+/// that failed, or an error when more failed than the policy allows.
 fn adapting_loops(
     plan: &dyn Plan,
     st: &Settings,
-    shard: Shard,
-    twin: &FittedTwin,
-    onsets: &[f64],
-    progress: &dyn Progress,
-) -> Result<(Vec<AdaptRun>, Vec<FailedItem>, usize), StudyError> {
+    jobs: &[AdaptJob],
+    (twin, onsets): (&FittedTwin, &[f64]),
+    (stage, progress): (&str, &dyn Progress),
+) -> Result<(Vec<AdaptRun>, Vec<FailedItem>), StudyError> {
     let spec = plan.spec();
-    let roles = &st.seeds;
-    let mut jobs: Vec<(usize, usize, u64, Adapt)> = Vec::new();
-    let mut items = 0usize;
-    for fi in 0..spec.faults.len() {
-        for s in roles.test() {
-            for a in Adapt::ALL {
-                if shard.owns(&roles.test(), s) {
-                    jobs.push((items, fi, s, a));
-                }
-                items += 1;
-            }
-        }
-    }
-    progress.start(&format!("{}: adapting loops", spec.plant), jobs.len());
+    progress.start(&format!("{}: {stage}", spec.plant), jobs.len());
     let results: Vec<Result<AdaptOutcome, String>> = jobs
         .par_iter()
         .map(|&(_, fi, s, a)| {
@@ -439,13 +443,14 @@ fn adapting_loops(
         .collect();
     progress.finish();
     let (mut adapting, mut failed) = (Vec::new(), Vec::new());
-    for (&(index, fi, s, a), r) in jobs.iter().zip(results) {
+    for (&(index, fi, seed, a), r) in jobs.iter().zip(results) {
         let f = &spec.faults[fi].name;
         match r {
             Ok(o) => adapting.push(AdaptRun {
                 index,
                 scenario: f.clone(),
                 how: a.label().to_string(),
+                seed,
                 rmse_after_fault: o.rmse_after_fault,
                 max_error: o.max_error,
                 diverged: o.diverged,
@@ -453,8 +458,8 @@ fn adapting_loops(
             }),
             Err(error) => failed.push(FailedItem {
                 index,
-                label: format!("adapt {} {f}", a.label()),
-                seed: Some(s),
+                label: format!("{stage}: {} {f}", a.label()),
+                seed: Some(seed),
                 error,
             }),
         }
@@ -468,7 +473,120 @@ fn adapting_loops(
         }
         .into());
     }
-    Ok((adapting, failed, items))
+    Ok((adapting, failed))
+}
+
+/// The test seeds' adapting loops of the whole study, each with its global index from
+/// `first_index`, and whether this shard owns it.
+fn test_adapt_jobs(st: &Settings, n_faults: usize, shard: Shard, first_index: usize) -> Vec<(AdaptJob, bool)> {
+    let test = st.seeds.test.clone();
+    let mut jobs = Vec::new();
+    for fi in 0..n_faults {
+        for s in test.clone() {
+            for a in Adapt::ALL {
+                jobs.push(((first_index + jobs.len(), fi, s, a), shard.owns(&test, s)));
+            }
+        }
+    }
+    jobs
+}
+
+/// The twin policies ([`Adapt::ALL`] but the classical remedy).
+const TWIN_POLICIES: [Adapt; 3] = [Adapt::Paper, Adapt::Reident, Adapt::Gated];
+
+/// The adaptation policy, chosen on the tuning seeds: each twin policy's post-fault RMSE
+/// relative to the fixed controller's on the same tuning runs (mean over seeds, then over
+/// faults); the lowest wins (a policy without a ratio on some fault counts as worst). Returns
+/// the index into [`TWIN_POLICIES`] and the ratios.
+fn choose_policy_on_tune(
+    faults: &Faults,
+    tuning: &[Recorded],
+    runs: &[AdaptRun],
+) -> (usize, Vec<Option<f64>>) {
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let ratios: Vec<Option<f64>> = TWIN_POLICIES
+        .iter()
+        .map(|a| {
+            let per_fault: Vec<Option<f64>> = faults
+                .iter()
+                .map(|(f, _, _)| {
+                    let fixed: Vec<f64> = tuning
+                        .iter()
+                        .filter(|r| &r.recording.labels.scenario == f)
+                        .filter_map(|r| r.outcome.rmse_after_fault)
+                        .collect();
+                    let adapted: Vec<f64> = runs
+                        .iter()
+                        .filter(|r| &r.scenario == f && r.how == a.label())
+                        .filter_map(|r| r.rmse_after_fault)
+                        .collect();
+                    match (mean(&adapted), mean(&fixed)) {
+                        (Some(x), Some(y)) if y > 0.0 => Some(x / y),
+                        _ => None,
+                    }
+                })
+                .collect();
+            let all: Option<Vec<f64>> = per_fault.into_iter().collect();
+            all.and_then(|v| mean(&v))
+        })
+        .collect();
+    let key = |i: usize| ratios[i].filter(|x| x.is_finite()).unwrap_or(f64::INFINITY);
+    let best = (0..TWIN_POLICIES.len())
+        .min_by(|&a, &b| key(a).total_cmp(&key(b)))
+        .unwrap_or(0);
+    (best, ratios)
+}
+
+/// The detectors of the operating characteristics, in [`OC_DETECTORS`](super::part::OC_DETECTORS)
+/// order but the union (the merge draws it from the two classical monitors): the twin and
+/// the information-only twin at each scale of their calibrated thresholds, the classical
+/// monitors likewise.
+struct Swept<'a> {
+    twins: [Option<(&'a TwinConfig, Vec<FittedTwin>)>; 2],
+    classical: &'a Classical,
+    scales: &'a [f64],
+}
+
+impl Swept<'_> {
+    /// Alarm times on `r` at every scale, per detector; empty for a run the curves do not
+    /// use (a fault run at a severity other than 1).
+    fn alarms(&self, spec: &Spec, r: &Recording) -> Result<Vec<Vec<Vec<f64>>>, BoxError> {
+        if r.labels.fault_onset_s.is_some() && r.labels.severity != 1.0 {
+            return Ok(Vec::new());
+        }
+        let dt = spec.dt_s;
+        let mut out = Vec::with_capacity(4);
+        for twin in &self.twins {
+            out.push(match twin {
+                Some((cfg, fitted)) => fitted
+                    .iter()
+                    .map(|f| twin_times(spec, cfg, f, r))
+                    .collect::<Result<_, _>>()?,
+                None => Vec::new(),
+            });
+        }
+        let e = self.classical.error;
+        out.push(
+            self.scales
+                .iter()
+                .map(|&c| {
+                    let cfg = CusumSettings {
+                        threshold: c * e.threshold,
+                        ..e
+                    };
+                    error_alarms(&cfg, r, dt)
+                })
+                .collect::<Result<_, _>>()?,
+        );
+        let h = self.classical.innovation_threshold;
+        out.push(
+            self.scales
+                .iter()
+                .map(|&c| innovation_alarms(c * h, r, dt))
+                .collect::<Result<_, _>>()?,
+        );
+        Ok(out)
+    }
 }
 
 /// The best configuration's details on test `j`.
@@ -511,7 +629,7 @@ fn score_tests(
     rec: &Recordings,
     attempts: &[Result<Scored, String>],
     chosen: Chosen<'_>,
-    onsets: &[f64],
+    (onsets, swept, progress): (&[f64], &Swept<'_>, &dyn Progress),
 ) -> Result<Vec<TestRun>, StudyError> {
     let Chosen {
         best,
@@ -520,6 +638,22 @@ fn score_tests(
     } = chosen;
     let dt = spec.dt_s;
     let cl = |e: Box<dyn std::error::Error + Send + Sync>| StudyError::Classical(e.to_string());
+    progress.start(
+        &format!("{}: operating characteristics", spec.plant),
+        rec.tests.len(),
+    );
+    let curves: Vec<Result<Vec<Vec<Vec<f64>>>, String>> = rec
+        .tests
+        .par_iter()
+        .map(|(_, s)| {
+            let r = swept
+                .alarms(spec, &s.recording)
+                .map_err(|e| e.to_string());
+            progress.inc();
+            r
+        })
+        .collect();
+    progress.finish();
     let mut runs = Vec::with_capacity(rec.tests.len());
     for (j, (index, s)) in rec.tests.iter().enumerate() {
         let r = &s.recording;
@@ -547,6 +681,10 @@ fn score_tests(
             cycles: r.len(),
             twin,
             best: best.tests[j].as_ref().ok().map(|a| best_run(a, learned)),
+            oc: curves[j].clone().map_err(|e| StudyError::BestFailed {
+                config: "operating characteristics".into(),
+                error: e,
+            })?,
             error_cusum: error_alarms(&classical.error, r, dt).map_err(cl)?,
             innovation_cusum: innovation_alarms(classical.innovation_threshold, r, dt)
                 .map_err(cl)?,
@@ -625,6 +763,19 @@ pub fn run_shard(
     let clock = std::time::Instant::now();
     let spec = plan.spec();
     check_spec(spec)?;
+    st.seeds.check()?;
+    let pp = st.protocol.plant(&spec.plant)?;
+    if let (Some(run_s), false) = (plan.run_length_s(), st.quick) {
+        let hours = run_s * pp.nominal_test_runs_per_seed as f64 / 3600.0;
+        if hours < pp.min_nominal_test_hours_per_seed {
+            return Err(StudyError::NominalHours {
+                runs: pp.nominal_test_runs_per_seed,
+                run_s,
+                hours,
+                needed: pp.min_nominal_test_hours_per_seed,
+            });
+        }
+    }
     let faults: Faults = spec
         .faults
         .iter()
@@ -636,7 +787,13 @@ pub fn run_shard(
     let onsets = onsets(&faults, &rec.tuning);
     // 2. configurations: trained and tuned on training and tuning runs, then run on the tests
     let configs = configurations(spec, st.quick);
-    let attempts = score_configs(spec, &configs, &rec, st.far_per_hour, progress);
+    let attempts = score_configs(
+        spec,
+        &configs,
+        &rec,
+        (st.far_per_hour, pp.deadline_s),
+        progress,
+    );
     let tuning_h: f64 = rec
         .tuning_nominal
         .iter()
@@ -644,8 +801,14 @@ pub fn run_shard(
         .sum::<f64>()
         / 3600.0;
     let budget = (st.far_per_hour * tuning_h).floor() as usize;
-    let best = pick_best(&attempts, &configs, budget, false)?;
-    let best_fleet = pick_best(&attempts, &configs, budget, true)?;
+    let info_only = |c: &TwinConfig| {
+        spec.features
+            .iter()
+            .any(|f| f.name == c.features && !f.innovations)
+    };
+    let best = pick_best(&attempts, &configs, budget, &|_| true)?;
+    let best_fleet = pick_best(&attempts, &configs, budget, &|c| c.baseline == "fleet")?;
+    let best_info = pick_best(&attempts, &configs, budget, &info_only).ok();
     let (Ok(best_scored), Ok(fleet_scored)) = (&attempts[best], &attempts[best_fleet]) else {
         return Err(StudyError::NoCalibratedConfig);
     };
@@ -653,10 +816,52 @@ pub fn run_shard(
     // 3. classical monitors
     let classical = calibrate_classical(&rec.training, spec.dt_s, st.far_per_hour, 3 * spec.window)
         .map_err(|e| StudyError::Classical(e.to_string()))?;
-    // 4. adapting loops (severity 1, test seeds), this shard's
-    let (adapting, failed_adapting, adapt_items) =
-        adapting_loops(plan, st, shard, &fleet_scored.fitted, &onsets, progress)?;
-    // 5. this shard's test runs, scored; 6. their figures
+    // 4. the adaptation policy, chosen on the tuning seeds
+    let n_tests = jobs.tests.len();
+    let test_adapt = test_adapt_jobs(st, faults.len(), shard, jobs.training.len() + n_tests);
+    let tune_jobs: Vec<AdaptJob> = (0..faults.len())
+        .flat_map(|fi| st.seeds.tune.clone().map(move |s| (fi, s)))
+        .flat_map(|(fi, s)| TWIN_POLICIES.map(|a| (fi, s, a)))
+        .enumerate()
+        .map(|(k, (fi, s, a))| (jobs.training.len() + n_tests + test_adapt.len() + k, fi, s, a))
+        .collect();
+    let fleet = (&fleet_scored.fitted, onsets.as_slice());
+    let (tune_runs, failed_tune) = adapting_loops(
+        plan,
+        st,
+        &tune_jobs,
+        fleet,
+        ("adapting loops (tuning seeds)", progress),
+    )?;
+    let (policy, tune_ratios) = choose_policy_on_tune(&faults, &rec.tuning, &tune_runs);
+    // 5. adapting loops (severity 1, test seeds), this shard's
+    let mine: Vec<AdaptJob> = test_adapt
+        .iter()
+        .filter(|(_, owned)| *owned)
+        .map(|(j, _)| *j)
+        .collect();
+    let (adapting, failed_adapting) =
+        adapting_loops(plan, st, &mine, fleet, ("adapting loops", progress))?;
+    // 6. this shard's test runs, scored, with the operating characteristics
+    let scales = &st.protocol.threshold_scales;
+    let sweep = |i: Option<usize>| -> Result<_, StudyError> {
+        let Some(i) = i else { return Ok(None) };
+        let Ok(x) = &attempts[i] else { return Ok(None) };
+        let fitted = scales
+            .iter()
+            .map(|&c| scaled(&x.fitted, c))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| StudyError::BestFailed {
+                config: format!("{:?}", configs[i]),
+                error: e.to_string(),
+            })?;
+        Ok(Some((&configs[i], fitted)))
+    };
+    let swept = Swept {
+        twins: [sweep(Some(best))?, sweep(best_info)?],
+        classical: &classical,
+        scales,
+    };
     let runs = score_tests(
         spec,
         &jobs,
@@ -667,7 +872,7 @@ pub fn run_shard(
             learned: learned.as_ref(),
             classical: &classical,
         },
-        &onsets,
+        (&onsets, &swept, progress),
     )?;
     let figures = run_figures(
         spec,
@@ -681,6 +886,7 @@ pub fn run_shard(
     let frozen = Frozen {
         plant: spec.plant.clone(),
         dt_s: spec.dt_s,
+        deadline_s: pp.deadline_s,
         tube: spec.tube,
         error_unit: spec.error_unit.clone(),
         faults,
@@ -696,7 +902,10 @@ pub fn run_shard(
             .collect(),
         best,
         best_fleet,
+        best_info,
         classical,
+        policy,
+        tune_ratios,
         nominal_runs: [
             rec.training.learning.len(),
             rec.training.calibration.len(),
@@ -705,9 +914,14 @@ pub fn run_shard(
         ],
         verification_hours: [verification.hours, nominal_hours_needed(st.far_per_hour)],
         training_items: jobs.training.len(),
-        failed_training: rec.failed_training,
+        failed_training: rec
+            .failed_training
+            .into_iter()
+            .chain(failed_tune)
+            .collect(),
         test_items: jobs.tests.len(),
-        adapt_items,
+        adapt_items: test_adapt.len(),
+        tune_adapt_items: tune_jobs.len(),
     };
     Ok(Part {
         version: PART_VERSION,

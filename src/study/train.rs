@@ -173,6 +173,30 @@ pub(crate) fn monitor(
     Ok(())
 }
 
+/// `fitted` with every threshold multiplied by `factor` (a point of its operating
+/// characteristic; 1 is the calibrated twin).
+pub(crate) fn scaled(fitted: &FittedTwin, factor: f64) -> Result<FittedTwin, BoxError> {
+    let mut b = fitted.baseline();
+    b.scale_thresholds(factor)?;
+    let mut out = fitted.clone();
+    for (c, t) in out.channels.iter_mut().zip(&b.channels) {
+        c.thresholds = t.thresholds;
+    }
+    Ok(out)
+}
+
+/// The merged alarm times of `cfg` fitted as `fitted` on `rec`.
+pub(crate) fn twin_times(
+    spec: &Spec,
+    cfg: &TwinConfig,
+    fitted: &FittedTwin,
+    rec: &Recording,
+) -> Result<Vec<f64>, BoxError> {
+    let mut col = TwinAlarms::new(gap_s(spec))?;
+    monitor(spec, cfg, fitted, rec, |_, t| col.observe(t.report()))?;
+    Ok(col.into_alarms().times())
+}
+
 /// A baseline with every threshold removed.
 fn without_thresholds(mut b: Baseline) -> Baseline {
     for c in &mut b.channels {
