@@ -4,9 +4,11 @@
 use infotwin::fit::Labels;
 use infotwin::metrics::EntanglementMetrics;
 use infotwin::score::{
-    detection_summary, diagnosis_by_cause, false_alarm_rate, score_fault, score_run, AlarmEvent,
-    Alarms, Diagnoser, FalseAlarmRate, RunScore, ScoreError, TwinAlarms, NO_CAUSE,
+    at_matched_rate, detection_summary, diagnosis_by_cause, false_alarm_rate, match_rate,
+    score_fault, score_run, AlarmEvent, Alarms, Delays, Diagnoser, FalseAlarmRate, Matched,
+    RunScore, ScoreError, TwinAlarms, NO_CAUSE,
 };
+use infotwin::stats::Bootstrap;
 use infotwin::signal::Cause;
 use infotwin::twin::{Detection, Deviation, Direction, LateDiagnosis, Metric, Test, TwinReport};
 
@@ -337,4 +339,100 @@ fn run_scores_and_alarms_round_trip_through_json() {
     let a = Alarms::from_times(&[1.0, 5.0], 1.0).unwrap();
     let back: Alarms = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
     assert_eq!(back, a);
+}
+
+/// Delays of scored fault runs: a run alarmed after the deadline is a miss, which the
+/// censored statistics count as the deadline and the median over detected runs leaves out.
+#[test]
+fn censored_delays_count_a_miss_as_the_deadline() {
+    let deadline = 10.0;
+    let runs: Vec<RunScore> = [Some(32.0), Some(31.0), Some(45.0), None, Some(33.0)]
+        .iter()
+        .map(|t| {
+            let times: Vec<f64> = t.iter().copied().collect();
+            let a = Alarms::from_times(&times, 1.0).unwrap();
+            score_run(&a, &fault_labels(30.0, "model_mismatch"), 60.0, deadline).unwrap()
+        })
+        .collect();
+    let d = Delays::from_scores(&runs, deadline);
+    // 45 s is 15 s after the onset: past the 10 s deadline
+    assert_eq!(d.delays_s, [Some(2.0), Some(1.0), None, None, Some(3.0)]);
+    assert_eq!((d.runs(), d.detected()), (5, 3));
+    assert_eq!(d.detection_rate(), Some(0.6));
+    assert_eq!(d.median_detected(), Some(2.0));
+    assert_eq!(d.censored(), [2.0, 1.0, 10.0, 10.0, 3.0]);
+    assert_eq!(d.censored_mean(), Some(26.0 / 5.0));
+    assert_eq!(d.censored_median(), Some(3.0));
+    assert_eq!(d.resample(&[1, 1, 3]).delays_s, [Some(1.0), Some(1.0), None]);
+    // a nominal run is not a fault run
+    let nominal = score_run(&Alarms::new(1.0).unwrap(), &Labels::nominal(Some(1)), 60.0, 10.0)
+        .unwrap();
+    assert_eq!(Delays::from_scores([&nominal], 10.0).runs(), 0);
+    let none = Delays::default();
+    assert_eq!((none.detection_rate(), none.censored_mean()), (None, None));
+}
+
+/// The match on a curve: interpolated between the points around the rate, at the lowest
+/// threshold when it is already quieter, none when every point is louder.
+#[test]
+fn matching_a_rate_on_an_operating_curve() {
+    // rates at scales 0.5, 1, 2, 4
+    let far = [3.0, 1.5, 0.6, 0.05];
+    let m = match_rate(&far, 1.0).unwrap();
+    assert_eq!((m.lower, m.upper), (1, 2));
+    // (1.5 − 1) / (1.5 − 0.6)
+    assert!((m.weight - 0.5 / 0.9).abs() < 1e-12);
+    assert_eq!(m.far_per_hour, 1.0);
+    let m = match_rate(&far, 0.1).unwrap();
+    assert_eq!((m.lower, m.upper), (2, 3));
+    // exactly on a point
+    let m = match_rate(&far, 1.5).unwrap();
+    assert_eq!((m.lower, m.upper, m.weight), (0, 1, 1.0));
+    // quieter than asked at the lowest threshold: that point, at its own rate
+    let m = match_rate(&[0.4, 0.1], 1.0).unwrap();
+    assert_eq!((m.lower, m.upper, m.weight, m.far_per_hour), (0, 0, 0.0, 0.4));
+    // louder than asked everywhere, or nothing to match
+    assert!(match_rate(&[5.0, 3.0], 1.0).is_none());
+    assert!(match_rate(&[], 1.0).is_none());
+    assert!(match_rate(&[1.0, f64::NAN], 1.0).is_none());
+    assert!(match_rate(&far, -1.0).is_none());
+    assert!(match_rate(&far, f64::NAN).is_none());
+}
+
+/// A detector at a matched rate: its values are those of the two points, mixed by the
+/// match's weight — checked against the points' own values computed by hand.
+#[test]
+fn values_at_a_matched_rate_are_interpolated_between_the_points() {
+    let at = |d: &[Option<f64>]| Delays {
+        deadline_s: 10.0,
+        delays_s: d.to_vec(),
+    };
+    // scale 1: 4 of 4 detected at 1 s; scale 2: 2 of 4 detected at 3 s
+    let delays = [
+        at(&[Some(1.0), Some(1.0), Some(1.0), Some(1.0)]),
+        at(&[Some(3.0), None, Some(3.0), None]),
+    ];
+    let m = Matched {
+        lower: 0,
+        upper: 1,
+        weight: 0.25,
+        far_per_hour: 1.0,
+    };
+    let b = Bootstrap {
+        resamples: 200,
+        level: 0.95,
+        seed: 5,
+    };
+    let x = at_matched_rate(&m, &[1.0, 2.0], &delays, &b);
+    assert_eq!(x.detection_rate, Some(0.75 * 1.0 + 0.25 * 0.5));
+    assert_eq!(x.median_delay_s, Some(0.75 * 1.0 + 0.25 * 3.0));
+    // censored means: 1 and (3 + 10 + 3 + 10) / 4 = 6.5
+    assert_eq!(x.censored_mean_delay_s, Some(0.75 * 1.0 + 0.25 * 6.5));
+    assert_eq!(x.scale, 1.25);
+    // every resample of the detected delays at each point is constant: the interval is the
+    // interpolated point
+    let ci = x.delay_ci.unwrap();
+    assert!((ci.lo - 1.5).abs() < 1e-12 && (ci.hi - 1.5).abs() < 1e-12, "{ci:?}");
+    let d = x.detection_ci.unwrap();
+    assert!(d.lo < 0.875 && 0.875 < d.hi);
 }

@@ -266,7 +266,7 @@ fn finish(
             let name = Path::new(f).file_name().ok_or("figure without a name")?;
             std::fs::copy(out.join(f), figures.join(name))?;
         }
-        study::write_doc_section(doc, &result.plant, &md)?;
+        study::write_doc_study(doc, result, &md)?;
         study::include_real_data(doc)?;
     }
     if !quiet {

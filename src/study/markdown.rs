@@ -309,6 +309,129 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
     std::fs::write(doc, text)
 }
 
+/// The label of a study's seed range in the document (`"seeds 1–50"`).
+fn seeds_label(v: &Validation) -> String {
+    format!("seeds {}–{}", v.seed_roles.test[0], v.seed_roles.test[1])
+}
+
+/// A study's sub-block of its plant's section: the marker carries its first seed (the order
+/// of the sub-blocks) and its verdicts as JSON (the side-by-side table reads them back).
+fn study_block(v: &Validation, section: &str) -> String {
+    let verdicts: Vec<(&str, &str)> = v
+        .verdicts
+        .iter()
+        .map(|r| (r.goal.as_str(), r.result.as_str()))
+        .collect();
+    let json = serde_json::to_string(&verdicts).unwrap_or_default();
+    let mut body = String::new();
+    for (i, line) in section.lines().enumerate() {
+        if i == 0 && line.starts_with("## ") {
+            body.push_str(&format!("### Study on {}\n", seeds_label(v)));
+            continue;
+        }
+        if line.starts_with("### ") {
+            body.push('#');
+        }
+        body.push_str(line);
+        body.push('\n');
+    }
+    format!(
+        "<!-- BEGIN {plant} study {first} -->\n<!-- verdicts {} -->\n{}<!-- END {plant} study {first} -->",
+        json.replace("--", "\\u002d\\u002d"),
+        body,
+        plant = v.plant,
+        first = v.seed_roles.test[0],
+    )
+}
+
+/// The studies' sub-blocks in a plant's section: `(first seed, label, verdicts, block)`.
+fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Vec<(String, String)>, String)> {
+    let open = format!("<!-- BEGIN {plant} study ");
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(a) = rest.find(&open) {
+        let after = &rest[a + open.len()..];
+        let Some(first) = after
+            .split_whitespace()
+            .next()
+            .and_then(|x| x.parse::<u64>().ok())
+        else {
+            break;
+        };
+        let close = format!("<!-- END {plant} study {first} -->");
+        let Some(b) = rest[a..].find(&close) else {
+            break;
+        };
+        let block = &rest[a..a + b + close.len()];
+        let verdicts = block
+            .lines()
+            .find_map(|l| l.strip_prefix("<!-- verdicts ")?.strip_suffix(" -->"))
+            .and_then(|j| serde_json::from_str::<Vec<(String, String)>>(j).ok())
+            .unwrap_or_default();
+        out.push((first, verdicts, block.to_string()));
+        rest = &rest[a + b + close.len()..];
+    }
+    out
+}
+
+/// Writes (or replaces) this study's part of its plant's section of `doc`: the section holds
+/// the protocol, quoted, then the verdicts of every study of the plant side by side (one
+/// column per seed range, read back from the studies' blocks), then each study's block, in
+/// the order of their first seeds. Blocks of other seed ranges are kept; a section of the
+/// older layout (no study block) is replaced.
+pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Result<()> {
+    let begin = format!("<!-- BEGIN {} -->", v.plant);
+    let end = format!("<!-- END {} -->", v.plant);
+    let text = std::fs::read_to_string(doc).unwrap_or_default();
+    let old = match (text.find(&begin), text.find(&end)) {
+        (Some(a), Some(b)) if b > a => &text[a..b],
+        _ => "",
+    };
+    let mut blocks = study_blocks(old, &v.plant);
+    let mine = study_block(v, section);
+    let verdicts: Vec<(String, String)> = v
+        .verdicts
+        .iter()
+        .map(|r| (r.goal.clone(), r.result.clone()))
+        .collect();
+    blocks.retain(|b| b.0 != v.seed_roles.test[0]);
+    blocks.push((v.seed_roles.test[0], verdicts, mine));
+    blocks.sort_by_key(|b| b.0);
+    let mut s = format!("## {}\n\n", v.plant.to_uppercase());
+    s.push_str("The protocol this plant's studies ran under, as committed in `docs/validation-protocol.json` before they ran (the study reads it and refuses to run without it):\n\n```json\n");
+    s.push_str(&serde_json::to_string_pretty(&v.protocol).unwrap_or_default());
+    s.push_str("\n```\n\n### Verdicts side by side\n\n");
+    let labels: Vec<String> = blocks
+        .iter()
+        .map(|b| {
+            b.2.lines()
+                .find_map(|l| l.strip_prefix("### Study on "))
+                .unwrap_or("?")
+                .to_string()
+        })
+        .collect();
+    let head = format!("| goal | {} |", labels.join(" | "));
+    let align = format!("|---|{}", "---|".repeat(labels.len()));
+    table_head(&mut s, &head, &align);
+    for (goal, _) in &blocks.last().map(|b| b.1.clone()).unwrap_or_default() {
+        let cells: Vec<String> = blocks
+            .iter()
+            .map(|b| {
+                b.1.iter()
+                    .find(|(g, _)| g == goal)
+                    .map_or("—".to_string(), |(_, r)| format!("**{r}**"))
+            })
+            .collect();
+        s.push_str(&format!("| {goal} | {} |\n", cells.join(" | ")));
+    }
+    s.push('\n');
+    for b in &blocks {
+        s.push_str(&b.2);
+        s.push_str("\n\n");
+    }
+    write_doc_section(doc, &v.plant, s.trim_end())
+}
+
 /// The table of every configuration.
 fn config_table(s: &mut String, v: &Validation) {
     s.push_str("A configuration is \"not calibrated\" when its calibration runs hold fewer than 5 blocks of three windows: it then never alarms, and its zeros mean nothing. `per_run`: the baseline is learned on the first part of the monitored run itself (before the fault), thresholds from the fleet's calibration. Threshold factor: what the verification runs raised the Gumbel thresholds by.\n\n");
@@ -384,19 +507,32 @@ plants, against the classical monitors a control engineer would use today. It is
 the commands named in each section (`validate --write-doc`), not by hand; each plant's
 section (and its figures in `docs/figures/`) is replaced when its study is rerun.
 
-How the study works: every seed × scenario × severity is simulated once with the fixed MPC
-and recorded (optimizer inputs, actions, tracking error, whitened Kalman innovations); every
-detector configuration is then trained, calibrated and scored on the recorded streams. Bin
-edges come from one nominal training run and baselines from ten (fleet), or from the first
-part of the monitored run itself (per-run). Thresholds, the twin's and the classical
-monitors' alike, are calibrated to one false alarm per hour in two stages: a Gumbel law on
-block maxima of twenty calibration runs, then the smallest common factor raising them until
-120 verification runs held out of the fit raise at most ⌊rate × their hours⌋ alarms. The
-twin's configuration is picked on five tuning seeds per fault and twenty nominal tuning runs
-(among calibrated configurations: within the false-alarm budget on the nominal tuning runs,
-then highest detection rate, then shortest delay, then fewest false alarms); every number in the tables comes from separate test seeds, with four
-held-out nominal test runs per fault test seed to measure the false-alarm rate. ψ and the
-tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
-window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
-closed loops of its own (test seeds, severity 1).
+How the study works (issue 13). Before any study runs, a protocol is committed
+(`docs/validation-protocol.json`, quoted in each plant's section): the detection deadline
+per plant, the false-alarm rates detectors are compared at (1 and 0.1 per hour), the
+threshold scales of the operating characteristics, the seed roles, the intervals' level and
+the goals. The study reads it and refuses to run without it. Every seed × scenario ×
+severity is simulated once with the fixed MPC and recorded (optimizer inputs, actions,
+tracking error, whitened Kalman innovations); every detector is then trained, calibrated and
+scored on the recorded streams. Training, tuning, fault test and nominal test seeds are
+disjoint ranges, checked before anything runs; the nominal test runs have seeds of their
+own, so their noise is not the fault runs' before the onset. Every choice — the twin's
+configuration, the information-only twin's, the adaptation policy, the learned diagnosis'
+classes, thresholds and their verification margins — is made on training and tuning seeds;
+the test seeds are scored once, after the choices are frozen. Thresholds, the twin's and
+the classical monitors' alike, are calibrated to one false alarm per hour (a Gumbel law on
+block maxima of the calibration runs, then the smallest common factor at which held-out
+verification runs raise at most ⌊rate × their hours⌋ alarms). Then every detector's
+thresholds are scaled over the protocol's grid, and at each scale its realised false
+alarms per hour are measured on the held-out nominal test runs (at least one hour per test
+seed) and, per fault, its detection rate within the deadline and its delay (a miss counts as
+the deadline in the censored mean). Detectors are compared at matched realised rates,
+interpolated on each curve: the twin (the configuration chosen on tuning seeds), the
+information-only twin (the paper's and our measures on optimizer inputs and actions, no
+innovation features), the error CUSUM, the innovation CUSUM bank, and their union (both
+scaled together, matched on its total rate). Rates carry Wilson intervals, delays and RMSE
+ratios bootstrap intervals (seeded, resampling runs so that paired comparisons stay paired);
+a goal is met when its whole interval satisfies it, not met when none of it does, and not
+distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
+error are compared (eq. 5) over the same sliding window, sampled every quarter window.
 ";

@@ -13,7 +13,8 @@
 //! one-process [`run`] gives, byte for byte once written without timing
 //! ([`write_validation`] with `timing = false`).
 //!
-//! Writers: [`write_validation`] (JSON), [`markdown`] and [`write_doc_section`] (the
+//! Writers: [`write_validation`] (JSON), [`markdown`], [`write_doc_study`] and
+//! [`write_doc_section`] (the
 //! validation document), and the SVG figures written by [`run`] and [`merge`].
 //!
 //! The controllers compared are a fixed set ([`Adapt`]): the twin with the paper's laws, the
@@ -35,7 +36,9 @@ mod train;
 mod verdicts;
 
 pub use error::{MergeError, StudyError};
-pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
+pub use markdown::{
+    include_real_data, markdown, verdict, write_doc_section, write_doc_study, HEADER,
+};
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
 pub use results::{
