@@ -291,6 +291,30 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
         let b = std::fs::read(merged.join(f)).unwrap();
         assert!(a == b, "{f} differs");
     }
+    // the document: a plant section with the protocol, the verdicts side by side and one
+    // block per seed range; rewriting one range keeps the other
+    let doc = one.join("VALIDATION.md");
+    std::fs::write(&doc, "# old\n\n<!-- BEGIN toy -->\nold layout\n<!-- END toy -->\n").unwrap();
+    let md = study::markdown(&v1, "cmd one");
+    study::write_doc_study(&doc, &v1, &md).unwrap();
+    let mut v3 = v1.clone();
+    v3.seed_roles.test = [1001, 1002];
+    v3.verdicts[0].result = "changed".into();
+    study::write_doc_study(&doc, &v3, &study::markdown(&v3, "cmd three")).unwrap();
+    study::write_doc_study(&doc, &v1, &md).unwrap();
+    let text = std::fs::read_to_string(&doc).unwrap();
+    assert!(!text.contains("old layout"));
+    assert_eq!(text.matches("<!-- BEGIN toy study 1 -->").count(), 1);
+    assert_eq!(text.matches("<!-- BEGIN toy study 1001 -->").count(), 1);
+    assert!(text.find("study 1 -->").unwrap() < text.find("study 1001 -->").unwrap());
+    assert!(text.contains("\"matched_rates_per_hour\""), "the protocol is quoted");
+    assert!(text.contains("| goal | seeds 1–2 | seeds 1001–1002 |"), "{text}");
+    let first = &v1.verdicts[0];
+    assert!(
+        text.contains(&format!("| {} | **{}** | **changed** |", first.goal, first.result)),
+        "{text}"
+    );
+    assert!(text.contains("cmd one") && text.contains("cmd three"));
     for d in [one, parts_dir, merged] {
         std::fs::remove_dir_all(d).unwrap();
     }

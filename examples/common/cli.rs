@@ -232,9 +232,20 @@ fn merge(m: &MergeArgs, ex: &Example) -> Result<(), Box<dyn Error + Send + Sync>
     std::fs::create_dir_all(&m.out)?;
     let result = study::merge(&parts, &dirs, &m.out)?;
     let n = parts.first().map_or(0, |p| p.shard().count());
+    let dirs_text: Vec<String> = m.dirs.iter().map(|d| d.display().to_string()).collect();
+    let shards = if n == 1 {
+        "0/1".to_string()
+    } else {
+        format!("I/{n}` for I = 0…{}, then `", n - 1)
+    };
     let cmd = format!(
-        "cargo run --release --example {} -- validate --seeds {} --seed-start {} --shard I/{n} (I = 0..{n}), then validate merge",
-        ex.name, result.seeds, result.seed_start
+        "cargo run --release --example {name} -- validate --seeds {} --seed-start {} --shard {shards}{}cargo run --release --example {name} -- validate merge {} --out {}",
+        result.seeds,
+        result.seed_start,
+        if n == 1 { "`, then `" } else { "" },
+        dirs_text.join(" "),
+        m.out.display(),
+        name = ex.name,
     );
     finish(&result, &m.out, &cmd, !m.no_timing, m.write_doc, m.quiet)
 }

@@ -262,7 +262,7 @@ fn delay_vs_far(v: &Validation, dir: &Path) -> Result<Vec<String>, BoxError> {
                 .into_iter()
                 .zip(r.operating_characteristics.as_array()),
         ) {
-            let at = |f: &dyn Fn(&super::results::OcPoint) -> Option<f64>| -> Vec<f64> {
+            let at = |f: &dyn Fn(&crate::score::AtMatchedRate) -> Option<f64>| -> Vec<f64> {
                 grid.iter()
                     .map(|&lg| {
                         let target = 10f64.powf(lg);

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use super::error::StudyError;
 use super::part::{Frozen, TestRun, OC_DETECTORS};
 use super::protocol::rate_key;
-use super::results::{Detectors, OcPoint};
+use super::results::Detectors;
 use super::verdicts::Side;
 use crate::score::{
     at_matched_rate, false_alarm_rate, match_rate, AtMatchedRate, Delays, Matched, RunScore,
@@ -106,7 +106,7 @@ impl Curves {
         bootstrap: &Bootstrap,
     ) -> (
         BTreeMap<String, Detectors<Option<AtMatchedRate>>>,
-        Detectors<Vec<OcPoint>>,
+        Detectors<Vec<AtMatchedRate>>,
     ) {
         let mut at = BTreeMap::new();
         for &rate in rates {
@@ -119,17 +119,16 @@ impl Curves {
             );
         }
         let oc = Detectors::from_fn(|d| {
-            self.delays[fi][d]
+            let point = |(i, &far_per_hour)| Matched {
+                lower: i,
+                upper: i,
+                weight: 0.0,
+                far_per_hour,
+            };
+            self.far[d]
                 .iter()
-                .zip(&self.far[d])
-                .zip(scales)
-                .map(|((x, &far_per_hour), &scale)| OcPoint {
-                    scale,
-                    far_per_hour,
-                    detection_rate: x.detection_rate(),
-                    censored_mean_delay_s: x.censored_mean(),
-                    median_delay_s: x.median_detected(),
-                })
+                .enumerate()
+                .map(|p| at_matched_rate(&point(p), scales, &self.delays[fi][d], bootstrap))
                 .collect()
         });
         (at, oc)

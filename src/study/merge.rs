@@ -14,7 +14,7 @@ use super::results::{
 };
 use super::matched::{curves, Curves};
 use super::protocol::Protocol;
-use super::results::{AdaptationRatios, AdaptationResult, Detectors, VerdictRecord};
+use super::results::{AdaptationRatios, AdaptationResult, Detectors, Estimate, VerdictRecord};
 use super::train::MERGE_CYCLES;
 use super::verdicts::{delay_at_most, earlier_than};
 use crate::stats::{wilson, Verdict};
@@ -675,10 +675,10 @@ fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> Adap
             AdaptationRatios {
                 name: name.clone(),
                 seeds: rows.len(),
-                vs_fixed: ratio(&all, 0),
-                vs_fixed_ci: boot.interval(rows.len(), |idx| ratio(idx, 0)),
-                vs_classical: ratio(&all, 2),
-                vs_classical_ci: boot.interval(rows.len(), |idx| ratio(idx, 2)),
+                vs: [0, 2].map(|k| Estimate {
+                    value: ratio(&all, k),
+                    ci: boot.interval(rows.len(), |idx| ratio(idx, k)),
+                }),
             }
         })
         .collect();
@@ -836,8 +836,8 @@ fn verdicts(
         .iter()
         .map(|a| {
             (
-                format!("{} ratio {}", a.name, fmt_ci(a.vs_fixed_ci, &|x| format!("{x:.2}"))),
-                Verdict::at_most(a.vs_fixed_ci, cut),
+                format!("{} ratio {}", a.name, fmt_ci(a.vs[0].ci, &|x| format!("{x:.2}"))),
+                Verdict::at_most(a.vs[0].ci, cut),
             )
         })
         .collect();
@@ -857,9 +857,9 @@ fn verdicts(
                 format!(
                     "{} ratio {}",
                     a.name,
-                    fmt_ci(a.vs_classical_ci, &|x| format!("{x:.2}"))
+                    fmt_ci(a.vs[1].ci, &|x| format!("{x:.2}"))
                 ),
-                Verdict::at_most(a.vs_classical_ci, 1.0),
+                Verdict::at_most(a.vs[1].ci, 1.0),
             )
         })
         .collect();

@@ -43,7 +43,7 @@ pub use merge::merge;
 pub use part::{read_part, write_part, Part};
 pub use results::{
     seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
-    Detectors, MeanStd, MeasureResult, OcPoint, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
+    Detectors, Estimate, MeanStd, MeasureResult, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
     Validation, VerdictRecord,
 };
 pub use verdicts::{delay_at_most, earlier_than, Side};

@@ -215,18 +215,6 @@ impl Protocol {
                 "not one of matched_rates_per_hour",
             ));
         }
-        let s = &self.seeds;
-        for (field, span) in [
-            ("seeds.learn", s.learn),
-            ("seeds.calibrate", s.calibrate),
-            ("seeds.verify", s.verify),
-            ("seeds.tune", s.tune),
-            ("seeds.nominal_tune", s.nominal_tune),
-        ] {
-            if span[0] > span[1] || span[1] == u64::MAX {
-                return Err(invalid(field, format!("{span:?} is not [first, last]")));
-            }
-        }
         if self.plants.is_empty() {
             return Err(invalid("plants", "empty"));
         }

@@ -53,21 +53,6 @@ impl<T> Detectors<T> {
     }
 }
 
-/// One point of an operating characteristic on one fault.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct OcPoint {
-    /// Threshold scale (1: the calibrated thresholds).
-    pub scale: f64,
-    /// Realised false alarms per hour on the held-out nominal runs.
-    pub far_per_hour: f64,
-    /// Detection rate within the deadline.
-    pub detection_rate: Option<f64>,
-    /// Mean delay with misses counted as the deadline, s.
-    pub censored_mean_delay_s: Option<f64>,
-    /// Median delay over the detected runs, s.
-    pub median_delay_s: Option<f64>,
-}
-
 /// The adaptation policy's choice and its test ratios.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AdaptationResult {
@@ -91,14 +76,18 @@ pub struct AdaptationRatios {
     pub name: String,
     /// Seeds paired.
     pub seeds: usize,
-    /// Mean RMSE of the policy over the fixed MPC's.
-    pub vs_fixed: Option<f64>,
+    /// Mean RMSE of the policy over the fixed MPC's, and over the classical adaptive
+    /// baseline's.
+    pub vs: [Estimate; 2],
+}
+
+/// A value with its interval.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Estimate {
+    /// The value.
+    pub value: Option<f64>,
     /// Its interval.
-    pub vs_fixed_ci: Option<Interval>,
-    /// Mean RMSE of the policy over the classical adaptive baseline's.
-    pub vs_classical: Option<f64>,
-    /// Its interval.
-    pub vs_classical_ci: Option<Interval>,
+    pub ci: Option<Interval>,
 }
 
 /// One goal's verdict.
@@ -246,8 +235,9 @@ pub struct ScenarioResult {
     /// within the deadline and delays, interpolated on each detector's operating curve
     /// (`null` for a detector whose every operating point alarms more often).
     pub at_matched_far: BTreeMap<String, Detectors<Option<AtMatchedRate>>>,
-    /// Per detector, its operating characteristic on this fault.
-    pub operating_characteristics: Detectors<Vec<OcPoint>>,
+    /// Per detector, its operating characteristic on this fault: the values at each
+    /// threshold scale (every point as a match of its own realised rate).
+    pub operating_characteristics: Detectors<Vec<AtMatchedRate>>,
     /// Details.
     pub details: ScenarioDetails,
 }
