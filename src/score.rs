@@ -708,12 +708,12 @@ pub fn at_matched_rate(
 ) -> AtMatchedRate {
     let level = bootstrap.level;
     let wilson = |d: &Delays| crate::stats::wilson(d.detected() as f64, d.runs() as f64, level);
-    let delay_ci = |d: &Delays| bootstrap.interval(d.runs(), |idx| d.resample(idx).median_detected());
+    let delay_ci =
+        |d: &Delays| bootstrap.interval(d.runs(), |idx| d.resample(idx).median_detected());
     let (a, b) = (delays.get(m.lower), delays.get(m.upper));
     let both = |f: &dyn Fn(&Delays) -> Option<f64>| m.lerp(f(a?)?, f(b?)?).into();
-    let both_ci = |f: &dyn Fn(&Delays) -> Option<crate::stats::Interval>| {
-        Some(f(a?)?.lerp(f(b?)?, m.weight))
-    };
+    let both_ci =
+        |f: &dyn Fn(&Delays) -> Option<crate::stats::Interval>| Some(f(a?)?.lerp(f(b?)?, m.weight));
     AtMatchedRate {
         detection_rate: both(&Delays::detection_rate),
         detection_ci: both_ci(&wilson),
@@ -721,9 +721,7 @@ pub fn at_matched_rate(
         delay_ci: both_ci(&delay_ci),
         censored_mean_delay_s: both(&Delays::censored_mean),
         far_per_hour: m.far_per_hour,
-        scale: m
-            .value(|i| scales.get(i).copied())
-            .unwrap_or(f64::NAN),
+        scale: m.value(|i| scales.get(i).copied()).unwrap_or(f64::NAN),
     }
 }
 

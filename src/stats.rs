@@ -474,14 +474,23 @@ mod tests {
         let i = |lo, hi| Some(Interval { lo, hi });
         assert_eq!(Verdict::at_most(i(0.5, 1.5), 1.5), Verdict::Met);
         assert_eq!(Verdict::at_most(i(1.6, 2.0), 1.5), Verdict::NotMet);
-        assert_eq!(Verdict::at_most(i(1.0, 2.0), 1.5), Verdict::NotDistinguishable);
+        assert_eq!(
+            Verdict::at_most(i(1.0, 2.0), 1.5),
+            Verdict::NotDistinguishable
+        );
         assert_eq!(Verdict::at_most(None, 1.5), Verdict::NotDistinguishable);
         // an interval exactly at the bound of a strict goal is not met: equal is not earlier
         assert_eq!(Verdict::below(i(0.0, 0.0), 0.0), Verdict::NotMet);
         assert_eq!(Verdict::below(i(-2.0, -0.1), 0.0), Verdict::Met);
-        assert_eq!(Verdict::below(i(-2.0, 0.1), 0.0), Verdict::NotDistinguishable);
+        assert_eq!(
+            Verdict::below(i(-2.0, 0.1), 0.0),
+            Verdict::NotDistinguishable
+        );
         // a NaN end decides nothing
-        assert_eq!(Verdict::at_least(i(f64::NAN, 1.0), 0.95), Verdict::NotDistinguishable);
+        assert_eq!(
+            Verdict::at_least(i(f64::NAN, 1.0), 0.95),
+            Verdict::NotDistinguishable
+        );
         assert_eq!(Verdict::Met.name(), "met");
         assert_eq!(Verdict::NotDistinguishable.name(), "not distinguishable");
     }

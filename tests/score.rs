@@ -8,8 +8,8 @@ use infotwin::score::{
     score_fault, score_run, AlarmEvent, Alarms, Delays, Diagnoser, FalseAlarmRate, Matched,
     RunScore, ScoreError, TwinAlarms, NO_CAUSE,
 };
-use infotwin::stats::Bootstrap;
 use infotwin::signal::Cause;
+use infotwin::stats::Bootstrap;
 use infotwin::twin::{Detection, Deviation, Direction, LateDiagnosis, Metric, Test, TwinReport};
 
 fn fault_labels(onset_s: f64, cause: &str) -> Labels {
@@ -363,10 +363,18 @@ fn censored_delays_count_a_miss_as_the_deadline() {
     assert_eq!(d.censored(), [2.0, 1.0, 10.0, 10.0, 3.0]);
     assert_eq!(d.censored_mean(), Some(26.0 / 5.0));
     assert_eq!(d.censored_median(), Some(3.0));
-    assert_eq!(d.resample(&[1, 1, 3]).delays_s, [Some(1.0), Some(1.0), None]);
+    assert_eq!(
+        d.resample(&[1, 1, 3]).delays_s,
+        [Some(1.0), Some(1.0), None]
+    );
     // a nominal run is not a fault run
-    let nominal = score_run(&Alarms::new(1.0).unwrap(), &Labels::nominal(Some(1)), 60.0, 10.0)
-        .unwrap();
+    let nominal = score_run(
+        &Alarms::new(1.0).unwrap(),
+        &Labels::nominal(Some(1)),
+        60.0,
+        10.0,
+    )
+    .unwrap();
     assert_eq!(Delays::from_scores([&nominal], 10.0).runs(), 0);
     let none = Delays::default();
     assert_eq!((none.detection_rate(), none.censored_mean()), (None, None));
@@ -390,7 +398,10 @@ fn matching_a_rate_on_an_operating_curve() {
     assert_eq!((m.lower, m.upper, m.weight), (0, 1, 1.0));
     // quieter than asked at the lowest threshold: that point, at its own rate
     let m = match_rate(&[0.4, 0.1], 1.0).unwrap();
-    assert_eq!((m.lower, m.upper, m.weight, m.far_per_hour), (0, 0, 0.0, 0.4));
+    assert_eq!(
+        (m.lower, m.upper, m.weight, m.far_per_hour),
+        (0, 0, 0.0, 0.4)
+    );
     // louder than asked everywhere, or nothing to match
     assert!(match_rate(&[5.0, 3.0], 1.0).is_none());
     assert!(match_rate(&[], 1.0).is_none());
@@ -432,7 +443,10 @@ fn values_at_a_matched_rate_are_interpolated_between_the_points() {
     // every resample of the detected delays at each point is constant: the interval is the
     // interpolated point
     let ci = x.delay_ci.unwrap();
-    assert!((ci.lo - 1.5).abs() < 1e-12 && (ci.hi - 1.5).abs() < 1e-12, "{ci:?}");
+    assert!(
+        (ci.lo - 1.5).abs() < 1e-12 && (ci.hi - 1.5).abs() < 1e-12,
+        "{ci:?}"
+    );
     let d = x.detection_ci.unwrap();
     assert!(d.lo < 0.875 && 0.875 < d.hi);
 }

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use infotwin::batch::FailurePolicy;
 use infotwin::fit::{Labels, Recording};
 use infotwin::study::{
-    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, PlantProtocol, Plan,
-    Protocol, Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
+    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, PlantProtocol, Protocol,
+    Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
 };
 use infotwin::twin::Twin;
 
@@ -225,7 +225,11 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     let json: serde_json::Value = serde_json::from_slice(&a).unwrap();
     // the keys other tools read (issue 13)
     for role in ["train", "tune", "test", "nominal_test"] {
-        assert_eq!(json["seed_roles"][role].as_array().map(Vec::len), Some(2), "{role}");
+        assert_eq!(
+            json["seed_roles"][role].as_array().map(Vec::len),
+            Some(2),
+            "{role}"
+        );
     }
     assert_eq!(json["seed_roles"]["test"], serde_json::json!([1, 2]));
     assert_eq!(json["deadline_s"], serde_json::json!(10.0));
@@ -236,7 +240,10 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     for v in verdicts {
         assert!(v["goal"].is_string());
         let r = v["result"].as_str().unwrap();
-        assert!(["met", "not met", "not distinguishable"].contains(&r), "{r}");
+        assert!(
+            ["met", "not met", "not distinguishable"].contains(&r),
+            "{r}"
+        );
     }
     for sc in json["scenarios"].as_array().unwrap() {
         for rate in ["1", "0.1"] {
@@ -294,7 +301,11 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     // the document: a plant section with the protocol, the verdicts side by side and one
     // block per seed range; rewriting one range keeps the other
     let doc = one.join("VALIDATION.md");
-    std::fs::write(&doc, "# old\n\n<!-- BEGIN toy -->\nold layout\n<!-- END toy -->\n").unwrap();
+    std::fs::write(
+        &doc,
+        "# old\n\n<!-- BEGIN toy -->\nold layout\n<!-- END toy -->\n",
+    )
+    .unwrap();
     let md = study::markdown(&v1, "cmd one");
     study::write_doc_study(&doc, &v1, &md).unwrap();
     let mut v3 = v1.clone();
@@ -307,11 +318,20 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     assert_eq!(text.matches("<!-- BEGIN toy study 1 -->").count(), 1);
     assert_eq!(text.matches("<!-- BEGIN toy study 1001 -->").count(), 1);
     assert!(text.find("study 1 -->").unwrap() < text.find("study 1001 -->").unwrap());
-    assert!(text.contains("\"matched_rates_per_hour\""), "the protocol is quoted");
-    assert!(text.contains("| goal | seeds 1–2 | seeds 1001–1002 |"), "{text}");
+    assert!(
+        text.contains("\"matched_rates_per_hour\""),
+        "the protocol is quoted"
+    );
+    assert!(
+        text.contains("| goal | seeds 1–2 | seeds 1001–1002 |"),
+        "{text}"
+    );
     let first = &v1.verdicts[0];
     assert!(
-        text.contains(&format!("| {} | **{}** | **changed** |", first.goal, first.result)),
+        text.contains(&format!(
+            "| {} | **{}** | **changed** |",
+            first.goal, first.result
+        )),
         "{text}"
     );
     assert!(text.contains("cmd one") && text.contains("cmd three"));
@@ -418,7 +438,11 @@ fn overlapping_seed_roles_are_refused() {
         (0, Some((5, 101..103)), ("fault tuning", "fault test", 101)),
         (0, Some((6, 8..30)), ("verification", "nominal test", 8)),
         (2, None, ("edge", "learning", 2)),
-        (0, Some((4, 100..110)), ("fault tuning", "nominal tuning", 100)),
+        (
+            0,
+            Some((4, 100..110)),
+            ("fault tuning", "nominal tuning", 100),
+        ),
         (0, Some((6, 200..208)), ("fault test", "nominal test", 200)),
     ] {
         let mut r = valid.clone();
@@ -444,7 +468,10 @@ fn overlapping_seed_roles_are_refused() {
     let e = SeedRoles::from_protocol(seeds, 4, 49_990, 50, false).unwrap_err();
     assert!(matches!(e, SeedError::Overlap { .. }), "{e:?}");
     let text = e.to_string();
-    assert!(text.contains("49990..50040") && text.contains("50000..50001"), "{text}");
+    assert!(
+        text.contains("49990..50040") && text.contains("50000..50001"),
+        "{text}"
+    );
     assert_eq!(
         SeedRoles::from_protocol(seeds, 4, 1, 0, false),
         Err(SeedError::NoTestSeeds)

@@ -86,12 +86,23 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     let r = &v.seed_roles;
     w(&mut s, format!("Command: `{command}` — {} closed loops{}. Seed roles (each `[first, last]`, checked pairwise disjoint before the study ran): training {}–{}, tuning {}–{}, fault test {}–{} per scenario and severity, {n_test} held-out nominal test runs on seeds {}–{} ({:.1} h, {:.2} h per test seed). Detection deadline {} s after the onset: a later alarm is a miss.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), r.train[0], r.train[1], r.tune[0], r.tune[1], r.test[0], r.test[1], r.nominal_test[0], r.nominal_test[1], v.nominal_test_hours, v.nominal_test_hours / v.seeds.max(1) as f64, v.deadline_s));
     let c = &v.best_config;
-    let info = v.info_config.as_ref().map_or("none (every feature set uses innovations)".to_string(), |c| format!("features `{}`, {} bins, window {}, lag {}, {} baseline", c.features, c.bins, c.window, c.lag, c.baseline));
+    let info = v.info_config.as_ref().map_or(
+        "none (every feature set uses innovations)".to_string(),
+        |c| {
+            format!(
+                "features `{}`, {} bins, window {}, lag {}, {} baseline",
+                c.features, c.bins, c.window, c.lag, c.baseline
+            )
+        },
+    );
     w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline; information-only twin (no innovation features), picked likewise among its configurations: {info}. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
     w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
     failed_runs_section(&mut s, v);
     matched_section(&mut s, v);
-    w(&mut s, "\n### Detection at the calibrated thresholds (severity 1, within the deadline)\n".into());
+    w(
+        &mut s,
+        "\n### Detection at the calibrated thresholds (severity 1, within the deadline)\n".into(),
+    );
     w(&mut s, format!("Each detector at its own calibrated thresholds (scale 1), so at its own realised rate: the comparison at matched rates is above. Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
     table_head(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in &v.scenarios {
@@ -344,8 +355,11 @@ fn study_block(v: &Validation, section: &str) -> String {
     )
 }
 
-/// The studies' sub-blocks in a plant's section: `(first seed, label, verdicts, block)`.
-fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Vec<(String, String)>, String)> {
+/// `(goal, result)` per verdict.
+type Verdicts = Vec<(String, String)>;
+
+/// The studies' sub-blocks in a plant's section: `(first seed, verdicts, block)`.
+fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Verdicts, String)> {
     let open = format!("<!-- BEGIN {plant} study ");
     let mut out = Vec::new();
     let mut rest = text;
@@ -366,7 +380,7 @@ fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Vec<(String, String)>, Str
         let verdicts = block
             .lines()
             .find_map(|l| l.strip_prefix("<!-- verdicts ")?.strip_suffix(" -->"))
-            .and_then(|j| serde_json::from_str::<Vec<(String, String)>>(j).ok())
+            .and_then(|j| serde_json::from_str::<Verdicts>(j).ok())
             .unwrap_or_default();
         out.push((first, verdicts, block.to_string()));
         rest = &rest[a + b + close.len()..];
@@ -389,7 +403,7 @@ pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Re
     };
     let mut blocks = study_blocks(old, &v.plant);
     let mine = study_block(v, section);
-    let verdicts: Vec<(String, String)> = v
+    let verdicts: Verdicts = v
         .verdicts
         .iter()
         .map(|r| (r.goal.clone(), r.result.clone()))

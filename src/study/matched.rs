@@ -22,6 +22,9 @@ pub(crate) struct Curves {
     pub delays: Vec<Vec<Vec<Delays>>>,
 }
 
+/// Scores a test run's alarm times (the merge's scoring, within the deadline).
+pub(crate) type ScoreTimes<'a> = dyn Fn(&TestRun, &[f64]) -> Result<RunScore, StudyError> + 'a;
+
 /// Detector `d`'s alarm times at scale `i` on `r` (the union: both classical monitors'),
 /// `None` when the run does not hold them.
 fn oc_times(r: &TestRun, d: usize, i: usize) -> Option<Vec<f64>> {
@@ -38,7 +41,7 @@ pub(crate) fn curves(
     fz: &Frozen,
     runs: &[&TestRun],
     scales: usize,
-    score_times: &dyn Fn(&TestRun, &[f64]) -> Result<RunScore, StudyError>,
+    score_times: &ScoreTimes<'_>,
 ) -> Result<Curves, StudyError> {
     let used: Vec<&TestRun> = runs
         .iter()

@@ -7,17 +7,16 @@ use std::path::{Path, PathBuf};
 
 use super::error::{io, StudyError};
 use super::figures::summary_figures;
+use super::matched::{curves, Curves};
 use super::part::*;
+use super::protocol::Protocol;
 use super::results::{
     mean_std, quartiles, ByDetector, ConfigResult, MeanStd, MeasureResult, Rmse, ScenarioDetails,
     ScenarioResult, Validation,
 };
-use super::matched::{curves, Curves};
-use super::protocol::Protocol;
 use super::results::{AdaptationRatios, AdaptationResult, Detectors, Estimate, VerdictRecord};
 use super::train::MERGE_CYCLES;
 use super::verdicts::{delay_at_most, earlier_than};
-use crate::stats::{wilson, Verdict};
 use super::{Adapt, SEVERITIES};
 use crate::batch::{BatchError, BatchSummary, FailedItem};
 use crate::fit::Labels;
@@ -26,6 +25,7 @@ use crate::score::{
     detection_summary, diagnosis_by_cause, false_alarm_rate, score_run, AlarmEvent, Alarms,
     Diagnoser, DiagnosisSummary, RunScore,
 };
+use crate::stats::{wilson, Verdict};
 
 /// The twin policies, by report name and label.
 const POLICIES: [(&str, &str); 3] = [
@@ -573,13 +573,7 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         diagnoses.push(d);
     }
     let adaptation = adaptation_result(fz, &g, protocol);
-    let verdicts = verdicts(
-        fz,
-        protocol,
-        &curves,
-        (&scenarios, &diagnoses),
-        &adaptation,
-    );
+    let verdicts = verdicts(fz, protocol, &curves, (&scenarios, &diagnoses), &adaptation);
     let bests: Vec<BestRun> = g
         .runs
         .iter()
@@ -815,9 +809,9 @@ fn verdicts(
                     ),
                     _ => Verdict::NotMet,
                 };
-                let acc = row
-                    .as_ref()
-                    .map_or("no detection".into(), |r| format!("{}/{}", r.correct, r.detected));
+                let acc = row.as_ref().map_or("no detection".into(), |r| {
+                    format!("{}/{}", r.correct, r.detected)
+                });
                 (format!("{} {acc}", s.name), v)
             })
             .collect();
@@ -836,7 +830,11 @@ fn verdicts(
         .iter()
         .map(|a| {
             (
-                format!("{} ratio {}", a.name, fmt_ci(a.vs[0].ci, &|x| format!("{x:.2}"))),
+                format!(
+                    "{} ratio {}",
+                    a.name,
+                    fmt_ci(a.vs[0].ci, &|x| format!("{x:.2}"))
+                ),
                 Verdict::at_most(a.vs[0].ci, cut),
             )
         })

@@ -41,20 +41,20 @@ pub use markdown::{
 };
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
+pub use protocol::{
+    rate_key, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds, SeedSpan,
+    PROTOCOL_VERSION,
+};
 pub use results::{
     seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
     Detectors, Estimate, MeanStd, MeasureResult, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
     Validation, VerdictRecord,
 };
-pub use verdicts::{delay_at_most, earlier_than, Side};
 pub use run::{run, write_validation, Settings};
-pub use protocol::{
-    rate_key, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds, SeedSpan,
-    PROTOCOL_VERSION,
-};
 pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard};
 pub use shard::run_shard;
 pub use train::TwinConfig;
+pub use verdicts::{delay_at_most, earlier_than, Side};
 
 use crate::fit::Recording;
 use crate::twin::Twin;

@@ -19,7 +19,9 @@ pub const PROTOCOL_VERSION: u32 = 1;
 #[non_exhaustive]
 pub enum ProtocolError {
     /// The file could not be read.
-    #[error("protocol {path}: {message} (the study does not run without its pre-registered protocol)")]
+    #[error(
+        "protocol {path}: {message} (the study does not run without its pre-registered protocol)"
+    )]
     Read {
         /// The file.
         path: String,
@@ -41,7 +43,9 @@ pub enum ProtocolError {
         message: String,
     },
     /// The plant has no entry.
-    #[error("protocol: no entry for plant {0:?} (its deadline and nominal hours must be registered)")]
+    #[error(
+        "protocol: no entry for plant {0:?} (its deadline and nominal hours must be registered)"
+    )]
     NoPlant(String),
 }
 

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{io, StudyError};
 use super::merge::merge;
-use super::results::Validation;
 use super::protocol::Protocol;
+use super::results::Validation;
 use super::seeds::{SeedRoles, Shard};
 use super::shard::run_shard;
 use super::{Plan, Progress};

@@ -11,8 +11,8 @@ use super::results::{seconds_outside, spearman};
 use super::run::Settings;
 use super::seeds::{SeedRoles, Shard};
 use super::train::{
-    calibrate_classical, error_alarms, innovation_alarms, is_calibrated, scaled, train,
-    twin_run, twin_times, BoxError, Classical, Training, TwinConfig, TwinRun, MERGE_CYCLES,
+    calibrate_classical, error_alarms, innovation_alarms, is_calibrated, scaled, train, twin_run,
+    twin_times, BoxError, Classical, Training, TwinConfig, TwinRun, MERGE_CYCLES,
 };
 use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, FailedItem};
@@ -478,7 +478,12 @@ fn adapting_loops(
 
 /// The test seeds' adapting loops of the whole study, each with its global index from
 /// `first_index`, and whether this shard owns it.
-fn test_adapt_jobs(st: &Settings, n_faults: usize, shard: Shard, first_index: usize) -> Vec<(AdaptJob, bool)> {
+fn test_adapt_jobs(
+    st: &Settings,
+    n_faults: usize,
+    shard: Shard,
+    first_index: usize,
+) -> Vec<(AdaptJob, bool)> {
     let test = st.seeds.test.clone();
     let mut jobs = Vec::new();
     for fi in 0..n_faults {
@@ -646,9 +651,7 @@ fn score_tests(
         .tests
         .par_iter()
         .map(|(_, s)| {
-            let r = swept
-                .alarms(spec, &s.recording)
-                .map_err(|e| e.to_string());
+            let r = swept.alarms(spec, &s.recording).map_err(|e| e.to_string());
             progress.inc();
             r
         })
@@ -823,7 +826,14 @@ pub fn run_shard(
         .flat_map(|fi| st.seeds.tune.clone().map(move |s| (fi, s)))
         .flat_map(|(fi, s)| TWIN_POLICIES.map(|a| (fi, s, a)))
         .enumerate()
-        .map(|(k, (fi, s, a))| (jobs.training.len() + n_tests + test_adapt.len() + k, fi, s, a))
+        .map(|(k, (fi, s, a))| {
+            (
+                jobs.training.len() + n_tests + test_adapt.len() + k,
+                fi,
+                s,
+                a,
+            )
+        })
         .collect();
     let fleet = (&fleet_scored.fitted, onsets.as_slice());
     let (tune_runs, failed_tune) = adapting_loops(
@@ -914,11 +924,7 @@ pub fn run_shard(
         ],
         verification_hours: [verification.hours, nominal_hours_needed(st.far_per_hour)],
         training_items: jobs.training.len(),
-        failed_training: rec
-            .failed_training
-            .into_iter()
-            .chain(failed_tune)
-            .collect(),
+        failed_training: rec.failed_training.into_iter().chain(failed_tune).collect(),
         test_items: jobs.tests.len(),
         adapt_items: test_adapt.len(),
         tune_adapt_items: tune_jobs.len(),

@@ -140,7 +140,11 @@ mod tests {
         let (v, _) = delay_at_most(Some(side(&miss)), Some(side(&miss)), 1.5, &boot());
         assert_eq!(v, Verdict::NotMet);
         assert_eq!(
-            earlier_than(Some(side(&miss)), &[Some(side(&miss)), Some(side(&miss))], &boot()),
+            earlier_than(
+                Some(side(&miss)),
+                &[Some(side(&miss)), Some(side(&miss))],
+                &boot()
+            ),
             Verdict::NotMet
         );
         // a twin that cannot run at the rate at all
@@ -160,7 +164,13 @@ mod tests {
         let (v, ci) = delay_at_most(Some(side(&fast)), Some(side(&miss)), 1.5, &boot());
         assert_eq!(v, Verdict::Met);
         // 1 − 1.5 × 10 in every resample
-        assert_eq!(ci, Some(Interval { lo: -14.0, hi: -14.0 }));
+        assert_eq!(
+            ci,
+            Some(Interval {
+                lo: -14.0,
+                hi: -14.0
+            })
+        );
         assert_eq!(
             earlier_than(Some(side(&fast)), &[Some(side(&miss))], &boot()),
             Verdict::Met
@@ -197,7 +207,9 @@ mod tests {
     #[test]
     fn overlapping_delays_are_not_distinguishable() {
         let twin: Vec<Option<f64>> = (0..40).map(|i| Some(3.0 + f64::from(i % 7))).collect();
-        let other: Vec<Option<f64>> = (0..40).map(|i| Some(3.0 + f64::from((i + 3) % 7))).collect();
+        let other: Vec<Option<f64>> = (0..40)
+            .map(|i| Some(3.0 + f64::from((i + 3) % 7)))
+            .collect();
         let (t, o) = (curve(&twin), curve(&other));
         assert_eq!(
             earlier_than(Some(side(&t)), &[Some(side(&o))], &boot()),
