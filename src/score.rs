@@ -821,20 +821,53 @@ pub fn alarm_signature(
     from_s: f64,
     window_cycles: usize,
 ) -> Result<Option<Vec<f64>>, ScoreError> {
-    let channels = twin.channels().len();
-    let mut window = SignatureWindow::new(window_cycles, channels, 0.0)?;
-    let mut started = false;
-    replay(twin, recording, |_, t| {
-        let r = t.report();
-        if !started && r.time_s >= from_s && !r.detections.is_empty() {
-            started = true;
-            window.restart(channels, r.time_s);
+    let mut sig = FirstAlarmSignature::new(window_cycles, twin.channels().len(), from_s)?;
+    replay(twin, recording, |_, t| sig.observe(t))?;
+    Ok(sig.signature())
+}
+
+/// Collects, while a twin runs, the deviation signature ([`SignatureWindow`]) of its first
+/// alarm raised at or after a time: feed it the twin after every push.
+#[derive(Clone, Debug)]
+pub struct FirstAlarmSignature {
+    window: SignatureWindow,
+    channels: usize,
+    from_s: f64,
+    started: bool,
+}
+
+impl FirstAlarmSignature {
+    /// A collector over `window_cycles` cycles of a twin with `channels` channels, for the
+    /// first alarm at or after `from_s`.
+    ///
+    /// # Errors
+    /// [`ScoreError::Signature`] for a bad `window_cycles`.
+    pub fn new(window_cycles: usize, channels: usize, from_s: f64) -> Result<Self, ScoreError> {
+        Ok(FirstAlarmSignature {
+            window: SignatureWindow::new(window_cycles, channels, 0.0)?,
+            channels,
+            from_s,
+            started: false,
+        })
+    }
+
+    /// Takes in the twin after one cycle.
+    pub fn observe(&mut self, twin: &Twin) {
+        let r = twin.report();
+        if !self.started && r.time_s >= self.from_s && !r.detections.is_empty() {
+            self.started = true;
+            self.window.restart(self.channels, r.time_s);
         }
-        if started {
-            window.add(&ActiveDeviations::from_detectors(t.detectors()));
+        if self.started {
+            self.window
+                .add(&ActiveDeviations::from_detectors(twin.detectors()));
         }
-    })?;
-    Ok((started && window.is_complete()).then(|| window.signature()))
+    }
+
+    /// The signature, once its window is complete (`None` before, or without an alarm).
+    pub fn signature(&self) -> Option<Vec<f64>> {
+        (self.started && self.window.is_complete()).then(|| self.window.signature())
+    }
 }
 
 /// Labelled training signatures from fault recordings.

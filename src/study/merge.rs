@@ -823,51 +823,36 @@ fn verdicts(
             parts,
         );
     }
-    // adaptation
-    let cut = 1.0 - g.rmse_cut;
-    let parts = adaptation
-        .faults
-        .iter()
-        .map(|a| {
-            (
-                format!(
-                    "{} ratio {}",
-                    a.name,
-                    fmt_ci(a.vs[0].ci, &|x| format!("{x:.2}"))
-                ),
-                Verdict::at_most(a.vs[0].ci, cut),
-            )
-        })
-        .collect();
-    push(
-        format!(
-            "adaptation (policy `{}`, chosen on the tuning seeds) cuts post-fault RMSE ≥ {} vs the fixed MPC",
-            adaptation.policy,
-            pct(g.rmse_cut)
+    // adaptation: against the fixed MPC (the cut), and against the classical remedy
+    let goals = [
+        (
+            format!(
+                "adaptation (policy `{}`, chosen on the tuning seeds) cuts post-fault RMSE ≥ {} vs the fixed MPC",
+                adaptation.policy,
+                pct(g.rmse_cut)
+            ),
+            1.0 - g.rmse_cut,
         ),
-        parts,
-    );
-    let parts = adaptation
-        .faults
-        .iter()
-        .map(|a| {
-            (
-                format!(
-                    "{} ratio {}",
-                    a.name,
-                    fmt_ci(a.vs[1].ci, &|x| format!("{x:.2}"))
-                ),
-                Verdict::at_most(a.vs[1].ci, 1.0),
-            )
-        })
-        .collect();
-    push(
-        format!(
-            "adaptation (policy `{}`) no worse than the classical adaptive baseline",
-            adaptation.policy
+        (
+            format!(
+                "adaptation (policy `{}`) no worse than the classical adaptive baseline",
+                adaptation.policy
+            ),
+            1.0,
         ),
-        parts,
-    );
+    ];
+    for (k, (goal, bound)) in goals.into_iter().enumerate() {
+        let parts = adaptation
+            .faults
+            .iter()
+            .map(|a| {
+                let ci = a.vs[k].ci;
+                let text = format!("{} ratio {}", a.name, fmt_ci(ci, &|x| format!("{x:.2}")));
+                (text, Verdict::at_most(ci, bound))
+            })
+            .collect();
+        push(goal, parts);
+    }
     out
 }
 

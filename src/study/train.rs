@@ -23,8 +23,8 @@ use crate::fit::{
     VerificationRecord,
 };
 use crate::metrics::EntropyEstimator;
-use crate::score::{Alarms, ScoreError, TwinAlarms};
-use crate::twin::{ActiveDeviations, Baseline, Calibrator, ChannelSpec, SignatureWindow, Twin};
+use crate::score::{Alarms, FirstAlarmSignature, ScoreError, TwinAlarms};
+use crate::twin::{Baseline, Calibrator, ChannelSpec, Twin};
 
 pub(crate) type BoxError = Box<dyn Error + Send + Sync>;
 
@@ -370,21 +370,13 @@ pub(crate) fn twin_run(
     let mut alarms = TwinAlarms::new(gap)?;
     let mut measures = Measures::new(cfg, gap, &s.error);
     let onset = s.labels.fault_onset_s.unwrap_or(f64::INFINITY);
-    let channels = fitted.channels.len();
-    let mut window = SignatureWindow::new(MERGE_CYCLES, channels, 0.0)?;
-    let mut signing = false;
+    let mut sig = FirstAlarmSignature::new(MERGE_CYCLES, fitted.channels.len(), onset)?;
     let clock = std::time::Instant::now();
     let mut monitored = 0usize;
     monitor(spec, cfg, fitted, s, |k, twin| {
         monitored += 1;
+        sig.observe(twin);
         let r = twin.report();
-        if !signing && r.time_s >= onset && !r.detections.is_empty() {
-            signing = true;
-            window.restart(channels, r.time_s);
-        }
-        if signing {
-            window.add(&ActiveDeviations::from_detectors(twin.detectors()));
-        }
         alarms.observe(r);
         measures.observe(k, r.time_s, twin);
     })?;
@@ -397,7 +389,7 @@ pub(crate) fn twin_run(
             .into_iter()
             .map(|(m, t, _)| (m, t))
             .collect(),
-        signature: (signing && window.is_complete()).then(|| window.signature()),
+        signature: sig.signature(),
     })
 }
 
