@@ -522,3 +522,35 @@ fn the_protocol_is_required() {
     ));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// With an innovation feature set first, the information-only twin is chosen among the
+/// other sets (optimizer inputs and actions only), and compared at the matched rates.
+#[test]
+fn the_information_only_twin_uses_no_innovation_feature() {
+    let mut plan = Toy::new(0.05, None);
+    plan.spec.features = vec![
+        Features::new("error+residual", &[("x", 0, 0), ("r", 1, 0)]).with_innovations(),
+        Features::new("error", &[("x", 0, 0)]),
+    ];
+    let dir = tmp("info-only");
+    let v = study::run(&plan, &settings(1.0), &dir, &()).unwrap();
+    // the full twin chooses among both sets (here the tuning runs pick either), the
+    // information-only one among the innovation-free set alone
+    assert!(v
+        .configs
+        .iter()
+        .any(|c| c.config.features == "error+residual"));
+    assert!(v.configs.iter().any(|c| c.config.features == "error"));
+    assert_eq!(
+        v.info_config.as_ref().map(|c| c.features.as_str()),
+        Some("error")
+    );
+    // both twins have an operating curve over every scale of the protocol
+    let n = v.threshold_scales.len();
+    assert_eq!(v.far_by_scale.twin.len(), n);
+    assert_eq!(v.far_by_scale.twin_info_only.len(), n);
+    for s in &v.scenarios {
+        assert_eq!(s.operating_characteristics.twin_info_only.len(), n);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use super::results::{MeanStd, ScenarioResult, Validation};
+use super::train::MERGE_CYCLES;
 use crate::score::AtMatchedRate;
 use crate::stats::Interval;
 
@@ -160,7 +161,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     }
     w(
         &mut s,
-        "\n### Diagnosis (cause named for the twin's first alarm after the fault)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next 100 cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause 100 cycles after the alarm.\n".into(),
+        format!("\n### Diagnosis (cause named for the twin's first alarm after the fault, within the deadline)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next {MERGE_CYCLES} cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause {MERGE_CYCLES} cycles after the alarm.\n"),
     );
     table_head(&mut s, "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |", "|---|---|---|---:|---|---:|---|");
     for r in &v.scenarios {
@@ -223,7 +224,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         for f in &v.figures {
             w(&mut s, format!("![{f}]({f})\n"));
         }
-        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate of the three detectors at severities ¼, ½, 1. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
+        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate within the deadline of the twin and the two classical monitors at their calibrated thresholds, at severities ¼, ½, 1. Delay vs false alarms (one per fault): each detector's censored mean delay and detection rate at every false-alarm rate its curve reaches. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
     }
     if let (Some(twin), Some(mpc)) = (v.twin_us_per_cycle, v.mpc_us_per_cycle) {
         w(&mut s, format!("\n### Cost\n\nTwin (all channels, with detection) {twin:.2} µs per cycle when replaying the recorded test runs (a hot loop, not inside the control loop), against the MPC's {mpc:.0} µs in the loop (medians of the per-run means): ratio {:.4}.\n", twin / mpc));
