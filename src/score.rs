@@ -634,12 +634,15 @@ impl Matched {
 }
 
 /// Matches a false-alarm rate on an operating curve: `far_per_hour[i]` is the realised rate
-/// at the curve's `i`-th threshold scale, scales increasing (so rates, on the whole, falling).
-/// The match is the first pair `i, i + 1` with `far[i] > rate ≥ far[i + 1]`, interpolated;
-/// when the lowest threshold is already at or below the rate, that point (at its own, lower
-/// rate). `None` when every point alarms more often than `rate` (the detector cannot be run
-/// at that rate on this curve), for an empty curve, a NaN in it, or a negative or non-finite
-/// rate.
+/// at the curve's `i`-th threshold scale, scales increasing. The match is the crossing nearest
+/// the highest thresholds: the last pair `i, i + 1` with `far[i] > rate ≥ far[i + 1]`,
+/// interpolated. (A curve need not fall monotonically: a monitor whose thresholds are so low
+/// that it stays in alarm raises fewer alarm *events*, not more, so the rate can fall again at
+/// the low end of the curve, where every fault is missed; that crossing is not an operating
+/// point.) When no point alarms more often than `rate`, the point with the largest realised
+/// rate (the highest threshold among ties), at its own, lower rate. `None` when every point
+/// alarms more often than `rate` (the detector cannot be run at that rate on this curve), for
+/// an empty curve, a NaN in it, or a negative or non-finite rate.
 ///
 /// ```
 /// use infotwin::score::match_rate;
@@ -648,6 +651,9 @@ impl Matched {
 /// assert_eq!((m.lower, m.upper), (1, 2));
 /// assert!((m.weight - 2.0 / 3.0).abs() < 1e-12);
 /// assert!((m.lerp(10.0, 40.0) - 30.0).abs() < 1e-12);
+/// // a curve that falls again at its lowest thresholds: the crossing near the top counts
+/// let m = match_rate(&[0.8, 3.0, 1.5, 0.6], 1.0).unwrap();
+/// assert_eq!((m.lower, m.upper), (2, 3));
 /// assert!(match_rate(&far, 0.0).is_some());
 /// assert!(match_rate(&[3.0, 2.0], 1.0).is_none());
 /// ```
@@ -655,22 +661,33 @@ pub fn match_rate(far_per_hour: &[f64], rate: f64) -> Option<Matched> {
     if !(rate.is_finite() && rate >= 0.0) || far_per_hour.iter().any(|f| f.is_nan()) {
         return None;
     }
-    let first = *far_per_hour.first()?;
-    if first <= rate {
+    let crossing = far_per_hour
+        .windows(2)
+        .enumerate()
+        .rev()
+        .find(|(_, w)| w[0] > rate && w[1] <= rate);
+    if let Some((i, w)) = crossing {
         return Some(Matched {
-            lower: 0,
-            upper: 0,
-            weight: 0.0,
-            far_per_hour: first,
-        });
-    }
-    far_per_hour.windows(2).enumerate().find_map(|(i, w)| {
-        (w[0] > rate && w[1] <= rate).then(|| Matched {
             lower: i,
             upper: i + 1,
             weight: (w[0] - rate) / (w[0] - w[1]),
             far_per_hour: rate,
-        })
+        });
+    }
+    if far_per_hour.iter().any(|&f| f > rate) {
+        return None;
+    }
+    // every point at or below the rate: the loudest, the highest threshold among ties
+    // (`max_by` keeps the last of equal maxima)
+    let (i, &f) = far_per_hour
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(Matched {
+        lower: i,
+        upper: i,
+        weight: 0.0,
+        far_per_hour: f,
     })
 }
 

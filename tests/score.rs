@@ -396,12 +396,20 @@ fn matching_a_rate_on_an_operating_curve() {
     // exactly on a point
     let m = match_rate(&far, 1.5).unwrap();
     assert_eq!((m.lower, m.upper, m.weight), (0, 1, 1.0));
-    // quieter than asked at the lowest threshold: that point, at its own rate
+    // quieter than asked everywhere: the loudest point, at its own rate (the highest
+    // threshold among ties)
     let m = match_rate(&[0.4, 0.1], 1.0).unwrap();
     assert_eq!(
         (m.lower, m.upper, m.weight, m.far_per_hour),
         (0, 0, 0.0, 0.4)
     );
+    let m = match_rate(&[0.2, 0.4, 0.4, 0.1], 1.0).unwrap();
+    assert_eq!((m.lower, m.far_per_hour), (2, 0.4));
+    // a curve that falls again at its low end (a monitor stuck in alarm raises few events):
+    // the crossing nearest the highest thresholds, not the degenerate low end
+    let m = match_rate(&[0.8, 2.0, 4.0, 1.5, 0.6, 0.05], 1.0).unwrap();
+    assert_eq!((m.lower, m.upper), (3, 4));
+    assert!((m.weight - 0.5 / 0.9).abs() < 1e-12);
     // louder than asked everywhere, or nothing to match
     assert!(match_rate(&[5.0, 3.0], 1.0).is_none());
     assert!(match_rate(&[], 1.0).is_none());

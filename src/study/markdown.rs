@@ -15,9 +15,10 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
     s.push_str("\n### Failed runs\n\n");
     if r.failed == 0 && a.failed == 0 {
         s.push_str(&format!(
-            "None: all {} recorded and {} adapting closed loops ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
+            "None: all {} recorded and {} adapting closed loops, and the {} adapting loops on the tuning seeds that chose the policy, ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
             r.items,
             a.items,
+            v.loops.saturating_sub(r.items + a.items),
             100.0 * r.max_failed_share
         ));
         return;
@@ -244,6 +245,12 @@ pub fn verdict(v: &Validation) -> String {
     for r in &v.verdicts {
         s.push_str(&format!("* **{}: {}** ({}).\n", r.goal, r.result, r.detail));
     }
+    let goal = v.protocol.goals.detection_rate;
+    if let Some(z) = crate::stats::normal_quantile(0.5 + v.protocol.confidence / 2.0) {
+        let n = v.seeds as f64;
+        let needed = (goal * z * z / (1.0 - goal)).ceil();
+        s.push_str(&format!("* How far the sample reaches: with {} fault runs per fault, even all of them detected gives a Wilson lower bound of {} / ({} + z²) = {:.1} %, so a detection goal of {} can be met only with at least {needed:.0} runs per fault; below that, a perfect record reads \"not distinguishable\".\n", v.seeds, v.seeds, v.seeds, 100.0 * n / (n + z * z), pct(goal)));
+    }
     let leads = per_scenario(v, |r| fmt_opt(r.lead_time_s, 1));
     s.push_str(&format!("* Eq. 6 (entanglement falls before tracking degrades), no goal: median lead of the twin's alarm over the error CUSUM's at their calibrated thresholds, s (positive = twin first): {leads}.\n"));
     let rho = per_scenario(v, |r| fmt_opt(r.spearman_psi_vs_error, 2));
@@ -259,7 +266,7 @@ fn ci(i: Option<Interval>, d: usize, scale: f64) -> String {
 
 /// The comparison at matched false-alarm rates: one table per rate.
 fn matched_section(s: &mut String, v: &Validation) {
-    s.push_str(&format!("\n### Detectors at matched false-alarm rates (severity 1, deadline {} s)\n\nEvery detector's thresholds are scaled together (scales {}–{} of its calibrated ones); at each scale its realised false alarms per hour are measured on the {:.1} h of held-out nominal runs, and on each fault its detection rate within the deadline and its delays. At each matched rate every value is interpolated linearly in the realised rate between the two neighbouring scales (intervals end by end); a detector whose lowest threshold already alarms less often is shown at that lower rate. Detection: Wilson {:.0} % interval; median delay over the detected runs with its bootstrap interval ({} resamples); censored mean: misses count as the deadline. The classical union alarms when either classical monitor does, both scaled together, so it is matched on its total rate.\n", v.deadline_s, fmt_opt(v.threshold_scales.first().copied(), 3), fmt_opt(v.threshold_scales.last().copied(), 3), v.nominal_test_hours, 100.0 * v.protocol.confidence, v.protocol.bootstrap_resamples));
+    s.push_str(&format!("\n### Detectors at matched false-alarm rates (severity 1, deadline {} s)\n\nEvery detector's thresholds are scaled together (scales {}–{} of its calibrated ones); at each scale its realised false alarms per hour are measured on the {:.1} h of held-out nominal runs, and on each fault its detection rate within the deadline and its delays. At each matched rate every value is interpolated linearly in the realised rate between the two neighbouring scales (intervals end by end); a detector whose lowest threshold already alarms less often is shown at that lower rate. Detection: Wilson {:.0} % interval; median delay over the detected runs with its bootstrap interval ({} resamples); censored mean: misses count as the deadline. The classical union alarms when either classical monitor does, both scaled together, so it is matched on its total rate. A curve need not fall monotonically: a detector whose thresholds are so low that it stays in alarm raises fewer alarm events, not more, so its rate falls again at the low end of its curve, where it misses every fault; the match is therefore the crossing nearest the highest thresholds (`score::match_rate`). *Method note:* this rule was corrected after the first merge of the CSTR study on seeds 1–50 (the recorded and scored runs were not redone; only the merge was): the first version took the lowest thresholds whenever they already alarmed less often than the rate, a degenerate point on such a curve (the information-only twin at 1/h: realised 0.82/h, 2 % detection on catalyst decay). The replication on seeds 1001–1050 was merged with the corrected rule only.\n", v.deadline_s, fmt_opt(v.threshold_scales.first().copied(), 3), fmt_opt(v.threshold_scales.last().copied(), 3), v.nominal_test_hours, 100.0 * v.protocol.confidence, v.protocol.bootstrap_resamples));
     let names = [
         "twin",
         "information-only twin",
@@ -319,6 +326,18 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
         }
     }
     std::fs::write(doc, text)
+}
+
+/// A JSON object one top-level field a line, each value compact.
+fn compact_json(value: &impl serde::Serialize) -> String {
+    let Ok(serde_json::Value::Object(map)) = serde_json::to_value(value) else {
+        return String::new();
+    };
+    let lines: Vec<String> = map
+        .iter()
+        .map(|(k, v)| format!("  {}: {v}", serde_json::Value::String(k.clone())))
+        .collect();
+    format!("{{\n{}\n}}\n", lines.join(",\n"))
 }
 
 /// The label of a study's seed range in the document (`"seeds 1–50"`).
@@ -413,9 +432,9 @@ pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Re
     blocks.push((v.seed_roles.test[0], verdicts, mine));
     blocks.sort_by_key(|b| b.0);
     let mut s = format!("## {}\n\n", v.plant.to_uppercase());
-    s.push_str("The protocol this plant's studies ran under, as committed in `docs/validation-protocol.json` before they ran (the study reads it and refuses to run without it):\n\n```json\n");
-    s.push_str(&serde_json::to_string_pretty(&v.protocol).unwrap_or_default());
-    s.push_str("\n```\n\n### Verdicts side by side\n\n");
+    s.push_str("The protocol this plant's studies ran under, as committed in `docs/validation-protocol.json` before they ran (the study reads it and refuses to run without it), one field a line:\n\n```json\n");
+    s.push_str(&compact_json(&v.protocol));
+    s.push_str("```\n\n### Verdicts side by side\n\n");
     let labels: Vec<String> = blocks
         .iter()
         .map(|b| {
