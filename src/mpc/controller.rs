@@ -1,5 +1,6 @@
 use crate::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, Parameter,
+    ParameterSpec, SolveStatus,
 };
 
 use super::qp::{QpSpec, SparseQp};
@@ -174,6 +175,12 @@ impl LinearMpcBuilder {
     /// adaptation layer ([`BoundedParameter`](crate::adapt::BoundedParameter)), not here.
     pub fn parameter(mut self, spec: ParameterSpec) -> Self {
         self.parameters.push(spec);
+        self
+    }
+
+    /// Declares several adjustable parameters, as [`parameter`](Self::parameter) each in turn.
+    pub fn parameters(mut self, specs: &[ParameterSpec]) -> Self {
+        self.parameters.extend_from_slice(specs);
         self
     }
 
@@ -528,12 +535,8 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
     check_vec("u_lo (scaled)", &u_lo, nu)?;
     check_vec("u_hi (scaled)", &u_hi, nu)?;
     let qp = SparseQp::new(&QpSpec {
-        nx,
-        nu,
+        model: &model,
         horizon: t.horizon,
-        a: model.a(),
-        b: model.b(),
-        d: model.d(),
         q: &q,
         r: &r,
         p: &p,
@@ -905,24 +908,6 @@ impl LinearMpc {
     }
 }
 
-fn check_slice(what: &'static str, v: &[f64], expected: usize) -> Result<(), ControllerError> {
-    if v.len() != expected {
-        return Err(ControllerError::DimensionMismatch {
-            what,
-            expected,
-            got: v.len(),
-        });
-    }
-    Ok(())
-}
-
-fn check_finite_slice(what: &'static str, v: &[f64]) -> Result<(), ControllerError> {
-    match v.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(ControllerError::NonFinite { what, index }),
-    }
-}
-
 impl Controller for LinearMpc {
     fn state_dim(&self) -> usize {
         self.design.nx
@@ -941,13 +926,13 @@ impl Controller for LinearMpc {
         estimate: &[f64],
         reference: &[f64],
         action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError> {
+    ) -> ControlResult {
         let (nx, nu, np) = (self.design.nx, self.design.nu, self.tuning.horizon);
-        check_slice("estimate", estimate, nx)?;
-        check_slice("reference", reference, nx + nu)?;
-        check_slice("action", action, nu)?;
-        check_finite_slice("estimate", estimate)?;
-        check_finite_slice("reference", reference)?;
+        ControllerError::check_len("estimate", estimate, nx)?;
+        ControllerError::check_len("reference", reference, nx + nu)?;
+        ControllerError::check_len("action", action, nu)?;
+        ControllerError::check_finite("estimate", estimate)?;
+        ControllerError::check_finite("reference", reference)?;
         let (x_ref, u_ref) = reference.split_at(nx);
 
         for i in 0..nx {

@@ -161,6 +161,26 @@ pub struct ParameterSpec {
     pub max_rate_per_s: f64,
 }
 
+impl ParameterSpec {
+    /// The envelope of `parameter`: nominal value, bounds and largest change per second
+    /// (checked where it is used, e.g. by [`BoundedParameter::new`](crate::adapt::BoundedParameter::new)).
+    pub const fn new(
+        parameter: Parameter,
+        nominal: f64,
+        min: f64,
+        max: f64,
+        max_rate_per_s: f64,
+    ) -> Self {
+        ParameterSpec {
+            parameter,
+            nominal,
+            min,
+            max,
+            max_rate_per_s,
+        }
+    }
+}
+
 /// A parameter's envelope and its current value.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ParameterState {
@@ -227,6 +247,49 @@ pub enum ControllerError {
     },
 }
 
+impl ControllerError {
+    /// [`DimensionMismatch`](Self::DimensionMismatch) naming `what` unless `v` has `expected`
+    /// values.
+    ///
+    /// # Errors
+    /// That mismatch.
+    pub fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), Self> {
+        if v.len() != expected {
+            return Err(ControllerError::DimensionMismatch {
+                what,
+                expected,
+                got: v.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// [`NonFinite`](Self::NonFinite) naming `what` and the first NaN or ±∞ of `v`, if any.
+    ///
+    /// ```
+    /// use infotwin::traits::ControllerError;
+    ///
+    /// assert_eq!(ControllerError::check_finite("reference", &[1.0, 2.0]), Ok(()));
+    /// assert_eq!(
+    ///     ControllerError::check_finite("reference", &[1.0, f64::NAN]),
+    ///     Err(ControllerError::NonFinite { what: "reference", index: 1 })
+    /// );
+    /// assert!(ControllerError::check_len("action", &[1.0], 2).is_err());
+    /// ```
+    ///
+    /// # Errors
+    /// That value.
+    pub fn check_finite(what: &'static str, v: &[f64]) -> Result<(), Self> {
+        match v.iter().position(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(index) => Err(ControllerError::NonFinite { what, index }),
+        }
+    }
+}
+
+/// What [`Controller::compute`] returns: the cycle's report, or why the inputs were refused.
+pub type ControlResult = Result<ControlReport, ControllerError>;
+
 /// A feedback controller the twin can watch and tune.
 ///
 /// Each cycle the runner calls [`compute`](Controller::compute) with the state estimate and
@@ -259,12 +322,8 @@ pub trait Controller {
     /// # Errors
     /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is
     /// then left unchanged.
-    fn compute(
-        &mut self,
-        estimate: &[f64],
-        reference: &[f64],
-        action: &mut [f64],
-    ) -> Result<ControlReport, ControllerError>;
+    fn compute(&mut self, estimate: &[f64], reference: &[f64], action: &mut [f64])
+        -> ControlResult;
 
     /// Number of optimizer-input features [`optimizer_inputs`](Controller::optimizer_inputs)
     /// writes (0 by default).
