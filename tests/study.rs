@@ -335,6 +335,9 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
         "{text}"
     );
     assert!(text.contains("cmd one") && text.contains("cmd three"));
+    // each range links its own figures
+    assert!(text.contains("](figures/toy-seeds-1/toy-sensitivity.svg)"));
+    assert!(text.contains("](figures/toy-seeds-1001/toy-sensitivity.svg)"));
     for d in [one, parts_dir, merged] {
         std::fs::remove_dir_all(d).unwrap();
     }

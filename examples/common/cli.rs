@@ -271,8 +271,8 @@ fn finish(
     std::fs::write(out.join("validation.md"), &md)?;
     if write_doc {
         let doc = Path::new("docs/VALIDATION.md");
-        let figures = Path::new("docs/figures");
-        std::fs::create_dir_all(figures)?;
+        let figures = Path::new("docs").join(study::doc_figures_dir(result));
+        std::fs::create_dir_all(&figures)?;
         for f in &result.figures {
             let name = Path::new(f).file_name().ok_or("figure without a name")?;
             std::fs::copy(out.join(f), figures.join(name))?;

@@ -340,6 +340,12 @@ fn compact_json(value: &impl serde::Serialize) -> String {
     format!("{{\n{}\n}}\n", lines.join(",\n"))
 }
 
+/// Where a study's figures go, relative to the document (`figures/cstr-seeds-1`): one folder
+/// per plant and seed range, so that a replication does not overwrite the study's figures.
+pub fn doc_figures_dir(v: &Validation) -> String {
+    format!("figures/{}-seeds-{}", v.plant, v.seed_roles.test[0])
+}
+
 /// The label of a study's seed range in the document (`"seeds 1–50"`).
 fn seeds_label(v: &Validation) -> String {
     format!("seeds {}–{}", v.seed_roles.test[0], v.seed_roles.test[1])
@@ -363,7 +369,12 @@ fn study_block(v: &Validation, section: &str) -> String {
         if line.starts_with("### ") {
             body.push('#');
         }
-        body.push_str(line);
+        if line.starts_with("![") {
+            // the figures, in this study's folder ([`doc_figures_dir`])
+            body.push_str(&line.replace("figures/", &format!("{}/", doc_figures_dir(v))));
+        } else {
+            body.push_str(line);
+        }
         body.push('\n');
     }
     format!(
@@ -408,7 +419,8 @@ fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Verdicts, String)> {
     out
 }
 
-/// Writes (or replaces) this study's part of its plant's section of `doc`: the section holds
+/// Writes (or replaces) this study's part of its plant's section of `doc` (its figures are
+/// linked in [`doc_figures_dir`]; copy them there): the section holds
 /// the protocol, quoted, then the verdicts of every study of the plant side by side (one
 /// column per seed range, read back from the studies' blocks), then each study's block, in
 /// the order of their first seeds. Blocks of other seed ranges are kept; a section of the

@@ -37,7 +37,8 @@ mod verdicts;
 
 pub use error::{MergeError, StudyError};
 pub use markdown::{
-    include_real_data, markdown, verdict, write_doc_section, write_doc_study, HEADER,
+    doc_figures_dir, include_real_data, markdown, verdict, write_doc_section, write_doc_study,
+    HEADER,
 };
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
