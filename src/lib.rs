@@ -98,6 +98,8 @@ pub mod classical;
 pub mod discretize;
 pub mod estimate;
 pub mod fit;
+#[cfg(feature = "logs")]
+pub mod logs;
 mod math;
 pub mod metrics;
 #[cfg(feature = "model")]

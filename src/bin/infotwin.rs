@@ -1,10 +1,17 @@
-//! `infotwin` — entanglement metrics of logged data.
+//! `infotwin` — entanglement metrics of logged data; fit a twin on nominal logs, monitor a
+//! log with it.
 //!
 //! ```text
 //! infotwin metrics --input FILE|- [--window W] [--step K] [--estimator plugin|miller-madow]
 //!                  [--s COLS --a COLS [--s-next COLS] --bins N [--fit ROWS]]
 //! infotwin footprint --bins N --window W
+//! infotwin fit --nominal FILE[@FROM:TO]... --time COL --channel NAME:s=EXPR:a=EXPR[:lag=K]...
+//!              --bins N --window W [--far-per-hour R] [--no-verify] --out twin.json
+//! infotwin detect twin.json FILE[@FROM:TO] --out DIR [--events EVENTS.csv] [--event NAME@T]...
 //! ```
+//!
+//! `fit` and `detect` are thin layers over [`infotwin::logs`]; `infotwin <command> --help`
+//! shows a worked example on the dronekit flight log.
 //!
 //! Symbol mode (no `--s`): integer columns `s`, `a`, `s_next`. Continuous mode: float columns
 //! named by `--s` / `--a` / `--s-next` (comma-separated lists are binned per column and packed
@@ -18,27 +25,66 @@ use std::fmt::Write as _;
 use std::io::{self, BufWriter, Read, Write};
 use std::process::ExitCode;
 
+#[path = "infotwin/logs.rs"]
+mod logs;
+
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform};
+use infotwin::logs::CsvTable;
 use infotwin::metrics::{triple_metrics, EntanglementMetrics, EntropyEstimator, WindowedEntropies};
 use infotwin::traits::Discretizer;
+
+const METRICS_EXAMPLE: &str = "\
+Example (psi, asymmetry and memory of the dronekit roll rate loop over 80-row windows):
+
+  infotwin metrics --input ../shared/data/uav_dronekit_log171/log171_10hz.csv \\
+    --s RATE_RDes --a RATE_ROut --bins 4 --window 80 --step 10";
+
+const FOOTPRINT_EXAMPLE: &str = "\
+Example (the memory of one channel with 4 bins and an 80-cycle window, as for log171):
+
+  infotwin footprint --bins 4 --window 80";
 
 #[derive(Parser)]
 #[command(
     name = "infotwin",
     version,
-    about = "Entanglement metrics (psi, asymmetry, memory) of logged control data, in bits"
+    about = "Entanglement metrics (psi, asymmetry, memory) of logged control data, in bits; \
+             fit a twin on nominal logs and monitor a log with it",
+    after_help = const_format_help()
 )]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
+/// The top-level help's worked example: the dronekit commands.
+const fn const_format_help() -> &'static str {
+    "Worked example (the dronekit flight log171; see `infotwin fit --help` and \
+`infotwin detect --help`):
+
+  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:217.3 \\
+    --time t_s --dt 0.1 \\
+    --channel roll_rate:s=RATE_RDes-RATE_R:a=RATE_ROut \\
+    --channel pitch_rate:s=RATE_PDes-RATE_P:a=RATE_POut \\
+    --channel yaw_rate:s=RATE_YDes-RATE_Y:a=RATE_YOut \\
+    --lag 2 --bins 4 --window 80 --block-windows 1 --split 0.5,0.5 --no-verify \\
+    --out log171_twin.json
+  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv \\
+    --event acro_switch@217.3 --event flip@239.0 --out log171_report"
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Entropies and entanglement metrics of (S, A, S') triples from a CSV file.
+    #[command(after_help = METRICS_EXAMPLE)]
     Metrics(MetricsArgs),
+    /// Fit a twin (and the classical error CUSUM) on nominal logs; write one JSON file.
+    Fit(logs::FitArgs),
+    /// Monitor a log with a fitted twin: alarms.jsonl, summary.json, report.svg, report.html.
+    Detect(logs::DetectArgs),
     /// Memory used by one streaming channel, in bytes.
+    #[command(after_help = FOOTPRINT_EXAMPLE)]
     Footprint {
         /// Bins per variable (S, A and S' each).
         #[arg(long)]
@@ -106,6 +152,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Metrics(args) => run_metrics(&args),
+        Command::Fit(args) => logs::run_fit(&args),
+        Command::Detect(args) => logs::run_detect(&args),
         Command::Footprint { bins, window } => run_footprint(bins, window),
     };
     match result {
@@ -128,153 +176,25 @@ fn run_footprint(bins: u32, window: usize) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The parsed table: the used columns of every data row, `None` for an empty cell.
-struct Table {
-    /// One entry per data row: 1-based line number in the file, and the used cells.
-    rows: Vec<(u64, Vec<Option<String>>)>,
-    names: Vec<String>,
-}
-
-/// 1-based line numbers of byte offsets, counted from the `\n` bytes (the CSV reader's own
-/// count is off by one after CRLF line ends). Offsets must be asked in increasing order.
-struct Lines<'a> {
-    bytes: &'a [u8],
-    offset: usize,
-    line: u64,
-}
-
-impl Lines<'_> {
-    fn at(&mut self, byte: u64) -> u64 {
-        let mut end = (byte as usize).min(self.bytes.len());
-        // after a CRLF the reader places the next record at the `\n`: it belongs before it
-        if self.bytes.get(end) == Some(&b'\n') {
-            end += 1;
-        }
-        if end > self.offset {
-            self.line += self.bytes[self.offset..end]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count() as u64;
-            self.offset = end;
-        }
-        self.line
-    }
-}
-
-/// A CSV reading error as one line naming the row and line.
-fn csv_failure(e: &csv::Error, row: usize, lines: &mut Lines<'_>) -> Failure {
-    let line = e.position().map(|p| lines.at(p.byte()));
-    let at = match line {
-        Some(l) => format!("row {row} (line {l})"),
-        None => format!("row {row}"),
-    };
-    match e.kind() {
-        csv::ErrorKind::UnequalLengths {
-            expected_len, len, ..
-        } => Failure(format!(
-            "{at}: {len} field(s), but the header has {expected_len} (ragged row)"
-        )),
-        csv::ErrorKind::Io(io) => Failure(format!("{at}: cannot read the input: {io}")),
-        _ => Failure(format!("{at}: malformed CSV: {e}")),
-    }
-}
-
-fn read_table(input: &str, wanted: &[String]) -> Result<Table, Failure> {
+/// Reads the used columns of a CSV file or of standard input (`-`).
+fn read_table(input: &str, wanted: &[String]) -> Result<CsvTable, Failure> {
     // bytes, not a string: a non-UTF-8 byte is reported where it is (and ignored in a column
     // that is not used)
     let mut bytes = Vec::new();
-    if input == "-" {
+    let name = if input == "-" {
         io::stdin()
             .read_to_end(&mut bytes)
             .map_err(|e| Failure(format!("cannot read standard input: {e}")))?;
+        "standard input"
     } else {
         bytes = std::fs::read(input).map_err(|e| Failure(format!("cannot read {input}: {e}")))?;
-    }
-    // a UTF-8 byte-order mark is skipped by the CSV reader
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes.as_slice());
-    let header: Vec<String> = reader
-        .byte_headers()
-        .map_err(|e| Failure(format!("line 1 (header): cannot read the CSV header: {e}")))?
-        .iter()
-        .map(|h| String::from_utf8_lossy(h).into_owned())
-        .collect();
-    if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
-        return fail("empty input: no CSV header");
-    }
-    let mut idx = Vec::with_capacity(wanted.len());
-    for w in wanted {
-        let mut at = header.iter().enumerate().filter(|(_, h)| *h == w);
-        match (at.next(), at.next()) {
-            (Some((i, _)), None) => idx.push(i),
-            (Some((i, _)), Some((j, _))) => {
-                return fail(format!(
-                    "line 1 (header): column '{w}' appears more than once (columns {} and {}); \
-                     which one to use is ambiguous",
-                    i + 1,
-                    j + 1
-                ))
-            }
-            (None, _) => {
-                return fail(format!(
-                    "line 1 (header): column '{w}' not found in header ({})",
-                    header.join(",")
-                ))
-            }
-        }
-    }
-    let mut rows = Vec::new();
-    let mut rec = csv::ByteRecord::new();
-    let mut lines = Lines {
-        bytes: &bytes,
-        offset: 0,
-        line: 1,
+        input
     };
-    loop {
-        let row = rows.len() + 1;
-        match reader.read_byte_record(&mut rec) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => return Err(csv_failure(&e, row, &mut lines)),
-        }
-        let line = rec.position().map_or(0, |p| lines.at(p.byte()));
-        let mut cells = Vec::with_capacity(idx.len());
-        for (c, &i) in idx.iter().enumerate() {
-            let cell = match rec.get(i).filter(|c| !c.is_empty()) {
-                None => None,
-                Some(b) => Some(
-                    std::str::from_utf8(b)
-                        .map_err(|_| {
-                            Failure(format!(
-                                "row {row} (line {line}), column '{}': not valid UTF-8 text",
-                                wanted[c]
-                            ))
-                        })?
-                        .to_owned(),
-                ),
-            };
-            cells.push(cell);
-        }
-        rows.push((line, cells));
-    }
-    if rows.is_empty() {
-        return fail("empty input: no data rows");
-    }
-    Ok(Table {
-        rows,
-        names: wanted.to_vec(),
-    })
+    Ok(CsvTable::parse(name, &bytes, wanted)?)
 }
 
-fn where_(table: &Table, row: usize, col: usize) -> String {
-    format!(
-        "row {} (line {}), column '{}'",
-        row + 1,
-        table.rows[row].0,
-        table.names[col]
-    )
+fn where_(table: &CsvTable, row: usize, col: usize) -> String {
+    format!("{}: {}", table.file, table.at(row, col))
 }
 
 fn parse_symbol(cell: &str) -> Result<u64, String> {

@@ -179,6 +179,14 @@ pub struct FittedTwin {
         serde(default, skip_serializing_if = "Option::is_none")
     )]
     pub diagnosis: Option<FittedDiagnosis>,
+    /// The classical error CUSUM fitted on the same data to the same rate
+    /// ([`fit_error_cusum`](super::fit_error_cusum)), the yardstick a report shows beside the
+    /// twin; an optional section with its own version (files without it load).
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub error_cusum: Option<super::FittedErrorCusum>,
 }
 
 /// The learned diagnosis of a [`FittedTwin`] and what it was fitted on.

@@ -20,6 +20,7 @@
 //! With feature `report`, a [`FittedTwin`] is saved and loaded as one versioned JSON file, and
 //! [`load_or_fit`] reuses it while it matches the spec.
 
+mod error_cusum;
 #[cfg(feature = "report")]
 mod file;
 mod fitted;
@@ -27,6 +28,10 @@ mod pipeline;
 mod recording;
 mod spec;
 
+pub use error_cusum::{
+    fit_error_cusum, ErrorCusumAlarm, ErrorCusumCalibration, ErrorCusumRun, ErrorCusumSignal,
+    FittedErrorCusum, ERROR_CUSUM_VERSION,
+};
 #[cfg(feature = "report")]
 pub use file::{load_or_fit, FitFileError, FitOrigin, LoadOrFitError};
 pub use fitted::{

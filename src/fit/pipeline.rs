@@ -475,5 +475,6 @@ pub fn fit(spec: &FitSpec, data: &FitData) -> Result<FittedTwin, FitError> {
         },
         verification,
         diagnosis: None,
+        error_cusum: None,
     })
 }

@@ -324,6 +324,14 @@ pub enum FitError {
         /// The factor.
         factor: f64,
     },
+    /// The classical error CUSUM could not be fitted (a constant signal, a bad setting).
+    #[error("{signal}: {source}")]
+    Classical {
+        /// Which signal.
+        signal: String,
+        /// Why.
+        source: crate::classical::ClassicalError,
+    },
     /// The twin refused a stage.
     #[error(transparent)]
     Twin(#[from] TwinError),

@@ -17,10 +17,12 @@ const PALETTE: [RGBColor; 7] = [
 const FAULT_COLOUR: RGBColor = RGBColor(255, 0, 0);
 const DETECTION_COLOUR: RGBColor = RGBColor(230, 140, 0);
 const ADAPTATION_COLOUR: RGBColor = RGBColor(0, 150, 60);
+const CLASSICAL_COLOUR: RGBColor = RGBColor(70, 110, 160);
+const EVENT_COLOUR: RGBColor = RGBColor(0, 0, 0);
 
 /// An SVG figure: a stack of [`Panel`]s sharing one time axis, with the fault time as a red
-/// vertical line and [`Marker`]s (detections orange, adaptations green) as dashed vertical
-/// lines in every panel.
+/// vertical line and [`Marker`]s (detections orange, adaptations green, classical alarms
+/// blue-grey, events black) as dashed vertical lines in every panel.
 ///
 /// The time axis runs from `min(0, smallest finite time)` to the largest finite time (from
 /// 0 to 1 without any; at least `max(1e-3, 1e-9 |start|)` long; both ends within
@@ -269,6 +271,8 @@ impl Figure {
         for (kind, colour, name) in [
             (MarkerKind::Detection, DETECTION_COLOUR, "detection"),
             (MarkerKind::Adaptation, ADAPTATION_COLOUR, "adaptation"),
+            (MarkerKind::Classical, CLASSICAL_COLOUR, "classical alarm"),
+            (MarkerKind::Event, EVENT_COLOUR, "event"),
         ] {
             let mut labelled = false;
             for m in self

@@ -9,6 +9,10 @@ pub enum MarkerKind {
     Detection,
     /// A parameter adaptation (green, dashed, legend `adaptation`).
     Adaptation,
+    /// An alarm of a classical monitor (blue-grey, dashed, legend `classical alarm`).
+    Classical,
+    /// A labelled event of a log (black, dashed, legend `event`).
+    Event,
 }
 
 /// A vertical marker line in every panel of a [`Figure`](super::Figure).
@@ -41,6 +45,24 @@ impl Marker {
         Self {
             time_s,
             kind: MarkerKind::Adaptation,
+        }
+    }
+}
+
+impl Marker {
+    /// A classical-monitor alarm marker at `time_s`.
+    pub fn classical(time_s: f64) -> Self {
+        Self {
+            time_s,
+            kind: MarkerKind::Classical,
+        }
+    }
+
+    /// A labelled-event marker at `time_s`.
+    pub fn event(time_s: f64) -> Self {
+        Self {
+            time_s,
+            kind: MarkerKind::Event,
         }
     }
 }

@@ -14,6 +14,7 @@
 //! | [`RunRecorder`], [`health_warnings`] | collect a run's timings, detections, adaptations, alerts and injected faults from the runner's cycles (an [`Observer`](crate::runner::Observer)) |
 //! | [`write_json`], [`to_json_pretty`] | pretty JSON with a final newline, for any `Serialize` value |
 //! | [`Figure`], [`Panel`], [`Series`], [`Marker`] | panels over a shared time axis, with the fault time and markers |
+//! | [`HtmlPage`], [`HtmlTable`] | one self-contained HTML page: tables and inline SVG, no external resource |
 //! | [`ReportError`] | what can go wrong (i/o, JSON, plotting, mismatched lengths) |
 //!
 //! Writers produce the same bytes for the same data.
@@ -48,6 +49,7 @@ mod adaptation;
 mod detection;
 mod error;
 mod figure;
+mod html;
 mod json;
 mod marker;
 mod panel;
@@ -62,6 +64,7 @@ pub use adaptation::AdaptationRecord;
 pub use detection::DetectionRecord;
 pub use error::ReportError;
 pub use figure::Figure;
+pub use html::{escape_html, HtmlPage, HtmlTable};
 pub use json::{to_json_pretty, write_json};
 pub use marker::{Marker, MarkerKind};
 pub use panel::Panel;
