@@ -60,17 +60,17 @@ struct Cli {
 
 /// The top-level help's worked example: the dronekit commands.
 const fn const_format_help() -> &'static str {
-    "Worked example (the dronekit flight log171; see `infotwin fit --help` and \
-`infotwin detect --help`):
+    "Worked example (the dronekit flight log171; `infotwin fit --help` and `infotwin detect \
+--help` explain it):
 
-  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:217.3 \\
+  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:150 \\
+    --calibration ../shared/data/uav_dronekit_log171/log171_10hz.csv@150:217.3 \\
     --time t_s --dt 0.1 \\
     --channel roll_rate:s=RATE_RDes-RATE_R:a=RATE_ROut \\
     --channel pitch_rate:s=RATE_PDes-RATE_P:a=RATE_POut \\
     --channel yaw_rate:s=RATE_YDes-RATE_Y:a=RATE_YOut \\
-    --lag 2 --bins 4 --window 80 --block-windows 1 --split 0.5,0.5 --no-verify \\
-    --out log171_twin.json
-  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv \\
+    --lag 2 --bins 4 --window 80 --block-windows 1 --no-verify --out log171_twin.json
+  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv@82.9: \\
     --event acro_switch@217.3 --event flip@239.0 --out log171_report"
 }
 

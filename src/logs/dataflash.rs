@@ -30,9 +30,9 @@ pub(crate) fn read(path: &Path) -> Result<LogData, LogError> {
         };
         records += 1;
         let t = match e.timestamp_usec {
-            Some(us) => us as f64 * 1e-6,
+            Some(us) => us as f64 / 1e6,
             None => match e.get_f64("TimeMS") {
-                Some(ms) => ms * 1e-3,
+                Some(ms) => ms / 1e3,
                 None => {
                     no_time += 1;
                     continue;

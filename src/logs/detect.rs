@@ -213,9 +213,10 @@ pub fn detect_log(
         return Err(LogError::Mismatch {
             file: segment.file.clone(),
             message: format!(
-                "the log's time base '{}' runs at a median interval of {observed} s, the twin \
-                 was fitted at dt = {dt_s} s (windows and lags would mean other times)",
-                aligned.base
+                "the log's time base '{}' runs at a median interval of {} s, the twin was \
+                 fitted at dt = {dt_s} s (windows and lags would mean other times)",
+                aligned.base,
+                super::round_significant(observed, 6)
             ),
         });
     }

@@ -323,7 +323,10 @@ pub fn fit_logs(
         .flat_map(|a| a.time_s.windows(2).map(|w| w[1] - w[0]))
         .collect();
     intervals.sort_by(f64::total_cmp);
-    let median_dt_s = crate::stats::quantile_sorted(&intervals, 0.5).unwrap_or(f64::NAN);
+    // to 6 significant digits: a log's clock (µs stamps differenced at hundreds of seconds)
+    // is not exact beyond that
+    let median_dt_s = crate::stats::quantile_sorted(&intervals, 0.5)
+        .map_or(f64::NAN, |d| super::round_significant(d, 6));
     let dt_s = settings.dt_s.unwrap_or(median_dt_s);
     let names = ["learning", "calibration", "verification"];
     let mut recs: [Vec<Recording>; 3] = Default::default();

@@ -54,3 +54,12 @@ pub use fit::{
 pub use layout::{LogChannel, LogLayout};
 pub use source::{LogData, LogFile, Series, TimeSpec};
 pub use write::{figure, html, write_atomically, write_outputs, DetectSummary, Provenance};
+
+/// `x` rounded to `digits` significant decimal digits (non-finite and zero unchanged).
+pub(crate) fn round_significant(x: f64, digits: i32) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    let scale = 10f64.powi(digits - 1 - x.abs().log10().floor() as i32);
+    (x * scale).round() / scale
+}

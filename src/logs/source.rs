@@ -174,7 +174,8 @@ impl LogFile {
         }
     }
 
-    /// Reads `columns` (and, for a CSV log, the time column `time.column`, required there).
+    /// Reads `columns` (and, for a CSV log, the time column `time.column`, required there);
+    /// a binary log, decoded whole by [`open`](Self::open), is lent as it is.
     ///
     /// A CSV row whose time cell is empty or not finite is rejected (counted by reason); a
     /// time that is not a number, or earlier than the previous row's, is an error. In the
@@ -183,22 +184,25 @@ impl LogFile {
     ///
     /// # Errors
     /// [`LogError`] naming the file, row, line and column.
-    pub fn read(&self, columns: &[String], time: &TimeSpec) -> Result<LogData, LogError> {
+    pub fn read(
+        &self,
+        columns: &[String],
+        time: &TimeSpec,
+    ) -> Result<std::borrow::Cow<'_, LogData>, LogError> {
         match self {
+            // a binary log is decoded whole: every topic is there for the time base
             LogFile::Binary(d) => {
-                let mut out = LogData {
-                    columns: HashMap::new(),
-                    ..d.clone()
-                };
-                for c in columns {
-                    let s = d.columns.get(c).ok_or_else(|| {
-                        LogError::file(&d.file, format!("no column '{c}' in the log"))
-                    })?;
-                    out.columns.insert(c.clone(), s.clone());
+                if let Some(c) = columns.iter().find(|c| !d.columns.contains_key(*c)) {
+                    return Err(LogError::file(
+                        &d.file,
+                        format!("no column '{c}' in the log"),
+                    ));
                 }
-                Ok(out)
+                Ok(std::borrow::Cow::Borrowed(d))
             }
-            LogFile::Csv { file, bytes, .. } => read_csv(file, bytes, columns, time),
+            LogFile::Csv { file, bytes, .. } => {
+                read_csv(file, bytes, columns, time).map(std::borrow::Cow::Owned)
+            }
         }
     }
 }

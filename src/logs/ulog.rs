@@ -72,7 +72,7 @@ pub(crate) fn read(path: &Path) -> Result<LogData, LogError> {
             };
             let column = format!("{topic}.{field}");
             for (i, (t, v)) in ts.iter().zip(values).enumerate() {
-                b.push(&column, (t - start) * 1e-6, v, i as u64 + 1)?;
+                b.push(&column, (t - start) / 1e6, v, i as u64 + 1)?;
             }
         }
     }

@@ -13,8 +13,9 @@ use super::detect::{EventResult, LogDetection};
 use super::fit::LogTwin;
 use super::LogError;
 
-/// Writes every `(path, bytes)` to a temporary name beside it, then renames them all: a
-/// failure before the renames removes the temporary files and leaves no output.
+/// Writes every `(path, bytes)` to a temporary name beside it, then renames them all: on a
+/// failure the temporary files, and the outputs already renamed, are removed — no partial
+/// file and no partial set of outputs is left.
 ///
 /// # Errors
 /// [`LogError::Io`] naming the file.
@@ -51,11 +52,14 @@ pub fn write_atomically(files: &[(PathBuf, Vec<u8>)]) -> Result<(), LogError> {
         }
         written.push(t);
     }
-    for ((path, _), t) in files.iter().zip(&written) {
-        std::fs::rename(t, path).map_err(|e| {
-            cleanup(&written);
-            io(path, e)
-        })?;
+    for (i, ((path, _), t)) in files.iter().zip(&written).enumerate() {
+        if let Err(e) = std::fs::rename(t, path) {
+            // the outputs renamed so far go too: no partial set of outputs is left
+            let done: Vec<PathBuf> = files[..i].iter().map(|f| f.0.clone()).collect();
+            cleanup(&done);
+            cleanup(&written[i..]);
+            return Err(io(path, e));
+        }
     }
     Ok(())
 }

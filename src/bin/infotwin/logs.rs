@@ -15,23 +15,24 @@ use super::{EstimatorArg, Failure};
 
 /// The dronekit flight of the shared data, as the worked example of the help texts.
 pub const FIT_EXAMPLE: &str = "\
-Example (the dronekit flight log171: fit on LOITER 90-217.3 s; 127 s cannot verify a rate of
-1/h, which needs 3 h of held-out nominal flight, so the thresholds are recorded as unverified):
+Example (the dronekit flight log171: learn on LOITER 90-150 s, calibrate on LOITER 150 s to the
+ACRO switch at 217.3 s; 127 s of flight cannot verify a rate of 1 false alarm per hour, which
+needs 3 h of held-out nominal flight, so the thresholds are recorded as unverified):
 
-  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:217.3 \\
+  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:150 \\
+    --calibration ../shared/data/uav_dronekit_log171/log171_10hz.csv@150:217.3 \\
     --time t_s --dt 0.1 \\
     --channel roll_rate:s=RATE_RDes-RATE_R:a=RATE_ROut \\
     --channel pitch_rate:s=RATE_PDes-RATE_P:a=RATE_POut \\
     --channel yaw_rate:s=RATE_YDes-RATE_Y:a=RATE_YOut \\
-    --lag 2 --bins 4 --window 80 --block-windows 1 --split 0.5,0.5 --no-verify \\
-    --out log171_twin.json";
+    --lag 2 --bins 4 --window 80 --block-windows 1 --no-verify --out log171_twin.json";
 
 /// The detect half of the worked example.
 pub const DETECT_EXAMPLE: &str = "\
-Example (the whole dronekit flight log171 against the twin fitted above; ACRO from 217.3 s,
-the flip at about 239.0 s):
+Example (the dronekit flight log171 from takeoff at 82.9 s to its end, against the twin fitted
+by `infotwin fit --help`'s example; ACRO from 217.3 s, the flip at about 239.0 s):
 
-  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv \\
+  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv@82.9: \\
     --event acro_switch@217.3 --event flip@239.0 --out log171_report
 
 writes log171_report/alarms.jsonl, summary.json, report.svg and report.html.";
