@@ -361,3 +361,157 @@ pub fn fit_error_cusum(
     }
     Ok(bank)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::Labels;
+    use crate::metrics::EntropyEstimator;
+    use crate::twin::ChannelSpec;
+
+    fn rec(x: &[f64]) -> Recording {
+        let mut r = Recording::new(1.0, 1, 1, 0, Labels::nominal(None)).unwrap();
+        for &v in x {
+            r.push(&[v], &[0.0], f64::NAN, &[]).unwrap();
+        }
+        r
+    }
+
+    fn unit_bank(threshold: f64) -> FittedErrorCusum {
+        FittedErrorCusum {
+            version: ERROR_CUSUM_VERSION,
+            drift: 0.5,
+            threshold,
+            merge_gap_cycles: 0,
+            signals: vec![ErrorCusumSignal {
+                channel: "c".into(),
+                feature: 0,
+                mean: 0.0,
+                std: 1.0,
+            }],
+            calibration: ErrorCusumCalibration::default(),
+            verification: VerificationRecord::default(),
+        }
+    }
+
+    #[test]
+    fn a_step_alarms_with_the_textbook_delay_and_side() {
+        let mut x = vec![0.0; 50];
+        x.extend([2.0; 20]); // +2σ from cycle 50
+        let run = unit_bank(5.0).run(&rec(&x)).unwrap();
+        // S⁺ grows by 2 − 0.5 = 1.5 per cycle: 1.5, 3, 4.5, 6 > 5 at the 4th; then restarts
+        let cycles: Vec<usize> = run.alarms.iter().map(|a| a.cycle).collect();
+        assert_eq!(cycles, [53, 57, 61, 65, 69]);
+        assert!(run
+            .alarms
+            .iter()
+            .all(|a| a.direction == Direction::Up && a.z == 2.0));
+        assert_eq!(run.ratio[52], 4.5 / 5.0);
+        assert_eq!(run.ratio[53], 1.0);
+        let neg: Vec<f64> = x.iter().map(|v| -v).collect();
+        let run = unit_bank(5.0).run(&rec(&neg)).unwrap();
+        assert!(run.alarms.iter().all(|a| a.direction == Direction::Down));
+        // merged at a gap of 5 cycles: 53, then 61 (57 is within 5 of 53), then 69
+        assert_eq!(run.event_cycles(5), [53, 61, 69]);
+    }
+
+    fn noise(n: usize, seed: u64, scale: f64) -> Vec<f64> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5) * scale
+            })
+            .collect()
+    }
+
+    fn spec(verify: bool) -> FitSpec {
+        let ch = ChannelSpec {
+            name: "c".into(),
+            s_features: vec![0],
+            a_features: vec![0],
+            lag: 1,
+            window: 10,
+            estimator: EntropyEstimator::PlugIn,
+        };
+        FitSpec {
+            far_per_hour: 1.0,
+            verify,
+            merge_gap_cycles: 0,
+            ..FitSpec::new(1.0, vec![ch], 2)
+        }
+    }
+
+    #[test]
+    fn the_threshold_is_the_smallest_that_holds_the_rate_then_verified() {
+        // 2 h of calibration at 1 s: 2 alarms allowed
+        let data = FitData {
+            edges: vec![],
+            learning: vec![rec(&noise(3000, 1, 2.0))],
+            calibration: vec![rec(&noise(7200, 2, 2.0))],
+            verification: vec![],
+        };
+        let b = fit_error_cusum(&spec(false), &data, 0.5).unwrap();
+        assert_eq!(b.calibration.allowed_alarms, 2);
+        assert!(b.calibration.alarms <= 2);
+        let events = |h: f64| {
+            FittedErrorCusum {
+                threshold: h,
+                ..b.clone()
+            }
+            .run(&data.calibration[0])
+            .unwrap()
+            .event_cycles(0)
+            .len()
+        };
+        assert!(events(b.threshold) <= 2);
+        // the next float down gives more: the smallest such threshold
+        assert!(events(b.threshold * (1.0 - 1e-12)) > 2);
+        assert!(b.verification.skipped);
+
+        // held-out runs with larger noise: the factor raises the threshold until they hold
+        let mut data = data;
+        data.verification = vec![rec(&noise(7200, 3, 3.0)), rec(&noise(3600, 4, 3.0))];
+        let v = fit_error_cusum(&spec(true), &data, 0.5).unwrap();
+        assert!(!v.verification.skipped);
+        assert_eq!(v.verification.allowed_alarms, 3);
+        assert!(v.verification.alarms_at_calibration > 3);
+        assert!(v.verification.factor > 1.0);
+        assert!((v.threshold - v.verification.factor * b.threshold).abs() < 1e-9 * v.threshold);
+        let held: usize = data
+            .verification
+            .iter()
+            .map(|r| v.run(r).unwrap().event_cycles(0).len())
+            .sum();
+        assert!(held as u64 <= 3 && held as u64 == v.verification.alarms);
+    }
+
+    #[test]
+    fn a_constant_signal_and_a_short_recording_are_errors() {
+        let data = FitData {
+            learning: vec![rec(&[1.0; 100])],
+            calibration: vec![rec(&[1.0; 100])],
+            ..FitData::default()
+        };
+        let e = fit_error_cusum(&spec(false), &data, 0.5).unwrap_err();
+        assert!(e.to_string().contains("channel 'c' S feature 0"), "{e}");
+        let empty = FitData::default();
+        assert_eq!(
+            fit_error_cusum(&spec(false), &empty, 0.5).unwrap_err(),
+            FitError::NoData("learning")
+        );
+        // a recording without the signal's feature
+        let mut narrow = Recording::new(1.0, 0, 1, 0, Labels::nominal(None)).unwrap();
+        narrow.push(&[], &[0.0], 0.0, &[]).unwrap();
+        assert!(matches!(
+            unit_bank(5.0).run(&narrow),
+            Err(FitError::FeatureIndex {
+                feature: 0,
+                width: 0,
+                ..
+            })
+        ));
+    }
+}
