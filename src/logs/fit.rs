@@ -367,6 +367,17 @@ pub fn fit_logs(
         calibration,
         verification,
     };
+    if spec.verify && data.verification.is_empty() {
+        // nothing held out at all: say how much is needed (the fit would only say "none")
+        return Err(crate::fit::FitError::TooLittleVerification {
+            runs: 0,
+            hours: 0.0,
+            hours_needed: spec.verification_hours_needed(),
+            runs_needed: None,
+            far_per_hour: spec.far_per_hour,
+        }
+        .into());
+    }
     let mut twin = fit(&spec, &data)?;
     twin.error_cusum = Some(fit_error_cusum(&spec, &data, settings.cusum_drift)?);
     Ok(LogTwin {
