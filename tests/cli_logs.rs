@@ -125,12 +125,16 @@ fn fit_and_detect_write_the_four_outputs() {
     assert!(infotwin::fit::FittedTwin::load(&twin).is_ok());
 
     let out = dir.join("report");
+    let events = dir.join("events.csv");
+    std::fs::write(&events, "time_s,event\n100,nothing\n").unwrap();
     let o = run(&[
         "detect",
         &s(&twin),
         &s(&log),
         "--event",
         "actuator_loss@700",
+        "--events",
+        &s(&events),
         "--out",
         &s(&out),
     ]);
@@ -172,7 +176,9 @@ fn fit_and_detect_write_the_four_outputs() {
         .unwrap()
         .ends_with("@0:600"));
     // the actuator loss is seen by both detectors, after it
-    let ev = &sum["events"][0];
+    // the file's events first, then the command line's
+    assert_eq!(sum["events"][0]["event"]["name"], "nothing");
+    let ev = &sum["events"][1];
     assert_eq!(ev["event"]["name"], "actuator_loss");
     for det in ["twin", "error_cusum"] {
         let t = ev[det]["time_s"].as_f64().unwrap_or(f64::NAN);
@@ -655,5 +661,85 @@ fn a_ulog_file_is_read_with_topic_field_names_and_aligned() {
         "{}",
         stderr(&o)
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A minimal ArduPilot DataFlash writer: FMT messages (type 128) and data messages, each
+/// behind the 0xA3 0x95 header.
+#[cfg(feature = "dataflash")]
+fn dataflash_file(rows: usize) -> Vec<u8> {
+    fn fixed(s: &str, n: usize) -> Vec<u8> {
+        let mut b = s.as_bytes().to_vec();
+        b.resize(n, 0);
+        b
+    }
+    let mut out = Vec::new();
+    let mut msg = |kind: u8, payload: &[u8]| {
+        out.extend_from_slice(&[0xA3, 0x95, kind]);
+        out.extend_from_slice(payload);
+    };
+    let mut fmt = vec![129u8, 3 + 8 + 12];
+    fmt.extend(fixed("RATE", 4));
+    fmt.extend(fixed("Qfff", 16));
+    fmt.extend(fixed("TimeUS,RDes,R,ROut", 64));
+    let mut first = vec![128u8, 89];
+    first.extend(fixed("FMT", 4));
+    first.extend(fixed("BBnNZ", 16));
+    first.extend(fixed("Type,Length,Name,Format,Labels", 64));
+    msg(128, &first);
+    msg(128, &fmt);
+    let mut n = Noise(21);
+    let mut e = 0.0f64;
+    for k in 0..rows {
+        let u = -0.8 * e + 0.3 * n.next();
+        let mut p = (1_000_000 + k as u64 * 100_000).to_le_bytes().to_vec();
+        for v in [1.0f32, (1.0 - e) as f32, u as f32] {
+            p.extend_from_slice(&v.to_le_bytes());
+        }
+        msg(129, &p);
+        e = 0.6 * e + 0.5 * u + n.next();
+    }
+    out
+}
+
+#[cfg(feature = "dataflash")]
+#[test]
+fn a_dataflash_file_is_read_with_message_field_names() {
+    let dir = scratch("dataflash");
+    let file = dir.join("flight.bin");
+    std::fs::write(&file, dataflash_file(6000)).unwrap();
+    let twin = dir.join("t.json");
+    let o = run(&[
+        "fit",
+        "--nominal",
+        &format!("{}@0:400", s(&file)),
+        "--channel",
+        "rate:s=RATE.RDes-RATE.R:a=RATE.ROut",
+        "--bins",
+        "3",
+        "--window",
+        "50",
+        "--block-windows",
+        "1",
+        "--no-verify",
+        "--out",
+        &s(&twin),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
+    assert!(
+        (t["dt_s"].as_f64().unwrap() - 0.1).abs() < 1e-9,
+        "{}",
+        t["dt_s"]
+    );
+    let out = dir.join("o");
+    let o = run(&["detect", &s(&twin), &s(&file), "--out", &s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sum: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(sum["time_base"], "RATE.RDes");
+    assert_eq!(sum["cycles"], 6000);
+    // the two FMT messages have no time field
+    assert_eq!(sum["rejected_by_reason"]["no_timestamp"], 2);
     std::fs::remove_dir_all(&dir).unwrap();
 }
