@@ -343,7 +343,7 @@ mod tests {
             .insert("slow.b".into(), series(&[0.15, 0.4], &[10.0, 20.0]));
         let has = |c: &str| data.columns.contains_key(c);
         let e = Expr::resolve("slow.b-fast.a", &has).unwrap();
-        let (name, base) = base_times(&data, Some("fast"), &[e.clone()]).unwrap();
+        let (name, base) = base_times(&data, Some("fast"), std::slice::from_ref(&e)).unwrap();
         assert_eq!(name, "fast");
         let seg = Segment::parse("x.ulg").unwrap();
         let a = align(&data, &[e], &name, &base, &seg).unwrap();
@@ -378,7 +378,10 @@ mod tests {
             .insert("t.x".into(), series(&[1.0, 2.0], &[0.0, 0.0]));
         let has = |c: &str| data.columns.contains_key(c);
         let e = Expr::resolve("t.x", &has).unwrap();
-        assert_eq!(base_times(&data, None, &[e.clone()]).unwrap().1, [1.0, 2.0]);
+        assert_eq!(
+            base_times(&data, None, std::slice::from_ref(&e)).unwrap().1,
+            [1.0, 2.0]
+        );
         assert!(base_times(&data, Some("nope"), &[e]).is_err());
     }
 }

@@ -287,7 +287,7 @@ fn read_csv(
     for (name, s) in wanted.into_iter().zip(series).skip(1) {
         data.columns.insert(name, s);
     }
-    if columns.iter().any(|c| *c == data.clock_name) {
+    if columns.contains(&data.clock_name) {
         let s = Series {
             times: clock.clone(),
             values: clock.clone(),

@@ -158,7 +158,11 @@ impl DetectSummary {
 pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> {
     let t = det.time_s.clone();
     let one = vec![1.0; t.len()];
-    let mut fig = Figure::new(t).time_label("log time [s]").size(1100, 230);
+    let mut fig = Figure::new(t)
+        .time_label("log time [s]")
+        .size(1100, 230)
+        .from_first_time()
+        .legend_left();
     for (c, ch) in fitted.twin.channels.iter().enumerate() {
         let [psi, asym, mem] = det.series.metrics[c].clone();
         fig = fig.panel(
@@ -229,7 +233,14 @@ pub fn html(summary: &DetectSummary, fitted: &LogTwin, svg: &str, det: &LogDetec
             row(["rows", &s.rows.to_string()]),
             row([
                 "rejected rows",
-                &format!("{} {:?}", s.rejected_rows, s.rejected_by_reason),
+                &if s.rejected_by_reason.is_empty() {
+                    "0".to_string()
+                } else {
+                    let why: Vec<String> = (s.rejected_by_reason.iter())
+                        .map(|(k, v)| format!("{k}: {v}"))
+                        .collect();
+                    format!("{} ({})", s.rejected_rows, why.join(", "))
+                },
             ]),
             row(["cycles monitored", &s.cycles.to_string()]),
             row(["time base", &s.time_base]),

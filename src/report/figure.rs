@@ -24,7 +24,8 @@ const EVENT_COLOUR: RGBColor = RGBColor(0, 0, 0);
 /// vertical line and [`Marker`]s (detections orange, adaptations green, classical alarms
 /// blue-grey, events black) as dashed vertical lines in every panel.
 ///
-/// The time axis runs from `min(0, smallest finite time)` to the largest finite time (from
+/// The time axis runs from `min(0, smallest finite time)` (from the smallest with
+/// [`from_first_time`](Self::from_first_time)) to the largest finite time (from
 /// 0 to 1 without any; at least `max(1e-3, 1e-9 |start|)` long; both ends within
 /// `±f64::MAX / 4`); the fault line and markers outside it, or at a non-finite time, are not
 /// drawn. Each panel has a legend in its upper right corner (unless it has nothing to list).
@@ -63,6 +64,8 @@ pub struct Figure {
     markers: Vec<Marker>,
     width: u32,
     panel_height: u32,
+    from_first_time: bool,
+    legend_left: bool,
 }
 
 impl Figure {
@@ -90,7 +93,23 @@ impl Figure {
             markers: Vec::new(),
             width: Self::DEFAULT_WIDTH,
             panel_height: Self::DEFAULT_PANEL_HEIGHT,
+            from_first_time: false,
+            legend_left: false,
         }
+    }
+
+    /// Starts the time axis at the smallest finite time instead of `min(0, …)` (for a log
+    /// whose clock starts long after 0).
+    pub fn from_first_time(mut self) -> Self {
+        self.from_first_time = true;
+        self
+    }
+
+    /// Puts each panel's legend in its upper left corner instead of the upper right (when the
+    /// end of the record matters most).
+    pub fn legend_left(mut self) -> Self {
+        self.legend_left = true;
+        self
     }
 
     /// Sets the time axis label (shown under every panel).
@@ -191,7 +210,15 @@ impl Figure {
     /// The time axis range.
     fn time_range(&self) -> (f64, f64) {
         let finite = || self.time.iter().copied().filter(|t| t.is_finite());
-        let t0 = finite().fold(0.0, f64::min);
+        let t0 = finite().fold(
+            if self.from_first_time {
+                f64::INFINITY
+            } else {
+                0.0
+            },
+            f64::min,
+        );
+        let t0 = if t0.is_finite() { t0 } else { 0.0 };
         let t1 = finite().fold(f64::NEG_INFINITY, f64::max);
         let t1 = if t1.is_finite() { t1 } else { 1.0 };
         let (t0, t1) = (t0.max(-RANGE_LIMIT), t1.min(RANGE_LIMIT));
@@ -300,7 +327,11 @@ impl Figure {
         if legend {
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
+                .position(if self.legend_left {
+                    SeriesLabelPosition::UpperLeft
+                } else {
+                    SeriesLabelPosition::UpperRight
+                })
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()
