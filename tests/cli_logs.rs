@@ -19,35 +19,60 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// A fresh scratch folder for one test.
-fn scratch(name: &str) -> PathBuf {
+/// A fresh scratch folder for one test, removed when dropped.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn scratch(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("infotwin-cli-logs-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
+}
+
+/// A scratch folder with a log and a twin fitted on it ([`fitted`]), and an output folder.
+fn fitted_case(name: &str) -> (Scratch, PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let (log, twin) = fitted(&dir);
+    let out = dir.join("out");
+    (dir, log, twin, out)
 }
 
 fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// Uniform noise in [-0.5, 0.5) (an LCG: the same log every run).
-struct Noise(u64);
+mod common;
+
+/// Uniform noise in (-0.5, 0.5) from the tests' seeded source (the same log every run).
+struct Noise(common::Rng);
 
 impl Noise {
+    fn new(seed: u64) -> Self {
+        Noise(common::Rng(seed))
+    }
+
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        self.0.uniform() - 0.5
     }
 }
 
 /// A 10 Hz loop `e' = 0.6 e + g u + noise`, `u = −0.8 e`, setpoint `sp`, measured `y = sp − e`;
 /// from `fault_s` on the actuator gain `g` drops from 0.5 to 0. Columns `t_s,sp,y,u`.
 fn loop_csv(rows: usize, fault_s: f64, seed: u64) -> String {
-    let mut n = Noise(seed);
+    let mut n = Noise::new(seed);
     let mut out = String::from("t_s,sp,y,u\n");
     let mut e = 0.0;
     for k in 0..rows {
@@ -63,15 +88,10 @@ fn loop_csv(rows: usize, fault_s: f64, seed: u64) -> String {
 
 const CHANNEL: &str = "loop:s=sp-y:a=u:lag=1";
 
-fn fit_args<'a>(log: &'a str, out: &'a str) -> Vec<&'a str> {
-    vec![
-        "fit",
-        "--nominal",
-        log,
-        "--time",
-        "t_s",
-        "--channel",
-        CHANNEL,
+/// `infotwin fit` on `log` with `channel`, 3 bins, 50-cycle windows and one-window blocks.
+fn fit_with<'a>(log: &'a str, channel: &'a str, out: &'a str) -> Vec<&'a str> {
+    let mut a = vec!["fit", "--nominal", log, "--channel", channel];
+    a.extend([
         "--bins",
         "3",
         "--window",
@@ -80,7 +100,15 @@ fn fit_args<'a>(log: &'a str, out: &'a str) -> Vec<&'a str> {
         "1",
         "--out",
         out,
-    ]
+    ]);
+    a
+}
+
+/// [`fit_with`] on a CSV log of [`loop_csv`] (time column `t_s`).
+fn fit_args<'a>(log: &'a str, out: &'a str) -> Vec<&'a str> {
+    let mut a = fit_with(log, CHANNEL, out);
+    a.extend(["--time", "t_s"]);
+    a
 }
 
 /// Fits on 0–600 s (verified on its last 30 %, accepting the 0.05 h it holds) and writes
@@ -102,19 +130,10 @@ fn fitted(dir: &Path) -> (PathBuf, PathBuf) {
 
 #[test]
 fn fit_and_detect_write_the_four_outputs() {
-    let dir = scratch("outputs");
-    let (log, twin) = fitted(&dir);
+    let (dir, log, twin, out) = fitted_case("outputs");
     let file: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
-    // the fitted-twin keys, the error CUSUM section and the log section
-    for k in [
-        "version",
-        "dt_s",
-        "far_per_hour",
-        "channels",
-        "verification",
-        "error_cusum",
-        "log",
-    ] {
+    // beside the fitted twin's keys (tests/fit.rs), the error CUSUM and the log section
+    for k in ["error_cusum", "log"] {
         assert!(file.get(k).is_some(), "no '{k}' in the twin file");
     }
     assert_eq!(file["verification"]["skipped"], false);
@@ -124,7 +143,6 @@ fn fit_and_detect_write_the_four_outputs() {
     // the library reads the same file as a plain fitted twin
     assert!(infotwin::fit::FittedTwin::load(&twin).is_ok());
 
-    let out = dir.join("report");
     let events = dir.join("events.csv");
     std::fs::write(&events, "time_s,event\n100,nothing\n").unwrap();
     let o = run(&[
@@ -184,15 +202,12 @@ fn fit_and_detect_write_the_four_outputs() {
         let t = ev[det]["time_s"].as_f64().unwrap_or(f64::NAN);
         assert!(t >= 700.0, "{det}: {t}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn the_html_report_holds_every_table_and_the_figure() {
     use scraper::{Html, Selector};
-    let dir = scratch("html");
-    let (log, twin) = fitted(&dir);
-    let out = dir.join("r");
+    let (_dir, log, twin, out) = fitted_case("html");
     let o = run(&[
         "detect",
         &s(&twin),
@@ -261,7 +276,6 @@ fn the_html_report_holds_every_table_and_the_figure() {
             );
         }
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -292,7 +306,6 @@ fn too_little_nominal_data_says_how_many_hours_verification_needs() {
     let file: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
     assert_eq!(file["verification"]["skipped"], true);
     assert_eq!(file["error_cusum"]["verification"]["skipped"], true);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Fits on `csv` and returns stderr and whether it succeeded.
@@ -374,13 +387,11 @@ fn every_bad_input_names_the_file_row_and_column() {
         }
         assert!(!e.contains("panicked"), "{case}: {e}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn nan_and_empty_cells_are_counted_and_skipped_per_expression() {
-    let dir = scratch("nan");
-    let (log, twin) = fitted(&dir);
+    let (dir, log, twin, out) = fitted_case("nan");
     // rows 2000.. of the monitored log: a NaN in y, an empty u, an empty time (row rejected)
     let mut text = std::fs::read_to_string(&log).unwrap();
     let line = |t: &str| {
@@ -411,7 +422,6 @@ fn nan_and_empty_cells_are_counted_and_skipped_per_expression() {
         .replacen(&c, &no_time, 1);
     let bad = dir.join("holes.csv");
     std::fs::write(&bad, text).unwrap();
-    let out = dir.join("out");
     let o = run(&["detect", &s(&twin), &s(&bad), "--out", &s(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let sum: Value =
@@ -435,19 +445,16 @@ fn nan_and_empty_cells_are_counted_and_skipped_per_expression() {
     assert_eq!(q("sp-y")["held"], 1);
     assert_eq!(q("u")["held"], 1);
     assert_eq!(sum["held_samples"], 2);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn twin_files_of_another_version_or_other_channels_are_refused() {
-    let dir = scratch("twinfile");
-    let (log, twin) = fitted(&dir);
+    let (dir, log, twin, out) = fitted_case("twinfile");
     let text = std::fs::read_to_string(&twin).unwrap();
     let mut v: Value = serde_json::from_str(&text).unwrap();
     v["version"] = Value::from(99);
     let other = dir.join("v99.json");
     std::fs::write(&other, v.to_string()).unwrap();
-    let out = dir.join("o");
     let o = run(&["detect", &s(&other), &s(&log), "--out", &s(&out)]);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{e}");
@@ -486,14 +493,11 @@ fn twin_files_of_another_version_or_other_channels_are_refused() {
     let e = stderr(&run(&["detect", &s(&other), &s(&log), "--out", &s(&out)]));
     assert!(e.contains("do not match the file's log section"), "{e}");
     assert!(!out.exists(), "a failed detect wrote outputs");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_failed_detect_leaves_no_partial_output() {
-    let dir = scratch("partial");
-    let (log, twin) = fitted(&dir);
-    let out = dir.join("o");
+    let (_dir, log, twin, out) = fitted_case("partial");
     // the last output cannot be written (a folder is in its place)
     std::fs::create_dir_all(out.join("report.html")).unwrap();
     let o = run(&["detect", &s(&twin), &s(&log), "--out", &s(&out)]);
@@ -504,7 +508,6 @@ fn a_failed_detect_leaves_no_partial_output() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     assert_eq!(left, ["report.html"], "left behind: {left:?}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -538,6 +541,31 @@ fn the_help_texts_show_a_worked_example() {
             assert!(text.contains(w), "{args:?}: '{w}' not in the help");
         }
     }
+}
+
+/// Fits `channel` on the first 400 s of a binary log (no time column: its own timestamps),
+/// checks the fitted period (0.1 s) and monitors the whole log: the twin file, the output
+/// folder and the summary.
+#[cfg(any(feature = "ulog", feature = "dataflash"))]
+fn fit_and_detect(dir: &Path, file: &Path, channel: &str) -> (PathBuf, PathBuf, Value) {
+    let twin = dir.join("t.json");
+    let seg = format!("{}@0:400", s(file));
+    let (twin_s, mut a) = (s(&twin), vec![]);
+    a.extend(fit_with(&seg, channel, &twin_s));
+    a.push("--no-verify");
+    let o = run(&a);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
+    assert!(
+        (t["dt_s"].as_f64().unwrap() - 0.1).abs() < 1e-9,
+        "{}",
+        t["dt_s"]
+    );
+    let out = dir.join("o");
+    let o = run(&["detect", &s(&twin), &s(file), "--out", &s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sum = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap());
+    (twin, out, sum.unwrap())
 }
 
 /// A minimal PX4 ULog writer (the documented format: header, flag bits, formats,
@@ -594,7 +622,7 @@ fn a_ulog_file_is_read_with_topic_field_names_and_aligned() {
     w.subscribe(0, "vehicle_attitude");
     w.subscribe(1, "rate_ctrl");
     // attitude at 20 Hz, the controller at 10 Hz; the loop as in the CSV tests
-    let mut n = Noise(11);
+    let mut n = Noise::new(11);
     let (mut e, mut u) = (0.0f64, 0.0f64);
     for k in 0..12_000u64 {
         let t = 5_000_000 + k * 50_000;
@@ -607,36 +635,12 @@ fn a_ulog_file_is_read_with_topic_field_names_and_aligned() {
     }
     let file = dir.join("flight.ulg");
     std::fs::write(&file, &w.0).unwrap();
-    let twin = dir.join("t.json");
-    let o = run(&[
-        "fit",
-        "--nominal",
-        &format!("{}@0:400", s(&file)),
-        "--channel",
+    // the time base is the first S column's topic (rate_ctrl, 10 Hz)
+    let (twin, out, sum) = fit_and_detect(
+        &dir,
+        &file,
         "att:s=rate_ctrl.sp-vehicle_attitude.q[0]:a=rate_ctrl.out",
-        "--bins",
-        "3",
-        "--window",
-        "50",
-        "--block-windows",
-        "1",
-        "--no-verify",
-        "--out",
-        &s(&twin),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let t: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
-    // the time base is the first S column's topic (rate_ctrl, 10 Hz): dt 0.1 s
-    assert!(
-        (t["dt_s"].as_f64().unwrap() - 0.1).abs() < 1e-9,
-        "{}",
-        t["dt_s"]
     );
-    let out = dir.join("o");
-    let o = run(&["detect", &s(&twin), &s(&file), "--out", &s(&out)]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let sum: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(sum["time_base"], "rate_ctrl.sp");
     assert_eq!(sum["cycles"], 6000);
     // on the 10 Hz base the 20 Hz attitude is always fresh (same timestamps): nothing held
@@ -661,7 +665,6 @@ fn a_ulog_file_is_read_with_topic_field_names_and_aligned() {
         "{}",
         stderr(&o)
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A minimal ArduPilot DataFlash writer: FMT messages (type 128) and data messages, each
@@ -688,7 +691,7 @@ fn dataflash_file(rows: usize) -> Vec<u8> {
     first.extend(fixed("Type,Length,Name,Format,Labels", 64));
     msg(128, &first);
     msg(128, &fmt);
-    let mut n = Noise(21);
+    let mut n = Noise::new(21);
     let mut e = 0.0f64;
     for k in 0..rows {
         let u = -0.8 * e + 0.3 * n.next();
@@ -708,38 +711,9 @@ fn a_dataflash_file_is_read_with_message_field_names() {
     let dir = scratch("dataflash");
     let file = dir.join("flight.bin");
     std::fs::write(&file, dataflash_file(6000)).unwrap();
-    let twin = dir.join("t.json");
-    let o = run(&[
-        "fit",
-        "--nominal",
-        &format!("{}@0:400", s(&file)),
-        "--channel",
-        "rate:s=RATE.RDes-RATE.R:a=RATE.ROut",
-        "--bins",
-        "3",
-        "--window",
-        "50",
-        "--block-windows",
-        "1",
-        "--no-verify",
-        "--out",
-        &s(&twin),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let t: Value = serde_json::from_str(&std::fs::read_to_string(&twin).unwrap()).unwrap();
-    assert!(
-        (t["dt_s"].as_f64().unwrap() - 0.1).abs() < 1e-9,
-        "{}",
-        t["dt_s"]
-    );
-    let out = dir.join("o");
-    let o = run(&["detect", &s(&twin), &s(&file), "--out", &s(&out)]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let sum: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let (_, _, sum) = fit_and_detect(&dir, &file, "rate:s=RATE.RDes-RATE.R:a=RATE.ROut");
     assert_eq!(sum["time_base"], "RATE.RDes");
     assert_eq!(sum["cycles"], 6000);
     // the two FMT messages have no time field
     assert_eq!(sum["rejected_by_reason"]["no_timestamp"], 2);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -51,27 +51,11 @@ Example (the memory of one channel with 4 bins and an 80-cycle window, as for lo
     version,
     about = "Entanglement metrics (psi, asymmetry, memory) of logged control data, in bits; \
              fit a twin on nominal logs and monitor a log with it",
-    after_help = const_format_help()
+    after_help = logs::WORKED_EXAMPLE
 )]
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-/// The top-level help's worked example: the dronekit commands.
-const fn const_format_help() -> &'static str {
-    "Worked example (the dronekit flight log171; `infotwin fit --help` and `infotwin detect \
---help` explain it):
-
-  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:150 \\
-    --calibration ../shared/data/uav_dronekit_log171/log171_10hz.csv@150:217.3 \\
-    --time t_s --dt 0.1 \\
-    --channel roll_rate:s=RATE_RDes-RATE_R:a=RATE_ROut \\
-    --channel pitch_rate:s=RATE_PDes-RATE_P:a=RATE_POut \\
-    --channel yaw_rate:s=RATE_YDes-RATE_Y:a=RATE_YOut \\
-    --lag 2 --bins 4 --window 80 --block-windows 1 --no-verify --out log171_twin.json
-  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv@82.9: \\
-    --event acro_switch@217.3 --event flip@239.0 --out log171_report"
 }
 
 #[derive(Subcommand)]

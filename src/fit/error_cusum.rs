@@ -6,7 +6,7 @@ use alloc::string::String;
 use alloc::vec::Vec;
 
 use super::fitted::VerificationRecord;
-use super::pipeline::{verification_factor, FitData};
+use super::pipeline::{skipped_verification, verify_on, FitData};
 use super::spec::{FitError, FitSpec};
 use super::{hours, Recording};
 use crate::classical::{calibrate_threshold_to, Cusum, CusumSettings};
@@ -316,48 +316,21 @@ pub fn fit_error_cusum(
         if ver.is_empty() {
             return Err(FitError::NoData("verification"));
         }
-        let ver_h = hours(ver);
-        let allowed = crate::math::floor(spec.far_per_hour * ver_h) as u64;
         let mut maxima = Vec::with_capacity(ver.len());
         for r in ver {
             maxima.push(bank.top(r)? / h);
         }
-        let mut count = |c: f64, idx: &[usize]| -> u64 {
-            total(idx, &mut failure, |i| bank.events_at(&ver[i], c * h))
-        };
-        let factor = verification_factor(&maxima, allowed, &mut count);
-        let idx: Vec<usize> = (0..ver.len()).collect();
-        let at_calibration = count(1.0, &idx);
-        let alarms = count(factor, &idx);
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        if alarms > allowed {
-            return Err(FitError::VerificationFailed {
-                alarms,
-                allowed,
-                factor,
-            });
-        }
-        bank.threshold = factor * h;
-        bank.verification = VerificationRecord {
-            skipped: false,
-            runs: ver.len(),
-            hours: ver_h,
-            hours_needed: spec.verification_hours_needed(),
-            min_hours: spec.min_verification_hours,
-            allowed_alarms: allowed,
-            alarms_at_calibration: at_calibration,
-            alarms,
-            factor,
-        };
+        let record = verify_on(spec, ver, &maxima, |c, idx| {
+            let mut n = 0u64;
+            for &i in idx {
+                n = n.saturating_add(bank.events_at(&ver[i], c * h)?);
+            }
+            Ok(n)
+        })?;
+        bank.threshold = record.factor * h;
+        bank.verification = record;
     } else {
-        bank.verification = VerificationRecord {
-            skipped: true,
-            min_hours: spec.min_verification_hours,
-            factor: 1.0,
-            ..VerificationRecord::default()
-        };
+        bank.verification = skipped_verification(spec);
     }
     Ok(bank)
 }

@@ -139,6 +139,68 @@ pub fn threshold_ratio(detectors: &[Detector], thresholds: &Baseline) -> f64 {
     r
 }
 
+/// The verification stage of any monitor with a threshold, on the held-out `runs`: the
+/// smallest factor `c ≥ 1` ([`verification_factor`]) at which they raise at most
+/// `floor(far_per_hour × hours)` merged alarms, with what was seen at 1 and at `c`.
+/// `maxima[i]` is run `i`'s largest statistic-to-threshold ratio without alarms;
+/// `alarms(c, runs)` the merged alarms at factor `c` over those run indices.
+///
+/// # Errors
+/// The first error of `alarms`; [`FitError::VerificationFailed`] when even the factor found
+/// leaves too many alarms.
+pub(crate) fn verify_on(
+    spec: &FitSpec,
+    runs: &[Recording],
+    maxima: &[f64],
+    mut alarms: impl FnMut(f64, &[usize]) -> Result<u64, FitError>,
+) -> Result<VerificationRecord, FitError> {
+    let h = hours(runs);
+    let allowed = crate::math::floor(spec.far_per_hour * h) as u64;
+    let mut failure: Option<FitError> = None;
+    let all: Vec<usize> = (0..runs.len()).collect();
+    let (factor, n, at_calibration) = {
+        let mut count = |c: f64, idx: &[usize]| -> u64 {
+            alarms(c, idx).unwrap_or_else(|e| {
+                failure.get_or_insert(e);
+                u64::MAX
+            })
+        };
+        let factor = verification_factor(maxima, allowed, &mut count);
+        (factor, count(factor, &all), count(1.0, &all))
+    };
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    if n > allowed {
+        return Err(FitError::VerificationFailed {
+            alarms: n,
+            allowed,
+            factor,
+        });
+    }
+    Ok(VerificationRecord {
+        skipped: false,
+        runs: runs.len(),
+        hours: h,
+        hours_needed: spec.verification_hours_needed(),
+        min_hours: spec.min_verification_hours,
+        allowed_alarms: allowed,
+        alarms_at_calibration: at_calibration,
+        alarms: n,
+        factor,
+    })
+}
+
+/// The record of a verification skipped on purpose (`spec.verify = false`).
+pub(crate) fn skipped_verification(spec: &FitSpec) -> VerificationRecord {
+    VerificationRecord {
+        skipped: true,
+        min_hours: spec.min_verification_hours,
+        factor: 1.0,
+        ..VerificationRecord::default()
+    }
+}
+
 /// Checks the recordings of one role.
 fn check_role(spec: &FitSpec, role: &'static str, recs: &[Recording]) -> Result<(), FitError> {
     if recs.is_empty() {
@@ -375,64 +437,19 @@ pub fn fit(spec: &FitSpec, data: &FitData) -> Result<FittedTwin, FitError> {
             })?;
             maxima.push(m);
         }
-        let h = hours(runs);
-        let allowed = crate::math::floor(spec.far_per_hour * h) as u64;
-        let mut failure: Option<FitError> = None;
-        let mut count = |c: f64, idx: &[usize]| -> u64 {
+        let record = verify_on(spec, runs, &maxima, |c, idx| {
             let mut b = calibrated.clone();
-            if b.scale_thresholds(c).is_err() {
-                return u64::MAX;
-            }
+            b.scale_thresholds(c)?;
             let mut n = 0u64;
             for &i in idx {
-                match count_alarms(spec, &edges, &b, &runs[i]) {
-                    Ok(k) => n = n.saturating_add(k),
-                    Err(e) => {
-                        failure.get_or_insert(e);
-                        return u64::MAX;
-                    }
-                }
+                n = n.saturating_add(count_alarms(spec, &edges, &b, &runs[i])?);
             }
-            n
-        };
-        let factor = verification_factor(&maxima, allowed, &mut count);
-        let all: Vec<usize> = (0..runs.len()).collect();
-        let alarms = count(factor, &all);
-        let alarms_at_calibration = count(1.0, &all);
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        if alarms > allowed {
-            return Err(FitError::VerificationFailed {
-                alarms,
-                allowed,
-                factor,
-            });
-        }
-        calibrated.scale_thresholds(factor)?;
-        VerificationRecord {
-            skipped: false,
-            runs: runs.len(),
-            hours: h,
-            hours_needed: need.verification_hours,
-            min_hours: spec.min_verification_hours,
-            allowed_alarms: allowed,
-            alarms_at_calibration,
-            alarms,
-            factor,
-        }
+            Ok(n)
+        })?;
+        calibrated.scale_thresholds(record.factor)?;
+        record
     } else {
-        VerificationRecord {
-            skipped: true,
-            runs: 0,
-            hours: 0.0,
-            hours_needed: 0.0,
-            min_hours: spec.min_verification_hours,
-            allowed_alarms: 0,
-            alarms_at_calibration: 0,
-            alarms: 0,
-            factor: 1.0,
-        }
+        skipped_verification(spec)
     };
 
     let channels = spec

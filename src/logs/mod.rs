@@ -53,7 +53,9 @@ pub use fit::{
 };
 pub use layout::{LogChannel, LogLayout};
 pub use source::{LogData, LogFile, Series, TimeSpec};
-pub use write::{figure, html, write_atomically, write_outputs, DetectSummary, Provenance};
+pub use write::{
+    figure, html, verification_text, write_atomically, write_outputs, DetectSummary, Provenance,
+};
 
 /// `x` rounded to `digits` significant decimal digits (non-finite and zero unchanged).
 pub(crate) fn round_significant(x: f64, digits: i32) -> f64 {

@@ -94,6 +94,37 @@ pub struct LogData {
     pub columns: HashMap<String, Series>,
 }
 
+/// A decoder of a binary log format.
+type Decoder = fn(&Path) -> Result<LogData, LogError>;
+
+#[cfg(feature = "ulog")]
+const ULOG: Option<Decoder> = Some(super::ulog::read);
+#[cfg(not(feature = "ulog"))]
+const ULOG: Option<Decoder> = None;
+#[cfg(feature = "dataflash")]
+const DATAFLASH: Option<Decoder> = Some(super::dataflash::read);
+#[cfg(not(feature = "dataflash"))]
+const DATAFLASH: Option<Decoder> = None;
+
+/// `path` decoded by `decoder`, or an error saying which feature the build lacks.
+fn decode(
+    path: &Path,
+    decoder: Option<Decoder>,
+    what: &str,
+    feature: &str,
+    otherwise: &str,
+) -> Result<LogFile, LogError> {
+    match decoder {
+        Some(d) => d(path).map(LogFile::Binary),
+        None => Err(LogError::file(
+            &path.display().to_string(),
+            format!(
+                "{what}: this build cannot read it (build with feature `{feature}`{otherwise})"
+            ),
+        )),
+    }
+}
+
 /// A log file opened for reading: its column names are known, its values are read for the
 /// columns asked ([`LogFile::read`]).
 #[derive(Debug)]
@@ -125,24 +156,16 @@ impl LogFile {
             .map(|e| e.to_string_lossy().to_ascii_lowercase())
             .unwrap_or_default();
         match ext.as_str() {
-            "ulg" => {
-                #[cfg(feature = "ulog")]
-                return super::ulog::read(path).map(LogFile::Binary);
-                #[cfg(not(feature = "ulog"))]
-                return Err(LogError::file(
-                    &file,
-                    "a PX4 ULog file: this build has no ULog support (build with feature `ulog`)",
-                ));
-            }
+            "ulg" => return decode(path, ULOG, "a PX4 ULog file", "ulog", ""),
             "bin" => {
-                #[cfg(feature = "dataflash")]
-                return super::dataflash::read(path).map(LogFile::Binary);
-                #[cfg(not(feature = "dataflash"))]
-                return Err(LogError::file(
-                    &file,
-                    "an ArduPilot DataFlash file: this build has no DataFlash support (build \
-                     with feature `dataflash`, or convert it to CSV: docs/LOGS.md)",
-                ));
+                let csv = ", or convert it to CSV: docs/LOGS.md";
+                return decode(
+                    path,
+                    DATAFLASH,
+                    "an ArduPilot DataFlash file",
+                    "dataflash",
+                    csv,
+                );
             }
             _ => {}
         }

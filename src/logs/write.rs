@@ -216,6 +216,30 @@ pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> 
     Ok(fig.markers(markers).render_svg()?)
 }
 
+/// One line on a twin's (or CUSUM's) verification: skipped, or what it saw.
+pub fn verification_text(v: &VerificationRecord) -> String {
+    if v.skipped {
+        "verification skipped: the thresholds are unverified".to_string()
+    } else {
+        format!(
+            "verified on {} run(s), {:.3} h: {} alarm(s), {} allowed, factor {:.3}",
+            v.runs, v.hours, v.alarms, v.allowed_alarms, v.factor
+        )
+    }
+}
+
+/// An `item | value` table.
+fn items(caption: &str, rows: Vec<(&str, String)>) -> HtmlTable {
+    HtmlTable {
+        caption: caption.into(),
+        header: vec!["item".into(), "value".into()],
+        rows: rows
+            .into_iter()
+            .map(|(k, v)| vec![k.to_string(), v])
+            .collect(),
+    }
+}
+
 fn opt(v: Option<f64>, unit: &str) -> String {
     v.map_or_else(|| "none".to_string(), |x| format!("{x:.3}{unit}"))
 }
@@ -224,32 +248,28 @@ fn opt(v: Option<f64>, unit: &str) -> String {
 /// provenance, the data quality, every alarm, and the figure inline.
 pub fn html(summary: &DetectSummary, fitted: &LogTwin, svg: &str, det: &LogDetection) -> String {
     let s = summary;
-    let row = |v: [&str; 2]| vec![v[0].to_string(), v[1].to_string()];
-    let overview = HtmlTable {
-        caption: "Summary".into(),
-        header: vec!["item".into(), "value".into()],
-        rows: vec![
-            row(["log", &s.log]),
-            row(["rows", &s.rows.to_string()]),
-            row([
-                "rejected rows",
-                &if s.rejected_by_reason.is_empty() {
-                    "0".to_string()
-                } else {
-                    let why: Vec<String> = (s.rejected_by_reason.iter())
-                        .map(|(k, v)| format!("{k}: {v}"))
-                        .collect();
-                    format!("{} ({})", s.rejected_rows, why.join(", "))
-                },
-            ]),
-            row(["cycles monitored", &s.cycles.to_string()]),
-            row(["time base", &s.time_base]),
-            row(["held samples", &s.held_samples.to_string()]),
-            row(["twin alarms", &s.alarms.to_string()]),
-            row(["error CUSUM alarms", &s.classical_alarms.to_string()]),
-            row(["fitted twin", &s.fitted.file]),
-        ],
+    let rejected = if s.rejected_by_reason.is_empty() {
+        "0".to_string()
+    } else {
+        let why: Vec<String> = (s.rejected_by_reason.iter())
+            .map(|(k, v)| format!("{k}: {v}"))
+            .collect();
+        format!("{} ({})", s.rejected_rows, why.join(", "))
     };
+    let overview = items(
+        "Summary",
+        vec![
+            ("log", s.log.clone()),
+            ("rows", s.rows.to_string()),
+            ("rejected rows", rejected),
+            ("cycles monitored", s.cycles.to_string()),
+            ("time base", s.time_base.clone()),
+            ("held samples", s.held_samples.to_string()),
+            ("twin alarms", s.alarms.to_string()),
+            ("error CUSUM alarms", s.classical_alarms.to_string()),
+            ("fitted twin", s.fitted.file.clone()),
+        ],
+    );
     let events = HtmlTable {
         caption: "Events: first alarm of each detector at or after".into(),
         header: [
@@ -309,43 +329,36 @@ pub fn html(summary: &DetectSummary, fitted: &LogTwin, svg: &str, det: &LogDetec
             .collect(),
     };
     let f = &s.fitted;
-    let v = &f.verification;
-    let verified = if v.skipped {
-        "skipped: thresholds unverified".to_string()
-    } else {
-        format!(
-            "{} run(s), {:.3} h, {} alarm(s) at factor {:.3} ({} allowed)",
-            v.runs, v.hours, v.alarms, v.factor, v.allowed_alarms
-        )
-    };
-    let provenance = HtmlTable {
-        caption: "Fitted twin".into(),
-        header: vec!["item".into(), "value".into()],
-        rows: vec![
-            row(["data", &f.data_tag]),
-            row(["dt (s)", &f.dt_s.to_string()]),
-            row([
-                "false alarms per hour (target)",
-                &f.far_per_hour.to_string(),
-            ]),
-            row([
+    let provenance = items(
+        "Fitted twin",
+        vec![
+            ("data", f.data_tag.clone()),
+            ("dt (s)", f.dt_s.to_string()),
+            ("false alarms per hour (target)", f.far_per_hour.to_string()),
+            (
                 "learning",
-                &format!("{} run(s), {:.4} h", f.learning.runs, f.learning.hours),
-            ]),
-            row([
+                format!("{} run(s), {:.4} h", f.learning.runs, f.learning.hours),
+            ),
+            (
                 "calibration",
-                &format!(
+                format!(
                     "{} run(s), {:.4} h, {} blocks",
                     f.calibration.runs, f.calibration.hours, f.calibration.blocks
                 ),
-            ]),
-            row(["verification", &verified]),
-            row([
+            ),
+            ("twin", verification_text(&f.verification)),
+            (
                 "error CUSUM threshold (σ)",
-                &opt(f.error_cusum_threshold, ""),
-            ]),
+                opt(f.error_cusum_threshold, ""),
+            ),
+            (
+                "error CUSUM",
+                f.error_cusum_verification
+                    .as_ref()
+                    .map_or_else(|| "none".into(), verification_text),
+            ),
         ],
-    };
+    );
     let quality = HtmlTable {
         caption: "Data quality per expression".into(),
         header: [

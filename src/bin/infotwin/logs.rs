@@ -6,36 +6,58 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use infotwin::fit::FitError;
 use infotwin::logs::{
-    detect_log, fit_logs, write_outputs, LogChannel, LogError, LogEvent, LogFitSettings, LogLayout,
-    LogTwin, NominalLogs, Segment, TimeSpec,
+    detect_log, fit_logs, verification_text, write_outputs, LogChannel, LogError, LogEvent,
+    LogFitSettings, LogLayout, LogTwin, NominalLogs, Segment, TimeSpec,
 };
 use infotwin::metrics::EntropyEstimator;
 
 use super::{EstimatorArg, Failure};
 
-/// The dronekit flight of the shared data, as the worked example of the help texts.
-pub const FIT_EXAMPLE: &str = "\
-Example (the dronekit flight log171: learn on LOITER 90-150 s, calibrate on LOITER 150 s to the
-ACRO switch at 217.3 s; 127 s of flight cannot verify a rate of 1 false alarm per hour, which
-needs 3 h of held-out nominal flight, so the thresholds are recorded as unverified):
-
-  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:150 \\
+/// The dronekit `fit` command of the help texts.
+macro_rules! fit_command {
+    () => {
+        "  infotwin fit --nominal ../shared/data/uav_dronekit_log171/log171_10hz.csv@90:150 \\
     --calibration ../shared/data/uav_dronekit_log171/log171_10hz.csv@150:217.3 \\
     --time t_s --dt 0.1 \\
     --channel roll_rate:s=RATE_RDes-RATE_R:a=RATE_ROut \\
     --channel pitch_rate:s=RATE_PDes-RATE_P:a=RATE_POut \\
     --channel yaw_rate:s=RATE_YDes-RATE_Y:a=RATE_YOut \\
-    --lag 2 --bins 4 --window 80 --block-windows 1 --no-verify --out log171_twin.json";
+    --lag 2 --bins 4 --window 80 --block-windows 1 --no-verify --out log171_twin.json"
+    };
+}
 
-/// The detect half of the worked example.
-pub const DETECT_EXAMPLE: &str = "\
-Example (the dronekit flight log171 from takeoff at 82.9 s to its end, against the twin fitted
-by `infotwin fit --help`'s example; ACRO from 217.3 s, the flip at about 239.0 s):
+/// The dronekit `detect` command of the help texts.
+macro_rules! detect_command {
+    () => {
+        "  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv@82.9: \\
+    --event acro_switch@217.3 --event flip@239.0 --out log171_report"
+    };
+}
 
-  infotwin detect log171_twin.json ../shared/data/uav_dronekit_log171/log171_10hz.csv@82.9: \\
-    --event acro_switch@217.3 --event flip@239.0 --out log171_report
+/// The top-level help's worked example: both dronekit commands.
+pub const WORKED_EXAMPLE: &str = concat!(
+    "Worked example (the dronekit flight log171; `infotwin fit --help` and `infotwin detect \
+--help` explain it):\n\n",
+    fit_command!(),
+    "\n",
+    detect_command!()
+);
 
-writes log171_report/alarms.jsonl, summary.json, report.svg and report.html.";
+/// `fit --help`'s example.
+const FIT_EXAMPLE: &str = concat!(
+    "Example (the dronekit flight log171: learn on LOITER 90-150 s, calibrate on LOITER 150 s to the
+ACRO switch at 217.3 s; 127 s of flight cannot verify a rate of 1 false alarm per hour, which
+needs 3 h of held-out nominal flight, so the thresholds are recorded as unverified):\n\n",
+    fit_command!()
+);
+
+/// `detect --help`'s example.
+const DETECT_EXAMPLE: &str = concat!(
+    "Example (the dronekit flight log171 from takeoff at 82.9 s to its end, against the twin fitted
+by `infotwin fit --help`'s example; ACRO from 217.3 s, the flip at about 239.0 s):\n\n",
+    detect_command!(),
+    "\n\nwrites log171_report/alarms.jsonl, summary.json, report.svg and report.html."
+);
 
 /// `infotwin fit`.
 #[derive(Args)]
@@ -201,15 +223,7 @@ pub fn run_fit(a: &FitArgs) -> Result<(), Failure> {
     let fitted = fit_logs(&layout, &logs, &time, &s).map_err(with_hint)?;
     fitted.save(&a.out)?;
     let t = &fitted.twin;
-    let v = &t.verification;
-    let verified = if v.skipped {
-        "verification skipped: the thresholds are unverified".to_string()
-    } else {
-        format!(
-            "verified on {:.3} h: {} alarm(s), {} allowed, factor {:.3}",
-            v.hours, v.alarms, v.allowed_alarms, v.factor
-        )
-    };
+    let verified = verification_text(&t.verification);
     eprintln!(
         "infotwin: fitted {} channel(s) at dt = {} s on {:.4} h of learning and {:.4} h of \
          calibration ({} blocks); {verified}; wrote {}",
