@@ -53,7 +53,8 @@ pub struct ErrorCusumCalibration {
 /// Fitted by [`fit_error_cusum`]: mean and σ on the learning recordings, the smallest
 /// threshold with at most `floor(far_per_hour × hours)` merged alarms on the calibration
 /// recordings, then — when the spec verifies — raised by the smallest factor at which the
-/// held-out verification recordings hold the same count ([`verification_factor`]).
+/// held-out verification recordings hold the same count
+/// ([`verification_factor`](super::verification_factor)).
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct FittedErrorCusum {

@@ -55,6 +55,7 @@ pub use layout::{LogChannel, LogLayout};
 pub use source::{LogData, LogFile, Series, TimeSpec};
 pub use write::{
     figure, html, verification_text, write_atomically, write_outputs, DetectSummary, Provenance,
+    FIGURE_POINTS,
 };
 
 /// `x` rounded to `digits` significant decimal digits (non-finite and zero unchanged).

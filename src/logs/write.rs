@@ -150,26 +150,55 @@ impl DetectSummary {
     }
 }
 
+/// Points per series in `report.svg` at most: a longer log is drawn in buckets of
+/// consecutive cycles, each at its first time with the largest value of the bucket (the
+/// extremes, where alarms are, stay visible), and markers of one bucket drawn once.
+pub const FIGURE_POINTS: usize = 2000;
+
+/// `xs` in `n` buckets: each bucket's largest finite value (NaN when it has none).
+fn bucket_max(xs: &[f64], n: usize) -> Vec<f64> {
+    let per = xs.len().div_ceil(n.max(1)).max(1);
+    xs.chunks(per)
+        .map(|c| {
+            c.iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .fold(f64::NAN, f64::max)
+        })
+        .collect()
+}
+
 /// `report.svg`: per channel ψ, Λψ, μψ and the detector statistics over their thresholds,
-/// then the error CUSUM over its threshold; twin alarms, CUSUM alarms and events marked.
+/// then the error CUSUM over its threshold; twin alarms, CUSUM alarms and events marked. At
+/// most [`FIGURE_POINTS`](crate::logs::FIGURE_POINTS) points per series.
 ///
 /// # Errors
 /// [`LogError::Report`] when the figure cannot be drawn.
 pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> {
-    let t = det.time_s.clone();
+    let n = FIGURE_POINTS;
+    let per = det.time_s.len().div_ceil(n).max(1);
+    let t: Vec<f64> = det.time_s.iter().step_by(per).copied().collect();
+    let cut = |xs: &[f64]| bucket_max(xs, n);
     let one = vec![1.0; t.len()];
+    // one marker per bucket: its first time
+    let bucket_of = |time: f64| det.time_s.partition_point(|&x| x < time) / per;
+    let mut seen = std::collections::BTreeSet::new();
+    let mut marker = |m: Marker| {
+        seen.insert((m.kind as u8, bucket_of(m.time_s)))
+            .then_some(m)
+    };
     let mut fig = Figure::new(t)
         .time_label("log time [s]")
         .size(1100, 230)
         .from_first_time()
         .legend_left();
     for (c, ch) in fitted.twin.channels.iter().enumerate() {
-        let [psi, asym, mem] = det.series.metrics[c].clone();
+        let [psi, asym, mem] = &det.series.metrics[c];
         fig = fig.panel(
             Panel::new(format!("{}: metrics", ch.name), "bits")
-                .series(Series::new("psi", psi))
-                .series(Series::new("asymmetry", asym))
-                .series(Series::new("memory", mem)),
+                .series(Series::new("psi", cut(psi)))
+                .series(Series::new("asymmetry", cut(asym)))
+                .series(Series::new("memory", cut(mem))),
         );
         let mut p = Panel::new(
             format!(
@@ -182,7 +211,7 @@ pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> 
         for test in Test::ALL {
             p = p.series(Series::new(
                 test.name(),
-                det.series.ratio[c][test.index()].clone(),
+                cut(&det.series.ratio[c][test.index()]),
             ));
         }
         fig = fig.panel(p.series(Series::new("threshold", one.clone()).colour([0, 0, 0])));
@@ -195,13 +224,13 @@ pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> 
             )
             .series(Series::new(
                 "error CUSUM",
-                det.series.error_cusum_ratio.clone(),
+                cut(&det.series.error_cusum_ratio),
             ))
             .series(Series::new("threshold", one).colour([0, 0, 0]))
             .y_min(0.0),
         );
     }
-    let markers = det
+    let markers: Vec<Marker> = det
         .twin_events
         .events()
         .iter()
@@ -212,7 +241,9 @@ pub fn figure(det: &LogDetection, fitted: &LogTwin) -> Result<String, LogError> 
                 .into_iter()
                 .map(Marker::classical),
         )
-        .chain(det.events.iter().map(|e| Marker::event(e.event.time_s)));
+        .chain(det.events.iter().map(|e| Marker::event(e.event.time_s)))
+        .filter_map(&mut marker)
+        .collect();
     Ok(fig.markers(markers).render_svg()?)
 }
 
