@@ -29,6 +29,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use infotwin::batch::{run_item, FailurePolicy, Outcomes};
 use infotwin::logs::{
     self, LogChannel, LogDetection, LogEvent, LogFitSettings, LogLayout, LogTwin, NominalLogs,
     Segment, TimeSpec,
@@ -440,6 +441,17 @@ fn uav(data: &Path, out: &Path) -> Res<Uav> {
     Ok(Uav { md, summary })
 }
 
+/// Runs fault `1..=n` with `run_one`, each on its own: a fault whose run errors or panics is
+/// listed (labelled with its file, `tep_braatz/dNN_te.csv`) and the others go on.
+fn fault_runs<T>(n: usize, mut run_one: impl FnMut(usize) -> Res<T>) -> Outcomes<T> {
+    let mut out = Outcomes::new();
+    for nn in 1..=n {
+        let r = run_item(|| run_one(nn));
+        out.push(format!("tep_braatz/d{nn:02}_te.csv"), None, r);
+    }
+    out
+}
+
 /// Per TEP fault and detector (twin, error CUSUM): the delay in samples (`None`: no alarm
 /// after the onset) and the alarms before the onset.
 type TepRow = [(Option<usize>, usize); 2];
@@ -449,8 +461,8 @@ fn tep(data: &Path, out: &Path) -> Res<(String, String)> {
     let twin = TEP.fit(&dir, false)?;
     twin.save(&out.join("tep/twin.json"))?;
     let ev = events(&[("fault_on", TEP_ONSET_S)]);
-    let mut rows: Vec<TepRow> = Vec::new();
-    for nn in 1..=TEP_FAULTS.len() {
+    // a fault file that cannot be read or run is listed and the others go on
+    let outcomes = fault_runs(TEP_FAULTS.len(), |nn| -> Res<TepRow> {
         let file = format!("d{nn:02}_te.csv");
         let det = detect(&twin, &dir, &file, &ev, &out.join(format!("tep/d{nn:02}")))?;
         let score = |a: &Alarms| {
@@ -458,8 +470,14 @@ fn tep(data: &Path, out: &Path) -> Res<(String, String)> {
                 first(a, TEP_ONSET_S).map(|t| ((t - TEP_ONSET_S) / TEP.dt_s).round() as usize);
             (delay, a.count_before(TEP_ONSET_S))
         };
-        rows.push([score(&det.twin_events), score(&det.error_cusum_events)]);
-    }
+        Ok([score(&det.twin_events), score(&det.error_cusum_events)])
+    });
+    outcomes.check(&FailurePolicy::default())?;
+    let done: Vec<(usize, TepRow)> = (0..TEP_FAULTS.len())
+        .filter_map(|f| outcomes.get(f).map(|r| (f, *r)))
+        .collect();
+    let rows: Vec<TepRow> = done.iter().map(|(_, r)| *r).collect();
+    let failed: Vec<String> = outcomes.failed().iter().map(ToString::to_string).collect();
     let mut md =
         String::from("## TEP: Tennessee Eastman benchmark (Braatz), simulated closed loop\n\n");
     source_and_channels(&mut md, data, TEP_DIR, &TEP);
@@ -478,12 +496,12 @@ fn tep(data: &Path, out: &Path) -> Res<(String, String)> {
          | fault | what | twin delay | twin false | error CUSUM delay | error CUSUM false |\n|---|---|---|---|---|---|"
     );
     let show = |d: Option<usize>| d.map_or("none".into(), |d| format!("{d} ({} min)", d * 3));
-    for (f, r) in rows.iter().enumerate() {
+    for (f, r) in &done {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} | {} | {} |",
             f + 1,
-            TEP_FAULTS[f],
+            TEP_FAULTS[*f],
             show(r[0].0),
             r[0].1,
             show(r[1].0),
@@ -519,14 +537,24 @@ fn tep(data: &Path, out: &Path) -> Res<(String, String)> {
             _ => later += 1,
         }
     }
+    let failed_note = match failed.is_empty() {
+        true => String::new(),
+        false => format!(
+            " {} of {} fault runs failed and are left out: {}.",
+            failed.len(),
+            outcomes.len(),
+            failed.join("; ")
+        ),
+    };
     let cmp = format!(
         "First alarm, twin against the error CUSUM: twin earlier on {earlier} faults, tied on \
-         {tied}, later (or missed) on {later}."
+         {tied}, later (or missed) on {later}.{failed_note}"
     );
     let _ = writeln!(md, "\n{table}\n{cmp}\n");
     let summary = format!(
-        "**TEP, 21 simulated faults** (fit on `d00_train`, calibrated on `d00_te`, 48 h runs, \
-         fault from 8 h):\n\n{table}\n{cmp}\n"
+        "**TEP, {} simulated faults** (fit on `d00_train`, calibrated on `d00_te`, 48 h runs, \
+         fault from 8 h):\n\n{table}\n{cmp}\n",
+        rows.len()
     );
     Ok((md, summary))
 }
@@ -623,5 +651,35 @@ mod tests {
         assert!(!Segment::parse(UAV.calibration[0])
             .unwrap()
             .contains(217.302));
+    }
+
+    #[test]
+    fn a_failed_fault_run_is_listed_and_the_others_kept() {
+        let out = fault_runs(21, |nn| -> Res<usize> {
+            match nn {
+                4 => Err("row 17 column 'xmv_10': 'x' is not a number".into()),
+                9 => panic!("index out of bounds (on purpose)"),
+                _ => Ok(nn * 10),
+            }
+        });
+        assert_eq!((out.len(), out.succeeded()), (21, 19));
+        let failed: Vec<String> = out.failed().iter().map(ToString::to_string).collect();
+        assert_eq!(
+            failed,
+            [
+                "tep_braatz/d04_te.csv: row 17 column 'xmv_10': 'x' is not a number",
+                "tep_braatz/d09_te.csv: panicked: index out of bounds (on purpose)"
+            ]
+        );
+        assert_eq!(
+            (out.get(0), out.get(3), out.get(20)),
+            (Some(&10), None, Some(&210))
+        );
+        // 2 of 21 is more than the default 5 %: the batch fails, naming both
+        let e = out
+            .check(&FailurePolicy::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("d04_te.csv") && e.contains("d09_te.csv"), "{e}");
     }
 }
