@@ -25,8 +25,8 @@ use infotwin::discretize::{Composite, DiscretizeError, NonUniform, Uniform, MAX_
 use infotwin::estimate::KalmanFilter;
 use infotwin::metrics::{
     conditional_mutual_information, entropy, entropy_with, joint_entropy, mutual_information,
-    triple_entropies, triple_metrics, EntanglementMetrics, EntropyEstimator, MetricsError,
-    WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
+    triple_entropies, triple_metrics, EntanglementMetrics, Entropies, EntropyEstimator,
+    MetricsError, WindowedEntropies, MAX_ALPHABET, MAX_WINDOW,
 };
 use infotwin::mpc::{dare, expm, ContinuousModel, LinearModel, LinearMpc, RiccatiSettings};
 use infotwin::report::{
@@ -679,12 +679,14 @@ fn any_metrics() -> impl Strategy<Value = EntanglementMetrics> {
     )
         .prop_map(|(n, psi, asym, mem, h)| EntanglementMetrics {
             n: n as u64 % 40,
-            h_s: h,
+            entropies: Entropies {
+                h_s: h,
+                ..Entropies::default()
+            },
             psi,
             asymmetry: asym,
             memory: mem,
             bipredictability: psi / 3.0,
-            ..EntanglementMetrics::default()
         })
 }
 
@@ -1792,20 +1794,8 @@ impl Plant for Cart {
         self.t
     }
     fn step(&mut self, u: &[f64], dt_s: f64) -> Result<(), PlantError> {
-        let &[u] = u else {
-            return Err(PlantError::DimensionMismatch {
-                what: "action",
-                expected: 1,
-                got: u.len(),
-            });
-        };
-        if !u.is_finite() {
-            return Err(PlantError::NonFiniteAction { index: 0 });
-        }
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(PlantError::InvalidTimeStep { dt_s });
-        }
-        self.x = [self.x[0] + dt_s * self.x[1], self.x[1] + dt_s * u];
+        PlantError::check_step(u, 1, dt_s)?;
+        self.x = [self.x[0] + dt_s * self.x[1], self.x[1] + dt_s * u[0]];
         self.t += dt_s;
         if !(self.x[0].abs() < 1e12 && self.x[1].abs() < 1e12) {
             return Err(PlantError::Diverged { time_s: self.t });

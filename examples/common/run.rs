@@ -144,8 +144,6 @@ pub struct Help {
 pub trait RunPlant: Sized {
     /// The plant inside the NaN injector.
     type Plant: Plant;
-    /// Its state estimator.
-    type Estimator: StateEstimator;
     /// Its controller.
     type Controller: Controller;
     /// Its scenarios.
@@ -207,7 +205,7 @@ pub trait RunPlant: Sized {
     /// Decimals of a detection's printed time (in the unit of `--duration`).
     const TIME_DECIMALS: usize;
 
-    /// The plant (seeded), the estimator, the controller (with a disturbance observer of
+    /// The plant (seeded), the Kalman filter, the controller (with a disturbance observer of
     /// `dob_gain`) and the initial action, if not zero.
     #[allow(clippy::type_complexity)]
     fn build(
@@ -217,7 +215,7 @@ pub trait RunPlant: Sized {
     ) -> Result<
         (
             Self::Plant,
-            Self::Estimator,
+            KalmanFilter,
             Self::Controller,
             Option<Vec<f64>>,
         ),
@@ -257,13 +255,11 @@ pub trait RunPlant: Sized {
     fn mpc_mut(ctrl: &mut Self::Controller) -> &mut LinearMpc;
     /// Switch the controller's disturbance observer to `gain`.
     fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64);
-    /// The estimator's Kalman filter.
-    fn kalman(est: &Self::Estimator) -> &KalmanFilter;
 }
 
 /// The forwarding part of a [`RunPlant`] impl, for a plant whose `Scenario` has `all`,
 /// `name`, `description` and `fault_time_s`, whose controller has `mpc`, `mpc_mut` and
-/// `set_disturbance_observer`, and whose estimator has `kalman`.
+/// `set_disturbance_observer`.
 macro_rules! forward {
     () => {
         fn scenarios() -> &'static [Self::Scenario] {
@@ -286,9 +282,6 @@ macro_rules! forward {
         }
         fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64) {
             ctrl.set_disturbance_observer(gain);
-        }
-        fn kalman(est: &Self::Estimator) -> &infotwin::estimate::KalmanFilter {
-            est.kalman()
         }
     };
 }
@@ -490,7 +483,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         if setup.record {
             recorded[0].extend_from_slice(cycle.optimizer_inputs);
             recorded[1].extend_from_slice(cycle.action);
-            let kf = X::kalman(lp.estimator());
+            let kf = lp.estimator();
             // the bank's thresholds are infinite: it only whitens (and counts rejections)
             let before = whiten.rejected();
             let _ = whiten.update(kf.innovation(), kf.innovation_covariance());
@@ -1271,4 +1264,39 @@ pub mod checks {
         assert!(v(&[name, "validate", "--max-failed-share", "1.5"]).contains("--max-failed-share"));
         assert!(v(&[name, "validate", "--duration", "0"]).contains("--duration"));
     }
+
+    /// In a plant's test module (`use super::*`): its `parse` and `channels` helpers and the
+    /// three tests of the shared command line, for the plant `$x` whose default run ends at
+    /// `--stop-twin-at $end` and whose `validate` is in scope.
+    macro_rules! shared_tests {
+        ($x:ty, $end:literal) => {
+            /// The command line, parsed as the example parses it.
+            fn parse<I: IntoIterator<Item = T>, T: Into<std::ffi::OsString> + Clone>(
+                argv: I,
+            ) -> Result<run::Args, clap::Error> {
+                run::parse_from::<$x, _, _>(argv)
+            }
+
+            /// The channels on fixed edges.
+            fn channels(edges: &[(Vec<f64>, Vec<f64>)]) -> Vec<infotwin::twin::TwinChannel> {
+                run::checks::channels::<$x>(edges)
+            }
+
+            #[test]
+            fn flags_that_would_do_nothing_are_refused_naming_the_flag_they_need() {
+                run::checks::flags_that_would_do_nothing_are_refused::<$x>($end);
+            }
+
+            #[test]
+            fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
+                run::checks::validate_takes_a_shard_no_timing_and_merge::<$x>(validate);
+            }
+
+            #[test]
+            fn validate_refuses_no_seeds_and_a_bad_failure_share() {
+                run::checks::validate_refuses_no_seeds_and_a_bad_failure_share::<$x>(validate);
+            }
+        };
+    }
+    pub(crate) use shared_tests;
 }
