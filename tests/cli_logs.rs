@@ -717,3 +717,26 @@ fn a_dataflash_file_is_read_with_message_field_names() {
     // the two FMT messages have no time field
     assert_eq!(sum["rejected_by_reason"]["no_timestamp"], 2);
 }
+
+#[cfg(all(feature = "ulog", feature = "dataflash"))]
+#[test]
+fn garbage_binary_logs_are_errors_naming_the_file() {
+    let dir = scratch("garbage");
+    let mut n = Noise::new(5);
+    let bytes: Vec<u8> = (0..5000)
+        .map(|_| ((n.next() + 0.5) * 256.0) as u8)
+        .collect();
+    for (name, head) in [
+        ("x.ulg", &b"ULog\x01\x12\x35\x01"[..]),
+        ("x.bin", &[0xA3, 0x95][..]),
+    ] {
+        let f = dir.join(name);
+        let mut b = head.to_vec();
+        b.extend(&bytes);
+        std::fs::write(&f, b).unwrap();
+        let o = run(&fit_with(&s(&f), "c:s=A.x:a=A.y", &s(&dir.join("t.json"))));
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+        assert!(e.contains(&s(&f)) && !e.contains("panicked"), "{name}: {e}");
+    }
+}

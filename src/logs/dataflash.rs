@@ -21,9 +21,12 @@ pub(crate) fn read(path: &Path) -> Result<LogData, LogError> {
     let entries = log
         .entries()
         .map_err(|e| LogError::file(&file, format!("not a readable DataFlash log: {e}")))?;
+    // the decoder is another crate: a panic on a malformed file becomes an error here
+    let decoded: Vec<_> = std::panic::catch_unwind(move || entries.collect())
+        .map_err(|_| LogError::file(&file, "not a readable DataFlash log (the decoder failed)"))?;
     let mut b = BinaryBuilder::new(&file, "dataflash");
     let (mut records, mut no_time, mut tail) = (0usize, 0usize, 0usize);
-    for entry in entries {
+    for entry in decoded {
         let Ok(e) = entry else {
             tail += 1;
             break;

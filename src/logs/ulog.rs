@@ -38,7 +38,9 @@ pub(crate) fn read(path: &Path) -> Result<LogData, LogError> {
     let name = path
         .to_str()
         .ok_or_else(|| LogError::file(&file, "not a UTF-8 path"))?;
-    let parsed = read_file(name)
+    // the decoder is another crate: a panic on a malformed file becomes an error here
+    let parsed = std::panic::catch_unwind(|| read_file(name))
+        .map_err(|_| LogError::file(&file, "not a readable PX4 ULog file (the decoder failed)"))?
         .map_err(|e| LogError::file(&file, format!("not a readable PX4 ULog file: {e}")))?;
     // topics and instances in a fixed order
     let mut topics: Vec<(String, &std::collections::HashMap<String, SomeVec>)> = Vec::new();
