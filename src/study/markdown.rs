@@ -4,7 +4,9 @@
 use std::path::Path;
 
 use super::results::{MeanStd, ScenarioResult, Validation};
-use super::NOMINAL_TEST_FACTOR;
+use super::train::MERGE_CYCLES;
+use crate::score::AtMatchedRate;
+use crate::stats::Interval;
 
 /// The paragraph on failed loops: how many of each stage, which (label, seed, error), and the
 /// policy.
@@ -13,9 +15,10 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
     s.push_str("\n### Failed runs\n\n");
     if r.failed == 0 && a.failed == 0 {
         s.push_str(&format!(
-            "None: all {} recorded and {} adapting closed loops ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
+            "None: all {} recorded and {} adapting closed loops, and the {} adapting loops on the tuning seeds that chose the policy, ran to the end (a loop that errors — a non-finite estimate, a solver failure, a panic — would be listed here and left out of every table and figure; the study stops only when more than {:.0} % of a stage fails).\n",
             r.items,
             a.items,
+            v.loops.saturating_sub(r.items + a.items),
             100.0 * r.max_failed_share
         ));
         return;
@@ -82,13 +85,27 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     };
     w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
     let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
-    w(&mut s, format!("Command: `{command}` — {} closed loops{}. Fault test seeds {}–{} per scenario and severity; {n_test} held-out nominal test runs (seeds {}–{}, {:.1} h); training and tuning seeds are disjoint from them.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), v.seed_start, v.seed_start.saturating_add(v.seeds).saturating_sub(1), v.seed_start, v.seed_start.saturating_add(NOMINAL_TEST_FACTOR.saturating_mul(v.seeds)).saturating_sub(1), v.nominal_test_hours));
+    let r = &v.seed_roles;
+    w(&mut s, format!("Command: `{command}` — {} closed loops{}. Seed roles (each `[first, last]`, checked pairwise disjoint before the study ran): training {}–{}, tuning {}–{}, fault test {}–{} per scenario and severity, {n_test} held-out nominal test runs on seeds {}–{} ({:.1} h, {:.2} h per test seed). Detection deadline {} s after the onset: a later alarm is a miss.\n", v.loops, v.wall_s.map_or(String::new(), |w| format!(", {w:.0} s wall time on the development machine (2 cores)")), r.train[0], r.train[1], r.tune[0], r.tune[1], r.test[0], r.test[1], r.nominal_test[0], r.nominal_test[1], v.nominal_test_hours, v.nominal_test_hours / v.seeds.max(1) as f64, v.deadline_s));
     let c = &v.best_config;
-    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
+    let info = v.info_config.as_ref().map_or(
+        "none (every feature set uses innovations)".to_string(),
+        |c| {
+            format!(
+                "features `{}`, {} bins, window {}, lag {}, {} baseline",
+                c.features, c.bins, c.window, c.lag, c.baseline
+            )
+        },
+    );
+    w(&mut s, format!("Twin configuration picked on the tuning seeds: features `{}`, {} bins, window {}, lag {}, {} baseline; information-only twin (no innovation features), picked likewise among its configurations: {info}. Classical monitors: error CUSUM (drift 0.5 σ, threshold {:.2} σ, μ = {:.4}, σ = {:.4}); innovation CUSUM bank (drift 0.5, threshold {:.2} on each whitened component and on the standardised NIS).\n", c.features, c.bins, c.window, c.lag, c.baseline, v.error_cusum.threshold, v.error_cusum.mean, v.error_cusum.std, v.innovation_threshold));
     w(&mut s, format!("Calibration, the same for the twin and the classical monitors, for {} false alarm(s) per hour: a Gumbel law fitted to the maxima of each statistic over blocks of three twin windows of {n_cal} calibration runs (the twin: Bonferroni over its statistics and channels), then every threshold raised by the smallest common factor ≥ 1 at which {n_ver} verification runs, held out of the fit, raise at most ⌊rate × their hours⌋ alarms. Factors needed: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2} (1 = the Gumbel threshold held). Baselines from {n_learn} learning runs; configuration chosen with {n_tune} nominal tuning runs.\n", v.target_far_per_hour, v.twin_threshold_factor, v.classical_threshold_factors[0], v.classical_threshold_factors[1]));
     failed_runs_section(&mut s, v);
-    w(&mut s, "\n### Detection (severity 1)\n".into());
-    w(&mut s, format!("Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
+    matched_section(&mut s, v);
+    w(
+        &mut s,
+        "\n### Detection at the calibrated thresholds (severity 1, within the deadline)\n".into(),
+    );
+    w(&mut s, format!("Each detector at its own calibrated thresholds (scale 1), so at its own realised rate: the comparison at matched rates is above. Realised false alarms per hour on the {:.1} h of held-out nominal runs: twin {:.2}, error CUSUM {:.2}, innovation CUSUM {:.2}.\n", v.nominal_test_hours, v.far_per_hour.twin, v.far_per_hour.error_cusum, v.far_per_hour.innovation_cusum));
     table_head(&mut s, "| scenario | kind | detection: twin | error CUSUM | innovation CUSUM | median delay (s): twin [IQR] | error CUSUM | innovation CUSUM | lead τ (s) | Spearman ψ vs error | diagnosis accuracy |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r in &v.scenarios {
         let q = r
@@ -145,7 +162,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     }
     w(
         &mut s,
-        "\n### Diagnosis (cause named for the twin's first alarm after the fault)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next 100 cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause 100 cycles after the alarm.\n".into(),
+        format!("\n### Diagnosis (cause named for the twin's first alarm after the fault, within the deadline)\n\nTwo diagnosers, each a confusion-matrix row per injected fault: the paper's sign rules (`PaperRules`, at the alarm), and a learned one — the nearest centroid of the alarm's deviation signature (share of the next {MERGE_CYCLES} cycles each channel × measure × direction is active), centroids from the tuning runs of each fault class, so it names its cause {MERGE_CYCLES} cycles after the alarm.\n"),
     );
     table_head(&mut s, "| scenario | expected | paper rules (count) | accuracy | learned signature (count) | accuracy | measure that alarmed first (count) |", "|---|---|---|---:|---|---:|---|");
     for r in &v.scenarios {
@@ -164,7 +181,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         );
     }
     let a = &v.adapt_config;
-    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Best twin policy (lowest post-fault RMSE relative to the fixed MPC's, averaged over the faults): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.best_policy_name));
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
     table_head(&mut s, "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |", "|---|---|---|---|---|---|");
     for r in &v.scenarios {
         let cell = |k: &str| {
@@ -208,7 +225,7 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         for f in &v.figures {
             w(&mut s, format!("![{f}]({f})\n"));
         }
-        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate of the three detectors at severities ¼, ½, 1. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
+        w(&mut s, "Sensitivity: detection rate, delay and realised false-alarm rate against the window, one curve per bin count (default features and lag, fleet baseline; a gap is an uncalibrated configuration). Severity: detection rate within the deadline of the twin and the two classical monitors at their calibrated thresholds, at severities ¼, ½, 1. Delay vs false alarms (one per fault): each detector's censored mean delay and detection rate at every false-alarm rate its curve reaches. Runs: the first test seed of the first abrupt and the first gradual fault — tracking error against the tube, ψ per channel, and each detector's statistic over its threshold (orange lines: the twin's alarms; red: the fault).\n".into());
     }
     if let (Some(twin), Some(mpc)) = (v.twin_us_per_cycle, v.mpc_us_per_cycle) {
         w(&mut s, format!("\n### Cost\n\nTwin (all channels, with detection) {twin:.2} µs per cycle when replaying the recorded test runs (a hot loop, not inside the control loop), against the MPC's {mpc:.0} µs in the loop (medians of the per-run means): ratio {:.4}.\n", twin / mpc));
@@ -217,101 +234,77 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     s
 }
 
-/// Plain-language verdicts, computed from the numbers.
+/// The verdicts, each read from its intervals (`validation.json`'s `verdicts`), and the two
+/// equations' measures, which have no goal.
 pub fn verdict(v: &Validation) -> String {
     let mut s = String::from("### Verdict\n\n");
-    let worst = v
-        .scenarios
-        .iter()
-        .min_by(|a, b| a.detection_rate.twin.total_cmp(&b.detection_rate.twin));
-    let far_ok = v.far_per_hour.twin <= v.target_far_per_hour;
-    if let Some(w) = worst {
-        let met = w.detection_rate.twin >= 0.95 && far_ok;
-        s.push_str(&format!("* **Detection ≥ 95 % at ≤ 1 false alarm per hour on every fault: {}.** Worst fault: {} at {}; realised false alarms {:.2}/h.\n", if met { "met" } else { "not met" }, w.name, pct(w.detection_rate.twin), v.far_per_hour.twin));
+    s.push_str(&format!(
+        "Each goal of the protocol, read from {:.0} % intervals: **met** when the whole interval satisfies it, **not met** when none of it does, **not distinguishable** otherwise; a goal over several faults is met only when it is met on each.\n\n",
+        100.0 * v.protocol.confidence
+    ));
+    for r in &v.verdicts {
+        s.push_str(&format!("* **{}: {}** ({}).\n", r.goal, r.result, r.detail));
     }
-    let mut abrupt = Vec::new();
-    let mut gradual = Vec::new();
-    for r in &v.scenarios {
-        let best_classical = [
-            r.median_delay_s.error_cusum,
-            r.median_delay_s.innovation_cusum,
-        ]
-        .into_iter()
-        .flatten()
-        .fold(f64::INFINITY, f64::min);
-        let t = r.median_delay_s.twin.unwrap_or(f64::INFINITY);
-        if r.kind == "abrupt" {
-            abrupt.push((r.name.clone(), t <= 1.5 * best_classical, t, best_classical));
-        } else {
-            let both = [
-                r.median_delay_s.error_cusum,
-                r.median_delay_s.innovation_cusum,
-            ];
-            gradual.push((
-                r.name.clone(),
-                both.iter().all(|d| d.is_none_or(|d| t < d)),
-                t,
-                best_classical,
-            ));
-        }
+    let goal = v.protocol.goals.detection_rate;
+    if let Some(z) = crate::stats::normal_quantile(0.5 + v.protocol.confidence / 2.0) {
+        let n = v.seeds as f64;
+        let needed = (goal * z * z / (1.0 - goal)).ceil();
+        s.push_str(&format!("* How far the sample reaches: with {} fault runs per fault, even all of them detected gives a Wilson lower bound of {} / ({} + z²) = {:.1} %, so a detection goal of {} can be met only with at least {needed:.0} runs per fault; below that, a perfect record reads \"not distinguishable\".\n", v.seeds, v.seeds, v.seeds, 100.0 * n / (n + z * z), pct(goal)));
     }
-    let list = |v: &[(String, bool, f64, f64)]| {
-        v.iter()
-            .map(|(n, ok, t, c)| {
-                format!(
-                    "{n} {} (twin {}, best classical {})",
-                    if *ok { "yes" } else { "no" },
-                    fmt_opt(t.is_finite().then_some(*t), 1),
-                    fmt_opt(c.is_finite().then_some(*c), 1)
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("; ")
-    };
-    s.push_str(&format!(
-        "* **Median delay within 1.5× of the best classical monitor on abrupt faults:** {}.\n",
-        list(&abrupt)
-    ));
-    s.push_str(&format!(
-        "* **Earlier than both classical monitors on gradual faults:** {}.\n",
-        list(&gradual)
-    ));
-    let diag = per_scenario(v, |r| r.diagnosis_accuracy.map_or("—".into(), pct));
-    let diag_ok = v
-        .scenarios
-        .iter()
-        .all(|r| r.diagnosis_accuracy.is_some_and(|a| a >= 0.8));
-    s.push_str(&format!(
-        "* **Diagnosis names the fault class ≥ 80 % of the time — the paper's rules: {}** ({}).\n",
-        if diag_ok { "met" } else { "not met" },
-        diag
-    ));
-    let learned = per_scenario(v, |r| {
-        r.details.learned_diagnosis_accuracy.map_or("—".into(), pct)
-    });
-    let learned_ok = v.scenarios.iter().all(|r| {
-        r.details
-            .learned_diagnosis_accuracy
-            .is_some_and(|a| a >= 0.8)
-    });
-    s.push_str(&format!(
-        "* **— the learned signature diagnosis (100 cycles after the alarm): {}** ({}).\n",
-        if learned_ok { "met" } else { "not met" },
-        learned
-    ));
-    let cuts = per_scenario(v, |r| {
-        match (r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy) {
-            (Some(f), Some(b)) if f > 0.0 => format!("{:+.0} %", 100.0 * (b - f) / f),
-            _ => "—".into(),
-        }
-    });
-    let cut_ok = v.scenarios.iter().all(|r| matches!((r.rmse_after_fault.fixed, r.rmse_after_fault.best_policy), (Some(f), Some(b)) if b <= 0.7 * f));
-    s.push_str(&format!("* **Adaptation cuts post-fault RMSE ≥ 30 % vs the fixed MPC: {}** (best policy `{}`: {}).\n", if cut_ok { "met" } else { "not met" }, v.best_policy_name, cuts));
     let leads = per_scenario(v, |r| fmt_opt(r.lead_time_s, 1));
-    s.push_str(&format!("* **Eq. 6 (entanglement falls before tracking degrades):** median lead of the twin's alarm over the error CUSUM's, s (positive = twin first): {leads}.\n"));
+    s.push_str(&format!("* Eq. 6 (entanglement falls before tracking degrades), no goal: median lead of the twin's alarm over the error CUSUM's at their calibrated thresholds, s (positive = twin first): {leads}.\n"));
     let rho = per_scenario(v, |r| fmt_opt(r.spearman_psi_vs_error, 2));
-    s.push_str(&format!("* **Eq. 5 (performance follows the metrics):** median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {rho}.\n"));
+    s.push_str(&format!("* Eq. 5 (performance follows the metrics), no goal: median Spearman correlation of windowed ψ with windowed tracking RMSE (negative = ψ falls as the error grows): {rho}.\n"));
     s
+}
+
+fn ci(i: Option<Interval>, d: usize, scale: f64) -> String {
+    i.map_or(String::new(), |i| {
+        format!(" [{:.d$}–{:.d$}]", scale * i.lo, scale * i.hi)
+    })
+}
+
+/// The comparison at matched false-alarm rates: one table per rate.
+fn matched_section(s: &mut String, v: &Validation) {
+    s.push_str(&format!("\n### Detectors at matched false-alarm rates (severity 1, deadline {} s)\n\nEvery detector's thresholds are scaled together (scales {}–{} of its calibrated ones); at each scale its realised false alarms per hour are measured on the {:.1} h of held-out nominal runs, and on each fault its detection rate within the deadline and its delays. At each matched rate every value is interpolated linearly in the realised rate between the two neighbouring scales (intervals end by end); a detector whose lowest threshold already alarms less often is shown at that lower rate. Detection: Wilson {:.0} % interval; median delay over the detected runs with its bootstrap interval ({} resamples); censored mean: misses count as the deadline. The classical union alarms when either classical monitor does, both scaled together, so it is matched on its total rate. A curve need not fall monotonically: a detector whose thresholds are so low that it stays in alarm raises fewer alarm events, not more, so its rate falls again at the low end of its curve, where it misses every fault; the match is therefore the crossing nearest the highest thresholds (`score::match_rate`). *Method note:* this rule was corrected after the first merge of the CSTR study on seeds 1–50 (the recorded and scored runs were not redone; only the merge was): the first version took the lowest thresholds whenever they already alarmed less often than the rate, a degenerate point on such a curve (the information-only twin at 1/h: realised 0.82/h, 2 % detection on catalyst decay). The replication on seeds 1001–1050 was merged with the corrected rule only.\n", v.deadline_s, fmt_opt(v.threshold_scales.first().copied(), 3), fmt_opt(v.threshold_scales.last().copied(), 3), v.nominal_test_hours, 100.0 * v.protocol.confidence, v.protocol.bootstrap_resamples));
+    let names = [
+        "twin",
+        "information-only twin",
+        "error CUSUM",
+        "innovation CUSUM",
+        "classical union",
+    ];
+    for &rate in &v.protocol.matched_rates_per_hour {
+        let key = super::protocol::rate_key(rate);
+        s.push_str(&format!("\n**At {key} false alarm(s) per hour**\n\n"));
+        table_head(
+            s,
+            "| scenario | kind | detector | realised rate (/h) | detection [CI] | median delay (s) [CI] | censored mean delay (s) |",
+            "|---|---|---|---:|---:|---:|---:|",
+        );
+        for r in &v.scenarios {
+            let Some(at) = r.at_matched_far.get(&key) else {
+                continue;
+            };
+            for (name, m) in names.iter().zip(at.as_array()) {
+                let cells = m.as_ref().map_or(
+                    "cannot run at this rate | | | |".to_string(),
+                    |m: &AtMatchedRate| {
+                        format!(
+                            "{:.3} | {}{} | {}{} | {} |",
+                            m.far_per_hour,
+                            m.detection_rate.map_or("—".into(), pct),
+                            ci(m.detection_ci, 0, 100.0).replace(']', " %]"),
+                            fmt_opt(m.median_delay_s, 2),
+                            ci(m.delay_ci, 2, 1.0),
+                            fmt_opt(m.censored_mean_delay_s, 2)
+                        )
+                    },
+                );
+                s.push_str(&format!("| {} | {} | {name} | {cells}\n", r.name, r.kind));
+            }
+        }
+    }
 }
 
 /// Writes (or replaces) this plant's section of `doc` between markers.
@@ -333,6 +326,156 @@ pub fn write_doc_section(doc: &Path, plant: &str, section: &str) -> std::io::Res
         }
     }
     std::fs::write(doc, text)
+}
+
+/// A JSON object one top-level field a line, each value compact.
+fn compact_json(value: &impl serde::Serialize) -> String {
+    let Ok(serde_json::Value::Object(map)) = serde_json::to_value(value) else {
+        return String::new();
+    };
+    let lines: Vec<String> = map
+        .iter()
+        .map(|(k, v)| format!("  {}: {v}", serde_json::Value::String(k.clone())))
+        .collect();
+    format!("{{\n{}\n}}\n", lines.join(",\n"))
+}
+
+/// Where a study's figures go, relative to the document (`figures/cstr-seeds-1`): one folder
+/// per plant and seed range, so that a replication does not overwrite the study's figures.
+pub fn doc_figures_dir(v: &Validation) -> String {
+    format!("figures/{}-seeds-{}", v.plant, v.seed_roles.test[0])
+}
+
+/// The label of a study's seed range in the document (`"seeds 1–50"`).
+fn seeds_label(v: &Validation) -> String {
+    format!("seeds {}–{}", v.seed_roles.test[0], v.seed_roles.test[1])
+}
+
+/// A study's sub-block of its plant's section: the marker carries its first seed (the order
+/// of the sub-blocks) and its verdicts as JSON (the side-by-side table reads them back).
+fn study_block(v: &Validation, section: &str) -> String {
+    let verdicts: Vec<(&str, &str)> = v
+        .verdicts
+        .iter()
+        .map(|r| (r.goal.as_str(), r.result.as_str()))
+        .collect();
+    let json = serde_json::to_string(&verdicts).unwrap_or_default();
+    let mut body = String::new();
+    for (i, line) in section.lines().enumerate() {
+        if i == 0 && line.starts_with("## ") {
+            body.push_str(&format!("### Study on {}\n", seeds_label(v)));
+            continue;
+        }
+        if line.starts_with("### ") {
+            body.push('#');
+        }
+        if line.starts_with("![") {
+            // the figures, in this study's folder ([`doc_figures_dir`])
+            body.push_str(&line.replace("figures/", &format!("{}/", doc_figures_dir(v))));
+        } else {
+            body.push_str(line);
+        }
+        body.push('\n');
+    }
+    format!(
+        "<!-- BEGIN {plant} study {first} -->\n<!-- verdicts {} -->\n{}<!-- END {plant} study {first} -->",
+        json.replace("--", "\\u002d\\u002d"),
+        body,
+        plant = v.plant,
+        first = v.seed_roles.test[0],
+    )
+}
+
+/// `(goal, result)` per verdict.
+type Verdicts = Vec<(String, String)>;
+
+/// The studies' sub-blocks in a plant's section: `(first seed, verdicts, block)`.
+fn study_blocks(text: &str, plant: &str) -> Vec<(u64, Verdicts, String)> {
+    let open = format!("<!-- BEGIN {plant} study ");
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(a) = rest.find(&open) {
+        let after = &rest[a + open.len()..];
+        let Some(first) = after
+            .split_whitespace()
+            .next()
+            .and_then(|x| x.parse::<u64>().ok())
+        else {
+            break;
+        };
+        let close = format!("<!-- END {plant} study {first} -->");
+        let Some(b) = rest[a..].find(&close) else {
+            break;
+        };
+        let block = &rest[a..a + b + close.len()];
+        let verdicts = block
+            .lines()
+            .find_map(|l| l.strip_prefix("<!-- verdicts ")?.strip_suffix(" -->"))
+            .and_then(|j| serde_json::from_str::<Verdicts>(j).ok())
+            .unwrap_or_default();
+        out.push((first, verdicts, block.to_string()));
+        rest = &rest[a + b + close.len()..];
+    }
+    out
+}
+
+/// Writes (or replaces) this study's part of its plant's section of `doc` (its figures are
+/// linked in [`doc_figures_dir`]; copy them there): the section holds
+/// the protocol, quoted, then the verdicts of every study of the plant side by side (one
+/// column per seed range, read back from the studies' blocks), then each study's block, in
+/// the order of their first seeds. Blocks of other seed ranges are kept; a section of the
+/// older layout (no study block) is replaced.
+pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Result<()> {
+    let begin = format!("<!-- BEGIN {} -->", v.plant);
+    let end = format!("<!-- END {} -->", v.plant);
+    let text = std::fs::read_to_string(doc).unwrap_or_default();
+    let old = match (text.find(&begin), text.find(&end)) {
+        (Some(a), Some(b)) if b > a => &text[a..b],
+        _ => "",
+    };
+    let mut blocks = study_blocks(old, &v.plant);
+    let mine = study_block(v, section);
+    let verdicts: Verdicts = v
+        .verdicts
+        .iter()
+        .map(|r| (r.goal.clone(), r.result.clone()))
+        .collect();
+    blocks.retain(|b| b.0 != v.seed_roles.test[0]);
+    blocks.push((v.seed_roles.test[0], verdicts, mine));
+    blocks.sort_by_key(|b| b.0);
+    let mut s = format!("## {}\n\n", v.plant.to_uppercase());
+    s.push_str("The protocol this plant's studies ran under, as committed in `docs/validation-protocol.json` before they ran (the study reads it and refuses to run without it), one field a line:\n\n```json\n");
+    s.push_str(&compact_json(&v.protocol));
+    s.push_str("```\n\n### Verdicts side by side\n\n");
+    let labels: Vec<String> = blocks
+        .iter()
+        .map(|b| {
+            b.2.lines()
+                .find_map(|l| l.strip_prefix("### Study on "))
+                .unwrap_or("?")
+                .to_string()
+        })
+        .collect();
+    let head = format!("| goal | {} |", labels.join(" | "));
+    let align = format!("|---|{}", "---|".repeat(labels.len()));
+    table_head(&mut s, &head, &align);
+    for (goal, _) in &blocks.last().map(|b| b.1.clone()).unwrap_or_default() {
+        let cells: Vec<String> = blocks
+            .iter()
+            .map(|b| {
+                b.1.iter()
+                    .find(|(g, _)| g == goal)
+                    .map_or("—".to_string(), |(_, r)| format!("**{r}**"))
+            })
+            .collect();
+        s.push_str(&format!("| {goal} | {} |\n", cells.join(" | ")));
+    }
+    s.push('\n');
+    for b in &blocks {
+        s.push_str(&b.2);
+        s.push_str("\n\n");
+    }
+    write_doc_section(doc, &v.plant, s.trim_end())
 }
 
 /// The table of every configuration.
@@ -410,19 +553,32 @@ plants, against the classical monitors a control engineer would use today. It is
 the commands named in each section (`validate --write-doc`), not by hand; each plant's
 section (and its figures in `docs/figures/`) is replaced when its study is rerun.
 
-How the study works: every seed × scenario × severity is simulated once with the fixed MPC
-and recorded (optimizer inputs, actions, tracking error, whitened Kalman innovations); every
-detector configuration is then trained, calibrated and scored on the recorded streams. Bin
-edges come from one nominal training run and baselines from ten (fleet), or from the first
-part of the monitored run itself (per-run). Thresholds, the twin's and the classical
-monitors' alike, are calibrated to one false alarm per hour in two stages: a Gumbel law on
-block maxima of twenty calibration runs, then the smallest common factor raising them until
-120 verification runs held out of the fit raise at most ⌊rate × their hours⌋ alarms. The
-twin's configuration is picked on five tuning seeds per fault and twenty nominal tuning runs
-(among calibrated configurations: within the false-alarm budget on the nominal tuning runs,
-then highest detection rate, then shortest delay, then fewest false alarms); every number in the tables comes from separate test seeds, with four
-held-out nominal test runs per fault test seed to measure the false-alarm rate. ψ and the
-tracking error are compared (eq. 5) over the same sliding window, sampled every quarter
-window. Alarms closer than 100 cycles count as one. Only the adaptation comparison runs
-closed loops of its own (test seeds, severity 1).
+How the study works (issue 13). Before any study runs, a protocol is committed
+(`docs/validation-protocol.json`, quoted in each plant's section): the detection deadline
+per plant, the false-alarm rates detectors are compared at (1 and 0.1 per hour), the
+threshold scales of the operating characteristics, the seed roles, the intervals' level and
+the goals. The study reads it and refuses to run without it. Every seed × scenario ×
+severity is simulated once with the fixed MPC and recorded (optimizer inputs, actions,
+tracking error, whitened Kalman innovations); every detector is then trained, calibrated and
+scored on the recorded streams. Training, tuning, fault test and nominal test seeds are
+disjoint ranges, checked before anything runs; the nominal test runs have seeds of their
+own, so their noise is not the fault runs' before the onset. Every choice — the twin's
+configuration, the information-only twin's, the adaptation policy, the learned diagnosis'
+classes, thresholds and their verification margins — is made on training and tuning seeds;
+the test seeds are scored once, after the choices are frozen. Thresholds, the twin's and
+the classical monitors' alike, are calibrated to one false alarm per hour (a Gumbel law on
+block maxima of the calibration runs, then the smallest common factor at which held-out
+verification runs raise at most ⌊rate × their hours⌋ alarms). Then every detector's
+thresholds are scaled over the protocol's grid, and at each scale its realised false
+alarms per hour are measured on the held-out nominal test runs (at least one hour per test
+seed) and, per fault, its detection rate within the deadline and its delay (a miss counts as
+the deadline in the censored mean). Detectors are compared at matched realised rates,
+interpolated on each curve: the twin (the configuration chosen on tuning seeds), the
+information-only twin (the paper's and our measures on optimizer inputs and actions, no
+innovation features), the error CUSUM, the innovation CUSUM bank, and their union (both
+scaled together, matched on its total rate). Rates carry Wilson intervals, delays and RMSE
+ratios bootstrap intervals (seeded, resampling runs so that paired comparisons stay paired);
+a goal is met when its whole interval satisfies it, not met when none of it does, and not
+distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
+error are compared (eq. 5) over the same sliding window, sampled every quarter window.
 ";

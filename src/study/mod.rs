@@ -13,7 +13,8 @@
 //! one-process [`run`] gives, byte for byte once written without timing
 //! ([`write_validation`] with `timing = false`).
 //!
-//! Writers: [`write_validation`] (JSON), [`markdown`] and [`write_doc_section`] (the
+//! Writers: [`write_validation`] (JSON), [`markdown`], [`write_doc_study`] and
+//! [`write_doc_section`] (the
 //! validation document), and the SVG figures written by [`run`] and [`merge`].
 //!
 //! The controllers compared are a fixed set ([`Adapt`]): the twin with the paper's laws, the
@@ -23,26 +24,38 @@
 mod error;
 mod figures;
 mod markdown;
+mod matched;
 mod merge;
 mod part;
+mod protocol;
 mod results;
 mod run;
 mod seeds;
 mod shard;
 mod train;
+mod verdicts;
 
 pub use error::{MergeError, StudyError};
-pub use markdown::{include_real_data, markdown, verdict, write_doc_section, HEADER};
+pub use markdown::{
+    doc_figures_dir, include_real_data, markdown, verdict, write_doc_section, write_doc_study,
+    HEADER,
+};
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
+pub use protocol::{
+    rate_key, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds, SeedSpan,
+    PROTOCOL_VERSION,
+};
 pub use results::{
-    seconds_outside, spearman, ByDetector, ConfigResult, MeanStd, MeasureResult, Quartiles, Rmse,
-    ScenarioDetails, ScenarioResult, Validation,
+    seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
+    Detectors, Estimate, MeanStd, MeasureResult, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
+    Validation, VerdictRecord,
 };
 pub use run::{run, write_validation, Settings};
-pub use seeds::{SeedError, SeedRoles, Shard, NOMINAL_TEST_FACTOR};
+pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard};
 pub use shard::run_shard;
 pub use train::TwinConfig;
+pub use verdicts::{delay_at_most, earlier_than, Side};
 
 use crate::fit::Recording;
 use crate::twin::Twin;
@@ -80,10 +93,14 @@ pub struct Features {
     pub name: String,
     /// Channels.
     pub channels: Vec<(String, usize, usize)>,
+    /// Whether a feature is an innovation (a model's prediction residual) rather than an
+    /// optimizer input or action: the information-only twin (the paper's hypothesis) uses
+    /// only feature sets without.
+    pub innovations: bool,
 }
 
 impl Features {
-    /// A feature set.
+    /// A feature set of optimizer inputs and actions.
     pub fn new(name: &str, channels: &[(&str, usize, usize)]) -> Self {
         Features {
             name: name.into(),
@@ -91,7 +108,14 @@ impl Features {
                 .iter()
                 .map(|&(n, s, a)| (n.to_string(), s, a))
                 .collect(),
+            innovations: false,
         }
+    }
+
+    /// The same set, marked as using innovation features.
+    pub fn with_innovations(mut self) -> Self {
+        self.innovations = true;
+        self
     }
 }
 
@@ -215,6 +239,12 @@ pub trait Plan: Sync {
         how: Adapt,
         twin: Option<Twin>,
     ) -> Result<AdaptOutcome, String>;
+
+    /// The length of each recorded run, s, when known: the study then checks before it
+    /// starts that its nominal test runs hold the protocol's hours per test seed.
+    fn run_length_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Progress of a study's stages, reported from worker threads. `()` reports nothing.
