@@ -39,8 +39,8 @@ use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, Parameter,
-    ParameterSpec, Placement, Plant, PlantError, StateEstimator,
+    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, InputError,
+    Parameter, ParameterSpec, Placement, Plant, PlantError, StateEstimator,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
@@ -1979,10 +1979,10 @@ fn check_cycle(
             prop_assert!(c.twin.len() <= 2);
             if matches!(
                 c.estimator_error,
-                Some(EstimatorError::NonFinite {
+                Some(EstimatorError::Input(InputError::NonFinite {
                     what: "measurement",
                     ..
-                })
+                }))
             ) {
                 *rejected += 1;
             }
@@ -2309,7 +2309,7 @@ proptest! {
         for (k, (t, values, dets, applied, unmonitored, bad, ns)) in cycles.iter().enumerate() {
             let applied: Vec<Adjustment> = applied.iter().map(|&(parameter, value)| Adjustment { parameter, value }).collect();
             let alerts = [Alert::twin_stopped(*t)];
-            let err = bad.then_some(EstimatorError::NonFinite { what: "measurement", index: 0 });
+            let err = bad.then_some(EstimatorError::Input(InputError::NonFinite { what: "measurement", index: 0 }));
             let c = hand_cycle(k as u64, *t, values, dets, &applied, &alerts[..*unmonitored as usize], *unmonitored, err, *ns);
             rec.record(&c);
             detections += dets.len();

@@ -8,7 +8,7 @@ use std::cell::Cell;
 use infotwin::estimate::KalmanFilter;
 use infotwin::model::ModelError;
 use infotwin::model::{dare, ContinuousModel, LinearModel, RiccatiSettings};
-use infotwin::traits::{EstimatorError, StateEstimator};
+use infotwin::traits::{EstimatorError, InputError, StateEstimator};
 
 // ------------------------------------------------ allocation counter (this thread only)
 
@@ -205,10 +205,10 @@ fn nan_measurement_propagates_only() {
     let r = kf.update(&[f64::NAN], &[u], TS, &mut est);
     assert_eq!(
         r,
-        Err(EstimatorError::NonFinite {
+        Err(EstimatorError::Input(InputError::NonFinite {
             what: "measurement",
             index: 0
-        })
+        }))
     );
     // x⁻ = A x + B u
     let xp = [x[0] + TS * x[1] + 0.5 * TS * TS * u, x[1] + TS * u];
@@ -244,10 +244,10 @@ fn nan_action_holds_the_last_action() {
     let r = b.update(&[0.1], &[f64::NAN], TS, &mut eb);
     assert_eq!(
         r,
-        Err(EstimatorError::NonFinite {
+        Err(EstimatorError::Input(InputError::NonFinite {
             what: "last_action",
             index: 0
-        })
+        }))
     );
     assert_eq!(ea, eb);
 }
@@ -258,25 +258,25 @@ fn wrong_lengths_change_nothing() {
     let mut est = [7.0; 2];
     assert!(matches!(
         kf.update(&[0.0, 1.0], &[0.0], TS, &mut est),
-        Err(EstimatorError::DimensionMismatch {
+        Err(EstimatorError::Input(InputError::DimensionMismatch {
             what: "measurement",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         kf.update(&[0.0], &[], TS, &mut est),
-        Err(EstimatorError::DimensionMismatch {
+        Err(EstimatorError::Input(InputError::DimensionMismatch {
             what: "last_action",
             ..
-        })
+        }))
     ));
     let mut short = [0.0; 1];
     assert!(matches!(
         kf.update(&[0.0], &[0.0], TS, &mut short),
-        Err(EstimatorError::DimensionMismatch {
+        Err(EstimatorError::Input(InputError::DimensionMismatch {
             what: "estimate",
             ..
-        })
+        }))
     ));
     assert_eq!(est, [7.0; 2]);
     assert_eq!(kf.state(), &[0.0, 0.0]);
@@ -463,11 +463,11 @@ fn a_longer_measurement_is_read_up_to_ny() {
     // the measurement must have the declared length, and the length cover ny
     assert_eq!(
         long.update(&[0.0], &[0.0], 0.1, &mut xl),
-        Err(EstimatorError::DimensionMismatch {
+        Err(EstimatorError::Input(InputError::DimensionMismatch {
             what: "measurement",
             expected: 3,
             got: 1
-        })
+        }))
     );
     assert_eq!(xl, xp);
     assert!(matches!(

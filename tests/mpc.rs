@@ -8,7 +8,7 @@ use infotwin::mpc::{
     RiccatiSettings, TerminalCost,
 };
 use infotwin::traits::{
-    Adjustment, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
+    Adjustment, Controller, ControllerError, InputError, Parameter, ParameterSpec, SolveStatus,
 };
 
 // ------------------------------------------------ allocation counter (this thread only)
@@ -467,31 +467,31 @@ fn bad_inputs_are_errors_and_change_nothing() {
     let mut u = [42.0];
     assert_eq!(
         mpc.compute(&[f64::NAN, 0.0], &[0.0; 3], &mut u),
-        Err(ControllerError::NonFinite {
+        Err(ControllerError::Input(InputError::NonFinite {
             what: "estimate",
             index: 0
-        })
+        }))
     );
     assert_eq!(
         mpc.compute(&[0.0, 0.0], &[0.0, f64::INFINITY, 0.0], &mut u),
-        Err(ControllerError::NonFinite {
+        Err(ControllerError::Input(InputError::NonFinite {
             what: "reference",
             index: 1
-        })
+        }))
     );
     assert!(matches!(
         mpc.compute(&[0.0], &[0.0; 3], &mut u),
-        Err(ControllerError::DimensionMismatch {
+        Err(ControllerError::Input(InputError::DimensionMismatch {
             what: "estimate",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         mpc.compute(&[0.0; 2], &[0.0; 2], &mut u),
-        Err(ControllerError::DimensionMismatch {
+        Err(ControllerError::Input(InputError::DimensionMismatch {
             what: "reference",
             ..
-        })
+        }))
     ));
     assert_eq!(u, [42.0]);
     assert_eq!(mpc.cycles(), 0);

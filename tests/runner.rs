@@ -2,7 +2,7 @@
 #![cfg(feature = "std")]
 
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason};
-use infotwin::traits::{Adjustment, ControllerError, CustomParameter, Parameter};
+use infotwin::traits::{Adjustment, ControllerError, CustomParameter, InputError, Parameter};
 use infotwin::twin::ChannelError;
 
 mod common;
@@ -94,7 +94,9 @@ fn observer_can_stop_and_errors_are_typed() {
     ));
     assert!(matches!(
         lp.step(&[f64::NAN]),
-        Err(RunnerError::Controller(ControllerError::NonFinite { .. }))
+        Err(RunnerError::Controller(ControllerError::Input(
+            InputError::NonFinite { .. }
+        )))
     ));
     assert!(matches!(
         ClosedLoop::new(
@@ -474,10 +476,10 @@ fn the_pass_through_estimator_in_the_loop() {
             assert_eq!(c.estimate[0], last_good);
             assert!(matches!(
                 c.estimator_error,
-                Some(EstimatorError::NonFinite {
+                Some(EstimatorError::Input(InputError::NonFinite {
                     what: "measurement",
                     index: 0
-                })
+                }))
             ));
             refused += 1;
         }

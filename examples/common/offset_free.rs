@@ -5,7 +5,7 @@
 
 use infotwin::mpc::LinearMpc;
 use infotwin::traits::{
-    Adjustment, ControlResult, Controller, ControllerError, Parameter, ParameterSpec,
+    Adjustment, ControlResult, Controller, ControllerError, InputError, Parameter, ParameterSpec,
 };
 
 /// What a plant adds around the MPC; [`OffsetFree`] does the rest (the slices' checks, the
@@ -108,10 +108,10 @@ impl<L: Law> Controller for OffsetFree<L> {
         action: &mut [f64],
     ) -> ControlResult {
         let (nx, nr, nu) = L::DIMS;
-        ControllerError::check_len("estimate", estimate, nx)?;
-        ControllerError::check_len("reference", reference, nr)?;
-        ControllerError::check_len("action", action, nu)?;
-        ControllerError::check_finite("reference", reference)?;
+        InputError::check_len("estimate", estimate, nx)?;
+        InputError::check_len("reference", reference, nr)?;
+        InputError::check_len("action", action, nu)?;
+        InputError::check_finite("reference", reference)?;
         self.law
             .error(&self.mpc, estimate, reference, &mut self.error);
         let report = self.mpc.compute(&self.error, &self.target, action)?;

@@ -3,7 +3,7 @@ use crate::model::dense::{
     mat_vec, matmul, matmul_bt, symmetrize,
 };
 use crate::model::{ContinuousModel, LinearModel, ModelError};
-use crate::traits::{EstimatorError, StateEstimator};
+use crate::traits::{EstimatorError, InputError, StateEstimator};
 use alloc::sync::Arc;
 
 /// The plant's model about a state and an action, over a period: what a
@@ -255,13 +255,13 @@ impl KalmanFilterBuilder {
 /// and the gain `K` are kept for monitoring (e.g. an innovation CUSUM).
 ///
 /// * A non-finite measurement: the filter only predicts (`x = x⁻`, `P = P⁻`), the
-///   innovation and NIS become NaN, and [`EstimatorError::NonFinite`] is returned with the
+///   innovation and NIS become NaN, and [`EstimatorError::Input`] is returned with the
 ///   propagated estimate written.
 /// * A non-finite action: the last finite action is held for the prediction, the
-///   measurement is still used, and [`EstimatorError::NonFinite`] is returned.
+///   measurement is still used, and [`EstimatorError::Input`] is returned.
 /// * A singular innovation covariance: prediction only,
 ///   [`EstimatorError::SingularInnovation`].
-/// * Wrong slice lengths: [`EstimatorError::DimensionMismatch`], nothing changes.
+/// * Wrong slice lengths: [`EstimatorError::Input`], nothing changes.
 ///
 /// `update` performs no allocation (except when a continuous-model filter re-discretises
 /// because `dt_s` changed).
@@ -561,46 +561,26 @@ impl StateEstimator for KalmanFilter {
         dt_s: f64,
         estimate: &mut [f64],
     ) -> Result<(), EstimatorError> {
-        let dim = |what, expected, got: usize| {
-            if expected == got {
-                Ok(())
-            } else {
-                Err(EstimatorError::DimensionMismatch {
-                    what,
-                    expected,
-                    got,
-                })
-            }
-        };
-        dim("measurement", self.measured, measurement.len())?;
-        dim("last_action", self.nu, last_action.len())?;
-        dim("estimate", self.nx, estimate.len())?;
+        InputError::check_len("measurement", measurement, self.measured)?;
+        InputError::check_len("last_action", last_action, self.nu)?;
+        InputError::check_len("estimate", estimate, self.nx)?;
         let measurement = &measurement[..self.ny];
 
         self.refresh_model(last_action, dt_s);
-        let bad_action = last_action.iter().position(|v| !v.is_finite());
-        if bad_action.is_none() {
+        let bad_action = InputError::check_finite("last_action", last_action);
+        if bad_action.is_ok() {
             self.last_action.copy_from_slice(last_action);
         }
         self.predict();
 
-        let result = if let Some(index) = measurement.iter().position(|v| !v.is_finite()) {
+        let result = if let Err(e) = InputError::check_finite("measurement", measurement) {
             self.skip_correction();
-            Err(EstimatorError::NonFinite {
-                what: "measurement",
-                index,
-            })
+            Err(e.into())
         } else if !self.correct(measurement) {
             self.skip_correction();
             Err(EstimatorError::SingularInnovation)
         } else {
-            match bad_action {
-                Some(index) => Err(EstimatorError::NonFinite {
-                    what: "last_action",
-                    index,
-                }),
-                None => Ok(()),
-            }
+            bad_action.map_err(EstimatorError::from)
         };
         estimate.copy_from_slice(&self.x);
         result

@@ -1,7 +1,7 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use crate::traits::{EstimatorError, StateEstimator};
+use crate::traits::{EstimatorError, InputError, StateEstimator};
 
 /// The measurement as the estimate: for plants whose measured outputs are the controller's
 /// state (full-state feedback), or controllers that filter on their own (a PID on a measured
@@ -10,14 +10,14 @@ use crate::traits::{EstimatorError, StateEstimator};
 /// `measurement_dim() == state_dim() == dim`, so the runner's dimension check at
 /// construction compares the plant's outputs with the controller's state. Each
 /// [`update`](StateEstimator::update) checks the lengths (a wrong one is
-/// [`EstimatorError::DimensionMismatch`], the estimate untouched) and copies the measurement;
-/// a measurement with a NaN or ±∞ is refused ([`EstimatorError::NonFinite`]) and the last
+/// [`EstimatorError::Input`], the estimate untouched) and copies the measurement;
+/// a measurement with a NaN or ±∞ is refused ([`EstimatorError::Input`]) and the last
 /// accepted one is written again (zeros before the first). The action and the time step are
 /// not used; there is no innovation and no noise scale.
 ///
 /// ```
 /// use infotwin::estimate::PassThrough;
-/// use infotwin::traits::{EstimatorError, StateEstimator};
+/// use infotwin::traits::{EstimatorError, InputError, StateEstimator};
 ///
 /// let mut est = PassThrough::new(2);
 /// let mut x = [0.0; 2];
@@ -25,7 +25,7 @@ use crate::traits::{EstimatorError, StateEstimator};
 /// assert_eq!(x, [1.0, 2.0]);
 /// assert!(matches!(
 ///     est.update(&[f64::NAN, 3.0], &[], 0.1, &mut x),
-///     Err(EstimatorError::NonFinite { index: 0, .. })
+///     Err(EstimatorError::Input(InputError::NonFinite { index: 0, .. }))
 /// ));
 /// assert_eq!(x, [1.0, 2.0]); // held
 /// # Ok::<(), EstimatorError>(())
@@ -65,29 +65,13 @@ impl StateEstimator for PassThrough {
         _dt_s: f64,
         estimate: &mut [f64],
     ) -> Result<(), EstimatorError> {
-        for (what, got) in [
-            ("measurement", measurement.len()),
-            ("estimate", estimate.len()),
-        ] {
-            if got != self.last.len() {
-                return Err(EstimatorError::DimensionMismatch {
-                    what,
-                    expected: self.last.len(),
-                    got,
-                });
-            }
-        }
-        let bad = measurement.iter().position(|v| !v.is_finite());
-        if bad.is_none() {
+        InputError::check_len("measurement", measurement, self.last.len())?;
+        InputError::check_len("estimate", estimate, self.last.len())?;
+        let checked = InputError::check_finite("measurement", measurement);
+        if checked.is_ok() {
             self.last.copy_from_slice(measurement);
         }
         estimate.copy_from_slice(&self.last);
-        match bad {
-            Some(index) => Err(EstimatorError::NonFinite {
-                what: "measurement",
-                index,
-            }),
-            None => Ok(()),
-        }
+        Ok(checked?)
     }
 }

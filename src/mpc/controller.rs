@@ -1,5 +1,5 @@
 use crate::traits::{
-    Adjustment, ControlReport, ControlResult, Controller, ControllerError, Parameter,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, InputError, Parameter,
     ParameterSpec, SolveStatus,
 };
 
@@ -928,11 +928,11 @@ impl Controller for LinearMpc {
         action: &mut [f64],
     ) -> ControlResult {
         let (nx, nu, np) = (self.design.nx, self.design.nu, self.tuning.horizon);
-        ControllerError::check_len("estimate", estimate, nx)?;
-        ControllerError::check_len("reference", reference, nx + nu)?;
-        ControllerError::check_len("action", action, nu)?;
-        ControllerError::check_finite("estimate", estimate)?;
-        ControllerError::check_finite("reference", reference)?;
+        InputError::check_len("estimate", estimate, nx)?;
+        InputError::check_len("reference", reference, nx + nu)?;
+        InputError::check_len("action", action, nu)?;
+        InputError::check_finite("estimate", estimate)?;
+        InputError::check_finite("reference", reference)?;
         let (x_ref, u_ref) = reference.split_at(nx);
 
         for i in 0..nx {

@@ -1,5 +1,5 @@
 use crate::runner::Cycle;
-use crate::traits::{EstimatorError, Parameter};
+use crate::traits::{EstimatorError, InputError, Parameter};
 use crate::twin::{ChannelHealth, Twin};
 
 use super::{median, AdaptationRecord, DetectionRecord, TwinCost};
@@ -79,10 +79,10 @@ impl RunRecorder {
         self.adjust_us.push(cycle.adjust_ns as f64 * 1e-3);
         if matches!(
             cycle.estimator_error,
-            Some(EstimatorError::NonFinite {
+            Some(EstimatorError::Input(InputError::NonFinite {
                 what: "measurement",
                 ..
-            })
+            }))
         ) {
             self.rejected_measurements += 1;
         }

@@ -2,7 +2,7 @@
 //!
 //! * [`NanMeasurements`] wraps any [`Plant`] and replaces a seeded random share of its
 //!   measurements with NaN (a dropped sensor packet). The estimator rejects them (the runner
-//!   reports [`EstimatorError::NonFinite`](crate::traits::EstimatorError::NonFinite) in
+//!   reports [`InputError::NonFinite`](crate::traits::InputError::NonFinite) in
 //!   [`Cycle::estimator_error`](super::Cycle::estimator_error)) and propagates its estimate.
 //! * Solver failures are injected inside the MPC, where the fallback lives:
 //!   [`LinearMpc::inject_solve_failures`](crate::mpc::LinearMpc::inject_solve_failures).

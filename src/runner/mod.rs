@@ -23,8 +23,8 @@ use std::time::Instant;
 use crate::adapt::{AdaptationPolicy, Alert, Feedback};
 use crate::metrics::EntanglementMetrics;
 use crate::traits::{
-    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, Parameter, Plant,
-    PlantError, StateEstimator,
+    Adjustment, ControlReport, Controller, ControllerError, EstimatorError, InputError, Parameter,
+    Plant, PlantError, StateEstimator,
 };
 use crate::twin::{
     ChannelError, Detection, FeedbackFn, LateDiagnosis, ParallelTwin, PushOutcome, Twin,
@@ -554,19 +554,19 @@ impl<P: Plant, E: StateEstimator, C: Controller> ClosedLoop<P, E, C> {
     /// twin's thread such a cycle is skipped and counted by the channel instead).
     pub fn step(&mut self, reference: &[f64]) -> Result<Cycle<'_>, RunnerError> {
         if reference.len() != self.reference.len() {
-            return Err(ControllerError::DimensionMismatch {
+            return Err(ControllerError::from(InputError::DimensionMismatch {
                 what: "reference",
                 expected: self.reference.len(),
                 got: reference.len(),
-            }
+            })
             .into());
         }
         // refused before anything moves (the estimator, the twin's queue, pending adjustments)
         if let Some(index) = reference.iter().position(|v| !v.is_finite()) {
-            return Err(ControllerError::NonFinite {
+            return Err(ControllerError::from(InputError::NonFinite {
                 what: "reference",
                 index,
-            }
+            })
             .into());
         }
         if let (TwinSlot::Serial(_), Some(e)) = (&self.twin, &self.twin_misfit) {

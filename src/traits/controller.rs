@@ -1,3 +1,5 @@
+use super::InputError;
+
 /// Outcome of one control computation (a numerical outcome, not an error).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[non_exhaustive]
@@ -203,24 +205,13 @@ pub struct Adjustment {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ControllerError {
-    /// A slice has the wrong length.
-    #[error("{what}: expected {expected} values, got {got}")]
-    DimensionMismatch {
-        /// Which slice.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Given length.
-        got: usize,
-    },
-    /// An estimate or reference value is NaN or ±∞.
-    #[error("{what} value {index} is not finite")]
-    NonFinite {
-        /// Which slice.
-        what: &'static str,
-        /// Index of the bad value.
-        index: usize,
-    },
+    /// A slice has the wrong length, or the estimate or reference holds a NaN or ±∞.
+    ///
+    /// (Since issue 11 the two slice checks are one [`InputError`] shared with
+    /// [`EstimatorError`](super::EstimatorError); they were the variants `DimensionMismatch`
+    /// and `NonFinite` of this enum.)
+    #[error(transparent)]
+    Input(#[from] InputError),
     /// The controller does not expose this parameter.
     #[error("parameter {0} is not adjustable on this controller")]
     UnsupportedParameter(Parameter),
@@ -245,46 +236,6 @@ pub enum ControllerError {
         /// The value that was tried.
         value: f64,
     },
-}
-
-impl ControllerError {
-    /// [`DimensionMismatch`](Self::DimensionMismatch) naming `what` unless `v` has `expected`
-    /// values.
-    ///
-    /// # Errors
-    /// That mismatch.
-    pub fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), Self> {
-        if v.len() != expected {
-            return Err(ControllerError::DimensionMismatch {
-                what,
-                expected,
-                got: v.len(),
-            });
-        }
-        Ok(())
-    }
-
-    /// [`NonFinite`](Self::NonFinite) naming `what` and the first NaN or ±∞ of `v`, if any.
-    ///
-    /// ```
-    /// use infotwin::traits::ControllerError;
-    ///
-    /// assert_eq!(ControllerError::check_finite("reference", &[1.0, 2.0]), Ok(()));
-    /// assert_eq!(
-    ///     ControllerError::check_finite("reference", &[1.0, f64::NAN]),
-    ///     Err(ControllerError::NonFinite { what: "reference", index: 1 })
-    /// );
-    /// assert!(ControllerError::check_len("action", &[1.0], 2).is_err());
-    /// ```
-    ///
-    /// # Errors
-    /// That value.
-    pub fn check_finite(what: &'static str, v: &[f64]) -> Result<(), Self> {
-        match v.iter().position(|x| !x.is_finite()) {
-            None => Ok(()),
-            Some(index) => Err(ControllerError::NonFinite { what, index }),
-        }
-    }
 }
 
 /// What [`Controller::compute`] returns: the cycle's report, or why the inputs were refused.
@@ -320,8 +271,8 @@ pub trait Controller {
     /// without an optimizer returns [`ControlReport::plain`].
     ///
     /// # Errors
-    /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is
-    /// then left unchanged.
+    /// [`ControllerError::Input`] (a slice of the wrong length, a non-finite value); `action`
+    /// is then left unchanged.
     fn compute(&mut self, estimate: &[f64], reference: &[f64], action: &mut [f64])
         -> ControlResult;
 

@@ -1,25 +1,17 @@
+use super::InputError;
+
 /// Errors of a state estimator.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum EstimatorError {
-    /// A slice has the wrong length.
-    #[error("{what}: expected {expected} values, got {got}")]
-    DimensionMismatch {
-        /// Which slice.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Given length.
-        got: usize,
-    },
-    /// A measurement or action value is NaN or ±∞; the estimate was propagated without it.
-    #[error("{what} value {index} is not finite")]
-    NonFinite {
-        /// Which slice.
-        what: &'static str,
-        /// Index of the bad value.
-        index: usize,
-    },
+    /// A slice has the wrong length (nothing changes), or a measurement or action value is
+    /// NaN or ±∞ (the estimate was propagated without it).
+    ///
+    /// (Since issue 11 the two slice checks are one [`InputError`] shared with
+    /// [`ControllerError`](super::ControllerError); they were the variants `DimensionMismatch`
+    /// and `NonFinite` of this enum.)
+    #[error(transparent)]
+    Input(#[from] InputError),
     /// The innovation covariance could not be inverted; the update was skipped.
     #[error("innovation covariance is singular; measurement update skipped")]
     SingularInnovation,

@@ -17,6 +17,7 @@
 mod controller;
 mod discretizer;
 mod estimator;
+mod input;
 mod plant;
 
 pub use controller::{
@@ -25,4 +26,5 @@ pub use controller::{
 };
 pub use discretizer::{BinCounters, DiscretizeError, Discretizer, Placement};
 pub use estimator::{EstimatorError, StateEstimator};
+pub use input::InputError;
 pub use plant::{Plant, PlantError};

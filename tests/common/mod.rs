@@ -9,7 +9,7 @@ use infotwin::discretize::Uniform;
 use infotwin::metrics::EntropyEstimator;
 use infotwin::runner::{no_hook, ClosedLoop};
 use infotwin::traits::{
-    Adjustment, ControlReport, ControlResult, Controller, ControllerError, Parameter,
+    Adjustment, ControlReport, ControlResult, Controller, ControllerError, InputError, Parameter,
     ParameterSpec, Plant, PlantError,
 };
 use infotwin::twin::{ChannelError, ChannelSpec, TwinChannel};
@@ -219,17 +219,17 @@ impl Controller for Proportional {
     }
     fn compute(&mut self, x: &[f64], r: &[f64], u: &mut [f64]) -> ControlResult {
         if x.len() != 1 || r.len() != 1 || u.len() != 1 {
-            return Err(ControllerError::DimensionMismatch {
+            return Err(ControllerError::Input(InputError::DimensionMismatch {
                 what: "slices",
                 expected: 1,
                 got: x.len(),
-            });
+            }));
         }
         if !r[0].is_finite() {
-            return Err(ControllerError::NonFinite {
+            return Err(ControllerError::Input(InputError::NonFinite {
                 what: "reference",
                 index: 0,
-            });
+            }));
         }
         self.error = x[0] - r[0];
         let raw = -self.gain * self.error;
