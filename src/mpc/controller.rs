@@ -3,7 +3,7 @@ use crate::traits::{
     ParameterSpec, SolveStatus,
 };
 
-use super::qp::{QpSpec, SparseQp};
+use super::qp::{QpSpec, SparseQp, Tuned};
 use crate::model::dense::{check_pd, check_psd, check_vec, quad_form_diff};
 use crate::model::{dare, RiccatiSettings};
 use crate::model::{ContinuousModel, LinearModel, ModelError, MAX_HORIZON};
@@ -481,13 +481,9 @@ struct Tuning {
 
 /// What follows from the design and the tuning.
 struct Derived {
-    model: LinearModel,
-    q: Vec<f64>,
-    r: Vec<f64>,
-    p: Vec<f64>,
+    tuned: Tuned,
+    /// The Riccati gain, when `P` came from the DARE.
     k: Option<Vec<f64>>,
-    u_lo: Vec<f64>,
-    u_hi: Vec<f64>,
     qp: SparseQp,
 }
 
@@ -534,14 +530,16 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
     let (u_lo, u_hi) = scaled_input_bounds(design, t.u_scale);
     check_vec("u_lo (scaled)", &u_lo, nu)?;
     check_vec("u_hi (scaled)", &u_hi, nu)?;
+    let tuned = Tuned {
+        model,
+        q,
+        r,
+        p,
+        u_bounds: (u_lo, u_hi),
+    };
     let qp = SparseQp::new(&QpSpec {
-        model: &model,
+        tuned: &tuned,
         horizon: t.horizon,
-        q: &q,
-        r: &r,
-        p: &p,
-        u_lo: &u_lo,
-        u_hi: &u_hi,
         x_lo: design.x_lo.as_deref(),
         x_hi: design.x_hi.as_deref(),
         max_iter: design.max_iter,
@@ -549,16 +547,7 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
         tolerance: design.tolerance,
         iterative_refinement: design.iterative_refinement,
     })?;
-    Ok(Derived {
-        model,
-        q,
-        r,
-        p,
-        k,
-        u_lo,
-        u_hi,
-        qp,
-    })
+    Ok(Derived { tuned, k, qp })
 }
 
 /// Linear model predictive control on Clarabel, implementing [`Controller`].
@@ -743,7 +732,7 @@ impl LinearMpc {
 
     /// The discrete-time model in force.
     pub fn model(&self) -> &LinearModel {
-        &self.derived.model
+        &self.derived.tuned.model
     }
 
     /// Prediction horizon `Np`, in steps.
@@ -766,17 +755,17 @@ impl LinearMpc {
 
     /// State weight `Q` in force (scaled), row-major `nx × nx`.
     pub fn state_weight(&self) -> &[f64] {
-        &self.derived.q
+        &self.derived.tuned.q
     }
 
     /// Input weight `R` in force (scaled), row-major `nu × nu`.
     pub fn input_weight(&self) -> &[f64] {
-        &self.derived.r
+        &self.derived.tuned.r
     }
 
     /// Terminal weight `P` in force, row-major `nx × nx`.
     pub fn terminal_weight(&self) -> &[f64] {
-        &self.derived.p
+        &self.derived.tuned.p
     }
 
     /// The LQR gain `K` (row-major `nu × nx`, `u = −K x`) of the Riccati terminal weight, or
@@ -787,7 +776,10 @@ impl LinearMpc {
 
     /// Input bounds in force `(u_lo, u_hi)`.
     pub fn input_bounds(&self) -> (&[f64], &[f64]) {
-        (&self.derived.u_lo, &self.derived.u_hi)
+        (
+            &self.derived.tuned.u_bounds.0,
+            &self.derived.tuned.u_bounds.1,
+        )
     }
 
     /// Status of the last solve (`None` before the first [`compute`](Controller::compute)).
@@ -896,12 +888,12 @@ impl LinearMpc {
         let d = &self.derived;
         let z = self.derived.qp.primal();
         let w = nx + nu;
-        let mut cost = quad_form_diff(&d.q, x0, x_ref, nx);
+        let mut cost = quad_form_diff(&d.tuned.q, x0, x_ref, nx);
         for k in 0..np {
             let u = &z[k * w..k * w + nu];
             let x = &z[k * w + nu..(k + 1) * w];
-            cost += quad_form_diff(&d.r, u, u_ref, nu);
-            let weight = if k + 1 < np { &d.q } else { &d.p };
+            cost += quad_form_diff(&d.tuned.r, u, u_ref, nu);
+            let weight = if k + 1 < np { &d.tuned.q } else { &d.tuned.p };
             cost += quad_form_diff(weight, x, x_ref, nx);
         }
         cost
@@ -962,7 +954,10 @@ impl Controller for LinearMpc {
             let w = nx + nu;
             {
                 let z = self.derived.qp.primal();
-                let (lo, hi) = (&self.derived.u_lo, &self.derived.u_hi);
+                let (lo, hi) = (
+                    &self.derived.tuned.u_bounds.0,
+                    &self.derived.tuned.u_bounds.1,
+                );
                 for k in 0..np {
                     clamp_into(
                         &mut self.plan[k * nu..(k + 1) * nu],
@@ -987,7 +982,10 @@ impl Controller for LinearMpc {
             self.failures += 1;
             self.predicted_valid = false;
             self.plan_age += 1;
-            let (lo, hi) = (&self.derived.u_lo, &self.derived.u_hi);
+            let (lo, hi) = (
+                &self.derived.tuned.u_bounds.0,
+                &self.derived.tuned.u_bounds.1,
+            );
             if self.plan_steps > 0 && self.plan_age < self.plan_steps {
                 let j = self.plan_age;
                 clamp_into(action, &self.plan[j * nu..(j + 1) * nu], lo, hi);
@@ -999,6 +997,7 @@ impl Controller for LinearMpc {
         };
 
         self.derived
+            .tuned
             .model
             .step(estimate, action, &mut self.next_prediction);
         self.has_prediction = true;
@@ -1091,8 +1090,7 @@ impl Controller for LinearMpc {
                 return Err(failed);
             }
             if self.derived.qp.set_input_bounds(&lo, &hi).is_ok() {
-                self.derived.u_lo = lo;
-                self.derived.u_hi = hi;
+                self.derived.tuned.u_bounds = (lo, hi);
                 self.tuning = t;
                 return Ok(());
             }

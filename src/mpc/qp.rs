@@ -23,16 +23,26 @@ use crate::model::dense::mat_vec;
 use crate::model::{LinearModel, ModelError};
 use crate::traits::SolveStatus;
 
+/// The problem data that follow from the design and the tuning: the model and the scaled
+/// weights and input bounds (all checked).
+pub(super) struct Tuned {
+    /// The prediction model: `A`, `B`, the offset `d` and the sizes.
+    pub(super) model: LinearModel,
+    /// State weight `Q` (`nx × nx`, row-major).
+    pub(super) q: Vec<f64>,
+    /// Input weight `R` (`nu × nu`).
+    pub(super) r: Vec<f64>,
+    /// Terminal weight `P` (`nx × nx`).
+    pub(super) p: Vec<f64>,
+    /// Input bounds `(u_lo, u_hi)`.
+    pub(super) u_bounds: (Vec<f64>, Vec<f64>),
+}
+
 /// Everything needed to assemble the QP.
 pub(crate) struct QpSpec<'a> {
-    /// The prediction model: `A`, `B`, the offset `d` and the sizes.
-    pub model: &'a LinearModel,
+    /// The model, weights and input bounds.
+    pub tuned: &'a Tuned,
     pub horizon: usize,
-    pub q: &'a [f64],
-    pub r: &'a [f64],
-    pub p: &'a [f64],
-    pub u_lo: &'a [f64],
-    pub u_hi: &'a [f64],
     /// Lower state bounds (may contain `−∞`), if any.
     pub x_lo: Option<&'a [f64]>,
     /// Upper state bounds (may contain `+∞`), if any.
@@ -85,7 +95,7 @@ fn settings(spec: &QpSpec<'_>) -> Result<DefaultSettings<f64>, ModelError> {
 
 impl SparseQp {
     pub(crate) fn new(spec: &QpSpec<'_>) -> Result<Self, ModelError> {
-        let (nx, nu, np) = (spec.model.nx(), spec.model.nu(), spec.horizon);
+        let (nx, nu, np) = (spec.tuned.model.nx(), spec.tuned.model.nu(), spec.horizon);
         let w = nx + nu;
         let n = np * w;
         let m_eq = np * nx;
@@ -123,12 +133,12 @@ impl SparseQp {
             for j in 0..nu {
                 for i in 0..=j {
                     p_rowval.push(base + i);
-                    p_nzval.push(spec.r[i * nu + j]);
+                    p_nzval.push(spec.tuned.r[i * nu + j]);
                 }
                 p_colptr.push(p_rowval.len());
                 for i in 0..nx {
                     a_rowval.push(k * nx + i);
-                    a_nzval.push(-spec.model.b()[i * nu + j]);
+                    a_nzval.push(-spec.tuned.model.b()[i * nu + j]);
                 }
                 let row = m_eq + 2 * (k * nu + j);
                 a_rowval.push(row);
@@ -138,7 +148,11 @@ impl SparseQp {
                 a_colptr.push(a_rowval.len());
             }
             // columns of x_{k+1}
-            let weight = if k + 1 < np { spec.q } else { spec.p };
+            let weight = if k + 1 < np {
+                &spec.tuned.q
+            } else {
+                &spec.tuned.p
+            };
             for j in 0..nx {
                 for i in 0..=j {
                     p_rowval.push(base + nu + i);
@@ -150,7 +164,7 @@ impl SparseQp {
                 if k + 1 < np {
                     for i in 0..nx {
                         a_rowval.push((k + 1) * nx + i);
-                        a_nzval.push(-spec.model.a()[i * nx + j]);
+                        a_nzval.push(-spec.tuned.model.a()[i * nx + j]);
                     }
                 }
                 for (r, sr) in state_rows.iter().enumerate() {
@@ -167,7 +181,7 @@ impl SparseQp {
 
         let mut b = vec![0.0; m];
         for k in 0..np {
-            b[k * nx..(k + 1) * nx].copy_from_slice(spec.model.d());
+            b[k * nx..(k + 1) * nx].copy_from_slice(spec.tuned.model.d());
         }
         for k in 0..np {
             for r in 0..ns {
@@ -177,7 +191,14 @@ impl SparseQp {
         }
         let q = vec![0.0; n];
         let mut qp_b = b;
-        Self::write_input_bounds(&mut qp_b, m_eq, np, nu, spec.u_lo, spec.u_hi);
+        Self::write_input_bounds(
+            &mut qp_b,
+            m_eq,
+            np,
+            nu,
+            &spec.tuned.u_bounds.0,
+            &spec.tuned.u_bounds.1,
+        );
 
         let cones = [
             SupportedConeT::ZeroConeT(m_eq),
@@ -198,11 +219,11 @@ impl SparseQp {
             q,
             b: qp_b,
             m_eq,
-            a: spec.model.a().to_vec(),
-            d: spec.model.d().to_vec(),
-            q_w: spec.q.to_vec(),
-            r_w: spec.r.to_vec(),
-            p_w: spec.p.to_vec(),
+            a: spec.tuned.model.a().to_vec(),
+            d: spec.tuned.model.d().to_vec(),
+            q_w: spec.tuned.q.to_vec(),
+            r_w: spec.tuned.r.to_vec(),
+            p_w: spec.tuned.p.to_vec(),
         })
     }
 
