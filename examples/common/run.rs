@@ -287,31 +287,20 @@ macro_rules! forward {
 }
 pub(crate) use forward;
 
-/// How to run.
+/// How to run: what to run, the twin, what to inject and how to adapt.
 pub struct Setup<X: RunPlant> {
-    /// The scenario.
-    pub scenario: X::Scenario,
-    /// Its seed.
-    pub seed: u64,
-    /// Length, in the unit of `--duration`.
-    pub duration: f64,
-    /// Progress on stderr.
-    pub progress: bool,
+    /// What to run.
+    pub trial: Trial<X::Scenario>,
     /// The twin to run (it comes back in [`Run::twin`]).
     pub twin: Option<Twin>,
-    /// Adapt with this policy.
-    pub policy: Option<String>,
     /// The twin on its own thread.
     pub parallel: bool,
     /// Faults injected into the loop's own parts.
     pub faults: Faults,
-    /// Scale of the scenario's fault (1 = as described).
-    pub severity: f64,
-    /// Disturbance-observer gain (0: off; the classical adaptive baseline).
-    pub dob_gain: f64,
-    /// Switch the disturbance observer on (at [`RunPlant::DOB_GAIN`]) at the twin's first
-    /// alarm: the twin-gated offset-free policy.
-    pub dob_on_alarm: bool,
+    /// How to adapt (nothing by default).
+    pub adapt: Adaptation,
+    /// Progress on stderr.
+    pub progress: bool,
     /// Record every optimizer input, the action and the whitened innovation.
     pub record: bool,
 }
@@ -320,20 +309,45 @@ impl<X: RunPlant> Setup<X> {
     /// A run without twin, progress, adaptation or injected faults.
     pub fn bare(scenario: X::Scenario, seed: u64, duration: f64) -> Self {
         Setup {
-            scenario,
-            seed,
-            duration,
-            progress: false,
+            trial: Trial {
+                scenario,
+                seed,
+                duration,
+                severity: 1.0,
+            },
             twin: None,
-            policy: None,
             parallel: false,
             faults: Faults::default(),
-            severity: 1.0,
-            dob_gain: 0.0,
-            dob_on_alarm: false,
+            adapt: Adaptation::default(),
+            progress: false,
             record: false,
         }
     }
+}
+
+/// What to run: one scenario at one seed and severity for a duration.
+#[derive(Clone, Copy, Debug)]
+pub struct Trial<S> {
+    /// The scenario.
+    pub scenario: S,
+    /// Its seed.
+    pub seed: u64,
+    /// Length, in the unit of `--duration`.
+    pub duration: f64,
+    /// Scale of the scenario's fault (1 = as described).
+    pub severity: f64,
+}
+
+/// How the loop adapts: a twin-driven policy, a disturbance observer, or both off.
+#[derive(Clone, Debug, Default)]
+pub struct Adaptation {
+    /// Adapt with this policy.
+    pub policy: Option<String>,
+    /// Disturbance-observer gain (0: off; the classical adaptive baseline).
+    pub dob_gain: f64,
+    /// Switch the disturbance observer on (at [`RunPlant::DOB_GAIN`]) at the twin's first
+    /// alarm: the twin-gated offset-free policy.
+    pub dob_on_alarm: bool,
 }
 
 /// Faults injected into the loop's own parts (not the plant's).
@@ -345,6 +359,26 @@ pub struct Faults {
     pub nan_measurements: f64,
     /// Time at which the twin is taken out of the loop, s.
     pub stop_twin_at_s: Option<f64>,
+}
+
+impl Faults {
+    /// Solves failing and measurements lost at these shares; the twin stays in the loop.
+    pub fn at_rates(solver_failures: f64, nan_measurements: f64) -> Self {
+        Faults {
+            solver_failures,
+            nan_measurements,
+            stop_twin_at_s: None,
+        }
+    }
+
+    /// These faults, and the twin taken out of the loop at `t_s`.
+    #[allow(dead_code)] // the uav's and the cstr's tests use it
+    pub fn stopping_twin_at(self, t_s: f64) -> Self {
+        Faults {
+            stop_twin_at_s: Some(t_s),
+            ..self
+        }
+    }
 }
 
 /// What a run leaves behind.
@@ -396,8 +430,14 @@ impl<X: RunPlant> Run<X> {
 /// Runs a scenario in the library's closed-loop runner: each cycle, the twin stopped when
 /// asked, the scenario's fault applied, the reference set, one step, the cycle recorded.
 pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
-    let (plant, estimator, ctrl, initial) = X::build(setup.scenario, setup.seed, setup.dob_gain)?;
-    let plant = NanMeasurements::new(plant, setup.faults.nan_measurements, setup.seed ^ NAN_SEED)?;
+    let Trial {
+        scenario,
+        seed,
+        duration,
+        severity,
+    } = setup.trial;
+    let (plant, estimator, ctrl, initial) = X::build(scenario, seed, setup.adapt.dob_gain)?;
+    let plant = NanMeasurements::new(plant, setup.faults.nan_measurements, seed ^ NAN_SEED)?;
     let mut lp = ClosedLoop::new(plant, estimator, ctrl, Vec::new(), X::DT_S)?;
     if let Some(a) = initial {
         lp.set_initial_action(&a)?;
@@ -419,7 +459,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         .map(|p| (p.parameter, p.nominal))
         .collect();
     values.push((Parameter::EstimatorNoiseScale, 1.0));
-    if let Some(name) = &setup.policy {
+    if let Some(name) = &setup.adapt.policy {
         let fb = feedback::<X>(lp.controller())?;
         lp.set_feedback(fb, policy::<X>(name)?);
     }
@@ -427,13 +467,13 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         lp.go_parallel(256)?;
     }
     X::mpc_mut(lp.controller_mut())
-        .inject_solve_failures(setup.faults.solver_failures, setup.seed ^ SOLVER_SEED)?;
+        .inject_solve_failures(setup.faults.solver_failures, seed ^ SOLVER_SEED)?;
     // one adaptation entry per continuous ramp of a parameter (the feedback stage steps once
     // every FEEDBACK_EVERY cycles)
     let ramp_gap_s = (f64::from(X::FEEDBACK_EVERY) + 1.5) * X::DT_S;
     let mut rec = RunRecorder::new(channels.clone(), values, ramp_gap_s);
     let mut log = X::new_log(&channels)?;
-    let duration_s = setup.duration * X::UNIT_S;
+    let duration_s = duration * X::UNIT_S;
     let n = (duration_s / X::DT_S).round() as usize;
     let mut errors = Vec::with_capacity(n);
     let mut recorded: [Vec<f64>; 3] = Default::default();
@@ -451,19 +491,8 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         if setup.faults.stop_twin_at_s.is_some_and(|at| t >= at) && lp.stop_twin() {
             rec.twin_stopped(t);
         }
-        X::apply(
-            setup.scenario,
-            t,
-            setup.severity,
-            lp.plant_mut().inner_mut(),
-        );
-        let snap = X::reference(
-            setup.scenario,
-            t,
-            lp.plant().inner(),
-            lp.controller(),
-            &mut r,
-        );
+        X::apply(scenario, t, severity, lp.plant_mut().inner_mut());
+        let snap = X::reference(scenario, t, lp.plant().inner(), lp.controller(), &mut r);
         if engage_dob {
             X::set_disturbance_observer(lp.controller_mut(), X::DOB_GAIN);
         }
@@ -477,7 +506,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
         };
         rec.record(&cycle);
         // the twin-gated policy: the observer runs from the cycle after the first alarm
-        engage_dob = setup.dob_on_alarm && !rec.detections().is_empty();
+        engage_dob = setup.adapt.dob_on_alarm && !rec.detections().is_empty();
         let measured = cycle.estimator_error.is_none();
         errors.push((t, X::log(&mut log, t, snap, &cycle, channels.len())?));
         if setup.record {
@@ -507,7 +536,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
     let twin = lp.take_twin();
     let warnings = twin
         .as_ref()
-        .map(|t| health_warnings(t, 200, setup.seed))
+        .map(|t| health_warnings(t, 200, seed))
         .unwrap_or_default();
     Ok(Run {
         log,
@@ -858,24 +887,17 @@ pub fn run<X: RunPlant>(args: &Args) -> Result<RunSummary, Box<dyn Error>> {
         }
     };
     let adapting = args.twin == TwinMode::Adapt;
-    let r = fly::<X>(Setup {
-        scenario,
-        seed: args.seed,
-        duration: args.duration,
-        progress: !args.quiet,
-        twin,
-        policy: (adapting && !gated).then(|| policy.to_string()),
-        parallel: args.parallel,
-        faults: Faults {
-            solver_failures: args.inject_solver_failures,
-            nan_measurements: args.inject_nan_measurements,
-            stop_twin_at_s: args.stop_twin_at,
-        },
-        severity: 1.0,
-        dob_gain: 0.0,
-        dob_on_alarm: gated,
-        record: false,
-    })?;
+    let mut setup = Setup::<X>::bare(scenario, args.seed, args.duration);
+    setup.twin = twin;
+    setup.parallel = args.parallel;
+    setup.faults = Faults {
+        stop_twin_at_s: args.stop_twin_at,
+        ..Faults::at_rates(args.inject_solver_failures, args.inject_nan_measurements)
+    };
+    setup.adapt.policy = (adapting && !gated).then(|| policy.to_string());
+    setup.adapt.dob_on_alarm = gated;
+    setup.progress = !args.quiet;
+    let r = fly::<X>(setup)?;
     let fault_time_s = X::fault_time_s(scenario);
     let stats = r.stats(fault_time_s);
     let summary = RunSummary {
@@ -1002,7 +1024,7 @@ pub fn study_record<X: RunPlant>(
 ) -> Result<infotwin::study::Recorded, String> {
     let scenario = scenario::<X>(sc).ok_or(format!("unknown scenario {sc}"))?;
     let mut setup = Setup::<X>::bare(scenario, seed, length);
-    setup.severity = sv;
+    setup.trial.severity = sv;
     setup.record = true;
     let r = fly(setup).map_err(|e| e.to_string())?;
     let fault = X::fault_time_s(scenario);
@@ -1040,10 +1062,10 @@ pub fn study_adapt<X: RunPlant>(
     let mut setup = Setup::<X>::bare(scenario, seed, length);
     setup.twin = twin;
     match how {
-        Adapt::Paper => setup.policy = Some("paper".into()),
-        Adapt::Reident => setup.policy = Some("reident".into()),
-        Adapt::Gated => setup.dob_on_alarm = true,
-        Adapt::Classical => setup.dob_gain = X::DOB_GAIN,
+        Adapt::Paper => setup.adapt.policy = Some("paper".into()),
+        Adapt::Reident => setup.adapt.policy = Some("reident".into()),
+        Adapt::Gated => setup.adapt.dob_on_alarm = true,
+        Adapt::Classical => setup.adapt.dob_gain = X::DOB_GAIN,
     }
     let r = fly(setup).map_err(|e| e.to_string())?;
     let stats = r.stats(X::fault_time_s(scenario));

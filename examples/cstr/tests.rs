@@ -35,11 +35,7 @@ fn faults_are_survived_counted_and_reproducible() {
     let go = || {
         let mut setup = Setup::<Reactor>::bare(Scenario::FeedTemp, 4, 10.0);
         setup.twin = Some(metrics_twin());
-        setup.faults = run::Faults {
-            solver_failures: 0.05,
-            nan_measurements: 0.01,
-            stop_twin_at_s: Some(300.0),
-        };
+        setup.faults = run::Faults::at_rates(0.05, 0.01).stopping_twin_at(300.0);
         run::fly(setup).unwrap()
     };
     let (a, b) = (go(), go());

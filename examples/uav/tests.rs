@@ -42,11 +42,7 @@ fn metrics_twin() -> Twin {
 fn injected_faults_are_survived_and_counted() {
     let mut setup = Setup::<Uav>::bare(Scenario::Nominal, 2, 4.0);
     setup.twin = Some(metrics_twin());
-    setup.faults = run::Faults {
-        solver_failures: 0.2,
-        nan_measurements: 0.1,
-        stop_twin_at_s: Some(2.0),
-    };
+    setup.faults = run::Faults::at_rates(0.2, 0.1).stopping_twin_at(2.0);
     let f = run::fly(setup).unwrap();
     assert!(f.diverged_at_s.is_none());
     // 200 cycles: about 40 failed solves and 20 lost measurements
@@ -78,11 +74,7 @@ fn same_seed_gives_a_byte_identical_timeseries() {
     for run in 0..2 {
         let mut setup = Setup::<Uav>::bare(Scenario::Turbulence, 5, 2.0);
         setup.twin = Some(metrics_twin());
-        setup.faults = run::Faults {
-            solver_failures: 0.05,
-            nan_measurements: 0.01,
-            stop_twin_at_s: None,
-        };
+        setup.faults = run::Faults::at_rates(0.05, 0.01);
         let f = run::fly(setup).unwrap();
         let path = dir.join(format!("timeseries-{run}.csv"));
         output::write_timeseries_csv(&path, &f.log).unwrap();
