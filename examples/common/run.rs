@@ -8,7 +8,8 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
-use infotwin::adapt::{AdaptationPolicy, Feedback, FeedbackSettings, PaperPolicy};
+use infotwin::adapt::{AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy};
+use infotwin::adapt::{Regressor, ReidentSettings, ReidentificationPolicy};
 use infotwin::estimate::KalmanFilter;
 use infotwin::fit::{load_or_fit, FitData, FitOrigin, FitSpec, FittedTwin, Labels, Recording};
 use infotwin::mpc::LinearMpc;
@@ -255,6 +256,39 @@ pub trait RunPlant: Sized {
     fn mpc_mut(ctrl: &mut Self::Controller) -> &mut LinearMpc;
     /// Switch the controller's disturbance observer to `gain`.
     fn set_disturbance_observer(ctrl: &mut Self::Controller, gain: f64);
+}
+
+/// A plant's balance linear in the MPC's adaptable model parameter (its
+/// [`Parameter::DragCoefficient`] slot): the equations `y = θ·φ` one cycle's transition
+/// `x → x_next` under `u` gives (none when the slices are too short).
+pub trait Balance {
+    /// Passes the transition's equations to `sink`.
+    fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation));
+}
+
+/// A [`Balance`] as the re-identification policy's [`Regressor`] of the drag slot.
+struct DragSlot<B>(B);
+
+impl<B: Balance> Regressor for DragSlot<B> {
+    fn parameter(&self) -> Parameter {
+        Parameter::DragCoefficient
+    }
+
+    fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
+        self.0.equations(x, u, x_next, sink);
+    }
+}
+
+/// The event-triggered re-identification policy of the MPC's drag slot on `balance`
+/// ([`RunPlant::reident`]).
+pub fn reident<B: Balance + Send + 'static>(
+    balance: B,
+    settings: ReidentSettings,
+) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+    Ok(Box::new(ReidentificationPolicy::new(
+        DragSlot(balance),
+        settings,
+    )?))
 }
 
 /// The forwarding part of a [`RunPlant`] impl, for a plant whose `Scenario` has `all`,

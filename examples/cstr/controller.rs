@@ -24,10 +24,11 @@ use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{Parameter, ParameterSpec};
 
-use infotwin::adapt::{Equation, Regressor};
+use infotwin::adapt::Equation;
 
 use crate::offset_free::{Law, OffsetFree};
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
+use crate::run::Balance;
 
 /// Control period, s (0.05 min).
 pub const CONTROL_DT_S: f64 = 3.0;
@@ -221,11 +222,7 @@ pub struct ActivityRegressor {
     pub params: CstrParams,
 }
 
-impl Regressor for ActivityRegressor {
-    fn parameter(&self) -> Parameter {
-        Parameter::DragCoefficient
-    }
-
+impl Balance for ActivityRegressor {
     fn equations(&self, x: &[f64], _u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
         if x.len() < 2 || x_next.len() < 2 {
             return;

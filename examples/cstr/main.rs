@@ -33,7 +33,7 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
@@ -96,10 +96,7 @@ impl RunPlant for Reactor {
             capacity: 200,
             ..ReidentSettings::default()
         };
-        Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(activity),
-            settings,
-        )?))
+        run::reident(activity, settings)
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
     const CHANNELS: &'static [(&'static str, usize, usize)] =

@@ -19,10 +19,11 @@ use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{Parameter, ParameterSpec};
 
-use infotwin::adapt::{Equation, Regressor};
+use infotwin::adapt::Equation;
 
 use crate::offset_free::{Law, OffsetFree};
 use crate::plant::QuadParams;
+use crate::run::Balance;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
 /// Control period, s (50 Hz).
@@ -204,11 +205,7 @@ pub struct DragRegressor {
     pub mass_kg: f64,
 }
 
-impl Regressor for DragRegressor {
-    fn parameter(&self) -> Parameter {
-        Parameter::DragCoefficient
-    }
-
+impl Balance for DragRegressor {
     fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
         if x.len() < 6 || x_next.len() < 6 || u.len() < 3 {
             return;

@@ -40,7 +40,7 @@ mod wind;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
@@ -93,12 +93,10 @@ impl RunPlant for Uav {
         "event-triggered re-identification: the twin says when and which, least squares how much";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
         let mass_kg = VehicleConfig::default().params.mass_kg;
-        let drag = controller::DragRegressor { mass_kg };
-        let settings = ReidentSettings::default();
-        Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(drag),
-            settings,
-        )?))
+        run::reident(
+            controller::DragRegressor { mass_kg },
+            ReidentSettings::default(),
+        )
     }
     const NOISE_RATE_PER_S: f64 = 1.0;
     const CHANNELS: &'static [(&'static str, usize, usize)] =
