@@ -98,6 +98,8 @@ pub mod classical;
 pub mod discretize;
 pub mod estimate;
 pub mod fit;
+#[cfg(feature = "logs")]
+pub mod logs;
 mod math;
 pub mod metrics;
 #[cfg(feature = "model")]
@@ -106,7 +108,6 @@ pub mod model;
 pub mod mpc;
 #[cfg(feature = "report")]
 pub mod report;
-#[cfg(feature = "std")]
 mod rng;
 #[cfg(feature = "std")]
 pub mod runner;

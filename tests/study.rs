@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use infotwin::batch::FailurePolicy;
 use infotwin::fit::{Labels, Recording};
 use infotwin::study::{
-    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, Recorded, SeedError,
-    SeedRoles, Settings, Shard, Spec, StudyError,
+    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, PlantProtocol, Protocol,
+    Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
 };
 use infotwin::twin::Twin;
 
@@ -138,6 +138,10 @@ impl Plan for Toy {
             error: r.error.clone(),
         })
     }
+
+    fn run_length_s(&self) -> Option<f64> {
+        Some(CYCLES as f64 * DT)
+    }
 }
 
 fn scenario_static(s: &str) -> &'static str {
@@ -148,13 +152,26 @@ fn scenario_static(s: &str) -> &'static str {
     }
 }
 
+/// The committed protocol with an entry for the toy plant (a 10 s deadline; 2 nominal runs
+/// of 100 s per test seed).
+fn protocol() -> Protocol {
+    let mut p = Protocol::load(Path::new("docs/validation-protocol.json")).unwrap();
+    p.plants.insert(
+        "toy".into(),
+        PlantProtocol {
+            deadline_s: 10.0,
+            nominal_test_runs_per_seed: 2,
+            min_nominal_test_hours_per_seed: 0.05,
+        },
+    );
+    p
+}
+
 fn settings(far: f64) -> Settings {
-    Settings {
-        seeds: SeedRoles::standard(1, 2, true).unwrap(),
-        far_per_hour: far,
-        quick: true,
-        failure: FailurePolicy::new(0.2).unwrap(),
-    }
+    let mut st = Settings::new(protocol(), "toy", 1, 2, true).unwrap();
+    st.far_per_hour = far;
+    st.failure = FailurePolicy::new(0.2).unwrap();
+    st
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -206,6 +223,55 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     );
     // without timing, no wall-clock field is written
     let json: serde_json::Value = serde_json::from_slice(&a).unwrap();
+    // the keys other tools read (issue 13)
+    for role in ["train", "tune", "test", "nominal_test"] {
+        assert_eq!(
+            json["seed_roles"][role].as_array().map(Vec::len),
+            Some(2),
+            "{role}"
+        );
+    }
+    assert_eq!(json["seed_roles"]["test"], serde_json::json!([1, 2]));
+    assert_eq!(json["deadline_s"], serde_json::json!(10.0));
+    assert!(json["nominal_test_hours"].as_f64().is_some_and(|h| h > 0.0));
+    assert_eq!(json["adaptation"]["policy_chosen_on"], "tune");
+    let verdicts = json["verdicts"].as_array().unwrap();
+    assert_eq!(verdicts.len(), 7);
+    for v in verdicts {
+        assert!(v["goal"].is_string());
+        let r = v["result"].as_str().unwrap();
+        assert!(
+            ["met", "not met", "not distinguishable"].contains(&r),
+            "{r}"
+        );
+    }
+    for sc in json["scenarios"].as_array().unwrap() {
+        for rate in ["1", "0.1"] {
+            let at = &sc["at_matched_far"][rate];
+            for d in [
+                "twin",
+                "twin_info_only",
+                "error_cusum",
+                "innovation_cusum",
+                "classical_union",
+            ] {
+                let x = &at[d];
+                assert!(x.is_object() || x.is_null(), "{rate} {d}");
+                if d != "twin_info_only" {
+                    // the toy's one feature set is information-only: the twin is that too
+                    for key in [
+                        "detection_rate",
+                        "detection_ci",
+                        "median_delay_s",
+                        "delay_ci",
+                        "censored_mean_delay_s",
+                    ] {
+                        assert!(x.is_null() || x.get(key).is_some(), "{rate} {d} {key}");
+                    }
+                }
+            }
+        }
+    }
     for key in ["wall_s", "twin_us_per_cycle", "mpc_us_per_cycle"] {
         assert!(json.get(key).is_none(), "{key}");
     }
@@ -225,12 +291,53 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     assert_eq!(v2.failed_recorded.items, v1.failed_recorded.items);
     assert_eq!(v2.loops, v1.loops);
     // the figures: two summaries and the two run figures, copied from the shard holding them
-    assert_eq!(v2.figures.len(), 4, "{:?}", v2.figures);
+    // (and a delay-vs-false-alarms figure per fault)
+    assert_eq!(v2.figures.len(), 6, "{:?}", v2.figures);
     for f in &v2.figures {
         let a = std::fs::read(one.join(f)).unwrap();
         let b = std::fs::read(merged.join(f)).unwrap();
         assert!(a == b, "{f} differs");
     }
+    // the document: a plant section with the protocol, the verdicts side by side and one
+    // block per seed range; rewriting one range keeps the other
+    let doc = one.join("VALIDATION.md");
+    std::fs::write(
+        &doc,
+        "# old\n\n<!-- BEGIN toy -->\nold layout\n<!-- END toy -->\n",
+    )
+    .unwrap();
+    let md = study::markdown(&v1, "cmd one");
+    study::write_doc_study(&doc, &v1, &md).unwrap();
+    let mut v3 = v1.clone();
+    v3.seed_roles.test = [1001, 1002];
+    v3.verdicts[0].result = "changed".into();
+    study::write_doc_study(&doc, &v3, &study::markdown(&v3, "cmd three")).unwrap();
+    study::write_doc_study(&doc, &v1, &md).unwrap();
+    let text = std::fs::read_to_string(&doc).unwrap();
+    assert!(!text.contains("old layout"));
+    assert_eq!(text.matches("<!-- BEGIN toy study 1 -->").count(), 1);
+    assert_eq!(text.matches("<!-- BEGIN toy study 1001 -->").count(), 1);
+    assert!(text.find("study 1 -->").unwrap() < text.find("study 1001 -->").unwrap());
+    assert!(
+        text.contains("\"matched_rates_per_hour\""),
+        "the protocol is quoted"
+    );
+    assert!(
+        text.contains("| goal | seeds 1–2 | seeds 1001–1002 |"),
+        "{text}"
+    );
+    let first = &v1.verdicts[0];
+    assert!(
+        text.contains(&format!(
+            "| {} | **{}** | **changed** |",
+            first.goal, first.result
+        )),
+        "{text}"
+    );
+    assert!(text.contains("cmd one") && text.contains("cmd three"));
+    // each range links its own figures
+    assert!(text.contains("](figures/toy-seeds-1/toy-sensitivity.svg)"));
+    assert!(text.contains("](figures/toy-seeds-1001/toy-sensitivity.svg)"));
     for d in [one, parts_dir, merged] {
         std::fs::remove_dir_all(d).unwrap();
     }
@@ -293,21 +400,31 @@ fn parts_that_are_not_one_study_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// [`SeedRoles::new`] with its seven ranges in order (learning … nominal test).
+/// Roles from ranges in order (learning … nominal test), checked.
 fn roles(edges: u64, r: [std::ops::Range<u64>; 7]) -> Result<SeedRoles, SeedError> {
-    let [l, c, v, t, nt, te, nte] = r;
-    SeedRoles::new(edges, l, c, v, t, nt, te, nte)
+    let [learn, calibrate, verify, tune, nominal_tune, test, nominal_test] = r;
+    let roles = SeedRoles {
+        edges,
+        learn,
+        calibrate,
+        verify,
+        tune,
+        nominal_tune,
+        test,
+        nominal_test,
+    };
+    roles.check().map(|()| roles)
 }
 
 #[test]
 fn overlapping_seed_roles_are_refused() {
-    let ok = SeedRoles::new(0, 1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208);
-    assert!(ok.is_ok());
+    let valid = [1..3, 3..5, 5..9, 100..102, 102..110, 200..202, 300..308];
+    assert!(roles(0, valid.clone()).is_ok());
     // verification runs that are also calibration runs
-    let e =
-        SeedRoles::new(0, 1..3, 3..6, 5..9, 100..102, 100..110, 200..202, 200..208).unwrap_err();
+    let mut r = valid.clone();
+    r[1] = 3..6;
     assert_eq!(
-        e,
+        roles(0, r).unwrap_err(),
         SeedError::Overlap {
             a: "calibration",
             a_range: 3..6,
@@ -318,12 +435,18 @@ fn overlapping_seed_roles_are_refused() {
     );
     // one role of the valid roles above changed (`None`: the edge seed), and the overlap it
     // makes: a tuning seed that is a test seed, nominal test seeds running into the training
-    // seeds, the edge run a training seed of its own
-    let valid = [1..3, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208];
+    // seeds, the edge run a training seed of its own, fault and nominal tuning sharing seeds,
+    // and nominal test runs sharing seeds (noise) with the fault test runs
     for (edges, change, overlap) in [
         (0, Some((5, 101..103)), ("fault tuning", "fault test", 101)),
         (0, Some((6, 8..30)), ("verification", "nominal test", 8)),
         (2, None, ("edge", "learning", 2)),
+        (
+            0,
+            Some((4, 100..110)),
+            ("fault tuning", "nominal tuning", 100),
+        ),
+        (0, Some((6, 200..208)), ("fault test", "nominal test", 200)),
     ] {
         let mut r = valid.clone();
         if let Some((i, range)) = change {
@@ -335,23 +458,38 @@ fn overlapping_seed_roles_are_refused() {
             "{got:?}"
         );
     }
+    let mut r = valid.clone();
+    r[0] = 1..1;
     assert!(matches!(
-        SeedRoles::new(0, 1..1, 3..5, 5..9, 100..102, 100..110, 200..202, 200..208),
+        roles(0, r),
         Err(SeedError::Empty { role: "learning" })
     ));
-    // the standard roles: test seeds near the training seeds, none, or overflowing
-    assert!(matches!(
-        SeedRoles::standard(49_990, 5, false),
-        Err(SeedError::Overlap { .. })
-    ));
+    // the protocol's roles: test seeds running into the training seeds are refused with an
+    // error naming both ranges; none, or overflowing
+    let p = protocol();
+    let seeds = &p.seeds;
+    let e = SeedRoles::from_protocol(seeds, 4, 49_990, 50, false).unwrap_err();
+    assert!(matches!(e, SeedError::Overlap { .. }), "{e:?}");
+    let text = e.to_string();
+    assert!(
+        text.contains("49990..50040") && text.contains("50000..50001"),
+        "{text}"
+    );
     assert_eq!(
-        SeedRoles::standard(1, 0, false),
+        SeedRoles::from_protocol(seeds, 4, 1, 0, false),
         Err(SeedError::NoTestSeeds)
     );
     assert!(matches!(
-        SeedRoles::standard(u64::MAX - 3, 1, false),
+        SeedRoles::from_protocol(seeds, 4, u64::MAX - 3, 1, false),
         Err(SeedError::Overflow { .. })
     ));
+    // the study's nominal test seeds are disjoint from its fault seeds and from the
+    // replication's (seed-start 1001)
+    let a = SeedRoles::from_protocol(seeds, 60, 1, 50, false).unwrap();
+    let b = SeedRoles::from_protocol(seeds, 60, 1001, 50, false).unwrap();
+    assert_eq!(a.spans().nominal_test, [1_000_060, 1_003_059]);
+    assert!(a.nominal_test.end <= b.nominal_test.start);
+    assert!(!a.nominal_test.contains(&b.test.start));
     // shards
     assert!("0/0".parse::<Shard>().is_err());
     assert!("a/2".parse::<Shard>().is_err());
@@ -359,4 +497,63 @@ fn overlapping_seed_roles_are_refused() {
     let s = Shard::new(1, 3).unwrap();
     let owned: Vec<u64> = (10..20).filter(|&x| s.owns(&(10..20), x)).collect();
     assert_eq!(owned, [11, 14, 17]);
+}
+
+/// The study does not run for a plant the protocol has no entry for, nor with nominal test
+/// runs shorter than the protocol's hours per test seed.
+#[test]
+fn the_protocol_is_required() {
+    let plan = Toy::new(0.05, None);
+    let dir = tmp("protocol");
+    let mut st = settings(1.0);
+    st.protocol.plants.remove("toy");
+    let e = study::run_shard(&plan, &st, Shard::ALL, &dir, &()).unwrap_err();
+    assert!(matches!(e, StudyError::Protocol(_)), "{e}");
+    assert!(e.to_string().contains("toy"), "{e}");
+    // 2 runs of 100 s per test seed, 1 h asked for: refused before anything runs
+    let mut st = settings(1.0);
+    st.quick = false;
+    if let Some(t) = st.protocol.plants.get_mut("toy") {
+        t.min_nominal_test_hours_per_seed = 1.0;
+    }
+    let e = study::run_shard(&plan, &st, Shard::ALL, &dir, &()).unwrap_err();
+    assert!(matches!(e, StudyError::NominalHours { runs: 2, .. }), "{e}");
+    // the settings refuse a plant without an entry
+    assert!(matches!(
+        Settings::new(protocol(), "boat", 1, 2, true),
+        Err(StudyError::Protocol(_))
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// With an innovation feature set first, the information-only twin is chosen among the
+/// other sets (optimizer inputs and actions only), and compared at the matched rates.
+#[test]
+fn the_information_only_twin_uses_no_innovation_feature() {
+    let mut plan = Toy::new(0.05, None);
+    plan.spec.features = vec![
+        Features::new("error+residual", &[("x", 0, 0), ("r", 1, 0)]).with_innovations(),
+        Features::new("error", &[("x", 0, 0)]),
+    ];
+    let dir = tmp("info-only");
+    let v = study::run(&plan, &settings(1.0), &dir, &()).unwrap();
+    // the full twin chooses among both sets (here the tuning runs pick either), the
+    // information-only one among the innovation-free set alone
+    assert!(v
+        .configs
+        .iter()
+        .any(|c| c.config.features == "error+residual"));
+    assert!(v.configs.iter().any(|c| c.config.features == "error"));
+    assert_eq!(
+        v.info_config.as_ref().map(|c| c.features.as_str()),
+        Some("error")
+    );
+    // both twins have an operating curve over every scale of the protocol
+    let n = v.threshold_scales.len();
+    assert_eq!(v.far_by_scale.twin.len(), n);
+    assert_eq!(v.far_by_scale.twin_info_only.len(), n);
+    for s in &v.scenarios {
+        assert_eq!(s.operating_characteristics.twin_info_only.len(), n);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }
