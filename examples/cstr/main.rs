@@ -33,10 +33,7 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{
-    AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, Regressor, ReidentSettings,
-    ReidentificationPolicy,
-};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
@@ -95,16 +92,12 @@ impl RunPlant for Reactor {
         "event-triggered re-identification of the catalyst activity by least squares";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
         let (activity, settings) = activity_fit();
-        Ok(Box::new(ReidentificationPolicy::new(activity, settings)?))
+        run::reident(activity, settings)
     }
     /// The catalyst activity's regressor beside the disturbance observer.
     fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-        let (activity, fit) = activity_fit();
-        Ok(Box::new(CauseRoutedPolicy::with_regressor(
-            activity,
-            fit,
-            CauseRoutedSettings::default(),
-        )?))
+        let (activity, settings) = activity_fit();
+        run::cause_routed(activity, settings)
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
     const CHANNELS: &'static [(&'static str, usize, usize)] =
@@ -233,7 +226,7 @@ fn main() {
 }
 
 /// The catalyst activity's regressor and its fit settings (200 equations: 10 min at 3 s).
-fn activity_fit() -> (Box<dyn Regressor + Send>, ReidentSettings) {
+fn activity_fit() -> (controller::ActivityRegressor, ReidentSettings) {
     let activity = controller::ActivityRegressor {
         params: CstrParams::default(),
     };
@@ -241,5 +234,5 @@ fn activity_fit() -> (Box<dyn Regressor + Send>, ReidentSettings) {
         capacity: 200,
         ..ReidentSettings::default()
     };
-    (Box::new(activity), settings)
+    (activity, settings)
 }
