@@ -9,8 +9,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
 use infotwin::adapt::{
-    AdaptWhen, AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, Equation, Feedback,
-    FeedbackSettings, PaperPolicy, PaperSettings,
+    AdaptWhen, AdaptationPolicy, Equation, Feedback, FeedbackSettings, PaperPolicy, PaperSettings,
 };
 use infotwin::adapt::{Regressor, ReidentSettings, ReidentificationPolicy};
 use infotwin::estimate::KalmanFilter;
@@ -284,7 +283,7 @@ pub trait Balance {
 }
 
 /// A [`Balance`] as the re-identification policy's [`Regressor`] of the drag slot.
-struct DragSlot<B>(B);
+pub struct DragSlot<B>(pub B);
 
 impl<B: Balance> Regressor for DragSlot<B> {
     fn parameter(&self) -> Parameter {
@@ -305,20 +304,6 @@ pub fn reident<B: Balance + Send + 'static>(
     Ok(Box::new(ReidentificationPolicy::new(
         DragSlot(balance),
         settings,
-    )?))
-}
-
-/// The cause-routed policy ([`RunPlant::cause_routed`]) re-identifying the MPC's drag slot on
-/// `balance` when the twin names a model mismatch.
-#[allow(dead_code)] // the reactor's re-identifies; the quadrotor's has no regressor
-pub fn cause_routed<B: Balance + Send + 'static>(
-    balance: B,
-    reident: ReidentSettings,
-) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-    Ok(Box::new(CauseRoutedPolicy::with_regressor(
-        DragSlot(balance),
-        reident,
-        CauseRoutedSettings::default(),
     )?))
 }
 

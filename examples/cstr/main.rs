@@ -33,7 +33,7 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings};
+use infotwin::adapt::{AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
@@ -97,7 +97,9 @@ impl RunPlant for Reactor {
     /// The catalyst activity's regressor beside the disturbance observer.
     fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
         let (activity, settings) = activity_fit();
-        run::cause_routed(activity, settings)
+        let routed = CauseRoutedSettings::default();
+        let policy = CauseRoutedPolicy::with_regressor(run::DragSlot(activity), settings, routed)?;
+        Ok(Box::new(policy))
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
     const CHANNELS: &'static [(&'static str, usize, usize)] =
