@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use infotwin::batch::FailurePolicy;
 use infotwin::fit::{Labels, Recording};
 use infotwin::study::{
-    self, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, PlantProtocol, Protocol,
-    Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
+    self, toy_spec, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, PlantProtocol,
+    Protocol, Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
 };
 use infotwin::twin::Twin;
 
@@ -31,21 +31,10 @@ struct Toy {
 impl Toy {
     fn new(noise: f64, fail: Option<(&'static str, f64, u64)>) -> Self {
         Toy {
-            spec: Spec {
-                plant: "toy".into(),
-                dt_s: DT,
-                faults: vec![
-                    Fault::new("bias", "abrupt", "environment_change"),
-                    Fault::new("gain", "gradual", "model_mismatch"),
-                ],
-                features: vec![Features::new("error", &[("x", 0, 0)])],
-                lag: 1,
-                window: 32,
-                lags: vec![1],
-                per_run_learn_s: 30.0,
-                tube: 1.0,
-                error_unit: "m".into(),
-            },
+            spec: toy_spec(vec![
+                Fault::new("bias", "abrupt", "environment_change"),
+                Fault::new("gain", "gradual", "model_mismatch"),
+            ]),
             noise,
             fail,
         }

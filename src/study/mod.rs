@@ -145,6 +145,25 @@ pub struct Spec {
     pub error_unit: String,
 }
 
+/// The small spec the crate's own tests plan with: plant `"toy"` at a 0.1 s period with
+/// `faults`, one feature set (`error`: feature 0 at lag 0, as `x`), lag 1, window 32, lags
+/// `[1]`, a 30 s per-run learning span and a 1 m tube.
+#[doc(hidden)]
+pub fn toy_spec(faults: Vec<Fault>) -> Spec {
+    Spec {
+        plant: "toy".into(),
+        dt_s: 0.1,
+        faults,
+        features: vec![Features::new("error", &[("x", 0, 0)])],
+        lag: 1,
+        window: 32,
+        lags: vec![1],
+        per_run_learn_s: 30.0,
+        tube: 1.0,
+        error_unit: "m".into(),
+    }
+}
+
 /// How a recorded (fixed-controller) loop ended, beside its [`Recording`].
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Outcome {

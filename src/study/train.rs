@@ -539,24 +539,13 @@ mod tests {
     use super::*;
     use crate::fit::Labels;
     use crate::score::{alarm_signature, twin_alarms};
-    use crate::study::{Fault, Features};
+    use crate::study::Fault;
 
     const DT: f64 = 0.1;
     const ONSET_S: f64 = 50.0;
 
     fn spec() -> Spec {
-        Spec {
-            plant: "toy".into(),
-            dt_s: DT,
-            faults: vec![Fault::new("gain", "gradual", "model_mismatch")],
-            features: vec![Features::new("error", &[("x", 0, 0)])],
-            lag: 1,
-            window: 32,
-            lags: vec![1],
-            per_run_learn_s: 30.0,
-            tube: 1.0,
-            error_unit: "m".into(),
-        }
+        crate::study::toy_spec(vec![Fault::new("gain", "gradual", "model_mismatch")])
     }
 
     /// SplitMix64 and Box–Muller: a seeded Gaussian source.
