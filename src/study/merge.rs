@@ -326,25 +326,21 @@ struct Adaptation {
 }
 
 fn adaptation(ss: &[&TestRun], adapting: &[&AdaptRun], name: &str) -> Adaptation {
-    // (rmse, max error, diverged, seconds outside the tube)
-    type Row = (Option<f64>, f64, bool, f64);
     let mut a = Adaptation::default();
     let labels = ["fixed"]
         .into_iter()
         .chain(Adapt::ALL.iter().map(|a| a.label()));
     for label in labels {
-        let rs: Vec<Row> = if label == "fixed" {
-            ss.iter()
-                .map(|r| (r.rmse_after_fault, r.max_error, r.diverged, r.tube_s))
-                .collect()
+        let rs: Vec<&LoopEnd> = if label == "fixed" {
+            ss.iter().map(|r| &r.end).collect()
         } else {
             adapting
                 .iter()
                 .filter(|a| a.scenario == name && a.how == label)
-                .map(|a| (a.rmse_after_fault, a.max_error, a.diverged, a.tube_s))
+                .map(|a| &a.end)
                 .collect()
         };
-        let v: Vec<f64> = rs.iter().filter_map(|r| r.0).collect();
+        let v: Vec<f64> = rs.iter().filter_map(|r| r.rmse_after_fault).collect();
         let ms = mean_std(&v);
         if label == "fixed" {
             a.fixed = ms.map(|m| m.mean);
@@ -353,11 +349,11 @@ fn adaptation(ss: &[&TestRun], adapting: &[&AdaptRun], name: &str) -> Adaptation
         }
         let l = label.to_string();
         a.rmse.push((l.clone(), ms));
-        let maxima: Vec<f64> = rs.iter().map(|r| r.1).collect();
+        let maxima: Vec<f64> = rs.iter().map(|r| r.max_error).collect();
         a.max_error.push((l.clone(), mean_std(&maxima)));
         a.divergences
-            .push((l.clone(), rs.iter().filter(|r| r.2).count()));
-        let secs: Vec<f64> = rs.iter().map(|r| r.3).collect();
+            .push((l.clone(), rs.iter().filter(|r| r.diverged).count()));
+        let secs: Vec<f64> = rs.iter().map(|r| r.tube_s).collect();
         a.outside
             .push((l.clone(), secs.iter().filter(|&&x| x > 0.0).count()));
         a.tube_s.push((l, mean_std(&secs)));
@@ -645,7 +641,7 @@ fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> Adap
                 g.adapting
                     .iter()
                     .find(|a| &a.scenario == name && a.how == how && a.seed == seed)
-                    .and_then(|a| a.rmse_after_fault)
+                    .and_then(|a| a.end.rmse_after_fault)
             };
             let rows: Vec<[f64; 3]> = g
                 .runs
@@ -653,7 +649,7 @@ fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> Adap
                 .filter(|r| &r.scenario == name && r.severity == 1.0)
                 .filter_map(|r| {
                     Some([
-                        r.rmse_after_fault?,
+                        r.end.rmse_after_fault?,
                         rmse(label, r.seed)?,
                         rmse(Adapt::Classical.label(), r.seed)?,
                     ])

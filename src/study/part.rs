@@ -123,6 +123,18 @@ pub(crate) struct BestRun {
     pub(crate) us_per_cycle: f64,
 }
 
+/// How one closed loop ended (a test run's or an adapting loop's): what the adaptation
+/// comparison reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct LoopEnd {
+    pub(crate) rmse_after_fault: Option<f64>,
+    #[serde(with = "any_f64")]
+    pub(crate) max_error: f64,
+    pub(crate) diverged: bool,
+    /// Seconds outside the safety tube after the onset.
+    pub(crate) tube_s: f64,
+}
+
 /// One recorded test run, scored.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct TestRun {
@@ -142,11 +154,8 @@ pub(crate) struct TestRun {
     pub(crate) oc: Vec<Vec<Vec<f64>>>,
     pub(crate) error_cusum: Vec<f64>,
     pub(crate) innovation_cusum: Vec<f64>,
-    pub(crate) rmse_after_fault: Option<f64>,
-    #[serde(with = "any_f64")]
-    pub(crate) max_error: f64,
-    pub(crate) diverged: bool,
-    pub(crate) tube_s: f64,
+    #[serde(flatten)]
+    pub(crate) end: LoopEnd,
     #[serde(with = "any_f64")]
     pub(crate) controller_us: f64,
 }
@@ -158,11 +167,8 @@ pub(crate) struct AdaptRun {
     pub(crate) scenario: String,
     pub(crate) how: String,
     pub(crate) seed: u64,
-    pub(crate) rmse_after_fault: Option<f64>,
-    #[serde(with = "any_f64")]
-    pub(crate) max_error: f64,
-    pub(crate) diverged: bool,
-    pub(crate) tube_s: f64,
+    #[serde(flatten)]
+    pub(crate) end: LoopEnd,
 }
 
 /// A run figure drawn by the shard holding its run.

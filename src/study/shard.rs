@@ -451,10 +451,12 @@ fn adapting_loops(
                 scenario: f.clone(),
                 how: a.label().to_string(),
                 seed,
-                rmse_after_fault: o.rmse_after_fault,
-                max_error: o.max_error,
-                diverged: o.diverged,
-                tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+                end: LoopEnd {
+                    rmse_after_fault: o.rmse_after_fault,
+                    max_error: o.max_error,
+                    diverged: o.diverged,
+                    tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+                },
             }),
             Err(error) => failed.push(FailedItem {
                 index,
@@ -523,7 +525,7 @@ fn choose_policy_on_tune(
                     let adapted: Vec<f64> = runs
                         .iter()
                         .filter(|r| &r.scenario == f && r.how == a.label())
-                        .filter_map(|r| r.rmse_after_fault)
+                        .filter_map(|r| r.end.rmse_after_fault)
                         .collect();
                     match (mean(&adapted), mean(&fixed)) {
                         (Some(x), Some(y)) if y > 0.0 => Some(x / y),
@@ -691,10 +693,12 @@ fn score_tests(
             error_cusum: error_alarms(&classical.error, r, dt).map_err(cl)?,
             innovation_cusum: innovation_alarms(classical.innovation_threshold, r, dt)
                 .map_err(cl)?,
-            rmse_after_fault: s.outcome.rmse_after_fault,
-            max_error: s.outcome.max_error,
-            diverged: s.outcome.diverged,
-            tube_s: seconds_outside(&r.error, spec.tube, dt, fi.map_or(0.0, |i| onsets[i])),
+            end: LoopEnd {
+                rmse_after_fault: s.outcome.rmse_after_fault,
+                max_error: s.outcome.max_error,
+                diverged: s.outcome.diverged,
+                tube_s: seconds_outside(&r.error, spec.tube, dt, fi.map_or(0.0, |i| onsets[i])),
+            },
             controller_us: s.outcome.controller_us,
         });
     }
