@@ -8,7 +8,7 @@ use infotwin::batch::FailurePolicy;
 use infotwin::fit::{Labels, Recording};
 use infotwin::study::{
     self, toy_spec, Adapt, AdaptOutcome, Fault, Features, MergeError, Outcome, Plan, PlantProtocol,
-    Protocol, Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError,
+    Protocol, Recorded, SeedError, SeedRoles, Settings, Shard, Spec, StudyError, TrainSeeds,
 };
 use infotwin::twin::Twin;
 
@@ -393,10 +393,12 @@ fn parts_that_are_not_one_study_are_refused() {
 fn roles(edges: u64, r: [std::ops::Range<u64>; 7]) -> Result<SeedRoles, SeedError> {
     let [learn, calibrate, verify, tune, nominal_tune, test, nominal_test] = r;
     let roles = SeedRoles {
-        edges,
-        learn,
-        calibrate,
-        verify,
+        train: TrainSeeds {
+            edges,
+            learn,
+            calibrate,
+            verify,
+        },
         tune,
         nominal_tune,
         test,

@@ -52,7 +52,7 @@ pub use results::{
     Validation, VerdictRecord,
 };
 pub use run::{run, write_validation, Settings};
-pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard};
+pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard, TrainSeeds};
 pub use shard::run_shard;
 pub use train::TwinConfig;
 pub use verdicts::{delay_at_most, earlier_than, Side};

@@ -75,14 +75,10 @@ pub enum SeedError {
 /// ```
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SeedRoles {
-    /// The nominal run the bin edges are fitted on.
-    pub edges: u64,
-    /// Nominal runs the fleet baseline is learned on.
-    pub learn: Range<u64>,
-    /// Nominal runs the Gumbel laws are fitted on.
-    pub calibrate: Range<u64>,
-    /// Nominal runs held out of the Gumbel fit, for the verification factor.
-    pub verify: Range<u64>,
+    /// The nominal runs the twin is fitted on ([`FitData`](crate::fit::FitData)'s roles);
+    /// flattened: its keys stand beside the others'.
+    #[serde(flatten)]
+    pub train: TrainSeeds,
     /// Fault runs (severity 1, every fault) the choices are made on.
     pub tune: Range<u64>,
     /// Nominal runs whose false alarms the configuration choice counts.
@@ -98,6 +94,32 @@ fn first_overlap(a: &Range<u64>, b: &Range<u64>) -> Option<u64> {
     (lo < a.end.min(b.end)).then_some(lo)
 }
 
+/// The training seeds of a study: the nominal runs of each role of a
+/// [`FitData`](crate::fit::FitData).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrainSeeds {
+    /// The nominal run the bin edges are fitted on.
+    pub edges: u64,
+    /// Nominal runs the fleet baseline is learned on.
+    pub learn: Range<u64>,
+    /// Nominal runs the Gumbel laws are fitted on.
+    pub calibrate: Range<u64>,
+    /// Nominal runs held out of the Gumbel fit, for the verification factor.
+    pub verify: Range<u64>,
+}
+
+impl TrainSeeds {
+    /// The roles, by name, in the order a study records them.
+    fn named(&self) -> [(&'static str, Range<u64>); 4] {
+        [
+            ("edge", self.edges..self.edges.saturating_add(1)),
+            ("learning", self.learn.clone()),
+            ("calibration", self.calibrate.clone()),
+            ("verification", self.verify.clone()),
+        ]
+    }
+}
+
 /// `[first, last]` as a range.
 fn span(s: [u64; 2]) -> Range<u64> {
     s[0]..s[1].saturating_add(1)
@@ -111,11 +133,12 @@ pub(crate) fn first_last(r: &Range<u64>) -> [u64; 2] {
 impl SeedRoles {
     /// The roles, by name.
     fn named(&self) -> [(&'static str, Range<u64>); 8] {
+        let [e, l, c, v] = self.train.named();
         [
-            ("edge", self.edges..self.edges.saturating_add(1)),
-            ("learning", self.learn.clone()),
-            ("calibration", self.calibrate.clone()),
-            ("verification", self.verify.clone()),
+            e,
+            l,
+            c,
+            v,
             ("fault tuning", self.tune.clone()),
             ("nominal tuning", self.nominal_tune.clone()),
             ("fault test", self.test.clone()),
@@ -187,10 +210,12 @@ impl SeedRoles {
             (u64::MAX, u64::MAX, u64::MAX, u64::MAX, u64::MAX)
         };
         let roles = SeedRoles {
-            edges: p.edges,
-            learn: first(span(p.learn), l),
-            calibrate: first(span(p.calibrate), c),
-            verify: first(span(p.verify), v),
+            train: TrainSeeds {
+                edges: p.edges,
+                learn: first(span(p.learn), l),
+                calibrate: first(span(p.calibrate), c),
+                verify: first(span(p.verify), v),
+            },
             tune: first(span(p.tune), t),
             nominal_tune: first(span(p.nominal_tune), nt),
             test: seed_start..test_end,
@@ -209,12 +234,7 @@ impl SeedRoles {
             [lo, hi.saturating_sub(1)]
         };
         SeedSpans {
-            train: lo_hi(&[
-                self.edges..self.edges.saturating_add(1),
-                self.learn.clone(),
-                self.calibrate.clone(),
-                self.verify.clone(),
-            ]),
+            train: lo_hi(&self.train.named().map(|(_, r)| r)),
             tune: lo_hi(&[self.tune.clone(), self.nominal_tune.clone()]),
             test: first_last(&self.test),
             nominal_test: first_last(&self.nominal_test),

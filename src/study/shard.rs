@@ -107,13 +107,14 @@ struct Jobs {
 impl Jobs {
     fn new(roles: &SeedRoles, faults: &Faults, shard: Shard) -> Self {
         let nominal = |s| ("nominal".to_string(), 0.0, s);
-        let mut training: Vec<Job> = vec![nominal(roles.edges)];
+        let mut training: Vec<Job> = vec![nominal(roles.train.edges)];
         training.extend(
             roles
+                .train
                 .learn
                 .clone()
-                .chain(roles.calibrate.clone())
-                .chain(roles.verify.clone())
+                .chain(roles.train.calibrate.clone())
+                .chain(roles.train.verify.clone())
                 .map(nominal),
         );
         for (f, _, _) in faults {
@@ -243,9 +244,9 @@ fn record_loops(
         |v: Vec<Recorded>| -> Vec<Recording> { v.into_iter().map(|r| r.recording).collect() };
     let training = FitData {
         edges: vec![edges.recording],
-        learning: recordings(take(count(roles.learn.clone()))),
-        calibration: recordings(take(count(roles.calibrate.clone()))),
-        verification: recordings(take(count(roles.verify.clone()))),
+        learning: recordings(take(count(roles.train.learn.clone()))),
+        calibration: recordings(take(count(roles.train.calibrate.clone()))),
+        verification: recordings(take(count(roles.train.verify.clone()))),
     };
     let tuning = take(n_faults * count(roles.tune.clone()));
     let tuning_nominal = take(count(roles.nominal_tune.clone()));
