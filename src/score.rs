@@ -301,14 +301,8 @@ pub fn score_fault(
 #[derive(Clone, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct RunScore {
-    /// Scenario name.
-    pub scenario: String,
-    /// Fault severity (0 for nominal).
-    pub severity: f64,
-    /// Seed of the run.
-    pub seed: Option<u64>,
-    /// The cause a diagnosis should name.
-    pub expected_cause: Option<String>,
+    /// The run's labels (scenario, severity, onset, the cause a diagnosis should name, seed).
+    pub labels: Labels,
     /// Duration of the run, s.
     pub duration_s: f64,
     /// Alarm events in the whole run.
@@ -336,10 +330,7 @@ pub fn score_run(
         None => None,
     };
     Ok(RunScore {
-        scenario: labels.scenario.clone(),
-        severity: labels.severity,
-        seed: labels.seed,
-        expected_cause: labels.cause.clone(),
+        labels: labels.clone(),
         duration_s,
         alarms: alarms.len(),
         fault,
@@ -479,7 +470,7 @@ pub fn diagnosis_by_cause<'a>(
 ) -> Vec<DiagnosisSummary> {
     let mut rows: BTreeMap<String, (DiagnosisSummary, BTreeMap<String, usize>)> = BTreeMap::new();
     for r in runs {
-        let (Some(f), Some(expected)) = (&r.fault, &r.expected_cause) else {
+        let (Some(f), Some(expected)) = (&r.fault, &r.labels.cause) else {
             continue;
         };
         let (row, named) = rows.entry(expected.clone()).or_insert_with(|| {

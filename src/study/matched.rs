@@ -76,7 +76,10 @@ pub(crate) fn curves(
                 per_scale
                     .iter()
                     .map(|s| {
-                        Delays::from_scores(s.iter().filter(|r| &r.scenario == name), fz.deadline_s)
+                        Delays::from_scores(
+                            s.iter().filter(|r| &r.labels.scenario == name),
+                            fz.deadline_s,
+                        )
                     })
                     .collect(),
             );
