@@ -39,8 +39,8 @@ use infotwin::runner::stats::{median_p99, quantile_sorted, rms};
 use infotwin::runner::{no_hook, ClosedLoop, Cycle, RunnerError, StopReason, TwinStopReason};
 use infotwin::signal::{Cause, TwinSignal};
 use infotwin::traits::{
-    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, Parameter,
-    ParameterSpec, Placement, Plant, PlantError, StateEstimator,
+    Adjustment, BinCounters, ControlReport, Controller, Discretizer, EstimatorError, InputError,
+    Parameter, ParameterSpec, Placement, Plant, PlantError, StateEstimator,
 };
 use infotwin::twin::{
     channel_health, Baseline, BaselineLearner, Calibrator, ChannelLayout, ChannelSpec, Detector,
@@ -887,7 +887,7 @@ proptest! {
         let mut policy = PaperPolicy::new(PaperSettings::default()).unwrap();
         let mut out = Vec::new();
         for (t, dt, alarm, current, baseline) in signals {
-            let sig = TwinSignal { time_s: t, channel: 0, current, baseline, alarm, cause: alarm.then_some(Cause::Unknown) };
+            let sig = TwinSignal { time_s: t, channel: 0, current, baseline, alarm, cause: alarm.then_some(Cause::Unknown), crossings: infotwin::signal::Crossings::NONE };
             fb.update(t, dt, &[sig], &mut policy, &mut out);
             for st in fb.states() {
                 prop_assert!(st.value >= st.spec.min && st.value <= st.spec.max);
@@ -1600,7 +1600,7 @@ proptest! {
         let causes = [Cause::Unknown, Cause::PredictionModelError, Cause::ModelMismatch,
             Cause::EnvironmentChange, Cause::ConstraintsTooTight, Cause::Unknown, Cause::Unknown];
         for (current, baseline, alarm, cause) in signals {
-            let sig = TwinSignal { time_s: 0.0, channel: 0, current, baseline, alarm, cause: alarm.then_some(causes[cause as usize]) };
+            let sig = TwinSignal { time_s: 0.0, channel: 0, current, baseline, alarm, cause: alarm.then_some(causes[cause as usize]), crossings: infotwin::signal::Crossings::NONE };
             for p in &mut policies {
                 let mut out = Vec::new();
                 p.propose(&sig, &states, &mut out);
@@ -1979,10 +1979,10 @@ fn check_cycle(
             prop_assert!(c.twin.len() <= 2);
             if matches!(
                 c.estimator_error,
-                Some(EstimatorError::NonFinite {
+                Some(EstimatorError::Input(InputError::NonFinite {
                     what: "measurement",
                     ..
-                })
+                }))
             ) {
                 *rejected += 1;
             }
@@ -2253,6 +2253,8 @@ fn hand_cycle<'a>(
         alerts,
         unmonitored,
         dropped: false,
+        period_s: 0.02,
+        twin_tick: true,
         estimator_error,
         refused_adjustments: 0,
         controller_ns: ns.0,
@@ -2309,7 +2311,7 @@ proptest! {
         for (k, (t, values, dets, applied, unmonitored, bad, ns)) in cycles.iter().enumerate() {
             let applied: Vec<Adjustment> = applied.iter().map(|&(parameter, value)| Adjustment { parameter, value }).collect();
             let alerts = [Alert::twin_stopped(*t)];
-            let err = bad.then_some(EstimatorError::NonFinite { what: "measurement", index: 0 });
+            let err = bad.then_some(EstimatorError::Input(InputError::NonFinite { what: "measurement", index: 0 }));
             let c = hand_cycle(k as u64, *t, values, dets, &applied, &alerts[..*unmonitored as usize], *unmonitored, err, *ns);
             rec.record(&c);
             detections += dets.len();

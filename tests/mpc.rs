@@ -8,7 +8,7 @@ use infotwin::mpc::{
     RiccatiSettings, TerminalCost,
 };
 use infotwin::traits::{
-    Adjustment, Controller, ControllerError, Parameter, ParameterSpec, SolveStatus,
+    Adjustment, Controller, ControllerError, InputError, Parameter, ParameterSpec, SolveStatus,
 };
 
 // ------------------------------------------------ allocation counter (this thread only)
@@ -46,14 +46,9 @@ fn double_integrator(ts: f64) -> LinearModel {
     LinearModel::new(2, 1, &[1.0, ts, 0.0, 1.0], &[0.5 * ts * ts, ts], ts).unwrap()
 }
 
+/// An envelope without a rate limit.
 fn spec(parameter: Parameter, nominal: f64, min: f64, max: f64) -> ParameterSpec {
-    ParameterSpec {
-        parameter,
-        nominal,
-        min,
-        max,
-        max_rate_per_s: f64::INFINITY,
-    }
+    ParameterSpec::new(parameter, nominal, min, max, f64::INFINITY)
 }
 
 fn assert_close(a: &[f64], b: &[f64], tol: f64) {
@@ -467,31 +462,31 @@ fn bad_inputs_are_errors_and_change_nothing() {
     let mut u = [42.0];
     assert_eq!(
         mpc.compute(&[f64::NAN, 0.0], &[0.0; 3], &mut u),
-        Err(ControllerError::NonFinite {
+        Err(ControllerError::Input(InputError::NonFinite {
             what: "estimate",
             index: 0
-        })
+        }))
     );
     assert_eq!(
         mpc.compute(&[0.0, 0.0], &[0.0, f64::INFINITY, 0.0], &mut u),
-        Err(ControllerError::NonFinite {
+        Err(ControllerError::Input(InputError::NonFinite {
             what: "reference",
             index: 1
-        })
+        }))
     );
     assert!(matches!(
         mpc.compute(&[0.0], &[0.0; 3], &mut u),
-        Err(ControllerError::DimensionMismatch {
+        Err(ControllerError::Input(InputError::DimensionMismatch {
             what: "estimate",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         mpc.compute(&[0.0; 2], &[0.0; 2], &mut u),
-        Err(ControllerError::DimensionMismatch {
+        Err(ControllerError::Input(InputError::DimensionMismatch {
             what: "reference",
             ..
-        })
+        }))
     ));
     assert_eq!(u, [42.0]);
     assert_eq!(mpc.cycles(), 0);

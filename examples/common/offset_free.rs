@@ -5,8 +5,14 @@
 
 use infotwin::mpc::LinearMpc;
 use infotwin::traits::{
-    Adjustment, ControlResult, Controller, ControllerError, Parameter, ParameterSpec,
+    Adjustment, ControlResult, Controller, ControllerError, InputError, Parameter, ParameterSpec,
 };
+
+/// The envelope of the MPC's sampling time (eq. 11): nominal `nominal_s`, shortened down to
+/// `min_s`, never lengthened, by at most 0.01 s per second.
+pub const fn sampling_time_envelope(nominal_s: f64, min_s: f64) -> ParameterSpec {
+    ParameterSpec::new(Parameter::SamplingTime, nominal_s, min_s, nominal_s, 0.01)
+}
 
 /// What a plant adds around the MPC; [`OffsetFree`] does the rest (the slices' checks, the
 /// solve, the observer's update).
@@ -14,10 +20,9 @@ pub trait Law {
     /// Estimate, reference and action sizes.
     const DIMS: (usize, usize, usize);
     /// Indices into the MPC's optimizer inputs of the one-step residuals the observer
-    /// integrates, one per disturbance it estimates: `d̂ ← d̂ + g·r/DT_S`.
+    /// integrates, one per disturbance it estimates: `d̂ ← d̂ + g·r/Ts` (`Ts` the MPC's
+    /// sampling time in force).
     const RESIDUALS: &'static [usize];
-    /// Control period, s.
-    const DT_S: f64;
     /// The MPC's error input (its target is 0) from a checked `estimate` and finite
     /// `reference`.
     fn error(&mut self, mpc: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]);
@@ -39,6 +44,9 @@ pub struct OffsetFree<L> {
     target: Vec<f64>,
     /// The MPC's optimizer inputs, read for the residuals.
     inputs: Vec<f64>,
+    /// The MPC's adjustable parameters and, once [`observer_envelope`](Self::observer_envelope)
+    /// set it, the observer's gain.
+    specs: Vec<ParameterSpec>,
 }
 
 impl<L: Law> OffsetFree<L> {
@@ -49,6 +57,7 @@ impl<L: Law> OffsetFree<L> {
             error: vec![0.0; mpc.state_dim()],
             target: vec![0.0; mpc.reference_dim()],
             inputs: vec![0.0; mpc.optimizer_input_dim()],
+            specs: mpc.parameters().to_vec(),
             mpc,
             law,
             dob_gain: 0.0,
@@ -80,6 +89,23 @@ impl<L> OffsetFree<L> {
         self
     }
 
+    /// Makes the observer's gain adjustable by the twin
+    /// ([`Parameter::DisturbanceObserverGain`]): nominal 0 (off), envelope `[0, 2·gain]` so
+    /// that the cause-routed policy engages it at `gain` (half way), changing by at most
+    /// `gain` per second.
+    pub fn observer_envelope(mut self, gain: f64) -> Self {
+        self.specs
+            .retain(|s| s.parameter != Parameter::DisturbanceObserverGain);
+        self.specs.push(ParameterSpec {
+            parameter: Parameter::DisturbanceObserverGain,
+            nominal: 0.0,
+            min: 0.0,
+            max: 2.0 * gain,
+            max_rate_per_s: gain,
+        });
+        self
+    }
+
     /// Sets the disturbance observer's gain during a run (see
     /// [`with_disturbance_observer`](Self::with_disturbance_observer)); its estimate starts
     /// from where it is (zero if it was off).
@@ -108,19 +134,20 @@ impl<L: Law> Controller for OffsetFree<L> {
         action: &mut [f64],
     ) -> ControlResult {
         let (nx, nr, nu) = L::DIMS;
-        ControllerError::check_len("estimate", estimate, nx)?;
-        ControllerError::check_len("reference", reference, nr)?;
-        ControllerError::check_len("action", action, nu)?;
-        ControllerError::check_finite("reference", reference)?;
+        InputError::check_len("estimate", estimate, nx)?;
+        InputError::check_len("reference", reference, nr)?;
+        InputError::check_len("action", action, nu)?;
+        InputError::check_finite("reference", reference)?;
         self.law
             .error(&self.mpc, estimate, reference, &mut self.error);
         let report = self.mpc.compute(&self.error, &self.target, action)?;
         if self.dob_gain > 0.0 {
+            let ts = self.mpc.sampling_time_s();
             self.mpc.optimizer_inputs(&mut self.inputs);
             for (d, &i) in self.d_hat.iter_mut().zip(L::RESIDUALS) {
                 let r = self.inputs[i];
                 if r.is_finite() {
-                    *d += self.dob_gain * r / L::DT_S;
+                    *d += self.dob_gain * r / ts;
                 }
             }
         }
@@ -137,14 +164,38 @@ impl<L: Law> Controller for OffsetFree<L> {
     }
 
     fn parameters(&self) -> &[ParameterSpec] {
-        self.mpc.parameters()
+        &self.specs
     }
 
     fn parameter_value(&self, parameter: Parameter) -> Option<f64> {
-        self.mpc.parameter_value(parameter)
+        match parameter {
+            Parameter::DisturbanceObserverGain => self
+                .specs
+                .iter()
+                .any(|s| s.parameter == parameter)
+                .then_some(self.dob_gain),
+            _ => self.mpc.parameter_value(parameter),
+        }
     }
 
     fn apply(&mut self, adjustment: &Adjustment) -> Result<(), ControllerError> {
-        self.mpc.apply(adjustment)
+        let p = adjustment.parameter;
+        if p != Parameter::DisturbanceObserverGain {
+            return self.mpc.apply(adjustment);
+        }
+        let Some(s) = self.specs.iter().find(|s| s.parameter == p) else {
+            return Err(ControllerError::UnsupportedParameter(p));
+        };
+        let v = adjustment.value;
+        if !(v >= s.min && v <= s.max) {
+            return Err(ControllerError::OutOfBounds {
+                parameter: p,
+                value: v,
+                min: s.min,
+                max: s.max,
+            });
+        }
+        self.dob_gain = v;
+        Ok(())
     }
 }

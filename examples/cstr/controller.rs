@@ -24,13 +24,18 @@ use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{Parameter, ParameterSpec};
 
-use infotwin::adapt::{Equation, Regressor};
+use infotwin::adapt::Equation;
 
 use crate::offset_free::{Law, OffsetFree};
 use crate::plant::{CstrParams, MEASUREMENT_NOISE, TC_RANGE_K, TC_RATE_K_PER_MIN};
+use crate::run::Balance;
 
 /// Control period, s (0.05 min).
 pub const CONTROL_DT_S: f64 = 3.0;
+/// Shortest control period eq. 11 may set, s.
+pub const MIN_CONTROL_DT_S: f64 = 1.5;
+/// The grid of control periods, s.
+pub const CONTROL_GRID_S: f64 = 0.5;
 /// Operating point `(C_A` mol/L, `T` K, `T_c` K`)`: the classic unstable steady state.
 pub const OPERATING_POINT: (f64, f64, f64) = (0.5, 350.0, 300.0);
 /// Prediction horizon, steps (1.5 min).
@@ -59,7 +64,7 @@ pub fn mpc_model(p: &CstrParams) -> Result<ContinuousModel, infotwin::model::Mod
 }
 
 /// What the twin may adjust, and within which envelope.
-const ENVELOPES: [ParameterSpec; 5] = {
+const ENVELOPES: [ParameterSpec; 6] = {
     use Parameter::*;
     [
         ParameterSpec::new(PredictionHorizon, HORIZON as f64, 10.0, 60.0, 0.5),
@@ -67,6 +72,8 @@ const ENVELOPES: [ParameterSpec; 5] = {
         ParameterSpec::new(DragCoefficient, 1.0, 0.5, 1.5, 0.005),
         ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 0.02),
         ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 0.02),
+        // eq. 11: down to 1.5 s, on a 0.5 s grid
+        crate::offset_free::sampling_time_envelope(CONTROL_DT_S, MIN_CONTROL_DT_S),
     ]
 };
 
@@ -132,7 +139,6 @@ impl Law for Reactor {
     const DIMS: (usize, usize, usize) = (2, 1, 1);
     /// The residual of `T`.
     const RESIDUALS: &'static [usize] = &[3];
-    const DT_S: f64 = CONTROL_DT_S;
 
     fn error(&mut self, mpc: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]) {
         let (ca_ff, tc_ff) = self.feed_forward(mpc, reference[0]);
@@ -140,11 +146,11 @@ impl Law for Reactor {
         error.copy_from_slice(&[estimate[0] - ca_ff, estimate[1] - reference[0]]);
     }
 
-    fn action(&mut self, _: &LinearMpc, _: &[f64], d_hat: &[f64], action: &mut [f64]) {
+    fn action(&mut self, mpc: &LinearMpc, _: &[f64], d_hat: &[f64], action: &mut [f64]) {
         let gamma = self.params.ua / (self.params.v * self.params.rho * self.params.cp) * PER_MIN;
         let mut tc = (self.tc_ff + action[0] - d_hat[0] / gamma).clamp(TC_RANGE_K.0, TC_RANGE_K.1);
         if let Some(last) = self.last {
-            let max_move = TC_RATE_K_PER_MIN * CONTROL_DT_S / 60.0;
+            let max_move = TC_RATE_K_PER_MIN * mpc.sampling_time_s() / 60.0;
             tc = tc.clamp(last - max_move, last + max_move);
         }
         self.last = Some(tc);
@@ -221,11 +227,7 @@ pub struct ActivityRegressor {
     pub params: CstrParams,
 }
 
-impl Regressor for ActivityRegressor {
-    fn parameter(&self) -> Parameter {
-        Parameter::DragCoefficient
-    }
-
+impl Balance for ActivityRegressor {
     fn equations(&self, x: &[f64], _u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
         if x.len() < 2 || x_next.len() < 2 {
             return;

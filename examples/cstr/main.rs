@@ -33,7 +33,7 @@ mod tests;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{AdaptationPolicy, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError, TimeSeries};
 use infotwin::runner::Cycle;
@@ -73,6 +73,7 @@ impl RunPlant for Reactor {
     const UNIT_S: f64 = 60.0;
     const UNIT: &'static str = "min";
     const DT_S: f64 = CONTROL_DT_S;
+    const BASE_S: f64 = controller::CONTROL_GRID_S;
     const SIZES: (usize, usize, usize) = (6, 1, 2);
     /// Per cycle: a 1 min time constant at 3 s.
     const DOB_GAIN: f64 = 0.05;
@@ -90,16 +91,13 @@ impl RunPlant for Reactor {
     const REIDENT: &'static str =
         "event-triggered re-identification of the catalyst activity by least squares";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
-        let params = CstrParams::default();
-        let activity = controller::ActivityRegressor { params };
-        let settings = ReidentSettings {
-            capacity: 200,
-            ..ReidentSettings::default()
-        };
-        Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(activity),
-            settings,
-        )?))
+        let (activity, settings) = activity_fit();
+        run::reident(activity, settings)
+    }
+    /// The catalyst activity's regressor beside the disturbance observer.
+    fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        let (activity, settings) = activity_fit();
+        run::cause_routed(activity, settings)
     }
     const NOISE_RATE_PER_S: f64 = 0.02;
     const CHANNELS: &'static [(&'static str, usize, usize)] =
@@ -121,8 +119,9 @@ impl RunPlant for Reactor {
         let params = CstrParams::default();
         let (ca0, t0, tc0) = OPERATING_POINT;
         let estimator = controller::estimator(params, [ca0, t0], tc0)?;
-        let mpc =
-            CstrMpc::new(controller::mpc(&params)?, params).with_disturbance_observer(dob_gain);
+        let mpc = CstrMpc::new(controller::mpc(&params)?, params)
+            .with_disturbance_observer(dob_gain)
+            .observer_envelope(Self::DOB_GAIN);
         // the jacket starts at the operating point's coolant temperature
         Ok((
             Cstr::new(params, ca0, t0, tc0, seed),
@@ -224,4 +223,16 @@ fn validate(v: &cli::ValidateArgs) -> Result<(), Box<dyn Error + Send + Sync>> {
 
 fn main() {
     run::main::<Reactor>(validate);
+}
+
+/// The catalyst activity's regressor and its fit settings (200 equations: 10 min at 3 s).
+fn activity_fit() -> (controller::ActivityRegressor, ReidentSettings) {
+    let activity = controller::ActivityRegressor {
+        params: CstrParams::default(),
+    };
+    let settings = ReidentSettings {
+        capacity: 200,
+        ..ReidentSettings::default()
+    };
+    (activity, settings)
 }

@@ -19,14 +19,19 @@ use infotwin::estimate::KalmanFilter;
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::{Parameter, ParameterSpec};
 
-use infotwin::adapt::{Equation, Regressor};
+use infotwin::adapt::Equation;
 
 use crate::offset_free::{Law, OffsetFree};
 use crate::plant::QuadParams;
+use crate::run::Balance;
 use crate::sensors::{SensorNoise, MEASUREMENT_DIM};
 
 /// Control period, s (50 Hz).
 pub const CONTROL_DT_S: f64 = 0.02;
+/// Shortest control period eq. 11 may set, s (100 Hz).
+pub const MIN_CONTROL_DT_S: f64 = 0.01;
+/// The grid of control periods, s: the inner attitude loop's step (500 Hz).
+pub const CONTROL_GRID_S: f64 = 0.002;
 /// States of the MPC model: position (3), velocity (3).
 pub const NX: usize = 6;
 /// Inputs: world-frame acceleration command (3), m/s².
@@ -56,7 +61,7 @@ pub fn translational_model(mass_kg: f64) -> Result<ContinuousModel, infotwin::mo
 }
 
 /// What the twin may adjust, and within which envelope.
-const ENVELOPES: [ParameterSpec; 5] = {
+const ENVELOPES: [ParameterSpec; 6] = {
     use Parameter::*;
     [
         ParameterSpec::new(PredictionHorizon, HORIZON as f64, 10.0, 60.0, 10.0),
@@ -64,6 +69,8 @@ const ENVELOPES: [ParameterSpec; 5] = {
         ParameterSpec::new(DragCoefficient, DRAG_NOMINAL, 0.0, 0.2, 0.05),
         ParameterSpec::new(StateWeightScale, 1.0, 0.25, 4.0, 1.0),
         ParameterSpec::new(InputWeightScale, 1.0, 0.25, 4.0, 1.0),
+        // eq. 11: down to 100 Hz, on the inner loop's 2 ms grid
+        crate::offset_free::sampling_time_envelope(CONTROL_DT_S, MIN_CONTROL_DT_S),
     ]
 };
 
@@ -115,7 +122,6 @@ impl Law for Tracking {
     const DIMS: (usize, usize, usize) = (NX, NX + NU, NU);
     /// The velocity residuals.
     const RESIDUALS: &'static [usize] = &[NX + 3, NX + 4, NX + 5];
-    const DT_S: f64 = CONTROL_DT_S;
 
     fn error(&mut self, _: &LinearMpc, estimate: &[f64], reference: &[f64], error: &mut [f64]) {
         for i in 0..NX {
@@ -204,11 +210,7 @@ pub struct DragRegressor {
     pub mass_kg: f64,
 }
 
-impl Regressor for DragRegressor {
-    fn parameter(&self) -> Parameter {
-        Parameter::DragCoefficient
-    }
-
+impl Balance for DragRegressor {
     fn equations(&self, x: &[f64], u: &[f64], x_next: &[f64], sink: &mut dyn FnMut(Equation)) {
         if x.len() < 6 || x_next.len() < 6 || u.len() < 3 {
             return;

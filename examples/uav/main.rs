@@ -40,7 +40,7 @@ mod wind;
 use std::error::Error;
 use std::path::Path;
 
-use infotwin::adapt::{AdaptationPolicy, ReidentSettings, ReidentificationPolicy};
+use infotwin::adapt::{AdaptationPolicy, CauseRoutedPolicy, CauseRoutedSettings, ReidentSettings};
 use infotwin::estimate::KalmanFilter;
 use infotwin::report::{Marker, ReportError};
 use infotwin::runner::Cycle;
@@ -76,6 +76,7 @@ impl RunPlant for Uav {
     const UNIT_S: f64 = 1.0;
     const UNIT: &'static str = "s";
     const DT_S: f64 = CONTROL_DT_S;
+    const BASE_S: f64 = controller::CONTROL_GRID_S;
     const SIZES: (usize, usize, usize) = (2 * NX + 2, NU, NX);
     /// Per cycle: a 1 s time constant at 50 Hz.
     const DOB_GAIN: f64 = 0.02;
@@ -93,11 +94,16 @@ impl RunPlant for Uav {
         "event-triggered re-identification: the twin says when and which, least squares how much";
     fn reident() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
         let mass_kg = VehicleConfig::default().params.mass_kg;
-        let drag = controller::DragRegressor { mass_kg };
-        let settings = ReidentSettings::default();
-        Ok(Box::new(ReidentificationPolicy::new(
-            Box::new(drag),
-            settings,
+        run::reident(
+            controller::DragRegressor { mass_kg },
+            ReidentSettings::default(),
+        )
+    }
+    /// No regressor: the drag the re-identification fits is not what a payload or a motor
+    /// fault changes; the disturbance observer answers a model mismatch.
+    fn cause_routed() -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        Ok(Box::new(CauseRoutedPolicy::new(
+            CauseRoutedSettings::default(),
         )?))
     }
     const NOISE_RATE_PER_S: f64 = 1.0;
@@ -125,7 +131,8 @@ impl RunPlant for Uav {
         let mass_kg = config.params.mass_kg;
         let estimator = controller::estimator(&config.params, &config.sensor_noise, p0)?;
         let mpc = TrackingMpc::new(controller::mpc(&config.params)?, mass_kg)
-            .with_disturbance_observer(dob_gain);
+            .with_disturbance_observer(dob_gain)
+            .observer_envelope(Self::DOB_GAIN);
         Ok((Vehicle::new(config, p0, seed), estimator, mpc, None))
     }
     fn apply(scenario: Scenario, t_s: f64, severity: f64, plant: &mut Vehicle) {

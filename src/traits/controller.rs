@@ -1,3 +1,5 @@
+use super::InputError;
+
 /// Outcome of one control computation (a numerical outcome, not an error).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[non_exhaustive]
@@ -85,8 +87,8 @@ pub struct CustomParameter {
     pub unit: &'static str,
 }
 
-/// A tunable controller parameter the twin may adjust (the paper's eq. 8–12 and the cost
-/// weights beside eq. 8).
+/// A tunable controller (or estimator) parameter the twin may adjust: the paper's eq. 8–12,
+/// the cost weights beside eq. 8, and the remedies of the cause-routed policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[non_exhaustive]
 pub enum Parameter {
@@ -107,6 +109,15 @@ pub enum Parameter {
     /// Scale on the prediction model's input matrix `B` (input effectiveness: 1 nominal, 0.5
     /// an actuator delivering half its command), dimensionless.
     ActuatorGain,
+    /// Gain of a disturbance observer (offset-free control), dimensionless: 0 off, larger
+    /// faster. The cause-routed policy's remedy for a model mismatch when no model parameter
+    /// can be re-identified.
+    DisturbanceObserverGain,
+    /// Scale on the estimator's nominal measurement-noise covariance `R`, dimensionless (1
+    /// nominal, larger: trust the measurements less). Goes to the estimator
+    /// ([`StateEstimator::set_measurement_noise_scale`](super::StateEstimator::set_measurement_noise_scale)),
+    /// not the controller. The cause-routed policy's remedy for sensor degradation.
+    MeasurementNoiseScale,
     /// A parameter defined by the user's controller, under its own name and unit.
     Custom(CustomParameter),
 }
@@ -123,6 +134,8 @@ impl Parameter {
             Parameter::StateWeightScale => "state_weight_scale",
             Parameter::InputWeightScale => "input_weight_scale",
             Parameter::ActuatorGain => "actuator_gain",
+            Parameter::DisturbanceObserverGain => "disturbance_observer_gain",
+            Parameter::MeasurementNoiseScale => "measurement_noise_scale",
             Parameter::Custom(c) => c.name,
         }
     }
@@ -138,7 +151,9 @@ impl Parameter {
             | Parameter::EstimatorNoiseScale
             | Parameter::StateWeightScale
             | Parameter::InputWeightScale
-            | Parameter::ActuatorGain => "",
+            | Parameter::ActuatorGain
+            | Parameter::DisturbanceObserverGain
+            | Parameter::MeasurementNoiseScale => "",
             Parameter::Custom(c) => c.unit,
         }
     }
@@ -203,24 +218,13 @@ pub struct Adjustment {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ControllerError {
-    /// A slice has the wrong length.
-    #[error("{what}: expected {expected} values, got {got}")]
-    DimensionMismatch {
-        /// Which slice.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Given length.
-        got: usize,
-    },
-    /// An estimate or reference value is NaN or ±∞.
-    #[error("{what} value {index} is not finite")]
-    NonFinite {
-        /// Which slice.
-        what: &'static str,
-        /// Index of the bad value.
-        index: usize,
-    },
+    /// A slice has the wrong length, or the estimate or reference holds a NaN or ±∞.
+    ///
+    /// (Since issue 11 the two slice checks are one [`InputError`] shared with
+    /// [`EstimatorError`](super::EstimatorError); they were the variants `DimensionMismatch`
+    /// and `NonFinite` of this enum.)
+    #[error(transparent)]
+    Input(#[from] InputError),
     /// The controller does not expose this parameter.
     #[error("parameter {0} is not adjustable on this controller")]
     UnsupportedParameter(Parameter),
@@ -245,46 +249,6 @@ pub enum ControllerError {
         /// The value that was tried.
         value: f64,
     },
-}
-
-impl ControllerError {
-    /// [`DimensionMismatch`](Self::DimensionMismatch) naming `what` unless `v` has `expected`
-    /// values.
-    ///
-    /// # Errors
-    /// That mismatch.
-    pub fn check_len(what: &'static str, v: &[f64], expected: usize) -> Result<(), Self> {
-        if v.len() != expected {
-            return Err(ControllerError::DimensionMismatch {
-                what,
-                expected,
-                got: v.len(),
-            });
-        }
-        Ok(())
-    }
-
-    /// [`NonFinite`](Self::NonFinite) naming `what` and the first NaN or ±∞ of `v`, if any.
-    ///
-    /// ```
-    /// use infotwin::traits::ControllerError;
-    ///
-    /// assert_eq!(ControllerError::check_finite("reference", &[1.0, 2.0]), Ok(()));
-    /// assert_eq!(
-    ///     ControllerError::check_finite("reference", &[1.0, f64::NAN]),
-    ///     Err(ControllerError::NonFinite { what: "reference", index: 1 })
-    /// );
-    /// assert!(ControllerError::check_len("action", &[1.0], 2).is_err());
-    /// ```
-    ///
-    /// # Errors
-    /// That value.
-    pub fn check_finite(what: &'static str, v: &[f64]) -> Result<(), Self> {
-        match v.iter().position(|x| !x.is_finite()) {
-            None => Ok(()),
-            Some(index) => Err(ControllerError::NonFinite { what, index }),
-        }
-    }
 }
 
 /// What [`Controller::compute`] returns: the cycle's report, or why the inputs were refused.
@@ -320,8 +284,8 @@ pub trait Controller {
     /// without an optimizer returns [`ControlReport::plain`].
     ///
     /// # Errors
-    /// [`ControllerError::DimensionMismatch`] or [`ControllerError::NonFinite`]; `action` is
-    /// then left unchanged.
+    /// [`ControllerError::Input`] (a slice of the wrong length, a non-finite value); `action`
+    /// is then left unchanged.
     fn compute(&mut self, estimate: &[f64], reference: &[f64], action: &mut [f64])
         -> ControlResult;
 
