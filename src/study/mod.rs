@@ -52,7 +52,7 @@ pub use results::{
     Validation, VerdictRecord,
 };
 pub use run::{run, write_validation, Settings};
-pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard};
+pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard, TrainSeeds};
 pub use shard::run_shard;
 pub use train::TwinConfig;
 pub use verdicts::{delay_at_most, earlier_than, Side};
@@ -143,6 +143,25 @@ pub struct Spec {
     pub tube: f64,
     /// Unit of the tracking error (`"m"`, `"K"`).
     pub error_unit: String,
+}
+
+/// The small spec the crate's own tests plan with: plant `"toy"` at a 0.1 s period with
+/// `faults`, one feature set (`error`: feature 0 at lag 0, as `x`), lag 1, window 32, lags
+/// `[1]`, a 30 s per-run learning span and a 1 m tube.
+#[doc(hidden)]
+pub fn toy_spec(faults: Vec<Fault>) -> Spec {
+    Spec {
+        plant: "toy".into(),
+        dt_s: 0.1,
+        faults,
+        features: vec![Features::new("error", &[("x", 0, 0)])],
+        lag: 1,
+        window: 32,
+        lags: vec![1],
+        per_run_learn_s: 30.0,
+        tube: 1.0,
+        error_unit: "m".into(),
+    }
 }
 
 /// How a recorded (fixed-controller) loop ended, beside its [`Recording`].

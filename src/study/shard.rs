@@ -107,13 +107,14 @@ struct Jobs {
 impl Jobs {
     fn new(roles: &SeedRoles, faults: &Faults, shard: Shard) -> Self {
         let nominal = |s| ("nominal".to_string(), 0.0, s);
-        let mut training: Vec<Job> = vec![nominal(roles.edges)];
+        let mut training: Vec<Job> = vec![nominal(roles.train.edges)];
         training.extend(
             roles
+                .train
                 .learn
                 .clone()
-                .chain(roles.calibrate.clone())
-                .chain(roles.verify.clone())
+                .chain(roles.train.calibrate.clone())
+                .chain(roles.train.verify.clone())
                 .map(nominal),
         );
         for (f, _, _) in faults {
@@ -243,9 +244,9 @@ fn record_loops(
         |v: Vec<Recorded>| -> Vec<Recording> { v.into_iter().map(|r| r.recording).collect() };
     let training = FitData {
         edges: vec![edges.recording],
-        learning: recordings(take(count(roles.learn.clone()))),
-        calibration: recordings(take(count(roles.calibrate.clone()))),
-        verification: recordings(take(count(roles.verify.clone()))),
+        learning: recordings(take(count(roles.train.learn.clone()))),
+        calibration: recordings(take(count(roles.train.calibrate.clone()))),
+        verification: recordings(take(count(roles.train.verify.clone()))),
     };
     let tuning = take(n_faults * count(roles.tune.clone()));
     let tuning_nominal = take(count(roles.nominal_tune.clone()));
@@ -451,10 +452,12 @@ fn adapting_loops(
                 scenario: f.clone(),
                 how: a.label().to_string(),
                 seed,
-                rmse_after_fault: o.rmse_after_fault,
-                max_error: o.max_error,
-                diverged: o.diverged,
-                tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+                end: LoopEnd {
+                    rmse_after_fault: o.rmse_after_fault,
+                    max_error: o.max_error,
+                    diverged: o.diverged,
+                    tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+                },
             }),
             Err(error) => failed.push(FailedItem {
                 index,
@@ -523,7 +526,7 @@ fn choose_policy_on_tune(
                     let adapted: Vec<f64> = runs
                         .iter()
                         .filter(|r| &r.scenario == f && r.how == a.label())
-                        .filter_map(|r| r.rmse_after_fault)
+                        .filter_map(|r| r.end.rmse_after_fault)
                         .collect();
                     match (mean(&adapted), mean(&fixed)) {
                         (Some(x), Some(y)) if y > 0.0 => Some(x / y),
@@ -691,10 +694,12 @@ fn score_tests(
             error_cusum: error_alarms(&classical.error, r, dt).map_err(cl)?,
             innovation_cusum: innovation_alarms(classical.innovation_threshold, r, dt)
                 .map_err(cl)?,
-            rmse_after_fault: s.outcome.rmse_after_fault,
-            max_error: s.outcome.max_error,
-            diverged: s.outcome.diverged,
-            tube_s: seconds_outside(&r.error, spec.tube, dt, fi.map_or(0.0, |i| onsets[i])),
+            end: LoopEnd {
+                rmse_after_fault: s.outcome.rmse_after_fault,
+                max_error: s.outcome.max_error,
+                diverged: s.outcome.diverged,
+                tube_s: seconds_outside(&r.error, spec.tube, dt, fi.map_or(0.0, |i| onsets[i])),
+            },
             controller_us: s.outcome.controller_us,
         });
     }
