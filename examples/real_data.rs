@@ -681,5 +681,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("d04_te.csv") && e.contains("d09_te.csv"), "{e}");
+        // a policy allowing 10 % lets 2 of 21 (9.5 %) through
+        assert!(out.check(&FailurePolicy::new(0.10).unwrap()).is_ok());
     }
 }

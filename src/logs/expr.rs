@@ -142,8 +142,9 @@ mod tests {
         let e = Expr::resolve("1e-3-x", &has).unwrap();
         assert_eq!(e.left, Operand::Constant(1e-3));
         assert_eq!(e.eval(&|_| 1.0), 1e-3 - 1.0);
-        // two splits match: "a-b-x" = (a-b) - x or a - (b-x)? only "a-b" and "x" are columns
-        assert!(Expr::resolve("a-b-x", &has).is_ok());
+        // "a-b-x" splits at either '-': only "a-b" − "x" names two columns ("b-x" is none)
+        let e = Expr::resolve("a-b-x", &has).unwrap();
+        assert_eq!(e.columns(), ["a-b", "x"]);
         let e = Expr::resolve("1-2", &has).unwrap_err().to_string();
         assert!(e.contains("'1-2'"), "{e}");
         let e = Expr::resolve("q", &has).unwrap_err().to_string();
