@@ -142,10 +142,13 @@ fn detected_and_adapted(s: &serde_json::Map<String, serde_json::Value>) {
     assert!(!s["adaptations"].as_array().unwrap().is_empty(), "{s:?}");
 }
 
-/// A UAV flight with a fault the twin detects and adapts to within 30 s.
-const UAV: [&str; 6] = ["--scenario", "payload", "--seed", "3", "--duration", "30"];
-/// A CSTR run with a fault the twin detects and adapts to within 60 min.
-const CSTR: [&str; 6] = ["--scenario", "feed-temp", "--seed", "3", "--duration", "60"];
+/// A UAV flight with a fault the twin detects and adapts to within 60 s. (The default paper
+/// policy moves a law only while that law's own metric crosses its threshold, so the flight
+/// must run past the first detections: at 30 s this one has detected but not yet adapted.)
+const UAV: [&str; 6] = ["--scenario", "payload", "--seed", "3", "--duration", "60"];
+/// A CSTR run with a fault the twin detects and adapts to within 120 min (at 60 min it has
+/// detected but not yet adapted, for the same reason).
+const CSTR: [&str; 6] = ["--scenario", "feed-temp", "--seed", "3", "--duration", "120"];
 
 #[test]
 #[ignore = "builds the examples in release: cargo test --release --test determinism -- --ignored"]
