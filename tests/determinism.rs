@@ -148,7 +148,14 @@ fn detected_and_adapted(s: &serde_json::Map<String, serde_json::Value>) {
 const UAV: [&str; 6] = ["--scenario", "payload", "--seed", "3", "--duration", "60"];
 /// A CSTR run with a fault the twin detects and adapts to within 120 min (at 60 min it has
 /// detected but not yet adapted, for the same reason).
-const CSTR: [&str; 6] = ["--scenario", "feed-temp", "--seed", "3", "--duration", "120"];
+const CSTR: [&str; 6] = [
+    "--scenario",
+    "feed-temp",
+    "--seed",
+    "3",
+    "--duration",
+    "120",
+];
 
 #[test]
 #[ignore = "builds the examples in release: cargo test --release --test determinism -- --ignored"]
