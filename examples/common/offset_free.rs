@@ -133,10 +133,7 @@ impl<L: Law> Controller for OffsetFree<L> {
         reference: &[f64],
         action: &mut [f64],
     ) -> ControlResult {
-        let (nx, nr, nu) = L::DIMS;
-        InputError::check_len("estimate", estimate, nx)?;
-        InputError::check_len("reference", reference, nr)?;
-        InputError::check_len("action", action, nu)?;
+        self.check_compute_lengths(estimate, reference, action)?;
         InputError::check_finite("reference", reference)?;
         self.law
             .error(&self.mpc, estimate, reference, &mut self.error);

@@ -920,9 +920,7 @@ impl Controller for LinearMpc {
         action: &mut [f64],
     ) -> ControlResult {
         let (nx, nu, np) = (self.design.nx, self.design.nu, self.tuning.horizon);
-        InputError::check_len("estimate", estimate, nx)?;
-        InputError::check_len("reference", reference, nx + nu)?;
-        InputError::check_len("action", action, nu)?;
+        self.check_compute_lengths(estimate, reference, action)?;
         InputError::check_finite("estimate", estimate)?;
         InputError::check_finite("reference", reference)?;
         let (x_ref, u_ref) = reference.split_at(nx);

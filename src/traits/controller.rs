@@ -277,6 +277,25 @@ pub trait Controller {
     /// Length of the action [`compute`](Controller::compute) writes.
     fn action_dim(&self) -> usize;
 
+    /// Checks the three slices of [`compute`](Controller::compute) against
+    /// [`state_dim`](Controller::state_dim), [`reference_dim`](Controller::reference_dim) and
+    /// [`action_dim`](Controller::action_dim), in that order (an implementation's first lines).
+    ///
+    /// # Errors
+    /// [`ControllerError::Input`] with the first [`InputError::DimensionMismatch`], naming
+    /// `estimate`, `reference` or `action`.
+    fn check_compute_lengths(
+        &self,
+        estimate: &[f64],
+        reference: &[f64],
+        action: &[f64],
+    ) -> Result<(), ControllerError> {
+        InputError::check_len("estimate", estimate, self.state_dim())?;
+        InputError::check_len("reference", reference, self.reference_dim())?;
+        InputError::check_len("action", action, self.action_dim())?;
+        Ok(())
+    }
+
     /// Computes the action for this cycle into `action`.
     ///
     /// A numerical failure of the optimizer is not an error: it is reported in
