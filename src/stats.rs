@@ -380,6 +380,33 @@ impl Verdict {
             Verdict::NotDistinguishable
         }
     }
+
+    /// At least `k` of `verdicts` (a goal "on at least k faults"): met when `k` or more are
+    /// met, not met when fewer than `k` are even possibly met (met or not distinguishable),
+    /// not distinguishable otherwise. `k = 0` is met.
+    ///
+    /// ```
+    /// use infotwin::stats::Verdict::*;
+    /// use infotwin::stats::Verdict;
+    /// assert_eq!(Verdict::at_least_of(2, [Met, NotMet, Met]), Met);
+    /// assert_eq!(Verdict::at_least_of(2, [Met, NotMet, NotDistinguishable]), NotDistinguishable);
+    /// assert_eq!(Verdict::at_least_of(2, [Met, NotMet, NotMet]), NotMet);
+    /// assert_eq!(Verdict::at_least_of(1, []), NotMet);
+    /// ```
+    pub fn at_least_of(k: usize, verdicts: impl IntoIterator<Item = Verdict>) -> Verdict {
+        let (mut met, mut possible) = (0, 0);
+        for v in verdicts {
+            met += usize::from(v == Verdict::Met);
+            possible += usize::from(v != Verdict::NotMet);
+        }
+        if met >= k {
+            Verdict::Met
+        } else if possible < k {
+            Verdict::NotMet
+        } else {
+            Verdict::NotDistinguishable
+        }
+    }
 }
 
 #[cfg(test)]

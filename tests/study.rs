@@ -111,13 +111,20 @@ impl Plan for Toy {
         assert_eq!(twin.is_some(), how.uses_twin());
         // the "adapting" controllers differ in gain only: enough to be compared
         let k = match how {
+            Adapt::Fixed => 0.5,
             Adapt::Paper => 0.6,
-            Adapt::Reident => 0.7,
-            Adapt::Gated => 0.55,
-            Adapt::Classical => 0.8,
+            Adapt::PaperAnyAlarm => 0.7,
+            Adapt::CauseRouted => 0.55,
+            Adapt::OffsetFree => 0.8,
         };
         let r = self.fly(scenario, 1.0, seed, k);
-        let after = &r.error[(ONSET_S / DT) as usize..];
+        // a nominal run is scored over the whole run
+        let from = if scenario == "nominal" {
+            0
+        } else {
+            (ONSET_S / DT) as usize
+        };
+        let after = &r.error[from..];
         Ok(AdaptOutcome {
             rmse_after_fault: Some(
                 (after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt(),
@@ -125,6 +132,12 @@ impl Plan for Toy {
             max_error: r.error.iter().copied().fold(0.0, f64::max),
             diverged: false,
             error: r.error.clone(),
+            // the paper policy "changes the control period" once on odd seeds
+            adaptations: if how == Adapt::Paper && seed % 2 == 1 {
+                vec![("sampling_time_s".into(), 1)]
+            } else {
+                Vec::new()
+            },
         })
     }
 
@@ -151,6 +164,8 @@ fn protocol() -> Protocol {
             deadline_s: 10.0,
             nominal_test_runs_per_seed: 2,
             min_nominal_test_hours_per_seed: 0.05,
+            adaptation_must_beat: vec!["gain".into()],
+            sampling_time_adaptation: true,
         },
     );
     p
@@ -225,7 +240,50 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     assert!(json["nominal_test_hours"].as_f64().is_some_and(|h| h > 0.0));
     assert_eq!(json["adaptation"]["policy_chosen_on"], "tune");
     let verdicts = json["verdicts"].as_array().unwrap();
-    assert_eq!(verdicts.len(), 7);
+    // detection, two delays, two diagnoses, two of the chosen policy, and issue 14's six
+    // (the toy plant asks for the eq. 11 check)
+    assert_eq!(verdicts.len(), 13);
+    // the paper policy changed Ts on seed 1 of each fault (the toy's rule), none diverged
+    let ts = verdicts
+        .iter()
+        .find(|v| v["goal"].as_str().unwrap().contains("control period"))
+        .unwrap();
+    assert_eq!(ts["result"], "met", "{ts}");
+    // the adaptation ratios: ratio of means over the paired seeds, against the per-controller
+    // means of the scenario's details (computed separately)
+    let ad = &json["adaptation"];
+    assert_eq!(ad["nominal_seeds"], 2);
+    assert_eq!(ad["nominal"].as_array().unwrap().len(), 3);
+    for (f, sc) in ad["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(json["scenarios"].as_array().unwrap())
+    {
+        assert_eq!(f["seeds"], 2);
+        let mean = |k: &str| sc["rmse_after_fault"][k].as_f64().unwrap();
+        for pair in f["vs_fixed"].as_array().unwrap() {
+            let key = pair[0].as_str().unwrap();
+            let got = pair[1]["value"].as_f64().unwrap();
+            let want = mean(key) / mean("fixed");
+            assert!((got - want).abs() < 1e-12, "{key}: {got} vs {want}");
+        }
+        let cr = f["vs_offset_free"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p[0] == "cause_routed")
+            .unwrap();
+        let want = mean("cause_routed") / mean("offset_free");
+        assert!((cr[1]["value"].as_f64().unwrap() - want).abs() < 1e-12);
+        let paper_ts = f["sampling_time_runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p[0] == "paper_policy")
+            .unwrap();
+        assert_eq!(paper_ts[1], serde_json::json!([1, 0]));
+    }
     for v in verdicts {
         assert!(v["goal"].is_string());
         let r = v["result"].as_str().unwrap();

@@ -1141,7 +1141,8 @@ pub fn study_record<X: RunPlant>(
 }
 
 /// [`Plan::adapt`](infotwin::study::Plan::adapt) for a reference plant: one closed loop of
-/// `length` with the twin and the remedy `how`.
+/// `length` with the twin and the remedy `how` (a twin policy by its `--policy` name, the
+/// offset-free MPC, or the fixed MPC); a nominal run reports the RMSE of the whole run.
 pub fn study_adapt<X: RunPlant>(
     sc: &str,
     seed: u64,
@@ -1154,18 +1155,31 @@ pub fn study_adapt<X: RunPlant>(
     let mut setup = Setup::<X>::bare(scenario, seed, length);
     setup.twin = twin;
     match how {
-        Adapt::Paper => setup.adapt.policy = Some("paper".into()),
-        Adapt::Reident => setup.adapt.policy = Some("reident".into()),
-        Adapt::Gated => setup.adapt.dob_on_alarm = true,
-        Adapt::Classical => setup.adapt.dob_gain = X::DOB_GAIN,
+        Adapt::Fixed => {}
+        Adapt::OffsetFree => setup.adapt.dob_gain = X::DOB_GAIN,
+        twin => setup.adapt.policy = Some(twin.policy_name().into()),
     }
     let r = fly(setup).map_err(|e| e.to_string())?;
-    let stats = r.stats(X::fault_time_s(scenario));
+    let fault = X::fault_time_s(scenario);
+    let stats = r.stats(fault);
+    let mut adaptations: Vec<(String, usize)> = Vec::new();
+    for a in r.rec.adaptations() {
+        match adaptations.iter_mut().find(|x| x.0 == a.parameter) {
+            Some(x) => x.1 += 1,
+            None => adaptations.push((a.parameter.clone(), 1)),
+        }
+    }
     Ok(infotwin::study::AdaptOutcome {
-        rmse_after_fault: stats.rmse_after_fault,
+        // a nominal run has no fault: its whole run
+        rmse_after_fault: if fault.is_some() {
+            stats.rmse_after_fault
+        } else {
+            Some(stats.rmse).filter(|x| x.is_finite())
+        },
         max_error: stats.max,
         diverged: r.diverged_at_s.is_some(),
         error: r.errors.iter().map(|p| p.1).collect(),
+        adaptations,
     })
 }
 

@@ -90,7 +90,14 @@ fn validation_study_runs_end_to_end_on_one_seed() {
     ] {
         assert!(sc.get(key).is_some(), "{key}");
     }
-    for key in ["fixed", "paper_policy", "best_policy", "baseline_adaptive"] {
+    for key in [
+        "fixed",
+        "paper_policy",
+        "paper_any_alarm",
+        "cause_routed",
+        "best_policy",
+        "offset_free",
+    ] {
         assert!(sc["rmse_after_fault"].get(key).is_some(), "{key}");
     }
     // every controller has its safety-tube count, and the thresholds were verified on
@@ -98,16 +105,16 @@ fn validation_study_runs_end_to_end_on_one_seed() {
     for s in &v.scenarios {
         assert_eq!(s.details.tube_violation_s.len(), 5, "{s:?}");
         assert_eq!(s.details.runs_outside_tube.len(), 5, "{s:?}");
-        // fixed, paper, reident, twin-gated offset-free, offset-free: each ran
+        // fixed, paper (own triggers and any alarm), cause-routed, offset-free: each ran
         let names: Vec<&str> = s.details.rmse.iter().map(|r| r.0.as_str()).collect();
         assert_eq!(
             names,
             [
                 "fixed",
                 "paper_policy",
-                "reident_policy",
-                "gated_offset_free",
-                "baseline_adaptive"
+                "paper_any_alarm",
+                "cause_routed",
+                "offset_free"
             ]
         );
         assert!(s.details.rmse.iter().all(|r| r.1.is_some()), "{s:?}");

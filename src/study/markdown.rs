@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::results::{MeanStd, ScenarioResult, Validation};
+use super::results::{Estimate, MeanStd, ScenarioResult, Validation};
 use super::train::MERGE_CYCLES;
 use crate::score::AtMatchedRate;
 use crate::stats::Interval;
@@ -43,6 +43,12 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
 }
 
 /// A table's header row and its alignment row, each a line.
+/// Appends a line.
+fn w(s: &mut String, t: String) {
+    s.push_str(&t);
+    s.push('\n');
+}
+
 fn table_head(s: &mut String, header: &str, align: &str) {
     s.push_str(header);
     s.push('\n');
@@ -79,10 +85,7 @@ fn pct(v: f64) -> String {
 /// and the cost paragraph only when the study was timed).
 pub fn markdown(v: &Validation, command: &str) -> String {
     let mut s = String::new();
-    let w = |s: &mut String, t: String| {
-        s.push_str(&t);
-        s.push('\n');
-    };
+
     w(&mut s, format!("## {}\n", v.plant.to_uppercase()));
     let [n_learn, n_cal, n_ver, n_tune, n_test] = v.nominal_runs;
     let r = &v.seed_roles;
@@ -181,8 +184,15 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         );
     }
     let a = &v.adapt_config;
-    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Twin policies: the paper's laws (eqs. 7–12); re-identification of the mismatched parameter; twin-gated offset-free — the disturbance observer of the classical baseline, switched on at the twin's first alarm (the twin only times the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
-    table_head(&mut s, "| scenario | fixed MPC | twin + paper | twin + reident | twin-gated offset-free | offset-free MPC (classical) |", "|---|---|---|---|---|---|");
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Controllers: the fixed MPC; the twin with the paper's laws (eqs. 8–12), each law on its own metric's trigger (`paper`) and all of them on any alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`: the diagnosed cause picks the remedy — re-identification or the disturbance observer for a model mismatch, the estimator's measurement noise for a sensor, robustness for an environment change, alert only when unknown); the offset-free MPC (its disturbance observer always on, no twin: the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
+    let keys = [
+        "fixed",
+        "paper_policy",
+        "paper_any_alarm",
+        "cause_routed",
+        "offset_free",
+    ];
+    table_head(&mut s, "| scenario | fixed MPC | twin + paper (own triggers) | twin + paper (any alarm) | twin + cause-routed | offset-free MPC |", "|---|---|---|---|---|---|");
     for r in &v.scenarios {
         let cell = |k: &str| {
             let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
@@ -201,19 +211,10 @@ pub fn markdown(v: &Validation, command: &str) -> String {
                 count(&r.details.divergences)
             )
         };
-        w(
-            &mut s,
-            format!(
-                "| {} | {} | {} | {} | {} | {} |",
-                r.name,
-                cell("fixed"),
-                cell("paper_policy"),
-                cell("reident_policy"),
-                cell("gated_offset_free"),
-                cell("baseline_adaptive")
-            ),
-        );
+        let cells: Vec<String> = keys.iter().map(|k| cell(k)).collect();
+        w(&mut s, format!("| {} | {} |", r.name, cells.join(" | ")));
     }
+    adaptation_ratios(&mut s, v);
     w(
         &mut s,
         "\n### Sensitivity: every configuration (test seeds; severity 1, all faults pooled)\n"
@@ -232,6 +233,52 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     }
     s.push_str(&verdict(v));
     s
+}
+
+/// The adaptation comparison's ratios with their intervals: per fault every controller over
+/// the fixed MPC and the twin policies over the offset-free MPC, the control-period changes,
+/// and the no-harm check on nominal runs.
+fn adaptation_ratios(s: &mut String, v: &Validation) {
+    let ad = &v.adaptation;
+    let level = 100.0 * v.protocol.confidence;
+    w(s, format!("\nRatios of mean RMSE over the seeds where every controller ran (paired by seed; {level:.0} % bootstrap intervals over seeds, {} resamples): below 1 the numerator controller tracks better. `Ts changed` counts the runs of each twin policy that changed the control period (eq. 11), and of them how many diverged.\n", v.protocol.bootstrap_resamples));
+    table_head(s, "| fault | seeds | paper / fixed | any-alarm / fixed | cause-routed / fixed | offset-free / fixed | paper / offset-free | any-alarm / offset-free | cause-routed / offset-free | Ts changed (paper; any-alarm; cause-routed) |", "|---|---|---|---|---|---|---|---|---|---|");
+    let est = |e: &Estimate| {
+        let v = e.value.map_or("—".into(), |x| format!("{x:.3}"));
+        let ci =
+            e.ci.map_or(String::new(), |i| format!(" [{:.3}, {:.3}]", i.lo, i.hi));
+        format!("{v}{ci}")
+    };
+    for f in &ad.faults {
+        let mut cells: Vec<String> = f.vs_fixed.iter().map(|(_, e)| est(e)).collect();
+        cells.extend(f.vs_offset_free.iter().map(|(_, e)| est(e)));
+        let ts: Vec<String> = f
+            .sampling_time_runs
+            .iter()
+            .map(|(_, [n, d])| format!("{n} ({d} div)"))
+            .collect();
+        w(
+            s,
+            format!(
+                "| {} | {} | {} | {} |",
+                f.name,
+                f.seeds,
+                cells.join(" | "),
+                ts.join("; ")
+            ),
+        );
+    }
+    let nominal: Vec<String> = ad
+        .nominal
+        .iter()
+        .map(|(k, e)| format!("{k} {}", est(e)))
+        .collect();
+    let div: Vec<String> = ad
+        .nominal_divergences
+        .iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    w(s, format!("\nNo harm when nothing is wrong: on nominal runs of the {} test seeds (each controller on the same seed), RMSE over the fixed MPC's: {}; divergences: {}.\n", ad.nominal_seeds, nominal.join(", "), div.join(", ")));
 }
 
 /// The verdicts, each read from its intervals (`validation.json`'s `verdicts`), and the two

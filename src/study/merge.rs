@@ -16,7 +16,7 @@ use super::results::{
 };
 use super::results::{AdaptationRatios, AdaptationResult, Detectors, Estimate, VerdictRecord};
 use super::train::MERGE_CYCLES;
-use super::verdicts::{delay_at_most, earlier_than};
+use super::verdicts::{adaptation_goals, delay_at_most, earlier_than, fmt_ci, pct, record};
 use super::{Adapt, SEVERITIES};
 use crate::batch::{BatchError, BatchSummary, FailedItem};
 use crate::fit::Labels;
@@ -25,14 +25,8 @@ use crate::score::{
     detection_summary, diagnosis_by_cause, false_alarm_rate, score_run, AlarmEvent, Alarms,
     Diagnoser, DiagnosisSummary, RunScore,
 };
-use crate::stats::{wilson, Verdict};
-
-/// The twin policies, by report name and label.
-const POLICIES: [(&str, &str); 3] = [
-    ("paper", "paper_policy"),
-    ("reident", "reident_policy"),
-    ("gated-offset-free", "gated_offset_free"),
-];
+use crate::stats::{wilson, Bootstrap, Verdict};
+use crate::traits::Parameter;
 
 /// The parts' runs and failures, in global order.
 struct Gathered<'a> {
@@ -411,8 +405,10 @@ fn scenario_result(
         rmse_after_fault: Rmse {
             fixed: a.fixed,
             paper_policy: a.means[0],
+            paper_any_alarm: a.means[1],
+            cause_routed: a.means[2],
             best_policy: a.means.get(fz.policy).copied().flatten(),
-            baseline_adaptive: a.means[3],
+            offset_free: a.means[3],
         },
         at_matched_far,
         operating_characteristics,
@@ -608,7 +604,7 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
         tube: fz.tube,
         error_unit: fz.error_unit.clone(),
         figures: Vec::new(),
-        best_policy_name: POLICIES[fz.policy].0.to_string(),
+        best_policy_name: chosen(fz).policy_name().to_string(),
         configs,
         measures,
         failed_configs,
@@ -627,69 +623,182 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     Ok(v)
 }
 
-/// The chosen policy's RMSE ratios on each fault's test seeds (paired by seed) with their
-/// bootstrap intervals, beside the tuning ratios the policy was chosen on.
+/// The twin policy chosen on the tuning seeds.
+fn chosen(fz: &Frozen) -> Adapt {
+    Adapt::TWIN_POLICIES
+        .get(fz.policy)
+        .copied()
+        .unwrap_or(Adapt::Paper)
+}
+
+/// Ratios of mean RMSE between controllers over paired seeds: `rows[seed][controller]`, the
+/// value of numerator column `num` over denominator column `den` with its paired bootstrap
+/// interval (resampling seeds).
+fn paired_ratio(rows: &[Vec<f64>], num: usize, den: usize, boot: &Bootstrap) -> Estimate {
+    let ratio = |idx: &[usize]| {
+        let (n, d) = idx.iter().fold((0.0, 0.0), |(n, d), &i| {
+            (n + rows[i][num], d + rows[i][den])
+        });
+        (d > 0.0).then(|| n / d)
+    };
+    let all: Vec<usize> = (0..rows.len()).collect();
+    Estimate {
+        value: ratio(&all),
+        ci: boot.interval(rows.len(), ratio),
+    }
+}
+
+/// Per seed, the RMSE of each of `columns` (the fixed MPC's from `fixed` when given, the
+/// others from the adapting loops of `scenario`), for the seeds where all ran.
+fn rmse_rows(
+    g: &Gathered<'_>,
+    scenario: &str,
+    fixed: Option<&[&TestRun]>,
+    columns: &[Adapt],
+) -> Vec<Vec<f64>> {
+    let of = |how: Adapt, seed: u64| {
+        g.adapting
+            .iter()
+            .find(|a| a.scenario == scenario && a.how == how.label() && a.seed == seed)
+            .and_then(|a| a.end.rmse_after_fault)
+    };
+    let seeds: Vec<(u64, Option<f64>)> = match fixed {
+        Some(runs) => runs
+            .iter()
+            .map(|r| (r.seed, r.end.rmse_after_fault))
+            .collect(),
+        None => {
+            let mut s: Vec<u64> = g
+                .adapting
+                .iter()
+                .filter(|a| a.scenario == scenario)
+                .map(|a| a.seed)
+                .collect();
+            s.sort_unstable();
+            s.dedup();
+            s.into_iter().map(|s| (s, of(Adapt::Fixed, s))).collect()
+        }
+    };
+    seeds
+        .into_iter()
+        .filter_map(|(seed, f)| {
+            let mut row = vec![f?];
+            for &c in columns {
+                row.push(of(c, seed)?);
+            }
+            Some(row)
+        })
+        .collect()
+}
+
+/// Runs of `scenario` per controller that diverged.
+fn divergences(
+    g: &Gathered<'_>,
+    scenario: &str,
+    fixed: usize,
+    hows: &[Adapt],
+) -> Vec<(String, usize)> {
+    let mut out = vec![("fixed".to_string(), fixed)];
+    for &h in hows {
+        let n = g
+            .adapting
+            .iter()
+            .filter(|a| a.scenario == scenario && a.how == h.label() && a.end.diverged)
+            .count();
+        out.push((h.label().to_string(), n));
+    }
+    out
+}
+
+/// The adaptation comparison on the test seeds: per fault every controller's RMSE ratio to
+/// the fixed MPC's and each twin policy's to the offset-free MPC's (paired by seed, with
+/// bootstrap intervals), divergences and control-period changes; the no-harm check on the
+/// nominal runs; beside the tuning ratios the policy was chosen on.
 fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> AdaptationResult {
     let boot = protocol.bootstrap();
-    let label = POLICIES[fz.policy].1;
+    let policy = chosen(fz);
+    let cols = Adapt::ALL;
+    let col = |a: Adapt| 1 + cols.iter().position(|&c| c == a).unwrap_or(0);
     let faults = fz
         .faults
         .iter()
         .map(|(name, _, _)| {
-            // (fixed, policy, classical) RMSE per seed where all three ran
-            let rmse = |how: &str, seed: u64| {
-                g.adapting
-                    .iter()
-                    .find(|a| &a.scenario == name && a.how == how && a.seed == seed)
-                    .and_then(|a| a.end.rmse_after_fault)
-            };
-            let rows: Vec<[f64; 3]> = g
+            let fixed: Vec<&TestRun> = g
                 .runs
                 .iter()
                 .filter(|r| &r.scenario == name && r.severity == 1.0)
-                .filter_map(|r| {
-                    Some([
-                        r.end.rmse_after_fault?,
-                        rmse(label, r.seed)?,
-                        rmse(Adapt::Classical.label(), r.seed)?,
-                    ])
-                })
+                .copied()
                 .collect();
-            let ratio = |idx: &[usize], k: usize| {
-                let (num, den) = idx
-                    .iter()
-                    .fold((0.0, 0.0), |(n, d), &i| (n + rows[i][1], d + rows[i][k]));
-                (den > 0.0).then(|| num / den)
-            };
-            let all: Vec<usize> = (0..rows.len()).collect();
+            let rows = rmse_rows(g, name, Some(&fixed), &cols);
+            let of = col(Adapt::OffsetFree);
+            let twin = Adapt::TWIN_POLICIES;
             AdaptationRatios {
                 name: name.clone(),
                 seeds: rows.len(),
-                vs: [0, 2].map(|k| Estimate {
-                    value: ratio(&all, k),
-                    ci: boot.interval(rows.len(), |idx| ratio(idx, k)),
-                }),
+                vs: [0, of].map(|k| paired_ratio(&rows, col(policy), k, &boot)),
+                vs_fixed: cols
+                    .iter()
+                    .map(|&c| (c.label().to_string(), paired_ratio(&rows, col(c), 0, &boot)))
+                    .collect(),
+                vs_offset_free: twin
+                    .iter()
+                    .map(|&c| {
+                        (
+                            c.label().to_string(),
+                            paired_ratio(&rows, col(c), of, &boot),
+                        )
+                    })
+                    .collect(),
+                divergences: divergences(
+                    g,
+                    name,
+                    fixed.iter().filter(|r| r.end.diverged).count(),
+                    &cols,
+                ),
+                sampling_time_runs: twin
+                    .iter()
+                    .map(|&c| {
+                        let changed: Vec<&&AdaptRun> = g
+                            .adapting
+                            .iter()
+                            .filter(|a| &a.scenario == name && a.how == c.label())
+                            .filter(|a| {
+                                a.adaptations
+                                    .iter()
+                                    .any(|(p, n)| p == Parameter::SamplingTime.name() && *n > 0)
+                            })
+                            .collect();
+                        let diverged = changed.iter().filter(|a| a.end.diverged).count();
+                        (c.label().to_string(), [changed.len(), diverged])
+                    })
+                    .collect(),
             }
         })
         .collect();
+    let nominal_cols = &Adapt::NOMINAL[1..];
+    let rows = rmse_rows(g, "nominal", None, nominal_cols);
+    let nominal_fixed = g
+        .adapting
+        .iter()
+        .filter(|a| a.scenario == "nominal" && a.how == Adapt::Fixed.label() && a.end.diverged)
+        .count();
     AdaptationResult {
         policy_chosen_on: "tune".into(),
-        policy: POLICIES[fz.policy].0.into(),
-        tune_ratios: POLICIES
+        policy: policy.policy_name().into(),
+        tune_ratios: Adapt::TWIN_POLICIES
             .iter()
             .zip(&fz.tune_ratios)
-            .map(|(p, r)| (p.0.to_string(), *r))
+            .map(|(p, r)| (p.policy_name().to_string(), *r))
             .collect(),
         faults,
+        nominal: nominal_cols
+            .iter()
+            .enumerate()
+            .map(|(k, c)| (c.label().to_string(), paired_ratio(&rows, k + 1, 0, &boot)))
+            .collect(),
+        nominal_divergences: divergences(g, "nominal", nominal_fixed, nominal_cols),
+        nominal_seeds: rows.len(),
     }
-}
-
-fn pct(x: f64) -> String {
-    format!("{:.0} %", 100.0 * x)
-}
-
-fn fmt_ci(ci: Option<crate::stats::Interval>, f: &dyn Fn(f64) -> String) -> String {
-    ci.map_or("—".into(), |i| format!("[{}, {}]", f(i.lo), f(i.hi)))
 }
 
 /// The goals' verdicts, from intervals: detection and delays at the protocol's goal rate,
@@ -708,17 +817,11 @@ fn verdicts(
     let key = super::protocol::rate_key(rate);
     let mut out = Vec::new();
     let mut push = |goal: String, parts: Vec<(String, Verdict)>| {
-        let result = Verdict::all(parts.iter().map(|p| p.1));
-        let detail = parts
-            .iter()
-            .map(|(d, v)| format!("{d}: {}", v.name()))
-            .collect::<Vec<_>>()
-            .join("; ");
-        out.push(VerdictRecord {
+        out.push(record(
             goal,
-            result: result.name().into(),
-            detail,
-        });
+            Verdict::all(parts.iter().map(|p| p.1)),
+            &parts,
+        ));
     };
     // detection
     let parts = scenarios
@@ -831,7 +934,7 @@ fn verdicts(
         ),
         (
             format!(
-                "adaptation (policy `{}`) no worse than the classical adaptive baseline",
+                "adaptation (policy `{}`) no worse than the always-on offset-free MPC",
                 adaptation.policy
             ),
             1.0,
@@ -848,6 +951,10 @@ fn verdicts(
             })
             .collect();
         push(goal, parts);
+    }
+    // the twin's own policy against the classical remedy, and the no-harm check
+    if let Ok(plant) = protocol.plant(&fz.plant) {
+        out.extend(adaptation_goals(g, plant, adaptation));
     }
     out
 }

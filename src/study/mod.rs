@@ -17,9 +17,11 @@
 //! [`write_doc_section`] (the
 //! validation document), and the SVG figures written by [`run`] and [`merge`].
 //!
-//! The controllers compared are a fixed set ([`Adapt`]): the twin with the paper's laws, the
-//! twin with the plan's re-identification policy, the twin timing the classical remedy, and
-//! the classical remedy alone — the plan says how to run each.
+//! The controllers compared are a fixed set ([`Adapt`]): the fixed MPC, the twin with the
+//! paper's laws (on their own triggers, and all on any alarm), the twin's cause-routed
+//! policy, and the classical remedy alone (the offset-free MPC) — the plan says how to run
+//! each. Each twin policy also runs on nominal runs, beside the fixed MPC, for the no-harm
+//! check.
 
 mod error;
 mod figures;
@@ -43,8 +45,8 @@ pub use markdown::{
 pub use merge::merge;
 pub use part::{read_part, write_part, Part};
 pub use protocol::{
-    rate_key, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds, SeedSpan,
-    PROTOCOL_VERSION,
+    rate_key, AdaptationGoals, Goals, PlantProtocol, Protocol, ProtocolError, ProtocolSeeds,
+    SeedSpan, PROTOCOL_VERSION,
 };
 pub use results::{
     seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
@@ -187,43 +189,75 @@ pub struct Recorded {
     pub outcome: Outcome,
 }
 
-/// Which adapting loop to run.
+/// Which closed loop an adaptation comparison runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Adapt {
-    /// The twin with the paper's laws.
+    /// No twin, no remedy: the fixed MPC. On fault runs the study reads it from the recorded
+    /// test runs; it runs as an adapting loop only on the nominal runs of the no-harm check.
+    Fixed,
+    /// The twin with the paper's laws, each on its own metric's trigger (eq. 8–12).
     Paper,
-    /// The twin with the plan's own policy (re-identification).
-    Reident,
-    /// The twin times the classical remedy: it is switched on at the twin's first alarm.
-    Gated,
-    /// No twin; the classical remedy (e.g. offset-free MPC) from the start.
-    Classical,
+    /// The twin with the paper's laws, all of them on any alarm (the earlier variant).
+    PaperAnyAlarm,
+    /// The twin's own cause-routed policy: the diagnosed cause picks the remedy.
+    CauseRouted,
+    /// No twin; the classical remedy (the offset-free MPC, its disturbance observer on) from
+    /// the start.
+    OffsetFree,
 }
 
 impl Adapt {
-    /// Every adapting loop, in the report's order.
-    pub const ALL: [Adapt; 4] = [Adapt::Paper, Adapt::Reident, Adapt::Gated, Adapt::Classical];
+    /// The adapting loops of every fault run, in the report's order.
+    pub const ALL: [Adapt; 4] = [
+        Adapt::Paper,
+        Adapt::PaperAnyAlarm,
+        Adapt::CauseRouted,
+        Adapt::OffsetFree,
+    ];
 
-    /// Its name in the report (`"paper_policy"`, …).
+    /// The twin policies, among which the tuning seeds choose.
+    pub const TWIN_POLICIES: [Adapt; 3] = [Adapt::Paper, Adapt::PaperAnyAlarm, Adapt::CauseRouted];
+
+    /// The loops of the no-harm check on nominal runs: the fixed MPC and every twin policy.
+    pub const NOMINAL: [Adapt; 4] = [
+        Adapt::Fixed,
+        Adapt::Paper,
+        Adapt::PaperAnyAlarm,
+        Adapt::CauseRouted,
+    ];
+
+    /// Its key in the report (`"paper_policy"`, …).
     pub fn label(self) -> &'static str {
         match self {
+            Adapt::Fixed => "fixed",
             Adapt::Paper => "paper_policy",
-            Adapt::Reident => "reident_policy",
-            Adapt::Gated => "gated_offset_free",
-            Adapt::Classical => "baseline_adaptive",
+            Adapt::PaperAnyAlarm => "paper_any_alarm",
+            Adapt::CauseRouted => "cause_routed",
+            Adapt::OffsetFree => "offset_free",
+        }
+    }
+
+    /// Its name on the command line (`--policy paper`, …).
+    pub fn policy_name(self) -> &'static str {
+        match self {
+            Adapt::Fixed => "fixed",
+            Adapt::Paper => "paper",
+            Adapt::PaperAnyAlarm => "paper-any-alarm",
+            Adapt::CauseRouted => "cause-routed",
+            Adapt::OffsetFree => "offset-free",
         }
     }
 
     /// Whether the loop runs the twin.
     pub fn uses_twin(self) -> bool {
-        self != Adapt::Classical
+        !matches!(self, Adapt::Fixed | Adapt::OffsetFree)
     }
 }
 
 /// What an adapting loop reports.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct AdaptOutcome {
-    /// Tracking RMSE from the fault on.
+    /// Tracking RMSE from the fault on (over the whole run for a nominal run).
     pub rmse_after_fault: Option<f64>,
     /// Largest tracking error.
     pub max_error: f64,
@@ -231,6 +265,9 @@ pub struct AdaptOutcome {
     pub diverged: bool,
     /// The tracking error magnitude, cycle after cycle (for the safety-tube count).
     pub error: Vec<f64>,
+    /// Changes the policy applied, per parameter name (`("sampling_time_s", 2)`), in the
+    /// order first applied.
+    pub adaptations: Vec<(String, usize)>,
 }
 
 /// The user's side of a study.
@@ -245,9 +282,10 @@ pub trait Plan: Sync {
     /// Any failure of the loop, as text: the run is listed as failed and left out.
     fn record(&self, scenario: &str, severity: f64, seed: u64) -> Result<Recorded, String>;
 
-    /// Runs one adapting loop of fault `scenario` at severity 1 with `seed`. `twin` is the
-    /// study's fitted twin (baseline and verified thresholds installed) for the loops that use
-    /// one ([`Adapt::uses_twin`]), `None` for [`Adapt::Classical`].
+    /// Runs one adapting loop of `scenario` (a fault at severity 1, or `"nominal"` for the
+    /// no-harm check) with `seed`. `twin` is the study's fitted twin (baseline and verified
+    /// thresholds installed) for the loops that use one ([`Adapt::uses_twin`]), `None` for
+    /// the others.
     ///
     /// # Errors
     /// As [`record`](Self::record).

@@ -12,7 +12,7 @@ use super::train::{Classical, TwinConfig};
 use crate::batch::FailedItem;
 
 /// Version of the [`Part`] file format.
-pub(crate) const PART_VERSION: u32 = 3;
+pub(crate) const PART_VERSION: u32 = 4;
 
 /// The detectors compared at matched false-alarm rates, in `validation.json`'s order. A test
 /// run's [`TestRun::oc`] holds the first four; the union is drawn from the two classical ones.
@@ -169,6 +169,8 @@ pub(crate) struct AdaptRun {
     pub(crate) seed: u64,
     #[serde(flatten)]
     pub(crate) end: LoopEnd,
+    /// Changes applied per parameter name.
+    pub(crate) adaptations: Vec<(String, usize)>,
 }
 
 /// A run figure drawn by the shard holding its run.

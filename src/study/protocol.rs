@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::stats::Bootstrap;
 
 /// The version of the protocol format this build reads.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Why a protocol was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -89,6 +89,27 @@ pub struct Goals {
     pub diagnosis_accuracy: f64,
     /// Twin-driven adaptation cuts post-fault RMSE by at least this share vs the fixed MPC.
     pub rmse_cut: f64,
+    /// The goals of the twin's own adaptation policy against the classical remedy.
+    pub adaptation: AdaptationGoals,
+}
+
+/// The goals of one twin policy (the cause-routed one) against the fixed MPC, the always-on
+/// offset-free MPC and the nominal runs (version 2 of the protocol).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptationGoals {
+    /// The policy the goals are about, by its command-line name (`"cause-routed"`).
+    pub policy: String,
+    /// It cuts post-fault RMSE by at least [`Goals::rmse_cut`] vs the fixed MPC on every
+    /// fault where some controller of the comparison does (by its point ratio).
+    pub cut_where_any_does: bool,
+    /// It beats the offset-free MPC (ratio interval below 1) on at least this many faults
+    /// per plant (and on each of the plant's [`PlantProtocol::adaptation_must_beat`]).
+    pub beats_offset_free_on_faults: usize,
+    /// On no fault is it worse than the offset-free MPC by more than this share.
+    pub worse_than_offset_free_at_most: f64,
+    /// On nominal runs every twin policy's RMSE is at most this share above the fixed MPC's.
+    pub nominal_rmse_increase_at_most: f64,
 }
 
 /// One plant's entry.
@@ -101,6 +122,13 @@ pub struct PlantProtocol {
     pub nominal_test_runs_per_seed: u64,
     /// Held-out nominal operation per test seed the study must have, hours.
     pub min_nominal_test_hours_per_seed: f64,
+    /// Faults on which the adaptation policy must beat the offset-free MPC.
+    #[serde(default)]
+    pub adaptation_must_beat: Vec<String>,
+    /// Whether a fault run of the paper policy must record a change of the control period
+    /// (eq. 11) and fly without divergence.
+    #[serde(default)]
+    pub sampling_time_adaptation: bool,
 }
 
 /// The protocol file.
@@ -212,6 +240,14 @@ impl Protocol {
         share("goals.detection_rate", g.detection_rate)?;
         share("goals.diagnosis_accuracy", g.diagnosis_accuracy)?;
         share("goals.rmse_cut", g.rmse_cut)?;
+        share(
+            "goals.adaptation.worse_than_offset_free_at_most",
+            g.adaptation.worse_than_offset_free_at_most,
+        )?;
+        share(
+            "goals.adaptation.nominal_rmse_increase_at_most",
+            g.adaptation.nominal_rmse_increase_at_most,
+        )?;
         positive("goals.abrupt_delay_ratio", g.abrupt_delay_ratio)?;
         if !self.matched_rates_per_hour.contains(&g.at_far_per_hour) {
             return Err(invalid(
@@ -305,8 +341,8 @@ mod tests {
             Err(ProtocolError::Malformed(_))
         ));
         assert_eq!(
-            edit(&|v| v["version"] = 2.into()),
-            Err(ProtocolError::Version(2))
+            edit(&|v| v["version"] = 1.into()),
+            Err(ProtocolError::Version(1))
         );
         for (field, change) in [
             ("threshold_scales", serde_json::json!([0.5, 2.0])),

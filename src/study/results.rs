@@ -53,7 +53,8 @@ impl<T> Detectors<T> {
     }
 }
 
-/// The adaptation policy's choice and its test ratios.
+/// The adaptation comparison: the policy chosen on the tuning seeds, and every controller's
+/// ratios on the test seeds' fault runs and nominal runs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AdaptationResult {
     /// Where the policy was chosen: `"tune"`.
@@ -65,20 +66,35 @@ pub struct AdaptationResult {
     pub tune_ratios: Vec<(String, Option<f64>)>,
     /// Per fault, on the test seeds.
     pub faults: Vec<AdaptationRatios>,
+    /// The no-harm check on nominal runs of the test seeds: each twin policy's RMSE over the
+    /// fixed MPC's on the same seeds (ratio of means, paired bootstrap interval), keyed by
+    /// its report key.
+    pub nominal: Vec<(String, Estimate)>,
+    /// Nominal runs per controller that diverged.
+    pub nominal_divergences: Vec<(String, usize)>,
+    /// Seeds of the nominal comparison (those where every controller ran).
+    pub nominal_seeds: usize,
 }
 
-/// The chosen policy's post-fault RMSE on one fault's test seeds, relative to the fixed MPC's
-/// and to the classical adaptive baseline's (ratios of means over the seeds where all three
-/// ran, with paired bootstrap intervals).
+/// One fault's adaptation comparison on the test seeds: ratios of mean post-fault RMSE over
+/// the seeds where every controller ran, with paired bootstrap intervals.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AdaptationRatios {
     /// Fault.
     pub name: String,
     /// Seeds paired.
     pub seeds: usize,
-    /// Mean RMSE of the policy over the fixed MPC's, and over the classical adaptive
-    /// baseline's.
+    /// The chosen policy's RMSE over the fixed MPC's, and over the offset-free MPC's.
     pub vs: [Estimate; 2],
+    /// Every adapting controller's RMSE over the fixed MPC's, keyed by its report key.
+    pub vs_fixed: Vec<(String, Estimate)>,
+    /// Every twin policy's RMSE over the offset-free MPC's.
+    pub vs_offset_free: Vec<(String, Estimate)>,
+    /// Runs per controller (the fixed MPC included) that diverged, over all its runs.
+    pub divergences: Vec<(String, usize)>,
+    /// Runs per twin policy that changed the control period (eq. 11), and of those how many
+    /// diverged.
+    pub sampling_time_runs: Vec<(String, [usize; 2])>,
 }
 
 /// A value with its interval.
@@ -198,17 +214,21 @@ pub(crate) fn mean_std(v: &[f64]) -> Option<MeanStd> {
     })
 }
 
-/// Post-fault RMSE per controller.
+/// Post-fault RMSE per controller (means over the test seeds).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Rmse {
     /// Fixed MPC (the monitor runs).
     pub fixed: Option<f64>,
-    /// Twin + the paper's laws.
+    /// Twin + the paper's laws, each on its own trigger.
     pub paper_policy: Option<f64>,
+    /// Twin + the paper's laws, all on any alarm.
+    pub paper_any_alarm: Option<f64>,
+    /// Twin + the cause-routed policy.
+    pub cause_routed: Option<f64>,
     /// Twin + the policy chosen on the tuning seeds (named in `best_policy_name`).
     pub best_policy: Option<f64>,
-    /// Offset-free MPC (disturbance observer), no twin.
-    pub baseline_adaptive: Option<f64>,
+    /// The offset-free MPC (disturbance observer always on), no twin: the classical remedy.
+    pub offset_free: Option<f64>,
 }
 
 /// One scenario's results (the schema of the issue, plus details).

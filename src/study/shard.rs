@@ -413,11 +413,20 @@ fn onsets(faults: &Faults, tuning: &[Recorded]) -> Vec<f64> {
         .collect()
 }
 
-/// One adapting loop to run: `(global index, fault index, seed, controller)`.
-type AdaptJob = (usize, usize, u64, Adapt);
+/// One adapting loop to run: `(global index, fault index (`None`: nominal), seed,
+/// controller)`.
+type AdaptJob = (usize, Option<usize>, u64, Adapt);
 
-/// Runs adapting loops (severity 1) with the fitted fleet twin; returns them and the loops
-/// that failed, or an error when more failed than the policy allows.
+/// The scenario of an adapting loop's fault index, and its onset (0 for a nominal run).
+fn job_scenario<'a>(spec: &'a Spec, onsets: &[f64], fi: Option<usize>) -> (&'a str, f64) {
+    fi.map_or(("nominal", 0.0), |fi| {
+        (spec.faults[fi].name.as_str(), onsets[fi])
+    })
+}
+
+/// Runs adapting loops (faults at severity 1, and nominal runs) with the fitted fleet twin;
+/// returns them and the loops that failed, or an error when more failed than the policy
+/// allows.
 fn adapting_loops(
     plan: &dyn Plan,
     st: &Settings,
@@ -436,7 +445,7 @@ fn adapting_loops(
                 } else {
                     None
                 };
-                plan.adapt(&spec.faults[fi].name, s, a, t)
+                plan.adapt(job_scenario(spec, onsets, fi).0, s, a, t)
             });
             progress.inc();
             r
@@ -445,19 +454,20 @@ fn adapting_loops(
     progress.finish();
     let (mut adapting, mut failed) = (Vec::new(), Vec::new());
     for (&(index, fi, seed, a), r) in jobs.iter().zip(results) {
-        let f = &spec.faults[fi].name;
+        let (f, onset) = job_scenario(spec, onsets, fi);
         match r {
             Ok(o) => adapting.push(AdaptRun {
                 index,
-                scenario: f.clone(),
+                scenario: f.to_string(),
                 how: a.label().to_string(),
                 seed,
                 end: LoopEnd {
                     rmse_after_fault: o.rmse_after_fault,
                     max_error: o.max_error,
                     diverged: o.diverged,
-                    tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onsets[fi]),
+                    tube_s: seconds_outside(&o.error, spec.tube, spec.dt_s, onset),
                 },
+                adaptations: o.adaptations,
             }),
             Err(error) => failed.push(FailedItem {
                 index,
@@ -480,7 +490,9 @@ fn adapting_loops(
 }
 
 /// The test seeds' adapting loops of the whole study, each with its global index from
-/// `first_index`, and whether this shard owns it.
+/// `first_index`, and whether this shard owns it: every fault with each of [`Adapt::ALL`],
+/// then a nominal run with each of [`Adapt::NOMINAL`] (the no-harm check; on the test seed
+/// itself, as the comparison is between controllers on the same seed).
 fn test_adapt_jobs(
     st: &Settings,
     n_faults: usize,
@@ -492,27 +504,32 @@ fn test_adapt_jobs(
     for fi in 0..n_faults {
         for s in test.clone() {
             for a in Adapt::ALL {
-                jobs.push(((first_index + jobs.len(), fi, s, a), shard.owns(&test, s)));
+                jobs.push((
+                    (first_index + jobs.len(), Some(fi), s, a),
+                    shard.owns(&test, s),
+                ));
             }
+        }
+    }
+    for s in test.clone() {
+        for a in Adapt::NOMINAL {
+            jobs.push(((first_index + jobs.len(), None, s, a), shard.owns(&test, s)));
         }
     }
     jobs
 }
 
-/// The twin policies ([`Adapt::ALL`] but the classical remedy).
-const TWIN_POLICIES: [Adapt; 3] = [Adapt::Paper, Adapt::Reident, Adapt::Gated];
-
 /// The adaptation policy, chosen on the tuning seeds: each twin policy's post-fault RMSE
 /// relative to the fixed controller's on the same tuning runs (mean over seeds, then over
 /// faults); the lowest wins (a policy without a ratio on some fault counts as worst). Returns
-/// the index into [`TWIN_POLICIES`] and the ratios.
+/// the index into [`Adapt::TWIN_POLICIES`] and the ratios.
 fn choose_policy_on_tune(
     faults: &Faults,
     tuning: &[Recorded],
     runs: &[AdaptRun],
 ) -> (usize, Vec<Option<f64>>) {
     let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-    let ratios: Vec<Option<f64>> = TWIN_POLICIES
+    let ratios: Vec<Option<f64>> = Adapt::TWIN_POLICIES
         .iter()
         .map(|a| {
             let per_fault: Vec<Option<f64>> = faults
@@ -539,7 +556,7 @@ fn choose_policy_on_tune(
         })
         .collect();
     let key = |i: usize| ratios[i].filter(|x| x.is_finite()).unwrap_or(f64::INFINITY);
-    let best = (0..TWIN_POLICIES.len())
+    let best = (0..Adapt::TWIN_POLICIES.len())
         .min_by(|&a, &b| key(a).total_cmp(&key(b)))
         .unwrap_or(0);
     (best, ratios)
@@ -829,7 +846,7 @@ pub fn run_shard(
     let test_adapt = test_adapt_jobs(st, faults.len(), shard, jobs.training.len() + n_tests);
     let tune_jobs: Vec<AdaptJob> = (0..faults.len())
         .flat_map(|fi| st.seeds.tune.clone().map(move |s| (fi, s)))
-        .flat_map(|(fi, s)| TWIN_POLICIES.map(|a| (fi, s, a)))
+        .flat_map(|(fi, s)| Adapt::TWIN_POLICIES.map(|a| (Some(fi), s, a)))
         .enumerate()
         .map(|(k, (fi, s, a))| {
             (

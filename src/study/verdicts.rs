@@ -3,8 +3,258 @@
 //! vacuous decided explicitly: a twin that cannot run at the rate, or detects nothing within
 //! the deadline, does not meet a delay goal, whatever the monitor it is compared with.
 
+use super::protocol::{Goals, PlantProtocol};
+use super::results::{AdaptationResult, Estimate, VerdictRecord};
+use super::Adapt;
 use crate::score::{Delays, Matched};
 use crate::stats::{Bootstrap, Interval, Verdict};
+
+/// A share as a whole percentage (`"30 %"`).
+pub(crate) fn pct(x: f64) -> String {
+    format!("{:.0} %", 100.0 * x)
+}
+
+/// An interval as `[lo, hi]` in `f`'s format, `—` without one.
+pub(crate) fn fmt_ci(ci: Option<Interval>, f: &dyn Fn(f64) -> String) -> String {
+    ci.map_or("—".into(), |i| format!("[{}, {}]", f(i.lo), f(i.hi)))
+}
+
+/// One goal's record: its result and the parts' verdicts as its detail.
+pub(crate) fn record(goal: String, result: Verdict, parts: &[(String, Verdict)]) -> VerdictRecord {
+    let detail = parts
+        .iter()
+        .map(|(d, v)| format!("{d}: {}", v.name()))
+        .collect::<Vec<_>>()
+        .join("; ");
+    VerdictRecord {
+        goal,
+        result: result.name().into(),
+        detail,
+    }
+}
+
+/// A ratio and its interval, two decimals.
+fn ratio_text(e: &Estimate) -> String {
+    let v = e.value.map_or("—".into(), |x| format!("{x:.2}"));
+    format!("{v} {}", fmt_ci(e.ci, &|x| format!("{x:.2}")))
+}
+
+/// The estimate keyed `key`, or none.
+fn keyed<'a>(list: &'a [(String, Estimate)], key: &str) -> Option<&'a Estimate> {
+    list.iter().find(|(k, _)| k == key).map(|(_, e)| e)
+}
+
+/// The adaptation goals of the protocol's `goals.adaptation` (issue 14's figures) read from
+/// the comparison on the test seeds:
+///
+/// 1. the goals' policy cuts post-fault RMSE by at least [`Goals::rmse_cut`] vs the fixed
+///    MPC on every fault where some controller of the comparison does (by its point ratio;
+///    a fault where none does is listed and left out, and no such fault at all leaves the
+///    goal not distinguishable);
+/// 2. it beats the offset-free MPC (ratio interval below 1) on at least
+///    `beats_offset_free_on_faults` faults, and on each of the plant's
+///    `adaptation_must_beat`;
+/// 3. on no fault is it worse than the offset-free MPC by more than
+///    `worse_than_offset_free_at_most`;
+/// 4. on no fault does it diverge more often than the offset-free MPC (counts);
+/// 5. on the nominal runs every twin policy's RMSE is at most
+///    `nominal_rmse_increase_at_most` above the fixed MPC's;
+/// 6. for a plant with `sampling_time_adaptation`: a paper-policy fault run changes the
+///    control period (eq. 11), and no such run diverges.
+///
+/// A policy the study did not run meets none of them.
+pub(crate) fn adaptation_goals(
+    goals: &Goals,
+    plant: &PlantProtocol,
+    a: &AdaptationResult,
+) -> Vec<VerdictRecord> {
+    let g = &goals.adaptation;
+    let Some(policy) = Adapt::TWIN_POLICIES
+        .into_iter()
+        .find(|p| p.policy_name() == g.policy)
+    else {
+        return vec![record(
+            format!("adaptation goals of policy `{}`", g.policy),
+            Verdict::NotMet,
+            &[("the study has no such policy".into(), Verdict::NotMet)],
+        )];
+    };
+    let key = policy.label();
+    let name = policy.policy_name();
+    let bound = 1.0 - goals.rmse_cut;
+    let mut out = Vec::new();
+    // 1. the cut where some controller cuts
+    let mut cut = Vec::new();
+    let mut skipped = Vec::new();
+    for f in &a.faults {
+        let any = f
+            .vs_fixed
+            .iter()
+            .any(|(_, e)| e.value.is_some_and(|x| x <= bound));
+        if !any {
+            skipped.push(f.name.clone());
+            continue;
+        }
+        let e = keyed(&f.vs_fixed, key).copied().unwrap_or_default();
+        cut.push((
+            format!("{} ratio {}", f.name, ratio_text(&e)),
+            Verdict::at_most(e.ci, bound),
+        ));
+    }
+    let skipped = if skipped.is_empty() {
+        String::new()
+    } else {
+        format!(" (no controller cuts it on {})", skipped.join(", "))
+    };
+    out.push(record(
+        format!(
+            "`{name}` cuts post-fault RMSE ≥ {} vs the fixed MPC on every fault where some controller does{skipped}",
+            pct(goals.rmse_cut)
+        ),
+        Verdict::all(cut.iter().map(|p| p.1)),
+        &cut,
+    ));
+    // 2. beats the offset-free MPC on k faults, the required ones among them
+    let beats: Vec<(String, Verdict)> = a
+        .faults
+        .iter()
+        .map(|f| {
+            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
+            (
+                format!("{} ratio {}", f.name, ratio_text(&e)),
+                Verdict::below(e.ci, 1.0),
+            )
+        })
+        .collect();
+    let required = plant.adaptation_must_beat.iter().map(|m| {
+        a.faults
+            .iter()
+            .zip(&beats)
+            .find(|(f, _)| &f.name == m)
+            .map_or(Verdict::NotMet, |(_, b)| b.1)
+    });
+    let result = Verdict::all(
+        std::iter::once(Verdict::at_least_of(
+            g.beats_offset_free_on_faults,
+            beats.iter().map(|p| p.1),
+        ))
+        .chain(required),
+    );
+    let must = if plant.adaptation_must_beat.is_empty() {
+        String::new()
+    } else {
+        format!(", {} among them", plant.adaptation_must_beat.join(", "))
+    };
+    out.push(record(
+        format!(
+            "`{name}` beats the always-on offset-free MPC (RMSE ratio < 1) on at least {} faults{must}",
+            g.beats_offset_free_on_faults
+        ),
+        result,
+        &beats,
+    ));
+    // 3. never much worse than the offset-free MPC
+    let worse: Vec<(String, Verdict)> = a
+        .faults
+        .iter()
+        .map(|f| {
+            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
+            (
+                format!("{} ratio {}", f.name, ratio_text(&e)),
+                Verdict::at_most(e.ci, 1.0 + g.worse_than_offset_free_at_most),
+            )
+        })
+        .collect();
+    out.push(record(
+        format!(
+            "`{name}` never worse than the offset-free MPC by more than {} on any fault",
+            pct(g.worse_than_offset_free_at_most)
+        ),
+        Verdict::all(worse.iter().map(|p| p.1)),
+        &worse,
+    ));
+    // 4. divergences
+    let count = |l: &[(String, usize)], k: &str| l.iter().find(|x| x.0 == k).map_or(0, |x| x.1);
+    let div: Vec<(String, Verdict)> = a
+        .faults
+        .iter()
+        .map(|f| {
+            let (p, o) = (
+                count(&f.divergences, key),
+                count(&f.divergences, Adapt::OffsetFree.label()),
+            );
+            let v = if p <= o {
+                Verdict::Met
+            } else {
+                Verdict::NotMet
+            };
+            (format!("{} {p} vs {o}", f.name), v)
+        })
+        .collect();
+    out.push(record(
+        format!("`{name}` never diverges more often than the offset-free MPC"),
+        Verdict::all(div.iter().map(|p| p.1)),
+        &div,
+    ));
+    // 5. no harm on nominal runs
+    let nominal: Vec<(String, Verdict)> = Adapt::TWIN_POLICIES
+        .iter()
+        .map(|p| {
+            let e = keyed(&a.nominal, p.label()).copied().unwrap_or_default();
+            (
+                format!("{} ratio {}", p.policy_name(), ratio_text(&e)),
+                Verdict::at_most(e.ci, 1.0 + g.nominal_rmse_increase_at_most),
+            )
+        })
+        .collect();
+    out.push(record(
+        format!(
+            "on nominal runs every twin policy's RMSE within {} of the fixed MPC's ({} seeds)",
+            pct(g.nominal_rmse_increase_at_most),
+            a.nominal_seeds
+        ),
+        Verdict::all(nominal.iter().map(|p| p.1)),
+        &nominal,
+    ));
+    // 6. eq. 11 runs
+    if plant.sampling_time_adaptation {
+        let paper = Adapt::Paper.label();
+        let parts: Vec<(String, Verdict)> = a
+            .faults
+            .iter()
+            .map(|f| {
+                let [n, d] = f
+                    .sampling_time_runs
+                    .iter()
+                    .find(|x| x.0 == paper)
+                    .map_or([0, 0], |x| x.1);
+                let v = if n > 0 && d == 0 {
+                    Verdict::Met
+                } else {
+                    Verdict::NotMet
+                };
+                (format!("{} {n} runs changed Ts, {d} diverged", f.name), v)
+            })
+            .collect();
+        let changed = parts.iter().any(|p| p.1 == Verdict::Met);
+        let diverged = a.faults.iter().any(|f| {
+            f.sampling_time_runs
+                .iter()
+                .any(|x| x.0 == paper && x.1[1] > 0)
+        });
+        let v = if changed && !diverged {
+            Verdict::Met
+        } else {
+            Verdict::NotMet
+        };
+        out.push(record(
+            "with the paper policy a fault run changes the control period (eq. 11, `sampling_time_s`) and no such run diverges".into(),
+            v,
+            &parts,
+        ));
+    }
+    out
+}
 
 /// A detector at a matched rate on one fault: the match on its curve and its delays at each
 /// point of the curve (the same fault runs, in the same order, for every detector).
@@ -101,6 +351,7 @@ pub fn earlier_than(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::study::AdaptationRatios;
 
     const DEADLINE: f64 = 10.0;
 
@@ -215,5 +466,162 @@ mod tests {
             earlier_than(Some(side(&t)), &[Some(side(&o))], &boot()),
             Verdict::NotDistinguishable
         );
+    }
+
+    fn est(value: f64, lo: f64, hi: f64) -> Estimate {
+        Estimate {
+            value: Some(value),
+            ci: Some(Interval { lo, hi }),
+        }
+    }
+
+    /// One fault of the comparison: every controller over the fixed MPC (paper, any alarm,
+    /// cause-routed, offset-free), the twin policies over the offset-free MPC, divergences of
+    /// the cause-routed and offset-free MPC, and the paper policy's Ts runs.
+    fn fault(
+        name: &str,
+        vs_fixed: [Estimate; 4],
+        vs_offset_free: [Estimate; 3],
+        div: [usize; 2],
+        ts: [usize; 2],
+    ) -> AdaptationRatios {
+        let twin = Adapt::TWIN_POLICIES.map(|a| a.label().to_string());
+        AdaptationRatios {
+            name: name.into(),
+            seeds: 50,
+            vs: [vs_fixed[2], vs_offset_free[2]],
+            vs_fixed: Adapt::ALL
+                .iter()
+                .map(|a| a.label().to_string())
+                .zip(vs_fixed)
+                .collect(),
+            vs_offset_free: twin.iter().cloned().zip(vs_offset_free).collect(),
+            divergences: vec![
+                ("cause_routed".into(), div[0]),
+                ("offset_free".into(), div[1]),
+            ],
+            sampling_time_runs: vec![("paper_policy".into(), ts)],
+        }
+    }
+
+    fn protocol() -> (Goals, PlantProtocol) {
+        let p = super::super::Protocol::load(std::path::Path::new("docs/validation-protocol.json"))
+            .unwrap();
+        (p.goals.clone(), p.plant("uav").unwrap().clone())
+    }
+
+    fn results(v: &[VerdictRecord]) -> Vec<&str> {
+        v.iter().map(|r| r.result.as_str()).collect()
+    }
+
+    /// The goals of issue 14 read from made-up ratios: each of the six is decided as the
+    /// protocol says, including a fault no controller cuts (left out), the required fault
+    /// (sensor degradation) and nominal harm.
+    #[test]
+    fn adaptation_goals_follow_the_intervals() {
+        let (goals, uav) = protocol();
+        let one = est(1.0, 0.98, 1.02);
+        let cut = est(0.4, 0.35, 0.45);
+        let a = AdaptationResult {
+            faults: vec![
+                // cut by everyone; cause-routed beats offset-free clearly
+                fault(
+                    "payload",
+                    [cut, cut, est(0.3, 0.25, 0.35), est(0.5, 0.45, 0.55)],
+                    [one, one, est(0.6, 0.5, 0.7)],
+                    [0, 1],
+                    [3, 0],
+                ),
+                // nobody cuts 30 %: left out of the first goal
+                fault(
+                    "sensor-degradation",
+                    [one, one, est(0.9, 0.85, 0.95), one],
+                    [one, one, est(0.9, 0.85, 0.95)],
+                    [0, 0],
+                    [0, 0],
+                ),
+                // offset-free cuts, cause-routed does not: worse by more than 5 %
+                fault(
+                    "wind-gust",
+                    [one, one, one, est(0.6, 0.55, 0.65)],
+                    [one, one, est(1.6, 1.5, 1.7)],
+                    [2, 0],
+                    [0, 0],
+                ),
+            ],
+            nominal: vec![
+                ("paper_policy".into(), one),
+                ("paper_any_alarm".into(), est(1.05, 1.03, 1.07)),
+                ("cause_routed".into(), est(1.0, 0.99, 1.01)),
+            ],
+            nominal_seeds: 50,
+            ..AdaptationResult::default()
+        };
+        let v = adaptation_goals(&goals, &uav, &a);
+        assert_eq!(v.len(), 6);
+        assert!(v[0]
+            .goal
+            .contains("no controller cuts it on sensor-degradation"));
+        assert_eq!(
+            results(&v),
+            [
+                // wind-gust: offset-free cuts, cause-routed's [0.98, 1.02] does not
+                "not met",
+                // beats on payload and sensor-degradation (the required one): 2 of 3
+                "met", // wind-gust 1.5-1.7 > 1.05
+                "not met", // wind-gust 2 vs 0
+                "not met", // paper-any-alarm 1.03-1.07 > 1.02
+                "not met", // 3 paper runs changed Ts on payload, none diverged
+                "met",
+            ]
+        );
+        // the required fault lost: the second goal is not met however many others are
+        // beaten; merely open on it, the goal is open
+        let mut b = a.clone();
+        b.faults[1].vs_offset_free[2].1 = est(1.1, 1.05, 1.15);
+        b.faults[2].vs_offset_free[2].1 = est(0.5, 0.4, 0.6);
+        assert_eq!(adaptation_goals(&goals, &uav, &b)[1].result, "not met");
+        b.faults[1].vs_offset_free[2].1 = est(1.0, 0.97, 1.03);
+        assert_eq!(
+            adaptation_goals(&goals, &uav, &b)[1].result,
+            "not distinguishable"
+        );
+        // straddling the bound on the one remaining candidate: not distinguishable
+        let mut c = a.clone();
+        c.faults[0].vs_offset_free[2].1 = est(0.99, 0.9, 1.05);
+        assert_eq!(
+            adaptation_goals(&goals, &uav, &c)[1].result,
+            "not distinguishable"
+        );
+    }
+
+    /// The vacuous cases: no fault that any controller cuts leaves the first goal not
+    /// distinguishable (not met vacuously, nor met); a diverging Ts run fails the eq. 11
+    /// goal; no Ts change at all fails it too; an unknown policy meets nothing.
+    #[test]
+    fn vacuous_adaptation_goals_are_not_met() {
+        let (mut goals, uav) = protocol();
+        let one = est(1.0, 0.98, 1.02);
+        let a = AdaptationResult {
+            faults: vec![fault("payload", [one; 4], [one; 3], [0, 0], [0, 0])],
+            ..AdaptationResult::default()
+        };
+        let v = adaptation_goals(&goals, &uav, &a);
+        assert_eq!(v[0].result, "not distinguishable");
+        assert_eq!(v[5].result, "not met");
+        // nominal: no seeds, no intervals
+        assert_eq!(v[4].result, "not distinguishable");
+        let mut b = a.clone();
+        b.faults[0].sampling_time_runs[0].1 = [4, 1];
+        assert_eq!(adaptation_goals(&goals, &uav, &b)[5].result, "not met");
+        // a plant without the eq. 11 goal has five
+        let cstr = PlantProtocol {
+            sampling_time_adaptation: false,
+            ..uav.clone()
+        };
+        assert_eq!(adaptation_goals(&goals, &cstr, &a).len(), 5);
+        goals.adaptation.policy = "no-such-policy".into();
+        let v = adaptation_goals(&goals, &uav, &a);
+        assert_eq!(results(&v), ["not met"]);
     }
 }
