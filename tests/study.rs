@@ -268,21 +268,16 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
             let want = mean(key) / mean("fixed");
             assert!((got - want).abs() < 1e-12, "{key}: {got} vs {want}");
         }
-        let cr = f["vs_offset_free"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p[0] == "cause_routed")
-            .unwrap();
+        // `[key, value]` pairs of the list `list`
+        let keyed = |list: &str, key: &str| {
+            let pairs = f[list].as_array().unwrap();
+            pairs.iter().find(|p| p[0] == key).unwrap()[1].clone()
+        };
         let want = mean("cause_routed") / mean("offset_free");
-        assert!((cr[1]["value"].as_f64().unwrap() - want).abs() < 1e-12);
-        let paper_ts = f["sampling_time_runs"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p[0] == "paper_policy")
-            .unwrap();
-        assert_eq!(paper_ts[1], serde_json::json!([1, 0]));
+        let got = keyed("vs_offset_free", "cause_routed")["value"].as_f64();
+        assert!((got.unwrap() - want).abs() < 1e-12);
+        let paper_ts = keyed("sampling_time_runs", "paper_policy");
+        assert_eq!(paper_ts, serde_json::json!([1, 0]));
     }
     for v in verdicts {
         assert!(v["goal"].is_string());

@@ -628,4 +628,15 @@ ratios bootstrap intervals (seeded, resampling runs so that paired comparisons s
 a goal is met when its whole interval satisfies it, not met when none of it does, and not
 distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
 error are compared (eq. 5) over the same sliding window, sampled every quarter window.
+
+Adaptation (issue 14; protocol version 2). Every fault run at severity 1 is flown again in
+closed loop by each adapting controller on the same seed: the twin with the paper's laws,
+each on its own metric's threshold crossing (`paper`) and all of them on any alarm
+(`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`); and the offset-free
+MPC, its disturbance observer always on and no twin (the classical remedy). Every twin
+policy and the fixed MPC also fly one nominal run per test seed (the no-harm check). The
+policy the headline rows read is chosen on the tuning seeds; the protocol's adaptation
+goals are about the cause-routed policy, whichever is chosen. RMSE ratios are ratios of
+means over the seeds where every controller ran, with paired bootstrap intervals over
+seeds.
 ";

@@ -384,12 +384,7 @@ fn scenario_result(
         }
     }
     let (rates, delays) = sev1.ok_or(StudyError::Plan("no severity 1".into()))?;
-    let ss: Vec<&TestRun> = g
-        .runs
-        .iter()
-        .filter(|r| &r.scenario == name && r.severity == 1.0)
-        .copied()
-        .collect();
+    let ss = at_severity_1(g, name);
     let d = diagnosis(fz, &ss, expected)?;
     let a = adaptation(&ss, &g.adapting, name);
     let (diagnosed, accuracy) = named(d.at_alarm.clone());
@@ -623,6 +618,15 @@ pub fn merge(parts: &[Part], dirs: &[PathBuf], out: &Path) -> Result<Validation,
     Ok(v)
 }
 
+/// The recorded (fixed-MPC) test runs of fault `name` at severity 1.
+fn at_severity_1<'a>(g: &Gathered<'a>, name: &str) -> Vec<&'a TestRun> {
+    g.runs
+        .iter()
+        .filter(|r| r.scenario == name && r.severity == 1.0)
+        .copied()
+        .collect()
+}
+
 /// The twin policy chosen on the tuning seeds.
 fn chosen(fz: &Frozen) -> Adapt {
     Adapt::TWIN_POLICIES
@@ -723,12 +727,7 @@ fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> Adap
         .faults
         .iter()
         .map(|(name, _, _)| {
-            let fixed: Vec<&TestRun> = g
-                .runs
-                .iter()
-                .filter(|r| &r.scenario == name && r.severity == 1.0)
-                .copied()
-                .collect();
+            let fixed = at_severity_1(g, name);
             let rows = rmse_rows(g, name, Some(&fixed), &cols);
             let of = col(Adapt::OffsetFree);
             let twin = Adapt::TWIN_POLICIES;

@@ -115,17 +115,20 @@ pub(crate) fn adaptation_goals(
         &cut,
     ));
     // 2. beats the offset-free MPC on k faults, the required ones among them
-    let beats: Vec<(String, Verdict)> = a
-        .faults
-        .iter()
-        .map(|f| {
-            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
-            (
-                format!("{} ratio {}", f.name, ratio_text(&e)),
-                Verdict::below(e.ci, 1.0),
-            )
-        })
-        .collect();
+    // the policy over the offset-free MPC, per fault, read by `verdict`
+    let vs_offset_free = |verdict: &dyn Fn(Option<Interval>) -> Verdict| -> Vec<(String, Verdict)> {
+        a.faults
+            .iter()
+            .map(|f| {
+                let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
+                (
+                    format!("{} ratio {}", f.name, ratio_text(&e)),
+                    verdict(e.ci),
+                )
+            })
+            .collect()
+    };
+    let beats = vs_offset_free(&|ci| Verdict::below(ci, 1.0));
     let required = plant.adaptation_must_beat.iter().map(|m| {
         a.faults
             .iter()
@@ -154,17 +157,7 @@ pub(crate) fn adaptation_goals(
         &beats,
     ));
     // 3. never much worse than the offset-free MPC
-    let worse: Vec<(String, Verdict)> = a
-        .faults
-        .iter()
-        .map(|f| {
-            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
-            (
-                format!("{} ratio {}", f.name, ratio_text(&e)),
-                Verdict::at_most(e.ci, 1.0 + g.worse_than_offset_free_at_most),
-            )
-        })
-        .collect();
+    let worse = vs_offset_free(&|ci| Verdict::at_most(ci, 1.0 + g.worse_than_offset_free_at_most));
     out.push(record(
         format!(
             "`{name}` never worse than the offset-free MPC by more than {} on any fault",
@@ -568,7 +561,7 @@ mod tests {
                 // wind-gust: offset-free cuts, cause-routed's [0.98, 1.02] does not
                 "not met",
                 // beats on payload and sensor-degradation (the required one): 2 of 3
-                "met", // wind-gust 1.5-1.7 > 1.05
+                "met",     // wind-gust 1.5-1.7 > 1.05
                 "not met", // wind-gust 2 vs 0
                 "not met", // paper-any-alarm 1.03-1.07 > 1.02
                 "not met", // 3 paper runs changed Ts on payload, none diverged
