@@ -1281,6 +1281,10 @@ pub mod checks {
                 &[name, "--twin", "off", "--baseline", "b.json"],
                 "--baseline needs a twin",
             ),
+            (
+                &[name, "--twin", "adapt", "--offset-free"],
+                "--offset-free is the classical remedy alone",
+            ),
         ] {
             refused(argv, needle);
         }
@@ -1320,6 +1324,7 @@ pub mod checks {
             ],
             &[name, "--twin", "metrics", "--rebuild-baseline"],
             &[name, "--twin", "off", "--inject-solver-failures", "0.1"],
+            &[name, "--twin", "monitor", "--offset-free"],
             &[name, "--list-scenarios"],
         ] {
             let a = parse(argv).unwrap();
