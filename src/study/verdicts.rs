@@ -33,10 +33,19 @@ pub(crate) fn record(goal: String, result: Verdict, parts: &[(String, Verdict)])
     }
 }
 
-/// A ratio and its interval, two decimals.
-fn ratio_text(e: &Estimate) -> String {
-    let v = e.value.map_or("—".into(), |x| format!("{x:.2}"));
-    format!("{v} {}", fmt_ci(e.ci, &|x| format!("{x:.2}")))
+/// One ratio's part of a goal: `name ratio 0.62 [0.55, 0.70]`, and when the goal is not
+/// met there, by how much the ratio misses its bound (`; 0.08 over the bound 0.70`).
+fn ratio_part(name: &str, e: &Estimate, bound: f64, v: Verdict) -> (String, Verdict) {
+    let value = e.value.map_or("—".into(), |x| format!("{x:.2}"));
+    let mut text = format!(
+        "{name} ratio {value} {}",
+        fmt_ci(e.ci, &|x| format!("{x:.2}"))
+    );
+    if let (Some(x), false) = (e.value, v == Verdict::Met) {
+        let side = if x > bound { "over" } else { "under" };
+        text += &format!("; {:.2} {side} the bound {bound:.2}", (x - bound).abs());
+    }
+    (text, v)
 }
 
 /// The estimate keyed `key`, or none.
@@ -96,8 +105,10 @@ pub(crate) fn adaptation_goals(
             continue;
         }
         let e = keyed(&f.vs_fixed, key).copied().unwrap_or_default();
-        cut.push((
-            format!("{} ratio {}", f.name, ratio_text(&e)),
+        cut.push(ratio_part(
+            &f.name,
+            &e,
+            bound,
             Verdict::at_most(e.ci, bound),
         ));
     }
@@ -115,20 +126,17 @@ pub(crate) fn adaptation_goals(
         &cut,
     ));
     // 2. beats the offset-free MPC on k faults, the required ones among them
-    // the policy over the offset-free MPC, per fault, read by `verdict`
-    let vs_offset_free = |verdict: &dyn Fn(Option<Interval>) -> Verdict| -> Vec<(String, Verdict)> {
+    // the policy over the offset-free MPC, per fault, read by `verdict` against `bound`
+    let vs_offset_free = |bound: f64, verdict: &dyn Fn(Option<Interval>, f64) -> Verdict| {
         a.faults
             .iter()
             .map(|f| {
                 let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
-                (
-                    format!("{} ratio {}", f.name, ratio_text(&e)),
-                    verdict(e.ci),
-                )
+                ratio_part(&f.name, &e, bound, verdict(e.ci, bound))
             })
-            .collect()
+            .collect::<Vec<_>>()
     };
-    let beats = vs_offset_free(&|ci| Verdict::below(ci, 1.0));
+    let beats = vs_offset_free(1.0, &Verdict::below);
     let required = plant.adaptation_must_beat.iter().map(|m| {
         a.faults
             .iter()
@@ -157,7 +165,7 @@ pub(crate) fn adaptation_goals(
         &beats,
     ));
     // 3. never much worse than the offset-free MPC
-    let worse = vs_offset_free(&|ci| Verdict::at_most(ci, 1.0 + g.worse_than_offset_free_at_most));
+    let worse = vs_offset_free(1.0 + g.worse_than_offset_free_at_most, &Verdict::at_most);
     out.push(record(
         format!(
             "`{name}` never worse than the offset-free MPC by more than {} on any fault",
@@ -194,10 +202,8 @@ pub(crate) fn adaptation_goals(
         .iter()
         .map(|p| {
             let e = keyed(&a.nominal, p.label()).copied().unwrap_or_default();
-            (
-                format!("{} ratio {}", p.policy_name(), ratio_text(&e)),
-                Verdict::at_most(e.ci, 1.0 + g.nominal_rmse_increase_at_most),
-            )
+            let bound = 1.0 + g.nominal_rmse_increase_at_most;
+            ratio_part(p.policy_name(), &e, bound, Verdict::at_most(e.ci, bound))
         })
         .collect();
     out.push(record(
