@@ -2,7 +2,9 @@
 //! translational model: nx = 6 (position, velocity), nu = 3 (acceleration), Np = 20.
 //!
 //! Ids: `mpc_solve/input_bounds`, `mpc_solve/state_bounds` (velocity bounds on every step),
-//! `mpc_solve/no_refinement` (input bounds, Clarabel's iterative refinement off).
+//! `mpc_solve/no_refinement` (input bounds, Clarabel's iterative refinement off),
+//! `mpc_solve/shortcut` (as `no_refinement`, with `unconstrained_shortcut` on: cycles where no
+//! bound binds are solved by the Riccati recursion, the others by Clarabel).
 //! Run: `cargo bench --bench mpc_solve`.
 
 use std::hint::black_box;
@@ -11,7 +13,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use infotwin::mpc::{ContinuousModel, LinearMpc};
 use infotwin::traits::Controller;
 
-fn mpc(state_bounds: bool, refinement: bool) -> LinearMpc {
+fn mpc(state_bounds: bool, refinement: bool, shortcut: bool) -> LinearMpc {
     let (nx, nu) = (6, 3);
     let mut ac = vec![0.0; nx * nx];
     let mut bc = vec![0.0; nx * nu];
@@ -26,7 +28,8 @@ fn mpc(state_bounds: bool, refinement: bool) -> LinearMpc {
         .state_weight(&[10.0, 10.0, 10.0, 1.0, 1.0, 1.0])
         .input_weight(&[0.1, 0.1, 0.1])
         .input_bounds(&[-5.0; 3], &[5.0; 3])
-        .iterative_refinement(refinement);
+        .iterative_refinement(refinement)
+        .unconstrained_shortcut(shortcut);
     if state_bounds {
         let inf = f64::INFINITY;
         builder = builder.state_bounds(
@@ -39,13 +42,14 @@ fn mpc(state_bounds: bool, refinement: bool) -> LinearMpc {
 
 fn mpc_solve(c: &mut Criterion) {
     let mut group = c.benchmark_group("mpc_solve");
-    for (id, state_bounds, refinement) in [
-        ("input_bounds", false, true),
-        ("state_bounds", true, true),
-        ("no_refinement", false, false),
+    for (id, state_bounds, refinement, shortcut) in [
+        ("input_bounds", false, true, false),
+        ("state_bounds", true, true, false),
+        ("no_refinement", false, false, false),
+        ("shortcut", false, false, true),
     ] {
         group.bench_function(id, |b| {
-            let mut ctrl = mpc(state_bounds, refinement);
+            let mut ctrl = mpc(state_bounds, refinement, shortcut);
             let model = ctrl.model().clone();
             let reference = [0.0; 9];
             let mut x = [2.0, -1.0, 0.5, 0.0, 0.0, 0.0];

@@ -574,6 +574,25 @@ fn compute_allocates_at_most_once_per_solve() {
     assert_eq!(mpc.injected_failures(), 20);
 }
 
+#[test]
+fn shortcut_cycles_do_not_allocate() {
+    let mut mpc = di_builder(20, 1.0)
+        .unconstrained_shortcut(true)
+        .build()
+        .unwrap();
+    let mut u = [0.0];
+    mpc.compute(&[0.1, 0.0], &[0.0; 3], &mut u).unwrap();
+    for k in 0..30 {
+        let before = allocations();
+        let settled = mpc.unconstrained_solves();
+        mpc.compute(&[0.1 + 0.01 * k as f64, 0.0], &[0.0; 3], &mut u)
+            .unwrap();
+        let n = allocations() - before;
+        assert_eq!(mpc.unconstrained_solves(), settled + 1, "call {k}");
+        assert_eq!(n, 0, "call {k}: {n} allocations");
+    }
+}
+
 // ---------------------------------------------------------------- adjustments
 
 fn adjustable() -> LinearMpcBuilder {

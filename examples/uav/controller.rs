@@ -84,6 +84,9 @@ pub fn mpc(params: &QuadParams) -> Result<LinearMpc, Box<dyn std::error::Error>>
             .input_weight(&[1.0, 1.0, 1.0])
             .input_bounds(&[-FEEDBACK_LIMIT; NU], &[FEEDBACK_LIMIT; NU])
             .iterative_refinement(false)
+            // the feedback bound rarely binds on the figure-eight: most cycles are then solved
+            // exactly by the Riccati recursion, and Clarabel runs only when a bound would bind
+            .unconstrained_shortcut(true)
             .parameters(&ENVELOPES)
             .build()?,
     )

@@ -50,6 +50,7 @@ pub struct LinearMpcBuilder {
     tolerance: f64,
     iterative_refinement: bool,
     active_tolerance: f64,
+    unconstrained_shortcut: bool,
     riccati: RiccatiSettings,
     parameters: Vec<ParameterSpec>,
 }
@@ -81,6 +82,7 @@ impl LinearMpcBuilder {
             tolerance: 1e-8,
             iterative_refinement: true,
             active_tolerance: 1e-6,
+            unconstrained_shortcut: false,
             riccati: RiccatiSettings::default(),
             parameters: Vec::new(),
         }
@@ -160,6 +162,25 @@ impl LinearMpcBuilder {
         /// An inequality counts as active when its slack is at most `tol·(1 + |bound|)` or its
         /// dual is at least `tol`. Dimensionless, positive. Default `1e-6`.
         active_tolerance(tol: f64) => active_tolerance;
+
+        /// Solve each cycle's QP exactly without Clarabel when no inequality binds. Default
+        /// `false`.
+        ///
+        /// When enabled, every cycle first computes the minimiser of the MPC cost under the
+        /// dynamics alone, by a backward Riccati recursion whose gains are computed once per
+        /// configuration (`O(Np·(nx² + nx·nu + nu²))` flops a cycle, a few microseconds for
+        /// `nx = 6`, `nu = 3`, `Np = 30`). The problem is convex, so if that minimiser
+        /// satisfies every input and state bound it is the solution of the full QP; it is
+        /// then applied with status [`SolveStatus::Solved`], zero iterations and every dual
+        /// zero (active constraints are the bounds it touches, by
+        /// [`active_tolerance`](Self::active_tolerance)'s slack rule). Otherwise Clarabel
+        /// solves the QP as usual, so the controller's behaviour is the same problem's
+        /// solution either way: the two differ by Clarabel's tolerance only
+        /// ([`solver_tolerance`](Self::solver_tolerance)). It is off by default so that
+        /// results recorded without it reproduce bit for bit; a controller whose bounds are
+        /// rarely active should turn it on. [`LinearMpc::unconstrained_solves`] counts the
+        /// cycles it settled.
+        unconstrained_shortcut(enable: bool) => unconstrained_shortcut;
 
         /// Settings of the Riccati solver for the terminal weight. Default
         /// [`RiccatiSettings::default`].
@@ -317,6 +338,7 @@ impl LinearMpcBuilder {
             tolerance: self.tolerance,
             iterative_refinement: self.iterative_refinement,
             active_tol: self.active_tolerance,
+            shortcut: self.unconstrained_shortcut,
             riccati: self.riccati,
             specs: self.parameters,
         };
@@ -340,6 +362,7 @@ impl LinearMpcBuilder {
             last_active: 0,
             failures: 0,
             cycles: 0,
+            shortcut_solves: 0,
             last_solve_time_s: f64::NAN,
             last_iterations: 0,
             injection: FailureInjection::default(),
@@ -462,6 +485,7 @@ struct Design {
     tolerance: f64,
     iterative_refinement: bool,
     active_tol: f64,
+    shortcut: bool,
     riccati: RiccatiSettings,
     specs: Vec<ParameterSpec>,
 }
@@ -546,6 +570,7 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
         time_limit_s: design.time_limit_s,
         tolerance: design.tolerance,
         iterative_refinement: design.iterative_refinement,
+        shortcut: design.shortcut,
     })?;
     Ok(Derived { tuned, k, qp })
 }
@@ -589,6 +614,15 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
 /// in-place `update_b` / `update_q` (presolve is disabled and structural zeros are kept, as
 /// these updates require). The solver is rebuilt when the horizon, the model (sampling
 /// time, drag) or the weights change; input-bound changes are again in-place `b` updates.
+///
+/// # Unconstrained shortcut
+///
+/// With [`LinearMpcBuilder::unconstrained_shortcut`] on, each cycle first computes the exact
+/// minimiser under the dynamics alone (a backward Riccati recursion whose gains are computed
+/// with the QP); if it satisfies every bound it is the QP's solution and Clarabel does not run.
+/// On the quadrotor example, whose feedback bound rarely binds, this took a 60 s flight from
+/// 2.8 s to 0.1 s of CPU (`uav --seed 9001 --twin off`, one run each way on the development
+/// machine).
 ///
 /// # Failures and fallback
 ///
@@ -676,6 +710,7 @@ pub struct LinearMpc {
     last_active: u32,
     failures: u64,
     cycles: u64,
+    shortcut_solves: u64,
     last_solve_time_s: f64,
     last_iterations: u32,
     injection: FailureInjection,
@@ -859,6 +894,12 @@ impl LinearMpc {
         Ok(())
     }
 
+    /// Cycles whose QP the unconstrained shortcut solved without Clarabel (see
+    /// [`LinearMpcBuilder::unconstrained_shortcut`]; always 0 when it is off).
+    pub fn unconstrained_solves(&self) -> u64 {
+        self.shortcut_solves
+    }
+
     /// Solves failed on purpose by [`inject_solve_failures`](Self::inject_solve_failures).
     pub fn injected_failures(&self) -> u64 {
         self.injection.injected
@@ -943,6 +984,7 @@ impl Controller for LinearMpc {
             } else {
                 SolveStatus::NumericalError
             };
+            self.shortcut_solves += u64::from(self.derived.qp.used_shortcut());
             (status, self.derived.qp.stats())
         };
         self.last_solve_time_s = time;

@@ -35,6 +35,7 @@
 
 mod controller;
 mod qp;
+mod unconstrained;
 
 pub use crate::model::{
     dare, expm, ContinuousModel, LinearModel, ModelError, RiccatiSettings, RiccatiSolution,

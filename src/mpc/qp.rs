@@ -19,9 +19,13 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
+use std::time::Instant;
+
 use crate::model::dense::mat_vec;
 use crate::model::{LinearModel, ModelError};
 use crate::traits::SolveStatus;
+
+use super::unconstrained::Unconstrained;
 
 /// The problem data that follow from the design and the tuning: the model and the scaled
 /// weights and input bounds (all checked).
@@ -51,6 +55,8 @@ pub(crate) struct QpSpec<'a> {
     pub time_limit_s: f64,
     pub tolerance: f64,
     pub iterative_refinement: bool,
+    /// Try the exact unconstrained minimiser before Clarabel.
+    pub shortcut: bool,
 }
 
 /// One state-bound row per step: component and sign (`+1` for `x ≤ hi`, `−1` for `−x ≤ −lo`).
@@ -69,6 +75,18 @@ pub(crate) struct SparseQp {
     q: Vec<f64>,
     b: Vec<f64>,
     m_eq: usize,
+    state_rows: Vec<StateRow>,
+    /// The exact solver of the problem without inequalities, if enabled and well posed.
+    shortcut: Option<Unconstrained>,
+    /// The cycle's `x₀`, `x_ref`, `u_ref` (for the shortcut).
+    cycle: Vec<f64>,
+    /// The shortcut's primal, in the layout of `z`.
+    z: Vec<f64>,
+    /// Whether the last solve was the shortcut's, and its time (s).
+    used_shortcut: bool,
+    shortcut_time_s: f64,
+    /// Whether Clarabel holds this cycle's `b` and `q`.
+    clarabel_current: bool,
     /// Copies of the data `q` and `b₀` are computed from.
     a: Vec<f64>,
     d: Vec<f64>,
@@ -211,6 +229,11 @@ impl SparseQp {
                 "in-place data updates are not allowed".into(),
             ));
         }
+        let shortcut = if spec.shortcut {
+            Unconstrained::new(spec.tuned, np)
+        } else {
+            None
+        };
         Ok(Self {
             nx,
             nu,
@@ -219,6 +242,13 @@ impl SparseQp {
             q,
             b: qp_b,
             m_eq,
+            state_rows,
+            shortcut,
+            cycle: vec![0.0; 2 * nx + nu],
+            z: vec![0.0; n],
+            used_shortcut: false,
+            shortcut_time_s: 0.0,
+            clarabel_current: false,
             a: spec.tuned.model.a().to_vec(),
             d: spec.tuned.model.d().to_vec(),
             q_w: spec.tuned.q.to_vec(),
@@ -260,11 +290,15 @@ impl SparseQp {
         Ok(())
     }
 
-    /// Writes the cycle's data, `b₀ = A x₀ + d` and `q` from the references, into the
-    /// solver in place. Allocation-free. Returns false if Clarabel refused the update.
+    /// Writes the cycle's data, `b₀ = A x₀ + d` and `q` from the references. Allocation-free.
+    /// Returns false if a value is not finite (huge finite inputs can overflow); non-finite
+    /// data are never handed to a solver. Clarabel receives the data in
+    /// [`solve`](Self::solve), and only if the shortcut does not settle the cycle.
     pub(crate) fn set_cycle(&mut self, x0: &[f64], x_ref: &[f64], u_ref: &[f64]) -> bool {
         let (nx, nu, np) = (self.nx, self.nu, self.horizon);
         let w = nx + nu;
+        self.clarabel_current = false;
+        self.used_shortcut = false;
         mat_vec(&mut self.b[..nx], &self.a, x0, nx, nx);
         for (bi, di) in self.b[..nx].iter_mut().zip(&self.d) {
             *bi += di;
@@ -278,16 +312,74 @@ impl SparseQp {
         for v in &mut self.q {
             *v = -*v;
         }
-        // Huge (finite) inputs can overflow; never hand non-finite data to the solver.
         if self.b[..nx].iter().chain(&self.q).any(|v| !v.is_finite()) {
             return false;
         }
-        self.solver.update_b(&self.b).is_ok() && self.solver.update_q(&self.q).is_ok()
+        self.cycle[..nx].copy_from_slice(x0);
+        self.cycle[nx..2 * nx].copy_from_slice(x_ref);
+        self.cycle[2 * nx..].copy_from_slice(u_ref);
+        true
+    }
+
+    /// Whether `z` satisfies every inequality row (`slack = b − a·z ≥ 0`).
+    fn feasible(&self, z: &[f64]) -> bool {
+        (0..self.b.len() - self.m_eq).all(|i| self.slack(z, i) >= 0.0)
+    }
+
+    /// The slack `b_i − a_i·z` of inequality row `i` (counted from the first inequality).
+    fn slack(&self, z: &[f64], i: usize) -> f64 {
+        let (nx, nu) = (self.nx, self.nu);
+        let w = nx + nu;
+        let m_u = 2 * self.horizon * nu;
+        let b = self.b[self.m_eq + i];
+        if i < m_u {
+            let (k, j) = ((i / 2) / nu, (i / 2) % nu);
+            let u = z[k * w + j];
+            if i % 2 == 0 {
+                b - u
+            } else {
+                b + u
+            }
+        } else {
+            let ns = self.state_rows.len();
+            let (k, r) = ((i - m_u) / ns, (i - m_u) % ns);
+            let sr = self.state_rows[r];
+            let x = z[k * w + nu + sr.component];
+            if sr.upper {
+                b - x
+            } else {
+                b + x
+            }
+        }
     }
 
     /// Runs Clarabel and maps its status. A `Solved` / `AlmostSolved` status with a
     /// non-finite primal is reported as a numerical error.
+    ///
+    /// With the shortcut enabled, the exact minimiser under the dynamics alone is computed
+    /// first; if it satisfies every inequality it is the QP's solution (the problem is
+    /// convex) and Clarabel does not run.
     pub(crate) fn solve(&mut self) -> SolveStatus {
+        self.used_shortcut = false;
+        if let Some(sc) = self.shortcut.as_mut() {
+            let t0 = Instant::now();
+            let (nx, nu) = (self.nx, self.nu);
+            let (x0, rest) = self.cycle.split_at(nx);
+            let (x_ref, u_ref) = rest.split_at(nx);
+            debug_assert_eq!(u_ref.len(), nu);
+            let solved = sc.solve(x0, x_ref, u_ref, &mut self.z);
+            if solved && self.feasible(&self.z) {
+                self.used_shortcut = true;
+                self.shortcut_time_s = t0.elapsed().as_secs_f64();
+                return SolveStatus::Solved;
+            }
+        }
+        if !self.clarabel_current {
+            if self.solver.update_b(&self.b).is_err() || self.solver.update_q(&self.q).is_err() {
+                return SolveStatus::NumericalError;
+            }
+            self.clarabel_current = true;
+        }
         self.solver.solve();
         let status = match self.solver.solution.status {
             SolverStatus::Solved => SolveStatus::Solved,
@@ -311,11 +403,23 @@ impl SparseQp {
 
     /// Primal solution `z`.
     pub(crate) fn primal(&self) -> &[f64] {
-        &self.solver.solution.x
+        if self.used_shortcut {
+            &self.z
+        } else {
+            &self.solver.solution.x
+        }
+    }
+
+    /// Whether the last solve was settled by the unconstrained shortcut.
+    pub(crate) fn used_shortcut(&self) -> bool {
+        self.used_shortcut
     }
 
     /// Solve time (s) and iterations of the last solve.
     pub(crate) fn stats(&self) -> (f64, u32) {
+        if self.used_shortcut {
+            return (self.shortcut_time_s, 0);
+        }
         (
             self.solver.solution.solve_time,
             self.solver.solution.iterations,
@@ -323,7 +427,15 @@ impl SparseQp {
     }
 
     /// Counts inequality rows with slack `≤ tol·(1 + |b|)` or dual `≥ tol`.
+    /// After a shortcut solve every dual is zero and the slack is computed from `z`.
     pub(crate) fn active_constraints(&self, tol: f64) -> u32 {
+        if self.used_shortcut {
+            let rows = self.b.len() - self.m_eq;
+            let count = (0..rows)
+                .filter(|&i| self.slack(&self.z, i) <= tol * (1.0 + self.b[self.m_eq + i].abs()))
+                .count();
+            return u32::try_from(count).unwrap_or(u32::MAX);
+        }
         let sol = &self.solver.solution;
         let mut count = 0u32;
         for i in self.m_eq..self.b.len() {
