@@ -477,3 +477,64 @@ fn a_longer_measurement_is_read_up_to_ny() {
         Err(ModelError::DimensionMismatch { .. })
     ));
 }
+
+/// A filter measuring both states of the constant-velocity model (`C = I`, `ny = 2`) with a
+/// full `R`, scaling only `components` under the measurement-noise remedy.
+fn two_sensor_filter(components: Option<&[usize]>) -> KalmanFilter {
+    let b = KalmanFilter::builder(cv_model(), &[1.0, 0.0, 0.0, 1.0], 2)
+        .process_noise(&Q)
+        .measurement_noise(&[0.04, 0.01, 0.01, 0.09]);
+    match components {
+        Some(c) => b.scaled_measurements(c),
+        None => b,
+    }
+    .build()
+    .unwrap()
+}
+
+#[test]
+fn measurement_noise_scale_reaches_only_the_named_sensors() {
+    let r = [0.04, 0.01, 0.01, 0.09];
+    // default: every component, R ← s·R
+    let mut all = two_sensor_filter(None);
+    assert!(all.set_measurement_noise_scale(9.0));
+    assert_eq!(all.measurement_noise_scale(), 9.0);
+    for (got, nominal) in all.measurement_noise().iter().zip(r) {
+        assert!((got - 9.0 * nominal).abs() < 1e-15);
+    }
+    // the first sensor only: D R D with D = diag(3, 1)
+    let mut first = two_sensor_filter(Some(&[0]));
+    assert!(first.set_measurement_noise_scale(9.0));
+    let expected = [9.0 * 0.04, 3.0 * 0.01, 3.0 * 0.01, 0.09];
+    for (got, want) in first.measurement_noise().iter().zip(expected) {
+        assert!((got - want).abs() < 1e-15, "{got} vs {want}");
+    }
+    // refused values change nothing
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(!first.set_measurement_noise_scale(bad));
+        assert_eq!(first.measurement_noise_scale(), 9.0);
+    }
+    // back to 1: the nominal R exactly
+    assert!(first.set_measurement_noise_scale(1.0));
+    assert_eq!(first.measurement_noise(), &r[..]);
+    // the filter trusts the scaled sensor less and the other as before: after the same
+    // measurements, the gain on sensor 0 fell and the estimate leans on sensor 1
+    let (mut nominal, mut scaled) = (two_sensor_filter(Some(&[0])), two_sensor_filter(Some(&[0])));
+    assert!(scaled.set_measurement_noise_scale(100.0));
+    let mut est = [0.0; 2];
+    for k in 0..200 {
+        let y = [1.0 + 0.01 * k as f64, 0.1];
+        nominal.update(&y, &[0.0], TS, &mut est).unwrap();
+        scaled.update(&y, &[0.0], TS, &mut est).unwrap();
+    }
+    // gain is nx × ny row-major: K[0][0] weighs sensor 0 into the position estimate
+    assert!(scaled.gain()[0] < 0.5 * nominal.gain()[0]);
+    // an index beyond ny is refused at build
+    let err = KalmanFilter::builder(cv_model(), &[1.0, 0.0, 0.0, 1.0], 2)
+        .scaled_measurements(&[2])
+        .build();
+    assert!(
+        matches!(err, Err(ModelError::InvalidSetting { .. })),
+        "{err:?}"
+    );
+}

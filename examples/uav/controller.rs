@@ -179,6 +179,10 @@ pub fn estimator(
         KalmanFilter::builder_continuous(translational_model(params.mass_kg)?, dt, &c, NX)
             .process_noise(&q)
             .measurement_noise(&r)
+            // the cause-routed remedy for sensor degradation trusts the position sensor less:
+            // the twin's channels watch the position error, so that is the sensor a sensor
+            // diagnosis points at; the velocity sensor keeps its nominal noise
+            .scaled_measurements(&[0, 1, 2])
             .initial_state(&x0)
             .measurement_len(MEASUREMENT_DIM)
             .build()?,

@@ -61,6 +61,7 @@ pub struct KalmanFilterBuilder {
     x0: Option<Vec<f64>>,
     p0: Option<Vec<f64>>,
     noise_scale: f64,
+    scaled_measurements: Option<Vec<usize>>,
 }
 
 /// Builder methods `fn name(mut self, field: &[f64]) -> Self` storing a copy in `field`.
@@ -108,6 +109,7 @@ impl KalmanFilterBuilder {
             x0: None,
             p0: None,
             noise_scale: 1.0,
+            scaled_measurements: None,
         }
     }
 
@@ -157,6 +159,22 @@ impl KalmanFilterBuilder {
         self
     }
 
+    /// The measurement components (indices below `ny`) that
+    /// [`set_measurement_noise_scale`](StateEstimator::set_measurement_noise_scale) scales:
+    /// the sensors a measurement-noise remedy is for. With `s` the scale and `D` diagonal with
+    /// `√s` on these components and 1 elsewhere, the filter uses `D R D` (for a diagonal `R`:
+    /// `s·R_ii` on these components, `R_ii` elsewhere; positive definite whenever `R` is).
+    /// Default: every component.
+    ///
+    /// A twin's [`SensorDegradation`](crate::signal::Cause::SensorDegradation) diagnosis points
+    /// at the sensors behind its channels' state `S`; naming them here keeps the remedy off
+    /// the sensors that still work (the quadrotor example names its position sensor, not its
+    /// velocity sensor).
+    pub fn scaled_measurements(mut self, components: &[usize]) -> Self {
+        self.scaled_measurements = Some(components.to_vec());
+        self
+    }
+
     /// Validates and builds the filter.
     ///
     /// # Errors
@@ -200,6 +218,23 @@ impl KalmanFilterBuilder {
                 reason: "must be finite and > 0",
             });
         }
+        let r_scaled = match &self.scaled_measurements {
+            None => vec![true; ny],
+            Some(components) => {
+                let mut mask = vec![false; ny];
+                for &i in components {
+                    if i >= ny {
+                        return Err(ModelError::InvalidSetting {
+                            what: "scaled measurement component",
+                            value: i as f64,
+                            reason: "must be below ny",
+                        });
+                    }
+                    mask[i] = true;
+                }
+                mask
+            }
+        };
         let q_eff = q.iter().map(|v| v * s).collect();
         Ok(KalmanFilter {
             nx,
@@ -214,6 +249,7 @@ impl KalmanFilterBuilder {
             r_nom: r.clone(),
             r,
             r_scale: 1.0,
+            r_scaled,
             noise_scale: s,
             x,
             p,
@@ -302,9 +338,10 @@ pub struct KalmanFilter {
     q_nom: Vec<f64>,
     q_eff: Vec<f64>,
     r: Vec<f64>,
-    /// `R` as built; `r` is `r_scale · r_nom`.
+    /// `R` as built; `r` is `D r_nom D` with `D_ii = √r_scale` where `r_scaled[i]`, else 1.
     r_nom: Vec<f64>,
     r_scale: f64,
+    r_scaled: Vec<bool>,
     noise_scale: f64,
     x: Vec<f64>,
     p: Vec<f64>,
@@ -413,9 +450,11 @@ impl KalmanFilter {
         &self.q_eff
     }
 
-    /// Measurement-noise covariance in force, `r·R` with the scale `r` of
+    /// Measurement-noise covariance in force: `r·R` with the scale `r` of
     /// [`set_measurement_noise_scale`](StateEstimator::set_measurement_noise_scale) (1 unless
-    /// set; row-major `ny × ny`).
+    /// set), on the components of
+    /// [`scaled_measurements`](KalmanFilterBuilder::scaled_measurements) only (row-major
+    /// `ny × ny`).
     pub fn measurement_noise(&self) -> &[f64] {
         &self.r
     }
@@ -610,7 +649,20 @@ impl StateEstimator for KalmanFilter {
     }
 
     fn set_measurement_noise_scale(&mut self, scale: f64) -> bool {
-        rescale(&mut self.r, &self.r_nom, scale, &mut self.r_scale)
+        if !(scale.is_finite() && scale > 0.0) {
+            return false;
+        }
+        self.r_scale = scale;
+        let root = scale.sqrt();
+        let ny = self.ny;
+        for i in 0..ny {
+            let fi = if self.r_scaled[i] { root } else { 1.0 };
+            for j in 0..ny {
+                let fj = if self.r_scaled[j] { root } else { 1.0 };
+                self.r[i * ny + j] = self.r_nom[i * ny + j] * fi * fj;
+            }
+        }
+        true
     }
 }
 
