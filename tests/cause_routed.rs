@@ -29,6 +29,7 @@ fn all() -> Vec<ParameterState> {
         spec(Parameter::EstimatorNoiseScale, 1.0, 0.5, 4.0),
         spec(Parameter::InputBoundScale, 1.0, 0.5, 1.5),
         spec(Parameter::StateWeightScale, 1.0, 0.25, 4.0),
+        spec(Parameter::TubeMargin, 0.0, 0.0, 2.0),
     ]
     .into_iter()
     .map(|spec| ParameterState {
@@ -141,10 +142,14 @@ fn each_cause_routes_to_its_own_remedy() {
             Cause::SensorDegradation,
             vec![(P::MeasurementNoiseScale, 2.0)],
         ),
-        // Np = 30·(1 − 0.25); Q = 1 + 0.2
+        // Np = 30·(1 − 0.25); tube margin 0 + 1·0.25 widths; Q = 1 + 0.2
         (
             Cause::EnvironmentChange,
-            vec![(P::PredictionHorizon, 22.5), (P::EstimatorNoiseScale, 1.2)],
+            vec![
+                (P::PredictionHorizon, 22.5),
+                (P::TubeMargin, 0.25),
+                (P::EstimatorNoiseScale, 1.2),
+            ],
         ),
         // 1 + 0.5·0.4
         (Cause::ConstraintsTooTight, vec![(P::InputBoundScale, 1.2)]),
@@ -187,6 +192,7 @@ fn missing_parameters_are_skipped_and_counted() {
             (Parameter::DisturbanceObserverGain, 2),
             (Parameter::MeasurementNoiseScale, 1),
             (Parameter::PredictionHorizon, 1),
+            (Parameter::TubeMargin, 1),
             (Parameter::EstimatorNoiseScale, 1),
             (Parameter::InputBoundScale, 1),
         ]

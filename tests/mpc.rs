@@ -1022,3 +1022,132 @@ fn actuator_gain_rescales_b_and_restores_tracking_after_an_actuator_fault() {
         "{rms_fitted} vs {rms_nominal}"
     );
 }
+
+// ---------------------------------------------------------------- tube margin
+
+/// [`scalar_case`]'s problem (Np = 1) with state box `[x_lo, x_hi]`, tube width `w` and a
+/// tube-margin envelope `[0, 2]`.
+fn scalar_tube(x_lo: f64, x_hi: f64, w: f64) -> LinearMpc {
+    let model = LinearModel::new(1, 1, &[1.2], &[0.5], 1.0).unwrap();
+    LinearMpc::builder(model)
+        .horizon(1)
+        .state_weight(&[1.0])
+        .input_weight(&[0.1])
+        .input_bounds(&[-1000.0], &[1000.0])
+        .state_bounds(&[x_lo], &[x_hi])
+        .tube_widths(&[w])
+        .parameter(spec(Parameter::TubeMargin, 0.0, 0.0, 2.0))
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn tube_margin_tightens_the_state_box_by_margin_times_width() {
+    let (a, b) = (1.2, 0.5);
+    let mut mpc = scalar_tube(-100.0, 2.0, 0.5);
+    assert_eq!(mpc.parameter_value(Parameter::TubeMargin), Some(0.0));
+    let x0 = 1.0;
+    let mut u = [0.0];
+    // as in analytic_qp_with_active_state_bound: the reference 10 drives x1 onto its bound
+    let active_at = |mpc: &mut LinearMpc, bound: f64| {
+        let mut u = [0.0];
+        let rep = mpc.compute(&[x0], &[10.0, 0.0], &mut u).unwrap();
+        assert_eq!(rep.status, Some(SolveStatus::Solved));
+        assert!(
+            (u[0] - (bound - a * x0) / b).abs() < 1e-6,
+            "u = {} for the bound {bound}",
+            u[0]
+        );
+    };
+    active_at(&mut mpc, 2.0);
+    // margin 1.5 widths of 0.5: x1 ≤ 2 − 0.75
+    mpc.apply(&adj(Parameter::TubeMargin, 1.5)).unwrap();
+    assert_eq!(mpc.parameter_value(Parameter::TubeMargin), Some(1.5));
+    active_at(&mut mpc, 1.25);
+    // the lower bound moved up by the same 0.75: a reference far below lands on −99.25
+    mpc.compute(&[x0], &[-1000.0, 0.0], &mut u).unwrap();
+    assert!((u[0] - (-99.25 - a * x0) / b).abs() < 1e-5, "{}", u[0]);
+    // back to nominal
+    mpc.apply(&adj(Parameter::TubeMargin, 0.0)).unwrap();
+    active_at(&mut mpc, 2.0);
+    // outside the envelope: refused, nothing changes
+    assert!(matches!(
+        mpc.apply(&adj(Parameter::TubeMargin, 2.5)),
+        Err(ControllerError::OutOfBounds { .. })
+    ));
+    assert_eq!(mpc.parameter_value(Parameter::TubeMargin), Some(0.0));
+}
+
+#[test]
+fn tube_margin_leaves_unbounded_sides_and_zero_widths_alone() {
+    // x ≤ 2 only: one inequality per step before and after tightening
+    let mut mpc = scalar_tube(f64::NEG_INFINITY, 2.0, 0.5);
+    let rows = mpc.inequality_constraints();
+    mpc.apply(&adj(Parameter::TubeMargin, 2.0)).unwrap();
+    assert_eq!(mpc.inequality_constraints(), rows);
+    let mut u = [0.0];
+    mpc.compute(&[1.0], &[10.0, 0.0], &mut u).unwrap();
+    assert!((u[0] - (1.0 - 1.2) / 0.5).abs() < 1e-6, "{}", u[0]);
+    // width 0: the margin changes nothing
+    let mut untouched = scalar_tube(-100.0, 2.0, 0.0);
+    untouched.apply(&adj(Parameter::TubeMargin, 2.0)).unwrap();
+    untouched.compute(&[1.0], &[10.0, 0.0], &mut u).unwrap();
+    assert!((u[0] - (2.0 - 1.2) / 0.5).abs() < 1e-6, "{}", u[0]);
+}
+
+#[test]
+fn tube_settings_are_validated_at_build() {
+    let model = || LinearModel::new(1, 1, &[1.2], &[0.5], 1.0).unwrap();
+    let base = || {
+        LinearMpc::builder(model())
+            .horizon(1)
+            .input_bounds(&[-1.0], &[1.0])
+    };
+    let boxed = || base().state_bounds(&[-1.0], &[1.0]);
+    // widths need state bounds, one finite non-negative value per state
+    for (builder, what) in [
+        (base().tube_widths(&[0.1]), "tube_widths"),
+        (boxed().tube_widths(&[-0.1]), "tube_widths"),
+    ] {
+        match builder.build() {
+            Err(ModelError::InvalidSetting { what: w, .. }) => assert_eq!(w, what),
+            other => panic!("{other:?}"),
+        }
+    }
+    assert!(matches!(
+        boxed().tube_widths(&[f64::NAN]).build(),
+        Err(ModelError::NonFinite {
+            what: "tube_widths",
+            index: 0
+        })
+    ));
+    assert!(boxed().tube_widths(&[0.1, 0.2]).build().is_err());
+    // the parameter needs the widths
+    assert_eq!(
+        boxed()
+            .parameter(spec(Parameter::TubeMargin, 0.0, 0.0, 1.0))
+            .build()
+            .unwrap_err(),
+        ModelError::UnsupportedParameter(Parameter::TubeMargin)
+    );
+    // the largest margin may shrink the box [−1, 1] with width 1 to a point, not past it
+    let with = |min: f64, max: f64| {
+        boxed()
+            .tube_widths(&[1.0])
+            .parameter(spec(Parameter::TubeMargin, 0.0, min, max))
+            .build()
+    };
+    assert!(with(0.0, 1.0).is_ok());
+    for (min, max) in [(0.0, 1.5), (-0.5, 1.0)] {
+        assert!(
+            matches!(
+                with(min, max),
+                Err(ModelError::InvalidParameterSpec {
+                    parameter: Parameter::TubeMargin,
+                    ..
+                })
+            ),
+            "[{min}, {max}]"
+        );
+    }
+}

@@ -47,6 +47,11 @@ pub struct CauseRoutedSettings {
     /// `ε` of the process-noise law on environment change (eq. 12 made one-sided: only
     /// raised). Default `1.0`.
     pub process_noise_gain: f64,
+    /// Gain of the tube-margin law on environment change, in tube widths per unit of relative
+    /// ψ loss: `m = m_nom + gain·max(0, (ψ_b − ψ)/ψ_b)` ([`Parameter::TubeMargin`]; only
+    /// widened). Default `1.0`: a channel that has lost all its binding keeps the predicted
+    /// states one more tube width inside their bounds.
+    pub tube_gain: f64,
     /// Gain of the input-bound law on constraints too tight, per bit of asymmetry rise above
     /// baseline: `u = u_nom·(1 + gain·max(0, Λψ − Λψ_b))`. Default `0.5`.
     pub bound_gain: f64,
@@ -66,6 +71,7 @@ impl CauseRoutedSettings {
             ("measurement_gain", self.measurement_gain),
             ("horizon_gain", self.horizon_gain),
             ("process_noise_gain", self.process_noise_gain),
+            ("tube_gain", self.tube_gain),
             ("bound_gain", self.bound_gain),
         ])?;
         require(
@@ -88,6 +94,7 @@ impl Default for CauseRoutedSettings {
             measurement_gain: 2.0,
             horizon_gain: 1.0,
             process_noise_gain: 1.0,
+            tube_gain: 1.0,
             bound_gain: 0.5,
             min_baseline_bits: 1e-6,
         }
@@ -106,7 +113,7 @@ const SKIP_SLOTS: usize = 8;
 /// |---|---|---|
 /// | [`ModelMismatch`](Cause::ModelMismatch), [`PredictionModelError`](Cause::PredictionModelError) | re-identify the mismatched parameter; engage the disturbance observer | the regressor's [`parameter`](Regressor::parameter) at the least-squares `θ̂` (as [`ReidentificationPolicy`]); [`DisturbanceObserverGain`](Parameter::DisturbanceObserverGain) engaged ([`observer_level`](CauseRoutedSettings::observer_level) of its envelope) |
 /// | [`SensorDegradation`](Cause::SensorDegradation) | trust the measurements less | [`MeasurementNoiseScale`](Parameter::MeasurementNoiseScale) `= nom·2^(gain·max(0, H(S) − H_b(S)))` |
-/// | [`EnvironmentChange`](Cause::EnvironmentChange) | robustness | [`PredictionHorizon`](Parameter::PredictionHorizon) `= nom·(1 − β·max(0, (ψ_b − ψ)/ψ_b))`; [`EstimatorNoiseScale`](Parameter::EstimatorNoiseScale) `= nom·(1 + ε·max(0, (μψ_b − μψ)/μψ_b))` |
+/// | [`EnvironmentChange`](Cause::EnvironmentChange) | robustness | [`PredictionHorizon`](Parameter::PredictionHorizon) `= nom·(1 − β·max(0, (ψ_b − ψ)/ψ_b))`; [`TubeMargin`](Parameter::TubeMargin) `= nom + gain·max(0, (ψ_b − ψ)/ψ_b)`; [`EstimatorNoiseScale`](Parameter::EstimatorNoiseScale) `= nom·(1 + ε·max(0, (μψ_b − μψ)/μψ_b))` |
 /// | [`ConstraintsTooTight`](Cause::ConstraintsTooTight) | relax the input bounds inside the envelope | [`InputBoundScale`](Parameter::InputBoundScale) `= nom·(1 + gain·max(0, Λψ − Λψ_b))` |
 /// | [`Unknown`](Cause::Unknown), none | alert only | nothing (the feedback stage raises [`UnhandledAlarm`](super::AlertKind::UnhandledAlarm)) |
 ///
@@ -121,8 +128,8 @@ const SKIP_SLOTS: usize = 8;
 /// whose parameter is missing is skipped and counted per parameter ([`skipped`](Self::skipped)),
 /// and when no remedy applies the feedback stage's unhandled-alarm alert says so. So a PI loop
 /// exposing only a gain gets the re-identification of that gain (with a regressor for it) and
-/// alerts for the rest. The tube margin the issue names beside the horizon has no parameter in
-/// the library yet: it is not proposed.
+/// alerts for the rest; an MPC without state constraints has no tube to tighten, so its
+/// environment remedy is the horizon and the process noise alone.
 ///
 /// The learned cause is forgotten once no channel is alarmed (the episode is over). The
 /// regressor's ring and the skip counts are allocated at construction: nothing on the
@@ -317,6 +324,11 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
                     let value =
                         loss.map(|d| (p.spec.nominal * (1.0 - s.horizon_gain * d)).max(p.spec.min));
                     Self::push(out, Parameter::PredictionHorizon, value);
+                }
+                if let Some(p) = self.find(parameters, Parameter::TubeMargin) {
+                    let loss = relative_loss(base.psi, cur.psi, eps).map(|d| d.max(0.0));
+                    let value = loss.map(|d| p.spec.nominal + s.tube_gain * d);
+                    Self::push(out, Parameter::TubeMargin, value);
                 }
                 if let Some(p) = self.find(parameters, Parameter::EstimatorNoiseScale) {
                     let loss = relative_loss(base.memory, cur.memory, eps).map(|d| d.max(0.0));

@@ -45,6 +45,7 @@ pub struct LinearMpcBuilder {
     terminal: TerminalCost,
     input_bounds: Option<(Vec<f64>, Vec<f64>)>,
     state_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    tube_widths: Option<Vec<f64>>,
     max_iter: u32,
     time_limit_s: Option<f64>,
     tolerance: f64,
@@ -77,6 +78,7 @@ impl LinearMpcBuilder {
             terminal: TerminalCost::Riccati,
             input_bounds: None,
             state_bounds: None,
+            tube_widths: None,
             max_iter: 100,
             time_limit_s: None,
             tolerance: 1e-8,
@@ -139,6 +141,19 @@ impl LinearMpcBuilder {
     /// in state units; `±∞` leaves a component unbounded on that side). Default none.
     pub fn state_bounds(mut self, x_lo: &[f64], x_hi: &[f64]) -> Self {
         self.state_bounds = Some((x_lo.to_vec(), x_hi.to_vec()));
+        self
+    }
+
+    /// Per-state tube widths `w` (`nx` finite values `≥ 0`, in state units) of a
+    /// constraint-tightened MPC: with tube margin `m` ([`Parameter::TubeMargin`], in widths,
+    /// `0` at build) the state box becomes `[x_lo + m·w, x_hi − m·w]`, keeping the predicted
+    /// states that much inside their bounds — the constraint tightening of tube MPC, with
+    /// `m·w` standing in for the disturbance-invariant set. A width of `0` leaves a component
+    /// untightened; an unbounded side stays unbounded. Requires
+    /// [`state_bounds`](Self::state_bounds); registering [`Parameter::TubeMargin`] requires
+    /// the widths. Default none.
+    pub fn tube_widths(mut self, widths: &[f64]) -> Self {
+        self.tube_widths = Some(widths.to_vec());
         self
     }
 
@@ -277,6 +292,33 @@ impl LinearMpcBuilder {
                 (Some(lo), Some(hi))
             }
         };
+        let tube_widths = match self.tube_widths {
+            None => None,
+            Some(w) => {
+                crate::model::dense::check_len("tube_widths", &w, nx)?;
+                if let Some(index) = w.iter().position(|v| !v.is_finite()) {
+                    return Err(ModelError::NonFinite {
+                        what: "tube_widths",
+                        index,
+                    });
+                }
+                if let Some(v) = w.iter().find(|v| **v < 0.0) {
+                    return Err(ModelError::InvalidSetting {
+                        what: "tube_widths",
+                        value: *v,
+                        reason: "must be non-negative",
+                    });
+                }
+                if x_lo.is_none() {
+                    return Err(ModelError::InvalidSetting {
+                        what: "tube_widths",
+                        value: w.iter().fold(0.0, |m: f64, v| m.max(*v)),
+                        reason: "tightens state bounds: set state_bounds too",
+                    });
+                }
+                Some(w)
+            }
+        };
         if self.max_iter == 0 {
             return Err(ModelError::InvalidSetting {
                 what: "max_iterations",
@@ -319,8 +361,14 @@ impl LinearMpcBuilder {
             r_scale: 1.0,
             u_scale: 1.0,
             input_gain: 1.0,
+            tube_margin: 0.0,
         };
-        validate_specs(&self.parameters, &tuning, continuous, has_drag)?;
+        let tube = TubeData {
+            widths: tube_widths.as_deref(),
+            x_lo: x_lo.as_deref(),
+            x_hi: x_hi.as_deref(),
+        };
+        validate_specs(&self.parameters, &tuning, continuous, has_drag, &tube)?;
 
         let design = Design {
             source: self.source,
@@ -333,6 +381,7 @@ impl LinearMpcBuilder {
             u_hi_nom: u_hi,
             x_lo,
             x_hi,
+            tube_widths,
             max_iter: self.max_iter,
             time_limit_s,
             tolerance: self.tolerance,
@@ -401,11 +450,31 @@ fn spec_error(parameter: Parameter, reason: &'static str) -> ModelError {
     ModelError::InvalidParameterSpec { parameter, reason }
 }
 
+/// What [`Parameter::TubeMargin`]'s envelope is checked against.
+struct TubeData<'a> {
+    widths: Option<&'a [f64]>,
+    x_lo: Option<&'a [f64]>,
+    x_hi: Option<&'a [f64]>,
+}
+
+impl TubeData<'_> {
+    /// Whether a margin of `m` widths leaves every doubly bounded component a non-empty box.
+    fn fits(&self, m: f64) -> bool {
+        match (self.widths, self.x_lo, self.x_hi) {
+            (Some(w), Some(lo), Some(hi)) => {
+                (0..w.len()).all(|i| lo[i] + m * w[i] <= hi[i] - m * w[i])
+            }
+            _ => false,
+        }
+    }
+}
+
 fn validate_specs(
     specs: &[ParameterSpec],
     t: &Tuning,
     continuous: bool,
     has_drag: bool,
+    tube: &TubeData<'_>,
 ) -> Result<(), ModelError> {
     for (i, s) in specs.iter().enumerate() {
         let p = s.parameter;
@@ -455,6 +524,21 @@ fn validate_specs(
                 }
                 t.drag
             }
+            Parameter::TubeMargin => {
+                if tube.widths.is_none() {
+                    return Err(ModelError::UnsupportedParameter(p));
+                }
+                if s.min < 0.0 {
+                    return Err(spec_error(p, "a tube margin envelope must be non-negative"));
+                }
+                if !tube.fits(s.max) {
+                    return Err(spec_error(
+                        p,
+                        "the largest margin would empty a state bound's box",
+                    ));
+                }
+                t.tube_margin
+            }
             _ => return Err(ModelError::UnsupportedParameter(p)),
         };
         if !(s.min <= current && current <= s.max) {
@@ -480,6 +564,8 @@ struct Design {
     u_hi_nom: Vec<f64>,
     x_lo: Option<Vec<f64>>,
     x_hi: Option<Vec<f64>>,
+    /// Per-state tube widths ([`Parameter::TubeMargin`]), if set.
+    tube_widths: Option<Vec<f64>>,
     max_iter: u32,
     time_limit_s: f64,
     tolerance: f64,
@@ -501,6 +587,8 @@ struct Tuning {
     u_scale: f64,
     /// Scale on the model's `B` ([`Parameter::ActuatorGain`]).
     input_gain: f64,
+    /// Tube margin in widths ([`Parameter::TubeMargin`]).
+    tube_margin: f64,
 }
 
 /// What follows from the design and the tuning.
@@ -522,6 +610,18 @@ fn scaled_input_bounds(design: &Design, scale: f64) -> (Vec<f64>, Vec<f64>) {
         hi.push(mid + half);
     }
     (lo, hi)
+}
+
+/// The state bounds tightened by `margin` tube widths (`[x_lo + m·w, x_hi − m·w]`; the
+/// nominal bounds without widths or at margin 0).
+fn tightened_state_bounds(design: &Design, margin: f64) -> (Option<Vec<f64>>, Option<Vec<f64>>) {
+    match (&design.tube_widths, &design.x_lo, &design.x_hi) {
+        (Some(w), Some(lo), Some(hi)) if margin != 0.0 => (
+            Some(lo.iter().zip(w).map(|(l, w)| l + margin * w).collect()),
+            Some(hi.iter().zip(w).map(|(h, w)| h - margin * w).collect()),
+        ),
+        _ => (design.x_lo.clone(), design.x_hi.clone()),
+    }
 }
 
 fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
@@ -551,6 +651,7 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
             (p, None)
         }
     };
+    let (x_lo, x_hi) = tightened_state_bounds(design, t.tube_margin);
     let (u_lo, u_hi) = scaled_input_bounds(design, t.u_scale);
     check_vec("u_lo (scaled)", &u_lo, nu)?;
     check_vec("u_hi (scaled)", &u_hi, nu)?;
@@ -564,8 +665,8 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
     let qp = SparseQp::new(&QpSpec {
         tuned: &tuned,
         horizon: t.horizon,
-        x_lo: design.x_lo.as_deref(),
-        x_hi: design.x_hi.as_deref(),
+        x_lo: x_lo.as_deref(),
+        x_hi: x_hi.as_deref(),
         max_iter: design.max_iter,
         time_limit_s: design.time_limit_s,
         tolerance: design.tolerance,
@@ -651,6 +752,9 @@ fn derive(design: &Design, t: &Tuning) -> Result<Derived, ModelError> {
 ///   matrix becomes `g·B` — an actuator delivering `g` times its command, as re-identified
 ///   after an actuator fault. The Riccati terminal weight, the QP and the one-step prediction
 ///   behind the residual follow; the input bounds stay the commanded ones.
+/// * [`Parameter::TubeMargin`] `m` (with [`tube_widths`](LinearMpcBuilder::tube_widths);
+///   starts at 0): the state box becomes `[x_lo + m·w, x_hi − m·w]`; the envelope's `max` may
+///   not empty a doubly bounded component's box (checked at build).
 ///
 /// `P` and the QP are rebuilt as needed; if that fails the previous configuration stays
 /// ([`ControllerError::RebuildFailed`]). Adjustments take effect at the next `compute`.
@@ -1086,6 +1190,7 @@ impl Controller for LinearMpc {
             Parameter::DragCoefficient => Some(t.drag),
             Parameter::SamplingTime => Some(t.ts),
             Parameter::ActuatorGain => Some(t.input_gain),
+            Parameter::TubeMargin => Some(t.tube_margin),
             _ => None,
         }
     }
@@ -1117,6 +1222,7 @@ impl Controller for LinearMpc {
             Parameter::DragCoefficient => t.drag = value,
             Parameter::SamplingTime => t.ts = value,
             Parameter::ActuatorGain => t.input_gain = value,
+            Parameter::TubeMargin => t.tube_margin = value,
             _ => return Err(ControllerError::UnsupportedParameter(parameter)),
         }
         if t == self.tuning {

@@ -118,6 +118,12 @@ pub enum Parameter {
     /// ([`StateEstimator::set_measurement_noise_scale`](super::StateEstimator::set_measurement_noise_scale)),
     /// not the controller. The cause-routed policy's remedy for sensor degradation.
     MeasurementNoiseScale,
+    /// Tube margin `m` of a constraint-tightened MPC, in tube widths (0 nominal, larger: keep
+    /// the predicted states further inside their bounds). With per-state widths `w` the state
+    /// box `[x_lo, x_hi]` is tightened to `[x_lo + m·w, x_hi − m·w]`
+    /// (`LinearMpcBuilder::tube_widths`, feature `mpc`). The
+    /// cause-routed policy's robustness remedy for an environment change, beside the horizon.
+    TubeMargin,
     /// A parameter defined by the user's controller, under its own name and unit.
     Custom(CustomParameter),
 }
@@ -136,6 +142,7 @@ impl Parameter {
             Parameter::ActuatorGain => "actuator_gain",
             Parameter::DisturbanceObserverGain => "disturbance_observer_gain",
             Parameter::MeasurementNoiseScale => "measurement_noise_scale",
+            Parameter::TubeMargin => "tube_margin",
             Parameter::Custom(c) => c.name,
         }
     }
@@ -153,7 +160,8 @@ impl Parameter {
             | Parameter::InputWeightScale
             | Parameter::ActuatorGain
             | Parameter::DisturbanceObserverGain
-            | Parameter::MeasurementNoiseScale => "",
+            | Parameter::MeasurementNoiseScale
+            | Parameter::TubeMargin => "",
             Parameter::Custom(c) => c.unit,
         }
     }
