@@ -613,10 +613,10 @@ fn scaled_input_bounds(design: &Design, scale: f64) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The state bounds tightened by `margin` tube widths (`[x_lo + m·w, x_hi − m·w]`; the
-/// nominal bounds without widths or at margin 0).
+/// nominal bounds without widths).
 fn tightened_state_bounds(design: &Design, margin: f64) -> (Option<Vec<f64>>, Option<Vec<f64>>) {
     match (&design.tube_widths, &design.x_lo, &design.x_hi) {
-        (Some(w), Some(lo), Some(hi)) if margin != 0.0 => (
+        (Some(w), Some(lo), Some(hi)) => (
             Some(lo.iter().zip(w).map(|(l, w)| l + margin * w).collect()),
             Some(hi.iter().zip(w).map(|(h, w)| h - margin * w).collect()),
         ),
@@ -1239,6 +1239,15 @@ impl Controller for LinearMpc {
                 self.derived.tuned.u_bounds = (lo, hi);
                 self.tuning = t;
                 return Ok(());
+            }
+        }
+        if parameter == Parameter::TubeMargin {
+            // Only the state-bound rows of `b` change: in place, as for the input bounds.
+            if let (Some(lo), Some(hi)) = tightened_state_bounds(&self.design, t.tube_margin) {
+                if self.derived.qp.set_state_bounds(&lo, &hi).is_ok() {
+                    self.tuning = t;
+                    return Ok(());
+                }
             }
         }
         let derived = derive(&self.design, &t).map_err(|_| failed)?;

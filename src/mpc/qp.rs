@@ -201,12 +201,7 @@ impl SparseQp {
         for k in 0..np {
             b[k * nx..(k + 1) * nx].copy_from_slice(spec.tuned.model.d());
         }
-        for k in 0..np {
-            for r in 0..ns {
-                let sr = state_rows[r];
-                b[m_eq + m_u + k * ns + r] = if sr.upper { sr.value } else { -sr.value };
-            }
-        }
+        Self::write_state_bounds(&mut b, m_eq + m_u, np, &state_rows);
         let q = vec![0.0; n];
         let mut qp_b = b;
         Self::write_input_bounds(
@@ -272,6 +267,43 @@ impl SparseQp {
                 b[row + 1] = -lo[j];
             }
         }
+    }
+
+    /// Writes the state-bound rows (`x ≤ hi` as `hi`, `−x ≤ −lo` as `−lo`) of every step,
+    /// from `first` on.
+    fn write_state_bounds(b: &mut [f64], first: usize, horizon: usize, rows: &[StateRow]) {
+        let ns = rows.len();
+        for k in 0..horizon {
+            for (r, sr) in rows.iter().enumerate() {
+                b[first + k * ns + r] = if sr.upper { sr.value } else { -sr.value };
+            }
+        }
+    }
+
+    /// Replaces the state bounds in place (`nx` values each). The bounded components and
+    /// sides are the QP's own: a side built unbounded stays unbounded, and a bounded side
+    /// given a non-finite value is refused. Nothing changes on an error or if Clarabel
+    /// refuses.
+    pub(crate) fn set_state_bounds(&mut self, lo: &[f64], hi: &[f64]) -> Result<(), ModelError> {
+        let mut rows = self.state_rows.clone();
+        for sr in &mut rows {
+            sr.value = if sr.upper { hi } else { lo }[sr.component];
+            if !sr.value.is_finite() {
+                return Err(ModelError::NonFinite {
+                    what: if sr.upper { "x_hi" } else { "x_lo" },
+                    index: sr.component,
+                });
+            }
+        }
+        let mut b = self.b.clone();
+        let first = self.m_eq + 2 * self.horizon * self.nu;
+        Self::write_state_bounds(&mut b, first, self.horizon, &rows);
+        self.solver
+            .update_b(&b)
+            .map_err(|e| ModelError::SolverSetup(e.to_string()))?;
+        self.b = b;
+        self.state_rows = rows;
+        Ok(())
     }
 
     /// Number of inequality rows.
