@@ -26,6 +26,8 @@ struct Toy {
     spec: Spec,
     noise: f64,
     fail: Option<(&'static str, f64, u64)>,
+    /// The diagnosis each twin loop's twin came with.
+    diagnoses: std::sync::Mutex<Vec<&'static str>>,
 }
 
 impl Toy {
@@ -37,6 +39,7 @@ impl Toy {
             ]),
             noise,
             fail,
+            diagnoses: std::sync::Mutex::new(Vec::new()),
         }
     }
 
@@ -109,12 +112,16 @@ impl Plan for Toy {
         twin: Option<Twin>,
     ) -> Result<AdaptOutcome, String> {
         assert_eq!(twin.is_some(), how.uses_twin());
+        if let Some(t) = &twin {
+            self.diagnoses.lock().unwrap().push(t.diagnosis_name());
+        }
         // the "adapting" controllers differ in gain only: enough to be compared
         let k = match how {
             Adapt::Fixed => 0.5,
             Adapt::Paper => 0.6,
             Adapt::PaperAnyAlarm => 0.7,
             Adapt::CauseRouted => 0.55,
+            Adapt::CauseRoutedObserver => 0.52,
             Adapt::OffsetFree => 0.8,
         };
         let r = self.fly(scenario, 1.0, seed, k);
@@ -253,7 +260,13 @@ fn two_shards_merged_equal_one_process_byte_for_byte() {
     // means of the scenario's details (computed separately)
     let ad = &json["adaptation"];
     assert_eq!(ad["nominal_seeds"], 2);
-    assert_eq!(ad["nominal"].as_array().unwrap().len(), 3);
+    // the fixed MPC's over each of the four twin policies
+    assert_eq!(ad["nominal"].as_array().unwrap().len(), 4);
+    // every twin loop's twin came with the learned diagnosis the study fitted on the tuning
+    // runs (the cause-routed policies route on it)
+    let seen = plan.diagnoses.lock().unwrap().clone();
+    assert!(!seen.is_empty());
+    assert!(seen.iter().all(|n| *n == "learned-signature"), "{seen:?}");
     for (f, sc) in ad["faults"]
         .as_array()
         .unwrap()

@@ -90,15 +90,17 @@ impl<L> OffsetFree<L> {
     }
 
     /// Makes the observer's gain adjustable by the twin
-    /// ([`Parameter::DisturbanceObserverGain`]): nominal 0 (off), envelope `[0, 2·gain]` so
-    /// that the cause-routed policy engages it at `gain` (half way), changing by at most
-    /// `gain` per second.
+    /// ([`Parameter::DisturbanceObserverGain`]): nominal the gain set so far (0, off, unless
+    /// [`with_disturbance_observer`](Self::with_disturbance_observer) turned it on: then the
+    /// policy's return toward nominal keeps it on), envelope `[0, 2·gain]` so that the
+    /// cause-routed policy engages it at `gain` (half way), changing by at most `gain` per
+    /// second.
     pub fn observer_envelope(mut self, gain: f64) -> Self {
         self.specs
             .retain(|s| s.parameter != Parameter::DisturbanceObserverGain);
         self.specs.push(ParameterSpec {
             parameter: Parameter::DisturbanceObserverGain,
-            nominal: 0.0,
+            nominal: self.dob_gain.min(2.0 * gain),
             min: 0.0,
             max: 2.0 * gain,
             max_rate_per_s: gain,

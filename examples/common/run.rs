@@ -77,7 +77,8 @@ pub struct Args {
     #[arg(long, value_name = "SECONDS")]
     pub stop_twin_at: Option<f64>,
     /// Offset-free MPC: the disturbance observer on from the start (the classical adaptive
-    /// remedy, no twin policy); not with --twin adapt.
+    /// remedy). With --twin adapt the twin's policy adapts on top of it (e.g. --policy
+    /// cause-routed, the study's cause-routed-observer); not with --policy gated-offset-free.
     #[arg(long)]
     pub offset_free: bool,
 }
@@ -860,11 +861,10 @@ pub fn check_flags<X: RunPlant>(args: &Args) -> Result<(), String> {
             ));
         }
     }
-    if args.offset_free && args.twin == TwinMode::Adapt {
-        return Err(
-            "--offset-free is the classical remedy alone: use it with --twin off, metrics or monitor"
-                .to_string(),
-        );
+    if args.offset_free && args.twin == TwinMode::Adapt && args.policy.as_deref() == Some(GATED) {
+        return Err(format!(
+            "--offset-free runs the disturbance observer from the start; --policy {GATED} switches it on at the first alarm: choose one"
+        ));
     }
     if args.twin == TwinMode::Off {
         for (flag, given) in [
@@ -1157,6 +1157,11 @@ pub fn study_adapt<X: RunPlant>(
     match how {
         Adapt::Fixed => {}
         Adapt::OffsetFree => setup.adapt.dob_gain = X::DOB_GAIN,
+        // the observer on from the start (its nominal gain), the cause-routed policy on top
+        Adapt::CauseRoutedObserver => {
+            setup.adapt.dob_gain = X::DOB_GAIN;
+            setup.adapt.policy = Some(CAUSE_ROUTED.into());
+        }
         twin => setup.adapt.policy = Some(twin.policy_name().into()),
     }
     let r = fly(setup).map_err(|e| e.to_string())?;
@@ -1282,8 +1287,8 @@ pub mod checks {
                 "--baseline needs a twin",
             ),
             (
-                &[name, "--twin", "adapt", "--offset-free"],
-                "--offset-free is the classical remedy alone",
+                &[name, "--twin", "adapt", "--offset-free", "--policy", GATED],
+                "--offset-free runs the disturbance observer from the start",
             ),
         ] {
             refused(argv, needle);
@@ -1325,6 +1330,14 @@ pub mod checks {
             &[name, "--twin", "metrics", "--rebuild-baseline"],
             &[name, "--twin", "off", "--inject-solver-failures", "0.1"],
             &[name, "--twin", "monitor", "--offset-free"],
+            &[
+                name,
+                "--twin",
+                "adapt",
+                "--offset-free",
+                "--policy",
+                CAUSE_ROUTED,
+            ],
             &[name, "--list-scenarios"],
         ] {
             let a = parse(argv).unwrap();

@@ -95,6 +95,7 @@ fn validation_study_runs_end_to_end_on_one_seed() {
         "paper_policy",
         "paper_any_alarm",
         "cause_routed",
+        "cause_routed_observer",
         "best_policy",
         "offset_free",
     ] {
@@ -103,9 +104,10 @@ fn validation_study_runs_end_to_end_on_one_seed() {
     // every controller has its safety-tube count, and the thresholds were verified on
     // held-out runs (a factor of at least 1)
     for s in &v.scenarios {
-        assert_eq!(s.details.tube_violation_s.len(), 5, "{s:?}");
-        assert_eq!(s.details.runs_outside_tube.len(), 5, "{s:?}");
-        // fixed, paper (own triggers and any alarm), cause-routed, offset-free: each ran
+        assert_eq!(s.details.tube_violation_s.len(), 6, "{s:?}");
+        assert_eq!(s.details.runs_outside_tube.len(), 6, "{s:?}");
+        // fixed, paper (own triggers and any alarm), cause-routed (alone and on the
+        // offset-free MPC), offset-free: each ran
         let names: Vec<&str> = s.details.rmse.iter().map(|r| r.0.as_str()).collect();
         assert_eq!(
             names,
@@ -114,6 +116,7 @@ fn validation_study_runs_end_to_end_on_one_seed() {
                 "paper_policy",
                 "paper_any_alarm",
                 "cause_routed",
+                "cause_routed_observer",
                 "offset_free"
             ]
         );

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use super::results::{Estimate, MeanStd, ScenarioResult, Validation};
 use super::train::MERGE_CYCLES;
+use super::Adapt;
 use crate::score::AtMatchedRate;
 use crate::stats::Interval;
 
@@ -42,13 +43,13 @@ fn failed_runs_section(s: &mut String, v: &Validation) {
     }
 }
 
-/// A table's header row and its alignment row, each a line.
 /// Appends a line.
 fn w(s: &mut String, t: String) {
     s.push_str(&t);
     s.push('\n');
 }
 
+/// A table's header row and its alignment row, each a line.
 fn table_head(s: &mut String, header: &str, align: &str) {
     s.push_str(header);
     s.push('\n');
@@ -184,15 +185,15 @@ pub fn markdown(v: &Validation, command: &str) -> String {
         );
     }
     let a = &v.adapt_config;
-    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Controllers: the fixed MPC; the twin with the paper's laws (eqs. 8–12), each law on its own metric's trigger (`paper`) and all of them on any alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`: the diagnosed cause picks the remedy — re-identification or the disturbance observer for a model mismatch, the estimator's measurement noise for a sensor, robustness for an environment change, alert only when unknown); the offset-free MPC (its disturbance observer always on, no twin: the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
-    let keys = [
-        "fixed",
-        "paper_policy",
-        "paper_any_alarm",
-        "cause_routed",
-        "offset_free",
-    ];
-    table_head(&mut s, "| scenario | fixed MPC | twin + paper (own triggers) | twin + paper (any alarm) | twin + cause-routed | offset-free MPC |", "|---|---|---|---|---|---|");
+    w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Controllers: the fixed MPC; the twin with the paper's laws (eqs. 8–12), each law on its own metric's trigger (`paper`) and all of them on any alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`: the diagnosed cause picks the remedy — re-identification or the disturbance observer for a model mismatch, the estimator's measurement noise for a sensor, robustness for an environment change, alert only when unknown; the study's loops route on the learned signature diagnosis once it has named the alarm's cause, on the paper's rules before); the same policy on the offset-free MPC (`cause-routed-observer`: the disturbance observer on from the start, the diagnosed cause's remedy on top); the offset-free MPC (its disturbance observer always on, no twin: the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
+    let columns: Vec<Adapt> = core::iter::once(Adapt::Fixed).chain(Adapt::ALL).collect();
+    let keys: Vec<&str> = columns.iter().map(|c| c.label()).collect();
+    let titles: Vec<&str> = columns.iter().map(|c| c.title()).collect();
+    table_head(
+        &mut s,
+        &format!("| scenario | {} |", titles.join(" | ")),
+        &format!("|---|{}", "---|".repeat(titles.len())),
+    );
     for r in &v.scenarios {
         let cell = |k: &str| {
             let m = r.details.rmse.iter().find(|x| x.0 == k).and_then(|x| x.1);
@@ -242,7 +243,22 @@ fn adaptation_ratios(s: &mut String, v: &Validation) {
     let ad = &v.adaptation;
     let level = 100.0 * v.protocol.confidence;
     w(s, format!("\nRatios of mean RMSE over the seeds where every controller ran (paired by seed; {level:.0} % bootstrap intervals over seeds, {} resamples): below 1 the numerator controller tracks better. `Ts changed` counts the runs of each twin policy that changed the control period (eq. 11), and of them how many diverged.\n", v.protocol.bootstrap_resamples));
-    table_head(s, "| fault | seeds | paper / fixed | any-alarm / fixed | cause-routed / fixed | offset-free / fixed | paper / offset-free | any-alarm / offset-free | cause-routed / offset-free | Ts changed (paper; any-alarm; cause-routed) |", "|---|---|---|---|---|---|---|---|---|---|");
+    let twin = Adapt::TWIN_POLICIES;
+    let head: Vec<String> = Adapt::ALL
+        .iter()
+        .map(|a| format!("{} / fixed", a.short()))
+        .chain(twin.iter().map(|a| format!("{} / offset-free", a.short())))
+        .collect();
+    let ts: Vec<&str> = twin.iter().map(|a| a.short()).collect();
+    table_head(
+        s,
+        &format!(
+            "| fault | seeds | {} | Ts changed ({}) |",
+            head.join(" | "),
+            ts.join("; ")
+        ),
+        &format!("|---|---|{}---|", "---|".repeat(head.len())),
+    );
     let est = |e: &Estimate| {
         let v = e.value.map_or("—".into(), |x| format!("{x:.3}"));
         let ci =
@@ -410,7 +426,11 @@ fn study_block(v: &Validation, section: &str) -> String {
     let mut body = String::new();
     for (i, line) in section.lines().enumerate() {
         if i == 0 && line.starts_with("## ") {
-            body.push_str(&format!("### Study on {}\n", seeds_label(v)));
+            body.push_str(&format!(
+                "### Study on {}\n\nRan under protocol version {}.\n",
+                seeds_label(v),
+                v.protocol.version
+            ));
             continue;
         }
         if line.starts_with("### ") {
@@ -491,7 +511,7 @@ pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Re
     blocks.push((v.seed_roles.test[0], verdicts, mine));
     blocks.sort_by_key(|b| b.0);
     let mut s = format!("## {}\n\n", v.plant.to_uppercase());
-    s.push_str("The protocol this plant's studies ran under, as committed in `docs/validation-protocol.json` before they ran (the study reads it and refuses to run without it), one field a line:\n\n```json\n");
+    s.push_str(&format!("The protocol of this plant's latest study (version {}), as committed in `docs/validation-protocol.json` before it ran (the study reads it and refuses to run without it), one field a line; its `registered` field says what each version changed and when. Each study's block names the version it ran under; a block without that line ran under version 2, the version in force before blocks named theirs:\n\n```json\n", v.protocol.version));
     s.push_str(&compact_json(&v.protocol));
     s.push_str("```\n\n### Verdicts side by side\n\n");
     let labels: Vec<String> = blocks
@@ -506,7 +526,15 @@ pub fn write_doc_study(doc: &Path, v: &Validation, section: &str) -> std::io::Re
     let head = format!("| goal | {} |", labels.join(" | "));
     let align = format!("|---|{}", "---|".repeat(labels.len()));
     table_head(&mut s, &head, &align);
-    for (goal, _) in &blocks.last().map(|b| b.1.clone()).unwrap_or_default() {
+    // every goal of every study, in the order the studies first name them (a goal a
+    // protocol version renamed keeps its row, "—" where a study did not have it)
+    let mut goals: Vec<&str> = Vec::new();
+    for (goal, _) in blocks.iter().flat_map(|b| &b.1) {
+        if !goals.contains(&goal.as_str()) {
+            goals.push(goal);
+        }
+    }
+    for goal in goals {
         let cells: Vec<String> = blocks
             .iter()
             .map(|b| {
@@ -629,14 +657,19 @@ a goal is met when its whole interval satisfies it, not met when none of it does
 distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
 error are compared (eq. 5) over the same sliding window, sampled every quarter window.
 
-Adaptation (issue 14; protocol version 2). Every fault run at severity 1 is flown again in
-closed loop by each adapting controller on the same seed: the twin with the paper's laws,
-each on its own metric's threshold crossing (`paper`) and all of them on any alarm
-(`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`); and the offset-free
-MPC, its disturbance observer always on and no twin (the classical remedy). Every twin
-policy and the fixed MPC also fly one nominal run per test seed (the no-harm check). The
-policy the headline rows read is chosen on the tuning seeds; the protocol's adaptation
-goals are about the cause-routed policy, whichever is chosen. RMSE ratios are ratios of
-means over the seeds where every controller ran, with paired bootstrap intervals over
-seeds.
+Adaptation (issue 14; protocol versions 2 and 3). Every fault run at severity 1 is flown
+again in closed loop by each adapting controller on the same seed: the twin with the
+paper's laws, each on its own metric's threshold crossing (`paper`) and all of them on any
+alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`); since version 3,
+the same policy on the offset-free MPC (`cause-routed-observer`: the observer on from the
+start, the diagnosed cause's remedy on top), and the cause-routed loops route on the
+learned signature diagnosis (fitted on the tuning runs) once it has named the alarm's
+cause; and the offset-free MPC, its disturbance observer always on and no twin (the
+classical remedy). Every twin policy and the fixed MPC also fly one nominal run per test
+seed (the no-harm check). The policy the headline rows read is chosen on the tuning seeds;
+the protocol's adaptation goals are about the policy it names (`cause-routed` in version 2,
+`cause-routed-observer` in version 3), whichever is chosen. Version 3 was registered after
+seeds 1–50 and 1001–1050 had been scored on version 2, so it is scored on a fresh range,
+2001–2050, only. RMSE ratios are ratios of means over the seeds where every controller ran,
+with paired bootstrap intervals over seeds.
 ";

@@ -387,6 +387,13 @@ fn scenario_result(
     let ss = at_severity_1(g, name);
     let d = diagnosis(fz, &ss, expected)?;
     let a = adaptation(&ss, &g.adapting, name);
+    // `a.means` follows `Adapt::ALL`
+    let mean_of = |c: Adapt| {
+        Adapt::ALL
+            .iter()
+            .position(|&x| x == c)
+            .and_then(|i| a.means.get(i).copied().flatten())
+    };
     let (diagnosed, accuracy) = named(d.at_alarm.clone());
     let (learned, learned_accuracy) = named(d.learned.clone());
     let result = ScenarioResult {
@@ -399,11 +406,12 @@ fn scenario_result(
         diagnosis_accuracy: accuracy,
         rmse_after_fault: Rmse {
             fixed: a.fixed,
-            paper_policy: a.means[0],
-            paper_any_alarm: a.means[1],
-            cause_routed: a.means[2],
-            best_policy: a.means.get(fz.policy).copied().flatten(),
-            offset_free: a.means[3],
+            paper_policy: mean_of(Adapt::Paper),
+            paper_any_alarm: mean_of(Adapt::PaperAnyAlarm),
+            cause_routed: mean_of(Adapt::CauseRouted),
+            cause_routed_observer: mean_of(Adapt::CauseRoutedObserver),
+            best_policy: mean_of(chosen(fz)),
+            offset_free: mean_of(Adapt::OffsetFree),
         },
         at_matched_far,
         operating_characteristics,

@@ -201,6 +201,12 @@ pub enum Adapt {
     PaperAnyAlarm,
     /// The twin's own cause-routed policy: the diagnosed cause picks the remedy.
     CauseRouted,
+    /// The cause-routed policy on the offset-free MPC: the disturbance observer runs from the
+    /// start (its gain's nominal is the classical remedy's), and the diagnosed cause adds its
+    /// remedy on top (re-identification, measurement noise, robustness, input bounds). A
+    /// [`Plan`] runs it as [`OffsetFree`](Adapt::OffsetFree) with the
+    /// [`CauseRouted`](Adapt::CauseRouted) policy.
+    CauseRoutedObserver,
     /// No twin; the classical remedy (the offset-free MPC, its disturbance observer on) from
     /// the start.
     OffsetFree,
@@ -208,22 +214,29 @@ pub enum Adapt {
 
 impl Adapt {
     /// The adapting loops of every fault run, in the report's order.
-    pub const ALL: [Adapt; 4] = [
+    pub const ALL: [Adapt; 5] = [
         Adapt::Paper,
         Adapt::PaperAnyAlarm,
         Adapt::CauseRouted,
+        Adapt::CauseRoutedObserver,
         Adapt::OffsetFree,
     ];
 
     /// The twin policies, among which the tuning seeds choose.
-    pub const TWIN_POLICIES: [Adapt; 3] = [Adapt::Paper, Adapt::PaperAnyAlarm, Adapt::CauseRouted];
+    pub const TWIN_POLICIES: [Adapt; 4] = [
+        Adapt::Paper,
+        Adapt::PaperAnyAlarm,
+        Adapt::CauseRouted,
+        Adapt::CauseRoutedObserver,
+    ];
 
     /// The loops of the no-harm check on nominal runs: the fixed MPC and every twin policy.
-    pub const NOMINAL: [Adapt; 4] = [
+    pub const NOMINAL: [Adapt; 5] = [
         Adapt::Fixed,
         Adapt::Paper,
         Adapt::PaperAnyAlarm,
         Adapt::CauseRouted,
+        Adapt::CauseRoutedObserver,
     ];
 
     /// Its key in the report (`"paper_policy"`, …).
@@ -233,6 +246,7 @@ impl Adapt {
             Adapt::Paper => "paper_policy",
             Adapt::PaperAnyAlarm => "paper_any_alarm",
             Adapt::CauseRouted => "cause_routed",
+            Adapt::CauseRoutedObserver => "cause_routed_observer",
             Adapt::OffsetFree => "offset_free",
         }
     }
@@ -244,7 +258,29 @@ impl Adapt {
             Adapt::Paper => "paper",
             Adapt::PaperAnyAlarm => "paper-any-alarm",
             Adapt::CauseRouted => "cause-routed",
+            Adapt::CauseRoutedObserver => "cause-routed-observer",
             Adapt::OffsetFree => "offset-free",
+        }
+    }
+
+    /// Its column title in the report's adaptation table.
+    pub fn title(self) -> &'static str {
+        match self {
+            Adapt::Fixed => "fixed MPC",
+            Adapt::Paper => "twin + paper (own triggers)",
+            Adapt::PaperAnyAlarm => "twin + paper (any alarm)",
+            Adapt::CauseRouted => "twin + cause-routed",
+            Adapt::CauseRoutedObserver => "offset-free MPC + twin + cause-routed",
+            Adapt::OffsetFree => "offset-free MPC",
+        }
+    }
+
+    /// Its short name in the report's ratio columns.
+    pub fn short(self) -> &'static str {
+        match self {
+            Adapt::PaperAnyAlarm => "any-alarm",
+            Adapt::CauseRoutedObserver => "cause-routed + observer",
+            a => a.policy_name(),
         }
     }
 
@@ -283,9 +319,13 @@ pub trait Plan: Sync {
     fn record(&self, scenario: &str, severity: f64, seed: u64) -> Result<Recorded, String>;
 
     /// Runs one adapting loop of `scenario` (a fault at severity 1, or `"nominal"` for the
-    /// no-harm check) with `seed`. `twin` is the study's fitted twin (baseline and verified
-    /// thresholds installed) for the loops that use one ([`Adapt::uses_twin`]), `None` for
-    /// the others.
+    /// no-harm check) with `seed`. `twin` is the study's fitted twin (baseline, verified
+    /// thresholds and the learned diagnosis fitted on the tuning runs installed) for the loops
+    /// that use one ([`Adapt::uses_twin`]), `None` for the others.
+    /// [`CauseRoutedObserver`](Adapt::CauseRoutedObserver) is the controller of
+    /// [`OffsetFree`](Adapt::OffsetFree) with the policy of
+    /// [`CauseRouted`](Adapt::CauseRouted): the observer's gain registered with the classical
+    /// remedy's as its nominal, so the policy's return toward nominal keeps it on.
     ///
     /// # Errors
     /// As [`record`](Self::record).

@@ -12,7 +12,7 @@ use super::train::{Classical, TwinConfig};
 use crate::batch::FailedItem;
 
 /// Version of the [`Part`] file format.
-pub(crate) const PART_VERSION: u32 = 4;
+pub(crate) const PART_VERSION: u32 = 5;
 
 /// The detectors compared at matched false-alarm rates, in `validation.json`'s order. A test
 /// run's [`TestRun::oc`] holds the first four; the union is drawn from the two classical ones.

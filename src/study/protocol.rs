@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::stats::Bootstrap;
 
 /// The version of the protocol format this build reads.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Why a protocol was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -93,12 +93,13 @@ pub struct Goals {
     pub adaptation: AdaptationGoals,
 }
 
-/// The goals of one twin policy (the cause-routed one) against the fixed MPC, the always-on
-/// offset-free MPC and the nominal runs (version 2 of the protocol).
+/// The goals of one twin policy (a cause-routed one) against the fixed MPC, the always-on
+/// offset-free MPC and the nominal runs (since version 2 of the protocol).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AdaptationGoals {
-    /// The policy the goals are about, by its command-line name (`"cause-routed"`).
+    /// The policy the goals are about, by its study name (`"cause-routed-observer"`, see
+    /// [`Adapt::policy_name`](super::Adapt::policy_name)).
     pub policy: String,
     /// It cuts post-fault RMSE by at least [`Goals::rmse_cut`] vs the fixed MPC on every
     /// fault where some controller of the comparison does (by its point ratio).

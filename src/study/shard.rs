@@ -17,7 +17,7 @@ use super::train::{
 use super::{Adapt, AdaptOutcome, Plan, Progress, Recorded, Spec, SEVERITIES};
 use crate::batch::{run_item, BatchError, FailedItem};
 use crate::classical::CusumSettings;
-use crate::fit::{nominal_hours_needed, FitData, FittedTwin, Recording};
+use crate::fit::{nominal_hours_needed, FitData, FittedDiagnosis, FittedTwin, Recording};
 use crate::score::{detection_summary, score_recording};
 use crate::twin::{cause_from_name, SignatureDiagnosis, SignatureSettings, Twin};
 
@@ -382,6 +382,16 @@ fn learned_diagnosis(
     tuning: &[Recorded],
     faults: &Faults,
 ) -> Option<SignatureDiagnosis> {
+    learned_fit(best, tuning, faults).map(|d| d.model)
+}
+
+/// [`learned_diagnosis`] with what it was fitted on: the tuning fault runs that gave a
+/// signature, and those that did not.
+fn learned_fit(best: &Scored, tuning: &[Recorded], faults: &Faults) -> Option<FittedDiagnosis> {
+    let fault_runs = tuning
+        .iter()
+        .filter(|s| faults.iter().any(|f| f.0 == s.recording.labels.scenario))
+        .count();
     let samples: Vec<_> = best
         .tuning
         .iter()
@@ -396,7 +406,13 @@ fn learned_diagnosis(
         window_cycles: MERGE_CYCLES,
         ..SignatureSettings::default()
     };
-    SignatureDiagnosis::fit(&samples, config).ok()
+    let runs = samples.len();
+    let model = SignatureDiagnosis::fit(&samples, config).ok()?;
+    Some(FittedDiagnosis {
+        runs,
+        skipped: fault_runs.saturating_sub(runs),
+        model,
+    })
 }
 
 /// Fault onset per fault (from its tuning runs; 0 without one).
@@ -857,7 +873,13 @@ pub fn run_shard(
             )
         })
         .collect();
-    let fleet = (&fleet_scored.fitted, onsets.as_slice());
+    // the adapting loops' twin: the best fleet configuration, with the learned diagnosis
+    // fitted on its own tuning signatures (the cause-routed policies route on it once named)
+    let adapting_twin = FittedTwin {
+        diagnosis: learned_fit(fleet_scored, &rec.tuning, &faults),
+        ..fleet_scored.fitted.clone()
+    };
+    let fleet = (&adapting_twin, onsets.as_slice());
     let (tune_runs, failed_tune) = adapting_loops(
         plan,
         st,

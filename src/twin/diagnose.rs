@@ -31,6 +31,12 @@ pub trait Diagnose {
     /// Forgets any alarm being watched: called by [`Twin::end_run`](super::Twin::end_run) and
     /// whenever the twin installs a baseline. The default does nothing.
     fn reset(&mut self) {}
+
+    /// A short name of the diagnosis, for reports ([`Twin::diagnosis_name`](super::Twin::diagnosis_name)).
+    /// The default is `"custom"`.
+    fn name(&self) -> &'static str {
+        "custom"
+    }
 }
 
 /// What an online diagnosis sees of one monitored cycle (see [`Diagnose::on_cycle`]).
@@ -129,6 +135,11 @@ fn touches(evidence: &[Deviation], metric: Metric) -> bool {
 }
 
 impl Diagnose for PaperRules {
+    /// `"paper-rules"`.
+    fn name(&self) -> &'static str {
+        "paper-rules"
+    }
+
     fn diagnose(&self, e: &[Deviation]) -> Cause {
         use Direction::{Down, Up};
         let cross_up = any(e, Metric::CrossEntropy, Up) || any(e, Metric::CrossEntropyMean, Up);

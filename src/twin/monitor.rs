@@ -202,6 +202,13 @@ impl Twin {
         self.dt_s
     }
 
+    /// The installed diagnosis' [`name`](Diagnose::name): `"paper-rules"` unless
+    /// [`with_diagnosis`](Self::with_diagnosis) replaced them (`"learned-signature"` for a
+    /// [`SignatureDiagnosis`](super::SignatureDiagnosis)).
+    pub fn diagnosis_name(&self) -> &'static str {
+        self.diagnose.name()
+    }
+
     /// Replaces the diagnosis rules.
     pub fn with_diagnosis(mut self, rules: Box<dyn Diagnose + Send>) -> Self {
         self.diagnose = rules;

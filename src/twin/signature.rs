@@ -556,6 +556,11 @@ fn accept(nearest: Option<(Cause, f64)>) -> Cause {
 }
 
 impl Diagnose for SignatureDiagnosis {
+    /// `"learned-signature"`.
+    fn name(&self) -> &'static str {
+        "learned-signature"
+    }
+
     /// The paper's rules (the learned cause comes later, see [`Diagnose::on_cycle`]).
     fn diagnose(&self, evidence: &[Deviation]) -> Cause {
         PaperRules.diagnose(evidence)
