@@ -484,17 +484,15 @@ mod tests {
         div: [usize; 2],
         ts: [usize; 2],
     ) -> AdaptationRatios {
-        let twin = Adapt::TWIN_POLICIES.map(|a| a.label().to_string());
+        let twin = [Adapt::Paper, Adapt::PaperAnyAlarm, Adapt::CauseRouted];
+        let all = [twin[0], twin[1], twin[2], Adapt::OffsetFree];
+        let labelled = |a: &[Adapt]| a.iter().map(|a| a.label().to_string()).collect::<Vec<_>>();
         AdaptationRatios {
             name: name.into(),
             seeds: 50,
             vs: [vs_fixed[2], vs_offset_free[2]],
-            vs_fixed: Adapt::ALL
-                .iter()
-                .map(|a| a.label().to_string())
-                .zip(vs_fixed)
-                .collect(),
-            vs_offset_free: twin.iter().cloned().zip(vs_offset_free).collect(),
+            vs_fixed: labelled(&all).into_iter().zip(vs_fixed).collect(),
+            vs_offset_free: labelled(&twin).into_iter().zip(vs_offset_free).collect(),
             divergences: vec![
                 ("cause_routed".into(), div[0]),
                 ("offset_free".into(), div[1]),
@@ -503,10 +501,24 @@ mod tests {
         }
     }
 
+    /// The committed protocol's goals, read for the cause-routed policy (the made-up ratios
+    /// below are the cause-routed policy's; the goals read any twin policy alike).
     fn protocol() -> (Goals, PlantProtocol) {
         let p = super::super::Protocol::load(std::path::Path::new("docs/validation-protocol.json"))
             .unwrap();
-        (p.goals.clone(), p.plant("uav").unwrap().clone())
+        let mut goals = p.goals.clone();
+        goals.adaptation.policy = Adapt::CauseRouted.policy_name().into();
+        (goals, p.plant("uav").unwrap().clone())
+    }
+
+    /// The committed protocol names a policy the study runs.
+    #[test]
+    fn the_committed_goals_name_a_twin_policy() {
+        let p = super::super::Protocol::load(std::path::Path::new("docs/validation-protocol.json"))
+            .unwrap();
+        assert!(Adapt::TWIN_POLICIES
+            .iter()
+            .any(|a| a.policy_name() == p.goals.adaptation.policy));
     }
 
     fn results(v: &[VerdictRecord]) -> Vec<&str> {
