@@ -1418,6 +1418,28 @@ pub mod checks {
     /// In a plant's test module (`use super::*`): its `parse` and `channels` helpers and the
     /// three tests of the shared command line, for the plant `$x` whose default run ends at
     /// `--stop-twin-at $end` and whose `validate` is in scope.
+    /// The observer's registered nominal is the gain the controller was built with: 0 for
+    /// the fixed MPC, the classical remedy's for the offset-free MPC, so that a policy on top
+    /// of it (the study's `cause-routed-observer`) returns toward an observer that is on.
+    pub fn the_observer_nominal_is_the_built_gain<X: RunPlant>() {
+        use infotwin::traits::{Controller, Parameter};
+        for gain in [0.0, X::DOB_GAIN] {
+            let (_, _, ctrl, _) = X::build(X::NOMINAL, 1, gain).unwrap();
+            let spec = ctrl
+                .parameters()
+                .iter()
+                .find(|s| s.parameter == Parameter::DisturbanceObserverGain)
+                .copied()
+                .unwrap();
+            assert_eq!(spec.nominal, gain);
+            assert_eq!((spec.min, spec.max), (0.0, 2.0 * X::DOB_GAIN));
+            assert_eq!(
+                ctrl.parameter_value(Parameter::DisturbanceObserverGain),
+                Some(gain)
+            );
+        }
+    }
+
     macro_rules! shared_tests {
         ($x:ty, $end:literal) => {
             /// The command line, parsed as the example parses it.
@@ -1440,6 +1462,11 @@ pub mod checks {
             #[test]
             fn validate_takes_a_shard_no_timing_and_the_merge_subcommand() {
                 run::checks::validate_takes_a_shard_no_timing_and_merge::<$x>(validate);
+            }
+
+            #[test]
+            fn the_observer_nominal_is_the_built_gain() {
+                run::checks::the_observer_nominal_is_the_built_gain::<$x>();
             }
 
             #[test]
