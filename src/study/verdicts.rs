@@ -33,17 +33,18 @@ pub(crate) fn record(goal: String, result: Verdict, parts: &[(String, Verdict)])
     }
 }
 
-/// One ratio's part of a goal: `name ratio 0.62 [0.55, 0.70]`, and when the goal is not
-/// met there, by how much the ratio misses its bound (`; 0.08 over the bound 0.70`).
+/// One ratio's part of a goal: `name ratio 0.620 [0.550, 0.700]`, and when the goal is not
+/// met there, by how much the ratio misses its bound (`; 0.080 over the bound 0.700`). Three
+/// decimals: a goal against the offset-free MPC is decided by margins of a few thousandths.
 fn ratio_part(name: &str, e: &Estimate, bound: f64, v: Verdict) -> (String, Verdict) {
-    let value = e.value.map_or("—".into(), |x| format!("{x:.2}"));
+    let value = e.value.map_or("—".into(), |x| format!("{x:.3}"));
     let mut text = format!(
         "{name} ratio {value} {}",
-        fmt_ci(e.ci, &|x| format!("{x:.2}"))
+        fmt_ci(e.ci, &|x| format!("{x:.3}"))
     );
     if let (Some(x), false) = (e.value, v == Verdict::Met) {
         let side = if x > bound { "over" } else { "under" };
-        text += &format!("; {:.2} {side} the bound {bound:.2}", (x - bound).abs());
+        text += &format!("; {:.3} {side} the bound {bound:.3}", (x - bound).abs());
     }
     (text, v)
 }
@@ -573,6 +574,13 @@ mod tests {
         assert!(v[0]
             .goal
             .contains("no controller cuts it on sensor-degradation"));
+        // the miss says by how much, to three decimals
+        assert!(
+            v[0].detail
+                .contains("wind-gust ratio 1.000 [0.980, 1.020]; 0.300 over the bound 0.700"),
+            "{}",
+            v[0].detail
+        );
         assert_eq!(
             results(&v),
             [
