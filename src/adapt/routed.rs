@@ -131,6 +131,17 @@ const SKIP_SLOTS: usize = 8;
 /// alerts for the rest; an MPC without state constraints has no tube to tighten, so its
 /// environment remedy is the horizon and the process noise alone.
 ///
+/// **On an offset-free controller.** Where the controller's disturbance observer already runs
+/// at nominal (its [`DisturbanceObserverGain`](Parameter::DisturbanceObserverGain) registered
+/// with the gain in force as `nominal`, and an envelope whose
+/// [`observer_level`](CauseRoutedSettings::observer_level) point is that gain), a model
+/// mismatch's observer proposal changes nothing, the return toward nominal keeps the observer
+/// on, and the policy's other remedies (re-identification, measurement noise, robustness,
+/// input bounds) act on top of the classical remedy. The validation study runs this as
+/// `cause-routed-observer` (protocol version 3; docs/VALIDATION.md): on the UAV it tracks
+/// 0.1–1.1 % better than the offset-free MPC alone on every fault; on the CSTR it is better on
+/// two faults, worse on feed concentration, and diverges more on feed temperature.
+///
 /// The learned cause is forgotten once no channel is alarmed (the episode is over). The
 /// regressor's ring and the skip counts are allocated at construction: nothing on the
 /// per-cycle path allocates.
