@@ -433,3 +433,68 @@ fn alerts_rank_by_impact_times_urgency() {
         assert!(AlertRanker::new(1, bad).is_err());
     }
 }
+
+/// A regressor whose every equation says `θ = 0.1` (`y = 0.1·φ`, `φ = 1`).
+struct Fixed;
+
+impl Regressor for Fixed {
+    fn parameter(&self) -> Parameter {
+        Parameter::DragCoefficient
+    }
+    fn equations(&self, _: &[f64], _: &[f64], _: &[f64], sink: &mut dyn FnMut(Equation)) {
+        sink(Equation { phi: 1.0, y: 0.1 });
+    }
+}
+
+#[test]
+fn a_nominal_observer_is_not_doubled_by_re_identification_unless_asked() {
+    use Parameter as P;
+    // the observer off at nominal (the plain controller), and on at nominal (offset-free)
+    let off = all();
+    let on: Vec<ParameterState> = all()
+        .into_iter()
+        .map(|mut s| {
+            if s.spec.parameter == P::DisturbanceObserverGain {
+                s.spec.nominal = 0.025;
+                s.value = 0.025;
+            }
+            s
+        })
+        .collect();
+    let fed = |settings: CauseRoutedSettings| {
+        let mut policy =
+            CauseRoutedPolicy::with_regressor(Fixed, ReidentSettings::default(), settings).unwrap();
+        for _ in 0..30 {
+            policy.observe_transition(&[0.0], &[0.0], &[0.0]);
+        }
+        policy
+    };
+    let mismatch = alarm(0, Some(Cause::ModelMismatch));
+    let default = CauseRoutedSettings::default();
+    assert!(!default.reident_with_nominal_observer);
+    // observer off at nominal: the fit (θ = 0.1) and the observer half way (0.025)
+    let mut policy = fed(default);
+    let both = [
+        (P::DragCoefficient, 0.1),
+        (P::DisturbanceObserverGain, 0.025),
+    ];
+    assert_pairs(&propose(&mut policy, &mismatch, &off), &both);
+    assert_pairs(&propose(&mut policy, &quiet(0), &off), &both);
+    // observer on at nominal: the observer alone, and nothing identified is kept after
+    let mut policy = fed(default);
+    let observer = [(P::DisturbanceObserverGain, 0.025)];
+    assert_pairs(&propose(&mut policy, &mismatch, &on), &observer);
+    assert_pairs(&propose(&mut policy, &quiet(0), &on), &observer);
+    // asked to: the fit on top of the running observer
+    let mut policy = fed(CauseRoutedSettings {
+        reident_with_nominal_observer: true,
+        ..default
+    });
+    assert_pairs(&propose(&mut policy, &mismatch, &on), &both);
+    // the other remedies are unchanged by the setting
+    let mut policy = fed(default);
+    assert_pairs(
+        &propose(&mut policy, &alarm(0, Some(Cause::SensorDegradation)), &on),
+        &[(P::MeasurementNoiseScale, 2.0)],
+    );
+}

@@ -25,6 +25,17 @@ pub struct CauseRoutedSettings {
     /// engaged only when no model parameter can be re-identified (no regressor, its parameter
     /// not registered, or too little data for a fit).
     pub observer_with_reident: bool,
+    /// Re-identify the model parameter on a model mismatch also when the controller's
+    /// disturbance observer already runs at nominal (its
+    /// [`DisturbanceObserverGain`](Parameter::DisturbanceObserverGain) registered with a
+    /// `nominal` above zero: an offset-free controller). Default `false`: such an observer
+    /// already absorbs the mismatch as an offset, while the regressor fits the parameter to
+    /// transitions read through the nominal model, so the fit takes up the same mismatch a
+    /// second time, and on a disturbance that is not a model change (a feed step) it
+    /// "corrects" a model that is not wrong. With `false` the model remedy on such a
+    /// controller is the observer alone (kept at its nominal). Protocol version 4 of the
+    /// validation study (docs/VALIDATION.md) measures the difference.
+    pub reident_with_nominal_observer: bool,
     /// Where in its envelope an engaged observer's gain is proposed:
     /// `min + level·(max − min)` of [`Parameter::DisturbanceObserverGain`], in `[0, 1]`.
     /// Default `0.5`: half way, so that an engaged observer (a remedy in force, not a
@@ -89,6 +100,7 @@ impl Default for CauseRoutedSettings {
         CauseRoutedSettings {
             prefer_learned: true,
             observer_with_reident: true,
+            reident_with_nominal_observer: false,
             observer_level: 0.5,
             keep_model_remedy: true,
             measurement_gain: 2.0,
@@ -136,11 +148,15 @@ const SKIP_SLOTS: usize = 8;
 /// with the gain in force as `nominal`, and an envelope whose
 /// [`observer_level`](CauseRoutedSettings::observer_level) point is that gain), a model
 /// mismatch's observer proposal changes nothing, the return toward nominal keeps the observer
-/// on, and the policy's other remedies (re-identification, measurement noise, robustness,
-/// input bounds) act on top of the classical remedy. The validation study runs this as
-/// `cause-routed-observer` (protocol version 3; docs/VALIDATION.md): on the UAV it tracks
-/// 0.1–1.1 % better than the offset-free MPC alone on every fault; on the CSTR it is better on
-/// two faults, worse on feed concentration, and diverges more on feed temperature.
+/// on, and the policy's other remedies (measurement noise, robustness, input bounds) act on
+/// top of the classical remedy. The model parameter is not re-identified there unless
+/// [`reident_with_nominal_observer`](CauseRoutedSettings::reident_with_nominal_observer) says
+/// so. The validation study runs this as `cause-routed-observer` (docs/VALIDATION.md).
+/// Under protocol version 3, which re-identified beside the running observer, it tracked
+/// 0.1–1.1 % better than the offset-free MPC alone on every UAV fault (whose policy has no
+/// regressor); on the CSTR it was better on two faults, 8.5 % worse on feed concentration
+/// (the catalyst activity re-identified in 49 of 50 feed-concentration runs, a disturbance
+/// taken for a model change) and diverged more on feed temperature.
 ///
 /// The learned cause is forgotten once no channel is alarmed (the episode is over). The
 /// regressor's ring and the skip counts are allocated at construction: nothing on the
@@ -280,7 +296,16 @@ impl<R: Regressor> CauseRoutedPolicy<R> {
     /// The model remedy: re-identification and/or the observer.
     fn model_remedy(&mut self, parameters: &[ParameterState], out: &mut Vec<Adjustment>) {
         let mut identified = false;
-        if let Some(model) = self.reident.as_ref().map(|r| r.regressor().parameter()) {
+        let observer_at_nominal = parameters.iter().any(|p| {
+            p.spec.parameter == Parameter::DisturbanceObserverGain && p.spec.nominal > 0.0
+        });
+        let fit = self.settings.reident_with_nominal_observer || !observer_at_nominal;
+        if let Some(model) = self
+            .reident
+            .as_ref()
+            .filter(|_| fit)
+            .map(|r| r.regressor().parameter())
+        {
             if self.find(parameters, model).is_some() {
                 let theta = self
                     .reident

@@ -657,7 +657,7 @@ a goal is met when its whole interval satisfies it, not met when none of it does
 distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
 error are compared (eq. 5) over the same sliding window, sampled every quarter window.
 
-Adaptation (issue 14; protocol versions 2 and 3). Every fault run at severity 1 is flown
+Adaptation (issue 14; protocol versions 2 to 4). Every fault run at severity 1 is flown
 again in closed loop by each adapting controller on the same seed: the twin with the
 paper's laws, each on its own metric's threshold crossing (`paper`) and all of them on any
 alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`); since version 3,
@@ -665,11 +665,14 @@ the same policy on the offset-free MPC (`cause-routed-observer`: the observer on
 start, the diagnosed cause's remedy on top), and the cause-routed loops route on the
 learned signature diagnosis (fitted on the tuning runs) once it has named the alarm's
 cause; and the offset-free MPC, its disturbance observer always on and no twin (the
-classical remedy). Every twin policy and the fixed MPC also fly one nominal run per test
-seed (the no-harm check). The policy the headline rows read is chosen on the tuning seeds;
-the protocol's adaptation goals are about the policy it names (`cause-routed` in version 2,
-`cause-routed-observer` in version 3), whichever is chosen. Version 3 was registered after
-seeds 1–50 and 1001–1050 had been scored on version 2, so it is scored on a fresh range,
-2001–2050, only. RMSE ratios are ratios of means over the seeds where every controller ran,
+classical remedy). Since version 4 the cause-routed policy does not re-identify a model
+parameter when the observer already runs at nominal (`cause-routed-observer`'s model
+remedy is the observer it has). Every twin policy and the fixed MPC also fly one nominal
+run per test seed (the no-harm check). The policy the headline rows read is chosen on the
+tuning seeds; the protocol's adaptation goals are about the policy it names (`cause-routed`
+in version 2, `cause-routed-observer` since version 3), whichever is chosen. Each version
+was registered after the previous one had been scored, so each is scored on a fresh range
+only: version 2 on seeds 1–50 and 1001–1050, version 3 on 2001–2050, version 4 on
+3001–3050. RMSE ratios are ratios of means over the seeds where every controller ran,
 with paired bootstrap intervals over seeds.
 ";

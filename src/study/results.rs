@@ -225,7 +225,7 @@ pub struct Rmse {
     pub paper_any_alarm: Option<f64>,
     /// Twin + the cause-routed policy.
     pub cause_routed: Option<f64>,
-    /// The offset-free MPC + twin + the cause-routed policy (protocol version 3).
+    /// The offset-free MPC + twin + the cause-routed policy (since protocol version 3).
     pub cause_routed_observer: Option<f64>,
     /// Twin + the policy chosen on the tuning seeds (named in `best_policy_name`).
     pub best_policy: Option<f64>,
