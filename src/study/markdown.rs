@@ -673,6 +673,10 @@ tuning seeds; the protocol's adaptation goals are about the policy it names (`ca
 in version 2, `cause-routed-observer` since version 3), whichever is chosen. Each version
 was registered after the previous one had been scored, so each is scored on a fresh range
 only: version 2 on seeds 1–50 and 1001–1050, version 3 on 2001–2050, version 4 on
-3001–3050. RMSE ratios are ratios of means over the seeds where every controller ran,
-with paired bootstrap intervals over seeds.
+3001–3050. A ratio within 10⁻⁹ of 1 is a tie, not a win (*method note:* this rule was
+added after the first merge of the CSTR study on seeds 3001–3050, where
+`cause-routed-observer` equalled the offset-free MPC on catalyst decay to 13 digits and was
+read as beating it; the runs were not redone, only the merge).
+RMSE ratios are ratios of means over the seeds where every controller ran, with paired
+bootstrap intervals over seeds.
 ";

@@ -44,7 +44,14 @@ fn ratio_part(name: &str, e: &Estimate, bound: f64, v: Verdict) -> (String, Verd
     );
     if let (Some(x), false) = (e.value, v == Verdict::Met) {
         let side = if x > bound { "over" } else { "under" };
-        text += &format!("; {:.3} {side} the bound {bound:.3}", (x - bound).abs());
+        let gap = (x - bound).abs();
+        // a gap that three decimals would show as 0.000 is shown as it is
+        let gap = if gap < 5e-4 {
+            format!("{gap:.1e}")
+        } else {
+            format!("{gap:.3}")
+        };
+        text += &format!("; {gap} {side} the bound {bound:.3}");
     }
     (text, v)
 }
@@ -54,6 +61,14 @@ fn keyed<'a>(list: &'a [(String, Estimate)], key: &str) -> Option<&'a Estimate> 
     list.iter().find(|(k, _)| k == key).map(|(_, e)| e)
 }
 
+/// RMSE ratios within this of 1 are ties, not wins: two loops whose trajectories agree but
+/// whose floating-point operations differ in order (a twin proposing the value already in
+/// force re-derives the MPC) give ratios such as `1 − 2·10⁻¹³`. A correction made after the
+/// first merge of the CSTR study on seeds 3001–3050 (protocol version 4), where
+/// `cause-routed-observer` equals the offset-free MPC on catalyst decay to 13 digits and had
+/// been read as beating it; the recorded and adapting runs were not redone, only the merge.
+pub(crate) const TIE: f64 = 1e-9;
+
 /// The adaptation goals of the protocol's `goals.adaptation` (issue 14's figures) read from
 /// the comparison on the test seeds:
 ///
@@ -61,7 +76,7 @@ fn keyed<'a>(list: &'a [(String, Estimate)], key: &str) -> Option<&'a Estimate> 
 ///    MPC on every fault where some controller of the comparison does (by its point ratio;
 ///    a fault where none does is listed and left out, and no such fault at all leaves the
 ///    goal not distinguishable);
-/// 2. it beats the offset-free MPC (ratio interval below 1) on at least
+/// 2. it beats the offset-free MPC (ratio interval below `1 −` [`TIE`]) on at least
 ///    `beats_offset_free_on_faults` faults, and on each of the plant's
 ///    `adaptation_must_beat`;
 /// 3. on no fault is it worse than the offset-free MPC by more than
@@ -137,7 +152,20 @@ pub(crate) fn adaptation_goals(
             })
             .collect::<Vec<_>>()
     };
-    let beats = vs_offset_free(1.0, &Verdict::below);
+    let beats: Vec<_> = a
+        .faults
+        .iter()
+        .map(|f| {
+            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
+            let bound = 1.0 - TIE;
+            let (mut text, verdict) = ratio_part(&f.name, &e, bound, Verdict::below(e.ci, bound));
+            let near = |x: f64| (x - 1.0).abs() <= TIE;
+            if e.ci.is_some_and(|i| near(i.lo) && near(i.hi)) {
+                text += "; a tie: within 1e-9 of 1 on every resample";
+            }
+            (text, verdict)
+        })
+        .collect();
     let required = plant.adaptation_must_beat.iter().map(|m| {
         a.faults
             .iter()
@@ -612,6 +640,49 @@ mod tests {
             adaptation_goals(&goals, &uav, &c)[1].result,
             "not distinguishable"
         );
+    }
+
+    /// A policy equal to the offset-free MPC up to floating-point rounding ties it: a ratio
+    /// interval within [`TIE`] of 1 below it is not a win, and the detail says it is a tie
+    /// with the gap shown as it is; a win by 3·10⁻⁶ (the UAV's battery sag, seeds 3001–3050)
+    /// still counts.
+    #[test]
+    fn a_tie_to_rounding_is_not_a_win() {
+        let (goals, uav) = protocol();
+        let one = est(1.0, 0.98, 1.02);
+        let cstr = PlantProtocol {
+            adaptation_must_beat: Vec::new(),
+            ..uav
+        };
+        let tie = est(1.0 - 2e-13, 1.0 - 3e-13, 1.0 - 9e-14);
+        let tiny_win = est(0.9958, 0.9879, 1.0 - 3e-6);
+        let beats = |first: Estimate, second: Estimate| {
+            let a = AdaptationResult {
+                faults: vec![
+                    fault(
+                        "catalyst-decay",
+                        [one; 4],
+                        [one, one, first],
+                        [0, 0],
+                        [0, 0],
+                    ),
+                    fault("feed-temp", [one; 4], [one, one, second], [0, 0], [0, 0]),
+                ],
+                ..AdaptationResult::default()
+            };
+            adaptation_goals(&goals, &cstr, &a).swap_remove(1)
+        };
+        let v = beats(tie, tie);
+        assert_eq!(v.result, "not met");
+        assert!(
+            v.detail.contains(
+                "catalyst-decay ratio 1.000 [1.000, 1.000]; 1.0e-9 over the bound 1.000; a tie: within 1e-9 of 1 on every resample"
+            ),
+            "{}",
+            v.detail
+        );
+        assert_eq!(beats(tiny_win, tie).result, "not met");
+        assert_eq!(beats(tiny_win, tiny_win).result, "met");
     }
 
     /// The vacuous cases: no fault that any controller cuts leaves the first goal not
