@@ -748,7 +748,7 @@ pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 5] {
         ),
         (
             CAUSE_ROUTED,
-            "the diagnosed cause picks the remedy: disturbance observer (and re-identification where the plant has a regressor), measurement noise, robustness, input bounds, or an alert",
+            "the diagnosed cause picks the remedy: disturbance observer (and re-identification where the plant has a regressor, unless the observer already runs: --offset-free), measurement noise, robustness, input bounds, or an alert",
         ),
         ("reident", X::REIDENT),
         (

@@ -156,7 +156,12 @@ const SKIP_SLOTS: usize = 8;
 /// 0.1–1.1 % better than the offset-free MPC alone on every UAV fault (whose policy has no
 /// regressor); on the CSTR it was better on two faults, 8.5 % worse on feed concentration
 /// (the catalyst activity re-identified in 49 of 50 feed-concentration runs, a disturbance
-/// taken for a model change) and diverged more on feed temperature.
+/// taken for a model change) and diverged more on feed temperature. Under version 4, without
+/// that re-identification, the UAV result held on a fresh range (0.1–0.9 % better on every
+/// fault); on the CSTR it is within 0.3 % of the offset-free MPC on three faults (catalyst
+/// decay to 13 digits) and 2.2 % better on fouling with an interval reaching 1, because the
+/// twin names 48 of 50 feed steps a model mismatch there and the model remedy on this
+/// controller is the observer it already has.
 ///
 /// The learned cause is forgotten once no channel is alarmed (the episode is over). The
 /// regressor's ring and the skip counts are allocated at construction: nothing on the
