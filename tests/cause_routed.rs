@@ -4,7 +4,7 @@
 
 use infotwin::adapt::{
     AdaptationPolicy, Alert, AlertKind, AlertRanker, CauseRoutedPolicy, CauseRoutedSettings,
-    Equation, RankSettings, Regressor, ReidentSettings,
+    Equation, RankSettings, Regressor, ReidentSettings, SettingsError,
 };
 use infotwin::metrics::{EntanglementMetrics, Entropies};
 use infotwin::runner::{no_hook, Cycle};
@@ -415,22 +415,34 @@ fn alerts_rank_by_impact_times_urgency() {
     }
     let oo = out.outlook(0).unwrap();
     assert_eq!((oo.time_to_tube_s, oo.urgency), (0.0, 1.0));
-    // settings are checked
-    for bad in [
-        RankSettings {
-            tube: 0.0,
-            ..settings
-        },
-        RankSettings {
-            horizon_s: f64::NAN,
-            ..settings
-        },
-        RankSettings {
-            window: 1,
-            ..settings
-        },
+    // settings are checked: each refusal names the setting it refuses
+    for (bad, name) in [
+        (
+            RankSettings {
+                tube: 0.0,
+                ..settings
+            },
+            "tube",
+        ),
+        (
+            RankSettings {
+                horizon_s: f64::NAN,
+                ..settings
+            },
+            "horizon_s",
+        ),
+        (
+            RankSettings {
+                window: 1,
+                ..settings
+            },
+            "window",
+        ),
     ] {
-        assert!(AlertRanker::new(1, bad).is_err());
+        match AlertRanker::new(1, bad) {
+            Err(SettingsError::Invalid { name: got, .. }) => assert_eq!(got, name),
+            other => panic!("{name}: {other:?}"),
+        }
     }
 }
 
