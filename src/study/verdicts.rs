@@ -152,20 +152,14 @@ pub(crate) fn adaptation_goals(
             })
             .collect::<Vec<_>>()
     };
-    let beats: Vec<_> = a
-        .faults
-        .iter()
-        .map(|f| {
-            let e = keyed(&f.vs_offset_free, key).copied().unwrap_or_default();
-            let bound = 1.0 - TIE;
-            let (mut text, verdict) = ratio_part(&f.name, &e, bound, Verdict::below(e.ci, bound));
-            let near = |x: f64| (x - 1.0).abs() <= TIE;
-            if e.ci.is_some_and(|i| near(i.lo) && near(i.hi)) {
-                text += "; a tie: within 1e-9 of 1 on every resample";
-            }
-            (text, verdict)
-        })
-        .collect();
+    let mut beats = vs_offset_free(1.0 - TIE, &Verdict::below);
+    for (part, f) in beats.iter_mut().zip(&a.faults) {
+        let near = |x: f64| (x - 1.0).abs() <= TIE;
+        let ci = keyed(&f.vs_offset_free, key).and_then(|e| e.ci);
+        if ci.is_some_and(|i| near(i.lo) && near(i.hi)) {
+            part.0 += "; a tie: within 1e-9 of 1 on every resample";
+        }
+    }
     let required = plant.adaptation_must_beat.iter().map(|m| {
         a.faults
             .iter()
