@@ -28,7 +28,26 @@ struct Toy {
     fail: Option<(&'static str, f64, u64)>,
     /// The diagnosis each twin loop's twin came with.
     diagnoses: std::sync::Mutex<Vec<&'static str>>,
+    /// Offer settings candidates for the paper policies ([`PAPER_GAINS`]).
+    candidates: bool,
+    /// Every adapting loop flown: `(scenario, seed, controller, candidate)`.
+    flown: std::sync::Mutex<Vec<(String, u64, Adapt, usize)>>,
 }
+
+/// The toy's settings candidates of the paper policies: `(name, gain on fault runs, gain on
+/// nominal runs)`. `paper`: candidate 1 tracks the faults best but harms the nominal runs
+/// (gain 1.5: closed-loop pole −0.6 against the fixed MPC's 0.4), candidate 2 is harmless
+/// (the fixed MPC's gain on nominal runs) and tracks the faults better than candidate 0.
+/// `paper-any-alarm`: both harm the nominal runs, candidate 0 less.
+const PAPER_GAINS: [(&str, f64, f64); 3] = [
+    ("gain 0.6", 0.6, 0.6),
+    ("fault gain 0.9, nominal 1.5", 0.9, 1.5),
+    ("fault gain 0.7, nominal 0.5", 0.7, 0.5),
+];
+const ANY_ALARM_GAINS: [(&str, f64, f64); 2] = [
+    ("fault gain 0.7, nominal 1.5", 0.7, 1.5),
+    ("fault gain 0.9, nominal 1.8", 0.9, 1.8),
+];
 
 impl Toy {
     fn new(noise: f64, fail: Option<(&'static str, f64, u64)>) -> Self {
@@ -40,6 +59,8 @@ impl Toy {
             noise,
             fail,
             diagnoses: std::sync::Mutex::new(Vec::new()),
+            candidates: false,
+            flown: std::sync::Mutex::new(Vec::new()),
         }
     }
 
@@ -109,17 +130,33 @@ impl Plan for Toy {
         scenario: &str,
         seed: u64,
         how: Adapt,
+        candidate: usize,
         twin: Option<Twin>,
     ) -> Result<AdaptOutcome, String> {
         assert_eq!(twin.is_some(), how.uses_twin());
         if let Some(t) = &twin {
             self.diagnoses.lock().unwrap().push(t.diagnosis_name());
         }
+        self.flown
+            .lock()
+            .unwrap()
+            .push((scenario.to_string(), seed, how, candidate));
         // the "adapting" controllers differ in gain only: enough to be compared
+        let tuned = |gains: &[(&str, f64, f64)], default: f64| {
+            if !self.candidates {
+                return default;
+            }
+            let (_, on_fault, on_nominal) = gains[candidate];
+            if scenario == "nominal" {
+                on_nominal
+            } else {
+                on_fault
+            }
+        };
         let k = match how {
             Adapt::Fixed => 0.5,
-            Adapt::Paper => 0.6,
-            Adapt::PaperAnyAlarm => 0.7,
+            Adapt::Paper => tuned(&PAPER_GAINS, 0.6),
+            Adapt::PaperAnyAlarm => tuned(&ANY_ALARM_GAINS, 0.7),
             Adapt::CauseRouted => 0.55,
             Adapt::CauseRoutedObserver => 0.52,
             Adapt::OffsetFree => 0.8,
@@ -146,6 +183,15 @@ impl Plan for Toy {
                 Vec::new()
             },
         })
+    }
+
+    fn candidates(&self, how: Adapt) -> Vec<String> {
+        let names = |g: &[(&str, f64, f64)]| g.iter().map(|c| c.0.to_string()).collect();
+        match how {
+            Adapt::Paper if self.candidates => names(&PAPER_GAINS),
+            Adapt::PaperAnyAlarm if self.candidates => names(&ANY_ALARM_GAINS),
+            _ => Vec::new(),
+        }
     }
 
     fn run_length_s(&self) -> Option<f64> {
@@ -613,4 +659,99 @@ fn the_information_only_twin_uses_no_innovation_feature() {
         assert_eq!(s.operating_characteristics.twin_info_only.len(), n);
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// RMSE of the toy's nominal run on `seed` under gain `k`, over the whole run.
+fn nominal_rmse(plan: &Toy, seed: u64, k: f64) -> f64 {
+    let r = plan.fly("nominal", 0.0, seed, k);
+    (r.error.iter().map(|e| e * e).sum::<f64>() / r.error.len() as f64).sqrt()
+}
+
+#[test]
+fn settings_candidates_are_chosen_on_the_tuning_seeds_under_the_no_harm_bound() {
+    let mut plan = Toy::new(0.05, None);
+    plan.candidates = true;
+    let st = settings(1.0);
+    let dir = tmp("candidates");
+    let v = study::run(&plan, &st, &dir, &()).unwrap();
+    let c = &v.adaptation.candidates;
+    assert_eq!(c.len(), 2, "{c:?}");
+    let (paper, any) = (&c[0], &c[1]);
+    assert_eq!(paper.policy, "paper");
+    assert_eq!(any.policy, "paper-any-alarm");
+    assert_eq!(paper.candidates.len(), 3);
+    // the nominal ratios, recomputed here from the toy's own runs on the nominal tuning seeds
+    let seeds = st.seeds.nominal_tune.clone();
+    let fixed: f64 = seeds.clone().map(|s| nominal_rmse(&plan, s, 0.5)).sum();
+    for (got, (_, _, k)) in paper.candidates.iter().zip(PAPER_GAINS) {
+        let want = seeds
+            .clone()
+            .map(|s| nominal_rmse(&plan, s, k))
+            .sum::<f64>()
+            / fixed;
+        let ratio = got.nominal_ratio.unwrap();
+        assert!(
+            (ratio - want).abs() < 1e-12,
+            "{}: {ratio} vs {want}",
+            got.name
+        );
+    }
+    let bound = 1.0 + st.protocol.goals.adaptation.nominal_rmse_increase_at_most;
+    let fault = |i: usize| paper.candidates[i].fault_ratio.unwrap();
+    let nominal = |i: usize| paper.candidates[i].nominal_ratio.unwrap();
+    // the best on the faults harms the nominal runs, so the better harmless one is chosen
+    assert!(fault(1) < fault(2) && fault(2) < fault(0), "{paper:?}");
+    assert!(nominal(1) > bound && nominal(0) <= bound && nominal(2) <= bound);
+    assert_eq!(paper.chosen, PAPER_GAINS[2].0);
+    // none harmless: the least harmful, though it tracks the faults worse
+    let (f0, f1) = (
+        any.candidates[0].fault_ratio.unwrap(),
+        any.candidates[1].fault_ratio.unwrap(),
+    );
+    assert!(f1 < f0);
+    assert!(any
+        .candidates
+        .iter()
+        .all(|c| c.nominal_ratio.unwrap() > bound));
+    assert_eq!(any.chosen, ANY_ALARM_GAINS[0].0);
+    // the policy's tuning ratio is its chosen candidate's
+    let tune = |p: &str| {
+        v.adaptation
+            .tune_ratios
+            .iter()
+            .find(|r| r.0 == p)
+            .unwrap()
+            .1
+    };
+    assert_eq!(tune("paper"), Some(fault(2)));
+    assert_eq!(tune("paper-any-alarm"), Some(f0));
+    // the test seeds (1 and 2) flew the chosen candidates only; the tuning seeds every one
+    let flown = plan.flown.lock().unwrap();
+    let used = |how: Adapt, test: bool| {
+        let mut c: Vec<usize> = flown
+            .iter()
+            .filter(|f| f.2 == how && (f.1 <= 2) == test)
+            .map(|f| f.3)
+            .collect();
+        c.sort_unstable();
+        c.dedup();
+        c
+    };
+    assert_eq!(used(Adapt::Paper, true), vec![2]);
+    assert_eq!(used(Adapt::PaperAnyAlarm, true), vec![0]);
+    assert_eq!(used(Adapt::Paper, false), vec![0, 1, 2]);
+    assert_eq!(used(Adapt::CauseRouted, false), vec![0]);
+    // nominal tuning loops: the fixed MPC and every candidate of the two policies, per seed
+    let nominal_tuning = flown
+        .iter()
+        .filter(|f| f.0 == "nominal" && st.seeds.nominal_tune.contains(&f.1))
+        .count();
+    assert_eq!(nominal_tuning, seeds.count() * (1 + 3 + 2));
+    // the report names the choice
+    let md = study::markdown(&v, "toy");
+    assert!(
+        md.contains("Settings candidates, chosen on the tuning seeds"),
+        "{md}"
+    );
+    assert!(md.contains("chose fault gain 0.7, nominal 0.5"));
 }

@@ -399,6 +399,8 @@ pub struct Adaptation {
     /// Switch the disturbance observer on (at [`RunPlant::DOB_GAIN`]) at the twin's first
     /// alarm: the twin-gated offset-free policy.
     pub dob_on_alarm: bool,
+    /// The paper policies' `γ` (eq. 10), when not [`PaperSettings`]' default.
+    pub paper_gamma: Option<f64>,
 }
 
 /// Faults injected into the loop's own parts (not the plant's).
@@ -514,7 +516,7 @@ pub fn fly<X: RunPlant>(mut setup: Setup<X>) -> Result<Run<X>, Box<dyn Error>> {
     values.push((Parameter::MeasurementNoiseScale, 1.0));
     if let Some(name) = &setup.adapt.policy {
         let fb = feedback::<X>(lp.controller())?;
-        lp.set_feedback(fb, policy::<X>(name)?);
+        lp.set_feedback(fb, tuned_policy::<X>(name, setup.adapt.paper_gamma)?);
     }
     if setup.parallel {
         lp.go_parallel(256)?;
@@ -760,12 +762,26 @@ pub fn policies<X: RunPlant>() -> [(&'static str, &'static str); 5] {
 
 /// The parameter policy named `name`.
 pub fn policy<X: RunPlant>(name: &str) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+    tuned_policy::<X>(name, None)
+}
+
+/// The parameter policy named `name`, the paper policies with eq. 10's `γ` at `paper_gamma`
+/// when given (else [`PaperSettings`]' default).
+pub fn tuned_policy<X: RunPlant>(
+    name: &str,
+    paper_gamma: Option<f64>,
+) -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+    let paper = |when: AdaptWhen| -> Result<Box<dyn AdaptationPolicy + Send>, Box<dyn Error>> {
+        let d = PaperSettings::default();
+        Ok(Box::new(PaperPolicy::new(PaperSettings {
+            when,
+            gamma: paper_gamma.unwrap_or(d.gamma),
+            ..d
+        })?))
+    };
     match name {
-        "paper" => Ok(Box::new(PaperPolicy::default())),
-        PAPER_ANY_ALARM => Ok(Box::new(PaperPolicy::new(PaperSettings {
-            when: AdaptWhen::AnyAlarm,
-            ..PaperSettings::default()
-        })?)),
+        "paper" => paper(PaperSettings::default().when),
+        PAPER_ANY_ALARM => paper(AdaptWhen::AnyAlarm),
         CAUSE_ROUTED => X::cause_routed(),
         "reident" => X::reident(),
         GATED => {
@@ -1147,13 +1163,16 @@ pub fn study_adapt<X: RunPlant>(
     sc: &str,
     seed: u64,
     length: f64,
-    how: infotwin::study::Adapt,
+    (how, candidate): (infotwin::study::Adapt, usize),
     twin: Option<Twin>,
 ) -> Result<infotwin::study::AdaptOutcome, String> {
     use infotwin::study::Adapt;
     let scenario = scenario::<X>(sc).ok_or(format!("unknown scenario {sc}"))?;
     let mut setup = Setup::<X>::bare(scenario, seed, length);
     setup.twin = twin;
+    if matches!(how, Adapt::Paper | Adapt::PaperAnyAlarm) {
+        setup.adapt.paper_gamma = PAPER_GAMMAS.get(candidate).map(|c| c.0);
+    }
     match how {
         Adapt::Fixed => {}
         Adapt::OffsetFree => setup.adapt.dob_gain = X::DOB_GAIN,
@@ -1188,6 +1207,15 @@ pub fn study_adapt<X: RunPlant>(
     })
 }
 
+/// The paper policies' settings candidates in the study (protocol version 5): eq. 10's `γ`
+/// (the drag/model-parameter law) at [`PaperSettings`]' default, or off. The study keeps the
+/// one that tracks better on the tuning faults among those that leave the nominal tuning runs
+/// within the protocol's no-harm bound ([`Plan::candidates`](infotwin::study::Plan::candidates)).
+pub const PAPER_GAMMAS: [(f64, &str); 2] = [
+    (0.5, "eq. 10 at γ = 0.5 (the default)"),
+    (0.0, "eq. 10 off (γ = 0)"),
+];
+
 /// The validation study's view of a reference plant: its [`Spec`](infotwin::study::Spec) and
 /// runs of `length` (in the unit of `--duration`).
 pub struct StudyPlan<X> {
@@ -1221,9 +1249,21 @@ impl<X: RunPlant> infotwin::study::Plan for StudyPlan<X> {
         sc: &str,
         seed: u64,
         how: infotwin::study::Adapt,
+        candidate: usize,
         twin: Option<Twin>,
     ) -> Result<infotwin::study::AdaptOutcome, String> {
-        study_adapt::<X>(sc, seed, self.length, how, twin)
+        study_adapt::<X>(sc, seed, self.length, (how, candidate), twin)
+    }
+
+    /// The paper policies: eq. 10 at the paper's default `γ`, or off ([`PAPER_GAMMAS`]).
+    fn candidates(&self, how: infotwin::study::Adapt) -> Vec<String> {
+        use infotwin::study::Adapt;
+        match how {
+            Adapt::Paper | Adapt::PaperAnyAlarm => {
+                PAPER_GAMMAS.iter().map(|c| c.1.to_string()).collect()
+            }
+            _ => Vec::new(),
+        }
     }
 
     fn run_length_s(&self) -> Option<f64> {

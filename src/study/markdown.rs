@@ -186,6 +186,30 @@ pub fn markdown(v: &Validation, command: &str) -> String {
     }
     let a = &v.adapt_config;
     w(&mut s, format!("\n### Adaptation (severity 1)\n\nPer controller: post-fault RMSE mean ± std over the test seeds; largest error mean ± std; time outside the safety tube (|e| > {} {}) after the fault, mean ± std, with the number of runs that left it; divergences. Actions are clamped to their bounds, so input constraints hold by construction; the tube is the state constraint. The twin runs with the best fleet-baseline configuration (`{}`, {} bins, window {}, lag {}). Controllers: the fixed MPC; the twin with the paper's laws (eqs. 8–12), each law on its own metric's trigger (`paper`) and all of them on any alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`: the diagnosed cause picks the remedy — re-identification or the disturbance observer for a model mismatch, the estimator's measurement noise for a sensor, robustness for an environment change, alert only when unknown; the study's loops route on the learned signature diagnosis once it has named the alarm's cause, on the paper's rules before); the same policy on the offset-free MPC (`cause-routed-observer`: the disturbance observer on from the start, the diagnosed cause's remedy on top); the offset-free MPC (its disturbance observer always on, no twin: the classical remedy). Twin policy chosen on the tuning seeds (lowest post-fault RMSE relative to the fixed MPC's on the same tuning runs, averaged over the faults; {}): `{}`.\n", v.tube, v.error_unit, a.features, a.bins, a.window, a.lag, v.adaptation.tune_ratios.iter().map(|(p, r)| format!("{p} {}", fmt_opt(*r, 3))).collect::<Vec<_>>().join(", "), v.best_policy_name));
+    if !v.adaptation.candidates.is_empty() {
+        let bound = 1.0 + v.protocol.goals.adaptation.nominal_rmse_increase_at_most;
+        let each: Vec<String> = v
+            .adaptation
+            .candidates
+            .iter()
+            .map(|p| {
+                let cs: Vec<String> = p
+                    .candidates
+                    .iter()
+                    .map(|c| {
+                        format!(
+                            "{}: faults {}, nominal {}",
+                            c.name,
+                            fmt_opt(c.fault_ratio, 3),
+                            fmt_opt(c.nominal_ratio, 3)
+                        )
+                    })
+                    .collect();
+                format!("`{}` — {} — chose {}", p.policy, cs.join("; "), p.chosen)
+            })
+            .collect();
+        w(&mut s, format!("\nSettings candidates, chosen on the tuning seeds before the policy (since protocol version 5): each candidate's post-fault RMSE over the fixed MPC's on the tuning faults, and its RMSE over the fixed MPC's on the nominal tuning runs; the lowest fault ratio among the candidates whose nominal ratio is at most {bound:.3} (the no-harm bound), else the least harmful. {}.\n", each.join(". ")));
+    }
     let columns: Vec<Adapt> = core::iter::once(Adapt::Fixed).chain(Adapt::ALL).collect();
     let keys: Vec<&str> = columns.iter().map(|c| c.label()).collect();
     let titles: Vec<&str> = columns.iter().map(|c| c.title()).collect();
@@ -657,7 +681,7 @@ a goal is met when its whole interval satisfies it, not met when none of it does
 distinguishable otherwise. Alarms closer than 100 cycles count as one. ψ and the tracking
 error are compared (eq. 5) over the same sliding window, sampled every quarter window.
 
-Adaptation (issue 14; protocol versions 2 to 4). Every fault run at severity 1 is flown
+Adaptation (issue 14; protocol versions 2 to 5). Every fault run at severity 1 is flown
 again in closed loop by each adapting controller on the same seed: the twin with the
 paper's laws, each on its own metric's threshold crossing (`paper`) and all of them on any
 alarm (`paper-any-alarm`); the twin's cause-routed policy (`cause-routed`); since version 3,
@@ -667,13 +691,17 @@ learned signature diagnosis (fitted on the tuning runs) once it has named the al
 cause; and the offset-free MPC, its disturbance observer always on and no twin (the
 classical remedy). Since version 4 the cause-routed policy does not re-identify a model
 parameter when the observer already runs at nominal (`cause-routed-observer`'s model
-remedy is the observer it has). Every twin policy and the fixed MPC also fly one nominal
-run per test seed (the no-harm check). The policy the headline rows read is chosen on the
-tuning seeds; the protocol's adaptation goals are about the policy it names (`cause-routed`
+remedy is the observer it has). Since version 5 each paper policy's eq. 10 gain `γ` is
+chosen on the tuning seeds between 0.5 (the default) and 0 (the law off): every candidate
+flies the tuning faults and the nominal tuning runs, and the study keeps the one with the
+lower tuning-fault ratio among those whose nominal RMSE stays within the no-harm bound of
+the fixed MPC's, else the less harmful (`Plan::candidates`). Every twin policy and the fixed
+MPC also fly one nominal run per test seed (the no-harm check). The policy the headline
+rows read is chosen on the tuning seeds; the protocol's adaptation goals are about the policy it names (`cause-routed`
 in version 2, `cause-routed-observer` since version 3), whichever is chosen. Each version
 was registered after the previous one had been scored, so each is scored on a fresh range
 only: version 2 on seeds 1–50 and 1001–1050, version 3 on 2001–2050, version 4 on
-3001–3050. A ratio within 10⁻⁹ of 1 is a tie, not a win (*method note:* this rule was
+3001–3050, version 5 on 4001–4050. A ratio within 10⁻⁹ of 1 is a tie, not a win (*method note:* this rule was
 added after the first merge of the CSTR study on seeds 3001–3050, where
 `cause-routed-observer` equalled the offset-free MPC on catalyst decay to 13 digits and was
 read as beating it; the runs were not redone, only the merge).

@@ -14,7 +14,10 @@ use super::results::{
     mean_std, quartiles, ByDetector, ConfigResult, MeanStd, MeasureResult, Rmse, ScenarioDetails,
     ScenarioResult, Validation,
 };
-use super::results::{AdaptationRatios, AdaptationResult, Detectors, Estimate, VerdictRecord};
+use super::results::{
+    AdaptationRatios, AdaptationResult, CandidateResult, Detectors, Estimate, PolicyCandidates,
+    VerdictRecord,
+};
 use super::train::MERGE_CYCLES;
 use super::verdicts::{adaptation_goals, delay_at_most, earlier_than, fmt_ci, pct, record};
 use super::{Adapt, SEVERITIES};
@@ -805,6 +808,23 @@ fn adaptation_result(fz: &Frozen, g: &Gathered<'_>, protocol: &Protocol) -> Adap
             .collect(),
         nominal_divergences: divergences(g, "nominal", nominal_fixed, nominal_cols),
         nominal_seeds: rows.len(),
+        candidates: Adapt::TWIN_POLICIES
+            .iter()
+            .zip(&fz.candidates)
+            .filter(|(_, (c, _))| !c.is_empty())
+            .map(|(p, (c, chosen))| PolicyCandidates {
+                policy: p.policy_name().to_string(),
+                candidates: c
+                    .iter()
+                    .map(|t| CandidateResult {
+                        name: t.name.clone(),
+                        fault_ratio: t.fault_ratio,
+                        nominal_ratio: t.nominal_ratio,
+                    })
+                    .collect(),
+                chosen: c.get(*chosen).map(|t| t.name.clone()).unwrap_or_default(),
+            })
+            .collect(),
     }
 }
 

@@ -49,9 +49,9 @@ pub use protocol::{
     SeedSpan, PROTOCOL_VERSION,
 };
 pub use results::{
-    seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, ConfigResult,
-    Detectors, Estimate, MeanStd, MeasureResult, Quartiles, Rmse, ScenarioDetails, ScenarioResult,
-    Validation, VerdictRecord,
+    seconds_outside, spearman, AdaptationRatios, AdaptationResult, ByDetector, CandidateResult,
+    ConfigResult, Detectors, Estimate, MeanStd, MeasureResult, PolicyCandidates, Quartiles, Rmse,
+    ScenarioDetails, ScenarioResult, Validation, VerdictRecord,
 };
 pub use run::{run, write_validation, Settings};
 pub use seeds::{SeedError, SeedRoles, SeedSpans, Shard, TrainSeeds};
@@ -327,6 +327,9 @@ pub trait Plan: Sync {
     /// [`CauseRouted`](Adapt::CauseRouted): the observer's gain registered with the classical
     /// remedy's as its nominal, so the policy's return toward nominal keeps it on.
     ///
+    /// `candidate` indexes [`candidates`](Self::candidates)`(how)`: the settings of the twin
+    /// policy to run (0 when the plan offers none, and for the loops without a twin policy).
+    ///
     /// # Errors
     /// As [`record`](Self::record).
     fn adapt(
@@ -334,8 +337,22 @@ pub trait Plan: Sync {
         scenario: &str,
         seed: u64,
         how: Adapt,
+        candidate: usize,
         twin: Option<Twin>,
     ) -> Result<AdaptOutcome, String>;
+
+    /// The settings candidates the plan offers for the twin policy `how`, each described in a
+    /// few words (`"γ = 0.5"`), among which the study chooses on the tuning seeds: every
+    /// candidate flies the tuning faults and the nominal tuning runs, and the study keeps the
+    /// one with the lowest post-fault RMSE relative to the fixed MPC's among those whose
+    /// nominal RMSE stays within the protocol's no-harm bound
+    /// ([`AdaptationGoals::nominal_rmse_increase_at_most`]) of
+    /// the fixed MPC's; when none does, the least harmful one. The test seeds then fly the
+    /// chosen candidate only. Empty (the default): the policy has one setting, candidate 0.
+    fn candidates(&self, how: Adapt) -> Vec<String> {
+        let _ = how;
+        Vec::new()
+    }
 
     /// The length of each recorded run, s, when known: the study then checks before it
     /// starts that its nominal test runs hold the protocol's hours per test seed.

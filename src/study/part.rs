@@ -107,8 +107,28 @@ pub(crate) struct Frozen {
     /// Recorded test loops and adapting loops of the whole study.
     pub(crate) test_items: usize,
     pub(crate) adapt_items: usize,
-    /// Adapting loops on the tuning seeds (the policy's choice), run by every shard.
+    /// Adapting loops on the tuning seeds (the policy's choice, and each candidate's nominal
+    /// tuning runs), run by every shard.
     pub(crate) tune_adapt_items: usize,
+    /// Per twin policy ([`Adapt::TWIN_POLICIES`](super::Adapt::TWIN_POLICIES) order): its
+    /// settings candidates as tuned (empty when the plan offers none) and the index of the
+    /// chosen one (what the test seeds fly). Empty in parts written before candidates existed.
+    #[serde(default)]
+    pub(crate) candidates: Vec<(Vec<CandidateTuning>, usize)>,
+}
+
+/// One settings candidate of a twin policy on the tuning seeds
+/// ([`Plan::candidates`](super::Plan::candidates)).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct CandidateTuning {
+    /// The plan's description of the candidate.
+    pub(crate) name: String,
+    /// Post-fault RMSE over the fixed MPC's on the tuning faults (mean over faults of the
+    /// ratio of means).
+    pub(crate) fault_ratio: Option<f64>,
+    /// RMSE over the fixed MPC's on the nominal tuning runs (ratio of sums over the seeds
+    /// where both ran).
+    pub(crate) nominal_ratio: Option<f64>,
 }
 
 /// The best configuration's details on one test run.
@@ -166,6 +186,10 @@ pub(crate) struct AdaptRun {
     pub(crate) index: usize,
     pub(crate) scenario: String,
     pub(crate) how: String,
+    /// The twin policy's settings candidate flown ([`Plan::candidates`](super::Plan::candidates);
+    /// 0 without candidates).
+    #[serde(default)]
+    pub(crate) candidate: usize,
     pub(crate) seed: u64,
     #[serde(flatten)]
     pub(crate) end: LoopEnd,

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::stats::Bootstrap;
 
 /// The version of the protocol format this build reads.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// Why a protocol was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

@@ -74,6 +74,32 @@ pub struct AdaptationResult {
     pub nominal_divergences: Vec<(String, usize)>,
     /// Seeds of the nominal comparison (those where every controller ran).
     pub nominal_seeds: usize,
+    /// Each twin policy with settings candidates ([`Plan::candidates`](super::Plan::candidates)):
+    /// the candidates as tuned and the one chosen (what the test seeds flew).
+    pub candidates: Vec<PolicyCandidates>,
+}
+
+/// A twin policy's settings candidates on the tuning seeds, and the one chosen.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PolicyCandidates {
+    /// The policy, by its study name (`"paper"`).
+    pub policy: String,
+    /// Every candidate, in the plan's order.
+    pub candidates: Vec<CandidateResult>,
+    /// The chosen candidate's name.
+    pub chosen: String,
+}
+
+/// One settings candidate of a twin policy on the tuning seeds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CandidateResult {
+    /// The plan's description.
+    pub name: String,
+    /// Post-fault RMSE over the fixed MPC's on the tuning faults (mean over faults of the
+    /// ratio of means over seeds).
+    pub fault_ratio: Option<f64>,
+    /// RMSE over the fixed MPC's on the nominal tuning runs (ratio of sums over seeds).
+    pub nominal_ratio: Option<f64>,
 }
 
 /// One fault's adaptation comparison on the test seeds: ratios of mean post-fault RMSE over

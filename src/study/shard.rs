@@ -430,8 +430,8 @@ fn onsets(faults: &Faults, tuning: &[Recorded]) -> Vec<f64> {
 }
 
 /// One adapting loop to run: `(global index, fault index (`None`: nominal), seed,
-/// controller)`.
-type AdaptJob = (usize, Option<usize>, u64, Adapt);
+/// controller, its settings candidate)`.
+type AdaptJob = (usize, Option<usize>, u64, Adapt, usize);
 
 /// The scenario of an adapting loop's fault index, and its onset (0 for a nominal run).
 fn job_scenario<'a>(spec: &'a Spec, onsets: &[f64], fi: Option<usize>) -> (&'a str, f64) {
@@ -454,14 +454,14 @@ fn adapting_loops(
     progress.start(&format!("{}: {stage}", spec.plant), jobs.len());
     let results: Vec<Result<AdaptOutcome, String>> = jobs
         .par_iter()
-        .map(|&(_, fi, s, a)| {
+        .map(|&(_, fi, s, a, c)| {
             let r = run_item(|| -> Result<AdaptOutcome, String> {
                 let t = if a.uses_twin() {
                     Some(Twin::from_fitted(twin).map_err(|e| e.to_string())?)
                 } else {
                     None
                 };
-                plan.adapt(job_scenario(spec, onsets, fi).0, s, a, t)
+                plan.adapt(job_scenario(spec, onsets, fi).0, s, a, c, t)
             });
             progress.inc();
             r
@@ -469,13 +469,14 @@ fn adapting_loops(
         .collect();
     progress.finish();
     let (mut adapting, mut failed) = (Vec::new(), Vec::new());
-    for (&(index, fi, seed, a), r) in jobs.iter().zip(results) {
+    for (&(index, fi, seed, a, c), r) in jobs.iter().zip(results) {
         let (f, onset) = job_scenario(spec, onsets, fi);
         match r {
             Ok(o) => adapting.push(AdaptRun {
                 index,
                 scenario: f.to_string(),
                 how: a.label().to_string(),
+                candidate: c,
                 seed,
                 end: LoopEnd {
                     rmse_after_fault: o.rmse_after_fault,
@@ -487,7 +488,11 @@ fn adapting_loops(
             }),
             Err(error) => failed.push(FailedItem {
                 index,
-                label: format!("{stage}: {} {f}", a.label()),
+                label: if c == 0 {
+                    format!("{stage}: {} {f}", a.label())
+                } else {
+                    format!("{stage}: {} (candidate {c}) {f}", a.label())
+                },
                 seed: Some(seed),
                 error,
             }),
@@ -508,20 +513,28 @@ fn adapting_loops(
 /// The test seeds' adapting loops of the whole study, each with its global index from
 /// `first_index`, and whether this shard owns it: every fault with each of [`Adapt::ALL`],
 /// then a nominal run with each of [`Adapt::NOMINAL`] (the no-harm check; on the test seed
-/// itself, as the comparison is between controllers on the same seed).
+/// itself, as the comparison is between controllers on the same seed). A twin policy flies
+/// its `chosen` settings candidate ([`Adapt::TWIN_POLICIES`] order).
 fn test_adapt_jobs(
     st: &Settings,
     n_faults: usize,
     shard: Shard,
-    first_index: usize,
+    (first_index, chosen): (usize, &[usize]),
 ) -> Vec<(AdaptJob, bool)> {
     let test = st.seeds.test.clone();
+    let candidate = |a: Adapt| {
+        Adapt::TWIN_POLICIES
+            .iter()
+            .position(|&p| p == a)
+            .and_then(|i| chosen.get(i).copied())
+            .unwrap_or(0)
+    };
     let mut jobs = Vec::new();
     for fi in 0..n_faults {
         for s in test.clone() {
             for a in Adapt::ALL {
                 jobs.push((
-                    (first_index + jobs.len(), Some(fi), s, a),
+                    (first_index + jobs.len(), Some(fi), s, a, candidate(a)),
                     shard.owns(&test, s),
                 ));
             }
@@ -529,49 +542,180 @@ fn test_adapt_jobs(
     }
     for s in test.clone() {
         for a in Adapt::NOMINAL {
-            jobs.push(((first_index + jobs.len(), None, s, a), shard.owns(&test, s)));
+            jobs.push((
+                (first_index + jobs.len(), None, s, a, candidate(a)),
+                shard.owns(&test, s),
+            ));
         }
     }
     jobs
 }
 
+/// The tuning seeds' adapting loops, indexed from `first_index`: every fault on every tuning
+/// seed with each twin policy's every settings candidate (`counts`, in
+/// [`Adapt::TWIN_POLICIES`] order, at least 1 each); then, when some policy has more than one
+/// candidate, a nominal run on every nominal tuning seed with the fixed MPC and with each
+/// candidate of those policies (their no-harm check).
+fn tune_adapt_jobs(
+    st: &Settings,
+    n_faults: usize,
+    counts: &[usize],
+    first_index: usize,
+) -> Vec<AdaptJob> {
+    let policies: Vec<(Adapt, usize)> = Adapt::TWIN_POLICIES
+        .iter()
+        .zip(counts)
+        .map(|(&a, &n)| (a, n.max(1)))
+        .collect();
+    let mut jobs: Vec<(Option<usize>, u64, Adapt, usize)> = Vec::new();
+    for fi in 0..n_faults {
+        for s in st.seeds.tune.clone() {
+            for &(a, n) in &policies {
+                jobs.extend((0..n).map(|c| (Some(fi), s, a, c)));
+            }
+        }
+    }
+    if policies.iter().any(|&(_, n)| n > 1) {
+        for s in st.seeds.nominal_tune.clone() {
+            jobs.push((None, s, Adapt::Fixed, 0));
+            for &(a, n) in policies.iter().filter(|p| p.1 > 1) {
+                jobs.extend((0..n).map(|c| (None, s, a, c)));
+            }
+        }
+    }
+    jobs.into_iter()
+        .enumerate()
+        .map(|(k, (fi, s, a, c))| (first_index + k, fi, s, a, c))
+        .collect()
+}
+
+/// Post-fault RMSE of twin policy `a`'s settings candidate `c` relative to the fixed
+/// controller's on the same tuning faults: per fault the ratio of the means over seeds, then
+/// the mean over faults (`None` when some fault has no ratio).
+fn tune_fault_ratio(
+    faults: &Faults,
+    tuning: &[Recorded],
+    runs: &[AdaptRun],
+    (a, c): (Adapt, usize),
+) -> Option<f64> {
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let per_fault: Option<Vec<f64>> = faults
+        .iter()
+        .map(|(f, _, _)| {
+            let fixed: Vec<f64> = tuning
+                .iter()
+                .filter(|r| &r.recording.labels.scenario == f)
+                .filter_map(|r| r.outcome.rmse_after_fault)
+                .collect();
+            let adapted: Vec<f64> = runs
+                .iter()
+                .filter(|r| &r.scenario == f && r.how == a.label() && r.candidate == c)
+                .filter_map(|r| r.end.rmse_after_fault)
+                .collect();
+            match (mean(&adapted), mean(&fixed)) {
+                (Some(x), Some(y)) if y > 0.0 => Some(x / y),
+                _ => None,
+            }
+        })
+        .collect();
+    per_fault.and_then(|v| mean(&v)).filter(|x| x.is_finite())
+}
+
+/// RMSE of twin policy `a`'s candidate `c` over the fixed MPC's on the nominal tuning runs:
+/// the ratio of the sums over the seeds where both ran (`None` without such a seed).
+fn tune_nominal_ratio(runs: &[AdaptRun], (a, c): (Adapt, usize)) -> Option<f64> {
+    let of = |how: Adapt, c: usize, seed: u64| {
+        runs.iter()
+            .find(|r| {
+                r.scenario == "nominal"
+                    && r.how == how.label()
+                    && r.candidate == c
+                    && r.seed == seed
+            })
+            .and_then(|r| r.end.rmse_after_fault)
+    };
+    let (mut num, mut den) = (0.0, 0.0);
+    for r in runs
+        .iter()
+        .filter(|r| r.scenario == "nominal" && r.how == a.label() && r.candidate == c)
+    {
+        if let (Some(x), Some(y)) = (r.end.rmse_after_fault, of(Adapt::Fixed, 0, r.seed)) {
+            num += x;
+            den += y;
+        }
+    }
+    (den > 0.0).then(|| num / den).filter(|x| x.is_finite())
+}
+
+/// The settings candidate of each twin policy, chosen on the tuning seeds (see
+/// [`Plan::candidates`]): among the candidates whose nominal ratio is at most `bound`, the
+/// lowest fault ratio; when none is, the lowest nominal ratio (first on ties, unknown ratios
+/// last). A policy without candidates keeps candidate 0 and an empty list.
+fn choose_candidates(
+    names: &[Vec<String>],
+    faults: &Faults,
+    tuning: &[Recorded],
+    runs: &[AdaptRun],
+    bound: f64,
+) -> Vec<(Vec<CandidateTuning>, usize)> {
+    let key = |x: Option<f64>| x.unwrap_or(f64::INFINITY);
+    Adapt::TWIN_POLICIES
+        .iter()
+        .zip(names)
+        .map(|(&a, names)| {
+            if names.len() < 2 {
+                return (Vec::new(), 0);
+            }
+            let tuned: Vec<CandidateTuning> = names
+                .iter()
+                .enumerate()
+                .map(|(c, name)| CandidateTuning {
+                    name: name.clone(),
+                    fault_ratio: tune_fault_ratio(faults, tuning, runs, (a, c)),
+                    nominal_ratio: tune_nominal_ratio(runs, (a, c)),
+                })
+                .collect();
+            let admissible: Vec<usize> = (0..tuned.len())
+                .filter(|&c| tuned[c].nominal_ratio.is_some_and(|x| x <= bound))
+                .collect();
+            let by = |pool: &[usize], f: &dyn Fn(&CandidateTuning) -> f64| {
+                pool.iter()
+                    .copied()
+                    .min_by(|&x, &y| f(&tuned[x]).total_cmp(&f(&tuned[y])))
+            };
+            let all: Vec<usize> = (0..tuned.len()).collect();
+            let chosen = by(&admissible, &|t| key(t.fault_ratio))
+                .or_else(|| by(&all, &|t| key(t.nominal_ratio)))
+                .unwrap_or(0);
+            (tuned, chosen)
+        })
+        .collect()
+}
+
 /// The adaptation policy, chosen on the tuning seeds: each twin policy's post-fault RMSE
-/// relative to the fixed controller's on the same tuning runs (mean over seeds, then over
-/// faults); the lowest wins (a policy without a ratio on some fault counts as worst). Returns
-/// the index into [`Adapt::TWIN_POLICIES`] and the ratios.
+/// relative to the fixed controller's on the same tuning runs, for its chosen settings
+/// candidate (mean over seeds, then over faults); the lowest wins (a policy without a ratio
+/// on some fault counts as worst). Returns the index into [`Adapt::TWIN_POLICIES`] and the
+/// ratios.
 fn choose_policy_on_tune(
     faults: &Faults,
     tuning: &[Recorded],
     runs: &[AdaptRun],
+    chosen: &[usize],
 ) -> (usize, Vec<Option<f64>>) {
-    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     let ratios: Vec<Option<f64>> = Adapt::TWIN_POLICIES
         .iter()
-        .map(|a| {
-            let per_fault: Vec<Option<f64>> = faults
-                .iter()
-                .map(|(f, _, _)| {
-                    let fixed: Vec<f64> = tuning
-                        .iter()
-                        .filter(|r| &r.recording.labels.scenario == f)
-                        .filter_map(|r| r.outcome.rmse_after_fault)
-                        .collect();
-                    let adapted: Vec<f64> = runs
-                        .iter()
-                        .filter(|r| &r.scenario == f && r.how == a.label())
-                        .filter_map(|r| r.end.rmse_after_fault)
-                        .collect();
-                    match (mean(&adapted), mean(&fixed)) {
-                        (Some(x), Some(y)) if y > 0.0 => Some(x / y),
-                        _ => None,
-                    }
-                })
-                .collect();
-            let all: Option<Vec<f64>> = per_fault.into_iter().collect();
-            all.and_then(|v| mean(&v))
+        .enumerate()
+        .map(|(i, &a)| {
+            tune_fault_ratio(
+                faults,
+                tuning,
+                runs,
+                (a, chosen.get(i).copied().unwrap_or(0)),
+            )
         })
         .collect();
-    let key = |i: usize| ratios[i].filter(|x| x.is_finite()).unwrap_or(f64::INFINITY);
+    let key = |i: usize| ratios[i].unwrap_or(f64::INFINITY);
     let best = (0..Adapt::TWIN_POLICIES.len())
         .min_by(|&a, &b| key(a).total_cmp(&key(b)))
         .unwrap_or(0);
@@ -859,20 +1003,19 @@ pub fn run_shard(
         .map_err(|e| StudyError::Classical(e.to_string()))?;
     // 4. the adaptation policy, chosen on the tuning seeds
     let n_tests = jobs.tests.len();
-    let test_adapt = test_adapt_jobs(st, faults.len(), shard, jobs.training.len() + n_tests);
-    let tune_jobs: Vec<AdaptJob> = (0..faults.len())
-        .flat_map(|fi| st.seeds.tune.clone().map(move |s| (fi, s)))
-        .flat_map(|(fi, s)| Adapt::TWIN_POLICIES.map(|a| (Some(fi), s, a)))
-        .enumerate()
-        .map(|(k, (fi, s, a))| {
-            (
-                jobs.training.len() + n_tests + test_adapt.len() + k,
-                fi,
-                s,
-                a,
-            )
-        })
+    let names: Vec<Vec<String>> = Adapt::TWIN_POLICIES
+        .iter()
+        .map(|&a| plan.candidates(a))
         .collect();
+    let counts: Vec<usize> = names.iter().map(|n| n.len().max(1)).collect();
+    // test loops are indexed before the tuning loops: their count does not depend on the choice
+    let n_test_adapt = test_adapt_jobs(st, faults.len(), shard, (0, &[])).len();
+    let tune_jobs = tune_adapt_jobs(
+        st,
+        faults.len(),
+        &counts,
+        jobs.training.len() + n_tests + n_test_adapt,
+    );
     // the adapting loops' twin: the best fleet configuration, with the learned diagnosis
     // fitted on its own tuning signatures (the cause-routed policies route on it once named)
     let adapting_twin = FittedTwin {
@@ -887,7 +1030,16 @@ pub fn run_shard(
         fleet,
         ("adapting loops (tuning seeds)", progress),
     )?;
-    let (policy, tune_ratios) = choose_policy_on_tune(&faults, &rec.tuning, &tune_runs);
+    let bound = 1.0 + st.protocol.goals.adaptation.nominal_rmse_increase_at_most;
+    let candidates = choose_candidates(&names, &faults, &rec.tuning, &tune_runs, bound);
+    let chosen: Vec<usize> = candidates.iter().map(|c| c.1).collect();
+    let (policy, tune_ratios) = choose_policy_on_tune(&faults, &rec.tuning, &tune_runs, &chosen);
+    let test_adapt = test_adapt_jobs(
+        st,
+        faults.len(),
+        shard,
+        (jobs.training.len() + n_tests, &chosen),
+    );
     // 5. adapting loops (severity 1, test seeds), this shard's
     let mine: Vec<AdaptJob> = test_adapt
         .iter()
@@ -972,6 +1124,7 @@ pub fn run_shard(
         test_items: jobs.tests.len(),
         adapt_items: test_adapt.len(),
         tune_adapt_items: tune_jobs.len(),
+        candidates,
     };
     Ok(Part {
         version: PART_VERSION,
