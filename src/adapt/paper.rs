@@ -64,7 +64,13 @@ pub struct PaperSettings {
     /// bounds by half.
     pub alpha: f64,
     /// `γ` of eq. 10 (drag coefficient), per bit of asymmetry. Default `0.5`, for the same
-    /// reason as [`alpha`](Self::alpha).
+    /// reason as [`alpha`](Self::alpha). Where the "drag" is a model parameter that false
+    /// alarms must not move, check the law on nominal runs: the validation study (protocol
+    /// version 5, docs/VALIDATION.md) chooses `γ` on its tuning seeds between this default
+    /// and 0 under its no-harm bound. On the CSTR, whose drag slot is the catalyst activity,
+    /// the default left the nominal tuning runs at 1.92 (own triggers) and 7.04 (any alarm)
+    /// times the fixed MPC's RMSE, so both paper policies run with `γ = 0` there (test
+    /// nominal runs 0.999 and 0.996); on the UAV the two tie on the nominal runs.
     pub gamma: f64,
     /// `δ` of eq. 11 (sampling time), dimensionless. Default `1.0` (unit elasticity).
     pub delta: f64,

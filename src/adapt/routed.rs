@@ -161,7 +161,14 @@ const SKIP_SLOTS: usize = 8;
 /// fault); on the CSTR it is within 0.3 % of the offset-free MPC on three faults (catalyst
 /// decay to 13 digits) and 2.2 % better on fouling with an interval reaching 1, because the
 /// twin names 48 of 50 feed steps a model mismatch there and the model remedy on this
-/// controller is the observer it already has.
+/// controller is the observer it already has. Version 5 (the same policy; only the paper
+/// policies' eq. 10 gain chosen on the tuning seeds) replicated both on seeds 4001–4050:
+/// 0.1–1.1 % better than the offset-free MPC on every UAV fault, and on the CSTR equal to
+/// it on all four faults (ratios within 4·10⁻⁶ of 1, the same divergences). A fit of the
+/// parameter beside an unknown offset (`y = θ·φ + d`, what the observer takes) was tried on
+/// development seeds and dropped: near the operating point `φ` barely varies, `θ̂` scattered
+/// by ±0.2 and ran to its bounds in transients, and the CSTR tracked 4.5 times (catalyst
+/// decay) to 19 times (feed concentration) worse than the offset-free MPC.
 ///
 /// The learned cause is forgotten once no channel is alarmed (the episode is over). The
 /// regressor's ring and the skip counts are allocated at construction: nothing on the

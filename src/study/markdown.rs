@@ -697,12 +697,13 @@ flies the tuning faults and the nominal tuning runs, and the study keeps the one
 lower tuning-fault ratio among those whose nominal RMSE stays within the no-harm bound of
 the fixed MPC's, else the less harmful (`Plan::candidates`). Every twin policy and the fixed
 MPC also fly one nominal run per test seed (the no-harm check). The policy the headline
-rows read is chosen on the tuning seeds; the protocol's adaptation goals are about the policy it names (`cause-routed`
-in version 2, `cause-routed-observer` since version 3), whichever is chosen. Each version
-was registered after the previous one had been scored, so each is scored on a fresh range
-only: version 2 on seeds 1–50 and 1001–1050, version 3 on 2001–2050, version 4 on
-3001–3050, version 5 on 4001–4050. A ratio within 10⁻⁹ of 1 is a tie, not a win (*method note:* this rule was
-added after the first merge of the CSTR study on seeds 3001–3050, where
+rows read is chosen on the tuning seeds; the protocol's adaptation goals are about the
+policy it names (`cause-routed` in version 2, `cause-routed-observer` since version 3),
+whichever is chosen. Each version was registered after the previous one had been scored,
+so each is scored on a fresh range only: version 2 on seeds 1–50 and 1001–1050, version 3
+on 2001–2050, version 4 on 3001–3050, version 5 on 4001–4050. A ratio within 10⁻⁹ of 1 is
+a tie, not a win (*method note:* this rule was added after the first merge of the CSTR
+study on seeds 3001–3050, where
 `cause-routed-observer` equalled the offset-free MPC on catalyst decay to 13 digits and was
 read as beating it; the runs were not redone, only the merge).
 RMSE ratios are ratios of means over the seeds where every controller ran, with paired
