@@ -675,17 +675,12 @@ fn choose_candidates(
                     nominal_ratio: tune_nominal_ratio(runs, (a, c)),
                 })
                 .collect();
-            let admissible: Vec<usize> = (0..tuned.len())
-                .filter(|&c| tuned[c].nominal_ratio.is_some_and(|x| x <= bound))
-                .collect();
-            let by = |pool: &[usize], f: &dyn Fn(&CandidateTuning) -> f64| {
-                pool.iter()
-                    .copied()
-                    .min_by(|&x, &y| f(&tuned[x]).total_cmp(&f(&tuned[y])))
-            };
-            let all: Vec<usize> = (0..tuned.len()).collect();
-            let chosen = by(&admissible, &|t| key(t.fault_ratio))
-                .or_else(|| by(&all, &|t| key(t.nominal_ratio)))
+            let fault = |c: usize| key(tuned[c].fault_ratio);
+            let nominal = |c: usize| key(tuned[c].nominal_ratio);
+            let chosen = (0..tuned.len())
+                .filter(|&c| nominal(c) <= bound)
+                .min_by(|&x, &y| fault(x).total_cmp(&fault(y)))
+                .or_else(|| (0..tuned.len()).min_by(|&x, &y| nominal(x).total_cmp(&nominal(y))))
                 .unwrap_or(0);
             (tuned, chosen)
         })
